@@ -1,0 +1,32 @@
+# Quick start: `make compare` and `make test`. Both create .venv if missing.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+OUT ?= runs/compare
+
+.PHONY: compare test bench install clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/pip install torch==2.13.0
+	$(BIN)/pip install -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+compare: $(STAMP)
+	$(BIN)/python -m studies.compare --out $(OUT)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q
+
+bench: $(STAMP)
+	$(BIN)/python -m vsadyn.bench
+	$(BIN)/python -m observers.bench
+	$(BIN)/python -m learned.bench
+
+clean:
+	rm -rf runs .pytest_cache

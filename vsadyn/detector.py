@@ -1,0 +1,100 @@
+"""The detector protocol shared by observer-based, learned and hybrid detectors.
+
+Every detector has the same face, so a study is one loop over a list:
+
+- ``fit(train_recordings) -> self``: learns what it needs (thresholds,
+  normalisation, weights). Parameters live in ``__init__``; learned attributes
+  end in ``_``; refitting with the same seed reproduces the result.
+- ``score(recording) -> ndarray, shape (N,)``: raw score per sample.
+- ``predict(recording) -> ndarray[bool], shape (N,)``: raw decision per sample,
+  before any continuous filter.
+- ``stream() -> StreamingDetector``: ``step(sample) -> bool`` gives the same
+  decisions one `Sample` at a time, as on the robot.
+
+Causality is a contract: the decision at sample k depends only on samples 0..k.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .errors import DataFileError, NotFittedError
+from .recording import Recording, Sample
+
+__all__ = ["Detector", "StreamingDetector", "check_is_fitted", "as_recording_list", "require_signals"]
+
+
+class StreamingDetector(abc.ABC):
+    """One-sample-at-a-time form of a fitted detector.
+
+    ``fault`` is True after a dropped or non-finite sample until the detector
+    has recovered (documented per detector); such a sample never crashes the
+    stream and never produces a silent zero.
+    """
+
+    fault: bool = False
+
+    @abc.abstractmethod
+    def step(self, sample: Sample) -> bool:
+        """Advance by one sample and return the raw collision decision."""
+
+    def last_score(self) -> float:  # pragma: no cover - optional
+        return float("nan")
+
+
+class Detector(abc.ABC):
+    """Base class of every detector (see the module docstring for the protocol)."""
+
+    #: "model-based", "learned" or "hybrid"
+    kind: str = "model-based"
+
+    @abc.abstractmethod
+    def fit(self, recordings: Sequence[Recording]) -> "Detector":
+        """Learn from training recordings; returns ``self``."""
+
+    @abc.abstractmethod
+    def score(self, recording: Recording) -> np.ndarray:
+        """Raw score per sample, shape (N,)."""
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        """Raw decision per sample (bool, shape (N,)), before any continuous filter."""
+        return self.score(recording) > 1.0
+
+    @abc.abstractmethod
+    def stream(self) -> StreamingDetector:
+        """A fresh streaming form of this fitted detector."""
+
+    def predict_stream(self, recording: Recording) -> np.ndarray:
+        """Decisions from `stream` over a whole recording (slow; for checks)."""
+        s = self.stream()
+        return np.fromiter((s.step(x) for x in recording.samples()), dtype=bool, count=recording.n_samples)
+
+
+def check_is_fitted(obj: object, attribute: str) -> None:
+    """Raise `NotFittedError` unless ``obj`` has the learned attribute ``attribute``."""
+    if getattr(obj, attribute, None) is None:
+        raise NotFittedError(
+            f"this {type(obj).__name__} is not fitted yet; call fit(train_recordings) before using it"
+        )
+
+
+def as_recording_list(recordings: Recording | Iterable[Recording]) -> list[Recording]:
+    """Accept one recording or an iterable of them; refuse anything else clearly."""
+    if isinstance(recordings, Recording):
+        return [recordings]
+    out = list(recordings)
+    if not out:
+        raise DataFileError("expected at least one training recording, got none")
+    for r in out:
+        if not isinstance(r, Recording):
+            raise TypeError(f"expected vsadyn.Recording objects, got {type(r).__name__}")
+    return out
+
+
+def require_signals(recording: Recording, names: Iterable[str]) -> None:
+    """Raise `DataFileError` naming the first signal the recording lacks."""
+    for n in names:
+        recording.signal(n)
