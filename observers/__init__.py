@@ -1,0 +1,60 @@
+"""observers: model-based collision detection with momentum and Kalman disturbance observers.
+
+A library of its own on top of `vsadyn`::
+
+    from observers import MomentumObserver
+    obs = MomentumObserver(model, gains=50.0)       # any vsadyn.ArmModel or pinocchio.Model
+    r = obs.residual(recording)                      # external torque estimate, shape (N, nj) [N m]
+
+- `MomentumObserver`: generalized momentum observer, link side (q, q', tau_J) or
+  motor side (total momentum from tau_m, the rotor inertia and motor friction),
+  in an exact discrete form (`observers.momentum`).
+- `KalmanDisturbanceObserver`: Kalman filter on [momentum, external torque]
+  with filterpy's `KalmanFilter` as the reference (`observers.kalman`).
+- `ConstantThreshold`, `DynamicThreshold`: thresholds; the dynamic one is tuned
+  by a CasADi linear programme with a false-alarm budget
+  (`observers.thresholds`; CasADi is imported only when tuning).
+- `MomentumObserverDetector`, `KalmanObserverDetector`: detectors following the
+  protocol of `vsadyn.detector` (fit/score/predict/stream, isolation).
+- `transfer_function`, `bandwidth`, `observer_summary`: python-control analysis.
+
+``python -m observers.bench`` measures one streaming step.
+"""
+
+from .analysis import bandwidth, observer_summary, transfer_function
+from .detectors import (
+    Isolation,
+    KalmanObserverDetector,
+    MomentumObserverDetector,
+    ObserverDetector,
+    ObserverStream,
+    collision_free,
+)
+from .dynamics import PinocchioDynamics, PlanarTwoLinkDynamics, as_arm_model, link_dynamics
+from .inputs import ObserverInputs
+from .kalman import KalmanDisturbanceObserver, steady_state_gain
+from .momentum import MomentumObserver
+from .thresholds import ConstantThreshold, DynamicThreshold, tune_dynamic_threshold
+
+__all__ = [
+    "MomentumObserver",
+    "KalmanDisturbanceObserver",
+    "steady_state_gain",
+    "ConstantThreshold",
+    "DynamicThreshold",
+    "tune_dynamic_threshold",
+    "ObserverDetector",
+    "MomentumObserverDetector",
+    "KalmanObserverDetector",
+    "ObserverStream",
+    "Isolation",
+    "collision_free",
+    "ObserverInputs",
+    "link_dynamics",
+    "as_arm_model",
+    "PlanarTwoLinkDynamics",
+    "PinocchioDynamics",
+    "transfer_function",
+    "bandwidth",
+    "observer_summary",
+]

@@ -1,0 +1,361 @@
+"""Collision detectors built on the observers, following the detector protocol of `vsadyn.detector`.
+
+- `MomentumObserverDetector`: generalized momentum observer (link or motor side).
+- `KalmanObserverDetector`: Kalman disturbance observer.
+
+Both share `ObserverDetector`:
+
+- ``fit(train)`` builds the observer at the training data's rate and tunes the
+  threshold on the **collision-free** training recordings (those whose label
+  is all zero, or every recording when none carries labels);
+- ``score(rec)`` is ``max_i |r_i| / eps_i`` (the residual-to-threshold ratio);
+- ``predict(rec)`` is ``score > 1``;
+- ``isolate(rec)`` names the link that was hit: the most distal joint over its
+  threshold (a hit on link ``j`` loads joints ``0..j`` only), ``-1`` when none;
+- ``stream().step(sample)`` gives the same decisions one sample at a time.
+
+**Dropped samples in the stream.** A sample that the observer cannot use (see
+`observers.base`) or whose threshold features are missing or non-finite sets
+``fault``, holds the observer state and returns the **previous decision**
+(False before the first good sample); `last_score` is held likewise (NaN before
+the first good sample). The next good sample clears ``fault``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from vsadyn.errors import ConfigError, DataFileError, TimeAxisError
+from vsadyn.recording import Recording, Sample
+
+from .kalman import KalmanDisturbanceObserver
+from .momentum import MomentumObserver
+from .thresholds import ConstantThreshold, DynamicThreshold
+
+__all__ = ["ObserverDetector", "MomentumObserverDetector", "KalmanObserverDetector", "Isolation", "ObserverStream",
+           "collision_free"]
+
+
+def collision_free(recordings: Sequence[Recording]) -> list[Recording]:
+    """The recordings whose label is all zero; all of them if none carries a label.
+
+    Raises `DataFileError` when labels exist but no recording is collision-free.
+    """
+    recs = list(recordings)
+    labelled = [r for r in recs if r.label is not None]
+    if not labelled:
+        return recs
+    free = [r for r in recs if r.label is None or not np.any(r.label)]
+    if not free:
+        raise DataFileError(
+            "fit: expected at least one collision-free training recording (label all 0) to tune the threshold, "
+            f"got {len(recs)} recordings that all contain collisions"
+        )
+    return free
+
+
+@dataclass
+class Isolation:
+    """Result of `ObserverDetector.isolate`.
+
+    Attributes
+    ----------
+    link : ndarray of int8, shape (N,)
+        Link hit (0-based), the most distal joint over its threshold; -1 for none.
+    tau_ext : ndarray, shape (N, nj)
+        External joint torque estimate (the residual) [N m].
+    over : ndarray of bool, shape (N, nj)
+        Joints over their thresholds.
+    """
+
+    link: np.ndarray
+    tau_ext: np.ndarray
+    over: np.ndarray
+
+
+def _most_distal(over: np.ndarray) -> np.ndarray:
+    nj = over.shape[1]
+    rev = over[:, ::-1]
+    idx = nj - 1 - np.argmax(rev, axis=1)
+    return np.where(over.any(axis=1), idx, -1).astype(np.int8)
+
+
+class ObserverDetector(Detector):
+    """Residual observer + threshold as a detector (see the module docstring).
+
+    Parameters
+    ----------
+    model : vsadyn.ArmModel or pinocchio.Model
+        The model the observer trusts (nominal, identified or true).
+    threshold : {"constant", "dynamic"} or a ConstantThreshold / DynamicThreshold
+        An unfitted threshold (copied at `fit`); the names use the defaults.
+    side : {"link", "motor"}
+    friction, rescale_tau_J, reported_stiffness, closed_form
+        See `observers.inputs.ObserverInputs`.
+
+    Attributes (after `fit`)
+    ----------
+    observer_ : MomentumObserver or KalmanDisturbanceObserver
+    threshold_ : ConstantThreshold or DynamicThreshold
+    fs_ : float
+        Sampling rate of the training data [Hz].
+    """
+
+    kind = "model-based"
+
+    def __init__(self, model: Any, threshold: Any = "constant", side: str = "link", friction: bool = True,
+                 rescale_tau_J: bool = True, reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
+        self.model = model
+        self.threshold = threshold
+        self.side = side
+        self.friction = friction
+        self.rescale_tau_J = rescale_tau_J
+        self.reported_stiffness = reported_stiffness
+        self.closed_form = closed_form
+
+    # ------------------------------------------------------------- hooks
+    def _make_observer(self, fs: float) -> MomentumObserver | KalmanDisturbanceObserver:
+        raise NotImplementedError
+
+    def _observer_kwargs(self, fs: float) -> dict[str, Any]:
+        return dict(side=self.side, fs=fs, friction=self.friction, rescale_tau_J=self.rescale_tau_J,
+                    reported_stiffness=self.reported_stiffness, closed_form=self.closed_form)
+
+    def _threshold_template(self) -> ConstantThreshold | DynamicThreshold:
+        th = self.threshold
+        if isinstance(th, str):
+            if th == "constant":
+                return ConstantThreshold()
+            if th == "dynamic":
+                return DynamicThreshold()
+            raise ConfigError(f"threshold: expected 'constant', 'dynamic' or a threshold object, got {th!r}")
+        if isinstance(th, (ConstantThreshold, DynamicThreshold)):
+            return copy.deepcopy(th)
+        raise ConfigError(f"threshold: expected 'constant', 'dynamic' or a threshold object, got {type(th).__name__}")
+
+    # ------------------------------------------------------------- fit
+    def fit(self, recordings: Recording | Sequence[Recording]) -> "ObserverDetector":
+        """Build the observer and tune the threshold on the collision-free training recordings."""
+        recs = collision_free(as_recording_list(recordings))
+        fss = sorted({float(r.fs) for r in recs})
+        if len(fss) != 1:
+            raise TimeAxisError(f"fit: expected training recordings at one sampling rate, got {fss} Hz")
+        obs = self._make_observer(fss[0])
+        th = self._threshold_template()
+        residuals = [obs.residual(r) for r in recs]
+        if isinstance(th, DynamicThreshold):
+            th.fit(residuals, [self._features(r, th, obs) for r in recs])
+        else:
+            th.fit(residuals)
+        self.observer_ = obs
+        self.threshold_ = th
+        self.fs_ = fss[0]
+        return self
+
+    # ----------------------------------------------------------- batched
+    @staticmethod
+    def _features(rec: Recording, th: Any, obs: Any) -> np.ndarray:
+        names = th.feature_names
+        out = np.empty((rec.n_samples, rec.n_joints, len(names)))
+        for i, name in enumerate(names):
+            if name == "1":
+                out[:, :, i] = 1.0
+            else:
+                sig = obs.inputs.torque_signal if name == "tau" else name
+                out[:, :, i] = np.abs(rec.signal(sig))
+        return out
+
+    def residual(self, recording: Recording) -> np.ndarray:
+        """External torque estimate (the observer's residual), shape (N, nj) [N m]."""
+        check_is_fitted(self, "observer_")
+        return self.observer_.residual(recording)
+
+    def thresholds(self, recording: Recording) -> np.ndarray:
+        """Threshold per sample and joint, shape (N, nj) [N m]."""
+        check_is_fitted(self, "threshold_")
+        if isinstance(self.threshold_, DynamicThreshold):
+            return self.threshold_.value(self._features(recording, self.threshold_, self.observer_))
+        return self.threshold_.value(n=recording.n_samples)
+
+    def score(self, recording: Recording) -> np.ndarray:
+        """``max_i |r_i| / eps_i`` per sample, shape (N,); above 1 means collision."""
+        check_is_fitted(self, "observer_")
+        r = self.residual(recording)
+        eps = self.thresholds(recording)
+        return (np.abs(r) / eps).max(axis=1) if r.shape[0] else np.zeros(0)
+
+    def isolate(self, recording: Recording) -> Isolation:
+        """Which link was hit at each sample and the external torque estimate (see `Isolation`)."""
+        r = self.residual(recording)
+        over = np.abs(r) / self.thresholds(recording) > 1.0
+        return Isolation(link=_most_distal(over), tau_ext=r, over=over)
+
+    def stream(self) -> "ObserverStream":
+        """A fresh streaming form of this fitted detector."""
+        check_is_fitted(self, "observer_")
+        return ObserverStream(self)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(side={self.side!r}, threshold={self.threshold!r})"
+
+
+class MomentumObserverDetector(ObserverDetector):
+    """Generalized momentum observer + threshold.
+
+    Parameters
+    ----------
+    model : vsadyn.ArmModel or pinocchio.Model
+    gains : float or array_like, shape (nj,)
+        Observer gains ``K_O`` [rad/s].
+    threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form
+        See `ObserverDetector`.
+    """
+
+    def __init__(self, model: Any, gains: Any = 50.0, threshold: Any = "constant", side: str = "link",
+                 friction: bool = True, rescale_tau_J: bool = True, reported_stiffness: Any = None,
+                 closed_form: bool | None = None) -> None:
+        super().__init__(model, threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form)
+        self.gains = gains
+
+    def _make_observer(self, fs: float) -> MomentumObserver:
+        return MomentumObserver(self.model, gains=self.gains, **self._observer_kwargs(fs))
+
+
+class KalmanObserverDetector(ObserverDetector):
+    """Kalman disturbance observer + threshold.
+
+    Parameters
+    ----------
+    model : vsadyn.ArmModel or pinocchio.Model
+    q_tau, q_p, r_p : float or array_like, shape (nj,)
+        Noise intensities (see `KalmanDisturbanceObserver`).
+    implementation : {"fast", "filterpy"}
+    threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form
+        See `ObserverDetector`.
+    """
+
+    def __init__(self, model: Any, q_tau: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
+                 threshold: Any = "constant", side: str = "link", friction: bool = True,
+                 rescale_tau_J: bool = True, reported_stiffness: Any = None, closed_form: bool | None = None,
+                 implementation: str = "fast") -> None:
+        super().__init__(model, threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form)
+        self.q_tau = q_tau
+        self.q_p = q_p
+        self.r_p = r_p
+        self.implementation = implementation
+
+    def _make_observer(self, fs: float) -> KalmanDisturbanceObserver:
+        return KalmanDisturbanceObserver(self.model, q_tau=self.q_tau, q_p=self.q_p, r_p=self.r_p,
+                                         implementation=self.implementation, **self._observer_kwargs(fs))
+
+
+class ObserverStream(StreamingDetector):
+    """One-sample-at-a-time form of a fitted `ObserverDetector` (see the module docstring).
+
+    Attributes
+    ----------
+    observer : MomentumObserver or KalmanDisturbanceObserver
+        A private copy of the detector's observer, reset.
+    fault : bool
+    n_dropped : int
+    link : int
+        Isolation at the last good sample (-1 none).
+    """
+
+    def __init__(self, det: ObserverDetector) -> None:
+        self.observer = copy.deepcopy(det.observer_)
+        self.observer.reset()
+        th = det.threshold_
+        nj = self.observer.nj
+        self.nj = nj
+        self._dynamic = isinstance(th, DynamicThreshold)
+        if self._dynamic:
+            names = th.feature_names
+            tau = self.observer.inputs.torque_signal
+            self._feat = [None if n == "1" else (tau if n == "tau" else n) for n in names]
+            self._coef = [list(map(float, th.coef_[j])) for j in range(nj)]
+            self._i1 = names.index("1")
+        else:
+            self._eps = [float(e) for e in th.eps_]
+        self._two = nj == 2 and self.observer.inputs.fast
+        self.fault = False
+        self.n_dropped = 0
+        self.link = -1
+        self._decision = False
+        self._score = float("nan")
+        self._r: tuple[float, ...] | None = None
+
+    def last_score(self) -> float:
+        return self._score
+
+    @property
+    def tau_ext(self) -> np.ndarray:
+        """External torque estimate at the last good sample [N m] (NaN before the first)."""
+        return np.full(self.nj, np.nan) if self._r is None else np.array(self._r)
+
+    def _thresholds(self, s: Sample) -> list[float] | None:
+        if not self._dynamic:
+            return self._eps
+        nj = self.nj
+        eps = [0.0] * nj
+        cols = []
+        for name in self._feat:
+            if name is None:
+                cols.append(None)
+                continue
+            v = getattr(s, name, None) if name in _SAMPLE_FIELDS else s.extras.get(name)
+            if v is None:
+                return None
+            v = v.tolist() if hasattr(v, "tolist") else list(v)
+            if len(v) != nj:
+                return None
+            cols.append(v)
+        for j in range(nj):
+            c = self._coef[j]
+            e = 0.0
+            for f, col in enumerate(cols):
+                e += c[f] * (1.0 if col is None else abs(col[j]))
+            eps[j] = e
+        if not math.isfinite(sum(eps)):
+            return None
+        return eps
+
+    def step(self, sample: Sample) -> bool:
+        """Advance by one sample; return the raw collision decision."""
+        eps = self._thresholds(sample) if sample.valid else None
+        if eps is None:
+            self.fault = True
+            self.n_dropped += 1
+            return self._decision
+        r = self.observer.step_fast(sample)
+        if self.observer.fault or r is None:
+            self.fault = True
+            self.n_dropped += 1
+            return self._decision
+        self.fault = False
+        self._r = r
+        if self._two:
+            a0 = abs(r[0]) / eps[0]
+            a1 = abs(r[1]) / eps[1]
+            sc = a0 if a0 >= a1 else a1
+            self.link = 1 if a1 > 1.0 else (0 if a0 > 1.0 else -1)
+        else:
+            ratios = [abs(r[j]) / eps[j] for j in range(self.nj)]
+            sc = max(ratios)
+            self.link = -1
+            for j in range(self.nj - 1, -1, -1):
+                if ratios[j] > 1.0:
+                    self.link = j
+                    break
+        self._score = sc
+        self._decision = sc > 1.0
+        return self._decision
+
+
+_SAMPLE_FIELDS = frozenset({"q", "dq", "theta", "dtheta", "tau_J", "tau_m", "q_ref", "dq_ref", "ddq_ref"})

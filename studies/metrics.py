@@ -1,0 +1,717 @@
+"""The common evaluation of every detector: events, continuous filter, DFn, DD, FPn, oracle.
+
+Definitions (all counted in samples and converted to milliseconds at the
+recording's rate ``fs``):
+
+- **collision event**: a maximal run of ``label == 1``; its *onset* is its
+  first sample, its *end* the first sample after it (exclusive).
+- **continuous filter** (CF) of ``n`` samples, two modes:
+
+  * ``"causal"`` (the default): the filtered decision at sample k is 1 only
+    if the raw decision was 1 at samples k-n+1 .. k. It needs nothing after
+    k, and it delays every detection by n-1 samples.
+  * ``"paper"``: the authors' after-the-fact removal of positive runs shorter
+    than n samples; a run that survives keeps its first sample, so the
+    detection time is the run's start. **This mode is acausal**: whether the
+    sample at k is positive depends on up to n-1 later samples, and the
+    filter's delay does not appear in DD. It exists only to reproduce the
+    paper's numbers and to measure what that protocol hides.
+
+  Both modes keep exactly the same positive runs (those of at least n raw
+  positives); they differ only in where a kept run starts. ``n <= 1`` is
+  the identity. A filter of ``cf_ms`` milliseconds at ``fs`` Hz uses
+  ``n = ceil(cf_ms * fs / 1000)`` samples (see `cf_samples`), so the
+  filter never asks for less than ``cf_ms`` of consecutive positives.
+- **detection delay** (DD) of an event: the first sample at or after the
+  onset, and before the event's end, where the filtered decision is 1, minus
+  the onset. An event with no such sample is a **detection failure** (DF).
+  A positive run that began before the onset and continues into the event
+  detects it *at the onset* (DD = 0); the run itself started outside every
+  event, so it is also counted as a false positive (see below).
+- **false positives** (FPn): rising edges of the filtered decision (starts of
+  its maximal positive runs; a run that is positive at sample 0 counts as
+  one). In a collision-free recording every rising edge is a false positive
+  (``FPn_free``, the paper's count). In a collision recording the rising
+  edges that start outside every event are counted apart
+  (``FPn_collision``); a run that starts inside an event and outlasts it is
+  not a false positive. With ``merge_ms > 0``, positive runs separated by a
+  gap shorter than ``merge_ms`` are merged and count once (the paper's
+  "successive FPs within the time step are considered as one FP").
+- **oracle**: the earliest sample at which the true external torque exceeds
+  ``k`` times the measured joint torque's noise floor on any joint
+  (`oracle_decision`); evaluated like any detector, it is the lower bound on
+  DD that no causal detector can beat by much.
+
+Everything here is vectorised over runs, not samples: one evaluation of a
+4.5 M-sample test set takes milliseconds once the raw decision's runs are
+known, so a 0-20 ms filter sweep over a dozen detectors is cheap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+
+__all__ = [
+    "CF_MODES",
+    "ORACLE_K",
+    "Evaluation",
+    "events_from_labels",
+    "runs_from_decision",
+    "cf_samples",
+    "continuous_filter",
+    "filtered_runs",
+    "evaluate",
+    "evaluate_sweep",
+    "evaluate_many",
+    "fp_per_hour",
+    "estimate_noise_std",
+    "oracle_decision",
+    "oracle_detection_times",
+    "dd_vs_oracle",
+    "operating_point",
+]
+
+#: the continuous filter's modes: "causal" (default) and "paper" (acausal, the authors' protocol)
+CF_MODES = ("causal", "paper")
+
+#: the oracle's threshold in units of the joint torque noise standard deviation
+ORACLE_K = 3.0
+
+
+# --------------------------------------------------------------------------- input checks
+def _check_binary(name: str, a: Any, n: int | None = None) -> np.ndarray:
+    """Return ``a`` as a bool array of shape (n,), or raise a specific error."""
+    arr = np.asarray(a)
+    if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
+        exp = "(N,)" if n is None else f"({n},)"
+        raise DimensionError(f"{name}: expected shape {exp}, got {arr.shape}")
+    if arr.dtype == bool:
+        return arr
+    if arr.dtype.kind not in "biuf":
+        raise DataFileError(f"{name}: expected a boolean or 0/1 array, got dtype {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        k = int(np.argmax(~np.isfinite(arr)))
+        raise NonFiniteError(f"{name}: expected finite 0/1 values, got {arr[k]} at sample {k}")
+    bad = (arr != 0) & (arr != 1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise DataFileError(f"{name}: expected values 0 or 1, got {arr[k]!r} at sample {k}")
+    return arr.astype(bool)
+
+
+def _check_fs(fs: Any) -> float:
+    try:
+        f = float(fs)
+    except (TypeError, ValueError):
+        raise TimeAxisError(f"fs: expected a positive sampling rate [Hz], got {fs!r}") from None
+    if not (math.isfinite(f) and f > 0):
+        raise TimeAxisError(f"fs: expected a positive sampling rate [Hz], got {fs!r}")
+    return f
+
+
+def _check_mode(mode: Any) -> str:
+    if mode not in CF_MODES:
+        raise ConfigError(f"cf_mode: expected one of {list(CF_MODES)}, got {mode!r}")
+    return mode
+
+
+def _check_ms(name: str, v: Any) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected a duration >= 0 [ms], got {v!r}") from None
+    if not (math.isfinite(f) and f >= 0):
+        raise ConfigError(f"{name}: expected a duration >= 0 [ms], got {v!r}")
+    return f
+
+
+# --------------------------------------------------------------------------- runs and events
+def runs_from_decision(x: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal runs of ones of a binary sequence.
+
+    Parameters
+    ----------
+    x : array_like of bool or 0/1, shape (N,)
+
+    Returns
+    -------
+    starts, ends : ndarray of int64, shape (R,)
+        First sample of each run and the sample after its last (exclusive),
+        in increasing order.
+    """
+    b = _check_binary("decision", x)
+    if b.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    d = np.diff(np.concatenate(([0], b.view(np.int8), [0])))
+    return np.flatnonzero(d == 1).astype(np.int64), np.flatnonzero(d == -1).astype(np.int64)
+
+
+def events_from_labels(label: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Collision events of a label sequence.
+
+    Parameters
+    ----------
+    label : array_like of 0/1, shape (N,)
+        1 while the collision tool's switch is closed.
+
+    Returns
+    -------
+    onsets, ends : ndarray of int64, shape (E,)
+        Onset (first sample) of each event and its end (first sample after it,
+        exclusive). An event still running at the last sample ends at N.
+    """
+    b = _check_binary("label", label)
+    return runs_from_decision(b)
+
+
+def cf_samples(cf_ms: float, fs: float) -> int:
+    """Number of samples of a continuous filter of ``cf_ms`` milliseconds at ``fs`` Hz.
+
+    ``ceil(cf_ms * fs / 1000)`` (with a 1e-9 tolerance against rounding
+    noise), so 15 ms at 1 kHz is 15 samples and 15 ms at 100 Hz is 2.
+    """
+    cf = _check_ms("cf_ms", cf_ms)
+    f = _check_fs(fs)
+    return int(math.ceil(cf * f / 1000.0 - 1e-9))
+
+
+def filtered_runs(
+    starts: np.ndarray, ends: np.ndarray, n: int, mode: str = "causal"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positive runs after a continuous filter of ``n`` samples, from the raw runs.
+
+    Parameters
+    ----------
+    starts, ends : ndarray of int, shape (R,)
+        Raw positive runs (as returned by `runs_from_decision`).
+    n : int
+        Filter length in samples; ``n <= 1`` returns the runs unchanged.
+    mode : {"causal", "paper"}
+        ``"causal"``: a run of length L >= n becomes positive from
+        ``start + n - 1`` to its end; shorter runs vanish. ``"paper"``
+        (acausal): runs shorter than n vanish, the others are kept whole.
+
+    Returns
+    -------
+    starts, ends : ndarray of int64
+        The filtered decision's maximal positive runs (still disjoint and
+        separated by at least one negative sample).
+    """
+    _check_mode(mode)
+    starts = np.asarray(starts, dtype=np.int64)
+    ends = np.asarray(ends, dtype=np.int64)
+    if n <= 1:
+        return starts, ends
+    keep = (ends - starts) >= n
+    s, e = starts[keep], ends[keep]
+    if mode == "causal":
+        s = s + (n - 1)
+    return s, e
+
+
+def continuous_filter(decision: Any, n_samples: int, mode: str = "causal") -> np.ndarray:
+    """Apply a continuous filter of ``n_samples`` samples to a raw decision.
+
+    Parameters
+    ----------
+    decision : array_like of bool or 0/1, shape (N,)
+        Raw decision per sample.
+    n_samples : int
+        Filter length; ``n_samples <= 1`` is the identity.
+    mode : {"causal", "paper"}
+        ``"causal"`` (default): 1 at k only if the raw decision was 1 at
+        k-n+1 .. k (samples before 0 count as 0). ``"paper"``: removes positive
+        runs shorter than ``n_samples`` after the fact and keeps the others
+        whole; **acausal** (it reads up to n-1 future samples).
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+    """
+    b = _check_binary("decision", decision)
+    _check_mode(mode)
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
+        raise ConfigError(f"n_samples: expected an integer number of samples, got {n_samples!r}")
+    s, e = filtered_runs(*runs_from_decision(b), int(n_samples), mode)
+    return _runs_to_mask(s, e, b.size)
+
+
+def _runs_to_mask(starts: np.ndarray, ends: np.ndarray, n: int) -> np.ndarray:
+    d = np.zeros(n + 1, dtype=np.int32)
+    np.add.at(d, starts, 1)
+    np.add.at(d, ends, -1)
+    return np.cumsum(d[:n]) > 0
+
+
+def _merge_runs(starts: np.ndarray, ends: np.ndarray, gap: int) -> tuple[np.ndarray, np.ndarray]:
+    """Merge runs separated by fewer than ``gap`` negative samples."""
+    if gap <= 0 or starts.size < 2:
+        return starts, ends
+    new_group = np.concatenate(([True], (starts[1:] - ends[:-1]) >= gap))
+    idx = np.flatnonzero(new_group)
+    last = np.concatenate((idx[1:] - 1, [starts.size - 1]))
+    return starts[idx], ends[last]
+
+
+# --------------------------------------------------------------------------- the evaluation
+def _stat(a: np.ndarray, fn) -> float | None:
+    return None if a.size == 0 else float(fn(a))
+
+
+@dataclass
+class Evaluation:
+    """Counts and delays of one detector on one or several recordings.
+
+    Attributes
+    ----------
+    events : int
+        Collision events (in collision recordings).
+    detected : ndarray of bool, shape (events,)
+        Whether each event was detected.
+    dd_all_ms : ndarray of float, shape (events,)
+        Detection delay of each event [ms], NaN for a detection failure.
+    fp_free : int
+        Rising edges of the filtered decision in collision-free recordings.
+    fp_collision : int
+        Rising edges in collision recordings that start outside every event.
+    free_s, collision_s : float
+        Total duration of the collision-free and the collision recordings [s].
+    cf_ms : float
+        The continuous filter's length [ms].
+    cf_mode : str
+        ``"causal"`` or ``"paper"``.
+    """
+
+    events: int = 0
+    detected: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    dd_all_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fp_free: int = 0
+    fp_collision: int = 0
+    free_s: float = 0.0
+    collision_s: float = 0.0
+    cf_ms: float = 0.0
+    cf_mode: str = "causal"
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def DFn(self) -> int:
+        """Number of detection failures."""
+        return int(self.events - np.count_nonzero(self.detected))
+
+    @property
+    def dd_ms(self) -> np.ndarray:
+        """Delays of the detected events [ms], shape (events - DFn,)."""
+        return self.dd_all_ms[self.detected]
+
+    @property
+    def DD_mean_ms(self) -> float | None:
+        """Mean DD over detected events [ms] (the paper's figure); None if none detected."""
+        return _stat(self.dd_ms, np.mean)
+
+    @property
+    def DD_median_ms(self) -> float | None:
+        return _stat(self.dd_ms, np.median)
+
+    @property
+    def DD_p95_ms(self) -> float | None:
+        return _stat(self.dd_ms, lambda a: np.percentile(a, 95))
+
+    @property
+    def DD_max_ms(self) -> float | None:
+        return _stat(self.dd_ms, np.max)
+
+    @property
+    def free_minutes(self) -> float:
+        return self.free_s / 60.0
+
+    @property
+    def collision_minutes(self) -> float:
+        return self.collision_s / 60.0
+
+    @property
+    def FP_per_hour_free(self) -> float | None:
+        """Free-motion false positives per hour; None without free-motion time."""
+        return fp_per_hour(self.fp_free, self.free_s)
+
+    @property
+    def FP_per_hour_collision(self) -> float | None:
+        """False positives outside events per hour of collision recordings; None without them."""
+        return fp_per_hour(self.fp_collision, self.collision_s)
+
+    # ------------------------------------------------------------------ combine
+    @classmethod
+    def merge(cls, evaluations: Iterable["Evaluation"]) -> "Evaluation":
+        """Pool several evaluations (sum the counts and durations, concatenate the delays).
+
+        All must use the same filter (``cf_ms``, ``cf_mode``); an empty
+        iterable gives an empty evaluation.
+        """
+        evs = list(evaluations)
+        if not evs:
+            return cls()
+        keys = {(e.cf_ms, e.cf_mode) for e in evs}
+        if len(keys) > 1:
+            raise ConfigError(f"Evaluation.merge: expected one filter setting, got {sorted(keys)}")
+        return cls(
+            events=sum(e.events for e in evs),
+            detected=np.concatenate([e.detected for e in evs]),
+            dd_all_ms=np.concatenate([e.dd_all_ms for e in evs]),
+            fp_free=sum(e.fp_free for e in evs),
+            fp_collision=sum(e.fp_collision for e in evs),
+            free_s=float(sum(e.free_s for e in evs)),
+            collision_s=float(sum(e.collision_s for e in evs)),
+            cf_ms=evs[0].cf_ms,
+            cf_mode=evs[0].cf_mode,
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-ready dictionary (None where a delay is undefined)."""
+        return {
+            "cf_ms": float(self.cf_ms),
+            "cf_mode": self.cf_mode,
+            "events": int(self.events),
+            "DFn": self.DFn,
+            "DD_mean_ms": self.DD_mean_ms,
+            "DD_median_ms": self.DD_median_ms,
+            "DD_p95_ms": self.DD_p95_ms,
+            "DD_max_ms": self.DD_max_ms,
+            "FPn_free": int(self.fp_free),
+            "FPn_collision": int(self.fp_collision),
+            "free_minutes": float(self.free_minutes),
+            "collision_minutes": float(self.collision_minutes),
+            "FP_per_hour_free": self.FP_per_hour_free,
+            "FP_per_hour_collision": self.FP_per_hour_collision,
+        }
+
+
+def evaluate_sweep(
+    label: Any,
+    decision: Any,
+    fs: float,
+    cf_ms_list: Sequence[float] = (0.0,),
+    modes: Sequence[str] = ("causal",),
+    free: bool = False,
+    merge_ms: float = 0.0,
+) -> dict[tuple[float, str], Evaluation]:
+    """`evaluate` one recording for several filter lengths and modes at once.
+
+    The raw decision's runs and the events are found once, so a 0-20 ms sweep
+    costs little more than one evaluation.
+
+    Returns
+    -------
+    dict (cf_ms, mode) -> Evaluation
+    """
+    prep = _prepare(label, decision, fs, free, merge_ms)
+    return {(_check_ms("cf_ms", c), _check_mode(m)): _evaluate_prepared(prep, float(c), m)
+            for c in cf_ms_list for m in modes}
+
+
+@dataclass
+class _Prepared:
+    fs: float
+    n: int
+    free: bool
+    gap: int
+    lab: np.ndarray
+    on: np.ndarray
+    off: np.ndarray
+    rs: np.ndarray
+    re: np.ndarray
+
+
+def _prepare(label: Any, decision: Any, fs: float, free: bool, merge_ms: float) -> _Prepared:
+    f = _check_fs(fs)
+    gap = int(math.ceil(_check_ms("merge_ms", merge_ms) * f / 1000.0 - 1e-9))
+    dec = _check_binary("decision", decision)
+    n = dec.size
+    if label is None and not free:
+        raise DataFileError("label: expected a 0/1 array for a collision recording, got None")
+    lab = np.zeros(n, bool) if label is None else _check_binary("label", label, n)
+    on, off = runs_from_decision(lab)
+    if free and on.size:
+        raise DataFileError(
+            f"label: expected no collision event in a collision-free recording, got {on.size} events"
+        )
+    rs, re = runs_from_decision(dec)
+    return _Prepared(f, n, bool(free), gap, lab, on, off, rs, re)
+
+
+def _evaluate_prepared(p: _Prepared, cf_ms: float, cf_mode: str) -> Evaluation:
+    s, e = filtered_runs(p.rs, p.re, cf_samples(cf_ms, p.fs), cf_mode)
+    on, off = p.on, p.off
+    ms = 1000.0 / p.fs
+    # detection: the first filtered run that ends after the onset, if it starts before the event's end
+    if s.size:
+        idx = np.searchsorted(e, on, side="right")
+        first = s[np.minimum(idx, s.size - 1)]
+        detected = (idx < s.size) & (first < off)
+    else:
+        first = np.zeros(on.size, np.int64)
+        detected = np.zeros(on.size, bool)
+    dd = np.where(detected, (np.maximum(first, on) - on) * ms, np.nan)
+    ms_, _ = _merge_runs(s, e, p.gap)
+    if p.free:
+        fp_free, fp_coll = int(ms_.size), 0
+    else:
+        fp_free = 0
+        fp_coll = int(np.count_nonzero(~p.lab[ms_])) if ms_.size else 0
+    dur = p.n / p.fs
+    return Evaluation(
+        events=int(on.size),
+        detected=detected.astype(bool),
+        dd_all_ms=dd.astype(np.float64),
+        fp_free=fp_free,
+        fp_collision=fp_coll,
+        free_s=dur if p.free else 0.0,
+        collision_s=0.0 if p.free else dur,
+        cf_ms=cf_ms,
+        cf_mode=cf_mode,
+    )
+
+
+def evaluate(
+    label: Any,
+    decision: Any,
+    fs: float,
+    cf_ms: float = 0.0,
+    cf_mode: str = "causal",
+    free: bool = False,
+    merge_ms: float = 0.0,
+) -> Evaluation:
+    """Evaluate one raw decision sequence against its labels.
+
+    Parameters
+    ----------
+    label : array_like of 0/1, shape (N,), or None
+        Ground-truth collision label; ``None`` is allowed only with
+        ``free=True`` (all zeros).
+    decision : array_like of bool or 0/1, shape (N,)
+        The detector's raw decision per sample (before any filter).
+    fs : float
+        Sampling rate [Hz].
+    cf_ms : float
+        Continuous filter length [ms] (0: none); see `cf_samples`.
+    cf_mode : {"causal", "paper"}
+        Filter mode; ``"paper"`` is acausal (module docstring).
+    free : bool
+        True for a collision-free recording: every rising edge counts in
+        ``fp_free``. Its label must hold no event.
+    merge_ms : float
+        False-positive runs separated by less than this gap [ms] count once.
+
+    Returns
+    -------
+    Evaluation
+    """
+    _check_mode(cf_mode)
+    cf = _check_ms("cf_ms", cf_ms)
+    return _evaluate_prepared(_prepare(label, decision, fs, free, merge_ms), cf, cf_mode)
+
+
+def evaluate_many(
+    traces: Iterable[tuple[Any, Any, bool]],
+    fs: float,
+    cf_ms: float = 0.0,
+    cf_mode: str = "causal",
+    merge_ms: float = 0.0,
+) -> Evaluation:
+    """`evaluate` each ``(label, decision, free)`` triple and pool the results (`Evaluation.merge`)."""
+    evs = [evaluate(lab, dec, fs, cf_ms, cf_mode, free=free, merge_ms=merge_ms) for lab, dec, free in traces]
+    if not evs:
+        return Evaluation(cf_ms=_check_ms("cf_ms", cf_ms), cf_mode=_check_mode(cf_mode))
+    return Evaluation.merge(evs)
+
+
+def fp_per_hour(count: int, seconds: float) -> float | None:
+    """False positives per hour of motion; None when ``seconds`` is 0."""
+    if seconds < 0 or not math.isfinite(seconds):
+        raise TimeAxisError(f"seconds: expected a duration >= 0, got {seconds!r}")
+    return None if seconds == 0 else float(count) * 3600.0 / float(seconds)
+
+
+# --------------------------------------------------------------------------- the oracle
+def estimate_noise_std(signal: Any) -> np.ndarray:
+    """Per-joint white-noise standard deviation of a measured signal, from its differences.
+
+    At a high sampling rate the motion changes little from one sample to the
+    next, so the first difference is dominated by the sensor noise:
+    ``std(noise) = 1.4826 * MAD(diff) / sqrt(2)`` (median absolute deviation,
+    robust to the few large steps of a collision).
+
+    Parameters
+    ----------
+    signal : array_like, shape (N, nj)
+        E.g. the measured joint torque [N m] of a collision-free recording.
+
+    Returns
+    -------
+    ndarray, shape (nj,)
+    """
+    x = np.asarray(signal, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] < 3:
+        raise DimensionError(f"signal: expected shape (N, nj) with N >= 3, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise NonFiniteError("signal: expected finite values")
+    d = np.diff(x, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return 1.4826 * mad / math.sqrt(2.0)
+
+
+def oracle_decision(tau_ext: Any, noise_std: Any, k: float = ORACLE_K) -> np.ndarray:
+    """The oracle's decision: the true external torque is above the sensor noise on some joint.
+
+    Parameters
+    ----------
+    tau_ext : array_like, shape (N, nj)
+        True external joint torque [N m] (ground truth of the simulator).
+    noise_std : float or array_like, shape (nj,)
+        Standard deviation of the measured joint torque's noise [N m] (from
+        the sensor configuration, or `estimate_noise_std`).
+    k : float
+        Threshold in noise standard deviations (default `ORACLE_K` = 3: a
+        3-sigma excursion, about 0.3 % of the noise samples per joint).
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        ``any_j |tau_ext[:, j]| > k * noise_std[j]``.
+    """
+    te = np.asarray(tau_ext, dtype=np.float64)
+    if te.ndim != 2:
+        raise DimensionError(f"tau_ext: expected shape (N, nj), got {te.shape}")
+    if not np.all(np.isfinite(te)):
+        raise NonFiniteError("tau_ext: expected finite values")
+    sd = np.broadcast_to(np.asarray(noise_std, dtype=np.float64), (te.shape[1],)) if np.ndim(noise_std) == 0 \
+        else np.asarray(noise_std, dtype=np.float64)
+    if sd.shape != (te.shape[1],):
+        raise DimensionError(f"noise_std: expected shape ({te.shape[1]},), got {sd.shape}")
+    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+        raise NonFiniteError(f"noise_std: expected positive finite values, got {sd.tolist()}")
+    if not (math.isfinite(k) and k > 0):
+        raise ConfigError(f"k: expected a positive number of standard deviations, got {k!r}")
+    return np.any(np.abs(te) > k * sd, axis=1)
+
+
+def oracle_detection_times(label: Any, tau_ext: Any, noise_std: Any, fs: float, k: float = ORACLE_K) -> np.ndarray:
+    """Oracle detection delay of each event [ms] (NaN where the torque never rises above the floor).
+
+    Parameters
+    ----------
+    label : array_like of 0/1, shape (N,)
+    tau_ext : array_like, shape (N, nj)
+    noise_std : float or array_like, shape (nj,)
+    fs : float
+        Sampling rate [Hz].
+    k : float
+        Threshold in noise standard deviations.
+
+    Returns
+    -------
+    ndarray, shape (E,)
+        ``evaluate(label, oracle_decision(...), fs).dd_all_ms``.
+    """
+    dec = oracle_decision(tau_ext, noise_std, k)
+    return evaluate(label, dec, fs).dd_all_ms
+
+
+def dd_vs_oracle(method: Evaluation, oracle: Evaluation) -> dict[str, float | None]:
+    """Compare a detector's delays with the oracle's, event by event.
+
+    Both evaluations must cover the same events in the same order (the same
+    recordings, merged in the same order).
+
+    Returns
+    -------
+    dict
+        ``ratio``: mean DD / mean oracle DD over the events both detected
+        (None if the oracle's mean is 0 or nothing is shared);
+        ``excess_mean_ms`` and ``excess_median_ms``: DD minus oracle DD over
+        the same events [ms]; ``shared``: number of such events.
+    """
+    if method.events != oracle.events:
+        raise DimensionError(
+            f"dd_vs_oracle: expected the same events, got {method.events} and {oracle.events}"
+        )
+    both = method.detected & oracle.detected
+    if not both.any():
+        return {"ratio": None, "excess_mean_ms": None, "excess_median_ms": None, "shared": 0}
+    a, b = method.dd_all_ms[both], oracle.dd_all_ms[both]
+    mb = float(np.mean(b))
+    return {
+        "ratio": None if mb == 0 else float(np.mean(a)) / mb,
+        "excess_mean_ms": float(np.mean(a - b)),
+        "excess_median_ms": float(np.median(a - b)),
+        "shared": int(both.sum()),
+    }
+
+
+# --------------------------------------------------------------------------- operating point
+def operating_point(
+    rows: Sequence[Mapping[str, Any]],
+    method: str,
+    max_fp: float = 10.0,
+    fp_key: str = "FPn_free",
+    level: str = "total",
+    cf_mode: str = "causal",
+    cf_max_ms: float = 20.0,
+) -> dict[str, Any]:
+    """The shortest causal filter at which a detector's false positives are at most ``max_fp``.
+
+    A causal N ms filter adds about N - 1 ms of delay, which the paper's
+    protocol does not count; this is the fair head-to-head.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Result rows (`studies.report` schema) of a filter sweep.
+    method : str
+        The detector's name.
+    max_fp : float
+        Largest acceptable value of ``fp_key`` (default 10 false positives
+        over the 45 free-motion minutes).
+    fp_key : str
+        Row field compared with ``max_fp``: ``"FPn_free"`` (simulation) or
+        ``"FP_per_hour_collision"`` (a real stream, FPs per hour of motion).
+    level : str
+        Which level's rows ("total" by default, "real" for the real robot).
+    cf_mode : str
+        Filter mode of the sweep (``"causal"``; the paper mode hides the delay).
+    cf_max_ms : float
+        Longest filter considered [ms].
+
+    Returns
+    -------
+    dict
+        ``method, level, cf_mode, max_fp, fp_key, reached`` and, when
+        reached, the row's ``cf_ms, events, DFn, DD_mean_ms, DD_median_ms,
+        DD_p95_ms, DD_max_ms`` and the ``fp_key`` value; when not reached
+        these are None.
+    """
+    _check_mode(cf_mode)
+    cand = [
+        r for r in rows
+        if r.get("method") == method and str(r.get("level")) == str(level) and r.get("cf_mode") == cf_mode
+        and float(r.get("cf_ms", math.inf)) <= cf_max_ms + 1e-9
+    ]
+    out: dict[str, Any] = {
+        "method": method, "level": str(level), "cf_mode": cf_mode, "max_fp": float(max_fp), "fp_key": fp_key,
+        "reached": False, "cf_ms": None, "events": None, "DFn": None, "DD_mean_ms": None,
+        "DD_median_ms": None, "DD_p95_ms": None, "DD_max_ms": None, fp_key: None,
+    }
+    if cand and any(fp_key not in r for r in cand):
+        raise ConfigError(f"operating_point: rows of {method!r} lack the field {fp_key!r}")
+    for r in sorted(cand, key=lambda r: float(r["cf_ms"])):
+        v = r[fp_key]
+        if v is not None and float(v) <= max_fp:
+            out.update(reached=True, cf_ms=float(r["cf_ms"]))
+            for key in ("events", "DFn", "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", fp_key):
+                out[key] = r.get(key)
+            break
+    return out

@@ -1,0 +1,800 @@
+"""Results of a comparison: the evaluation grid, ``results.json`` and ``results.md``.
+
+A study (``studies.compare``, ``studies.real``) collects each detector's raw
+decisions per level, calls `evaluate_method` to get one result row per
+(level, filter length, filter mode), picks `operating_points`, and writes
+`build_results` with `write_results` and `write_markdown`.
+
+``results.json`` (``"schema": 1``)::
+
+    {"schema": 1,
+     "config": {...},                      # what produced the numbers (free form, JSON)
+     "methods": {NAME: {"kind": "model-based" | "learned" | "hybrid" | "oracle",
+                        "train_s": float, "step_us": float}},
+     "rows": [{"method", "level", "cf_ms", "cf_mode", "events", "DFn",
+               "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms",
+               "FPn_free", "FPn_collision", "free_minutes",
+               # optional: "collision_minutes", "FP_per_hour_free",
+               # "FP_per_hour_collision", "seed", "n_seeds", "<field>_std"
+               }, ...],
+     "operating_points": [{"method", "level", "cf_mode", "max_fp", "fp_key", "reached",
+                           "cf_ms", "events", "DFn", "DD_mean_ms", ...}, ...]}
+
+Method names are exactly those of `METHOD_NAMES`; levels are ``"4"``,
+``"3"``, ``"2"``, ``"total"`` (simulation) or ``"real"`` (a real robot's
+stream). A delay that is undefined (no event detected) is ``null``, never NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from vsadyn.errors import ConfigError, DataFileError
+from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.recording import Recording
+
+from .metrics import CF_MODES, Evaluation, evaluate_sweep, operating_point
+
+__all__ = [
+    "SCHEMA",
+    "METHOD_NAMES",
+    "METHOD_KINDS",
+    "KINDS",
+    "LEVELS",
+    "ROW_FIELDS",
+    "OPTIONAL_ROW_FIELDS",
+    "GOALS",
+    "PAPER_MAD_CNN",
+    "trace",
+    "evaluate_grid",
+    "row_from_evaluation",
+    "rows_from_grid",
+    "evaluate_method",
+    "mean_over_seeds",
+    "operating_points",
+    "winners",
+    "build_results",
+    "validate_results",
+    "write_results",
+    "load_results",
+    "render_markdown",
+    "write_markdown",
+]
+
+SCHEMA = 1
+
+#: every detector's name, in the order tables list them
+METHOD_NAMES = (
+    "MOB-const", "MOB-dyn", "MOB-motor", "KF",
+    "MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN",
+    "Hybrid", "Oracle",
+)
+#: the kind of each detector
+METHOD_KINDS = {
+    "MOB-const": "model-based", "MOB-dyn": "model-based", "MOB-motor": "model-based", "KF": "model-based",
+    "MAD-CNN": "learned", "M-CNN": "learned", "MD-CNN": "learned", "MA-CNN": "learned",
+    "AD-CNN": "learned", "MNN": "learned", "1D-CNN": "learned",
+    "Hybrid": "hybrid", "Oracle": "oracle",
+}
+KINDS = ("model-based", "learned", "hybrid", "oracle")
+LEVELS = ("4", "3", "2", "total", "real")
+_LEVEL_TITLES = {"4": "Level 4 (highest)", "3": "Level 3", "2": "Level 2", "total": "Total", "real": "Real robot"}
+
+ROW_FIELDS = (
+    "method", "level", "cf_ms", "cf_mode", "events", "DFn",
+    "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms",
+    "FPn_free", "FPn_collision", "free_minutes",
+)
+OPTIONAL_ROW_FIELDS = ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision", "seed", "n_seeds")
+_NUMERIC_FIELDS = (
+    "events", "DFn", "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FPn_free", "FPn_collision",
+    "free_minutes", "collision_minutes", "FP_per_hour_free", "FP_per_hour_collision",
+)
+_NULLABLE = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FP_per_hour_free", "FP_per_hour_collision"}
+
+#: the project's goals for the best detector (simulated protocol, causal filter included in DD)
+GOALS = {"DFn": 0, "FPn_free": 10, "DD_mean_ms": 15.0}
+
+#: MAD-CNN's published totals (paper, ablation table: 516 events, 45 free minutes, no filter)
+PAPER_MAD_CNN = {"events": 516, "DFn": 0, "DD_mean_ms": 12.0502, "FPn": 581, "cf_ms": 0.0}
+
+
+# --------------------------------------------------------------------------- the evaluation grid
+def trace(recording: Recording, decision: Any, free: bool | None = None) -> tuple[np.ndarray | None, np.ndarray, bool]:
+    """The ``(label, decision, free)`` triple of a recording and a detector's raw decision.
+
+    ``free`` defaults to whether ``recording.meta["split"]`` ends in
+    ``"free"`` (``"test_free"``, ``"train_free"``); a recording without a
+    label is collision-free.
+    """
+    if free is None:
+        split = str(recording.meta.get("split", ""))
+        free = split.endswith("free") or recording.label is None
+    return recording.label, np.asarray(decision), bool(free)
+
+
+def evaluate_grid(
+    decisions_by_level: Mapping[str, Sequence[tuple[Any, Any, bool]]],
+    fs: float,
+    cf_ms_list: Sequence[float] = (0.0, 15.0),
+    modes: Sequence[str] = CF_MODES,
+    total: bool | None = None,
+    merge_ms: float = 0.0,
+) -> dict[tuple[str, float, str], Evaluation]:
+    """Evaluate one detector's decisions on every level, filter length and mode.
+
+    Parameters
+    ----------
+    decisions_by_level : mapping level -> sequence of (label, decision, free)
+        Level keys among `LEVELS` (``"4"``, ``"3"``, ``"2"``, or ``"real"``);
+        each triple is one recording (see `trace`): label (N,) 0/1 or None
+        for a free recording, raw decision (N,) bool, and whether the
+        recording is collision-free.
+    fs : float
+        Sampling rate [Hz].
+    cf_ms_list : sequence of float
+        Continuous filter lengths [ms].
+    modes : sequence of str
+        Filter modes (``"causal"``, ``"paper"``).
+    total : bool or None
+        Add a ``"total"`` level pooling all levels; default: when there is
+        more than one level.
+    merge_ms : float
+        False-positive merging gap [ms] (`studies.metrics.evaluate`).
+
+    Returns
+    -------
+    dict (level, cf_ms, mode) -> Evaluation
+    """
+    for lv in decisions_by_level:
+        if str(lv) not in LEVELS or str(lv) == "total":
+            raise ConfigError(f"level: expected one of {[x for x in LEVELS if x != 'total']}, got {lv!r}")
+    for m in modes:
+        if m not in CF_MODES:
+            raise ConfigError(f"cf_mode: expected one of {list(CF_MODES)}, got {m!r}")
+    grid: dict[tuple[str, float, str], Evaluation] = {}
+    per_level: dict[str, list[dict]] = {}
+    for lv, traces in decisions_by_level.items():
+        per_level[str(lv)] = [
+            evaluate_sweep(lab, dec, fs, cf_ms_list, modes, free=free, merge_ms=merge_ms) for lab, dec, free in traces
+        ]
+    keys = [(float(c), m) for c in cf_ms_list for m in modes]
+    for lv, sweeps in per_level.items():
+        for c, m in keys:
+            grid[(lv, c, m)] = Evaluation.merge(s[(c, m)] for s in sweeps) if sweeps else Evaluation(cf_ms=c, cf_mode=m)
+    if total is None:
+        total = len(per_level) > 1
+    if total:
+        for c, m in keys:
+            grid[("total", c, m)] = Evaluation.merge(grid[(lv, c, m)] for lv in per_level)
+    return grid
+
+
+def row_from_evaluation(method: str, level: str, ev: Evaluation, **extra: Any) -> dict[str, Any]:
+    """One result row (the schema's fields plus FP-per-hour fields) from an `Evaluation`."""
+    d = ev.as_dict()
+    row = {"method": method, "level": str(level)}
+    row.update({k: d[k] for k in ROW_FIELDS[2:]})
+    row.update({k: d[k] for k in ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision")})
+    row.update(extra)
+    return row
+
+
+def rows_from_grid(method: str, grid: Mapping[tuple[str, float, str], Evaluation]) -> list[dict[str, Any]]:
+    """Result rows of one detector, ordered by level, filter mode and length."""
+    order = {lv: i for i, lv in enumerate(LEVELS)}
+    keys = sorted(grid, key=lambda k: (order[k[0]], CF_MODES.index(k[2]), k[1]))
+    return [row_from_evaluation(method, k[0], grid[k]) for k in keys]
+
+
+def evaluate_method(
+    name: str,
+    decisions_by_level: Mapping[str, Sequence[tuple[Any, Any, bool]]],
+    fs: float,
+    cf_ms_list: Sequence[float] = (0.0, 15.0),
+    modes: Sequence[str] = CF_MODES,
+    total: bool | None = None,
+    merge_ms: float = 0.0,
+) -> list[dict[str, Any]]:
+    """Result rows of one detector over every level, filter length and mode.
+
+    ``rows_from_grid(name, evaluate_grid(...))``; see `evaluate_grid` for the
+    parameters. ``name`` must be one of `METHOD_NAMES`.
+    """
+    if name not in METHOD_NAMES:
+        raise ConfigError(f"method: expected one of {list(METHOD_NAMES)}, got {name!r}")
+    return rows_from_grid(name, evaluate_grid(decisions_by_level, fs, cf_ms_list, modes, total, merge_ms))
+
+
+def mean_over_seeds(rows_per_seed: Sequence[Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:
+    """Average result rows over seeds: each numeric field's mean, plus ``<field>_std`` and ``n_seeds``.
+
+    Rows are matched by (method, level, cf_ms, cf_mode); a row missing from
+    some seed is averaged over the seeds that have it. A delay that is None
+    in some seeds is averaged over the others (None if all are None).
+    The spread is the sample standard deviation (0 for one seed).
+    """
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for rows in rows_per_seed:
+        for r in rows:
+            groups.setdefault((r["method"], str(r["level"]), float(r["cf_ms"]), r["cf_mode"]), []).append(r)
+    out = []
+    for (method, level, cf, mode), rs in groups.items():
+        row: dict[str, Any] = {"method": method, "level": level, "cf_ms": cf, "cf_mode": mode}
+        for f in _NUMERIC_FIELDS:
+            vals = [float(r[f]) for r in rs if r.get(f) is not None]
+            if f not in rs[0] and not vals:
+                continue
+            row[f] = float(np.mean(vals)) if vals else None
+            row[f + "_std"] = float(np.std(vals, ddof=1)) if len(vals) > 1 else (0.0 if vals else None)
+        row["n_seeds"] = len(rs)
+        out.append(row)
+    return out
+
+
+def operating_points(
+    rows: Sequence[Mapping[str, Any]],
+    methods: Iterable[str] | None = None,
+    max_fp: float = 10.0,
+    fp_key: str = "FPn_free",
+    level: str = "total",
+    cf_max_ms: float = 20.0,
+) -> list[dict[str, Any]]:
+    """`studies.metrics.operating_point` of each method (default: every method in ``rows``)."""
+    if methods is None:
+        present = {r["method"] for r in rows}
+        methods = [m for m in METHOD_NAMES if m in present]
+    return [operating_point(rows, m, max_fp, fp_key, level, "causal", cf_max_ms) for m in methods]
+
+
+_operating_points = operating_points  # build_results' parameter of the same name shadows it
+
+
+# --------------------------------------------------------------------------- winners
+_LOWER_IS_BETTER = ("DFn", "DD_mean_ms", "DD_p95_ms", "FPn_free", "FPn_collision")
+
+
+def winners(
+    rows: Sequence[Mapping[str, Any]],
+    level: str = "total",
+    cf_ms: float = 0.0,
+    cf_mode: str = "causal",
+    columns: Sequence[str] = ("DFn", "DD_mean_ms", "FPn_free", "FPn_collision"),
+    exclude: Sequence[str] = ("Oracle",),
+) -> list[dict[str, Any]]:
+    """Which detector wins each column (lowest value), and by how much over the runner-up.
+
+    Returns one dict per column: ``column, winners`` (list; several on a
+    tie), ``value``, ``runner_up``, ``runner_up_value``, ``margin``
+    (runner-up minus winner) and ``ratio`` (runner-up / winner, None if the
+    winner is 0). Columns with no defined value are skipped; a column that
+    is all zeros or equal for everyone is a tie of all.
+    """
+    sel = [
+        r for r in rows
+        if str(r["level"]) == str(level) and float(r["cf_ms"]) == float(cf_ms) and r["cf_mode"] == cf_mode
+        and r["method"] not in exclude
+    ]
+    if all(r.get("free_minutes", 0) == 0 for r in sel):
+        columns = [c for c in columns if c != "FPn_free"]
+    return _rank(sel, columns)
+
+
+def _rank(sel: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> list[dict[str, Any]]:
+    out = []
+    for col in columns:
+        vals = [(float(r[col]), r["method"]) for r in sel if r.get(col) is not None]
+        if not vals:
+            continue
+        vals.sort(key=lambda x: (x[0], METHOD_NAMES.index(x[1]) if x[1] in METHOD_NAMES else 99))
+        best = vals[0][0]
+        win = [m for v, m in vals if v == best]
+        rest = [(v, m) for v, m in vals if v != best]
+        d: dict[str, Any] = {"column": col, "winners": win, "value": best,
+                             "runner_up": None, "runner_up_value": None, "margin": None, "ratio": None}
+        if rest:
+            d.update(runner_up=rest[0][1], runner_up_value=rest[0][0], margin=rest[0][0] - best,
+                     ratio=None if best == 0 else rest[0][0] / best)
+        out.append(d)
+    return out
+
+
+# --------------------------------------------------------------------------- results.json
+def _finite_or_none(name: str, v: Any) -> float | None:
+    if v is None:
+        return None
+    f = float(v)
+    if not math.isfinite(f):
+        raise DataFileError(f"{name}: expected a finite number or null, got {v!r}")
+    return f
+
+
+def _jsonable(obj: Any) -> Any:
+    """Numpy scalars and arrays to plain JSON types; NaN to None."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def build_results(
+    config: Mapping[str, Any],
+    methods: Mapping[str, Mapping[str, Any]],
+    rows: Sequence[Mapping[str, Any]],
+    operating_points: Sequence[Mapping[str, Any]] | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """Assemble and validate a ``results.json`` object.
+
+    Parameters
+    ----------
+    config : mapping
+        What produced the numbers (protocol, seed(s), scale, arm config hash...).
+    methods : mapping name -> {"kind", "train_s", "step_us"}
+        ``kind`` defaults to `METHOD_KINDS` when omitted.
+    rows : sequence of row mappings (`evaluate_method`).
+    operating_points : sequence of mappings, optional
+        Default: `operating_points` of ``rows`` at level ``"total"`` if the
+        rows have it, else ``"real"`` (with ``FP_per_hour_collision``).
+    **extra
+        Further top-level entries (JSON-serialisable), e.g. ``"oracle"``.
+
+    Returns
+    -------
+    dict
+        Validated by `validate_results`.
+    """
+    meth = {}
+    for name, m in methods.items():
+        d = dict(m)
+        d.setdefault("kind", METHOD_KINDS.get(name))
+        meth[name] = d
+    if operating_points is None:
+        levels = {str(r["level"]) for r in rows}
+        if "total" in levels or not levels:
+            operating_points = _operating_points(rows)
+        else:
+            lv = "real" if "real" in levels else sorted(levels)[0]
+            operating_points = _operating_points(rows, fp_key="FP_per_hour_collision", level=lv)
+    obj = {"schema": SCHEMA, "config": dict(config), "methods": meth, "rows": [dict(r) for r in rows],
+           "operating_points": [dict(o) for o in operating_points]}
+    for k, v in extra.items():
+        if k in obj:
+            raise ConfigError(f"build_results: extra entry {k!r} would overwrite a schema entry")
+        obj[k] = v
+    obj = _jsonable(obj)
+    validate_results(obj)
+    return obj
+
+
+def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) -> dict[str, Any]:
+    """Check a results object against the schema; raise `DataFileError` naming the first problem.
+
+    Returns ``obj`` unchanged when valid.
+    """
+    if not isinstance(obj, Mapping):
+        raise DataFileError(f"results: expected a JSON object, got {type(obj).__name__}")
+    for key in ("schema", "config", "methods", "rows"):
+        if key not in obj:
+            raise DataFileError(f"results: missing entry {key!r}")
+    if obj["schema"] != SCHEMA:
+        raise DataFileError(f"results.schema: expected {SCHEMA}, got {obj['schema']!r}")
+    if not isinstance(obj["config"], Mapping):
+        raise DataFileError("results.config: expected an object")
+    methods = obj["methods"]
+    if not isinstance(methods, Mapping):
+        raise DataFileError("results.methods: expected an object")
+    for name, m in methods.items():
+        where = f"results.methods[{name!r}]"
+        if name not in allowed_methods:
+            raise DataFileError(f"{where}: expected a method name among {list(allowed_methods)}")
+        if not isinstance(m, Mapping):
+            raise DataFileError(f"{where}: expected an object")
+        if m.get("kind") not in KINDS:
+            raise DataFileError(f"{where}.kind: expected one of {list(KINDS)}, got {m.get('kind')!r}")
+        for f in ("train_s", "step_us"):
+            if f not in m:
+                raise DataFileError(f"{where}.{f}: missing")
+            v = m[f]
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                                  or v < 0):
+                raise DataFileError(f"{where}.{f}: expected a number >= 0 or null, got {v!r}")
+    rows = obj["rows"]
+    if not isinstance(rows, list):
+        raise DataFileError("results.rows: expected a list")
+    allowed = set(ROW_FIELDS) | set(OPTIONAL_ROW_FIELDS) | {f + "_std" for f in _NUMERIC_FIELDS}
+    seen = set()
+    for i, r in enumerate(rows):
+        where = f"results.rows[{i}]"
+        if not isinstance(r, Mapping):
+            raise DataFileError(f"{where}: expected an object")
+        for f in ROW_FIELDS:
+            if f not in r:
+                raise DataFileError(f"{where}: missing field {f!r}")
+        unknown = set(r) - allowed
+        if unknown:
+            raise DataFileError(f"{where}: unknown fields {sorted(unknown)}")
+        if r["method"] not in methods:
+            raise DataFileError(f"{where}.method: {r['method']!r} is not listed in results.methods")
+        if r["level"] not in LEVELS:
+            raise DataFileError(f"{where}.level: expected one of {list(LEVELS)}, got {r['level']!r}")
+        if r["cf_mode"] not in CF_MODES:
+            raise DataFileError(f"{where}.cf_mode: expected one of {list(CF_MODES)}, got {r['cf_mode']!r}")
+        for f in ("cf_ms",) + _NUMERIC_FIELDS + tuple(k for k in r if k.endswith("_std")):
+            if f not in r:
+                continue
+            v = r[f]
+            if v is None:
+                if f in _NULLABLE or f.endswith("_std"):
+                    continue
+                raise DataFileError(f"{where}.{f}: expected a number, got null")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise DataFileError(f"{where}.{f}: expected a finite number >= 0, got {v!r}")
+        if r["DFn"] > r["events"]:
+            raise DataFileError(f"{where}: DFn {r['DFn']} exceeds events {r['events']}")
+        key = (r["method"], r["level"], float(r["cf_ms"]), r["cf_mode"], r.get("seed"))
+        if key in seen:
+            raise DataFileError(f"{where}: duplicate row for {key[:4]}")
+        seen.add(key)
+    ops = obj.get("operating_points", [])
+    if not isinstance(ops, list):
+        raise DataFileError("results.operating_points: expected a list")
+    for i, o in enumerate(ops):
+        where = f"results.operating_points[{i}]"
+        if not isinstance(o, Mapping):
+            raise DataFileError(f"{where}: expected an object")
+        for f in ("method", "level", "reached", "cf_ms", "DFn", "DD_mean_ms", "max_fp", "fp_key"):
+            if f not in o:
+                raise DataFileError(f"{where}: missing field {f!r}")
+        if o["method"] not in methods:
+            raise DataFileError(f"{where}.method: {o['method']!r} is not listed in results.methods")
+        if not isinstance(o["reached"], bool):
+            raise DataFileError(f"{where}.reached: expected true or false, got {o['reached']!r}")
+        if o["reached"] and o["cf_ms"] is None:
+            raise DataFileError(f"{where}: reached but cf_ms is null")
+    return obj  # type: ignore[return-value]
+
+
+def write_results(path: str | Path, results: Mapping[str, Any]) -> Path:
+    """Validate and write ``results.json`` atomically (NaN refused)."""
+    validate_results(results)
+    return atomic_write_json(path, results)
+
+
+def load_results(path: str | Path) -> dict[str, Any]:
+    """Read and validate a ``results.json``; `DataFileError` if missing, not JSON or off-schema."""
+    p = Path(path)
+    try:
+        obj = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise DataFileError(f"{p}: no such results file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataFileError(f"{p}: not a readable JSON results file: {exc}") from exc
+    try:
+        return validate_results(obj)
+    except DataFileError as exc:
+        raise DataFileError(f"{p}: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- results.md
+def _fmt(v: Any, nd: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and v.is_integer() and nd == 0:
+        return str(int(v))
+    if isinstance(v, int):
+        return str(v)
+    return f"{float(v):.{nd}f}"
+
+
+_FP_TITLES = {"FPn_free": "FPn (free)", "FPn_collision": "FPn (in collision rec.)",
+              "FP_per_hour_collision": "FP per hour", "FP_per_hour_free": "FP per hour (free)"}
+
+
+def _with_cf(cf: float) -> str:
+    return "without a filter" if float(cf) == 0 else f"with a {_num(cf)} ms causal filter"
+
+
+def _num(v: Any) -> str:
+    """An integer-valued number without decimals, others with one."""
+    if v is None:
+        return "-"
+    f = float(v)
+    return str(int(f)) if f.is_integer() else f"{f:.1f}"
+
+
+def _fmt_int(v: Any) -> str:
+    if v is None:
+        return "-"
+    f = float(v)
+    return str(int(f)) if f.is_integer() else f"{f:.1f}"
+
+
+def _table(header: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return lines + [""]
+
+
+def _index(rows: Sequence[Mapping[str, Any]]) -> dict[tuple, Mapping[str, Any]]:
+    return {(r["method"], str(r["level"]), float(r["cf_ms"]), r["cf_mode"]): r for r in rows}
+
+
+def _cf_title(cf: float, mode: str) -> str:
+    if cf == 0:
+        return "no continuous filter"
+    return f"{_fmt(cf, 0 if float(cf).is_integer() else 1)} ms continuous filter, {mode} mode"
+
+
+def _dfn(r: Mapping[str, Any] | None) -> str:
+    if r is None:
+        return "-"
+    return f"{_fmt_int(r['DFn'])}/{_fmt_int(r['events'])}"
+
+
+def render_markdown(
+    results: Mapping[str, Any],
+    title: str = "Collision detection comparison",
+    main_cf: Sequence[float] = (0.0, 15.0),
+    notes: Sequence[str] = (),
+) -> str:
+    """The human-readable report of a results object.
+
+    Sections: set-up; for each filter in ``main_cf`` (causal mode, and the
+    paper mode for filters > 0) a table laid out like the paper's ablation
+    table (rows DFn / DD / FPn per level, columns methods); the comparison
+    laid out like the paper's comparison figure (total, without and with the
+    filter, both modes); the causal-versus-paper difference; DD
+    distributions; delay over the oracle's; the operating points; the goals;
+    the winner of each column; train and streaming step time.
+    """
+    validate_results(results)
+    rows = results["rows"]
+    idx = _index(rows)
+    present = [m for m in METHOD_NAMES if m in results["methods"]]
+    levels = [lv for lv in LEVELS if any(str(r["level"]) == lv for r in rows)]
+    top = "total" if "total" in levels else (levels[-1] if levels else "total")
+    cfs = sorted({float(r["cf_ms"]) for r in rows})
+    main = [float(c) for c in main_cf if float(c) in cfs] or cfs[:1]
+    has_free = any(r["free_minutes"] for r in rows)
+    out: list[str] = [f"# {title}", ""]
+
+    cfg = results.get("config", {})
+    if cfg:
+        out += ["## Set-up", ""]
+        for k, v in cfg.items():
+            if isinstance(v, (str, int, float, bool)) or v is None:
+                out.append(f"- {k}: {v}")
+            elif isinstance(v, (list, tuple)) and len(v) <= 12 and all(not isinstance(x, (dict, list)) for x in v):
+                out.append(f"- {k}: {', '.join(map(str, v))}")
+        r0 = next((r for r in rows if str(r["level"]) == top), None)
+        if r0 is not None and has_free:
+            out.append(f"- {top} test set: {_fmt_int(r0['events'])} collision events, "
+                       f"{_fmt(r0.get('collision_minutes'), 1)} min of collision recordings, "
+                       f"{_fmt(r0['free_minutes'], 1)} min of collision-free motion")
+        elif r0 is not None:
+            out.append(f"- {top} evaluation stream: {_fmt_int(r0['events'])} collision events in "
+                       f"{_fmt(r0.get('collision_minutes'), 1)} min; false positives are rising edges "
+                       "outside every event")
+        out.append("- the causal filter delays each detection by (N - 1) samples and that delay is in DD; "
+                   "the paper mode removes short positive runs after the fact (acausal) and hides it")
+        out.append("")
+    for n in notes:
+        out += [n, ""]
+
+    # ---- ablation-style tables
+    def ablation(cf: float, mode: str) -> None:
+        out.append(f"## Per level, {_cf_title(cf, mode)}")
+        out.append("")
+        body = []
+        for lv in levels:
+            get = lambda m: idx.get((m, lv, cf, mode))  # noqa: E731
+            body.append([f"{_LEVEL_TITLES[lv]}", "DFn"] + [_dfn(get(m)) for m in present])
+            body.append(["", "DD mean (ms)"] + [_fmt(get(m) and get(m)["DD_mean_ms"]) for m in present])
+            if has_free:
+                body.append(["", "FPn (free)"] + [_fmt_int(get(m) and get(m)["FPn_free"]) for m in present])
+            body.append(["", "FPn (in collision rec.)"] + [_fmt_int(get(m) and get(m)["FPn_collision"])
+                                                           for m in present])
+            if not has_free:
+                body.append(["", "FP per hour"] + [_fmt(get(m) and get(m).get("FP_per_hour_collision"))
+                                                   for m in present])
+        out.extend(_table(["Level", "Metric"] + present, body))
+
+    for cf in main:
+        ablation(cf, "causal")
+    for cf in main:
+        if cf > 0 and any(k[2] == float(cf) and k[3] == "paper" for k in idx):
+            ablation(cf, "paper")
+
+    # ---- comparison-figure layout
+    fcf = [c for c in main if c > 0]
+    if fcf:
+        c = fcf[-1]
+        out.append(f"## Comparison ({_LEVEL_TITLES[top].lower()}), without and with a {_fmt(c, 0)} ms filter")
+        out.append("")
+        fp_col = "FPn_free" if has_free else "FPn_collision"
+        hdr = ["Method", "DFn w/o CF", "DFn causal", "DFn paper", "DD w/o CF", "DD causal", "DD paper",
+               f"{'FPn' if has_free else 'FPn (stream)'} w/o CF", "FPn causal", "FPn paper"]
+        body = []
+        for m in present:
+            a, b, p = idx.get((m, top, 0.0, "causal")), idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
+            body.append([m, _dfn(a), _dfn(b), _dfn(p), _fmt(a and a["DD_mean_ms"]), _fmt(b and b["DD_mean_ms"]),
+                         _fmt(p and p["DD_mean_ms"]), _fmt_int(a and a[fp_col]), _fmt_int(b and b[fp_col]),
+                         _fmt_int(p and p[fp_col])])
+        out.extend(_table(hdr, body))
+
+    # ---- causal versus paper
+    pairs = sorted({k[2] for k in idx if k[3] == "paper" and k[2] > 0 and k[2] in main
+                    and (k[0], k[1], k[2], "causal") in idx})
+    if pairs:
+        out.append(f"## Causal versus paper filter ({_LEVEL_TITLES[top].lower()})")
+        out.append("")
+        out.append("Both modes keep the same positive runs, so free-motion FPn are equal; the paper mode moves "
+                   "each detection back to its run's start (acausal), which hides the filter's delay. The DD "
+                   "difference is what the paper's protocol does not count; DFn can differ where a run starts "
+                   "inside an event but reaches N samples only after it.")
+        out.append("")
+        body = []
+        for m in present:
+            for c in pairs:
+                a, p = idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
+                if a is None or p is None:
+                    continue
+                diff = (None if a["DD_mean_ms"] is None or p["DD_mean_ms"] is None
+                        else a["DD_mean_ms"] - p["DD_mean_ms"])
+                body.append([m, _fmt(c, 0), _dfn(a), _dfn(p), _fmt(a["DD_mean_ms"]), _fmt(p["DD_mean_ms"]),
+                             _fmt(diff), _fmt_int(a["FPn_collision"]), _fmt_int(p["FPn_collision"])])
+        out.extend(_table(["Method", "CF (ms)", "DFn causal", "DFn paper", "DD causal", "DD paper",
+                           "DD difference (ms)", "FPn in coll. causal", "FPn in coll. paper"], body))
+
+    # ---- DD distributions
+    for cf in main:
+        out.append(f"## Detection delay distribution ({_LEVEL_TITLES[top].lower()}, {_cf_title(cf, 'causal')})")
+        out.append("")
+        body = []
+        for m in present:
+            r = idx.get((m, top, cf, "causal"))
+            if r is None:
+                continue
+            body.append([m, _dfn(r), _fmt(r["DD_mean_ms"]), _fmt(r["DD_median_ms"]), _fmt(r["DD_p95_ms"]),
+                         _fmt(r["DD_max_ms"])])
+        out.extend(_table(["Method", "DFn", "mean (ms)", "median (ms)", "p95 (ms)", "max (ms)"], body))
+
+    # ---- oracle
+    if "Oracle" in present:
+        out.append(f"## Delay over the oracle's ({_LEVEL_TITLES[top].lower()}, causal)")
+        out.append("")
+        out.append("Ratio of mean DDs: each detector's mean DD over the oracle's (true external torque above "
+                   "the joint torque noise floor).")
+        out.append("")
+        body = []
+        for m in present:
+            if m == "Oracle":
+                continue
+            vals = []
+            for cf in main:
+                r, o = idx.get((m, top, cf, "causal")), idx.get(("Oracle", top, cf, "causal"))
+                ok = r and o and r["DD_mean_ms"] is not None and o["DD_mean_ms"]
+                vals.append(_fmt(r["DD_mean_ms"] / o["DD_mean_ms"], 2) if ok else "-")
+            body.append([m] + vals)
+        o0 = [_fmt(idx.get(("Oracle", top, cf, "causal"), {}).get("DD_mean_ms")) for cf in main]
+        out.extend(_table(["Method"] + [f"DD / oracle DD, {_cf_title(cf, 'causal')}" for cf in main],
+                          body + [["(Oracle mean DD, ms)"] + o0]))
+
+    # ---- operating points
+    ops = results.get("operating_points", [])
+    if ops:
+        o = ops[0]
+        crit = (f"at most {_fmt_int(o['max_fp'])} free-motion false positives over "
+                f"{_fmt(next((r['free_minutes'] for r in rows if str(r['level']) == o['level']), 0.0), 1)} min"
+                if o["fp_key"] == "FPn_free" else f"at most {_fmt_int(o['max_fp'])} {o['fp_key']}")
+        out.append("## Operating points (causal filter)")
+        out.append("")
+        out.append(f"The shortest causal filter (0-20 ms) with {crit}, and the detector's DFn and DD there "
+                   "(the filter's delay included). This is the fair head-to-head.")
+        out.append("")
+        body = []
+        for op in ops:
+            if not op["reached"]:
+                body.append([op["method"], "not reached", "-", "-", "-", "-"])
+            else:
+                body.append([op["method"], _fmt(op["cf_ms"], 0), _dfn(op), _fmt(op["DD_mean_ms"]),
+                             _fmt(op.get("DD_p95_ms")), _fmt(op.get(op["fp_key"]), 0 if op["fp_key"] == "FPn_free"
+                                                             else 1)])
+        out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "DD p95 (ms)",
+                           _FP_TITLES.get(o["fp_key"], o["fp_key"])], body))
+
+        # ---- goals
+        if has_free:
+            out.append("## Goals")
+            out.append("")
+            out.append(f"Goals for the best detector: DFn {GOALS['DFn']}, at most {GOALS['FPn_free']} free-motion "
+                       f"false positives, mean DD at most {GOALS['DD_mean_ms']:g} ms including the filter's delay "
+                       "(checked at each detector's operating point). Published MAD-CNN (paper, no filter): "
+                       f"{PAPER_MAD_CNN['DFn']}/{PAPER_MAD_CNN['events']}, DD {PAPER_MAD_CNN['DD_mean_ms']:.2f} ms, "
+                       f"{PAPER_MAD_CNN['FPn']} FP.")
+            out.append("")
+            body = []
+            scored = []
+            for op in ops:
+                if op["method"] == "Oracle":
+                    continue
+                if not op["reached"]:
+                    body.append([op["method"], "not reached", "-", "-", "no", "-", "-", "no"])
+                    continue
+                g1 = op["DFn"] == GOALS["DFn"]
+                g3 = op["DD_mean_ms"] is not None and op["DD_mean_ms"] <= GOALS["DD_mean_ms"]
+                body.append([op["method"], _fmt(op["cf_ms"], 0), _dfn(op), _fmt(op["DD_mean_ms"]), "yes",
+                             "yes" if g1 else "no", "yes" if g3 else "no", "yes" if g1 and g3 else "no"])
+                dd = op["DD_mean_ms"] if op["DD_mean_ms"] is not None else math.inf
+                scored.append((-(1 + g1 + g3), op["DFn"], dd, op["method"]))
+            out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "FP goal", "DFn goal", "DD goal",
+                               "all goals"], body))
+            if scored:
+                best = min(scored)[3]
+                bop = next(op for op in ops if op["method"] == best)
+                line = (f"Best detector at its operating point: **{best}** ({_dfn(bop)} failures, mean DD "
+                        f"{_fmt(bop['DD_mean_ms'])} ms {_with_cf(bop['cf_ms'])}, "
+                        f"{_fmt_int(bop.get('FPn_free'))} free-motion FPs); "
+                        f"{'meets' if -min(scored)[0] == 3 else 'does not meet'} all goals.")
+                mad = next((op for op in ops if op["method"] == "MAD-CNN"), None)
+                if mad is not None and best != "MAD-CNN":
+                    line += (" MAD-CNN: " + ("no filter up to 20 ms reaches the FP goal." if not mad["reached"] else
+                             f"{_dfn(mad)} failures, mean DD {_fmt(mad['DD_mean_ms'])} ms "
+                             f"{_with_cf(mad['cf_ms'])}."))
+                out += [line, ""]
+
+    # ---- winners
+    out.append("## Winner per column")
+    out.append("")
+    settings = [(cf, "causal") for cf in main] + [(cf, "paper") for cf in main if cf > 0
+                                                  and any(k[2] == cf and k[3] == "paper" for k in idx)]
+    body = []
+    names = {"DFn": "DFn", "DD_mean_ms": "DD mean (ms)", "FPn_free": "FPn (free)",
+             "FPn_collision": "FPn (in collision rec.)", "FP_per_hour_collision": "FP per hour"}
+    cols = ("DFn", "DD_mean_ms", "FPn_free", "FPn_collision") if has_free else ("DFn", "DD_mean_ms", "FPn_collision")
+    for cf, mode in settings:
+        for w in winners(rows, top, cf, mode, cols):
+            by = "-" if w["runner_up"] is None else (
+                f"{_num(w['margin'])} less than {w['runner_up']} ({_num(w['runner_up_value'])})"
+                + ("" if w["ratio"] is None else f", {w['ratio']:.2f}x"))
+            body.append([_cf_title(cf, mode), names[w["column"]], ", ".join(w["winners"]), _num(w["value"]), by])
+    if ops:
+        reached = [op for op in ops if op["reached"] and op["method"] != "Oracle"]
+        for w in _rank(reached, ("DFn", "DD_mean_ms")):
+            by = "-" if w["runner_up"] is None else (
+                f"{_num(w['margin'])} less than {w['runner_up']} ({_num(w['runner_up_value'])})"
+                + ("" if w["ratio"] is None else f", {w['ratio']:.2f}x"))
+            body.append(["operating point", names[w["column"]], ", ".join(w["winners"]), _num(w["value"]), by])
+    out.extend(_table(["Setting", "Column", "Winner", "Value", "By"], body))
+    if body:
+        out.append("Oracle excluded (it reads the true external torque). Lower is better in every column.")
+        out.append("")
+
+    # ---- timing
+    out.append("## Training time and streaming step time")
+    out.append("")
+    body = [[m, results["methods"][m]["kind"], _fmt(results["methods"][m].get("train_s"), 1),
+             _fmt(results["methods"][m].get("step_us"), 1)] for m in present]
+    out.extend(_table(["Method", "Kind", "train (s)", "step (us)"], body))
+    return "\n".join(out).rstrip() + "\n"
+
+
+def write_markdown(path: str | Path, results: Mapping[str, Any], **kwargs: Any) -> Path:
+    """Render `render_markdown` and write it atomically."""
+    return atomic_write_text(path, render_markdown(results, **kwargs))

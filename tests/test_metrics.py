@@ -1,0 +1,411 @@
+"""The common evaluation on hand-made label/decision sequences and against naive loops."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from studies.metrics import (
+    CF_MODES,
+    Evaluation,
+    cf_samples,
+    continuous_filter,
+    dd_vs_oracle,
+    estimate_noise_std,
+    evaluate,
+    evaluate_many,
+    evaluate_sweep,
+    events_from_labels,
+    fp_per_hour,
+    operating_point,
+    oracle_decision,
+    oracle_detection_times,
+)
+from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+
+FS = 1000.0  # 1 sample = 1 ms
+
+
+def seq(s: str) -> np.ndarray:
+    """'0011100' -> bool array (spaces ignored)."""
+    return np.array([c == "1" for c in s.replace(" ", "")], dtype=bool)
+
+
+# ----------------------------------------------------------------------------- naive references
+def naive_causal(x: np.ndarray, n: int) -> np.ndarray:
+    y = np.zeros_like(x)
+    for k in range(len(x)):
+        y[k] = x[k] if n <= 1 else (k >= n - 1 and all(x[k - n + 1:k + 1]))
+    return y
+
+
+def naive_paper(x: np.ndarray, n: int) -> np.ndarray:
+    y = x.copy()
+    k = 0
+    while k < len(x):
+        if x[k]:
+            j = k
+            while j < len(x) and x[j]:
+                j += 1
+            if j - k < n:
+                y[k:j] = False
+            k = j
+        else:
+            k += 1
+    return y
+
+
+def naive_eval(label: np.ndarray, y: np.ndarray, free: bool) -> tuple[list, int]:
+    """Per-event DD in samples (None = DF) and FP count by a sample loop over a filtered decision."""
+    dds, fps = [], 0
+    k = 0
+    while k < len(label):
+        if label[k] and (k == 0 or not label[k - 1]):
+            j = k
+            dd = None
+            while j < len(label) and label[j]:
+                if dd is None and y[j]:
+                    dd = j - k
+                j += 1
+            dds.append(dd)
+            k = j
+        else:
+            k += 1
+    for k in range(len(y)):
+        if y[k] and (k == 0 or not y[k - 1]) and (free or not label[k]):
+            fps += 1
+    return dds, fps
+
+
+# ----------------------------------------------------------------------------- events
+def test_events_from_labels_runs_with_exclusive_end():
+    on, off = events_from_labels(seq("0110 0011 1"))
+    assert on.tolist() == [1, 6] and off.tolist() == [3, 9]
+    on, off = events_from_labels(seq("1"))
+    assert on.tolist() == [0] and off.tolist() == [1]
+    on, off = events_from_labels(np.zeros(0))
+    assert on.size == 0 and off.size == 0
+
+
+# ----------------------------------------------------------------------------- filter
+def test_cf_samples_rounds_up_to_cover_the_duration():
+    assert cf_samples(0, 1000) == 0
+    assert cf_samples(15, 1000) == 15
+    assert cf_samples(15, 100) == 2  # 1.5 samples -> at least 15 ms of positives
+    assert cf_samples(20, 100) == 2
+    assert cf_samples(3.0000000001, 1000) == 3
+
+
+def test_continuous_filter_hand_made():
+    x = seq("0111 0110 1111 1")
+    assert continuous_filter(x, 0).tolist() == x.tolist()
+    assert continuous_filter(x, 1, "paper").tolist() == x.tolist()
+    assert continuous_filter(x, 3).astype(int).tolist() == seq("0001 0000 0011 1").astype(int).tolist()
+    assert continuous_filter(x, 3, "paper").astype(int).tolist() == seq("0111 0000 1111 1").astype(int).tolist()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 15])
+def test_continuous_filter_matches_naive_loops(seed, n):
+    rng = np.random.default_rng(seed)
+    x = rng.random(600) < rng.uniform(0.3, 0.9)
+    assert np.array_equal(continuous_filter(x, n, "causal"), naive_causal(x, n))
+    assert np.array_equal(continuous_filter(x, n, "paper"), naive_paper(x, n))
+
+
+def test_causal_filter_is_causal_and_paper_mode_is_not():
+    rng = np.random.default_rng(3)
+    x = rng.random(400) < 0.7
+    k = 200
+    x2 = x.copy()
+    x2[k + 1:] = ~x2[k + 1:]
+    n = 6
+    assert np.array_equal(continuous_filter(x, n)[:k + 1], continuous_filter(x2, n)[:k + 1])
+    # the paper mode's decision at k depends on later samples: a run that reaches past k
+    x3 = np.zeros(50, bool)
+    x3[10:13] = True
+    x4 = x3.copy()
+    x4[13:20] = True
+    assert not continuous_filter(x3, 5, "paper")[10] and continuous_filter(x4, 5, "paper")[10]
+
+
+# ----------------------------------------------------------------------------- DD and DF
+def test_detection_at_onset_has_zero_delay():
+    label = seq("0000 1111 1000")
+    dec = seq("0000 1000 0000")
+    ev = evaluate(label, dec, FS)
+    assert ev.events == 1 and ev.DFn == 0 and ev.dd_ms.tolist() == [0.0]
+    assert ev.fp_collision == 0
+
+
+def test_causal_filter_adds_n_minus_one_samples_of_delay():
+    label = np.zeros(100, bool)
+    label[20:80] = True
+    dec = np.zeros(100, bool)
+    dec[23:70] = True
+    for cf in (0, 1, 5, 15):
+        ev = evaluate(label, dec, FS, cf_ms=cf)
+        assert ev.dd_ms.tolist() == [3.0 + max(cf - 1, 0)]
+        assert evaluate(label, dec, FS, cf_ms=cf, cf_mode="paper").dd_ms.tolist() == [3.0]
+    # at 100 Hz a sample is 10 ms
+    assert evaluate(label, dec, 100.0, cf_ms=15).dd_ms.tolist() == [40.0]
+
+
+def test_positive_run_that_began_before_onset_detects_at_onset_and_is_a_false_positive():
+    label = seq("0000 0111 1100 00")
+    dec = seq("0011 1111 0000 00")
+    ev = evaluate(label, dec, FS)
+    assert ev.DFn == 0 and ev.dd_ms.tolist() == [0.0]
+    assert ev.fp_collision == 1  # the run started outside the event
+    # with a causal 3-sample filter the run is positive from sample 4: still before the onset
+    ev3 = evaluate(label, dec, FS, cf_ms=3)
+    assert ev3.dd_ms.tolist() == [0.0] and ev3.fp_collision == 1
+
+
+def test_event_at_the_end_of_the_file():
+    label = seq("0000 0001 111")
+    det = evaluate(label, seq("0000 0000 011"), FS)
+    assert det.events == 1 and det.DFn == 0 and det.dd_ms.tolist() == [2.0]
+    miss = evaluate(label, seq("0000 0000 000"), FS)
+    assert miss.DFn == 1 and miss.DD_mean_ms is None and math.isnan(miss.dd_all_ms[0])
+    # a causal filter longer than what is left of the file fails it
+    assert evaluate(label, seq("0000 0001 111"), FS, cf_ms=5).DFn == 1
+
+
+def test_filter_longer_than_an_event():
+    label = np.zeros(60, bool)
+    label[10:15] = True  # a 5 ms event
+    inside = label.copy()  # positive exactly during the event
+    assert evaluate(label, inside, FS, cf_ms=10).DFn == 1
+    assert evaluate(label, inside, FS, cf_ms=10, cf_mode="paper").DFn == 1
+    longer = np.zeros(60, bool)
+    longer[10:25] = True  # positive from the onset for 15 ms, past the event's end
+    causal = evaluate(label, longer, FS, cf_ms=10)
+    paper = evaluate(label, longer, FS, cf_ms=10, cf_mode="paper")
+    assert causal.DFn == 1  # the causal filter rises at sample 19, after the event
+    assert causal.fp_collision == 1  # ... and that rise is outside every event
+    assert paper.DFn == 0 and paper.dd_ms.tolist() == [0.0] and paper.fp_collision == 0
+
+
+def test_causal_and_paper_mode_on_the_same_input():
+    label = np.zeros(200, bool)
+    label[50:120] = True
+    dec = np.zeros(200, bool)
+    dec[55:58] = True  # short blip: removed by both at 5 ms
+    dec[60:100] = True  # long run from 10 ms after onset
+    dec[150:152] = True  # short FP, removed by both
+    dec[160:170] = True  # long FP, kept by both
+    c = evaluate(label, dec, FS, cf_ms=5)
+    p = evaluate(label, dec, FS, cf_ms=5, cf_mode="paper")
+    assert c.dd_ms.tolist() == [14.0] and p.dd_ms.tolist() == [10.0]
+    assert c.fp_collision == p.fp_collision == 1
+    raw = evaluate(label, dec, FS)
+    assert raw.dd_ms.tolist() == [5.0] and raw.fp_collision == 2
+
+
+def test_false_positive_runs_count_once_and_merge_gap():
+    label = np.zeros(100, bool)
+    dec = np.zeros(100, bool)
+    dec[10:30] = True  # one long run: one FP
+    dec[40:42] = True
+    dec[44:46] = True  # two runs 2 samples apart
+    ev = evaluate(label, dec, FS, free=True)
+    assert ev.fp_free == 3 and ev.fp_collision == 0 and ev.events == 0
+    assert evaluate(label, dec, FS, free=True, merge_ms=3).fp_free == 2
+    assert evaluate(label, dec, FS, free=True, merge_ms=2).fp_free == 3  # a gap of 2 is not < 2
+    assert evaluate(None, dec, FS, free=True).fp_free == 3
+    # the same decision in a collision recording counts FPs apart from the free count
+    assert evaluate(label, dec, FS).fp_collision == 3 and evaluate(label, dec, FS).fp_free == 0
+
+
+def test_run_that_starts_in_an_event_and_outlasts_it_is_not_a_false_positive():
+    label = seq("0011 1000 0000")
+    dec = seq("0001 1111 1100")
+    ev = evaluate(label, dec, FS)
+    assert ev.fp_collision == 0 and ev.dd_ms.tolist() == [1.0]
+
+
+def test_positive_at_sample_zero_is_a_rising_edge():
+    assert evaluate(None, seq("1100 0100"), FS, free=True).fp_free == 2
+
+
+def test_empty_inputs():
+    ev = evaluate(np.zeros(0), np.zeros(0, bool), FS)
+    assert (ev.events, ev.DFn, ev.fp_free, ev.fp_collision) == (0, 0, 0, 0)
+    assert ev.DD_mean_ms is None and ev.DD_p95_ms is None and ev.collision_s == 0.0
+    assert ev.FP_per_hour_collision is None and ev.FP_per_hour_free is None
+    assert continuous_filter(np.zeros(0, bool), 5).shape == (0,)
+    m = Evaluation.merge([])
+    assert m.events == 0 and m.DD_mean_ms is None
+    assert evaluate_many([], FS, cf_ms=15).cf_ms == 15.0
+    d = ev.as_dict()
+    assert d["DD_mean_ms"] is None and d["events"] == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("cf_ms", [0, 3, 15])
+@pytest.mark.parametrize("mode", CF_MODES)
+def test_evaluate_matches_a_sample_loop(seed, cf_ms, mode):
+    rng = np.random.default_rng(seed)
+    n = 3000
+    label = np.zeros(n, bool)
+    for o in rng.integers(0, n - 10, 12):
+        label[o:o + rng.integers(3, 80)] = True
+    dec = (rng.random(n) < 0.08) | (label & (rng.random(n) < 0.6))
+    dec = naive_paper(dec, 2) | (rng.random(n) < 0.02)
+    y = naive_causal(dec, cf_ms) if mode == "causal" else naive_paper(dec, cf_ms)
+    dds, fps = naive_eval(label, y, free=False)
+    ev = evaluate(label, dec, FS, cf_ms, mode)
+    assert ev.events == len(dds)
+    assert ev.DFn == sum(d is None for d in dds)
+    assert ev.dd_ms.tolist() == [float(d) for d in dds if d is not None]
+    assert ev.fp_collision == fps
+    free_dec = dec & ~label
+    _, fps_free = naive_eval(np.zeros(n, bool), naive_causal(free_dec, cf_ms) if mode == "causal"
+                             else naive_paper(free_dec, cf_ms), free=True)
+    assert evaluate(None, free_dec, FS, cf_ms, mode, free=True).fp_free == fps_free
+
+
+def test_sweep_equals_single_evaluations():
+    rng = np.random.default_rng(7)
+    label = np.zeros(2000, bool)
+    label[300:400] = label[900:950] = label[1500:1700] = True
+    dec = rng.random(2000) < 0.3
+    sw = evaluate_sweep(label, dec, FS, range(0, 21), CF_MODES)
+    assert len(sw) == 42
+    for (cf, mode), ev in sw.items():
+        one = evaluate(label, dec, FS, cf, mode)
+        assert one.as_dict() == ev.as_dict()
+        assert np.array_equal(one.dd_all_ms, ev.dd_all_ms, equal_nan=True)
+
+
+def test_statistics_and_merge():
+    label = np.zeros(1000, bool)
+    onsets = [100, 300, 500, 700]
+    for o in onsets:
+        label[o:o + 50] = True
+    dec = np.zeros(1000, bool)
+    for o, d in zip(onsets, [2, 4, 10]):  # the fourth event is missed
+        dec[o + d:o + 30] = True
+    ev = evaluate(label, dec, FS)
+    assert ev.DFn == 1 and ev.DD_mean_ms == pytest.approx(16 / 3)
+    assert ev.DD_median_ms == 4.0 and ev.DD_max_ms == 10.0
+    assert ev.DD_p95_ms == pytest.approx(np.percentile([2, 4, 10], 95))
+    free = evaluate(None, seq("0110 0000 1"), FS, free=True)
+    both = Evaluation.merge([ev, free])
+    assert both.events == 4 and both.DFn == 1 and both.fp_free == 2 and both.fp_collision == 0
+    assert both.free_s == pytest.approx(0.009) and both.collision_s == pytest.approx(1.0)
+    assert both.dd_all_ms.shape == (4,)
+    with pytest.raises(ConfigError, match="one filter setting"):
+        Evaluation.merge([ev, evaluate(label, dec, FS, cf_ms=5)])
+    many = evaluate_many([(label, dec, False), (None, seq("0110 0000 1"), True)], FS)
+    assert many.as_dict() == both.as_dict()
+
+
+def test_fp_per_hour():
+    assert fp_per_hour(10, 45 * 60) == pytest.approx(10 / 0.75)
+    assert fp_per_hour(3, 0) is None
+    ev = evaluate(None, seq("1010"), 1.0, free=True)  # 4 s, 2 FPs
+    assert ev.FP_per_hour_free == pytest.approx(1800.0)
+    with pytest.raises(TimeAxisError):
+        fp_per_hour(1, -1.0)
+
+
+# ----------------------------------------------------------------------------- bad input
+BAD = [
+    (dict(label=np.zeros(5), decision=np.zeros(4)), DimensionError, r"decision|label: expected shape \(4,\)"),
+    (dict(label=np.zeros((5, 1)), decision=np.zeros(5)), DimensionError, r"label: expected shape \(5,\)"),
+    (dict(label=np.zeros(5), decision=np.zeros((5, 2))), DimensionError, r"decision: expected shape \(N,\)"),
+    (dict(label=np.zeros(3), decision=np.array([0, np.nan, 1])), NonFiniteError, "decision: expected finite"),
+    (dict(label=np.array([0, 2, 0]), decision=np.zeros(3)), DataFileError, "label: expected values 0 or 1"),
+    (dict(label=np.zeros(3), decision=np.array([0.0, 0.5, 1.0])), DataFileError, "decision: expected values 0 or 1"),
+    (dict(label=np.zeros(3), decision=np.array(["a", "b", "c"])), DataFileError, "boolean or 0/1"),
+    (dict(label=np.zeros(3), decision=np.zeros(3), fs=0.0), TimeAxisError, "fs: expected a positive"),
+    (dict(label=np.zeros(3), decision=np.zeros(3), fs=float("nan")), TimeAxisError, "fs: expected a positive"),
+    (dict(label=np.zeros(3), decision=np.zeros(3), cf_ms=-1), ConfigError, r"cf_ms: expected a duration >= 0"),
+    (dict(label=np.zeros(3), decision=np.zeros(3), cf_mode="acausal"), ConfigError, "cf_mode: expected one of"),
+    (dict(label=np.zeros(3), decision=np.zeros(3), merge_ms=float("inf")), ConfigError, "merge_ms"),
+    (dict(label=np.array([0, 1, 0]), decision=np.zeros(3), free=True), DataFileError, "no collision event"),
+    (dict(label=None, decision=np.zeros(3)), DataFileError, "label: expected a 0/1 array"),
+]
+
+
+@pytest.mark.parametrize("kwargs, exc, match", BAD)
+def test_bad_input_is_rejected_with_a_clear_message(kwargs, exc, match):
+    kw = dict(fs=FS)
+    kw.update(kwargs)
+    with pytest.raises(exc, match=match):
+        evaluate(**kw)
+
+
+def test_continuous_filter_bad_input():
+    with pytest.raises(ConfigError, match="n_samples: expected an integer"):
+        continuous_filter(np.zeros(3, bool), 2.5)
+    with pytest.raises(ConfigError, match="cf_mode"):
+        continuous_filter(np.zeros(3, bool), 2, "both")
+
+
+# ----------------------------------------------------------------------------- oracle
+def test_oracle_three_sigma_on_any_joint():
+    tau_ext = np.zeros((10, 2))
+    tau_ext[3, 0] = 0.31  # > 3 * 0.1
+    tau_ext[5, 1] = -0.61  # > 3 * 0.2 in magnitude
+    tau_ext[7, 1] = 0.59  # below
+    dec = oracle_decision(tau_ext, [0.1, 0.2])
+    assert np.flatnonzero(dec).tolist() == [3, 5]
+    assert np.flatnonzero(oracle_decision(tau_ext, 0.1, k=2.0)).tolist() == [3, 5, 7]
+    label = np.zeros(10, bool)
+    label[2:6] = True
+    assert oracle_detection_times(label, tau_ext, [0.1, 0.2], FS).tolist() == [1.0]
+    with pytest.raises(DimensionError, match=r"noise_std: expected shape \(2,\)"):
+        oracle_decision(tau_ext, [0.1, 0.2, 0.3])
+    with pytest.raises(NonFiniteError, match="noise_std"):
+        oracle_decision(tau_ext, [0.1, 0.0])
+
+
+def test_noise_std_from_differences_recovers_white_noise_on_a_slow_signal():
+    rng = np.random.default_rng(11)
+    t = np.arange(20000) / FS
+    sigma = np.array([0.05, 0.2])
+    slow = np.column_stack([2 * np.sin(2 * np.pi * 0.5 * t), np.cos(2 * np.pi * 0.3 * t)])
+    x = slow + rng.normal(0, sigma, (t.size, 2))
+    assert estimate_noise_std(x) == pytest.approx(sigma, rel=0.05)
+
+
+def test_dd_versus_oracle():
+    label = np.zeros(300, bool)
+    label[10:60] = label[100:160] = label[200:260] = True
+    oracle = np.zeros(300, bool)
+    oracle[12:60] = oracle[102:160] = oracle[204:260] = True
+    det = np.zeros(300, bool)
+    det[20:40] = det[110:130] = True  # third event missed
+    o, m = evaluate(label, oracle, FS), evaluate(label, det, FS)
+    cmp = dd_vs_oracle(m, o)
+    assert cmp["shared"] == 2 and cmp["ratio"] == pytest.approx(10 / 2)
+    assert cmp["excess_mean_ms"] == pytest.approx(8.0)
+    with pytest.raises(DimensionError, match="same events"):
+        dd_vs_oracle(m, evaluate(label[:100], oracle[:100], FS))
+
+
+# ----------------------------------------------------------------------------- operating point
+def _rows(method, fps, dfn=0, level="total"):
+    return [{"method": method, "level": level, "cf_ms": float(c), "cf_mode": "causal", "events": 516,
+             "DFn": dfn + c // 10, "DD_mean_ms": 5.0 + c, "DD_median_ms": 4.0 + c, "DD_p95_ms": 9.0 + c,
+             "DD_max_ms": 20.0 + c, "FPn_free": f} for c, f in enumerate(fps)]
+
+
+def test_operating_point_is_the_shortest_filter_meeting_the_fp_budget():
+    rows = _rows("MAD-CNN", [300, 100, 40, 12, 10, 8, 3] + [0] * 14) + _rows("MNN", [900] * 21)
+    rows += [dict(r, cf_mode="paper", FPn_free=0) for r in _rows("MNN", [0] * 21)]  # never used
+    op = operating_point(rows, "MAD-CNN")
+    assert op["reached"] and op["cf_ms"] == 4.0 and op["FPn_free"] == 10 and op["DD_mean_ms"] == 9.0
+    assert op["DFn"] == 0 and op["events"] == 516
+    op = operating_point(rows, "MAD-CNN", max_fp=2)
+    assert op["cf_ms"] == 7.0
+    nr = operating_point(rows, "MNN")
+    assert not nr["reached"] and nr["cf_ms"] is None and nr["DD_mean_ms"] is None
+    assert not operating_point(rows, "MAD-CNN", max_fp=0, cf_max_ms=6)["reached"]
+    with pytest.raises(ConfigError, match="lack the field"):
+        operating_point(rows, "MAD-CNN", fp_key="FP_per_hour_collision")

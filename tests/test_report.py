@@ -1,0 +1,293 @@
+"""results.json schema, the evaluation grid, results.md and the figures."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from studies import figures
+from studies.metrics import evaluate
+from studies.report import (
+    METHOD_NAMES,
+    ROW_FIELDS,
+    build_results,
+    evaluate_grid,
+    evaluate_method,
+    load_results,
+    mean_over_seeds,
+    operating_points,
+    render_markdown,
+    trace,
+    validate_results,
+    winners,
+    write_markdown,
+    write_results,
+)
+from vsadyn.errors import ConfigError, DataFileError
+from vsadyn.recording import Recording
+
+FS = 1000.0
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _collision(seed: int, n: int = 4000, n_events: int = 6, delay: int = 8, fp_rate: float = 0.002):
+    """A label with ``n_events`` events and a decision that detects each after ``delay`` samples."""
+    rng = np.random.default_rng(seed)
+    label = np.zeros(n, bool)
+    onsets = np.linspace(200, n - 300, n_events).astype(int)
+    for o in onsets:
+        label[o:o + 150] = True
+    dec = np.zeros(n, bool)
+    for o in onsets:
+        dec[o + delay:o + 120] = True
+    blips = rng.integers(0, n, int(fp_rate * n))
+    for b in blips:
+        dec[b:b + rng.integers(1, 25)] = True
+    return label, dec
+
+
+def _free(seed: int, n: int = 6000, fp_rate: float = 0.002):
+    rng = np.random.default_rng(seed)
+    dec = np.zeros(n, bool)
+    for b in rng.integers(0, n, int(fp_rate * n)):
+        dec[b:b + rng.integers(1, 25)] = True
+    return None, dec, True
+
+
+def _decisions(seed: int, delay: int, fp_rate: float):
+    out = {}
+    for i, lv in enumerate(("4", "3", "2")):
+        lab, dec = _collision(seed + i, delay=delay + i, fp_rate=fp_rate)
+        out[lv] = [(lab, dec, False), _free(seed + 10 + i, fp_rate=fp_rate)]
+    return out
+
+
+CFS = [0.0, 5.0, 10.0, 15.0, 20.0]
+
+
+@pytest.fixture(scope="module")
+def results():
+    rows = []
+    rows += evaluate_method("MAD-CNN", _decisions(0, 5, 0.003), FS, CFS)
+    rows += evaluate_method("MOB-dyn", _decisions(1, 3, 0.0005), FS, CFS)
+    rows += evaluate_method("MNN", _decisions(2, 12, 0.01), FS, CFS)
+    methods = {"MAD-CNN": {"train_s": 12.5, "step_us": 80.0}, "MOB-dyn": {"train_s": 1.0, "step_us": 5.0},
+               "MNN": {"kind": "learned", "train_s": 3.0, "step_us": 20.0}}
+    return build_results({"protocol": "test", "seed": 0, "fs": FS}, methods, rows)
+
+
+# ----------------------------------------------------------------------------- grid
+def test_grid_rows_have_the_schema_fields_and_total_pools_the_levels():
+    dec = _decisions(0, 5, 0.003)
+    rows = evaluate_method("MAD-CNN", dec, FS, [0.0, 15.0])
+    assert len(rows) == 4 * 2 * 2  # levels 4, 3, 2, total x 2 filters x 2 modes
+    for r in rows:
+        assert set(ROW_FIELDS) <= set(r)
+    idx = {(r["level"], r["cf_ms"], r["cf_mode"]): r for r in rows}
+    for c in (0.0, 15.0):
+        tot = idx[("total", c, "causal")]
+        for f in ("events", "DFn", "FPn_free", "FPn_collision"):
+            assert tot[f] == sum(idx[(lv, c, "causal")][f] for lv in "432")
+        assert tot["free_minutes"] == pytest.approx(3 * 6000 / FS / 60)
+    # each level's row is the plain evaluation of its recordings
+    lab, d, _ = dec["3"][0]
+    ev = evaluate(lab, d, FS, 15.0, "paper")
+    r = idx[("3", 15.0, "paper")]
+    assert r["events"] == ev.events and r["DD_mean_ms"] == pytest.approx(ev.DD_mean_ms)
+    assert r["FPn_collision"] == ev.fp_collision
+
+
+def test_grid_without_total_for_a_single_level_and_bad_levels():
+    lab, dec = _collision(0)
+    grid = evaluate_grid({"real": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    assert list(grid) == [("real", 0.0, "causal")]
+    with pytest.raises(ConfigError, match="level: expected one of"):
+        evaluate_grid({"5": [(lab, dec, False)]}, FS)
+    with pytest.raises(ConfigError, match="cf_mode"):
+        evaluate_grid({"4": [(lab, dec, False)]}, FS, modes=["late"])
+    with pytest.raises(ConfigError, match="method: expected one of"):
+        evaluate_method("MAD-CNN-v2", {"4": [(lab, dec, False)]}, FS)
+
+
+def test_trace_reads_free_from_the_split():
+    n = 10
+    kw = dict(t=np.arange(n) / FS, q=np.zeros((n, 2)), dq=np.zeros((n, 2)), label=np.zeros(n, np.int8))
+    free = Recording(meta={"split": "test_free"}, **kw)
+    coll = Recording(meta={"split": "test_collision"}, **kw)
+    assert trace(free, np.zeros(n, bool))[2] is True
+    assert trace(coll, np.zeros(n, bool))[2] is False
+    assert trace(coll, np.zeros(n, bool), free=True)[2] is True
+
+
+# ----------------------------------------------------------------------------- results.json
+def test_round_trip(results, tmp_path):
+    p = write_results(tmp_path / "results.json", results)
+    back = load_results(p)
+    assert back == results
+    assert back["schema"] == 1 and back["methods"]["MAD-CNN"]["kind"] == "learned"
+    assert back["methods"]["MOB-dyn"]["kind"] == "model-based"
+    assert {o["method"] for o in back["operating_points"]} == {"MAD-CNN", "MOB-dyn", "MNN"}
+    json.loads(p.read_text())  # strict JSON
+
+
+def test_undefined_delay_is_null_not_nan(tmp_path):
+    lab, _ = _collision(0)
+    rows = evaluate_method("KF", {"4": [(lab, np.zeros_like(lab), False)]}, FS, [0.0])
+    res = build_results({}, {"KF": {"train_s": 0.0, "step_us": 1.0}}, rows, operating_points=[])
+    assert res["rows"][0]["DD_mean_ms"] is None and res["rows"][0]["DFn"] == res["rows"][0]["events"]
+    text = write_results(tmp_path / "r.json", res).read_text()
+    assert "NaN" not in text and "null" in text
+
+
+def _bad(mutate):
+    def f(res):
+        res = copy.deepcopy(res)
+        mutate(res)
+        return res
+    return f
+
+
+BAD = [
+    (_bad(lambda r: r.update(schema=2)), "schema: expected 1"),
+    (_bad(lambda r: r.pop("rows")), "missing entry 'rows'"),
+    (_bad(lambda r: r["methods"].update({"SVM": {"kind": "learned", "train_s": 1, "step_us": 1}})), "SVM"),
+    (_bad(lambda r: r["methods"]["MNN"].update(kind="neural")), "kind: expected one of"),
+    (_bad(lambda r: r["methods"]["MNN"].update(step_us=-1.0)), r"step_us: expected a number >= 0"),
+    (_bad(lambda r: r["rows"][0].pop("DFn")), "missing field 'DFn'"),
+    (_bad(lambda r: r["rows"][0].update(level="1")), "level: expected one of"),
+    (_bad(lambda r: r["rows"][0].update(cf_mode="ideal")), "cf_mode: expected one of"),
+    (_bad(lambda r: r["rows"][0].update(DD_mean_ms=float("nan"))), "DD_mean_ms: expected a finite number"),
+    (_bad(lambda r: r["rows"][0].update(FPn_free=None)), "FPn_free: expected a number, got null"),
+    (_bad(lambda r: r["rows"][0].update(DFn=10 ** 6)), "exceeds events"),
+    (_bad(lambda r: r["rows"][0].update(extra_field=1)), "unknown fields"),
+    (_bad(lambda r: r["rows"].append(dict(r["rows"][0]))), "duplicate row"),
+    (_bad(lambda r: r["rows"][0].update(method="KF")), "not listed in results.methods"),
+    (_bad(lambda r: r["operating_points"][0].update(reached="yes")), "reached: expected true or false"),
+]
+
+
+@pytest.mark.parametrize("make, match", BAD)
+def test_off_schema_results_are_rejected(results, make, match):
+    with pytest.raises(DataFileError, match=match):
+        validate_results(make(results))
+
+
+def test_load_results_errors(tmp_path):
+    with pytest.raises(DataFileError, match="no such results file"):
+        load_results(tmp_path / "none.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(DataFileError, match="not a readable JSON"):
+        load_results(tmp_path / "bad.json")
+    (tmp_path / "nan.json").write_text('{"schema": 1, "config": {}, "methods": {}, "rows": [1]}')
+    with pytest.raises(DataFileError, match=r"rows\[0\]: expected an object"):
+        load_results(tmp_path / "nan.json")
+
+
+def test_build_results_refuses_to_overwrite_schema_entries(results):
+    with pytest.raises(ConfigError, match="overwrite"):
+        build_results({}, {}, [], operating_points=[], schema=2)
+
+
+# ----------------------------------------------------------------------------- seeds, winners, points
+def test_mean_over_seeds():
+    a = [{"method": "KF", "level": "4", "cf_ms": 0.0, "cf_mode": "causal", "events": 10, "DFn": 1,
+          "DD_mean_ms": 10.0, "DD_median_ms": 9.0, "DD_p95_ms": 20.0, "DD_max_ms": 30.0, "FPn_free": 4,
+          "FPn_collision": 2, "free_minutes": 15.0}]
+    b = [dict(a[0], DFn=3, DD_mean_ms=None, FPn_free=8)]
+    m = mean_over_seeds([a, b])[0]
+    assert m["DFn"] == 2.0 and m["DFn_std"] == pytest.approx(np.std([1, 3], ddof=1))
+    assert m["DD_mean_ms"] == 10.0 and m["DD_mean_ms_std"] == 0.0 and m["FPn_free"] == 6.0
+    assert m["n_seeds"] == 2
+    res = build_results({}, {"KF": {"train_s": 1.0, "step_us": 1.0}}, [m], operating_points=[])
+    assert res["rows"][0]["n_seeds"] == 2
+
+
+def test_winners_name_the_best_and_the_margin(results):
+    ws = {w["column"]: w for w in winners(results["rows"], "total", 0.0, "causal")}
+    # MOB-dyn detects 3 samples after onset, MAD-CNN 5, MNN 12 (plus 0, 1, 2 per level)
+    assert ws["DD_mean_ms"]["winners"] == ["MOB-dyn"] and ws["DD_mean_ms"]["runner_up"] == "MAD-CNN"
+    assert ws["DD_mean_ms"]["margin"] == pytest.approx(2.0)
+    assert ws["FPn_free"]["winners"] == ["MOB-dyn"]
+    assert ws["DFn"]["winners"] == ["MOB-dyn", "MAD-CNN", "MNN"] and ws["DFn"]["runner_up"] is None
+    # the causal filter delays everyone by cf - 1 samples
+    w15 = {w["column"]: w for w in winners(results["rows"], "total", 15.0, "causal")}
+    r15 = [r for r in results["rows"] if r["method"] == "MOB-dyn" and r["level"] == "total"
+           and r["cf_ms"] == 15.0 and r["cf_mode"] == "causal"][0]
+    assert w15["DD_mean_ms"]["value"] == pytest.approx(r15["DD_mean_ms"]) == pytest.approx(4.0 + 14.0)
+
+
+def test_operating_points_of_every_method(results):
+    ops = operating_points(results["rows"], max_fp=10)
+    assert [o["method"] for o in ops] == ["MOB-dyn", "MAD-CNN", "MNN"]
+    for o in ops:
+        if o["reached"]:
+            sweep = sorted((r for r in results["rows"] if r["method"] == o["method"] and r["level"] == "total"
+                            and r["cf_mode"] == "causal"), key=lambda r: r["cf_ms"])
+            first = next(r for r in sweep if r["FPn_free"] <= 10)
+            assert o["cf_ms"] == first["cf_ms"] and o["DD_mean_ms"] == first["DD_mean_ms"]
+
+
+# ----------------------------------------------------------------------------- results.md
+def test_markdown_has_every_section(results, tmp_path):
+    md = render_markdown(results)
+    for heading in ("## Per level, no continuous filter", "## Per level, 15 ms continuous filter, causal mode",
+                    "## Per level, 15 ms continuous filter, paper mode", "## Comparison (total)",
+                    "## Causal versus paper filter", "## Detection delay distribution",
+                    "## Operating points (causal filter)", "## Goals", "## Winner per column",
+                    "## Training time and streaming step time"):
+        assert heading in md, heading
+    assert "Level 4 (highest)" in md and "| MOB-dyn | MAD-CNN | MNN |" in md.replace("Level | Metric | ", "")
+    assert "MOB-dyn" in md.split("## Winner per column")[1]
+    p = write_markdown(tmp_path / "results.md", results)
+    assert p.read_text() == md
+
+
+def test_markdown_for_a_real_stream_uses_fp_per_hour():
+    lab, dec = _collision(3, n=20000, n_events=20)
+    rows = evaluate_method("MAD-CNN", {"real": [(lab, dec, False)]}, 100.0, [0.0, 10.0, 20.0])
+    rows += evaluate_method("MOB-dyn", {"real": [(lab, np.roll(dec, 1), False)]}, 100.0, [0.0, 10.0, 20.0])
+    res = build_results({"data": "real"}, {"MAD-CNN": {"train_s": 1, "step_us": 1},
+                                           "MOB-dyn": {"train_s": 1, "step_us": 1}}, rows)
+    assert res["operating_points"][0]["fp_key"] == "FP_per_hour_collision"
+    assert res["operating_points"][0]["level"] == "real"
+    md = render_markdown(res, main_cf=(0.0, 20.0))
+    assert "Real robot" in md and "FP per hour" in md and "## Goals" not in md
+
+
+# ----------------------------------------------------------------------------- figures
+def _is_png(p):
+    b = p.read_bytes()
+    return b[:8] == PNG and len(b) > 5000
+
+
+def test_figures_are_written(results, tmp_path):
+    rows = results["rows"]
+    assert _is_png(figures.filter_sweep(rows, tmp_path / "sweep.png", methods=["MAD-CNN", "MOB-dyn"]))
+    assert _is_png(figures.per_level_bars(rows, tmp_path / "levels.png", cf_ms=15.0))
+    lab, dec = _collision(0)
+    ev = evaluate(lab, dec, FS)
+    assert _is_png(figures.dd_distributions({"MAD-CNN": ev.dd_ms, "MNN": ev.dd_ms + 3, "KF": []},
+                                            tmp_path / "dd.png"))
+    t = np.arange(lab.size) / FS
+    rng = np.random.default_rng(0)
+    tau = np.column_stack([np.sin(t), np.cos(t)]) + 0.01 * rng.normal(size=(t.size, 2))
+    score = np.convolve(lab.astype(float), np.ones(20) / 20, mode="full")[:t.size]
+    p = figures.example_trace(t, lab, tmp_path / "trace.png", torque={"tau_J": tau}, scores={"residual": score},
+                              thresholds={"residual": 0.5}, decisions={"MOB-dyn": score > 0.5, "MAD-CNN": dec})
+    assert _is_png(p)
+
+
+def test_figure_bad_input(results, tmp_path):
+    with pytest.raises(ConfigError, match="have no rows"):
+        figures.filter_sweep(results["rows"], tmp_path / "x.png", methods=["KF"])
+    with pytest.raises(ConfigError, match="no rows at level"):
+        figures.filter_sweep(results["rows"], tmp_path / "x.png", level="real")
+    with pytest.raises(ConfigError, match="no rows with cf_ms"):
+        figures.per_level_bars(results["rows"], tmp_path / "x.png", cf_ms=7.0)
+    with pytest.raises(ConfigError, match="no collision event"):
+        figures.example_trace(np.arange(10) / FS, np.zeros(10), tmp_path / "x.png", torque={})
+    assert not (tmp_path / "x.png").exists()
+    assert set(METHOD_NAMES) >= {"MAD-CNN", "Oracle"}
