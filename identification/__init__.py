@@ -1,0 +1,66 @@
+"""identification: the arm's link dynamics, friction and spring stiffness from collision-free data.
+
+Identify the simulated (or a real) DVSA arm the way a lab would, so that the
+observers run on an identified `vsadyn.ArmModel` and never on the simulator's
+truth::
+
+    from identification import identify
+    res = identify(recordings, ArmModel.nominal())    # collision-free, stiffness level 4
+    res.model.save_json("model.json")                 # ArmModel named "identified", metrics in info
+    res.validate(held_out, true_model=ArmModel.true_plant())
+
+Modules:
+
+- `identification.excitation`: optimised periodic Fourier excitation (Swevers)
+  in the paper's constrained joint space; ``python -m identification.excitation``.
+- `identification.signals`: offline zero-phase filtering and differentiation.
+- `identification.regressor`: Pinocchio's joint torque regressor, base
+  parameters by QR with column pivoting, friction columns.
+- `identification.lsq`: ordinary, weighted and iteratively reweighted least
+  squares with relative standard deviations.
+- `identification.friction`: Coulomb + viscous + Stribeck friction by separable
+  non-linear least squares; rotor inertia and spring stiffness from the motor side.
+- `identification.identify`: the whole procedure and its validation.
+- `identification.metrics`: RMSE, R^2, symmetric relative error.
+- `identification.synthetic`: exact noise-free recordings of a model (tests).
+- `identification.fit`: ``python -m identification.fit --data DIR --out model.json``.
+"""
+
+from .excitation import FourierTrajectory, load_excitation, optimise_excitation, regressor_condition
+from .friction import FrictionFit, StiffnessFit, fit_friction, fit_motor_side, fit_stiffness
+from .identify import IdentificationResult, estimate_noise_floor, identify, parameter_errors, parameter_table
+from .lsq import LSQResult, irls, ols, wls
+from .metrics import r2, rmse, symmetric_relative_error
+from .regressor import BaseParameters, base_parameters, friction_regressor, joint_torque_regressor, stacked_regressor
+from .signals import FilterSpec, process_recording
+
+__all__ = [
+    "identify",
+    "IdentificationResult",
+    "parameter_table",
+    "parameter_errors",
+    "estimate_noise_floor",
+    "FourierTrajectory",
+    "load_excitation",
+    "optimise_excitation",
+    "regressor_condition",
+    "FrictionFit",
+    "StiffnessFit",
+    "fit_friction",
+    "fit_motor_side",
+    "fit_stiffness",
+    "LSQResult",
+    "ols",
+    "wls",
+    "irls",
+    "rmse",
+    "r2",
+    "symmetric_relative_error",
+    "BaseParameters",
+    "base_parameters",
+    "joint_torque_regressor",
+    "stacked_regressor",
+    "friction_regressor",
+    "FilterSpec",
+    "process_recording",
+]

@@ -1,0 +1,504 @@
+"""Optimised periodic excitation trajectories (Swevers et al. 1997) for identification.
+
+Each joint follows a finite Fourier series with fundamental ``w_f = 2 pi f``::
+
+    q_i(t) = q0_i + sum_l  a_il / (w_f l) sin(w_f l t) - b_il / (w_f l) cos(w_f l t),   l = 1..H
+
+so that ``dq_i = sum_l a_il cos(w_f l t) + b_il sin(w_f l t)``. The
+coefficients are chosen to minimise the condition number of the stacked
+identification regressor (base inertial columns plus link-friction columns)
+over one period, subject to
+
+- the paper's constrained joint space (`vsadyn.motion.satisfies_constraints`): the optimiser keeps
+  the motion inside its central region ``theta_1 in [asin(l2/l1), pi -
+  asin(l2/l1)]``, where the bounds on the relative elbow angle are constant,
+  ``q2 in [-pi + theta_m, pi - theta_m]`` (a box, so linear constraints on the
+  coefficients), shrunk by 0.02 rad;
+- the velocity and acceleration limits of ``config["motion"]`` (``v_max``,
+  ``a_max``), imposed at 97 % on a grid of 200 samples per period so that they
+  also hold between the grid points (checked on a dense grid afterwards);
+- rest at ``t = 0`` (``dq(0) = ddq(0) = 0``, hence at the start of every
+  period) so the simulator starts the trajectory from standstill.
+
+The optimiser is SciPy's SLSQP with analytic (linear) constraint Jacobians,
+started from several seeded random feasible trajectories; the comparison
+baseline is the median condition number of random Fourier trajectories with
+the same period, harmonics and duration, scaled to use the same limits.
+
+Run ``python -m identification.excitation --out vsadyn/data/excitation.json``
+to regenerate the shipped file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import scipy.optimize
+
+from vsadyn.config import default_config
+from vsadyn.errors import ConfigError, DimensionError
+from vsadyn.fileio import atomic_write_json
+from vsadyn.model import ArmModel
+from vsadyn.motion import satisfies_constraints
+
+from .regressor import BaseParameters, base_parameters, friction_regressor, stacked_regressor
+
+__all__ = [
+    "FourierTrajectory",
+    "link_lengths",
+    "check_trajectory",
+    "excitation_box",
+    "regressor_condition",
+    "random_fourier",
+    "optimise_excitation",
+    "load_excitation",
+    "main",
+]
+
+
+@dataclass(frozen=True)
+class FourierTrajectory:
+    """A periodic finite-Fourier-series joint trajectory.
+
+    Attributes
+    ----------
+    base_freq : float
+        Fundamental frequency ``f`` [Hz] (period ``1 / f``).
+    q0 : ndarray, shape (nj,)
+        Offset [rad].
+    a, b : ndarray, shape (nj, H)
+        Velocity amplitudes of the cosine and sine terms [rad/s].
+    duration : float
+        Length of the motion [s] (a whole number of periods is not required).
+    """
+
+    base_freq: float
+    q0: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    duration: float
+
+    def __post_init__(self) -> None:
+        a = np.atleast_2d(np.asarray(self.a, dtype=np.float64))
+        b = np.atleast_2d(np.asarray(self.b, dtype=np.float64))
+        q0 = np.asarray(self.q0, dtype=np.float64).reshape(-1)
+        if a.shape != b.shape or a.shape[0] != q0.shape[0]:
+            raise DimensionError(f"a, b, q0: expected shapes (nj, H), (nj, H), (nj,), got {a.shape}, {b.shape}, {q0.shape}")
+        if not (self.base_freq > 0 and self.duration > 0):
+            raise ConfigError(f"base_freq and duration: expected positive values, got {self.base_freq}, {self.duration}")
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "q0", q0)
+
+    @property
+    def n_harmonics(self) -> int:
+        return int(self.a.shape[1])
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.base_freq
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position [rad], velocity [rad/s] and acceleration [rad/s^2] at times ``t`` (N,), each (N, nj)."""
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        w = 2.0 * np.pi * self.base_freq
+        ls = np.arange(1, self.n_harmonics + 1)
+        ph = w * np.outer(t, ls)  # (N, H)
+        s, c = np.sin(ph), np.cos(ph)
+        wl = w * ls
+        q = self.q0 + (s / wl) @ self.a.T - (c / wl) @ self.b.T
+        dq = c @ self.a.T + s @ self.b.T
+        ddq = (-s * wl) @ self.a.T + (c * wl) @ self.b.T
+        return q, dq, ddq
+
+    def sample(self, fs: float = 1000.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``t, q, dq, ddq`` sampled at ``fs`` [Hz] over ``duration``."""
+        t = np.arange(int(round(self.duration * fs))) / fs
+        return (t, *self.evaluate(t))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "base_freq": float(self.base_freq),
+            "n_harmonics": self.n_harmonics,
+            "a": self.a.tolist(),
+            "b": self.b.tolist(),
+            "q0": self.q0.tolist(),
+            "duration": float(self.duration),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "FourierTrajectory":
+        missing = {"base_freq", "a", "b", "q0", "duration"} - set(d)
+        if missing:
+            raise ConfigError(f"excitation: missing keys {sorted(missing)}")
+        tr = cls(float(d["base_freq"]), d["q0"], d["a"], d["b"], float(d["duration"]))
+        if "n_harmonics" in d and int(d["n_harmonics"]) != tr.n_harmonics:
+            raise ConfigError(f"excitation: n_harmonics {d['n_harmonics']} does not match {tr.n_harmonics} coefficients")
+        return tr
+
+
+# ------------------------------------------------------------------ joint space
+def link_lengths(model: ArmModel) -> tuple[float, float]:
+    """Link lengths ``l1, l2`` [m] of a two-link arm (joint-2 offset and end-effector frame offset)."""
+    pm = model.pin_model
+    l1 = float(np.linalg.norm(pm.jointPlacements[2].translation))
+    ee = [f for f in pm.frames if f.name == "ee"]
+    if not ee:
+        raise ConfigError("model: expected an end-effector frame named 'ee'")
+    l2 = float(np.linalg.norm(ee[0].placement.translation))
+    return l1, l2
+
+
+def excitation_box(l1: float, l2: float, theta_m: float, margin: float = 0.02) -> np.ndarray:
+    """The box in (q1, q2) used by the optimiser, shape (2, 2) rows ``[lo, hi]`` per joint [rad].
+
+    ``q1`` in the central region ``[asin(l2/l1), pi - asin(l2/l1)]`` and
+    ``q2 in [-pi + theta_m, pi - theta_m]``, each shrunk by ``margin``.
+    """
+    al = float(np.arcsin(min(l2 / l1, 1.0)))
+    return np.array([[al + margin, np.pi - al - margin], [-np.pi + theta_m + margin, np.pi - theta_m - margin]])
+
+
+def check_trajectory(traj: FourierTrajectory, model: ArmModel, config: Mapping[str, Any] | None = None,
+                     fs: float = 200.0) -> dict:
+    """Check a trajectory against the joint-space constraint and the limits on a dense grid.
+
+    Returns ``{"in_joint_space": bool, "max_velocity": [...], "max_acceleration": [...],
+    "velocity_ok": bool, "acceleration_ok": bool, "rest_at_start": bool}``.
+    """
+    v_max, a_max, theta_m = _limits(config, model.n_joints)
+    t, q, dq, ddq = traj.sample(fs)
+    vm = np.max(np.abs(dq), axis=0)
+    am = np.max(np.abs(ddq), axis=0)
+    _, dq0, ddq0 = traj.evaluate(np.array([0.0]))
+    return {
+        "in_joint_space": bool(np.all(satisfies_constraints(q, *link_lengths(model), theta_m))),
+        "max_velocity": vm.tolist(),
+        "max_acceleration": am.tolist(),
+        "velocity_ok": bool(np.all(vm <= v_max * (1 + 1e-9))),
+        "acceleration_ok": bool(np.all(am <= a_max * (1 + 1e-9))),
+        "rest_at_start": bool(np.max(np.abs(dq0)) < 1e-9 and np.max(np.abs(ddq0)) < 1e-9),
+    }
+
+
+# ---------------------------------------------------------------- conditioning
+def _design(model: ArmModel, bp: BaseParameters, q, dq, ddq) -> np.ndarray:
+    Yb = bp.reduce(stacked_regressor(model, q, dq, ddq))
+    F = friction_regressor(dq, model.link_friction.v_smooth)
+    return np.concatenate([Yb, F], axis=2).reshape(-1, Yb.shape[2] + F.shape[2])
+
+
+def regressor_condition(
+    traj: FourierTrajectory, model: ArmModel, bp: BaseParameters | None = None, n_points: int = 200
+) -> float:
+    """Condition number of the stacked base + link-friction regressor over one period.
+
+    Parameters
+    ----------
+    traj : FourierTrajectory
+    model : ArmModel
+        Kinematics, gravity and friction smoothing of the arm.
+    bp : BaseParameters, optional
+        Base-parameter reduction (computed from ``model`` if omitted).
+    n_points : int
+        Samples per period.
+    """
+    bp = base_parameters(model) if bp is None else bp
+    t = np.arange(n_points) * traj.period / n_points
+    W = _design(model, bp, *traj.evaluate(t))
+    s = np.linalg.svd(W, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+# ----------------------------------------------------------- linear structure
+class _Structure:
+    """Matrices mapping the coefficient vector x = [q0 (nj), a (nj H), b (nj H)] to q, dq, ddq on a grid."""
+
+    def __init__(self, nj: int, H: int, f: float, t: np.ndarray):
+        self.nj, self.H, self.f = nj, H, f
+        w = 2.0 * np.pi * f
+        ls = np.arange(1, H + 1)
+        ph = w * np.outer(t, ls)
+        s, c = np.sin(ph), np.cos(ph)
+        wl = w * ls
+        self.n = t.size
+        # per joint, maps (a_j, b_j) -> values on the grid
+        self.P = np.hstack([s / wl, -c / wl])  # position part
+        self.V = np.hstack([c, s])
+        self.A = np.hstack([-s * wl, c * wl])
+        self.size = nj + 2 * nj * H
+        self.wl = wl
+
+    def split(self, x):
+        nj, H = self.nj, self.H
+        return x[:nj], x[nj : nj + nj * H].reshape(nj, H), x[nj + nj * H :].reshape(nj, H)
+
+    def joint_matrix(self, M: np.ndarray, j: int, with_q0: bool) -> np.ndarray:
+        """Matrix (n, size) giving the grid values of joint j."""
+        nj, H = self.nj, self.H
+        out = np.zeros((self.n, self.size))
+        if with_q0:
+            out[:, j] = 1.0
+        out[:, nj + j * H : nj + (j + 1) * H] = M[:, :H]
+        out[:, nj + nj * H + j * H : nj + nj * H + (j + 1) * H] = M[:, H:]
+        return out
+
+    def rest_constraints(self) -> np.ndarray:
+        """Rows E with E x = 0 meaning dq(0) = 0 and ddq(0) = 0 for each joint."""
+        nj, H = self.nj, self.H
+        rows = []
+        for j in range(nj):
+            r = np.zeros(self.size)
+            r[nj + j * H : nj + (j + 1) * H] = 1.0  # sum a = 0
+            rows.append(r)
+            r = np.zeros(self.size)
+            r[nj + nj * H + j * H : nj + nj * H + (j + 1) * H] = self.wl  # sum w l b = 0
+            rows.append(r)
+        return np.array(rows)
+
+
+def _limits(config: Mapping[str, Any] | None, nj: int) -> tuple[np.ndarray, np.ndarray, float]:
+    cfg = default_config() if config is None else config
+    mot = cfg.get("motion", {})
+    v_max = np.broadcast_to(np.asarray(mot.get("v_max", 2.5), dtype=np.float64), (nj,)).copy()
+    a_max = np.broadcast_to(np.asarray(mot.get("a_max", 15.0), dtype=np.float64), (nj,)).copy()
+    theta_m = float(mot.get("theta_m", 0.2))
+    return v_max, a_max, theta_m
+
+
+def _project_rest(st: _Structure, x: np.ndarray) -> np.ndarray:
+    E = st.rest_constraints()
+    return x - E.T @ np.linalg.solve(E @ E.T, E @ x)
+
+
+def _scale_to_limits(st: _Structure, x: np.ndarray, box: np.ndarray, v_max, a_max, safety: float = 0.98) -> np.ndarray:
+    """Scale the Fourier coefficients (about q0 = box centre) to the largest feasible amplitude."""
+    q0, a, b = st.split(x)
+    centre = box.mean(axis=1)
+    half = (box[:, 1] - box[:, 0]) / 2
+    s = np.inf
+    for j in range(st.nj):
+        ab = np.concatenate([a[j], b[j]])
+        p = st.P @ ab
+        s = min(s, half[j] / max(np.max(np.abs(p)), 1e-300))
+        s = min(s, v_max[j] / max(np.max(np.abs(st.V @ ab)), 1e-300))
+        s = min(s, a_max[j] / max(np.max(np.abs(st.A @ ab)), 1e-300))
+    y = x.copy()
+    y[: st.nj] = centre
+    y[st.nj :] *= safety * s
+    return y
+
+
+def random_fourier(
+    rng: np.random.Generator,
+    base_freq: float,
+    n_harmonics: int,
+    duration: float,
+    box: np.ndarray,
+    v_max: np.ndarray,
+    a_max: np.ndarray,
+    n_grid: int = 400,
+) -> FourierTrajectory:
+    """A random Fourier trajectory at rest at t = 0, scaled to use the box and the limits.
+
+    Coefficients are standard normal, projected onto ``dq(0) = ddq(0) = 0``,
+    and scaled by the largest factor that keeps the motion inside ``box``
+    (centred on it) and within ``v_max`` [rad/s], ``a_max`` [rad/s^2].
+    """
+    nj = box.shape[0]
+    t = np.arange(n_grid) / (n_grid * base_freq)
+    st = _Structure(nj, n_harmonics, base_freq, t)
+    x = np.concatenate([box.mean(axis=1), rng.standard_normal(2 * nj * n_harmonics)])
+    x = _project_rest(st, x)
+    x = _scale_to_limits(st, x, box, v_max, a_max)
+    q0, a, b = st.split(x)
+    return FourierTrajectory(base_freq, q0, a, b, duration)
+
+
+def optimise_excitation(
+    model: ArmModel | None = None,
+    config: Mapping[str, Any] | None = None,
+    base_freq: float = 0.1,
+    n_harmonics: int = 5,
+    duration: float = 120.0,
+    seed: int = 0,
+    n_starts: int = 4,
+    n_grid: int = 200,
+    maxiter: int = 150,
+    bp: BaseParameters | None = None,
+) -> tuple[FourierTrajectory, dict]:
+    """Minimise the regressor's condition number over the Fourier coefficients.
+
+    Parameters
+    ----------
+    model : ArmModel, optional
+        The nominal model (kinematics, gravity, friction smoothing); `ArmModel.nominal` if omitted.
+    config : mapping, optional
+        Configuration with a ``motion`` section (``v_max``, ``a_max``, ``theta_m``);
+        the default configuration if omitted.
+    base_freq : float
+        Fundamental frequency [Hz].
+    n_harmonics : int
+        Harmonics per joint ``H``.
+    duration : float
+        Length of the returned trajectory [s].
+    seed : int
+        Seed of the random starting points.
+    n_starts : int
+        Number of SLSQP runs from random feasible starts (the best is kept).
+    n_grid : int
+        Constraint and regressor samples per period.
+    maxiter : int
+        SLSQP iterations per start.
+
+    Returns
+    -------
+    traj : FourierTrajectory
+    info : dict
+        ``condition_number`` and the optimiser's diagnostics.
+    """
+    model = ArmModel.nominal(config) if model is None else model
+    nj = model.n_joints
+    if nj != 2:
+        raise DimensionError(f"model: expected a two-link arm for the paper's joint-space constraint, got {nj} joints")
+    bp = base_parameters(model) if bp is None else bp
+    v_max, a_max, theta_m = _limits(config, nj)
+    # the constraints hold on the grid; 3 % headroom keeps them between grid points too
+    v_max, a_max = 0.97 * v_max, 0.97 * a_max
+    l1, l2 = link_lengths(model)
+    box = excitation_box(l1, l2, theta_m)
+    t = np.arange(n_grid) / (n_grid * base_freq)
+    st = _Structure(nj, n_harmonics, base_freq, t)
+
+    rows, lo_b = [], []
+    for j in range(nj):
+        Pq = st.joint_matrix(st.P, j, True)
+        Pv = st.joint_matrix(st.V, j, False)
+        Pa = st.joint_matrix(st.A, j, False)
+        rows += [Pq, -Pq, Pv, -Pv, Pa, -Pa]
+        lo_b += [np.full(st.n, box[j, 0]), np.full(st.n, -box[j, 1]), np.full(st.n, -v_max[j]),
+                 np.full(st.n, -v_max[j]), np.full(st.n, -a_max[j]), np.full(st.n, -a_max[j])]
+    G = np.vstack(rows)
+    g0 = np.concatenate(lo_b)  # G x >= g0
+    E = st.rest_constraints()
+
+    def design(x):
+        q0, a, b = st.split(x)
+        q = q0 + st.P @ np.hstack([a, b]).T
+        dq = st.V @ np.hstack([a, b]).T
+        ddq = st.A @ np.hstack([a, b]).T
+        return _design(model, bp, q, dq, ddq)
+
+    def objective(x):
+        s = np.linalg.svd(design(x), compute_uv=False)
+        return float(np.log(s[0] / max(s[-1], 1e-300)))
+
+    cons = [
+        {"type": "ineq", "fun": lambda x: G @ x - g0, "jac": lambda x: G},
+        {"type": "eq", "fun": lambda x: E @ x, "jac": lambda x: E},
+    ]
+    rng = np.random.default_rng(seed)
+    best = None
+    runs = []
+    for _ in range(n_starts):
+        x0tr = random_fourier(rng, base_freq, n_harmonics, duration, box, v_max, a_max, n_grid)
+        x0 = np.concatenate([x0tr.q0, x0tr.a.ravel(), x0tr.b.ravel()])
+        sol = scipy.optimize.minimize(objective, x0, method="SLSQP", constraints=cons,
+                                      options={"maxiter": maxiter, "ftol": 1e-9})
+        x = sol.x
+        viol = float(np.max(np.concatenate([g0 - G @ x, np.abs(E @ x)])))
+        runs.append({"start_cond": float(np.exp(objective(x0))), "cond": float(np.exp(sol.fun)),
+                     "success": bool(sol.success), "nit": int(sol.nit), "max_violation": viol})
+        if viol <= 1e-7 and (best is None or sol.fun < best[0]):
+            best = (sol.fun, x)
+    if best is None:
+        raise ConfigError("excitation: no optimisation run ended feasible; relax the limits or add starts")
+    q0, a, b = st.split(best[1])
+    traj = FourierTrajectory(base_freq, q0, a, b, duration)
+    return traj, {"condition_number": regressor_condition(traj, model, bp), "runs": runs, "box": box.tolist(),
+                  "v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m}
+
+
+def load_excitation(path: str | Path | None = None) -> tuple[FourierTrajectory, FourierTrajectory, dict]:
+    """Read an excitation file (the shipped ``vsadyn/data/excitation.json`` if ``path`` is None).
+
+    Returns the identification trajectory, the held-out validation trajectory and the whole file's dict.
+    """
+    if path is None:
+        from vsadyn.model import builtin_urdf_path
+
+        path = builtin_urdf_path("excitation.json")
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"excitation file {p}: cannot read: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"excitation file {p}: expected JSON: {exc}") from exc
+    if "val" not in d:
+        raise ConfigError(f"excitation file {p}: missing key 'val' (the held-out trajectory)")
+    return FourierTrajectory.from_dict(d), FourierTrajectory.from_dict(d["val"]), d
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: optimise the excitation and its held-out twin, compare with random trajectories."""
+    ap = argparse.ArgumentParser(prog="python -m identification.excitation", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, help="output JSON (e.g. vsadyn/data/excitation.json)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--base-freq", type=float, default=0.1, help="fundamental frequency [Hz]")
+    ap.add_argument("--harmonics", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=120.0, help="identification trajectory length [s]")
+    ap.add_argument("--val-duration", type=float, default=60.0, help="held-out trajectory length [s]")
+    ap.add_argument("--starts", type=int, default=8, help="random starts of the optimiser")
+    ap.add_argument("--random", type=int, default=20, help="random trajectories for the comparison")
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    cfg = default_config()
+    model = ArmModel.nominal(cfg)
+    bp = base_parameters(model)
+    traj, info = optimise_excitation(model, cfg, args.base_freq, args.harmonics, args.duration, args.seed,
+                                     args.starts, bp=bp)
+    val, vinfo = optimise_excitation(model, cfg, args.base_freq, args.harmonics, args.val_duration,
+                                     args.seed + 1000, max(args.starts // 2, 1), bp=bp)
+    for name, tr in (("excitation", traj), ("val", val)):
+        chk = check_trajectory(tr, model, cfg)
+        if not (chk["in_joint_space"] and chk["velocity_ok"] and chk["acceleration_ok"] and chk["rest_at_start"]):
+            raise ConfigError(f"excitation: the optimised {name} trajectory violates a constraint: {chk}")
+    v_max, a_max, theta_m = _limits(cfg, model.n_joints)
+    box = excitation_box(*link_lengths(model), theta_m)
+    rng = np.random.default_rng(args.seed + 2000)
+    rand = [regressor_condition(random_fourier(rng, args.base_freq, args.harmonics, args.duration, box, v_max, a_max),
+                                model, bp) for _ in range(args.random)]
+    c_r = float(np.median(rand))
+    out = traj.to_dict()
+    vd = val.to_dict()
+    vd["condition_number"] = vinfo["condition_number"]
+    out.update(
+        val=vd,
+        condition_number=info["condition_number"],
+        random_condition_median=c_r,
+        random_condition_quartiles=[float(np.percentile(rand, 25)), float(np.percentile(rand, 75))],
+        n_random=args.random,
+        seed=args.seed,
+        limits={"v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m, "box": box.tolist()},
+        regressor="base inertial parameters (QR-pivoted Pinocchio regressor) + link Coulomb/viscous columns, "
+                  "SI units, 200 samples per period",
+    )
+    atomic_write_json(args.out, out)
+    print(f"optimised condition number {info['condition_number']:.2f}; held-out {vinfo['condition_number']:.2f}")
+    print(f"random Fourier trajectories ({args.random}): median {c_r:.2f} "
+          f"(ratio {info['condition_number'] / c_r:.3f}); {time.perf_counter() - t0:.1f} s")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,252 @@
+"""Regressors of the link and motor dynamics, and the reduction to base parameters.
+
+Link side (linear in the standard inertial parameters ``pi``, shape (10 nj,))::
+
+    M(q) q'' + C(q, q') q' + g(q) = Y(q, q', q'') pi
+
+``Y`` is Pinocchio's ``computeJointTorqueRegressor``. Only a combination of the
+columns of ``Y`` is excited by any motion (a planar arm never shows the
+inertia about an axis in the plane, for instance); the **base parameters**
+``beta = pi_b + K_d pi_d`` are found numerically by QR decomposition with
+column pivoting of ``Y`` stacked over random states (Gautier 1990).
+
+Friction columns (link or motor side) of joint ``j`` at velocity ``v`` [rad/s]::
+
+    tau_f,j = fc_j tanh(v_j / v_smooth_j) + fv_j v_j (+ fs_j exp(-(v_j/vs_j)^2) tanh(v_j / v_smooth_j))
+
+``v_smooth`` is the model's (known) smoothing velocity; the Stribeck velocity
+``vs`` enters non-linearly and is fitted in `identification.friction`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+
+from vsadyn.errors import DimensionError, NonFiniteError, RankDeficientError
+from vsadyn.model import ArmModel
+
+__all__ = [
+    "joint_torque_regressor",
+    "stacked_regressor",
+    "BaseParameters",
+    "base_parameters",
+    "friction_regressor",
+    "LINK_FRICTION_NAMES",
+    "standard_parameter_names",
+]
+
+#: names of the per-joint link-friction parameters, in column order
+LINK_FRICTION_NAMES = ("fc", "fv")
+
+_STD_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+
+
+def standard_parameter_names(n_joints: int) -> list[str]:
+    """Names of the (10 nj,) standard parameters, e.g. ``"mcx1"`` (links numbered from 1)."""
+    return [f"{n}{j + 1}" for j in range(n_joints) for n in _STD_NAMES]
+
+
+def _traj(name: str, a: np.ndarray, nj: int) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != nj:
+        raise DimensionError(f"{name}: expected shape (N, {nj}), got {np.shape(a)}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        raise NonFiniteError(f"{name}: expected finite values, got {arr[k, j]} at sample {k}, joint {j}")
+    return arr
+
+
+def joint_torque_regressor(model: ArmModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Link-side regressor ``Y`` at one state, shape (nj, 10 nj).
+
+    Parameters
+    ----------
+    model : ArmModel
+        Only its kinematics and gravity are used (the regressor does not depend on the inertias).
+    q, dq, ddq : ndarray, shape (nj,)
+        Link angle [rad], velocity [rad/s], acceleration [rad/s^2].
+    """
+    nj = model.n_joints
+    q, dq, ddq = (_traj(n, a, nj)[0] for n, a in (("q", q), ("dq", dq), ("ddq", ddq)))
+    data = model.create_data()
+    return pin.computeJointTorqueRegressor(model.pin_model, data, q, dq, ddq).copy()
+
+
+def stacked_regressor(model: ArmModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Regressor along a trajectory, shape (N, nj, 10 nj) (``Y[k] @ pi`` = RNEA at sample k).
+
+    Parameters
+    ----------
+    q, dq, ddq : ndarray, shape (N, nj)
+        Link angle [rad], velocity [rad/s], acceleration [rad/s^2].
+    """
+    nj = model.n_joints
+    q = _traj("q", q, nj)
+    dq = _traj("dq", dq, nj)
+    ddq = _traj("ddq", ddq, nj)
+    if not (q.shape == dq.shape == ddq.shape):
+        raise DimensionError(f"q, dq, ddq: expected equal shapes, got {q.shape}, {dq.shape}, {ddq.shape}")
+    data = model.create_data()
+    pm = model.pin_model
+    out = np.empty((q.shape[0], nj, 10 * nj))
+    reg = pin.computeJointTorqueRegressor
+    for k in range(q.shape[0]):
+        out[k] = reg(pm, data, q[k], dq[k], ddq[k])
+    return out
+
+
+def friction_regressor(v: np.ndarray, v_smooth: np.ndarray) -> np.ndarray:
+    """Coulomb + viscous friction columns, shape (N, nj, 2 nj).
+
+    Column ``2 j`` is ``tanh(v_j / v_smooth_j)`` (Coulomb of joint j), column
+    ``2 j + 1`` is ``v_j`` (viscous); both act on joint j only.
+
+    Parameters
+    ----------
+    v : ndarray, shape (N, nj)
+        Velocity [rad/s].
+    v_smooth : ndarray, shape (nj,)
+        Smoothing velocity of the Coulomb term [rad/s].
+    """
+    v = np.asarray(v, dtype=np.float64)
+    if v.ndim != 2:
+        raise DimensionError(f"v: expected shape (N, nj), got {v.shape}")
+    n, nj = v.shape
+    vs = np.asarray(v_smooth, dtype=np.float64).reshape(-1)
+    if vs.shape != (nj,):
+        raise DimensionError(f"v_smooth: expected shape ({nj},), got {vs.shape}")
+    out = np.zeros((n, nj, 2 * nj))
+    for j in range(nj):
+        out[:, j, 2 * j] = np.tanh(v[:, j] / vs[j])
+        out[:, j, 2 * j + 1] = v[:, j]
+    return out
+
+
+@dataclass(frozen=True)
+class BaseParameters:
+    """The base-parameter reduction of a regressor.
+
+    Attributes
+    ----------
+    independent : ndarray of int, shape (nb,)
+        Indices of the standard parameters kept as base columns (``b``).
+    dependent : ndarray of int, shape (10 nj - nb,)
+        Indices of the columns that are combinations of the base ones (``d``),
+        or that are never excited.
+    Kd : ndarray, shape (nb, 10 nj - nb)
+        ``Y[:, d] = Y[:, b] Kd``, so ``beta = pi[b] + Kd pi[d]``.
+    names : list of str
+        One name per base parameter, e.g. ``"Izz2 + 0.09 m2"``.
+    tol : float
+        Rank tolerance used on the pivoted R's diagonal (relative to its first entry).
+    """
+
+    independent: np.ndarray
+    dependent: np.ndarray
+    Kd: np.ndarray
+    names: list
+    tol: float
+
+    @property
+    def n_base(self) -> int:
+        return int(self.independent.size)
+
+    @property
+    def n_standard(self) -> int:
+        return int(self.independent.size + self.dependent.size)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """``A`` of shape (nb, 10 nj) with ``beta = A pi``."""
+        A = np.zeros((self.n_base, self.n_standard))
+        A[:, self.independent] = np.eye(self.n_base)
+        A[:, self.dependent] = self.Kd
+        return A
+
+    def beta(self, pi: np.ndarray) -> np.ndarray:
+        """Base parameters of a standard parameter vector ``pi`` (10 nj,), shape (nb,)."""
+        pi = np.asarray(pi, dtype=np.float64).reshape(-1)
+        if pi.shape != (self.n_standard,):
+            raise DimensionError(f"pi: expected shape ({self.n_standard},), got {pi.shape}")
+        return self.matrix @ pi
+
+    def reduce(self, Y: np.ndarray) -> np.ndarray:
+        """Base columns of a regressor ``Y`` (..., 10 nj) -> (..., nb)."""
+        return np.asarray(Y)[..., self.independent]
+
+    def full_parameters(self, beta: np.ndarray, pi_ref: np.ndarray) -> np.ndarray:
+        """A standard parameter vector consistent with ``beta``, closest to ``pi_ref``.
+
+        Returns ``pi = pi_ref + A^+ (beta - A pi_ref)``: the minimum-norm change
+        of the reference (e.g. nominal CAD) parameters inside the affine set
+        ``A pi = beta``. Unidentifiable combinations keep their reference values,
+        and RNEA with the result reproduces the identified dynamics exactly.
+        """
+        beta = np.asarray(beta, dtype=np.float64).reshape(-1)
+        if beta.shape != (self.n_base,):
+            raise DimensionError(f"beta: expected shape ({self.n_base},), got {beta.shape}")
+        pi_ref = np.asarray(pi_ref, dtype=np.float64).reshape(-1)
+        A = self.matrix
+        return pi_ref + np.linalg.pinv(A) @ (beta - A @ pi_ref)
+
+
+def base_parameters(
+    model: ArmModel,
+    n_samples: int = 200,
+    seed: int = 0,
+    tol: float = 1e-8,
+    q_range: float = np.pi,
+) -> BaseParameters:
+    """Find the base parameters numerically from the regressor at random states.
+
+    Stacks ``Y`` at ``n_samples`` random states (uniform angles in
+    [-q_range, q_range], velocities and accelerations standard normal), takes a
+    QR decomposition with column pivoting ``W P = Q R``, and keeps the columns
+    whose ``|R_ii| > tol |R_00|``.
+
+    Parameters
+    ----------
+    model : ArmModel
+        Kinematics and gravity of the arm.
+    n_samples : int
+        Number of random states (at least 10 nj / nj rows).
+    seed : int
+        Seed of the random states.
+    tol : float
+        Relative rank tolerance.
+    """
+    nj = model.n_joints
+    if n_samples * nj < 10 * nj:
+        raise DimensionError(f"n_samples: expected at least 10 states for {10 * nj} parameters, got {n_samples}")
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-q_range, q_range, (n_samples, nj))
+    dq = rng.standard_normal((n_samples, nj))
+    ddq = rng.standard_normal((n_samples, nj))
+    W = stacked_regressor(model, q, dq, ddq).reshape(-1, 10 * nj)
+    _, R, perm = scipy.linalg.qr(W, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    nb = int(np.count_nonzero(diag > tol * diag[0]))
+    if nb == 0:
+        raise RankDeficientError("regressor: rank deficient, no parameter is excited by the random states")
+    b = np.sort(perm[:nb])
+    d = np.sort(perm[nb:])
+    # Kd from least squares on the stacked regressor: W[:, d] = W[:, b] Kd
+    Kd, *_ = np.linalg.lstsq(W[:, b], W[:, d], rcond=None)
+    Kd[np.abs(Kd) < 1e-10] = 0.0
+    std = standard_parameter_names(nj)
+    names = []
+    for i, ib in enumerate(b):
+        terms = [std[ib]]
+        for jcol, idd in enumerate(d):
+            c = Kd[i, jcol]
+            if c != 0.0:
+                terms.append(f"{'+' if c > 0 else '-'} {abs(c):.4g} {std[idd]}")
+        names.append(" ".join(terms))
+    return BaseParameters(independent=b, dependent=d, Kd=Kd, names=names, tol=tol)
