@@ -16,6 +16,12 @@ from .errors import (
 from .model import ArmModel, Friction
 from .recording import Recording, Sample
 
+# the simulator and its data protocol
+from .contact import Collision
+from .motion import Reference, fourier_reference
+from .sim import Scenario, simulate
+from .dataset import Dataset, generate_dataset, load_dataset
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -23,6 +29,14 @@ __all__ = [
     "Friction",
     "Recording",
     "Sample",
+    "Collision",
+    "Reference",
+    "fourier_reference",
+    "Scenario",
+    "simulate",
+    "Dataset",
+    "generate_dataset",
+    "load_dataset",
     "DEFAULT_CONFIG",
     "default_config",
     "load_scenario",

@@ -72,6 +72,78 @@ DEFAULT_CONFIG: dict[str, Any] = {
         "link_coulomb": [0.50, 0.40],
         "link_viscous": [0.50, -0.30],
     },
+    # ------------------------------------------- controller (gain-scheduled PID)
+    # Acts on the motor side to make the link track q_ref:
+    #   theta_d = q_ref + g_nom(q_ref) / K_nom(level)           (motor target: spring pre-deflected by gravity)
+    #   tau_m = g_nom(q_ref) + ff + kp (theta_d - theta) + kd (dq_ref - dtheta)
+    #           + ki * integral(q_ref - q) + kt (dq - dtheta)
+    # with ff = (M_nom(q_ref) + B_nom) ddq_ref (nominal inertia feed-forward, switchable) and the last term a
+    # spring-velocity feedback that damps the link oscillation. Gains per joint (rows) and level (columns 1..4).
+    "controller": {
+        "rate": 1000.0,  # [Hz]
+        "kp": [[40.0, 55.0, 70.0, 90.0], [18.0, 24.0, 30.0, 38.0]],  # [N m/rad]
+        "ki": [[60.0, 90.0, 120.0, 150.0], [30.0, 45.0, 60.0, 75.0]],  # [N m/(rad s)]
+        "kd": [[2.0, 2.2, 2.5, 2.8], [0.8, 0.9, 1.0, 1.1]],  # [N m s/rad]
+        "kt": [[1.0, 1.5, 2.0, 2.5], [0.4, 0.6, 0.8, 1.0]],  # spring-velocity damping [N m s/rad]
+        "feedforward": True,
+        "integral_limit": 0.2,  # anti-windup bound on the integrated link error [rad s]
+        "tau_max": [40.0, 25.0],  # motor torque saturation (link side) [N m]
+    },
+    # -------------------------------------------------------------- motion
+    # Random point-to-point rest-to-rest moves in the paper's constrained joint space (vsadyn.motion).
+    "motion": {
+        "theta_m": 0.20,  # safety margin theta_m of the joint-space constraint [rad]
+        "v_max": [1.5, 2.0],  # joint velocity limit [rad/s]
+        "a_max": [6.0, 8.0],  # joint acceleration limit [rad/s^2]
+        "min_move_time": 0.6,  # shortest move [s]
+        "dwell": [0.05, 0.40],  # rest between moves, uniform [s]
+        "ee_x_min": 0.05,  # targets alternate between x < -ee_x_min and x > ee_x_min [m]
+        "min_move": 0.25,  # smallest joint-space move (max over joints) [rad]
+        "max_tries": 2000,  # rejection-sampling tries per target before giving up
+    },
+    # --------------------------------------------- excitation (identification)
+    "excitation": {
+        "file": "excitation.json",  # package data of vsadyn; if absent a seeded random Fourier series is used
+        "base_freq": 0.1,  # fallback: fundamental frequency [Hz] (period 10 s)
+        "n_harmonics": 5,
+        "q0": [1.5708, 0.0],  # fallback: centre of the motion [rad]
+        "amplitude": [0.7, 0.9],  # fallback: largest excursion from q0 [rad]
+    },
+    # ---------------------------------------------------------- collisions
+    # An operator's tool pushes normal to a link with a smooth force profile (vsadyn.contact):
+    #   raised-cosine rise to the peak in `rise`, raised-cosine decay to zero at `duration`.
+    # The tool's limit switch closes while the force exceeds `switch_threshold` (the ground-truth label).
+    "collision": {
+        "gap": [1.5, 5.0],  # rest between the end of one event and the onset of the next, uniform [s]
+        "first_onset": [0.5, 3.0],  # onset of the first event of a recording, uniform [s]
+        "light_fraction": 0.20,  # share of light touches
+        "light_force": [3.0, 8.0],  # peak force of a light touch, uniform [N]
+        "force": [8.0, 40.0],  # peak force of the others, uniform [N]
+        "rise": [0.010, 0.060],  # rise time to peak [s]
+        "duration": [0.080, 0.400],  # total contact duration [s]
+        "point": [0.2, 0.95],  # contact point along the link, fraction of the link length
+        "switch_threshold": 1.0,  # limit-switch closing force [N]
+        "end_margin": 0.2,  # no event may end later than this before the end of a recording [s]
+    },
+    # ------------------------------------------------------------- sensors
+    "sensors": {
+        "rate": 1000.0,  # [Hz]
+        "link_encoder_counts": 262144,  # counts per revolution (2^18)
+        "motor_encoder_counts": 262144,  # counts per revolution, referred to the link side
+        "tau_J_noise": [0.05, 0.04],  # white noise on the reported joint torque, std [N m]
+        "tau_m_noise": [0.08, 0.05],  # motor torque from current, noise std [N m]
+        "velocity_cutoff": 200.0,  # causal velocity estimate: first-order low-pass of the difference [Hz]
+    },
+    # ----------------------------------------------------------- simulator
+    "sim": {
+        "rate": 2000.0,  # internal fixed-step RK4 rate [Hz]; an integer multiple of the controller rate
+        "chunk_duration": 30.0,  # long splits are cut into recordings of at most this length [s]
+        "warmup": 0.5,  # simulated before t = 0 of every recording and discarded [s]
+        "n_batches": 2,  # runs are integrated in this many fixed batches (results do not depend on workers)
+        "n_workers": 2,  # processes that integrate the batches in parallel
+        "friction": True,
+        "contacts": True,
+    },
 }
 
 

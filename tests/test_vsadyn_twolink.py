@@ -1,0 +1,71 @@
+"""The closed-form two-link model equals Pinocchio at seeded random states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from vsadyn import ArmModel, ConfigError
+from vsadyn import twolink as tl
+
+TOL = 1e-10
+N_STATES = 25
+
+
+def _models():
+    nom = ArmModel.nominal()
+    rng = np.random.default_rng(7)
+    # a physically inconsistent parameter vector, as identification may return
+    pi = nom.inertial_parameters() * (1 + 0.3 * rng.standard_normal(20))
+    pi[[2, 12]] = [0.05, -0.03]  # first moments off the link axis
+    return [nom, ArmModel.true_plant(), nom.with_inertial_parameters(pi, name="perturbed")]
+
+
+@pytest.mark.parametrize("arm", _models(), ids=lambda a: a.name)
+def test_closed_form_equals_pinocchio(arm):
+    p = tl.TwoLinkParams.from_model(arm)
+    rng = np.random.default_rng(2024)
+    data = arm.create_data()
+    for _ in range(N_STATES):
+        q, dq, ddq = rng.uniform(-np.pi, np.pi, (3, 2)) * [[1, 1], [2, 2], [10, 10]]
+        M = pin.crba(arm.pin_model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(arm.pin_model, data, q, dq)
+        g = pin.computeGeneralizedGravity(arm.pin_model, data, q)
+        tau = pin.rnea(arm.pin_model, data, q, dq, ddq)
+        np.testing.assert_allclose(tl.mass_matrix(p, q), M, rtol=0, atol=TOL)
+        np.testing.assert_allclose(tl.coriolis_matrix(p, q, dq), C, rtol=0, atol=TOL)
+        np.testing.assert_allclose(tl.gravity(p, q), g, rtol=0, atol=TOL)
+        np.testing.assert_allclose(tl.rnea(p, q, dq, ddq), tau, rtol=0, atol=TOL)
+        np.testing.assert_allclose(tl.nle(p, q, dq), pin.nonLinearEffects(arm.pin_model, data, q, dq), atol=TOL)
+        np.testing.assert_allclose(tl.forward_dynamics(p, q, dq, tau), ddq, rtol=1e-9, atol=1e-9)
+
+
+def test_batched_equals_single():
+    p = tl.TwoLinkParams.from_model(ArmModel.true_plant())
+    rng = np.random.default_rng(3)
+    q, dq, ddq = rng.standard_normal((3, 4, 5, 2))
+    tau = tl.rnea(p, q, dq, ddq)
+    assert tau.shape == (4, 5, 2)
+    np.testing.assert_array_equal(tau[2, 3], tl.rnea(p, q[2, 3], dq[2, 3], ddq[2, 3]))
+
+
+def test_gravity_is_gradient_of_potential():
+    p = tl.TwoLinkParams.from_model(ArmModel.true_plant())
+    q = np.array([0.7, -0.4])
+    eps = 1e-6
+    num = [(tl.potential_energy(p, q + eps * e) - tl.potential_energy(p, q - eps * e)) / (2 * eps) for e in np.eye(2)]
+    np.testing.assert_allclose(tl.gravity(p, q), num, atol=1e-8)
+
+
+def test_link_lengths_from_urdf():
+    assert tl.TwoLinkParams.from_model(ArmModel.nominal()).link_lengths == pytest.approx((0.30, 0.25))
+
+
+def test_non_planar_model_is_refused():
+    arm = ArmModel.nominal()
+    m = arm.pin_model.copy()
+    m.jointPlacements[2] = pin.SE3(pin.utils.rpyToMatrix(0.3, 0, 0), np.array([0.3, 0, 0]))
+    with pytest.raises(ConfigError, match="must not rotate"):
+        tl.TwoLinkParams.from_model(m)

@@ -1,0 +1,86 @@
+"""Sensor models at the logging rate (config section ``sensors``).
+
+- Encoders (link and motor, the motor one referred to the link side) quantise
+  the angle to ``2 pi / counts``: ``quantise(x) = res * round(x / res)``.
+- Velocities are causal estimates: the backward difference of the quantised
+  angle, low-passed by a first-order filter with cut-off ``velocity_cutoff``::
+
+      v_k = v_{k-1} + alpha ((x_k - x_{k-1}) fs - v_{k-1}),   alpha = 1 - exp(-2 pi f_c / fs)
+
+- Joint torque as the robot reports it: ``tau_J = K_nominal(level) (theta_meas - q_meas)``
+  plus white noise of std ``tau_J_noise`` (so a spring-stiffness error of the
+  plant appears as a torque error, as on the real robot).
+- Motor torque from current: the commanded torque plus white noise of std ``tau_m_noise``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+from scipy.signal import lfilter
+
+__all__ = ["encoder_resolution", "quantise", "velocity_alpha", "VelocityEstimator", "velocity_estimate"]
+
+
+def encoder_resolution(counts: float) -> float:
+    """Angle of one encoder count [rad]."""
+    return 2.0 * np.pi / float(counts)
+
+
+def quantise(x: np.ndarray, resolution: float) -> np.ndarray:
+    """Encoder reading of angle ``x`` [rad]: the nearest multiple of ``resolution``."""
+    return resolution * np.round(np.asarray(x, dtype=np.float64) / resolution)
+
+
+def velocity_alpha(cutoff: float, fs: float) -> float:
+    """Smoothing factor of the first-order low-pass at cut-off ``cutoff`` [Hz] and rate ``fs`` [Hz]."""
+    return float(1.0 - np.exp(-2.0 * np.pi * cutoff / fs))
+
+
+class VelocityEstimator:
+    """Causal velocity estimate, one sample at a time (batched over any leading shape).
+
+    Parameters
+    ----------
+    x0 : ndarray
+        First angle reading [rad].
+    fs : float
+        Sampling rate [Hz].
+    cutoff : float
+        Low-pass cut-off [Hz].
+    v0 : ndarray, optional
+        Initial estimate [rad/s] (zero if omitted).
+    """
+
+    def __init__(self, x0: np.ndarray, fs: float, cutoff: float, v0: np.ndarray | None = None) -> None:
+        self.fs = float(fs)
+        self.alpha = velocity_alpha(cutoff, fs)
+        self.x = np.array(x0, dtype=np.float64)
+        self.v = np.zeros_like(self.x) if v0 is None else np.array(v0, dtype=np.float64)
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """Advance with the new reading ``x`` and return the estimate [rad/s]."""
+        raw = (x - self.x) * self.fs
+        self.v = self.v + self.alpha * (raw - self.v)
+        self.x = np.array(x, dtype=np.float64)
+        return self.v
+
+
+def velocity_estimate(x: np.ndarray, fs: float, cutoff: float, v0: Any = 0.0) -> np.ndarray:
+    """The `VelocityEstimator` run over a whole array ``x`` of shape (N, ...) (offline, same filter)."""
+    x = np.asarray(x, dtype=np.float64)
+    alpha = velocity_alpha(cutoff, fs)
+    raw = np.empty_like(x)
+    raw[0] = 0.0
+    raw[1:] = np.diff(x, axis=0) * fs
+    v0 = np.broadcast_to(np.asarray(v0, dtype=np.float64), x.shape[1:])
+    # v_k = (1 - alpha) v_{k-1} + alpha raw_k, v_0 = v0
+    zi = ((1 - alpha) * v0)[None]
+    out, _ = lfilter([alpha], [1.0, -(1 - alpha)], raw[1:], axis=0, zi=zi)
+    return np.concatenate([v0[None], out], axis=0)
+
+
+def noise_std(cfg: Mapping[str, Any], key: str) -> np.ndarray:
+    """Per-joint noise std of sensor ``key`` (``tau_J_noise`` or ``tau_m_noise``) [N m]."""
+    return np.asarray(cfg[key], dtype=np.float64)

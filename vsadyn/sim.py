@@ -1,0 +1,652 @@
+"""The batched simulator of the DVSA arm.
+
+Plant (link-referred, per joint)::
+
+    M(q) q'' + C(q, q') q' + g(q) + tau_f,link(q') = tau_J + tau_ext
+    B theta'' + tau_J + tau_f,motor(theta') = tau_m
+    tau_J = K(t) (theta - q)
+
+``K(t)`` follows the scenario's stiffness schedule: after a level change the
+spring stiffness blends smoothly (smoothstep) from the old to the new value over
+the model's ``switch_time``. The link dynamics are the closed form of
+`vsadyn.twolink` (equal to Pinocchio's), so many runs are integrated at once:
+the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
+advanced by fixed-step RK4 at ``sim.rate`` (>= 2 kHz) with the motor torque
+held over each 1 kHz control period. Sensors and controller run at 1 kHz
+(`vsadyn.sensors`, `vsadyn.controller`). Contact forces (`vsadyn.contact`) are
+linear in time between control instants.
+
+Reproducibility: every run draws from its own ``numpy.random.SeedSequence``
+(from ``Scenario.seed``), split into independent streams for motion,
+collisions and sensor noise. Scenarios are cut into ``sim.n_batches`` fixed
+batches; the number of worker processes only decides which process integrates
+which batch, so results are bit-identical whatever ``n_workers``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from . import twolink
+from .config import config_hash, default_config, merge_config
+from .contact import Collision, collision_tracks, contact_torque, sample_collisions
+from .controller import GainScheduledPID
+from .errors import ConfigError, DimensionError, StiffnessLevelError
+from .model import ArmModel, Friction
+from .motion import Reference, point_to_point_reference
+from .recording import N_LEVELS, Recording
+from .sensors import encoder_resolution, velocity_alpha
+
+__all__ = ["Scenario", "PlantDynamics", "Trajectory", "integrate", "simulate", "stiffness_track", "VERSION"]
+
+VERSION = "0.1.0"
+
+
+def _check_level_pair(lv: Any, where: str) -> tuple[int, int]:
+    vals = list(np.asarray(lv).reshape(-1)) if np.ndim(lv) else [lv]
+    if np.ndim(lv) != 1 or len(vals) != 2:
+        raise DimensionError(f"{where}: expected a pair of levels (l1, l2), got shape {np.shape(lv)}")
+    try:
+        fl = [float(v) for v in vals]
+    except (TypeError, ValueError) as exc:
+        raise StiffnessLevelError(f"{where}: expected integer levels 1..{N_LEVELS}, got {np.asarray(lv).tolist()}") from exc
+    if any(not (np.isfinite(v) and v == round(v) and 1 <= v <= N_LEVELS) for v in fl):
+        raise StiffnessLevelError(f"{where}: expected levels 1..{N_LEVELS}, got {np.asarray(lv).tolist()}")
+    return int(fl[0]), int(fl[1])
+
+
+@dataclass
+class Scenario:
+    """One simulated run.
+
+    Parameters
+    ----------
+    name : str
+        Name of the recording.
+    duration : float
+        Length [s].
+    seed : int or sequence of int
+        Entropy of the run's ``SeedSequence``.
+    levels : (l1, l2) or list of (t, (l1, l2))
+        Constant stiffness levels, or a schedule (first entry at t = 0).
+    reference : Reference, optional
+        Joint reference; ``None`` draws random point-to-point motion.
+    collisions : "random", or a list of `Collision`
+        ``[]`` for collision-free motion.
+    collision_links : tuple of int
+        Links the random collisions may hit (0, 1).
+    noise : bool
+        Add sensor noise (encoder quantisation is always applied).
+    meta : dict
+        Extra entries for the recording's ``meta``.
+    """
+
+    name: str
+    duration: float
+    seed: Any
+    levels: Any = (4, 4)
+    reference: Reference | None = None
+    collisions: Any = "random"
+    collision_links: tuple = (0, 1)
+    noise: bool = True
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ConfigError(f"scenario {self.name!r}: duration expected > 0 s, got {self.duration!r}")
+        lv = self.levels
+        try:
+            entries = list(lv)
+        except TypeError as exc:
+            raise StiffnessLevelError(f"scenario {self.name!r} levels: expected (l1, l2) or a schedule, got {lv!r}") from exc
+        if not entries or not isinstance(entries[0], (tuple, list)):
+            self.schedule = [(0.0, _check_level_pair(entries, f"scenario {self.name!r} levels"))]
+        else:
+            sched = []
+            for i, entry in enumerate(lv):
+                try:
+                    t, pair = entry
+                except (TypeError, ValueError) as exc:
+                    raise ConfigError(
+                        f"scenario {self.name!r} levels[{i}]: expected (t, (l1, l2)), got {entry!r}"
+                    ) from exc
+                sched.append((float(t), _check_level_pair(pair, f"scenario {self.name!r} levels[{i}]")))
+            if not sched or sched[0][0] != 0.0:
+                raise ConfigError(f"scenario {self.name!r}: a level schedule must start at t = 0")
+            if any(b[0] <= a[0] for a, b in zip(sched, sched[1:])):
+                raise ConfigError(f"scenario {self.name!r}: level schedule times must increase")
+            self.schedule = sched
+        if isinstance(self.collisions, str):
+            if self.collisions != "random":
+                raise ConfigError(f"scenario {self.name!r}: collisions expected 'random' or a list, got {self.collisions!r}")
+        else:
+            cols = list(self.collisions)
+            for c in cols:
+                if not isinstance(c, Collision):
+                    raise ConfigError(f"scenario {self.name!r}: collisions expected Collision objects, got {type(c).__name__}")
+            self.collisions = cols
+        if self.reference is not None and not isinstance(self.reference, Reference):
+            raise ConfigError(f"scenario {self.name!r}: reference expected a vsadyn.motion.Reference")
+
+    def seed_sequence(self) -> np.random.SeedSequence:
+        s = self.seed
+        ent = [int(v) for v in s] if isinstance(s, (tuple, list)) else int(s)
+        return np.random.SeedSequence(ent)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-serialisable summary (for ``meta``)."""
+        return {
+            "name": self.name,
+            "duration": float(self.duration),
+            "seed": list(self.seed) if isinstance(self.seed, (tuple, list)) else int(self.seed),
+            "levels": [[t, list(p)] for t, p in self.schedule],
+            "reference": "point-to-point" if self.reference is None else "given",
+            "collisions": "random" if isinstance(self.collisions, str) else [c.to_dict() for c in self.collisions],
+            "collision_links": list(self.collision_links),
+            "noise": bool(self.noise),
+        }
+
+
+def stiffness_track(
+    schedule: Sequence[tuple[float, tuple[int, int]]], table: np.ndarray, t: np.ndarray, switch_time: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Commanded levels and spring stiffness on the grid ``t``.
+
+    Returns ``levels`` (int8, shape (N, 2)) and ``K`` (shape (N, 2)) [N m/rad]:
+    after a change at ``t_s`` the stiffness moves from the old to the new value
+    as ``smoothstep((t - t_s) / switch_time)``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    levels = np.empty((t.size, 2), dtype=np.int8)
+    K = np.empty((t.size, 2))
+    ji = np.arange(2)
+    prev = None
+    for i, (ts, pair) in enumerate(schedule):
+        t_next = schedule[i + 1][0] if i + 1 < len(schedule) else np.inf
+        sel = (t >= ts) & (t < t_next) if i > 0 else (t < t_next)
+        levels[sel] = pair
+        k_new = table[ji, np.asarray(pair) - 1]
+        if prev is None or switch_time <= 0:
+            K[sel] = k_new
+        else:
+            s = np.clip((t[sel] - ts) / switch_time, 0.0, 1.0)[:, None]
+            K[sel] = prev + (k_new - prev) * (3 * s**2 - 2 * s**3)
+        prev = k_new
+    return levels, K
+
+
+# ----------------------------------------------------------------- plant
+class PlantDynamics:
+    """Right-hand side of the plant, batched: state ``x`` of shape (4, 2, B) = (q, theta, dq, dtheta).
+
+    Parameters
+    ----------
+    plant : ArmModel
+    friction : bool
+        Include link- and motor-side friction.
+    hold : sequence of 4 bool, optional
+        Hold (zero acceleration of) link 1, link 2, motor 1, motor 2; a held
+        link joint is a locked joint (the other link's equation is solved with
+        its own inertia). For physics checks.
+    """
+
+    def __init__(self, plant: ArmModel, friction: bool = True, hold: Sequence[bool] | None = None) -> None:
+        self.p = twolink.TwoLinkParams.from_model(plant)
+        p = self.p
+        self.alpha, self.beta = p.alpha, p.beta
+        self.A = p.I[0] + p.I[1] + p.m[1] * float(p.a @ p.a)
+        self.I2 = float(p.I[1])
+        u1, h2, g0 = p.u1, p.h[1], p.g0
+        self.G1c = g0[0] * u1[1] - g0[1] * u1[0]
+        self.G1s = g0[0] * u1[0] + g0[1] * u1[1]
+        self.G2c = g0[0] * h2[1] - g0[1] * h2[0]
+        self.G2s = g0[0] * h2[0] + g0[1] * h2[1]
+        self.ax, self.ay = float(p.a[0]), float(p.a[1])
+        self.Binv = (1.0 / np.asarray(plant.rotor_inertia, dtype=np.float64))[:, None]
+        lf, mf = plant.link_friction, plant.motor_friction
+        if not friction:
+            lf = mf = Friction.zero(2)
+        col = lambda k: np.stack([getattr(lf, k), getattr(mf, k)])[:, :, None]  # (2 sides, 2 joints, 1)
+        self.fc, self.fv, self.fs = col("coulomb"), col("viscous"), col("stribeck")
+        self.inv_vs, self.inv_vsm = 1.0 / col("v_stribeck"), 1.0 / col("v_smooth")
+        self.friction = bool(friction) and bool(np.any(self.fc) or np.any(self.fv) or np.any(self.fs))
+        self.hold = None if hold is None else np.asarray(hold, dtype=bool)
+        if self.hold is not None and self.hold.shape != (4,):
+            raise DimensionError(f"hold: expected 4 flags (link1, link2, motor1, motor2), got {self.hold.shape}")
+
+    def friction_torque(self, v: np.ndarray) -> np.ndarray:
+        """Link and motor friction for velocities ``v`` of shape (2, 2, B) (side, joint, run)."""
+        r = v * self.inv_vs
+        return (self.fc + self.fs * np.exp(-r * r)) * np.tanh(v * self.inv_vsm) + self.fv * v
+
+    def derivative(
+        self, x: np.ndarray, tau_m: np.ndarray, K: np.ndarray, F: np.ndarray, s: np.ndarray, on2: np.ndarray,
+        tau_e: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """dx/dt for state ``x`` (4, 2, B), motor torque ``tau_m`` (2, B), stiffness ``K`` (2, B).
+
+        The contact force ``F`` (signed by its direction, shape (B,)) acts at
+        distance ``s`` (B,) from the joint of link 2 where ``on2`` is 1, else of
+        link 1 (`vsadyn.contact.contact_torque`). ``tau_e`` (2, B), optional, is a
+        further generalised external torque on the links [N m].
+        """
+        q, th = x[0], x[1]
+        cq, sq = np.cos(q), np.sin(q)
+        c1, c2, s1, s2 = cq[0], cq[1], sq[0], sq[1]
+        d1, d2 = x[2, 0], x[2, 1]
+        if self.beta:
+            P = self.alpha * c2 + self.beta * s2
+            hh = self.beta * c2 - self.alpha * s2
+        else:
+            P = self.alpha * c2
+            hh = -self.alpha * s2
+        m11 = self.A + 2.0 * P
+        m12 = self.I2 + P
+        c12 = c1 * c2 - s1 * s2
+        if self.G2s:
+            g2 = self.G2c * c12 + self.G2s * (s1 * c2 + c1 * s2)
+        else:
+            g2 = self.G2c * c12
+        g1 = (self.G1c * c1 + self.G1s * s1 if self.G1s else self.G1c * c1) + g2
+        tauJ = K * (th - q)
+        lever = self.ax * c2 + self.ay * s2 if self.ay else self.ax * c2
+        Fs2 = F * on2 * s
+        rhs1 = tauJ[0] + F * (s + on2 * lever) - hh * (2.0 * d1 + d2) * d2 - g1
+        rhs2 = tauJ[1] + Fs2 + hh * d1 * d1 - g2
+        if tau_e is not None:
+            rhs1 = rhs1 + tau_e[0]
+            rhs2 = rhs2 + tau_e[1]
+        dm = tau_m - tauJ
+        if self.friction:
+            f = self.friction_torque(x[2:4])
+            rhs1 = rhs1 - f[0, 0]
+            rhs2 = rhs2 - f[0, 1]
+            dm = dm - f[1]
+        out = np.empty_like(x)
+        out[0:2] = x[2:4]
+        h = self.hold
+        if h is None or not (h[0] or h[1]):
+            det = m11 * self.I2 - m12 * m12
+            out[2, 0] = (self.I2 * rhs1 - m12 * rhs2) / det
+            out[2, 1] = (m11 * rhs2 - m12 * rhs1) / det
+        elif h[0] and h[1]:
+            out[2] = 0.0
+        elif h[0]:
+            out[2, 0], out[2, 1] = 0.0, rhs2 / self.I2
+        else:
+            out[2, 0], out[2, 1] = rhs1 / m11, 0.0
+        out[3] = dm * self.Binv
+        if h is not None:
+            out[3, h[2:]] = 0.0
+        return out
+
+    def energy(self, x: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """Total mechanical energy [J] of states ``x`` (4, 2, B): link kinetic + potential + rotor + spring."""
+        q = np.moveaxis(x[0], 0, -1)
+        dq = np.moveaxis(x[2], 0, -1)
+        T = twolink.kinetic_energy(self.p, q, dq)
+        V = twolink.potential_energy(self.p, q)
+        Tm = 0.5 * np.sum(x[3] ** 2 / self.Binv, axis=0)
+        Vs = 0.5 * np.sum(K * (x[1] - x[0]) ** 2, axis=0)
+        return T + V + Tm + Vs
+
+
+def _rk4(f: Callable[..., np.ndarray], x: np.ndarray, h: float, tau: np.ndarray,
+         K: tuple, F: tuple, s: np.ndarray, on2: np.ndarray) -> np.ndarray:
+    """One classical Runge-Kutta step; ``K`` and ``F`` hold the values at t, t + h/2 and t + h."""
+    k1 = f(x, tau, K[0], F[0], s, on2)
+    k2 = f(x + (0.5 * h) * k1, tau, K[1], F[1], s, on2)
+    k3 = f(x + (0.5 * h) * k2, tau, K[1], F[1], s, on2)
+    k4 = f(x + h * k3, tau, K[2], F[2], s, on2)
+    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+@dataclass
+class Trajectory:
+    """Result of `integrate`: arrays of shape (N, B, 2) sampled at ``t`` (shape (N,)) [SI units]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    theta: np.ndarray
+    dq: np.ndarray
+    dtheta: np.ndarray
+    energy: np.ndarray  # shape (N, B) [J]
+
+
+def integrate(
+    plant: ArmModel,
+    x0: np.ndarray,
+    duration: float,
+    rate: float = 2000.0,
+    tau_m: np.ndarray | float = 0.0,
+    tau_ext: np.ndarray | float = 0.0,
+    levels: tuple[int, int] = (4, 4),
+    friction: bool = True,
+    hold: Sequence[bool] | None = None,
+    out_every: int = 1,
+) -> Trajectory:
+    """Integrate the open-loop plant with constant motor and external torques (for physics checks).
+
+    Parameters
+    ----------
+    plant : ArmModel
+    x0 : ndarray, shape (B, 8)
+        Initial states ``[q1, q2, dq1, dq2, theta1, theta2, dtheta1, dtheta2]``.
+    duration : float
+        [s].
+    rate : float
+        RK4 rate [Hz].
+    tau_m, tau_ext : float or ndarray, shape (B, 2)
+        Constant motor torque and external joint torque [N m].
+    levels : (l1, l2)
+        Stiffness levels.
+    friction : bool
+    hold : 4 bools, optional
+        See `PlantDynamics`.
+    out_every : int
+        Keep every ``out_every``-th step.
+    """
+    x0 = np.asarray(x0, dtype=np.float64)
+    if x0.ndim != 2 or x0.shape[1] != 8:
+        raise DimensionError(f"x0: expected shape (B, 8), got {x0.shape}")
+    B = x0.shape[0]
+    dyn = PlantDynamics(plant, friction=friction, hold=hold)
+    lv = _check_level_pair(levels, "levels")
+    K = np.broadcast_to(plant.stiffness(np.array(lv))[:, None], (2, B)).copy()
+    tm = np.broadcast_to(np.asarray(tau_m, dtype=np.float64), (B, 2)).T.copy()
+    te = np.broadcast_to(np.asarray(tau_ext, dtype=np.float64), (B, 2)).T.copy()
+    x = np.stack([x0[:, 0:2].T, x0[:, 4:6].T, x0[:, 2:4].T, x0[:, 6:8].T])
+    n = int(round(duration * rate))
+    h = 1.0 / rate
+    zero = np.zeros(B)
+    ext = te if np.any(te) else None
+
+    def f(xx, tau, KK, F, s, on2):
+        return dyn.derivative(xx, tau, KK, F, s, on2, tau_e=ext)
+
+    rec = [x.copy()]
+    for k in range(n):
+        x = _rk4(f, x, h, tm, (K, K, K), (zero, zero, zero), zero, zero)
+        if (k + 1) % out_every == 0:
+            rec.append(x.copy())
+    X = np.stack(rec)  # (N, 4, 2, B)
+    t = np.arange(X.shape[0]) * h * out_every
+    E = np.stack([dyn.energy(xx, K) for xx in X])
+    tr = lambda a: np.moveaxis(a, -1, 1)  # (N, 2, B) -> (N, B, 2)
+    return Trajectory(t=t, q=tr(X[:, 0]), theta=tr(X[:, 1]), dq=tr(X[:, 2]), dtheta=tr(X[:, 3]), energy=E)
+
+
+# -------------------------------------------------------- closed loop runs
+def _full_config(config: Mapping[str, Any] | None) -> dict[str, Any]:
+    return default_config() if config is None else merge_config(default_config(), config)
+
+
+def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainScheduledPID, cfg: Mapping[str, Any]) -> dict:
+    """Everything of one run that does not depend on the closed loop: reference, levels, contacts, plan."""
+    fs = float(cfg["controller"]["rate"])
+    n_w = int(round(float(cfg["sim"]["warmup"]) * fs))
+    n = int(round(sc.duration * fs))
+    N = n_w + n
+    t = -n_w / fs + np.arange(N + 1) / fs
+    ss = sc.seed_sequence()
+    s_motion, s_coll, s_noise = ss.spawn(3)
+    l1, l2 = ctrl.params.link_lengths
+    if sc.reference is None:
+        ref = point_to_point_reference(np.random.default_rng(s_motion), (N + 1) / fs, fs, l1, l2, cfg["motion"],
+                                       t0=-n_w / fs)
+        q_r, dq_r, ddq_r = ref.sample(t)
+    else:
+        q_r, dq_r, ddq_r = sc.reference.sample(t)
+    levels, K = stiffness_track(sc.schedule, plant.stiffness_table, t, float(plant.switch_time))
+    if not cfg["sim"]["contacts"]:
+        cols: list[Collision] = []
+    elif isinstance(sc.collisions, str):
+        cols = sample_collisions(np.random.default_rng(s_coll), sc.duration, sc.collision_links, (l1, l2),
+                                 cfg["collision"])
+    else:
+        cols = list(sc.collisions)
+    tracks = collision_tracks(cols, t)
+    theta_d, tau_ff = ctrl.plan(q_r, ddq_r, levels)
+    p_true = twolink.TwoLinkParams.from_model(plant)
+    q0, dq0 = q_r[0], dq_r[0]
+    th0 = q0 + twolink.gravity(p_true, q0) / K[0]
+    return dict(scenario=sc, n_w=n_w, n=n, N=N, t=t, q_r=q_r, dq_r=dq_r, ddq_r=ddq_r, levels=levels, K=K,
+                collisions=cols, tracks=tracks, theta_d=theta_d, tau_ff=tau_ff,
+                x0=np.stack([q0, th0, dq0, dq0]), noise_seed=s_noise)
+
+
+def _stack(preps: list[dict], key: str, N: int, pad: str) -> np.ndarray:
+    """Stack per-run arrays of shape (N_j + 1, ...) to (N + 1, ..., B), padded at the end."""
+    out = []
+    for p in preps:
+        a = p[key] if key in p else p["tracks"][key]
+        extra = N + 1 - a.shape[0]
+        if extra:
+            widths = [(0, extra)] + [(0, 0)] * (a.ndim - 1)
+            a = np.pad(a, widths, mode="edge" if pad == "edge" else "constant")
+        out.append(a)
+    return np.stack(out, axis=-1)
+
+
+def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: Mapping[str, Any],
+               progress: bool = False, position: int = 0) -> dict[str, np.ndarray]:
+    """Integrate a batch of prepared runs in closed loop; arrays of shape (N, 2, B)."""
+    fs = float(cfg["controller"]["rate"])
+    rate = float(cfg["sim"]["rate"])
+    nsub = int(round(rate / fs))
+    if rate < 2000.0:
+        raise ConfigError(f"sim.rate: expected at least 2000 Hz, got {rate}")
+    if abs(nsub * fs - rate) > 1e-9 * rate:
+        raise ConfigError(f"sim.rate: expected an integer multiple of the controller rate {fs} Hz, got {rate}")
+    B = len(preps)
+    N = max(p["N"] for p in preps)
+    qr = _stack(preps, "q_r", N, "edge")
+    dqr = _stack(preps, "dq_r", N, "zero")
+    thd = _stack(preps, "theta_d", N, "edge")
+    tff = _stack(preps, "tau_ff", N, "edge")
+    Kt = _stack(preps, "K", N, "edge")
+    lvi = _stack(preps, "levels", N, "edge").astype(np.int64) - 1
+    Fs = _stack(preps, "signed", N, "zero")
+    link = _stack(preps, "link", N, "zero")
+    pt = _stack(preps, "point", N, "zero")
+    # contact geometry for the step k -> k+1: that of whichever end is in contact
+    nxt = link[1:] >= 0
+    S = np.where(nxt, pt[1:], pt[:-1])
+    L1 = np.where(nxt, link[1:] == 1, link[:-1] == 1).astype(np.float64)
+    Kchange = np.any(Kt[1:] != Kt[:-1], axis=(1, 2))
+    dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]))
+    sens = cfg["sensors"]
+    if float(sens["rate"]) != fs:
+        raise ConfigError(f"sensors.rate: expected the controller rate {fs} Hz, got {sens['rate']}")
+    res_q = encoder_resolution(sens["link_encoder_counts"])
+    res_th = encoder_resolution(sens["motor_encoder_counts"])
+    alpha = velocity_alpha(float(sens["velocity_cutoff"]), fs)
+    x = np.stack([p["x0"] for p in preps], axis=-1)  # (4, 2, B)
+    qm = res_q * np.round(x[0] / res_q)
+    thm = res_th * np.round(x[1] / res_th)
+    vq, vth = x[2].copy(), x[3].copy()
+    ctrl.reset(B)
+    h = 1.0 / rate
+    fr = np.array([[i / nsub, (i + 0.5) / nsub, (i + 1) / nsub] for i in range(nsub)]).reshape(-1, 1)
+    Q = np.empty((N, 2, B)); TH = np.empty_like(Q); DQ = np.empty_like(Q); DTH = np.empty_like(Q)
+    VQ = np.empty_like(Q); VTH = np.empty_like(Q); TAU = np.empty_like(Q)
+    f = dyn.derivative
+    steps = range(N)
+    if progress:
+        from tqdm import tqdm
+
+        if mp.current_process().name != "MainProcess":
+            import threading
+
+            tqdm.set_lock(threading.RLock())  # no inter-process lock (it would leak a semaphore)
+        steps = tqdm(steps, desc=f"batch {position}", position=position, leave=False, mininterval=1.0)
+    for k in steps:
+        if k > 0:
+            qn = res_q * np.round(x[0] / res_q)
+            thn = res_th * np.round(x[1] / res_th)
+            vq = vq + alpha * ((qn - qm) * fs - vq)
+            vth = vth + alpha * ((thn - thm) * fs - vth)
+            qm, thm = qn, thn
+        Q[k] = x[0]; TH[k] = x[1]; DQ[k] = x[2]; DTH[k] = x[3]; VQ[k] = vq; VTH[k] = vth
+        tau = ctrl.step(thd[k], tff[k], qr[k], dqr[k], lvi[k], qm, vq, thm, vth)
+        TAU[k] = tau
+        K0 = Kt[k]
+        Fp = Fs[k] + fr * (Fs[k + 1] - Fs[k])  # (3 nsub, B)
+        Kp = (K0 + fr[:, :, None] * (Kt[k + 1] - K0)) if Kchange[k] else None
+        sk, lk = S[k], L1[k]
+        for i in range(nsub):
+            Ks = (K0, K0, K0) if Kp is None else (Kp[3 * i], Kp[3 * i + 1], Kp[3 * i + 2])
+            x = _rk4(f, x, h, tau, Ks, (Fp[3 * i], Fp[3 * i + 1], Fp[3 * i + 2]), sk, lk)
+    return dict(Q=Q, TH=TH, DQ=DQ, DTH=DTH, VQ=VQ, VTH=VTH, TAU=TAU)
+
+
+def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, cfg: Mapping[str, Any],
+            chash: str) -> Recording:
+    """The recording of run ``j`` of a batch: measured signals, noise, ground truth, meta."""
+    sc: Scenario = prep["scenario"]
+    fs = float(cfg["controller"]["rate"])
+    sens = cfg["sensors"]
+    a, b = prep["n_w"], prep["n_w"] + prep["n"]
+    take = lambda key: out[key][a:b, :, j]
+    q_true, th_true = take("Q"), take("TH")
+    res_q = encoder_resolution(sens["link_encoder_counts"])
+    res_th = encoder_resolution(sens["motor_encoder_counts"])
+    q_m = res_q * np.round(q_true / res_q)
+    th_m = res_th * np.round(th_true / res_th)
+    levels = prep["levels"][a:b]
+    K_nom = nominal.stiffness_table[np.arange(2)[None, :], levels.astype(np.int64) - 1]
+    tau_J = K_nom * (th_m - q_m)
+    tau_m = take("TAU").copy()
+    if sc.noise:
+        rng = np.random.default_rng(prep["noise_seed"])
+        tau_J = tau_J + rng.standard_normal(tau_J.shape) * np.asarray(sens["tau_J_noise"], dtype=np.float64)
+        tau_m = tau_m + rng.standard_normal(tau_m.shape) * np.asarray(sens["tau_m_noise"], dtype=np.float64)
+    tr = {k: v[a:b] for k, v in prep["tracks"].items()}
+    p = twolink.TwoLinkParams.from_model(plant)
+    tau_ext = contact_torque(q_true, tr["signed"], tr["point"], tr["link"], p.a)
+    label = (tr["force"] > float(cfg["collision"]["switch_threshold"])).astype(np.int8)
+    cols = [c.to_dict() for c in prep["collisions"]]
+    desc = sc.describe()
+    constant = len(sc.schedule) == 1 and len(set(sc.schedule[0][1])) == 1
+    meta = {
+        "name": sc.name,
+        "seed": desc["seed"],
+        "scenario": desc,
+        "level": int(sc.schedule[0][1][0]) if constant else None,
+        "config_hash": chash,
+        "version": VERSION,
+        "plant": plant.name,
+        "plant_deviation": cfg["plant_deviation"],
+        "collisions": cols,
+        "n_collisions": len(cols),
+        "sensor_noise": {"tau_J": list(sens["tau_J_noise"]) if sc.noise else [0.0, 0.0],
+                         "tau_m": list(sens["tau_m_noise"]) if sc.noise else [0.0, 0.0],
+                         "link_encoder_counts": sens["link_encoder_counts"],
+                         "motor_encoder_counts": sens["motor_encoder_counts"]},
+        "assumptions": "simulated DVSA arm; geometry, stiffness table, friction and noise are stated assumptions",
+    }
+    meta.update(sc.meta)
+    return Recording(
+        t=np.arange(prep["n"]) / fs,
+        q=q_m,
+        dq=take("VQ").copy(),
+        theta=th_m,
+        dtheta=take("VTH").copy(),
+        tau_J=tau_J,
+        tau_m=tau_m,
+        q_ref=prep["q_r"][a:b].copy(),
+        dq_ref=prep["dq_r"][a:b].copy(),
+        ddq_ref=prep["ddq_r"][a:b].copy(),
+        stiffness_level=levels.copy(),
+        label=label,
+        contact_link=tr["link"].copy(),
+        contact_force=tr["force"].copy(),
+        contact_point=tr["point"].copy(),
+        tau_ext=tau_ext,
+        q_true=q_true.copy(),
+        dq_true=take("DQ").copy(),
+        meta=meta,
+        fs=fs,
+    )
+
+
+def _batch_job(payload: dict) -> list:
+    """Simulate one batch (in this or a worker process); returns recordings or what ``sink`` returns."""
+    plant = ArmModel.from_dict(payload["plant"])
+    nominal = ArmModel.from_dict(payload["nominal"])
+    cfg = payload["config"]
+    ctrl = GainScheduledPID(nominal, cfg["controller"], float(cfg["controller"]["rate"]))
+    preps = [_prepare(sc, plant, nominal, ctrl, cfg) for sc in payload["scenarios"]]
+    out = _run_batch(preps, plant, ctrl, cfg, progress=payload["progress"], position=payload["index"])
+    sink = payload["sink"]
+    res = []
+    for j, prep in enumerate(preps):
+        rec = _finish(prep, out, j, plant, nominal, cfg, payload["config_hash"])
+        res.append(rec if sink is None else sink(rec))
+    return res
+
+
+def simulate(
+    scenarios: Sequence[Scenario],
+    plant: ArmModel | None = None,
+    config: Mapping[str, Any] | None = None,
+    progress: bool = False,
+    n_workers: int | None = None,
+    nominal: ArmModel | None = None,
+    sink: Callable[[Recording], Any] | None = None,
+) -> list:
+    """Simulate scenarios in closed loop and return one `Recording` per scenario (in order).
+
+    Parameters
+    ----------
+    scenarios : list of Scenario
+    plant : ArmModel, optional
+        The simulated arm (default: ``ArmModel.true_plant(config)``).
+    config : mapping, optional
+        Overrides of the default configuration (unknown keys raise `ConfigError`).
+    progress : bool
+        Show tqdm progress bars.
+    n_workers : int, optional
+        Processes (default ``config["sim"]["n_workers"]``); never changes the results.
+        Worker processes are started with the ``spawn`` method, so a script that
+        calls this with more than one worker needs the ``if __name__ == "__main__":`` guard.
+    nominal : ArmModel, optional
+        The model the controller uses and the robot's torque report assumes
+        (default: ``ArmModel.nominal(config)``).
+    sink : callable, optional
+        Called with each recording inside the process that simulated it (it must be
+        picklable); its return values replace the recordings in the result.
+    """
+    cfg = _full_config(config)
+    scenarios = list(scenarios)
+    if not scenarios:
+        return []
+    for sc in scenarios:
+        if not isinstance(sc, Scenario):
+            raise ConfigError(f"simulate: expected Scenario objects, got {type(sc).__name__}")
+    plant = ArmModel.true_plant(cfg) if plant is None else plant
+    nominal = ArmModel.nominal(cfg) if nominal is None else nominal
+    nb = max(1, min(int(cfg["sim"]["n_batches"]), len(scenarios)))
+    groups = [list(range(b, len(scenarios), nb)) for b in range(nb)]
+    chash = config_hash(cfg)
+    payloads = [
+        dict(scenarios=[scenarios[i] for i in g], plant=plant.to_dict(), nominal=nominal.to_dict(), config=cfg,
+             config_hash=chash, progress=progress, index=b, sink=sink)
+        for b, g in enumerate(groups)
+    ]
+    nw = int(cfg["sim"]["n_workers"] if n_workers is None else n_workers)
+    nw = max(1, min(nw, len(payloads)))
+    if nw == 1:
+        results = [_batch_job(p) for p in payloads]
+    else:
+        with mp.get_context("spawn").Pool(nw) as pool:
+            results = pool.map(_batch_job, payloads, chunksize=1)
+    out: list = [None] * len(scenarios)
+    for g, res in zip(groups, results):
+        for i, r in zip(g, res):
+            out[i] = r
+    return out

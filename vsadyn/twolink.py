@@ -1,0 +1,204 @@
+"""Closed-form dynamics of the planar two-link arm, vectorised over a batch.
+
+The simulator integrates many runs at once and cannot afford a Pinocchio call
+per step, so the link dynamics are written out here in closed form. The
+parameters come from an `ArmModel`'s Pinocchio model (`TwoLinkParams.from_model`),
+and a test checks the result equals Pinocchio's ``crba``, ``computeCoriolisMatrix``,
+``computeGeneralizedGravity`` and ``rnea`` to 1e-10.
+
+Per link ``i`` (joint frame, rotating with ``q_i`` about z) the parameters are the
+mass ``m_i``, the first moment ``h_i = m_i c_i`` (x, y) and the inertia ``I_i``
+about the joint axis. Joint 2 sits at ``a = (a_x, a_y)`` in link 1's frame. With
+``P(q2) = alpha cos q2 + beta sin q2``, ``alpha = a . h_2``, ``beta = a_y h_2x - a_x h_2y``::
+
+    M11 = I1 + I2 + m2 |a|^2 + 2 P     M12 = I2 + P     M22 = I2
+    C   = [[h dq2, h (dq1 + dq2)], [-h dq1, 0]],   h = dP/dq2   (Christoffel form)
+    g   = gradient of  V = -g0 . (R(q1) u1 + R(q1 + q2) h2),   u1 = h1 + m2 a
+
+Arrays are batched on the leading axes: ``q`` has shape (..., 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError, DimensionError
+
+__all__ = ["TwoLinkParams", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea", "forward_dynamics",
+           "potential_energy", "kinetic_energy"]
+
+
+@dataclass(frozen=True)
+class TwoLinkParams:
+    """Parameters of the closed-form planar two-link model.
+
+    Attributes
+    ----------
+    m : ndarray, shape (2,)
+        Link masses [kg].
+    h : ndarray, shape (2, 2)
+        First moments ``m_i c_i`` in each link's joint frame (x, y) [kg m].
+    I : ndarray, shape (2,)
+        Inertia about each joint axis (z), at the joint frame [kg m^2].
+    a : ndarray, shape (2,)
+        Position of joint 2 in link 1's frame (x, y) [m].
+    g0 : ndarray, shape (2,)
+        Gravity vector in the plane (x, y) [m/s^2].
+    l2 : float
+        Length of link 2, joint 2 to the end-effector frame [m].
+    """
+
+    m: np.ndarray
+    h: np.ndarray
+    I: np.ndarray
+    a: np.ndarray
+    g0: np.ndarray
+
+    l2: float = 0.25
+
+    @property
+    def link_lengths(self) -> tuple[float, float]:
+        """(l1, l2): link 1 from joint 1 to joint 2, link 2 from joint 2 to the end-effector frame [m]."""
+        return float(np.hypot(*self.a)), float(self.l2)
+
+    @classmethod
+    def from_model(cls, model) -> "TwoLinkParams":
+        """Parameters of an `ArmModel` (or a ``pinocchio.Model``) of a planar two-link arm.
+
+        Raises `ConfigError` if the model is not two revolute joints about z with
+        placements that keep the motion planar.
+        """
+        pm = getattr(model, "pin_model", model)
+        if pm.nv != 2 or pm.nq != 2:
+            raise ConfigError(f"two-link model: expected nq = nv = 2, got nq={pm.nq}, nv={pm.nv}")
+        for jid in (1, 2):
+            pl = pm.jointPlacements[jid]
+            if not np.allclose(pl.rotation, np.eye(3), atol=1e-12):
+                raise ConfigError(f"two-link model: joint {jid} placement must not rotate the frame")
+            if jid == 1 and not np.allclose(pl.translation, 0.0, atol=1e-12):
+                raise ConfigError("two-link model: joint 1 must sit at the base origin")
+            sname = pm.joints[jid].shortname()
+            if sname not in ("JointModelRZ",):
+                raise ConfigError(f"two-link model: joint {jid} must be revolute about z, got {sname}")
+        if pm.parents[2] != 1:
+            raise ConfigError("two-link model: joint 2 must be a child of joint 1")
+        m = np.empty(2)
+        h = np.empty((2, 2))
+        inertia = np.empty(2)
+        for j in range(2):
+            p = pm.inertias[j + 1].toDynamicParameters()
+            m[j] = p[0]
+            h[j] = p[1:3]
+            inertia[j] = p[9]
+        a = np.asarray(pm.jointPlacements[2].translation[:2], dtype=np.float64).copy()
+        g0 = np.asarray(pm.gravity.linear[:2], dtype=np.float64).copy()
+        l2 = 0.25
+        for f in pm.frames:
+            if f.parentJoint == 2 and f.name in ("ee", "ee_fixed", "tool0", "end_effector"):
+                l2 = float(np.hypot(*f.placement.translation[:2]))
+                break
+        return cls(m=m, h=h, I=inertia, a=a, g0=g0, l2=l2)
+
+    # derived constants
+    @property
+    def alpha(self) -> float:
+        return float(self.a @ self.h[1])
+
+    @property
+    def beta(self) -> float:
+        return float(self.a[1] * self.h[1, 0] - self.a[0] * self.h[1, 1])
+
+    @property
+    def u1(self) -> np.ndarray:
+        return self.h[0] + self.m[1] * self.a
+
+
+def _check_q(name: str, q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[-1:] != (2,):
+        raise DimensionError(f"{name}: expected shape (..., 2), got {q.shape}")
+    return q
+
+
+def mass_matrix(p: TwoLinkParams, q: np.ndarray) -> np.ndarray:
+    """Joint-space inertia M(q), shape (..., 2, 2) [kg m^2] (link side only)."""
+    q = _check_q("q", q)
+    c2, s2 = np.cos(q[..., 1]), np.sin(q[..., 1])
+    P = p.alpha * c2 + p.beta * s2
+    m11 = p.I[0] + p.I[1] + p.m[1] * float(p.a @ p.a) + 2.0 * P
+    m12 = p.I[1] + P
+    m22 = np.full_like(m11, p.I[1])
+    return np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2)
+
+
+def coriolis_matrix(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Coriolis matrix C(q, q'), shape (..., 2, 2), with M' - 2C skew-symmetric."""
+    q, dq = _check_q("q", q), _check_q("dq", dq)
+    c2, s2 = np.cos(q[..., 1]), np.sin(q[..., 1])
+    hh = -p.alpha * s2 + p.beta * c2
+    d1, d2 = dq[..., 0], dq[..., 1]
+    z = np.zeros_like(hh)
+    return np.stack([np.stack([hh * d2, hh * (d1 + d2)], -1), np.stack([-hh * d1, z], -1)], -2)
+
+
+def gravity(p: TwoLinkParams, q: np.ndarray) -> np.ndarray:
+    """Gravity torque g(q), shape (..., 2) [N m]."""
+    q = _check_q("q", q)
+    q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
+    u1, h2 = p.u1, p.h[1]
+    # d/dphi of R(phi) u = R(phi) [-u_y, u_x]
+    def dR(phi, u):
+        c, s = np.cos(phi), np.sin(phi)
+        return np.stack([c * -u[1] - s * u[0], s * -u[1] + c * u[0]], -1)
+
+    t2 = -(dR(q12, h2) @ p.g0)
+    t1 = -(dR(q1, u1) @ p.g0) + t2
+    return np.stack([t1, t2], -1)
+
+
+def potential_energy(p: TwoLinkParams, q: np.ndarray) -> np.ndarray:
+    """Gravitational potential energy V(q), shape (...) [J], zero with every centre of mass at the origin."""
+    q = _check_q("q", q)
+    q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
+
+    def R(phi, u):
+        c, s = np.cos(phi), np.sin(phi)
+        return np.stack([c * u[0] - s * u[1], s * u[0] + c * u[1]], -1)
+
+    return -(R(q1, p.u1) @ p.g0) - (R(q12, p.h[1]) @ p.g0)
+
+
+def kinetic_energy(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Link kinetic energy 0.5 dq' M dq, shape (...) [J]."""
+    M = mass_matrix(p, q)
+    dq = _check_q("dq", dq)
+    return 0.5 * np.einsum("...i,...ij,...j->...", dq, M, dq)
+
+
+def nle(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Non-linear effects C(q, q') q' + g(q), shape (..., 2) [N m]."""
+    q, dq = _check_q("q", q), _check_q("dq", dq)
+    s2, c2 = np.sin(q[..., 1]), np.cos(q[..., 1])
+    hh = -p.alpha * s2 + p.beta * c2
+    d1, d2 = dq[..., 0], dq[..., 1]
+    cor = np.stack([hh * (2.0 * d1 * d2 + d2 * d2), -hh * d1 * d1], -1)
+    return cor + gravity(p, q)
+
+
+def rnea(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Inverse dynamics M(q) q'' + C(q, q') q' + g(q), shape (..., 2) [N m] (no friction)."""
+    ddq = _check_q("ddq", ddq)
+    M = mass_matrix(p, q)
+    return np.einsum("...ij,...j->...i", M, ddq) + nle(p, q, dq)
+
+
+def forward_dynamics(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Link acceleration q'' = M(q)^-1 (tau - C q' - g), shape (..., 2) [rad/s^2]."""
+    M = mass_matrix(p, q)
+    rhs = _check_q("tau", tau) - nle(p, q, dq)
+    det = M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] ** 2
+    a1 = (M[..., 1, 1] * rhs[..., 0] - M[..., 0, 1] * rhs[..., 1]) / det
+    a2 = (M[..., 0, 0] * rhs[..., 1] - M[..., 0, 1] * rhs[..., 0]) / det
+    return np.stack([a1, a2], -1)
