@@ -73,6 +73,7 @@ METHOD_NAMES = (
     "MOB-const", "MOB-dyn", "MOB-motor", "KF",
     "MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN",
     "Hybrid", "Oracle",
+    "Res-const", "Res-dyn",
 )
 #: the kind of each detector
 METHOD_KINDS = {
@@ -80,6 +81,8 @@ METHOD_KINDS = {
     "MAD-CNN": "learned", "M-CNN": "learned", "MD-CNN": "learned", "MA-CNN": "learned",
     "AD-CNN": "learned", "MNN": "learned", "1D-CNN": "learned",
     "Hybrid": "hybrid", "Oracle": "oracle",
+    # real robot without a dynamic model of its own: identified map of the controller's model torque
+    "Res-const": "model-based", "Res-dyn": "model-based",
 }
 KINDS = ("model-based", "learned", "hybrid", "oracle")
 LEVELS = ("4", "3", "2", "total", "real")

@@ -1,0 +1,361 @@
+"""The main comparison: model-based, learned and hybrid collision detectors on the same DVSA data.
+
+What it shows
+-------------
+On the paper's protocol (train on 4 min of level-4 collisions, or on 5 min of
+level-4 free motion for the model-based detectors; test on 10 min of
+collisions and 15 min of free motion at each of the levels 4, 3, 2), every
+detector is scored with one causal evaluation: detection failures (DFn),
+detection delay (DD), false positives in free motion (FPn) and inside
+collision recordings, per stiffness level and in total, with no continuous
+filter and with a 15 ms filter in both the causal mode (the default: a filter
+adds its delay) and the paper's after-the-fact mode; a 0-20 ms filter sweep
+for every detector, and the operating point of each detector (shortest causal
+filter with at most 10 free-motion false positives over the 45 test minutes).
+
+The model-based detectors run on the model **identified** from the level-4
+free-motion and excitation recordings, never on the simulator's truth.
+
+Run
+---
+``make compare`` (full paper scale, one seed, under 30 min on 2 cores), or::
+
+    python -m studies.compare --out runs/compare [--seed N | --seeds 0 1 2] [--scale F]
+        [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario overrides.json] [--data DIR]
+
+Outputs in ``--out``: ``results.json`` (schema 1), ``results.md``,
+``identified_model.json``, ``figures/*.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from vsadyn import ArmModel, ConfigError, Recording, __version__, load_scenario
+from vsadyn.config import config_hash
+from vsadyn.dataset import generate_dataset
+from vsadyn.fileio import atomic_write_json
+
+from . import report
+from .metrics import evaluate, oracle_decision
+
+__all__ = ["METHODS", "MethodSpec", "build_detector", "run_seed", "main"]
+
+#: every method of the comparison, in report order
+METHODS = (
+    "MOB-const",
+    "MOB-dyn",
+    "MOB-motor",
+    "KF",
+    "MAD-CNN",
+    "M-CNN",
+    "MD-CNN",
+    "MA-CNN",
+    "AD-CNN",
+    "MNN",
+    "1D-CNN",
+    "Hybrid",
+    "Oracle",
+)
+LEVELS = (4, 3, 2)
+SWEEP_MS = tuple(float(c) for c in range(0, 21))
+MAIN_CF = (0.0, 15.0)
+
+
+@dataclass
+class MethodSpec:
+    """How one method is built and what it trains on."""
+
+    name: str
+    kind: str
+    train: tuple[str, ...]  # dataset splits used by fit
+    note: str
+
+
+def _specs() -> dict[str, MethodSpec]:
+    mb = ("train_free",)
+    ln = ("train_collision",)
+    return {
+        "MOB-const": MethodSpec("MOB-const", "model-based", mb, "link-side momentum observer (K_O = 50/s), constant threshold"),
+        "MOB-dyn": MethodSpec("MOB-dyn", "model-based", mb, "link-side momentum observer, CasADi-tuned dynamic threshold"),
+        "MOB-motor": MethodSpec("MOB-motor", "model-based", mb, "motor-side (total momentum) observer from tau_m, dynamic threshold"),
+        "KF": MethodSpec("KF", "model-based", mb, "Kalman disturbance observer, dynamic threshold"),
+        "MAD-CNN": MethodSpec("MAD-CNN", "learned", ln, "as published (authors' code), causal preprocessing"),
+        "M-CNN": MethodSpec("M-CNN", "learned", ln, "ablation: modular only"),
+        "MD-CNN": MethodSpec("MD-CNN", "learned", ln, "ablation: modular + dilation"),
+        "MA-CNN": MethodSpec("MA-CNN", "learned", ln, "ablation: modular + attention"),
+        "AD-CNN": MethodSpec("AD-CNN", "learned", ln, "ablation: joint input (no modularisation)"),
+        "MNN": MethodSpec("MNN", "learned", ln, "Kim et al. 2021 baseline"),
+        "1D-CNN": MethodSpec("1D-CNN", "learned", ln, "Park et al. 2020 baseline"),
+        "Hybrid": MethodSpec(
+            "Hybrid", "hybrid", ("train_collision", "train_free"),
+            "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the level-4 free motion",
+        ),
+        "Oracle": MethodSpec("Oracle", "oracle", (), "true external torque above 3 sigma of the joint-torque noise (not causal-realisable)"),
+    }
+
+
+SPECS = _specs()
+
+
+class OracleDetector:
+    """The earliest possible detection: |true external torque| above k sigma of the torque noise.
+
+    It reads ground truth (``tau_ext``), so it is a lower bound, not a detector
+    a robot could run.
+    """
+
+    kind = "oracle"
+
+    def __init__(self, noise_std: Sequence[float]):
+        self.noise_std = np.asarray(noise_std, dtype=np.float64)
+
+    def fit(self, recordings: Sequence[Recording]) -> "OracleDetector":
+        return self
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        if recording.tau_ext is None:
+            raise ConfigError("Oracle: the recording carries no true external torque (tau_ext)")
+        return oracle_decision(recording.tau_ext, self.noise_std)
+
+
+def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool) -> Any:
+    """A fresh, unfitted detector for method ``name`` (see `METHODS`)."""
+    if name not in SPECS:
+        raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
+    if name == "Oracle":
+        return OracleDetector(cfg["sensors"]["tau_J_noise"])
+    if SPECS[name].kind == "model-based":
+        from observers import KalmanObserverDetector, MomentumObserverDetector
+
+        if name == "MOB-const":
+            return MomentumObserverDetector(model, threshold="constant")
+        if name == "MOB-dyn":
+            return MomentumObserverDetector(model, threshold="dynamic")
+        if name == "MOB-motor":
+            return MomentumObserverDetector(model, threshold="dynamic", side="motor")
+        return KalmanObserverDetector(model, threshold="dynamic")
+    from learned import HybridDetector, LearnedDetector
+
+    kw: dict[str, Any] = {"seed": seed}
+    if quick:
+        kw["epochs"] = 3
+    if name == "Hybrid":
+        return HybridDetector(arm_model=model, **kw)
+    return LearnedDetector(model=name, **kw)
+
+
+def _step_us(det: Any, rec: Recording, n: int) -> float | None:
+    """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``."""
+    if not hasattr(det, "stream"):
+        return None
+    s = det.stream()
+    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
+    for x in samples[: min(200, len(samples))]:  # warm-up (buffers, caches)
+        s.step(x)
+    s = det.stream()
+    t0 = time.perf_counter()
+    for x in samples:
+        s.step(x)
+    return (time.perf_counter() - t0) / len(samples) * 1e6
+
+
+def _identify(ds: Any, cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
+    from identification import identify
+
+    train = ds.select("train_free") + ds.select("excitation")
+    res = identify(train, ArmModel.nominal(cfg))
+    val = res.validate(ds.select("excitation_val"), true_model=ArmModel.true_plant(cfg),
+                       noise_floor=cfg["sensors"]["tau_J_noise"])
+    res.model.save_json(out / "identified_model.json")
+    return res.model, val
+
+
+def run_seed(
+    seed: int,
+    cfg: Mapping[str, Any],
+    methods: Sequence[str],
+    scale: float,
+    quick: bool,
+    out: Path,
+    data_root: Path,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Generate (or reuse) the data of one seed, identify, fit, run and evaluate every method."""
+    t_start = time.perf_counter()
+    ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{config_hash(cfg)}",
+                          seed=seed, scale=scale, config=cfg, progress=progress)
+    t_data = time.perf_counter() - t_start
+    model, ident = _identify(ds, cfg, out)
+    test = {lv: ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
+    fs = test[4][0].fs
+    rows: list[dict] = []
+    info: dict[str, dict] = {}
+    evals: dict[str, Any] = {}
+    traces: dict[str, Any] = {}
+    example = next(r for r in test[4] if r.n_events > 0)
+    bar = tqdm(methods, desc=f"seed {seed}: methods", disable=not progress, unit="method")
+    for name in bar:
+        bar.set_postfix_str(name)
+        spec = SPECS[name]
+        det = build_detector(name, model, cfg, seed, quick)
+        train = [r for s in spec.train for r in ds.select(s)]
+        t0 = time.perf_counter()
+        det.fit(train)
+        train_s = time.perf_counter() - t0
+        decisions = {str(lv): [] for lv in LEVELS}
+        for lv in LEVELS:
+            for rec in test[lv]:
+                decisions[str(lv)].append(report.trace(rec, det.predict(rec)))
+        step = _step_us(det, example, 300 if quick else 3000)
+        info[name] = {"kind": spec.kind, "train_s": float(train_s), "step_us": step, "note": spec.note,
+                      "train_splits": list(spec.train)}
+        grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
+        evals[name] = grid
+        rows += report.rows_from_grid(name, grid)
+        traces[name] = _example_signals(det, example)
+    return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
+            "traces": traces, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
+
+
+def _example_signals(det: Any, rec: Recording) -> dict[str, np.ndarray]:
+    out = {"decision": np.asarray(det.predict(rec), dtype=bool)}
+    if hasattr(det, "score"):
+        out["score"] = np.asarray(det.score(rec), dtype=np.float64)
+    return out
+
+
+def _best(rows: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: str) -> str | None:
+    """The method of a kind with the fewest DFn, then the lowest mean DD, at the 15 ms causal filter."""
+    sel = [r for r in rows if r["level"] == "total" and r["cf_mode"] == "causal" and float(r["cf_ms"]) == 15.0
+           and kind_of.get(r["method"]) == kind]
+    if not sel:
+        return None
+    sel.sort(key=lambda r: (r["DFn"], r["FPn_free"], r["DD_mean_ms"] if r["DD_mean_ms"] is not None else 1e9))
+    return sel[0]["method"]
+
+
+def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mapping[str, Any]) -> list[str]:
+    from . import figures
+
+    fig = out / "figures"
+    fig.mkdir(parents=True, exist_ok=True)
+    written = []
+    best_mb = _best(rows, kinds, "model-based")
+    sweep_methods = [m for m in ("MAD-CNN", best_mb, "Hybrid") if m and any(r["method"] == m for r in rows)]
+    if sweep_methods:
+        written.append(figures.filter_sweep(rows, fig / "filter_sweep.png", methods=sweep_methods,
+                                            title="Continuous filter sweep (all levels)"))
+    for cf in MAIN_CF:
+        written.append(figures.per_level_bars(rows, fig / f"per_level_cf{int(cf)}ms.png", cf_ms=cf, cf_mode="causal",
+                                              title=f"DFn / DD / FPn per level, causal CF {cf:g} ms"))
+    dd = {m: g[("total", 0.0, "causal")].dd_ms for m, g in res0["evals"].items() if ("total", 0.0, "causal") in g}
+    if dd:
+        written.append(figures.dd_distributions(dd, fig / "dd_distributions.png",
+                                                title="Detection delay, all levels, no filter"))
+    ex: Recording = res0["example"]
+    onset = int(np.flatnonzero(ex.label)[0])
+    scores = {m: s["score"] for m, s in res0["traces"].items() if "score" in s and m != "Oracle"}
+    pick = {m: scores[m] for m in ("MOB-dyn", "KF", "MAD-CNN", "Hybrid") if m in scores}
+    written.append(figures.example_trace(
+        ex.t, ex.label, fig / "example_trace.png",
+        torque={f"tau_J[{j}]": ex.tau_J[:, j] for j in range(ex.n_joints)} | {f"tau_ext[{j}]": ex.tau_ext[:, j] for j in range(ex.n_joints)},
+        scores=pick or None,
+        decisions={m: s["decision"] for m, s in res0["traces"].items() if m in pick} or None,
+        onset=onset,
+        title="One level-4 collision: torque, detector scores (threshold at 1 or 0.5), label",
+    ))
+    return [str(p) for p in written]
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m studies.compare", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--seed", type=int, default=None, help="one seed (data and training); default 0")
+    g.add_argument("--seeds", type=int, nargs="+", help="several seeds: results are their mean and spread")
+    p.add_argument("--scale", type=float, default=None, help="shrink every duration of the protocol (default 1)")
+    p.add_argument("--quick", action="store_true", help="small data (scale 0.04) and 3 epochs; minutes, for tests")
+    p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--scenario", default=None, help="JSON overrides of the arm/sensor/collision configuration")
+    p.add_argument("--data", default="runs/data", help="where generated datasets are cached (default runs/data)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    a = p.parse_args(argv)
+    if a.methods:
+        bad = [m for m in a.methods if m not in METHODS]
+        if bad:
+            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+    if a.scale is not None and not (a.scale > 0):
+        p.error(f"--scale: expected a positive factor, got {a.scale}")
+    return a
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    a = _parse(argv)
+    seeds = a.seeds if a.seeds else [0 if a.seed is None else a.seed]
+    scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
+    methods = [m for m in METHODS if (a.methods is None or m in a.methods)]
+    cfg = load_scenario(a.scenario)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    t0 = time.perf_counter()
+    per_seed = []
+    for s in seeds:
+        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, Path(a.data), progress=not a.no_progress))
+    wall = time.perf_counter() - t0
+    rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
+    minfo = {}
+    for name in methods:
+        ts = [r["methods"][name]["train_s"] for r in per_seed]
+        st = [r["methods"][name]["step_us"] for r in per_seed if r["methods"][name]["step_us"] is not None]
+        minfo[name] = dict(per_seed[0]["methods"][name])
+        minfo[name]["train_s"] = float(np.mean(ts))
+        minfo[name]["step_us"] = float(np.mean(st)) if st else None
+    config = {
+        "protocol": "paper",
+        "seeds": seeds,
+        "scale": scale,
+        "quick": bool(a.quick),
+        "scenario": a.scenario,
+        "config_hash": config_hash(cfg),
+        "library_version": __version__,
+        "fs": 1000.0,
+        "levels": [str(lv) for lv in LEVELS],
+        "cf_ms_sweep": list(SWEEP_MS),
+        "wall_s": round(wall, 1),
+        "datasets": [r["dataset"] for r in per_seed],
+        "data_summary": per_seed[0]["summary"],
+        "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/config.py)",
+        "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
+    }
+    results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"])
+    report.write_results(out / "results.json", results)
+    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
+    kinds = {m: minfo[m]["kind"] for m in minfo}
+    figs = _figures(out, rows, kinds, per_seed[0])
+    atomic_write_json(out / "figures.json", {"figures": figs})
+    print((out / "results.md").read_text())
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "
+          f"wall time {wall:.0f} s")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""The main comparison runs end to end at a small scale and writes what it promises."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from studies import compare, report
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare")
+    data = tmp_path_factory.mktemp("data")
+    res = compare.main(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
+    return out, res
+
+
+def test_quick_comparison_writes_valid_results(quick_results):
+    out, res = quick_results
+    on_disk = json.loads((out / "results.json").read_text())
+    report.validate_results(on_disk)
+    assert on_disk == res
+    assert set(on_disk["methods"]) == set(compare.METHODS)
+    for name, m in on_disk["methods"].items():
+        assert m["kind"] == report.METHOD_KINDS[name]
+        assert m["train_s"] >= 0
+    levels = {r["level"] for r in on_disk["rows"]}
+    assert levels == {"4", "3", "2", "total"}
+    # every method, level and mode has the no-filter and the 15 ms rows, and the sweep has 21 lengths
+    for name in compare.METHODS:
+        for lv in levels:
+            for mode in ("causal", "paper"):
+                cfs = sorted(r["cf_ms"] for r in on_disk["rows"]
+                             if r["method"] == name and r["level"] == lv and r["cf_mode"] == mode)
+                assert cfs == [float(c) for c in range(21)]
+    assert {o["method"] for o in on_disk["operating_points"]} >= set(compare.METHODS) - {"Oracle"}
+
+
+def test_quick_comparison_counts_are_consistent(quick_results):
+    out, res = quick_results
+    rows = res["rows"]
+    by = {(r["method"], r["level"], r["cf_ms"], r["cf_mode"]): r for r in rows}
+    for name in compare.METHODS:
+        tot = by[(name, "total", 0.0, "causal")]
+        assert tot["events"] == sum(by[(name, lv, 0.0, "causal")]["events"] for lv in ("4", "3", "2"))
+        assert tot["FPn_free"] == sum(by[(name, lv, 0.0, "causal")]["FPn_free"] for lv in ("4", "3", "2"))
+        # a causal filter can only remove positives and delay detections
+        f15 = by[(name, "total", 15.0, "causal")]
+        assert f15["DFn"] >= tot["DFn"]
+        assert f15["FPn_free"] <= tot["FPn_free"]
+        # both filter modes keep the same runs, so free-motion false positives agree
+        assert by[(name, "total", 15.0, "paper")]["FPn_free"] == f15["FPn_free"]
+    # the oracle reads the true external torque: it misses nothing and fires within a few ms of the switch
+    orc = by[("Oracle", "total", 0.0, "causal")]
+    assert orc["DFn"] == 0
+    assert orc["DD_mean_ms"] < 5.0
+
+
+def test_quick_comparison_writes_tables_and_figures(quick_results):
+    out, _ = quick_results
+    md = (out / "results.md").read_text()
+    for needle in ("MAD-CNN", "MOB-dyn", "Hybrid", "Operating points", "paper"):
+        assert needle in md
+    figs = json.loads((out / "figures.json").read_text())["figures"]
+    assert len(figs) >= 4
+    for f in figs:
+        blob = open(f, "rb").read(8)
+        assert blob == b"\x89PNG\r\n\x1a\n"
+    model = json.loads((out / "identified_model.json").read_text())
+    assert model["name"] == "identified"
+
+
+def test_unknown_method_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        compare.main(["--quick", "--methods", "MAD-CNNN"])
+    assert "unknown methods" in capsys.readouterr().err
