@@ -18,6 +18,8 @@ filter over the whole gap. The residual is never set to zero silently.
 
 from __future__ import annotations
 
+import abc
+
 import math
 from typing import Any
 
@@ -48,7 +50,7 @@ def per_joint(name: str, value: Any, nj: int, positive: bool = True, allow_zero:
     return a
 
 
-class ResidualObserver:
+class ResidualObserver(abc.ABC):
     """Base class: holds the inputs model, the sampling rate and the streaming bookkeeping.
 
     Subclasses implement `_init_state(z, u)`, `_advance(z, u, dt, nominal)`,
@@ -116,8 +118,9 @@ class ResidualObserver:
         self.update(sample)
         return self.residual_now()
 
+    @abc.abstractmethod
     def residual_now(self) -> np.ndarray:
-        raise NotImplementedError
+        ...
 
     # ------------------------------------------------------------ batched
     def residual(self, recording: Recording) -> np.ndarray:
@@ -158,11 +161,14 @@ class ResidualObserver:
         return tuple(a.tolist()) if self.inputs.fast else a.copy()
 
     # ------------------------------------------------------------ hooks
+    @abc.abstractmethod
     def _init_state(self, z: Any, u: Any) -> None:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _advance(self, z: Any, u: Any, dt: float, nominal: bool) -> None:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _batch_uniform(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        ...

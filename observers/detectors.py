@@ -23,6 +23,8 @@ the first good sample). The next good sample clears ``fault``.
 
 from __future__ import annotations
 
+import abc
+
 import copy
 import math
 from dataclasses import dataclass
@@ -120,8 +122,9 @@ class ObserverDetector(Detector):
         self.closed_form = closed_form
 
     # ------------------------------------------------------------- hooks
+    @abc.abstractmethod
     def _make_observer(self, fs: float) -> MomentumObserver | KalmanDisturbanceObserver:
-        raise NotImplementedError
+        ...
 
     def _observer_kwargs(self, fs: float) -> dict[str, Any]:
         return dict(side=self.side, fs=fs, friction=self.friction, rescale_tau_J=self.rescale_tau_J,

@@ -25,6 +25,8 @@ are `vsadyn.ArmModel` objects; `as_arm_model` wraps a plain ``pinocchio.Model``
 
 from __future__ import annotations
 
+import abc
+
 import math
 from typing import Any
 
@@ -81,7 +83,7 @@ def friction_scalar(fr: Friction) -> list[tuple[float, float, float, float, floa
     ]
 
 
-class LinkDynamics:
+class LinkDynamics(abc.ABC):
     """Interface: momentum and beta terms of a link model (see the module docstring).
 
     Attributes
@@ -95,6 +97,7 @@ class LinkDynamics:
     nj: int
     closed_form: bool = False
 
+    @abc.abstractmethod
     def momentum_batch(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(p, beta)`` for all samples, both of shape (N, nj).
 
@@ -112,15 +115,17 @@ class LinkDynamics:
         beta : ndarray, shape (N, nj)
             ``C(q, q')^T q' - g(q)`` [N m].
         """
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def momentum_step(self, q: Any, dq: Any) -> tuple[Any, Any]:
         """``(p, beta)`` at one sample (sequences of nj floats, or arrays)."""
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q), shape (nj, nj) [kg m^2]."""
-        raise NotImplementedError
+        ...
 
 
 class PinocchioDynamics(LinkDynamics):
