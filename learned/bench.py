@@ -1,0 +1,124 @@
+"""Speed of MAD-CNN on this machine: training, one streaming step, batch inference.
+
+Usage::
+
+    python -m learned.bench [--data DIR] [--minutes 4] [--epochs 30] [--all]
+
+Training uses the paper's settings (Adam 1e-3, batch 1000, 30 epochs) on
+``--minutes`` of level-4 collision data at 1 kHz: the dataset's
+``train_collision`` split when ``--data`` is given, otherwise synthetic
+recordings of the same size (`learned.synthetic`); the JSON says which.
+``madcnn_step_us`` is the mean time of one ``stream().step`` on one torch
+thread; ``madcnn_windows_per_s`` is batch scoring of ready-made windows with
+the training thread count. ``--all`` adds parameter counts and step times of
+every architecture. The last line printed is a JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+import torch
+
+
+def _step_us(det, rec, n: int) -> float:
+    from .training import torch_threads
+
+    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
+    with torch_threads(1):
+        s = det.stream()
+        for x in samples[:200]:
+            s.step(x)
+        s = det.stream()
+        t0 = time.perf_counter()
+        for x in samples:
+            s.step(x)
+        return (time.perf_counter() - t0) / len(samples) * 1e6
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m learned.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=None, help="dataset folder; default synthetic data")
+    ap.add_argument("--minutes", type=float, default=4.0, help="training data when synthetic [min]")
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=5000, help="streaming steps to time")
+    ap.add_argument("--all", action="store_true", help="every architecture's parameters and step time")
+    ap.add_argument("--progress", action="store_true")
+    args = ap.parse_args(argv)
+
+    from .detector import LearnedDetector
+    from .models import MODEL_NAMES, build_model, count_parameters
+    from .synthetic import synthetic_recording
+    from .training import default_threads, torch_threads
+    from .windows import make_windows
+
+    if args.data is not None:
+        from vsadyn.dataset import load_dataset
+
+        train = list(load_dataset(args.data).select(split="train_collision"))
+        source = f"dataset:{args.data}"
+    else:
+        half = args.minutes * 30.0
+        train = [synthetic_recording(half, seed=1, name="bench_link1"),
+                 synthetic_recording(half, seed=2, name="bench_link2")]
+        source = "synthetic"
+    test = synthetic_recording(20.0, seed=3, name="bench_test", n_joints=train[0].n_joints)
+    threads = args.threads or default_threads()
+    det = LearnedDetector("MAD-CNN", epochs=args.epochs, n_threads=threads, progress=args.progress)
+    t0 = time.perf_counter()
+    det.fit(train)
+    train_s = time.perf_counter() - t0
+
+    step_us = _step_us(det, test, args.steps)
+    feats = det.scaler_.transform(det._raw(test))
+    win = make_windows(feats, det.window_)
+    reps = max(1, 200_000 // win.shape[0])
+    big = np.concatenate([win] * reps)
+    with torch_threads(threads), torch.inference_mode():
+        x = torch.from_numpy(big)
+        det._infer.probability_batch(x[:1000])
+        t0 = time.perf_counter()
+        for a in range(0, x.shape[0], det.score_batch):
+            det._infer.probability_batch(x[a:a + det.score_batch])
+        wps = x.shape[0] / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    det.score(test)
+    score_wps = test.n_samples / (time.perf_counter() - t0)
+
+    out = {
+        "madcnn_params": det.n_parameters_,
+        "madcnn_train_s": round(train_s, 2),
+        "madcnn_train_windows": det.n_train_windows_,
+        "madcnn_epochs": args.epochs,
+        "madcnn_step_us": round(step_us, 1),
+        "madcnn_windows_per_s": round(wps),
+        "madcnn_score_samples_per_s": round(score_wps),
+        "data": source,
+        "threads": threads,
+        "cpu_count": os.cpu_count(),
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+    }
+    if args.all:
+        small = [synthetic_recording(3.0, seed=5)]
+        out["params"], out["step_us"] = {}, {}
+        for name in MODEL_NAMES:
+            if name == "Hybrid":
+                out["params"][name] = count_parameters(build_model(name, n_channels=3))
+                continue
+            d = LearnedDetector(name, epochs=1, n_threads=threads).fit(small)
+            out["params"][name] = d.n_parameters_
+            out["step_us"][name] = round(_step_us(d, test, 2000), 1)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

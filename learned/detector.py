@@ -1,0 +1,450 @@
+"""Learned collision detectors per the detector protocol, and their checkpoints.
+
+`LearnedDetector` wraps any registered architecture (`learned.models`):
+
+- ``fit(train_recordings)``: fits the min-max normalisation on the training
+  recordings, builds causal windows (every sample with a complete window is
+  one training example, labelled by ``label[k]``) and trains as published.
+- ``score(recording)``: collision probability per sample, shape (N,).
+- ``predict(recording)``: ``score > 0.5``.
+- ``stream()``: a `LearnedStream` whose ``step(sample)`` keeps a ring buffer of
+  the last ``span`` normalised samples and evaluates one window per sample.
+
+Decisions at samples k < span - 1 use edge padding with the first sample (see
+`learned.windows`), identically in ``predict`` and ``step``.
+
+Checkpoints (`save`, `load`, `load_checkpoint`) hold the weights, the
+normalisation, the window, the channels and the detector's settings; they are
+written atomically and read with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from vsadyn.errors import (
+    CheckpointError,
+    ConfigError,
+    DataFileError,
+    DimensionError,
+    NonFiniteError,
+    TimeAxisError,
+)
+from vsadyn.fileio import atomic_write
+from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
+
+from .inference import make_inference
+from .models import MODEL_NAMES, build_model, count_parameters
+from .training import seeded_model, torch_threads, train_model
+from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
+
+__all__ = ["LearnedDetector", "LearnedStream", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
+
+CHECKPOINT_FORMAT = "learned.checkpoint"
+CHECKPOINT_VERSION = 1
+_PARAMS = ("model", "channels", "n_points", "spacing", "spacing_s", "epochs", "batch_size", "lr", "l2", "seed",
+           "paper_faithful", "clip", "n_threads", "progress", "model_options", "threshold", "score_batch")
+
+
+class LearnedDetector(Detector):
+    """A neural collision detector (MAD-CNN by default).
+
+    Parameters
+    ----------
+    model : str
+        Architecture name, one of `learned.models.MODEL_NAMES`.
+    channels : sequence of str
+        Per-joint input signals, read with ``Recording.signal`` (default
+        ``("tau_J", "dq")``: joint torque [N m] and causal velocity [rad/s]).
+    n_points : int
+        Window points (11).
+    spacing : int
+        Window spacing [samples] (10); ignored when ``spacing_s`` is given.
+    spacing_s : float or None
+        Window spacing [s], converted at the training recordings' rate.
+    epochs, batch_size, lr, l2, seed : training as published (30, 1000, 1e-3, 1e-3) and its seed.
+    paper_faithful : bool
+        The authors' preprocessing (centred Savitzky-Golay velocity, per-file
+        min-max); **non-causal**, no streaming form.
+    clip : bool
+        Clip normalised inputs to [0, 1] (default False, see `learned.windows`).
+    n_threads : int or None
+        Torch CPU threads for training and scoring (None: ``min(2, cpu_count)``).
+    progress : bool
+        tqdm progress bar while training.
+    model_options : dict or None
+        Extra architecture options (``shared``, ``attention``, ``extra_fc``).
+    threshold : float
+        Decision threshold on the probability (0.5).
+    score_batch : int
+        Windows per chunk when scoring a long recording (memory bound).
+
+    Attributes (after fit)
+    ----------------------
+    net_ : the trained module (eval mode); ``scaler_`` : MinMaxScaler (None if
+    paper_faithful); ``window_`` : WindowSpec; ``n_joints_``, ``fs_`` ;
+    ``history_`` : loss per epoch; ``n_train_windows_``.
+    """
+
+    kind = "learned"
+    extra_channels: tuple[str, ...] = ()
+
+    def __init__(self, model: str = "MAD-CNN", channels: Sequence[str] = ("tau_J", "dq"), n_points: int = 11,
+                 spacing: int = 10, spacing_s: float | None = None, epochs: int = 30, batch_size: int = 1000,
+                 lr: float = 1e-3, l2: float = 1e-3, seed: int = 0, paper_faithful: bool = False,
+                 clip: bool = False, n_threads: int | None = None, progress: bool = False,
+                 model_options: dict | None = None, threshold: float = 0.5, score_batch: int = 50_000) -> None:
+        self.model = model
+        self.channels = tuple(channels)
+        self.n_points = n_points
+        self.spacing = spacing
+        self.spacing_s = spacing_s
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.lr = lr
+        self.l2 = l2
+        self.seed = seed
+        self.paper_faithful = paper_faithful
+        self.clip = clip
+        self.n_threads = n_threads
+        self.progress = progress
+        self.model_options = None if model_options is None else dict(model_options)
+        self.threshold = threshold
+        self.score_batch = score_batch
+        self.net_ = None
+
+    # ------------------------------------------------------------ settings
+    def get_params(self) -> dict[str, Any]:
+        """The constructor's parameters (JSON-serialisable)."""
+        out = {k: getattr(self, k) for k in _PARAMS}
+        out["channels"] = list(self.channels)
+        return out
+
+    @property
+    def input_channels(self) -> tuple[str, ...]:
+        """Per-joint channels the network sees (``channels`` plus any the detector adds)."""
+        return self.channels + self.extra_channels
+
+    def _check_params(self) -> None:
+        if self.model not in MODEL_NAMES:
+            raise ConfigError(f"model: expected one of {list(MODEL_NAMES)}, got {self.model!r}")
+        if not self.channels or not all(isinstance(c, str) for c in self.channels):
+            raise ConfigError(f"channels: expected a non-empty sequence of signal names, got {self.channels!r}")
+        if len(set(self.input_channels)) != len(self.input_channels):
+            raise ConfigError(f"channels: expected distinct names, got {list(self.input_channels)}")
+        if not 0.0 < self.threshold < 1.0:
+            raise ConfigError(f"threshold: expected a probability in (0, 1), got {self.threshold!r}")
+
+    # ------------------------------------------------------------ features
+    def _raw(self, rec: Recording) -> np.ndarray:
+        """Per-sample features before normalisation, shape (N, nj, n_input_channels), float64."""
+        return raw_features(rec, self.channels, self.paper_faithful)
+
+    def _normalised(self, rec: Recording, raw: np.ndarray) -> np.ndarray:
+        if self.paper_faithful:
+            return MinMaxScaler.whole_file(raw)
+        return self.scaler_.transform(raw)
+
+    def _checked_raw(self, rec: Recording, spec: WindowSpec) -> np.ndarray:
+        name = rec.meta.get("name", "?")
+        if rec.n_samples < spec.span:
+            raise DimensionError(
+                f"recording {name!r}: expected at least {spec.span} samples for one window "
+                f"({spec.n_points} points at spacing {spec.spacing}), got {rec.n_samples}"
+            )
+        raw = self._raw(rec)
+        bad = ~np.isfinite(raw)
+        if bad.any():
+            k, j, c = np.argwhere(bad)[0]
+            raise NonFiniteError(
+                f"recording {name!r}: expected finite inputs, got {raw[k, j, c]} in channel "
+                f"{self.input_channels[c]!r} at sample {k}, joint {j}"
+            )
+        return raw
+
+    # ----------------------------------------------------------------- fit
+    def fit(self, recordings: Recording | Sequence[Recording]) -> "LearnedDetector":
+        """Train on labelled recordings (the paper: the 4-minute level-4 collision set); returns self."""
+        self._check_params()
+        recs = as_recording_list(recordings)
+        fs = recs[0].fs
+        nj = recs[0].n_joints
+        for r in recs:
+            if r.fs != fs:
+                raise TimeAxisError(f"recording {r.meta.get('name', '?')!r}: expected fs={fs} Hz like the first, got {r.fs}")
+            if r.n_joints != nj:
+                raise DimensionError(f"recording {r.meta.get('name', '?')!r}: expected {nj} joints, got {r.n_joints}")
+            if r.label is None:
+                raise DataFileError(f"recording {r.meta.get('name', '?')!r}: training needs a 'label' signal")
+        spec = (WindowSpec.from_seconds(self.spacing_s, fs, self.n_points) if self.spacing_s is not None
+                else WindowSpec(self.n_points, self.spacing))
+        self._prepare_fit(recs)
+        raws = [self._checked_raw(r, spec) for r in recs]
+        self.scaler_ = None if self.paper_faithful else MinMaxScaler(self.clip).fit(raws)
+        first = spec.span - 1
+        X = np.concatenate([make_windows(self._normalised(r, a), spec, start=first) for r, a in zip(recs, raws)])
+        y = np.concatenate([r.label[first:] for r in recs]).astype(np.int64)
+        nc = len(self.input_channels)
+        opts = dict(self.model_options or {})
+        net = seeded_model(lambda: build_model(self.model, nj, nc, spec.n_points, **opts), self.seed)
+        self.history_ = train_model(net, X, y, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr,
+                                    l2=self.l2, seed=self.seed, n_threads=self.n_threads, progress=self.progress,
+                                    desc=self.model)
+        self.window_, self.n_joints_, self.fs_ = spec, nj, float(fs)
+        self.n_train_windows_ = int(X.shape[0])
+        self._set_net(net)
+        return self
+
+    def _prepare_fit(self, recs: list[Recording]) -> None:
+        """Hook for subclasses (the hybrid tunes its residual here)."""
+
+    def _set_net(self, net: torch.nn.Module) -> None:
+        self.net_ = net.eval()
+        self._infer = make_inference(self.net_)
+
+    @property
+    def n_parameters_(self) -> int:
+        check_is_fitted(self, "net_")
+        return count_parameters(self.net_)
+
+    # --------------------------------------------------------------- score
+    def _check_recording(self, rec: Recording) -> None:
+        if not isinstance(rec, Recording):
+            raise TypeError(f"expected a vsadyn.Recording, got {type(rec).__name__}")
+        if rec.n_joints != self.n_joints_:
+            raise DimensionError(f"recording {rec.meta.get('name', '?')!r}: expected {self.n_joints_} joints, got {rec.n_joints}")
+        if rec.fs != self.fs_:
+            raise TimeAxisError(f"recording {rec.meta.get('name', '?')!r}: expected fs={self.fs_} Hz as in training, got {rec.fs}")
+
+    def score(self, recording: Recording) -> np.ndarray:
+        """Collision probability per sample, shape (N,), float64 in [0, 1]."""
+        check_is_fitted(self, "net_")
+        self._check_recording(recording)
+        feats = self._normalised(recording, self._checked_raw(recording, self.window_))
+        return self._score_windows(feats)
+
+    def _score_windows(self, feats: np.ndarray) -> np.ndarray:
+        n = feats.shape[0]
+        out = np.empty(n, dtype=np.float64)
+        step = max(1, int(self.score_batch))
+        with torch_threads(self.n_threads), torch.inference_mode():
+            for a in range(0, n, step):
+                b = min(n, a + step)
+                x = torch.from_numpy(make_windows(feats, self.window_, a, b))
+                out[a:b] = self._infer.probability_batch(x).numpy()
+        return out
+
+    def score_windows(self, windows: np.ndarray) -> np.ndarray:
+        """Collision probability of ready-made normalised windows, shape (B, nj*nc, T) -> (B,)."""
+        check_is_fitted(self, "net_")
+        w = np.asarray(windows, dtype=np.float32)
+        exp = (self.n_joints_ * len(self.input_channels), self.window_.n_points)
+        if w.ndim != 3 or w.shape[1:] != exp:
+            raise DimensionError(f"windows: expected shape (B, {exp[0]}, {exp[1]}), got {w.shape}")
+        if not np.all(np.isfinite(w)):
+            k = int(np.argmax(~np.isfinite(w).all(axis=(1, 2))))
+            raise NonFiniteError(f"windows: expected finite values, got a non-finite value in window {k}")
+        with torch_threads(self.n_threads), torch.inference_mode():
+            return self._infer.probability_batch(torch.from_numpy(w)).numpy().astype(np.float64)
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        """Collision decision per sample, ``score > threshold`` (0.5), bool shape (N,)."""
+        return self.score(recording) > self.threshold
+
+    # -------------------------------------------------------------- stream
+    def stream(self) -> "LearnedStream":
+        """A fresh streaming form (ring buffer + one-window evaluation)."""
+        check_is_fitted(self, "net_")
+        if self.paper_faithful:
+            raise ConfigError(
+                "paper_faithful=True uses a centred velocity filter and whole-file normalisation, which need "
+                "the future; it has no streaming form (use paper_faithful=False)"
+            )
+        return LearnedStream(self)
+
+    def _sample_features(self, sample: Sample, state: Any) -> np.ndarray | None:
+        """Raw features of one sample, shape (nj, n_input_channels), or None if the sample lacks one."""
+        if not sample.valid:
+            return None
+        cols = []
+        for name in self.channels:
+            v = getattr(sample, name, None) if name in MEASURED_JOINT_FIELDS else None
+            if v is None:
+                v = sample.extras.get(name)
+            if v is None:
+                return None
+            cols.append(np.asarray(v, dtype=np.float64))
+        return np.stack(cols, axis=1)
+
+    def _stream_state(self) -> Any:
+        """Per-stream state for `_sample_features` (the hybrid's residual stream)."""
+        return None
+
+    # --------------------------------------------------------- checkpoints
+    def _checkpoint(self) -> dict[str, Any]:
+        check_is_fitted(self, "net_")
+        sc = self.scaler_
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "detector": type(self).__name__,
+            "architecture": self.model,
+            "model_options": dict(self.model_options or {}),
+            "channels": list(self.input_channels),
+            "n_joints": int(self.n_joints_),
+            "fs": float(self.fs_),
+            "window": {"n_points": int(self.window_.n_points), "spacing": int(self.window_.spacing)},
+            "paper_faithful": bool(self.paper_faithful),
+            "norm_lo": None if sc is None else torch.from_numpy(np.array(sc.lo_)),
+            "norm_hi": None if sc is None else torch.from_numpy(np.array(sc.hi_)),
+            "config": self.get_params(),
+            "history": [float(h) for h in self.history_],
+            "n_train_windows": int(self.n_train_windows_),
+            "state_dict": {k: v.detach().clone() for k, v in self.net_.state_dict().items()},
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write a checkpoint atomically; returns the path."""
+        obj = self._checkpoint()
+        buf = io.BytesIO()
+        torch.save(obj, buf)
+        return atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+
+    @staticmethod
+    def read_checkpoint(path: str | Path) -> dict[str, Any]:
+        """Read and check a checkpoint file's envelope (``weights_only=True``)."""
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: no such checkpoint file")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for foreign or damaged files
+            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): {exc}") from exc
+        if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+            raise CheckpointError(f"{path}: expected a {CHECKPOINT_FORMAT} file")
+        if ck.get("version") != CHECKPOINT_VERSION:
+            raise CheckpointError(f"{path}: expected checkpoint version {CHECKPOINT_VERSION}, got {ck.get('version')!r}")
+        return ck
+
+    @classmethod
+    def load(cls, path: str | Path, **overrides: Any) -> "LearnedDetector":
+        """A detector rebuilt from a checkpoint (its saved settings, then ``overrides``)."""
+        ck = cls.read_checkpoint(path)
+        if ck.get("detector") != cls.__name__:
+            raise CheckpointError(
+                f"{path}: checkpoint holds a {ck.get('detector')!r}, not a {cls.__name__}; load it with "
+                f"{ck.get('detector')}(...).load_checkpoint(path)"
+            )
+        params = dict(ck["config"])
+        params.update(overrides)
+        det = cls(**params)
+        return det.load_checkpoint(path, _ck=ck)
+
+    def load_checkpoint(self, path: str | Path, _ck: dict | None = None) -> "LearnedDetector":
+        """Load weights and normalisation into this detector; its architecture and channels must match.
+
+        Raises `CheckpointError` naming what differs (architecture, channels,
+        options, preprocessing or the weights' shapes).
+        """
+        self._check_params()
+        ck = self.read_checkpoint(path) if _ck is None else _ck
+        if ck.get("architecture") != self.model:
+            raise CheckpointError(f"{path}: checkpoint holds architecture {ck.get('architecture')!r}, "
+                                  f"this detector is {self.model!r}")
+        if list(ck.get("channels", [])) != list(self.input_channels):
+            raise CheckpointError(f"{path}: checkpoint was trained on channels {ck.get('channels')}, "
+                                  f"this detector uses {list(self.input_channels)}")
+        if dict(ck.get("model_options") or {}) != dict(self.model_options or {}):
+            raise CheckpointError(f"{path}: checkpoint has model options {ck.get('model_options')}, "
+                                  f"this detector {self.model_options or {}}")
+        if bool(ck.get("paper_faithful")) != bool(self.paper_faithful):
+            raise CheckpointError(f"{path}: checkpoint has paper_faithful={ck.get('paper_faithful')}, "
+                                  f"this detector {self.paper_faithful}")
+        win = ck["window"]
+        spec = WindowSpec(int(win["n_points"]), int(win["spacing"]))
+        nj = int(ck["n_joints"])
+        net = build_model(self.model, nj, len(self.input_channels), spec.n_points, **(self.model_options or {}))
+        try:
+            net.load_state_dict(ck["state_dict"])
+        except RuntimeError as exc:
+            raise CheckpointError(f"{path}: weights do not fit {self.model} with {nj} joints, "
+                                  f"{len(self.input_channels)} channels, {spec.n_points} points: {exc}") from exc
+        if ck.get("norm_lo") is None:
+            self.scaler_ = None
+        else:
+            sc = MinMaxScaler(self.clip)
+            sc.lo_, sc.hi_ = ck["norm_lo"].numpy().astype(np.float64), ck["norm_hi"].numpy().astype(np.float64)
+            if sc.lo_.shape != (nj, len(self.input_channels)):
+                raise CheckpointError(f"{path}: normalisation has shape {sc.lo_.shape}, expected "
+                                      f"({nj}, {len(self.input_channels)})")
+            self.scaler_ = sc
+        self.window_, self.n_joints_, self.fs_ = spec, nj, float(ck["fs"])
+        self.history_ = list(ck.get("history", []))
+        self.n_train_windows_ = int(ck.get("n_train_windows", 0))
+        self._set_net(net)
+        return self
+
+
+class LearnedStream(StreamingDetector):
+    """Streaming form of a fitted `LearnedDetector`.
+
+    Keeps the last ``span`` normalised samples in a ring buffer; ``step``
+    evaluates the window ending at the new sample (numpy, BatchNorm folded, for
+    the MAD-CNN family; torch otherwise). Before ``span`` samples have been
+    seen, the missing past is the first sample (as in ``predict``).
+
+    A dropped (``valid=False``) or non-finite sample is not written to the
+    buffer; ``step`` returns the previous decision and ``fault`` is True until
+    ``span`` valid samples have followed (the window then holds no gap again).
+    """
+
+    def __init__(self, det: LearnedDetector) -> None:
+        self.det = det
+        self.spec = det.window_
+        self.span = self.spec.span
+        nch = det.n_joints_ * len(det.input_channels)
+        self.buf = np.zeros((self.span, nch), dtype=np.float32)
+        self.head = -1  # index of the newest row
+        self.started = False
+        self.offsets = self.spec.offsets
+        self.infer = det._infer
+        self.state = det._stream_state()
+        self._lo, self._scale, self._clip = det.scaler_.lo_, det.scaler_.scale_, det.scaler_.clip
+        self.fault = False
+        self._clean = 0
+        self.decision = False
+        self.p = float("nan")
+
+    def last_score(self) -> float:
+        return self.p
+
+    def step(self, sample: Sample) -> bool:
+        det = self.det
+        raw = det._sample_features(sample, self.state)
+        if raw is None or not np.all(np.isfinite(raw)):
+            self.fault, self._clean = True, 0
+            return self.decision
+        row = (raw - self._lo) / self._scale
+        if self._clip:
+            np.clip(row, 0.0, 1.0, out=row)
+        row = row.reshape(-1).astype(np.float32)
+        self.head = (self.head + 1) % self.span
+        if not self.started:
+            self.buf[:] = row
+            self.started = True
+        else:
+            self.buf[self.head] = row
+        if self.fault:
+            self._clean += 1
+            if self._clean >= self.span:
+                self.fault = False
+        win = self.buf[(self.head + self.offsets) % self.span].T  # (channels, points)
+        self.p = self.infer.probability_one(win.astype(np.float64))
+        self.decision = self.p > det.threshold
+        return self.decision

@@ -1,0 +1,131 @@
+"""Training as published: Adam, batch 1000, 30 epochs, cross-entropy + L2 norm penalty.
+
+The loss is ``cross_entropy(logits, y) + l2 * sum_p ||p||_2`` over all the
+model's parameters (the sum of the parameters' L2 norms, not their squares, as
+in the authors' code). Mini-batches are drawn from a permutation made by a
+seeded `torch.Generator` each epoch; the model's initial weights come from the
+same seed (`seeded_model`). Training runs with
+``torch.use_deterministic_algorithms(True)`` and a fixed number of CPU threads,
+both restored afterwards, so the same seed gives bit-identical weights.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Callable, Iterator
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vsadyn.errors import ConfigError, DimensionError, NonFiniteError
+
+__all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "ADAM_EPS"]
+
+ADAM_EPS = 1e-7  # the paper's Adam epsilon (Keras default; PyTorch's is 1e-8)
+
+
+def default_threads() -> int:
+    """CPU threads for torch: ``min(2, os.cpu_count())``."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch threads (``None``: `default_threads`), then restore."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(n) if n else default_threads())
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+@contextlib.contextmanager
+def _deterministic() -> Iterator[None]:
+    old = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(old)
+
+
+def seeded_model(factory: Callable[[], nn.Module], seed: int) -> nn.Module:
+    """Call ``factory()`` with torch's global generator seeded by ``seed``, leaving the global state unchanged."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        return factory()
+
+
+def _l2_penalty(params: list[torch.Tensor]) -> torch.Tensor:
+    foreach_norm = getattr(torch, "_foreach_norm", None)
+    if foreach_norm is not None:
+        return torch.stack(foreach_norm(params)).sum()
+    return torch.stack([torch.linalg.vector_norm(p) for p in params]).sum()
+
+
+def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | torch.Tensor, *,
+                epochs: int = 30, batch_size: int = 1000, lr: float = 1e-3, l2: float = 1e-3, seed: int = 0,
+                n_threads: int | None = None, progress: bool = False, desc: str = "train") -> list[float]:
+    """Train ``model`` in place on windows ``X`` with labels ``y``.
+
+    Parameters
+    ----------
+    model : nn.Module
+        Any architecture of `learned.models` (input (batch, channels, time)).
+    X : array, shape (N, channels, time), float32
+        Normalised windows.
+    y : array, shape (N,), int
+        0 = collision-free, 1 = collision.
+    epochs, batch_size, lr, l2, seed : training settings (paper: 30, 1000, 1e-3, 1e-3).
+    n_threads : int or None
+        Torch CPU threads (None: ``min(2, os.cpu_count())``).
+    progress : bool
+        Show a tqdm bar over the epochs.
+
+    Returns
+    -------
+    list of float
+        Mean training loss per epoch.
+    """
+    Xt = torch.as_tensor(X, dtype=torch.float32)
+    yt = torch.as_tensor(y).long()
+    if Xt.ndim != 3 or yt.shape != (Xt.shape[0],):
+        raise DimensionError(f"X, y: expected shapes (N, channels, time) and (N,), got {tuple(Xt.shape)}, {tuple(yt.shape)}")
+    if Xt.shape[0] == 0:
+        raise DimensionError("X: expected at least one training window, got 0")
+    if not torch.isfinite(Xt).all():
+        raise NonFiniteError("X: expected finite windows, got NaN or infinite values")
+    for name, v in (("epochs", epochs), ("batch_size", batch_size)):
+        if int(v) != v or v < 1:
+            raise ConfigError(f"{name}: expected a positive integer, got {v!r}")
+    if not (lr > 0):
+        raise ConfigError(f"lr: expected a positive learning rate, got {lr!r}")
+    from tqdm.auto import tqdm
+
+    n = Xt.shape[0]
+    gen = torch.Generator().manual_seed(int(seed))
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), eps=ADAM_EPS, fused=True)
+    history: list[float] = []
+    with torch_threads(n_threads), _deterministic():
+        model.train()
+        bar = tqdm(range(int(epochs)), desc=desc, disable=not progress, leave=False)
+        for _ in bar:
+            perm = torch.randperm(n, generator=gen)
+            total = 0.0
+            for i in range(0, n, int(batch_size)):
+                idx = perm[i:i + int(batch_size)]
+                logits = model(Xt[idx])
+                loss = F.cross_entropy(logits, yt[idx]) + l2 * _l2_penalty(params)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * idx.numel()
+            history.append(total / n)
+            bar.set_postfix(loss=f"{history[-1]:.4f}")
+        model.eval()
+    return history
