@@ -47,7 +47,7 @@ from vsadyn.dataset import generate_dataset
 from vsadyn.fileio import atomic_write_json
 
 from . import report
-from .metrics import evaluate, oracle_decision
+from .metrics import oracle_decision
 
 __all__ = ["METHODS", "MethodSpec", "build_detector", "run_seed", "main"]
 
@@ -129,7 +129,8 @@ class OracleDetector:
         return oracle_decision(recording.tau_ext, self.noise_std)
 
 
-def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool) -> Any:
+def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool,
+                   progress: bool = False) -> Any:
     """A fresh, unfitted detector for method ``name`` (see `METHODS`)."""
     if name not in SPECS:
         raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
@@ -147,7 +148,7 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
         return KalmanObserverDetector(model, threshold="dynamic")
     from learned import HybridDetector, LearnedDetector
 
-    kw: dict[str, Any] = {"seed": seed}
+    kw: dict[str, Any] = {"seed": seed, "progress": progress}
     if quick:
         kw["epochs"] = 3
     if name == "Hybrid":
@@ -208,7 +209,7 @@ def run_seed(
     for name in bar:
         bar.set_postfix_str(name)
         spec = SPECS[name]
-        det = build_detector(name, model, cfg, seed, quick)
+        det = build_detector(name, model, cfg, seed, quick, progress=progress)
         train = [r for s in spec.train for r in ds.select(s)]
         t0 = time.perf_counter()
         det.fit(train)
