@@ -702,7 +702,7 @@ def operating_point(
     ]
     out: dict[str, Any] = {
         "method": method, "level": str(level), "cf_mode": cf_mode, "max_fp": float(max_fp), "fp_key": fp_key,
-        "reached": False, "cf_ms": None, "events": None, "DFn": None, "DD_mean_ms": None,
+        "cf_max_ms": float(cf_max_ms), "reached": False, "cf_ms": None, "events": None, "DFn": None, "DD_mean_ms": None,
         "DD_median_ms": None, "DD_p95_ms": None, "DD_max_ms": None, fp_key: None,
     }
     if cand and any(fp_key not in r for r in cand):

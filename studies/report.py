@@ -705,10 +705,13 @@ def render_markdown(
         o = ops[0]
         crit = (f"at most {_fmt_int(o['max_fp'])} free-motion false positives over "
                 f"{_fmt(next((r['free_minutes'] for r in rows if str(r['level']) == o['level']), 0.0), 1)} min"
-                if o["fp_key"] == "FPn_free" else f"at most {_fmt_int(o['max_fp'])} {o['fp_key']}")
+                if o["fp_key"] == "FPn_free" else
+                f"at most {_fmt_int(o['max_fp'])} false positives per hour of motion"
+                if o["fp_key"] == "FP_per_hour_collision" else f"at most {_fmt_int(o['max_fp'])} {o['fp_key']}")
+        cf_max = o.get("cf_max_ms", 20.0)
         out.append("## Operating points (causal filter)")
         out.append("")
-        out.append(f"The shortest causal filter (0-20 ms) with {crit}, and the detector's DFn and DD there "
+        out.append(f"The shortest causal filter (0-{_fmt(cf_max, 0)} ms) with {crit}, and the detector's DFn and DD there "
                    "(the filter's delay included). This is the fair head-to-head.")
         out.append("")
         body = []
