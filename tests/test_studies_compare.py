@@ -77,3 +77,17 @@ def test_unknown_method_is_refused(capsys):
     with pytest.raises(SystemExit):
         compare.main(["--quick", "--methods", "MAD-CNNN"])
     assert "unknown methods" in capsys.readouterr().err
+
+
+def test_several_seeds_give_mean_and_spread(tmp_path):
+    res = compare.main(["--quick", "--seeds", "0", "1", "--methods", "MOB-const", "Oracle", "--out", str(tmp_path / "o"),
+                        "--data", str(tmp_path / "d"), "--no-progress"])
+    assert res["config"]["seeds"] == [0, 1]
+    row = next(r for r in res["rows"] if r["method"] == "Oracle" and r["level"] == "total"
+               and r["cf_ms"] == 0.0 and r["cf_mode"] == "causal")
+    assert row["n_seeds"] == 2
+    assert row["events_std"] >= 0.0
+    # the two seeds simulate different data, so the event counts differ
+    per_seed = [json.loads((p / "manifest.json").read_text()) for p in sorted((tmp_path / "d").iterdir())]
+    assert len(per_seed) == 2
+    assert [f["sha256"] for f in per_seed[0]["files"]] != [f["sha256"] for f in per_seed[1]["files"]]
