@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from studies import compare, report
+from vsadyn import ConfigError, default_config
 
 
 @pytest.fixture(scope="module")
@@ -91,3 +92,23 @@ def test_several_seeds_give_mean_and_spread(tmp_path):
     per_seed = [json.loads((p / "manifest.json").read_text()) for p in sorted((tmp_path / "d").iterdir())]
     assert len(per_seed) == 2
     assert [f["sha256"] for f in per_seed[0]["files"]] != [f["sha256"] for f in per_seed[1]["files"]]
+
+
+def test_scenario_file_changes_the_simulated_robot(tmp_path):
+    """A scenario with heavier rotors: the pipeline simulates that robot and identifies its rotor inertia."""
+    scen = tmp_path / "heavy_rotors.json"
+    scen.write_text(json.dumps({"plant_deviation": {"rotor_inertia": [0.30, 0.25]}}))
+    args = ["--quick", "--methods", "MOB-const", "Oracle", "--data", str(tmp_path / "d"), "--no-progress"]
+    base = compare.main(args + ["--out", str(tmp_path / "a")])
+    heavy = compare.main(args + ["--out", str(tmp_path / "b"), "--scenario", str(scen)])
+    assert heavy["config"]["config_hash"] != base["config"]["config_hash"]
+    assert heavy["config"]["scenario"] == str(scen)
+    nominal_B = np.array(default_config()["actuator"]["rotor_inertia"])
+    for out, dev in (("a", default_config()["plant_deviation"]["rotor_inertia"]), ("b", [0.30, 0.25])):
+        B = np.array(json.loads((tmp_path / out / "identified_model.json").read_text())["rotor_inertia"])
+        # quick data (about 20 s) identifies B within a few percent; the two robots differ by 25-30 %
+        np.testing.assert_allclose(B, nominal_B * (1 + np.array(dev)), rtol=0.08)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"sensors": {"tau_J_nosie": [0.1, 0.1]}}))
+    with pytest.raises(ConfigError, match="unknown config key 'sensors.tau_J_nosie'"):
+        compare.main(args + ["--out", str(tmp_path / "c"), "--scenario", str(bad)])
