@@ -171,12 +171,12 @@ def _step_us(det: Any, rec: Recording, n: int) -> float | None:
     return (time.perf_counter() - t0) / len(samples) * 1e6
 
 
-def _identify(ds: Any, cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
+def _identify(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
     from identification import identify
 
-    train = ds.select("train_free") + ds.select("excitation")
+    train = split("train_free") + split("excitation")
     res = identify(train, ArmModel.nominal(cfg))
-    val = res.validate(ds.select("excitation_val"), true_model=ArmModel.true_plant(cfg),
+    val = res.validate(split("excitation_val"), true_model=ArmModel.true_plant(cfg),
                        noise_floor=cfg["sensors"]["tau_J_noise"])
     res.model.save_json(out / "identified_model.json")
     return res.model, val
@@ -197,40 +197,45 @@ def run_seed(
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{config_hash(cfg)}",
                           seed=seed, scale=scale, config=cfg, progress=progress)
     t_data = time.perf_counter() - t_start
-    model, ident = _identify(ds, cfg, out)
+    loaded: dict[str, list[Recording]] = {}
+
+    def split(name: str) -> list[Recording]:  # each training split is read from disk once
+        if name not in loaded:
+            loaded[name] = ds.select(name)
+        return loaded[name]
+
+    model, ident = _identify(split, cfg, out)
     test = {lv: ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
     fs = test[4][0].fs
     rows: list[dict] = []
     info: dict[str, dict] = {}
     evals: dict[str, Any] = {}
     traces: dict[str, Any] = {}
-    example = next(r for r in test[4] if r.n_events > 0)
+    ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
+    example = test[4][ex_i]
     bar = tqdm(methods, desc=f"seed {seed}: methods", disable=not progress, unit="method")
     for name in bar:
         bar.set_postfix_str(name)
         spec = SPECS[name]
         det = build_detector(name, model, cfg, seed, quick, progress=progress)
-        train = [r for s in spec.train for r in ds.select(s)]
+        train = [r for s in spec.train for r in split(s)]
         t0 = time.perf_counter()
         det.fit(train)
         train_s = time.perf_counter() - t0
-        decisions = {str(lv): [] for lv in LEVELS}
-        for lv in LEVELS:
-            for rec in test[lv]:
-                decisions[str(lv)].append(report.trace(rec, det.predict(rec)))
+        decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
         step = _step_us(det, example, 300 if quick else 3000)
         info[name] = {"kind": spec.kind, "train_s": float(train_s), "step_us": step, "note": spec.note,
                       "train_splits": list(spec.train)}
         grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
         evals[name] = grid
         rows += report.rows_from_grid(name, grid)
-        traces[name] = _example_signals(det, example)
+        traces[name] = _example_signals(det, example, decisions["4"][ex_i][1])
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
             "traces": traces, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
 
 
-def _example_signals(det: Any, rec: Recording) -> dict[str, np.ndarray]:
-    out = {"decision": np.asarray(det.predict(rec), dtype=bool)}
+def _example_signals(det: Any, rec: Recording, decision: np.ndarray) -> dict[str, np.ndarray]:
+    out = {"decision": np.asarray(decision, dtype=bool)}
     if hasattr(det, "score"):
         out["score"] = np.asarray(det.score(rec), dtype=np.float64)
     return out
