@@ -26,20 +26,14 @@ import time
 import numpy as np
 import torch
 
+from vsadyn.detector import streaming_step_us
+
 
 def _step_us(det, rec, n: int) -> float:
     from .training import torch_threads
 
-    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
     with torch_threads(1):
-        s = det.stream()
-        for x in samples[:200]:
-            s.step(x)
-        s = det.stream()
-        t0 = time.perf_counter()
-        for x in samples:
-            s.step(x)
-        return (time.perf_counter() - t0) / len(samples) * 1e6
+        return streaming_step_us(det, rec, n)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,7 @@ from tqdm.auto import tqdm
 from vsadyn import ArmModel, ConfigError, Recording, __version__, load_scenario
 from vsadyn.config import config_hash
 from vsadyn.dataset import generate_dataset
+from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
 
 from . import report
@@ -160,15 +161,7 @@ def _step_us(det: Any, rec: Recording, n: int) -> float | None:
     """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``."""
     if not hasattr(det, "stream"):
         return None
-    s = det.stream()
-    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
-    for x in samples[: min(200, len(samples))]:  # warm-up (buffers, caches)
-        s.step(x)
-    s = det.stream()
-    t0 = time.perf_counter()
-    for x in samples:
-        s.step(x)
-    return (time.perf_counter() - t0) / len(samples) * 1e6
+    return streaming_step_us(det, rec, n)
 
 
 def _identify(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:

@@ -51,7 +51,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from vsadyn import ConfigError, DataFileError, Recording, Sample, __version__
-from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted, streaming_step_us
 from vsadyn.doosan import collision_free_segments, load_doosan_split
 
 from . import report
@@ -273,14 +273,9 @@ def build_detector(name: str, seed: int, epochs: int | None, residual: TorqueMap
 
 def _step_us(det: Any, rec: Recording, n: int = 2000) -> float | None:
     try:
-        s = det.stream()
-    except ConfigError:
+        return streaming_step_us(det, rec, n)
+    except ConfigError:  # a detector without a streaming form (e.g. look-ahead preprocessing)
         return None
-    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
-    t0 = time.perf_counter()
-    for x in samples:
-        s.step(x)
-    return (time.perf_counter() - t0) / len(samples) * 1e6
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:

@@ -17,6 +17,7 @@ Causality is a contract: the decision at sample k depends only on samples 0..k.
 from __future__ import annotations
 
 import abc
+import time
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -24,7 +25,14 @@ import numpy as np
 from .errors import DataFileError, NotFittedError
 from .recording import Recording, Sample
 
-__all__ = ["Detector", "StreamingDetector", "check_is_fitted", "as_recording_list", "require_signals"]
+__all__ = [
+    "Detector",
+    "StreamingDetector",
+    "check_is_fitted",
+    "as_recording_list",
+    "require_signals",
+    "streaming_step_us",
+]
 
 
 class StreamingDetector(abc.ABC):
@@ -98,3 +106,22 @@ def require_signals(recording: Recording, names: Iterable[str]) -> None:
     """Raise `DataFileError` naming the first signal the recording lacks."""
     for n in names:
         recording.signal(n)
+
+
+def streaming_step_us(detector: Detector, recording: Recording, n: int = 2000, warmup: int = 200) -> float:
+    """Mean wall time [us] of one ``stream().step(sample)`` over the first ``n`` samples of ``recording``.
+
+    A first stream runs ``warmup`` samples (buffers, caches), then a fresh
+    stream is timed; the samples are built before timing starts.
+    """
+    samples = [recording.sample(k) for k in range(min(n, recording.n_samples))]
+    if not samples:
+        raise DataFileError("streaming_step_us: the recording has no samples")
+    s = detector.stream()
+    for x in samples[:warmup]:
+        s.step(x)
+    s = detector.stream()
+    t0 = time.perf_counter()
+    for x in samples:
+        s.step(x)
+    return (time.perf_counter() - t0) / len(samples) * 1e6
