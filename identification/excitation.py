@@ -32,7 +32,6 @@ to regenerate the shipped file.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import dataclass
@@ -429,19 +428,16 @@ def optimise_excitation(
 def load_excitation(path: str | Path | None = None) -> tuple[FourierTrajectory, FourierTrajectory, dict]:
     """Read an excitation file (the shipped ``vsadyn/data/excitation.json`` if ``path`` is None).
 
-    Returns the identification trajectory, the held-out validation trajectory and the whole file's dict.
+    The file is parsed and checked by `vsadyn.motion.load_excitation`, the one
+    reader of the format. Returns the identification trajectory, the held-out
+    validation trajectory and the file's entries (trajectory and provenance).
     """
-    if path is None:
-        from vsadyn.model import builtin_urdf_path
+    from vsadyn.motion import excitation_path, load_excitation as read_excitation
 
-        path = builtin_urdf_path("excitation.json")
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError(f"excitation file {p}: cannot read: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"excitation file {p}: expected JSON: {exc}") from exc
+    p = excitation_path() if path is None else Path(path)
+    d = read_excitation(p)
+    if d is None:
+        raise ConfigError(f"excitation file {p}: no such file")
     if "val" not in d:
         raise ConfigError(f"excitation file {p}: missing key 'val' (the held-out trajectory)")
     return FourierTrajectory.from_dict(d), FourierTrajectory.from_dict(d["val"]), d

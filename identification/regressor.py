@@ -26,7 +26,8 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from vsadyn.errors import DimensionError, NonFiniteError, RankDeficientError
+from vsadyn.errors import DimensionError, RankDeficientError
+from vsadyn.recording import check_joint_array
 from vsadyn.model import ArmModel
 
 __all__ = [
@@ -52,15 +53,7 @@ def standard_parameter_names(n_joints: int) -> list[str]:
 
 def _traj(name: str, a: np.ndarray, nj: int) -> np.ndarray:
     arr = np.asarray(a, dtype=np.float64)
-    if arr.ndim == 1:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != nj:
-        raise DimensionError(f"{name}: expected shape (N, {nj}), got {np.shape(a)}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        k, j = np.argwhere(bad)[0]
-        raise NonFiniteError(f"{name}: expected finite values, got {arr[k, j]} at sample {k}, joint {j}")
-    return arr
+    return check_joint_array(name, arr[None, :] if arr.ndim == 1 else arr, nj=nj)
 
 
 def joint_torque_regressor(model: ArmModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:

@@ -138,6 +138,6 @@ def test_bad_trajectories_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="positive"):
         FourierTrajectory(0.0, [0, 0], np.zeros((2, 3)), np.zeros((2, 3)), 10)
     p = tmp_path / "e.json"
-    p.write_text(json.dumps({"base_freq": 0.1, "a": [[0]], "b": [[0]], "q0": [0], "duration": 1}))
+    p.write_text(json.dumps({"base_freq": 0.1, "a": [[0], [0]], "b": [[0], [0]], "q0": [0, 0], "duration": 1}))
     with pytest.raises(ConfigError, match="missing key 'val'"):
         load_excitation(p)

@@ -362,7 +362,9 @@ def load_excitation(path: str | Path | None = None) -> dict[str, Any] | None:
     The file is JSON: ``{"base_freq": f, "n_harmonics": H, "a": [[...]], "b": [[...]],
     "q0": [...], "duration": T}`` and optionally ``"val": {...}`` (a second
     trajectory of the same form, for validation). This is the only function that
-    reads the format. Raises `DataFileError` for an unreadable or malformed file.
+    reads the format. Further entries (provenance such as the seed and the
+    condition numbers) are passed through unchanged. Raises `DataFileError`
+    for an unreadable or malformed file.
     """
     p = excitation_path() if path is None else Path(path)
     if not p.is_file():
@@ -386,8 +388,8 @@ def load_excitation(path: str | Path | None = None) -> dict[str, Any] | None:
             raise DataFileError(f"{p}: {where}: {exc}") from exc
         if q0.shape != (2,) or not f > 0:
             raise DataFileError(f"{p}: {where}: expected q0 of 2 values and base_freq > 0")
-        out = {"base_freq": f, "n_harmonics": a.shape[1], "a": a.tolist(), "b": b.tolist(), "q0": q0.tolist(),
-               "source": str(p.name)}
+        out = {k: v for k, v in e.items() if k != "val"}
+        out.update(base_freq=f, n_harmonics=a.shape[1], a=a.tolist(), b=b.tolist(), q0=q0.tolist(), source=str(p.name))
         if "duration" in e:
             out["duration"] = float(e["duration"])
         return out
