@@ -27,6 +27,21 @@ the same period, harmonics and duration, scaled to use the same limits.
 
 Run ``python -m identification.excitation --out vsadyn/data/excitation.json``
 to regenerate the shipped file.
+
+What limits the condition number
+--------------------------------
+The smallest singular value of the stacked regressor is at most that of any
+subset of its columns (``min ||W x||`` over fewer directions), in particular
+of one joint's Coulomb/viscous pair ``[tanh(v / v_s), v]`` on that joint's
+rows. Over N samples with ``|v| <= v_max`` that pair's smallest singular
+value is at most ``sqrt(N lambda*)``, where ``lambda*`` is the largest
+smallest eigenvalue of ``E[(tanh(|v|/v_s), |v|)^T (tanh(|v|/v_s), |v|)]``
+over every distribution of the speed (`friction_separation_bound`; the best
+one is two-valued: a slow crawl and ``v_max``, a bang-bang velocity no
+band-limited series reaches). `condition_floor` divides a trajectory's
+largest singular value by that cap: no trajectory with the same largest
+singular value (set by gravity of link 2, about ``g sqrt(N)``, in SI units)
+can be conditioned better.
 """
 
 from __future__ import annotations
@@ -55,6 +70,8 @@ __all__ = [
     "check_trajectory",
     "excitation_box",
     "regressor_condition",
+    "friction_separation_bound",
+    "condition_floor",
     "random_fourier",
     "optimise_excitation",
     "load_excitation",
@@ -214,6 +231,72 @@ def regressor_condition(
     W = _design(model, bp, *traj.evaluate(t))
     s = np.linalg.svd(W, compute_uv=False)
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+def _pair_min_eig(w: np.ndarray, t1, u1, t2, u2) -> np.ndarray:
+    """Smallest eigenvalue of w phi(u1) phi(u1)^T + (1 - w) phi(u2) phi(u2)^T, phi = (tanh, speed)."""
+    a = w * t1 * t1 + (1 - w) * t2 * t2
+    b = w * t1 * u1 + (1 - w) * t2 * u2
+    c = w * u1 * u1 + (1 - w) * u2 * u2
+    return (a + c) / 2 - np.sqrt(((a - c) / 2) ** 2 + b * b)
+
+
+def friction_separation_bound(v_limit: float, v_smooth: float, n_grid: int = 300) -> float:
+    """The best possible separation of one joint's Coulomb and viscous friction columns, per sample.
+
+    ``lambda* = max`` over speed distributions on ``[0, v_limit]`` of the
+    smallest eigenvalue of ``E[phi phi^T]``, ``phi = (tanh(|v| / v_smooth), |v|)``.
+    The maximum is attained by two speeds (searched on a grid of ``n_grid``
+    speeds and weights, then refined); a trajectory of N samples whose speed
+    stays within ``v_limit`` has a regressor whose smallest singular value is
+    at most ``sqrt(N lambda*)``.
+
+    Parameters
+    ----------
+    v_limit : float
+        Velocity limit [rad/s].
+    v_smooth : float
+        Smoothing velocity of the Coulomb term [rad/s].
+    """
+    if not (np.isfinite(v_limit) and v_limit > 0 and np.isfinite(v_smooth) and v_smooth > 0):
+        raise ConfigError(f"v_limit, v_smooth: expected positive velocities, got {v_limit!r}, {v_smooth!r}")
+    u = np.linspace(0.0, float(v_limit), int(n_grid))
+    t = np.tanh(u / v_smooth)
+    best, arg = -np.inf, None
+    for w in np.linspace(0.005, 0.995, 199):
+        lam = _pair_min_eig(w, t[:, None], u[:, None], t[None, :], u[None, :])
+        k = int(np.argmax(lam))
+        if lam.flat[k] > best:
+            best, arg = float(lam.flat[k]), (w, u[k // u.size], u[k % u.size])
+
+    def neg(x):
+        w, u1, u2 = x
+        return -float(_pair_min_eig(w, np.tanh(u1 / v_smooth), u1, np.tanh(u2 / v_smooth), u2))
+
+    sol = scipy.optimize.minimize(neg, np.array(arg), method="L-BFGS-B",
+                                  bounds=[(0.0, 1.0), (0.0, v_limit), (0.0, v_limit)])
+    return max(best, -float(sol.fun))
+
+
+def condition_floor(traj: "FourierTrajectory", model: ArmModel, config: Mapping[str, Any] | None = None,
+                    bp: BaseParameters | None = None, n_points: int = 200) -> dict:
+    """How far a trajectory's conditioning is from what its velocity limits allow.
+
+    Returns ``{"sv_max", "sv_min", "friction_cap": [per joint], "floor"}``:
+    the regressor's largest and smallest singular values over one period
+    (``n_points`` samples, as `regressor_condition`), each joint's cap
+    ``sqrt(n_points lambda*)`` on the smallest singular value
+    (`friction_separation_bound` at the joint's ``v_max`` of
+    ``config["motion"]``) and ``floor = sv_max / min(cap)``, the lowest
+    condition number any trajectory with this largest singular value can have.
+    """
+    bp = base_parameters(model) if bp is None else bp
+    v_max, _, _ = _limits(config, model.n_joints)
+    t = np.arange(n_points) * traj.period / n_points
+    s = np.linalg.svd(_design(model, bp, *traj.evaluate(t)), compute_uv=False)
+    vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
+    cap = [float(np.sqrt(n_points * friction_separation_bound(float(v), float(w)))) for v, w in zip(v_max, vs)]
+    return {"sv_max": float(s[0]), "sv_min": float(s[-1]), "friction_cap": cap, "floor": float(s[0] / min(cap))}
 
 
 # ----------------------------------------------------------- linear structure
@@ -485,6 +568,7 @@ def main(argv: list[str] | None = None) -> int:
         n_random=args.random,
         seed=args.seed,
         limits={"v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m, "box": box.tolist()},
+        floor=condition_floor(traj, model, cfg, bp),
         regressor="base inertial parameters (QR-pivoted Pinocchio regressor) + link Coulomb/viscous columns, "
                   "SI units, 200 samples per period",
     )
@@ -492,6 +576,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"optimised condition number {info['condition_number']:.2f}; held-out {vinfo['condition_number']:.2f}")
     print(f"random Fourier trajectories ({args.random}): median {c_r:.2f} "
           f"(ratio {info['condition_number'] / c_r:.3f}); {time.perf_counter() - t0:.1f} s")
+    fl = out["floor"]
+    print(f"largest singular value {fl['sv_max']:.1f}, smallest {fl['sv_min']:.2f}; the link Coulomb/viscous "
+          f"columns cap the smallest at {', '.join(f'{c:.2f}' for c in fl['friction_cap'])} (joints) within v_max, "
+          f"so no trajectory with this largest value gets below {fl['floor']:.1f} "
+          f"({fl['floor'] / c_r:.3f} of random)")
     print(f"wrote {args.out}")
     return 0
 

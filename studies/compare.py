@@ -48,7 +48,7 @@ from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
 
 from . import report
-from .metrics import oracle_decision
+from .metrics import STRENGTH_EDGES, detection_by_strength, event_peaks, oracle_decision
 
 __all__ = ["METHODS", "MethodSpec", "build_detector", "run_seed", "main"]
 
@@ -204,6 +204,10 @@ def run_seed(
     info: dict[str, dict] = {}
     evals: dict[str, Any] = {}
     traces: dict[str, Any] = {}
+    # each test event's peak true external joint torque, in the evaluation's event order
+    peaks = {str(lv): np.concatenate([np.zeros(0)] + [event_peaks(r.label, r.tau_ext) for r in test[lv]
+                                                      if not report.trace(r, np.zeros(0))[2]]) for lv in LEVELS}
+    strength: dict[str, list[dict]] = {}
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     example = test[4][ex_i]
     bar = tqdm(methods, desc=f"seed {seed}: methods", disable=not progress, unit="method")
@@ -221,10 +225,35 @@ def run_seed(
                       "train_splits": list(spec.train)}
         grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
         evals[name] = grid
+        strength[name] = _strength(grid, peaks)
         rows += report.rows_from_grid(name, grid)
         traces[name] = _example_signals(det, example, decisions["4"][ex_i][1])
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
-            "traces": traces, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
+            "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
+
+
+def _strength(grid: Mapping[tuple, Any], peaks: Mapping[str, np.ndarray]) -> list[dict]:
+    """Detections per band of peak external torque, all levels pooled, causal, no filter."""
+    ev = [grid[(lv, 0.0, "causal")] for lv in peaks]
+    detected = np.concatenate([e.detected for e in ev])
+    p = np.concatenate([peaks[lv] for lv in peaks])
+    if p.shape != detected.shape:  # the two event lists come from the same labels; a mismatch is a bug
+        raise RuntimeError(f"strength: {p.size} event peaks for {detected.size} evaluated events")
+    return detection_by_strength(detected, p, STRENGTH_EDGES)
+
+
+def _pool_strength(per_seed: Sequence[Mapping[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
+    """Sum the strength bands over seeds."""
+    out: dict[str, list[dict]] = {}
+    for m in methods:
+        bands = [dict(b) for b in per_seed[0]["strength"][m]]
+        for r in per_seed[1:]:
+            for b, o in zip(bands, r["strength"][m]):
+                b["events"] += o["events"]
+                b["detected"] += o["detected"]
+        out[m] = bands
+    return {"signal": "peak |tau_ext| over the event's samples and both joints [N m] (true external joint torque)",
+            "level": "total", "cf_ms": 0.0, "cf_mode": "causal", "methods": out}
 
 
 def _example_signals(det: Any, rec: Recording, decision: np.ndarray) -> dict[str, np.ndarray]:
@@ -244,7 +273,8 @@ def _best(rows: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: s
     return sel[0]["method"]
 
 
-def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mapping[str, Any]) -> list[str]:
+def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mapping[str, Any],
+             by_strength: Mapping[str, Any] | None = None) -> list[str]:
     from . import figures
 
     fig = out / "figures"
@@ -262,6 +292,10 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     if dd:
         written.append(figures.dd_distributions(dd, fig / "dd_distributions.png",
                                                 title="Detection delay, all levels, no filter"))
+    if by_strength:
+        written.append(figures.detection_by_strength(
+            by_strength, fig / "detection_by_strength.png",
+            title="Detected share by collision strength (all levels, causal, no filter)"))
     ex: Recording = res0["example"]
     onset = int(np.flatnonzero(ex.label)[0])
     scores = {m: s["score"] for m, s in res0["traces"].items() if "score" in s and m != "Oracle"}
@@ -344,11 +378,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/config.py)",
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
-    results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"])
+    results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"],
+                                   by_strength=_pool_strength(per_seed, methods))
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
     kinds = {m: minfo[m]["kind"] for m in minfo}
-    figs = _figures(out, rows, kinds, per_seed[0])
+    figs = _figures(out, rows, kinds, per_seed[0], results["by_strength"])
     atomic_write_json(out / "figures.json", {"figures": figs})
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "

@@ -6,6 +6,8 @@
 - `per_level_bars`: DFn, mean DD and FPn per stiffness level and detector
   (grouped bars, like the paper's comparison figure).
 - `dd_distributions`: each detector's detection delays (box plot, mean marked).
+- `detection_by_strength`: the share of events each detector detects per
+  band of the events' peak external torque (where the light touches go missing).
 - `example_trace`: the signals around one collision: torque, each detector's
   score with its threshold, and the label with the decisions.
 
@@ -32,7 +34,7 @@ from vsadyn.fileio import atomic_write  # noqa: E402
 
 from .report import LEVELS, METHOD_NAMES  # noqa: E402
 
-__all__ = ["filter_sweep", "per_level_bars", "dd_distributions", "example_trace"]
+__all__ = ["filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength", "example_trace"]
 
 _LEVEL_TITLES = {"4": "level 4", "3": "level 3", "2": "level 2", "total": "total", "real": "real"}
 
@@ -207,6 +209,47 @@ def dd_distributions(
     ax.set_xticks(pos, [f"{m}\n(n={a.size})" for m, a in zip(names, data)], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("detection delay (ms)")
     ax.grid(axis="y", alpha=0.3)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def detection_by_strength(
+    by_strength: Mapping[str, Any],
+    path: str | Path,
+    methods: Sequence[str] | None = None,
+    title: str = "Detected share by collision strength",
+) -> Path:
+    """Detected share [%] per band of peak external torque, one line per detector.
+
+    Parameters
+    ----------
+    by_strength : mapping
+        The ``by_strength`` entry of a results object (`studies.compare`):
+        ``{"signal", "methods": {name: [{"lo", "hi", "events", "detected"}, ...]}, ...}``.
+    path : output PNG
+    methods : detectors to draw (default: all, Oracle excluded)
+    """
+    per = by_strength.get("methods", {}) if isinstance(by_strength, Mapping) else {}
+    names = [m for m in (methods or [m for m in METHOD_NAMES if m in per and m != "Oracle"]) if m in per]
+    if not names:
+        raise ConfigError("detection_by_strength: expected at least one method with strength bands")
+    bands = per[names[0]]
+    labels = [(f">= {b['lo']:g}" if b["hi"] is None else f"{b['lo']:g}-{b['hi']:g}") + f"\n(n={b['events']})"
+              for b in bands]
+    x = np.arange(len(bands))
+    col = _colors(names)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for m in names:
+        if len(per[m]) != len(bands):
+            raise DimensionError(f"by_strength[{m!r}]: expected {len(bands)} bands, got {len(per[m])}")
+        y = np.array([100.0 * b["detected"] / b["events"] if b["events"] else np.nan for b in per[m]])
+        ax.plot(x, y, "o-", color=col[m], label=m, lw=1.5, ms=4)
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_xlabel("peak external joint torque of the event (N m)")
+    ax.set_ylabel("events detected (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
     ax.set_title(title)
     return _save(fig, path)
 

@@ -75,6 +75,9 @@ __all__ = [
     "oracle_detection_times",
     "dd_vs_oracle",
     "operating_point",
+    "STRENGTH_EDGES",
+    "event_peaks",
+    "detection_by_strength",
 ]
 
 #: the continuous filter's modes: "causal" (default) and "paper" (acausal, the authors' protocol)
@@ -82,6 +85,9 @@ CF_MODES = ("causal", "paper")
 
 #: the oracle's threshold in units of the joint torque noise standard deviation
 ORACLE_K = 3.0
+
+#: band edges [N m] of the events' peak external joint torque in `detection_by_strength`
+STRENGTH_EDGES = (0.0, 0.5, 1.0, 2.0, 4.0, math.inf)
 
 
 # --------------------------------------------------------------------------- input checks
@@ -534,6 +540,72 @@ def fp_per_hour(count: int, seconds: float) -> float | None:
     if seconds < 0 or not math.isfinite(seconds):
         raise TimeAxisError(f"seconds: expected a duration >= 0, got {seconds!r}")
     return None if seconds == 0 else float(count) * 3600.0 / float(seconds)
+
+
+# --------------------------------------------------------------------------- collision strength
+def event_peaks(label: Any, signal: Any) -> np.ndarray:
+    """The peak of ``|signal|`` (over the event's samples and all joints) of each labelled event.
+
+    Parameters
+    ----------
+    label : array_like of 0/1, shape (N,)
+    signal : array_like, shape (N,) or (N, nj)
+        E.g. the true external joint torque ``tau_ext`` [N m].
+
+    Returns
+    -------
+    ndarray, shape (E,)
+        In the order of `events_from_labels`.
+    """
+    lab = _check_binary("label", label)
+    x = np.asarray(signal, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2 or x.shape[0] != lab.shape[0]:
+        raise DimensionError(f"signal: expected shape ({lab.shape[0]},) or ({lab.shape[0]}, nj), got {x.shape}")
+    on, _ = events_from_labels(lab)
+    if on.size == 0:
+        return np.zeros(0)
+    a = np.abs(x).max(axis=1)
+    if not np.all(np.isfinite(a[lab])):
+        raise NonFiniteError("signal: expected finite values inside the events")
+    a = np.where(lab, a, -np.inf)  # samples between events never count
+    return np.maximum.reduceat(a, on)
+
+
+def detection_by_strength(
+    detected: Any, peaks: Any, edges: Sequence[float] = STRENGTH_EDGES
+) -> list[dict[str, Any]]:
+    """Detection counts per band of event strength.
+
+    Parameters
+    ----------
+    detected : array_like of bool, shape (E,)
+        Whether each event was detected (`Evaluation.detected`).
+    peaks : array_like, shape (E,)
+        Each event's strength, e.g. `event_peaks` of ``tau_ext`` [N m].
+    edges : increasing sequence of float
+        Band edges; band i holds ``edges[i] <= peak < edges[i + 1]``.
+
+    Returns
+    -------
+    list of ``{"lo", "hi", "events", "detected"}`` (``hi`` is None for an infinite edge).
+    """
+    d = _check_binary("detected", detected)
+    p = np.asarray(peaks, dtype=np.float64)
+    if p.shape != d.shape:
+        raise DimensionError(f"peaks: expected shape {d.shape} (one per event), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise NonFiniteError("peaks: expected finite values")
+    e = np.asarray(edges, dtype=np.float64)
+    if e.ndim != 1 or e.size < 2 or np.any(np.diff(e) <= 0) or np.isnan(e).any():
+        raise ConfigError(f"edges: expected an increasing sequence of at least two values, got {list(edges)}")
+    out = []
+    for lo, hi in zip(e[:-1], e[1:]):
+        m = (p >= lo) & (p < hi)
+        out.append({"lo": float(lo), "hi": None if math.isinf(hi) else float(hi), "events": int(m.sum()),
+                    "detected": int(np.count_nonzero(d & m))})
+    return out
 
 
 # --------------------------------------------------------------------------- the oracle

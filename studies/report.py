@@ -18,7 +18,10 @@ decisions per level, calls `evaluate_method` to get one result row per
                # "FP_per_hour_collision", "seed", "n_seeds", "<field>_std"
                }, ...],
      "operating_points": [{"method", "level", "cf_mode", "max_fp", "fp_key", "reached",
-                           "cf_ms", "events", "DFn", "DD_mean_ms", ...}, ...]}
+                           "cf_ms", "events", "DFn", "DD_mean_ms", ...}, ...],
+     # optional (studies.compare): detections per band of the events' peak external torque
+     "by_strength": {"signal", "level", "cf_ms", "cf_mode",
+                     "methods": {NAME: [{"lo", "hi", "events", "detected"}, ...]}}}
 
 Method names are exactly those of `METHOD_NAMES`; levels are ``"4"``,
 ``"3"``, ``"2"``, ``"total"`` (simulation) or ``"real"`` (a real robot's
@@ -454,6 +457,9 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) ->
         if key in seen:
             raise DataFileError(f"{where}: duplicate row for {key[:4]}")
         seen.add(key)
+    bs = obj.get("by_strength")
+    if bs is not None:
+        _validate_strength(bs, methods)
     ops = obj.get("operating_points", [])
     if not isinstance(ops, list):
         raise DataFileError("results.operating_points: expected a list")
@@ -471,6 +477,32 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) ->
         if o["reached"] and o["cf_ms"] is None:
             raise DataFileError(f"{where}: reached but cf_ms is null")
     return obj  # type: ignore[return-value]
+
+
+def _validate_strength(bs: Any, methods: Mapping[str, Any]) -> None:
+    where = "results.by_strength"
+    if not isinstance(bs, Mapping):
+        raise DataFileError(f"{where}: expected an object")
+    for f in ("signal", "level", "cf_ms", "cf_mode", "methods"):
+        if f not in bs:
+            raise DataFileError(f"{where}: missing field {f!r}")
+    if bs["level"] not in LEVELS or bs["cf_mode"] not in CF_MODES:
+        raise DataFileError(f"{where}: expected a level among {list(LEVELS)} and a cf_mode among {list(CF_MODES)}")
+    if not isinstance(bs["methods"], Mapping):
+        raise DataFileError(f"{where}.methods: expected an object")
+    for name, bands in bs["methods"].items():
+        w = f"{where}.methods[{name!r}]"
+        if name not in methods:
+            raise DataFileError(f"{w}: {name!r} is not listed in results.methods")
+        if not isinstance(bands, list) or not bands:
+            raise DataFileError(f"{w}: expected a non-empty list of bands")
+        for i, b in enumerate(bands):
+            if not isinstance(b, Mapping) or not {"lo", "hi", "events", "detected"} <= set(b):
+                raise DataFileError(f"{w}[{i}]: expected an object with lo, hi, events, detected")
+            ok = all(isinstance(b[k], int) and not isinstance(b[k], bool) and b[k] >= 0 for k in ("events", "detected"))
+            if not ok or b["detected"] > b["events"]:
+                raise DataFileError(f"{w}[{i}]: expected counts 0 <= detected <= events, got {b['detected']!r}, "
+                                    f"{b['events']!r}")
 
 
 def write_results(path: str | Path, results: Mapping[str, Any]) -> Path:
@@ -542,6 +574,17 @@ def _cf_title(cf: float, mode: str) -> str:
     if cf == 0:
         return "no continuous filter"
     return f"{_fmt(cf, 0 if float(cf).is_integer() else 1)} ms continuous filter, {mode} mode"
+
+
+def _band_title(b: Mapping[str, Any]) -> str:
+    lo = _num(b["lo"])
+    return f">= {lo} N m (n={b['events']})" if b["hi"] is None else f"{lo}-{_num(b['hi'])} N m (n={b['events']})"
+
+
+def _share(b: Mapping[str, Any]) -> str:
+    if not b["events"]:
+        return "-"
+    return f"{100.0 * b['detected'] / b['events']:.1f} % ({b['detected']}/{b['events']})"
 
 
 def _dfn(r: Mapping[str, Any] | None) -> str:
@@ -677,6 +720,22 @@ def render_markdown(
             body.append([m, _dfn(r), _fmt(r["DD_mean_ms"]), _fmt(r["DD_median_ms"]), _fmt(r["DD_p95_ms"]),
                          _fmt(r["DD_max_ms"])])
         out.extend(_table(["Method", "DFn", "mean (ms)", "median (ms)", "p95 (ms)", "max (ms)"], body))
+
+    # ---- collision strength
+    bs = results.get("by_strength")
+    if bs:
+        meths = [m for m in present if m in bs["methods"]]
+        if meths:
+            bands = bs["methods"][meths[0]]
+            out.append(f"## Detected share by collision strength ({_LEVEL_TITLES[bs['level']].lower()}, "
+                       f"{_cf_title(bs['cf_ms'], bs['cf_mode'])})")
+            out.append("")
+            out.append(f"Events grouped by their {bs['signal']}; each cell is the share of the band's events "
+                       "detected (detected/events).")
+            out.append("")
+            hdr = ["Method"] + [_band_title(b) for b in bands]
+            body = [[m] + [_share(b) for b in bs["methods"][m]] for m in meths]
+            out.extend(_table(hdr, body))
 
     # ---- oracle
     if "Oracle" in present:

@@ -10,7 +10,9 @@ import pytest
 from identification.excitation import (
     FourierTrajectory,
     check_trajectory,
+    condition_floor,
     excitation_box,
+    friction_separation_bound,
     link_lengths,
     load_excitation,
     optimise_excitation,
@@ -104,8 +106,9 @@ def test_optimised_excitation_is_much_better_conditioned_than_random(shipped):
     assert d["condition_number"] <= 0.3 * d["random_condition_median"]
 
 
-@pytest.mark.xfail(strict=True, reason="optimum about 1/4 of random: the link-friction columns against gravity "
-                                       "bound the SI condition number near 20 within the velocity limits")
+@pytest.mark.xfail(strict=True, reason="measured 0.264 (25.4 / 96.2); the velocity limits put a floor of 17.4 "
+                                       "(0.18 of random) under any trajectory: 0.2 needs the smallest singular value "
+                                       "at 90 % of the friction cap, which only a bang-bang velocity approaches")
 def test_optimised_excitation_meets_the_one_fifth_target(shipped):
     _, _, d = shipped
     assert d["condition_number"] <= TARGET_RATIO * d["random_condition_median"]
@@ -141,3 +144,54 @@ def test_bad_trajectories_are_refused(tmp_path):
     p.write_text(json.dumps({"base_freq": 0.1, "a": [[0], [0]], "b": [[0], [0]], "q0": [0, 0], "duration": 1}))
     with pytest.raises(ConfigError, match="missing key 'val'"):
         load_excitation(p)
+
+
+def _general_separation(v_limit: float, v_smooth: float) -> float:
+    """Independent computation: optimise a whole speed distribution on a grid (not two speeds)."""
+    import scipy.optimize
+
+    u = np.concatenate([[0.0], np.geomspace(v_smooth / 10, v_limit / 10, 30), np.linspace(v_limit / 10, v_limit, 50)])
+    n = u.size
+    t = np.tanh(u / v_smooth)
+
+    def neg(w):
+        a, b, c = w @ (t * t), w @ (t * u), w @ (u * u)
+        return -((a + c) / 2 - np.sqrt(((a - c) / 2) ** 2 + b * b))
+
+    sol = scipy.optimize.minimize(neg, np.full(n, 1.0 / n), method="SLSQP", bounds=[(0, 1)] * n,
+                                  constraints=[{"type": "eq", "fun": lambda w: w.sum() - 1}],
+                                  options={"maxiter": 400, "ftol": 1e-12})
+    return -sol.fun
+
+
+@pytest.mark.parametrize("v_limit, v_smooth", [(1.5, 0.01), (2.0, 0.01), (0.8, 0.05)])
+def test_friction_separation_bound_matches_a_general_distribution(v_limit, v_smooth):
+    lam = friction_separation_bound(v_limit, v_smooth)
+    assert lam == pytest.approx(_general_separation(v_limit, v_smooth), abs=3e-3)
+    # a pure sign instead of the tanh can only separate better; for it the two-speed optimum has a closed form:
+    # speeds {0+, V} with weight p at V: lambda(p) = ((1 + p V^2) - sqrt((1 + p V^2)^2 - 4 p (1 - p) V^2)) / 2
+    if v_smooth == 0.01:
+        p = np.linspace(0.001, 0.999, 20001)
+        tr = 1 + p * v_limit ** 2
+        closed = np.max((tr - np.sqrt(tr ** 2 - 4 * p * (1 - p) * v_limit ** 2)) / 2)
+        assert 0.9 * closed <= lam <= closed
+    with pytest.raises(ConfigError, match="positive velocities"):
+        friction_separation_bound(0.0, 0.01)
+
+
+def test_no_trajectory_beats_the_friction_cap(shipped, nominal, bp):
+    """The smallest singular value of every trajectory within the limits stays under the cap."""
+    cfg = default_config()
+    tr, _, d = shipped
+    fl = condition_floor(tr, nominal, cfg, bp)
+    assert fl["sv_max"] / fl["sv_min"] == pytest.approx(d["condition_number"], rel=1e-9)
+    assert fl["sv_min"] <= min(fl["friction_cap"])
+    assert fl["floor"] <= d["condition_number"]
+    # measured: floor 17.4 (0.18 of the random median), optimised smallest singular value 68 % of the cap
+    assert 0.15 * d["random_condition_median"] < fl["floor"] < 0.2 * d["random_condition_median"]
+    box = excitation_box(*link_lengths(nominal), cfg["motion"]["theta_m"])
+    v, a = np.asarray(cfg["motion"]["v_max"]), np.asarray(cfg["motion"]["a_max"])
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        r = condition_floor(random_fourier(rng, 0.1, 5, 30.0, box, v, a), nominal, cfg, bp)
+        assert r["sv_min"] <= min(r["friction_cap"])

@@ -9,7 +9,10 @@ import pytest
 
 from studies.metrics import (
     CF_MODES,
+    STRENGTH_EDGES,
     Evaluation,
+    detection_by_strength,
+    event_peaks,
     cf_samples,
     continuous_filter,
     dd_vs_oracle,
@@ -409,3 +412,57 @@ def test_operating_point_is_the_shortest_filter_meeting_the_fp_budget():
     assert not operating_point(rows, "MAD-CNN", max_fp=0, cf_max_ms=6)["reached"]
     with pytest.raises(ConfigError, match="lack the field"):
         operating_point(rows, "MAD-CNN", fp_key="FP_per_hour_collision")
+
+
+# ----------------------------------------------------------------------------- collision strength
+def test_event_peaks_take_the_largest_magnitude_inside_each_event_only():
+    lab = np.zeros(40, int)
+    lab[5:10] = 1
+    lab[20:23] = 1
+    lab[38:] = 1  # an event still running at the end
+    sig = np.zeros((40, 2))
+    sig[7, 0] = -3.0  # negative: magnitude counts
+    sig[8, 1] = 2.0
+    sig[15, :] = 99.0  # between events: never counts
+    sig[21, 1] = 0.5
+    sig[39, 0] = 1.25
+    sig[0, 0] = np.nan  # outside every event: ignored
+    assert event_peaks(lab, sig).tolist() == [3.0, 0.5, 1.25]
+    assert event_peaks(lab, np.abs(sig[:, 1])).tolist() == [2.0, 0.5, 0.0]
+    assert event_peaks(np.zeros(5), np.ones((5, 2))).shape == (0,)
+
+
+def test_event_peaks_bad_input():
+    with pytest.raises(DimensionError, match=r"signal: expected shape \(4,\)"):
+        event_peaks(np.ones(4), np.ones((5, 2)))
+    sig = np.ones(4)
+    sig[1] = np.inf
+    with pytest.raises(NonFiniteError, match="inside the events"):
+        event_peaks(np.ones(4), sig)
+
+
+def test_detection_by_strength_counts_agree_with_a_loop():
+    rng = np.random.default_rng(3)
+    peaks = rng.uniform(0.0, 6.0, 300)
+    det = rng.random(300) < peaks / 6.0
+    bands = detection_by_strength(det, peaks)
+    assert [b["lo"] for b in bands] == list(STRENGTH_EDGES[:-1])
+    assert bands[-1]["hi"] is None
+    assert sum(b["events"] for b in bands) == 300
+    assert sum(b["detected"] for b in bands) == int(det.sum())
+    for b in bands:
+        hi = math.inf if b["hi"] is None else b["hi"]
+        n = sum(1 for p in peaks if b["lo"] <= p < hi)
+        k = sum(1 for p, d in zip(peaks, det) if d and b["lo"] <= p < hi)
+        assert (b["events"], b["detected"]) == (n, k)
+    # a band edge belongs to the band above it
+    assert [b["events"] for b in detection_by_strength([True, False], [1.0, 2.0], (0.0, 1.0, 2.0, 3.0))] == [0, 1, 1]
+
+
+def test_detection_by_strength_bad_input():
+    with pytest.raises(DimensionError, match="one per event"):
+        detection_by_strength([True, False], [1.0])
+    with pytest.raises(NonFiniteError):
+        detection_by_strength([True], [np.nan])
+    with pytest.raises(ConfigError, match="increasing"):
+        detection_by_strength([True], [1.0], (0.0, 0.0, 1.0))

@@ -76,7 +76,11 @@ def results():
     rows += evaluate_method("MNN", _decisions(2, 12, 0.01), FS, CFS)
     methods = {"MAD-CNN": {"train_s": 12.5, "step_us": 80.0}, "MOB-dyn": {"train_s": 1.0, "step_us": 5.0},
                "MNN": {"kind": "learned", "train_s": 3.0, "step_us": 20.0}}
-    return build_results({"protocol": "test", "seed": 0, "fs": FS}, methods, rows)
+    strength = {"signal": "peak |tau_ext| [N m]", "level": "total", "cf_ms": 0.0, "cf_mode": "causal",
+                "methods": {m: [{"lo": 0.0, "hi": 1.0, "events": 10, "detected": d},
+                                {"lo": 1.0, "hi": None, "events": 8, "detected": 8}]
+                            for m, d in (("MAD-CNN", 6), ("MOB-dyn", 10), ("MNN", 2))}}
+    return build_results({"protocol": "test", "seed": 0, "fs": FS}, methods, rows, by_strength=strength)
 
 
 # ----------------------------------------------------------------------------- grid
@@ -166,6 +170,9 @@ BAD = [
     (_bad(lambda r: r["rows"].append(dict(r["rows"][0]))), "duplicate row"),
     (_bad(lambda r: r["rows"][0].update(method="KF")), "not listed in results.methods"),
     (_bad(lambda r: r["operating_points"][0].update(reached="yes")), "reached: expected true or false"),
+    (_bad(lambda r: r["by_strength"]["methods"]["MNN"][0].update(detected=99)), "0 <= detected <= events"),
+    (_bad(lambda r: r["by_strength"]["methods"].update(KF=[])), "not listed in results.methods"),
+    (_bad(lambda r: r["by_strength"].pop("signal")), "by_strength: missing field 'signal'"),
 ]
 
 
@@ -291,3 +298,14 @@ def test_figure_bad_input(results, tmp_path):
         figures.example_trace(np.arange(10) / FS, np.zeros(10), tmp_path / "x.png", torque={})
     assert not (tmp_path / "x.png").exists()
     assert set(METHOD_NAMES) >= {"MAD-CNN", "Oracle"}
+
+
+def test_strength_table_and_figure(results, tmp_path):
+    md = render_markdown(results)
+    assert "## Detected share by collision strength (total, no continuous filter)" in md
+    assert "| MAD-CNN | 60.0 % (6/10) | 100.0 % (8/8) |" in md
+    assert "0-1 N m (n=10)" in md and ">= 1 N m (n=8)" in md
+    p = figures.detection_by_strength(results["by_strength"], tmp_path / "s.png")
+    assert p.read_bytes()[:8] == PNG
+    with pytest.raises(ConfigError, match="at least one method"):
+        figures.detection_by_strength({"methods": {}}, tmp_path / "t.png")

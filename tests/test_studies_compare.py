@@ -54,6 +54,14 @@ def test_quick_comparison_counts_are_consistent(quick_results):
         assert f15["FPn_free"] <= tot["FPn_free"]
         # both filter modes keep the same runs, so free-motion false positives agree
         assert by[(name, "total", 15.0, "paper")]["FPn_free"] == f15["FPn_free"]
+    # the strength bands split exactly the evaluated events and detections of each method
+    bs = res["by_strength"]
+    assert set(bs["methods"]) == set(compare.METHODS)
+    for name, bands in bs["methods"].items():
+        tot = by[(name, "total", 0.0, "causal")]
+        assert sum(b["events"] for b in bands) == tot["events"]
+        assert sum(b["detected"] for b in bands) == tot["events"] - tot["DFn"]
+    assert all(b["detected"] == b["events"] for b in bs["methods"]["Oracle"])
     # the oracle reads the true external torque: it misses nothing and fires within a few ms of the switch
     orc = by[("Oracle", "total", 0.0, "causal")]
     assert orc["DFn"] == 0
