@@ -195,3 +195,17 @@ def test_no_trajectory_beats_the_friction_cap(shipped, nominal, bp):
     for _ in range(5):
         r = condition_floor(random_fourier(rng, 0.1, 5, 30.0, box, v, a), nominal, cfg, bp)
         assert r["sv_min"] <= min(r["friction_cap"])
+
+
+def test_command_line_writes_a_loadable_file_with_its_floor(tmp_path, capsys):
+    from identification.excitation import main
+
+    out = tmp_path / "exc.json"
+    assert main(["--out", str(out), "--harmonics", "2", "--duration", "20", "--val-duration", "10",
+                 "--starts", "1", "--random", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "optimised condition number" in text and "cap the smallest" in text
+    tr, val, d = load_excitation(out)
+    assert tr.n_harmonics == 2 and val.duration == 10.0
+    assert d["floor"]["floor"] <= d["condition_number"]
+    assert d["floor"]["sv_min"] <= min(d["floor"]["friction_cap"])

@@ -1,0 +1,290 @@
+"""A learned detector's seed spread and data efficiency on the simulated DVSA arm.
+
+What it shows
+-------------
+How much of a learned detector's result on the paper's protocol is the luck of
+its training seed and how much is the 4 minutes of training data:
+
+- **seed spread**: the published recipe trained on the paper's 4 minutes of
+  level-4 collisions with several training seeds (the same data every time);
+- **learning curve**: trained on 4, 8, 16 ... minutes of level-4 collision
+  recordings with the first training seed. The first 4 minutes are the
+  paper's; each further 4 minutes is the ``train_collision`` split of the
+  protocol simulated with the next data seed (``data_seed + 1``, ``+ 2``,
+  ...), so it never repeats a test recording.
+
+Each trained detector is scored on the paper's test sets (levels 4, 3, 2) with
+the common evaluation (causal, no continuous filter): DFn, mean DD,
+free-motion FPn, and the detected share of the hits and of the light touches
+(events whose peak contact force is below the upper end of
+``collision.light_force``).
+
+Run
+---
+``python -m studies.learning --out runs/learning [--model MAD-CNN] [--seeds 0 1 2 3 4]
+[--minutes 4 8 16] [--scale F] [--quick]`` (about 15 min at paper scale on 2 cores).
+Outputs in ``--out``: ``learning.json``, ``learning.md`` and
+``figures/learning.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from vsadyn import ConfigError, Recording, __version__, load_scenario
+from vsadyn.config import config_hash
+from vsadyn.dataset import generate_dataset, protocol_scenarios
+from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.sim import simulate
+
+from . import report
+from .metrics import event_peaks
+
+__all__ = ["extra_training", "score", "run", "render_markdown", "main"]
+
+LEVELS = ("4", "3", "2")
+#: training minutes of the paper's protocol (level-4 collisions)
+PAPER_MINUTES = 4.0
+FORMAT = "studies.learning"
+
+
+def extra_training(n_blocks: int, data_seed: int, scale: float, config: Mapping[str, Any],
+                   n_workers: int | None = None) -> list[list[Recording]]:
+    """``n_blocks`` further blocks of level-4 collision training recordings.
+
+    Block ``i`` (1-based, ``out[i - 1]``) is the protocol's ``train_collision``
+    split simulated with data seed ``data_seed + i``: the same kind and length
+    of recordings as the paper's training minutes, drawn independently of
+    every test file.
+    """
+    out: list[list[Recording]] = []
+    for i in range(1, int(n_blocks) + 1):
+        sc = [s for s in protocol_scenarios("paper", seed=data_seed + i, scale=scale, config=config)
+              if s.meta["split"] == "train_collision"]
+        out.append(list(simulate(sc, config=config, n_workers=n_workers)))
+    return out
+
+
+def _event_forces(test: Mapping[str, Sequence[Recording]]) -> dict[str, np.ndarray]:
+    """Each test event's peak contact force [N], in the evaluation's event order."""
+    return {lv: np.concatenate([np.zeros(0)] + [event_peaks(r.label, r.contact_force) for r in recs
+                                                if not report.trace(r, np.zeros(0))[2]])
+            for lv, recs in test.items()}
+
+
+def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str, np.ndarray],
+          light_below: float) -> dict[str, dict[str, Any]]:
+    """Per level and in total: events, DFn, detected share [%], mean DD [ms], free-motion FPn,
+    and the detected share of the hits and of the light touches (peak force below ``light_below`` [N])."""
+    fs = next(iter(test.values()))[0].fs
+    decisions = {lv: [report.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
+    grid = report.evaluate_grid(decisions, fs, (0.0,), ("causal",))
+    out = {}
+    for lv in list(test) + ["total"]:
+        ev = grid[(lv, 0.0, "causal")]
+        f = np.concatenate([forces[x] for x in test]) if lv == "total" else forces[lv]
+        if f.shape != ev.detected.shape:  # both come from the same labels; a mismatch is a bug
+            raise RuntimeError(f"level {lv}: {f.size} event forces for {ev.detected.size} evaluated events")
+        light = f < light_below
+
+        def share(mask: np.ndarray) -> float | None:
+            return float(100.0 * ev.detected[mask].mean()) if mask.any() else None
+
+        out[lv] = {"events": ev.events, "DFn": ev.DFn, "detected_pct": share(np.ones_like(light)),
+                   "DD_mean_ms": ev.DD_mean_ms, "FPn_free": ev.fp_free, "hits": int((~light).sum()),
+                   "hits_pct": share(~light), "light": int(light.sum()), "light_pct": share(light)}
+    return out
+
+
+def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool) -> tuple[Any, float]:
+    from learned import LearnedDetector
+
+    kw: dict[str, Any] = {"epochs": 3} if quick else {}
+    det = LearnedDetector(model, seed=seed, progress=progress, **kw)
+    t0 = time.perf_counter()
+    det.fit(train)
+    return det, time.perf_counter() - t0
+
+
+def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4),
+        minutes: Sequence[float] = (4.0, 8.0, 16.0), scale: float = 1.0, quick: bool = False,
+        data_seed: int = 0, data_root: Path = Path("runs/data"), scenario: str | None = None,
+        progress: bool = True) -> dict[str, Any]:
+    """Train and score every seed (at 4 min) and every training length (with ``seeds[0]``)."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ConfigError("seeds: expected at least one training seed")
+    unit = PAPER_MINUTES * scale
+    blocks = []
+    for m in minutes:
+        k = float(m) * scale / unit
+        if not (math.isfinite(k) and k >= 1 and abs(k - round(k)) < 1e-9):
+            raise ConfigError(f"minutes: expected multiples of {PAPER_MINUTES:g} (the paper's training minutes), "
+                              f"got {m!r}")
+        blocks.append(int(round(k)))
+    cfg = load_scenario(scenario)
+    t_start = time.perf_counter()
+    ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{data_seed}-scale{scale:g}-{config_hash(cfg)}",
+                          seed=data_seed, scale=scale, config=cfg, progress=progress)
+    base = ds.select("train_collision", 4)
+    test = {lv: ds.select("test_collision", int(lv)) + ds.select("test_free", int(lv)) for lv in LEVELS}
+    forces = _event_forces(test)
+    light_below = float(cfg["collision"]["light_force"][1])
+    extra = extra_training(max(blocks) - 1, data_seed, scale, cfg) if max(blocks) > 1 else []
+
+    jobs = [("seed", s, 1) for s in seeds] + [("minutes", seeds[0], b) for b in sorted(set(blocks)) if b > 1]
+    runs = []
+    bar = tqdm(jobs, desc=f"{model}: seeds and training lengths", disable=not progress, unit="fit")
+    for kind, s, b in bar:
+        train = list(base) + [r for blk in extra[: b - 1] for r in blk]
+        bar.set_postfix_str(f"seed {s}, {b * unit:g} min")
+        det, train_s = _fit(model, s, train, quick, progress=False)
+        runs.append({"kind": kind, "train_seed": s, "train_minutes": round(b * unit, 6), "blocks": b,
+                     "train_recordings": len(train), "train_events": int(sum(r.n_events for r in train)),
+                     "train_s": round(train_s, 2), "levels": score(det, test, forces, light_below)})
+    res = {
+        "format": FORMAT,
+        "version": 1,
+        "model": model,
+        "config": {"protocol": "paper", "data_seed": data_seed, "scale": scale, "quick": bool(quick),
+                   "scenario": scenario, "config_hash": config_hash(cfg), "library_version": __version__,
+                   "light_below_N": light_below, "block_minutes": unit, "evaluation": "causal, no continuous filter",
+                   "extra_data": "train_collision split of data seeds data_seed + 1, + 2, ... (level 4)",
+                   "wall_s": round(time.perf_counter() - t_start, 1)},
+        "runs": runs,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "learning.json", res)
+    atomic_write_text(out / "learning.md", render_markdown(res))
+    (out / "figures").mkdir(exist_ok=True)
+    res["figures"] = [str(_figure(res, out / "figures" / "learning.png"))]
+    atomic_write_json(out / "learning.json", res)
+    return res
+
+
+def _f(v: Any, nd: int = 1) -> str:
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def _mean_sd(vals: Sequence[float | None]) -> str:
+    v = np.array([x for x in vals if x is not None], dtype=np.float64)
+    if v.size == 0:
+        return "-"
+    return f"{v.mean():.1f} +- {v.std(ddof=1):.1f}" if v.size > 1 else f"{v[0]:.1f}"
+
+
+def render_markdown(res: Mapping[str, Any]) -> str:
+    """The study's tables: seed spread (with mean and standard deviation) and learning curve."""
+    m = res["model"]
+    cfg = res["config"]
+    lines = [f"# {m}: seed spread and data efficiency", "",
+             f"Paper protocol (data seed {cfg['data_seed']}, scale {cfg['scale']:g}); each detector scored on "
+             f"the test sets of levels 4, 3, 2, {cfg['evaluation']}. Hits: peak contact force >= "
+             f"{cfg['light_below_N']:g} N; light touches: below.", ""]
+    hdr = ["Training", "train events", "L4 detected %", "L3 detected %", "L2 detected %", "total DFn",
+           "hits detected %", "light detected %", "DD mean (ms)", "FPn free (total)", "train (s)"]
+
+    def row(name: str, r: Mapping[str, Any]) -> list[str]:
+        lv = r["levels"]
+        t = lv["total"]
+        return [name, str(r["train_events"])] + [_f(lv[x]["detected_pct"]) for x in LEVELS] + [
+            f"{t['DFn']}/{t['events']}", _f(t["hits_pct"]), _f(t["light_pct"]), _f(t["DD_mean_ms"]),
+            str(t["FPn_free"]), _f(r["train_s"], 0)]
+
+    seeds = [r for r in res["runs"] if r["kind"] == "seed"]
+    if seeds:
+        lines += [f"## Training seeds ({cfg['block_minutes']:g} min of level-4 collisions)", ""]
+        body = [row(f"seed {r['train_seed']}", r) for r in seeds]
+        if len(seeds) > 1:
+            tot = [r["levels"]["total"] for r in seeds]
+            body.append(["mean +- sd", "-"] + [_mean_sd([r["levels"][x]["detected_pct"] for r in seeds])
+                                               for x in LEVELS]
+                        + [_mean_sd([t["DFn"] for t in tot]), _mean_sd([t["hits_pct"] for t in tot]),
+                           _mean_sd([t["light_pct"] for t in tot]), _mean_sd([t["DD_mean_ms"] for t in tot]),
+                           _mean_sd([t["FPn_free"] for t in tot]), "-"])
+        lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+        lines += ["| " + " | ".join(b) + " |" for b in body] + [""]
+    curve = sorted([r for r in res["runs"] if r["kind"] == "minutes"]
+                   + [r for r in seeds if r["train_seed"] == (seeds[0]["train_seed"] if seeds else None)],
+                   key=lambda r: r["train_minutes"])
+    if len(curve) > 1:
+        lines += [f"## Training minutes (seed {curve[0]['train_seed']})", ""]
+        lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+        lines += ["| " + " | ".join(row(f"{r['train_minutes']:g} min", r)) + " |" for r in curve] + [""]
+    return "\n".join(lines)
+
+
+def _figure(res: Mapping[str, Any], path: Path) -> Path:
+    from .figures import _save, plt
+
+    seeds = [r for r in res["runs"] if r["kind"] == "seed"]
+    curve = sorted([r for r in res["runs"] if r["kind"] == "minutes"]
+                   + [r for r in seeds if seeds and r["train_seed"] == seeds[0]["train_seed"]],
+                   key=lambda r: r["train_minutes"])
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for key, name, c in (("detected_pct", "all collisions", "k"), ("hits_pct", "hits", "tab:blue"),
+                         ("light_pct", "light touches", "tab:orange")):
+        x = [r["train_minutes"] for r in curve]
+        y = [np.nan if r["levels"]["total"][key] is None else r["levels"]["total"][key] for r in curve]
+        a1.plot(x, y, "o-", color=c, label=name)
+        ys = [r["levels"]["total"][key] for r in seeds if r["levels"]["total"][key] is not None]
+        a1.plot(np.full(len(ys), res["config"]["block_minutes"]), ys, "x", color=c, alpha=0.6)
+    a1.axhline(95.0, color="grey", ls=":", lw=1)
+    a1.set_xlabel("training minutes (level-4 collisions)")
+    a1.set_ylabel("test events detected, all levels (%)")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot([r["train_minutes"] for r in curve], [r["levels"]["total"]["FPn_free"] for r in curve], "o-", color="k")
+    a2.plot(np.full(len(seeds), res["config"]["block_minutes"]), [r["levels"]["total"]["FPn_free"] for r in seeds], "x",
+            color="k", alpha=0.6)
+    a2.set_xlabel("training minutes (level-4 collisions)")
+    a2.set_ylabel("free-motion false positives (45 min)" if not res["config"]["quick"] else "free-motion FPn")
+    a2.grid(alpha=0.3)
+    fig.suptitle(f"{res['model']}: training seeds (x) and training length (lines); causal, no filter")
+    return _save(fig, path)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(prog="python -m studies.learning", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="runs/learning")
+    p.add_argument("--model", default="MAD-CNN")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default 0 1 2 3 4)")
+    p.add_argument("--minutes", type=float, nargs="+", default=None,
+                   help="training lengths, multiples of 4 min, scaled by --scale like every duration (default 4 8 16)")
+    p.add_argument("--scale", type=float, default=None, help="shrink every duration (default 1)")
+    p.add_argument("--data-seed", type=int, default=0)
+    p.add_argument("--data", default="runs/data", help="where generated datasets are cached")
+    p.add_argument("--scenario", default=None, help="JSON overrides of the configuration")
+    p.add_argument("--quick", action="store_true", help="scale 0.04, 3 epochs, seeds 0 1, minutes 4 8 (tests)")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    from learned.models import MODEL_NAMES
+
+    if a.model not in MODEL_NAMES or a.model == "Hybrid":
+        p.error(f"--model: expected one of {[m for m in MODEL_NAMES if m != 'Hybrid']}, got {a.model!r}")
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    seeds = a.seeds or ([0, 1] if a.quick else [0, 1, 2, 3, 4])
+    minutes = a.minutes or ([4.0, 8.0] if a.quick else [4.0, 8.0, 16.0])
+    scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
+    res = run(Path(a.out), a.model, seeds, minutes, scale, a.quick, a.data_seed, Path(a.data), a.scenario,
+              progress=not a.no_progress)
+    print(render_markdown(res))
+    print(f"wrote {Path(a.out) / 'learning.json'}, {Path(a.out) / 'learning.md'} and {res['figures'][0]}")
+    return res
+
+
+if __name__ == "__main__":
+    main()

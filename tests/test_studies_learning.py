@@ -1,0 +1,76 @@
+"""The seed-spread and data-efficiency study runs end to end at a small scale and counts consistently."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from studies import learning
+from vsadyn import ConfigError, default_config
+from vsadyn.dataset import recording_bytes
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("learning")
+    data = tmp_path_factory.mktemp("data")
+    res = learning.main(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
+    return out, data, res
+
+
+def test_quick_study_writes_json_markdown_and_figure(quick):
+    out, _, res = quick
+    on_disk = json.loads((out / "learning.json").read_text())
+    assert on_disk == res
+    assert [(r["kind"], r["train_seed"], r["blocks"]) for r in res["runs"]] == [("seed", 0, 1), ("seed", 1, 1),
+                                                                                ("minutes", 0, 2)]
+    md = (out / "learning.md").read_text()
+    assert "## Training seeds" in md and "## Training minutes (seed 0)" in md and "mean +- sd" in md
+    assert open(res["figures"][0], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_quick_study_counts_are_consistent(quick):
+    _, _, res = quick
+    one, two = res["runs"][0], res["runs"][2]
+    # twice the training minutes: the paper's recordings plus one block as long, with its own events
+    assert two["train_recordings"] == 2 * one["train_recordings"]
+    assert two["train_minutes"] == pytest.approx(2 * one["train_minutes"])
+    assert two["train_events"] > one["train_events"]
+    for r in res["runs"]:
+        lv = r["levels"]
+        assert lv["total"]["events"] == sum(lv[x]["events"] for x in learning.LEVELS)
+        assert lv["total"]["DFn"] == sum(lv[x]["DFn"] for x in learning.LEVELS)
+        assert lv["total"]["FPn_free"] == sum(lv[x]["FPn_free"] for x in learning.LEVELS)
+        for x in list(learning.LEVELS) + ["total"]:
+            assert lv[x]["hits"] + lv[x]["light"] == lv[x]["events"]
+            detected = lv[x]["events"] - lv[x]["DFn"]
+            got = (lv[x]["hits_pct"] or 0.0) * lv[x]["hits"] / 100 + (lv[x]["light_pct"] or 0.0) * lv[x]["light"] / 100
+            assert got == pytest.approx(detected)
+
+
+def test_extra_blocks_are_new_recordings_not_test_data(quick):
+    _, data, _ = quick
+    from vsadyn.dataset import load_dataset
+
+    ds = load_dataset(next(p for p in data.iterdir() if p.is_dir()))
+    blk = learning.extra_training(1, 0, 0.04, default_config(), n_workers=1)[0]
+    assert len(blk) == len(ds.select("train_collision", 4))
+    known = {recording_bytes(r) for r in ds.select()}
+    assert all(recording_bytes(r) not in known for r in blk)
+    assert all(np.all(r.stiffness_level == 4) and r.meta["split"] == "train_collision" for r in blk)
+    assert sum(r.n_events for r in blk) > 0
+    # seeded: the same block again is bit-identical
+    again = learning.extra_training(1, 0, 0.04, default_config(), n_workers=1)[0]
+    assert [recording_bytes(r) for r in again] == [recording_bytes(r) for r in blk]
+
+
+def test_bad_arguments_are_refused(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="multiples of 4"):
+        learning.run(tmp_path, minutes=[6.0], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
+    with pytest.raises(ConfigError, match="at least one training seed"):
+        learning.run(tmp_path, seeds=[], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
+    with pytest.raises(SystemExit):
+        learning.main(["--model", "Hybrid", "--quick"])
+    assert "--model" in capsys.readouterr().err
