@@ -30,6 +30,7 @@ Outputs in ``--out``: ``learning.json``, ``learning.md`` and
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import time
@@ -104,11 +105,12 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
     return out
 
 
-def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool) -> tuple[Any, float]:
+def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool,
+         options: Mapping[str, Any] | None = None) -> tuple[Any, float]:
     from learned import LearnedDetector
 
     kw: dict[str, Any] = {"epochs": 3} if quick else {}
-    det = LearnedDetector(model, seed=seed, progress=progress, **kw)
+    det = LearnedDetector(model, seed=seed, progress=progress, model_options=dict(options or {}), **kw)
     t0 = time.perf_counter()
     det.fit(train)
     return det, time.perf_counter() - t0
@@ -117,8 +119,13 @@ def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: b
 def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4),
         minutes: Sequence[float] = (4.0, 8.0, 16.0), scale: float = 1.0, quick: bool = False,
         data_seed: int = 0, data_root: Path = Path("runs/data"), scenario: str | None = None,
-        progress: bool = True) -> dict[str, Any]:
-    """Train and score every seed (at 4 min) and every training length (with ``seeds[0]``)."""
+        progress: bool = True, model_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Train and score every seed (at 4 min) and every training length (with ``seeds[0]``).
+
+    ``model_options`` go to the architecture (`learned.models.build_model`),
+    e.g. ``{"attention": "joints"}`` or ``{"extra_fc": True}`` for the paper's
+    variants of MAD-CNN.
+    """
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ConfigError("seeds: expected at least one training seed")
@@ -146,7 +153,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
     for kind, s, b in bar:
         train = list(base) + [r for blk in extra[: b - 1] for r in blk]
         bar.set_postfix_str(f"seed {s}, {b * unit:g} min")
-        det, train_s = _fit(model, s, train, quick, progress=False)
+        det, train_s = _fit(model, s, train, quick, progress=False, options=model_options)
         runs.append({"kind": kind, "train_seed": s, "train_minutes": round(b * unit, 6), "blocks": b,
                      "train_recordings": len(train), "train_events": int(sum(r.n_events for r in train)),
                      "train_s": round(train_s, 2), "levels": score(det, test, forces, light_below)})
@@ -154,6 +161,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
         "format": FORMAT,
         "version": 1,
         "model": model,
+        "model_options": dict(model_options or {}),
         "config": {"protocol": "paper", "data_seed": data_seed, "scale": scale, "quick": bool(quick),
                    "scenario": scenario, "config_hash": config_hash(cfg), "library_version": __version__,
                    "light_below_N": light_below, "block_minutes": unit, "evaluation": "causal, no continuous filter",
@@ -185,6 +193,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
     """The study's tables: seed spread (with mean and standard deviation) and learning curve."""
     m = res["model"]
     cfg = res["config"]
+    opts = res.get("model_options") or {}
+    if opts:
+        m = f"{m} {json.dumps(opts, sort_keys=True)}"
     lines = [f"# {m}: seed spread and data efficiency", "",
              f"Paper protocol (data seed {cfg['data_seed']}, scale {cfg['scale']:g}); each detector scored on "
              f"the test sets of levels 4, 3, 2, {cfg['evaluation']}. Hits: peak contact force >= "
@@ -263,6 +274,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--data-seed", type=int, default=0)
     p.add_argument("--data", default="runs/data", help="where generated datasets are cached")
     p.add_argument("--scenario", default=None, help="JSON overrides of the configuration")
+    p.add_argument("--options", default=None,
+                   help='architecture options as JSON, e.g. \'{"attention": "joints"}\' (paper variants of MAD-CNN)')
     p.add_argument("--quick", action="store_true", help="scale 0.04, 3 epochs, seeds 0 1, minutes 4 8 (tests)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -276,11 +289,17 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
+    try:
+        options = json.loads(a.options) if a.options else {}
+    except json.JSONDecodeError as exc:
+        p.error(f"--options: expected a JSON object, got {a.options!r} ({exc})")
+    if not isinstance(options, dict):
+        p.error(f"--options: expected a JSON object, got {a.options!r}")
     seeds = a.seeds or ([0, 1] if a.quick else [0, 1, 2, 3, 4])
     minutes = a.minutes or ([4.0, 8.0] if a.quick else [4.0, 8.0, 16.0])
     scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
     res = run(Path(a.out), a.model, seeds, minutes, scale, a.quick, a.data_seed, Path(a.data), a.scenario,
-              progress=not a.no_progress)
+              progress=not a.no_progress, model_options=options)
     print(render_markdown(res))
     print(f"wrote {Path(a.out) / 'learning.json'}, {Path(a.out) / 'learning.md'} and {res['figures'][0]}")
     return res

@@ -74,3 +74,17 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         learning.main(["--model", "Hybrid", "--quick"])
     assert "--model" in capsys.readouterr().err
+
+
+def test_architecture_options_reach_the_model_and_the_report(quick, tmp_path, capsys):
+    _, data, _ = quick
+    res = learning.run(tmp_path / "o", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
+                       progress=False, model_options={"attention": "joints"})
+    assert res["model_options"] == {"attention": "joints"}
+    assert (tmp_path / "o" / "learning.md").read_text().startswith('# MAD-CNN {"attention": "joints"}')
+    with pytest.raises(ConfigError, match="unknown option"):
+        learning.run(tmp_path / "p", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
+                     progress=False, model_options={"heads": 4})
+    with pytest.raises(SystemExit):
+        learning.main(["--quick", "--options", "{not json"])
+    assert "--options: expected a JSON object" in capsys.readouterr().err
