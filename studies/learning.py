@@ -257,8 +257,11 @@ def _figure(res: Mapping[str, Any], path: Path) -> Path:
     a2.plot(np.full(len(seeds), res["config"]["block_minutes"]), [r["levels"]["total"]["FPn_free"] for r in seeds], "x",
             color="k", alpha=0.6)
     a2.set_xlabel("training minutes (level-4 collisions)")
-    a2.set_ylabel("free-motion false positives (45 min)" if not res["config"]["quick"] else "free-motion FPn")
-    a2.grid(alpha=0.3)
+    a2.set_ylabel("free-motion false positives, all levels")
+    if any(r["levels"]["total"]["FPn_free"] > 0 for r in curve + seeds):
+        a2.set_yscale("log")
+    a2.grid(alpha=0.3, which="both")
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.suptitle(f"{res['model']}: training seeds (x) and training length (lines); causal, no filter")
     return _save(fig, path)
 
