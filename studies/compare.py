@@ -48,7 +48,7 @@ from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
 
 from . import report
-from .metrics import STRENGTH_EDGES, detection_by_strength, event_peaks, oracle_decision
+from .metrics import STRENGTH_EDGES, detection_by_strength, oracle_decision
 
 __all__ = ["METHODS", "MethodSpec", "build_detector", "run_seed", "main"]
 
@@ -205,8 +205,7 @@ def run_seed(
     evals: dict[str, Any] = {}
     traces: dict[str, Any] = {}
     # each test event's peak true external joint torque, in the evaluation's event order
-    peaks = {str(lv): np.concatenate([np.zeros(0)] + [event_peaks(r.label, r.tau_ext) for r in test[lv]
-                                                      if not report.trace(r, np.zeros(0))[2]]) for lv in LEVELS}
+    peaks = report.event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
     strength: dict[str, list[dict]] = {}
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     example = test[4][ex_i]

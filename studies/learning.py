@@ -47,7 +47,6 @@ from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.sim import simulate
 
 from . import report
-from .metrics import event_peaks
 
 __all__ = ["extra_training", "score", "run", "render_markdown", "main"]
 
@@ -72,13 +71,6 @@ def extra_training(n_blocks: int, data_seed: int, scale: float, config: Mapping[
               if s.meta["split"] == "train_collision"]
         out.append(list(simulate(sc, config=config, n_workers=n_workers)))
     return out
-
-
-def _event_forces(test: Mapping[str, Sequence[Recording]]) -> dict[str, np.ndarray]:
-    """Each test event's peak contact force [N], in the evaluation's event order."""
-    return {lv: np.concatenate([np.zeros(0)] + [event_peaks(r.label, r.contact_force) for r in recs
-                                                if not report.trace(r, np.zeros(0))[2]])
-            for lv, recs in test.items()}
 
 
 def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str, np.ndarray],
@@ -143,7 +135,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
                           seed=data_seed, scale=scale, config=cfg, progress=progress)
     base = ds.select("train_collision", 4)
     test = {lv: ds.select("test_collision", int(lv)) + ds.select("test_free", int(lv)) for lv in LEVELS}
-    forces = _event_forces(test)
+    forces = report.event_peaks_by_level(test, "contact_force")
     light_below = float(cfg["collision"]["light_force"][1])
     extra = extra_training(max(blocks) - 1, data_seed, scale, cfg) if max(blocks) > 1 else []
 

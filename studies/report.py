@@ -41,7 +41,7 @@ from vsadyn.errors import ConfigError, DataFileError
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.recording import Recording
 
-from .metrics import CF_MODES, Evaluation, evaluate_sweep, operating_point
+from .metrics import CF_MODES, Evaluation, evaluate_sweep, event_peaks, operating_point
 
 __all__ = [
     "SCHEMA",
@@ -54,6 +54,7 @@ __all__ = [
     "GOALS",
     "PAPER_MAD_CNN",
     "trace",
+    "event_peaks_by_level",
     "evaluate_grid",
     "row_from_evaluation",
     "rows_from_grid",
@@ -122,6 +123,31 @@ def trace(recording: Recording, decision: Any, free: bool | None = None) -> tupl
         split = str(recording.meta.get("split", ""))
         free = split.endswith("free") or recording.label is None
     return recording.label, np.asarray(decision), bool(free)
+
+
+def event_peaks_by_level(recordings_by_level: Mapping[str, Sequence[Recording]], field: str) -> dict[str, np.ndarray]:
+    """Each event's peak ``|recording.<field>|`` per level, in the order `evaluate_grid` counts the events.
+
+    Collision-free recordings (see `trace`) contribute nothing, as in the evaluation.
+
+    Parameters
+    ----------
+    recordings_by_level : mapping level -> sequence of Recording
+    field : str
+        A per-sample field of the recordings, e.g. ``"tau_ext"`` [N m] or ``"contact_force"`` [N].
+    """
+    out = {}
+    for lv, recs in recordings_by_level.items():
+        parts = [np.zeros(0)]
+        for r in recs:
+            if not trace(r, np.zeros(0))[2]:
+                x = getattr(r, field, None)
+                if x is None:
+                    raise ConfigError(f"recording {r.meta.get('name', '?')!r}: has no field {field!r} "
+                                      "to take event peaks of")
+                parts.append(event_peaks(r.label, x))
+        out[str(lv)] = np.concatenate(parts)
+    return out
 
 
 def evaluate_grid(

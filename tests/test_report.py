@@ -16,6 +16,7 @@ from studies.report import (
     build_results,
     evaluate_grid,
     evaluate_method,
+    event_peaks_by_level,
     load_results,
     mean_over_seeds,
     operating_points,
@@ -309,3 +310,26 @@ def test_strength_table_and_figure(results, tmp_path):
     assert p.read_bytes()[:8] == PNG
     with pytest.raises(ConfigError, match="at least one method"):
         figures.detection_by_strength({"methods": {}}, tmp_path / "t.png")
+
+
+def test_event_peaks_by_level_follow_the_evaluation_order():
+    def rec(name, split, label, tau):
+        n = label.size
+        t = np.arange(n) / FS
+        z = np.zeros((n, 1))
+        return Recording(t=t, q=z, dq=z, tau_J=z, label=label, tau_ext=tau.reshape(-1, 1),
+                         meta={"split": split, "name": name})
+
+    lab = np.zeros(50, int)
+    lab[5:9] = 1
+    lab[30:40] = 1
+    tau = np.zeros(50)
+    tau[6], tau[35], tau[20] = 2.0, -3.0, 9.0
+    recs = {"4": [rec("c", "test_collision", lab, tau), rec("f", "test_free", np.zeros(50, int), tau + 5.0)]}
+    out = event_peaks_by_level(recs, "tau_ext")
+    assert out["4"].tolist() == [2.0, 3.0]
+    # the peaks line up with the evaluation's events
+    grid = evaluate_grid({"4": [trace(r, r.label.astype(bool)) for r in recs["4"]]}, FS, [0.0], ["causal"])
+    assert grid[("4", 0.0, "causal")].events == out["4"].size
+    with pytest.raises(ConfigError, match="no field 'contact_force'"):
+        event_peaks_by_level(recs, "contact_force")
