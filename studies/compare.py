@@ -30,9 +30,7 @@ Outputs in ``--out``: ``results.json`` (schema 1), ``results.md``,
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
