@@ -33,9 +33,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from vsadyn.errors import DimensionError
+from vsadyn.errors import ConfigError, DimensionError
 from vsadyn.model import ArmModel, Friction
 from vsadyn.recording import N_LEVELS
+from vsadyn.twolink import planar_parameters
 
 __all__ = [
     "as_arm_model",
@@ -45,10 +46,6 @@ __all__ = [
     "PinocchioDynamics",
     "friction_scalar",
 ]
-
-#: tolerance for recognising a joint axis or a placement rotation as "about z"
-_AXIS_TOL = 1e-12
-
 
 def as_arm_model(model: Any) -> ArmModel:
     """Return ``model`` as an `ArmModel`.
@@ -166,13 +163,6 @@ class PinocchioDynamics(LinkDynamics):
         return p, beta
 
 
-def _rot_z_angle(R: np.ndarray) -> float | None:
-    """The angle of a rotation about z, or None if ``R`` is not one."""
-    if abs(R[2, 2] - 1.0) > _AXIS_TOL or np.any(np.abs(R[:2, 2]) > _AXIS_TOL) or np.any(np.abs(R[2, :2]) > _AXIS_TOL):
-        return None
-    return math.atan2(R[1, 0], R[0, 0])
-
-
 class PlanarTwoLinkDynamics(LinkDynamics):
     """Closed-form dynamics of two revolute joints about parallel z axes.
 
@@ -201,30 +191,20 @@ class PlanarTwoLinkDynamics(LinkDynamics):
 
     @classmethod
     def from_model(cls, pin_model: Any) -> "PlanarTwoLinkDynamics | None":
-        """The closed form of ``pin_model``, or None if it is not a planar 2R chain about z."""
-        if pin_model.nq != 2 or pin_model.nv != 2 or pin_model.njoints != 3:
+        """The closed form of ``pin_model``, or None if it is not a planar 2R chain about z.
+
+        The parameters are `vsadyn.twolink.planar_parameters` of the model (the
+        simulator's own closed form), regrouped for the momentum and beta terms.
+        """
+        try:
+            tp = planar_parameters(pin_model)
+        except ConfigError:
             return None
-        for j in (1, 2):
-            if pin_model.joints[j].shortname() != "JointModelRZ":
-                return None
-        if pin_model.parents[2] != 1 or pin_model.parents[1] != 0:
-            return None
-        phi0 = _rot_z_angle(pin_model.jointPlacements[1].rotation)
-        phi1 = _rot_z_angle(pin_model.jointPlacements[2].rotation)
-        if phi0 is None or phi1 is None:
-            return None
-        L = np.asarray(pin_model.jointPlacements[2].translation)[:2]
-        d1 = pin_model.inertias[1].toDynamicParameters()
-        d2 = pin_model.inertias[2].toDynamicParameters()
-        J1, h1 = d1[9], d1[1:3]
-        m2, J2 = d2[0], d2[9]
-        c, s = math.cos(phi1), math.sin(phi1)
-        h2 = np.array([c * d2[1] - s * d2[2], s * d2[1] + c * d2[2]])  # in link-1 axes at q2 = 0
+        L, h1, h2 = tp.a, tp.h[0], tp.h[1]
+        m2, J1, J2 = tp.m[1], tp.I[0], tp.I[1]
         a = L[0] * h2[0] + L[1] * h2[1]
         b = L[1] * h2[0] - L[0] * h2[1]
-        g3 = np.asarray(pin_model.gravity.linear)
-        c0, s0 = math.cos(phi0), math.sin(phi0)
-        gx, gy = c0 * g3[0] + s0 * g3[1], -s0 * g3[0] + c0 * g3[1]  # gravity in joint-1 axes at q1 = 0
+        gx, gy = tp.g0
         w1 = h1 + m2 * L
 
         def ab(w: np.ndarray) -> tuple[float, float]:

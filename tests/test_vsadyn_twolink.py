@@ -67,5 +67,31 @@ def test_non_planar_model_is_refused():
     arm = ArmModel.nominal()
     m = arm.pin_model.copy()
     m.jointPlacements[2] = pin.SE3(pin.utils.rpyToMatrix(0.3, 0, 0), np.array([0.3, 0, 0]))
+    with pytest.raises(ConfigError, match="rotate only about z"):
+        tl.TwoLinkParams.from_model(m)
+    with pytest.raises(ConfigError, match="rotate only about z"):
+        tl.planar_parameters(m)
+
+
+def test_rotated_placements_fold_into_planar_parameters():
+    """Placements rotated about z and a moved base joint: the simulator refuses them, the dynamics form
+    folds them in and matches Pinocchio's RNEA on the rotated model."""
+    m = ArmModel.true_plant().pin_model.copy()
+    m.jointPlacements[1] = pin.SE3(pin.utils.rpyToMatrix(0, 0, 0.7), np.array([0.1, -0.2, 0.05]))
+    m.jointPlacements[2] = pin.SE3(pin.utils.rpyToMatrix(0, 0, -1.1), np.array([0.3, 0.02, 0.01]))
     with pytest.raises(ConfigError, match="must not rotate"):
         tl.TwoLinkParams.from_model(m)
+    p = tl.planar_parameters(m)
+    data = m.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, dq, ddq = rng.uniform(-2, 2, (3, 2))
+        np.testing.assert_allclose(tl.rnea(p, q, dq, ddq), pin.rnea(m, data, q, dq, ddq), rtol=0, atol=1e-10)
+
+
+def test_non_revolute_z_model_is_refused():
+    m = pin.Model()
+    j1 = m.addJoint(0, pin.JointModelRX(), pin.SE3.Identity(), "j1")
+    m.addJoint(j1, pin.JointModelRZ(), pin.SE3.Identity(), "j2")
+    with pytest.raises(ConfigError, match="joint 1 must be revolute about z, got JointModelRX"):
+        tl.planar_parameters(m)

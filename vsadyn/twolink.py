@@ -20,13 +20,14 @@ Arrays are batched on the leading axes: ``q`` has shape (..., 2).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import ConfigError, DimensionError
 
-__all__ = ["TwoLinkParams", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea", "forward_dynamics",
+__all__ = ["TwoLinkParams", "planar_parameters", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea", "forward_dynamics",
            "potential_energy", "kinetic_energy"]
 
 
@@ -67,39 +68,23 @@ class TwoLinkParams:
     def from_model(cls, model) -> "TwoLinkParams":
         """Parameters of an `ArmModel` (or a ``pinocchio.Model``) of a planar two-link arm.
 
+        The simulator's kinematics (contact points, the table) read the link
+        angles in the base frame, so this also requires joint placements that do
+        not rotate the frame and joint 1 at the base origin. `planar_parameters`
+        is the looser form for dynamics alone.
+
         Raises `ConfigError` if the model is not two revolute joints about z with
-        placements that keep the motion planar.
+        such placements.
         """
         pm = getattr(model, "pin_model", model)
-        if pm.nv != 2 or pm.nq != 2:
-            raise ConfigError(f"two-link model: expected nq = nv = 2, got nq={pm.nq}, nv={pm.nv}")
+        p = planar_parameters(pm)
         for jid in (1, 2):
             pl = pm.jointPlacements[jid]
             if not np.allclose(pl.rotation, np.eye(3), atol=1e-12):
                 raise ConfigError(f"two-link model: joint {jid} placement must not rotate the frame")
-            if jid == 1 and not np.allclose(pl.translation, 0.0, atol=1e-12):
-                raise ConfigError("two-link model: joint 1 must sit at the base origin")
-            sname = pm.joints[jid].shortname()
-            if sname not in ("JointModelRZ",):
-                raise ConfigError(f"two-link model: joint {jid} must be revolute about z, got {sname}")
-        if pm.parents[2] != 1:
-            raise ConfigError("two-link model: joint 2 must be a child of joint 1")
-        m = np.empty(2)
-        h = np.empty((2, 2))
-        inertia = np.empty(2)
-        for j in range(2):
-            p = pm.inertias[j + 1].toDynamicParameters()
-            m[j] = p[0]
-            h[j] = p[1:3]
-            inertia[j] = p[9]
-        a = np.asarray(pm.jointPlacements[2].translation[:2], dtype=np.float64).copy()
-        g0 = np.asarray(pm.gravity.linear[:2], dtype=np.float64).copy()
-        l2 = 0.25
-        for f in pm.frames:
-            if f.parentJoint == 2 and f.name in ("ee", "ee_fixed", "tool0", "end_effector"):
-                l2 = float(np.hypot(*f.placement.translation[:2]))
-                break
-        return cls(m=m, h=h, I=inertia, a=a, g0=g0, l2=l2)
+        if not np.allclose(pm.jointPlacements[1].translation, 0.0, atol=1e-12):
+            raise ConfigError("two-link model: joint 1 must sit at the base origin")
+        return p
 
     # derived constants
     @property
@@ -113,6 +98,67 @@ class TwoLinkParams:
     @property
     def u1(self) -> np.ndarray:
         return self.h[0] + self.m[1] * self.a
+
+
+_AXIS_TOL = 1e-12
+
+
+def _rot_z_angle(R: np.ndarray) -> float | None:
+    """The angle of a rotation about z, or None if ``R`` is not one."""
+    if (abs(R[2, 2] - 1.0) > _AXIS_TOL or np.any(np.abs(R[:2, 2]) > _AXIS_TOL)
+            or np.any(np.abs(R[2, :2]) > _AXIS_TOL)):
+        return None
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def planar_parameters(model) -> TwoLinkParams:
+    """The closed-form parameters of any Pinocchio model of two revolute joints about parallel z axes.
+
+    Joint placements may rotate about z and joint 1 may sit anywhere: the
+    rotations are folded into the parameters, so that with the model's own
+    joint angles ``q`` the closed-form functions of this module give the
+    model's dynamics. ``h[1]`` is link 2's first moment in link 1's axes at
+    ``q2 = 0`` and ``g0`` is gravity in joint 1's axes at ``q1 = 0``.
+
+    Raises `ConfigError`, naming what differs, for any other model.
+    """
+    pm = getattr(model, "pin_model", model)
+    if pm.nv != 2 or pm.nq != 2 or pm.njoints != 3:
+        raise ConfigError(f"two-link model: expected nq = nv = 2 and two joints, got nq={pm.nq}, nv={pm.nv}, "
+                          f"{pm.njoints - 1} joints")
+    for jid in (1, 2):
+        sname = pm.joints[jid].shortname()
+        if sname != "JointModelRZ":
+            raise ConfigError(f"two-link model: joint {jid} must be revolute about z, got {sname}")
+    if pm.parents[1] != 0 or pm.parents[2] != 1:
+        raise ConfigError("two-link model: expected joint 1 on the base and joint 2 a child of joint 1")
+    phi = []
+    for jid in (1, 2):
+        ang = _rot_z_angle(np.asarray(pm.jointPlacements[jid].rotation))
+        if ang is None:
+            raise ConfigError(f"two-link model: joint {jid} placement may rotate only about z "
+                              f"(the joint axes must stay parallel)")
+        phi.append(ang)
+    m = np.empty(2)
+    h = np.empty((2, 2))
+    inertia = np.empty(2)
+    for j in range(2):
+        d = pm.inertias[j + 1].toDynamicParameters()
+        m[j] = d[0]
+        h[j] = d[1:3]
+        inertia[j] = d[9]
+    c, s = math.cos(phi[1]), math.sin(phi[1])
+    h[1] = [c * h[1, 0] - s * h[1, 1], s * h[1, 0] + c * h[1, 1]]  # link 2's moment in link-1 axes, q2 = 0
+    a = np.asarray(pm.jointPlacements[2].translation[:2], dtype=np.float64).copy()
+    g3 = np.asarray(pm.gravity.linear, dtype=np.float64)
+    c0, s0 = math.cos(phi[0]), math.sin(phi[0])
+    g0 = np.array([c0 * g3[0] + s0 * g3[1], -s0 * g3[0] + c0 * g3[1]])  # gravity in joint-1 axes, q1 = 0
+    l2 = 0.25
+    for f in pm.frames:
+        if f.parentJoint == 2 and f.name in ("ee", "ee_fixed", "tool0", "end_effector"):
+            l2 = float(np.hypot(*f.placement.translation[:2]))
+            break
+    return TwoLinkParams(m=m, h=h, I=inertia, a=a, g0=g0, l2=l2)
 
 
 def _check_q(name: str, q: np.ndarray) -> np.ndarray:
