@@ -48,7 +48,7 @@ from vsadyn.fileio import atomic_write_json
 from . import report
 from .metrics import STRENGTH_EDGES, detection_by_strength, oracle_decision
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "run_seed", "main"]
+__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "main"]
 
 #: every method of the comparison, in report order
 METHODS = (
@@ -162,7 +162,9 @@ def _step_us(det: Any, rec: Recording, n: int) -> float | None:
     return streaming_step_us(det, rec, n)
 
 
-def _identify(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
+def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
+    """Identify the arm from ``split("train_free") + split("excitation")``, validate it on
+    ``split("excitation_val")`` and save it as ``out/identified_model.json``; returns (model, validation)."""
     from identification import identify
 
     train = split("train_free") + split("excitation")
@@ -195,7 +197,7 @@ def run_seed(
             loaded[name] = ds.select(name)
         return loaded[name]
 
-    model, ident = _identify(split, cfg, out)
+    model, ident = identify_arm(split, cfg, out)
     test = {lv: ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
     fs = test[4][0].fs
     rows: list[dict] = []

@@ -19,9 +19,14 @@ free-motion FPn, and the detected share of the hits and of the light touches
 (events whose peak contact force is below the upper end of
 ``collision.light_force``).
 
+``--model Hybrid`` runs the residual + MAD-CNN hybrid as the main comparison
+does: the residual comes from the model identified on the data seed's
+collision-free splits, and every run also trains on the level-4 free-motion
+recording (the learning curve's extra blocks add collision recordings only).
+
 Run
 ---
-``python -m studies.learning --out runs/learning [--model MAD-CNN] [--seeds 0 1 2 3 4]
+``python -m studies.learning --out runs/learning [--model MAD-CNN | Hybrid | ...] [--seeds 0 1 2 3 4]
 [--minutes 4 8 16] [--scale F] [--quick]`` (about 15 min at paper scale on 2 cores).
 Outputs in ``--out``: ``learning.json``, ``learning.md`` and
 ``figures/learning.png``.
@@ -98,11 +103,15 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
 
 
 def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool,
-         options: Mapping[str, Any] | None = None) -> tuple[Any, float]:
-    from learned import LearnedDetector
+         options: Mapping[str, Any] | None = None, arm_model: Any = None) -> tuple[Any, float]:
+    from learned import HybridDetector, LearnedDetector
 
     kw: dict[str, Any] = {"epochs": 3} if quick else {}
-    det = LearnedDetector(model, seed=seed, progress=progress, model_options=dict(options or {}), **kw)
+    if model == "Hybrid":
+        det = HybridDetector(arm_model=arm_model, seed=seed, progress=progress, model_options=dict(options or {}),
+                             **kw)
+    else:
+        det = LearnedDetector(model, seed=seed, progress=progress, model_options=dict(options or {}), **kw)
     t0 = time.perf_counter()
     det.fit(train)
     return det, time.perf_counter() - t0
@@ -134,6 +143,18 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{data_seed}-scale{scale:g}-{config_hash(cfg)}",
                           seed=data_seed, scale=scale, config=cfg, progress=progress)
     base = ds.select("train_collision", 4)
+    arm_model, hybrid = None, None
+    if model == "Hybrid":  # as in the main comparison: identified model, plus the level-4 free motion
+        from .compare import identify_arm
+
+        out.mkdir(parents=True, exist_ok=True)
+        arm_model, _ = identify_arm(ds.select, cfg, out)
+        free = ds.select("train_free", 4)
+        base = list(base) + list(free)
+        hybrid = {"residual": "link-side momentum observer on the model identified from this data seed's "
+                              "train_free + excitation splits (identified_model.json)",
+                  "also_trained_on": f"level-4 free motion ({len(free)} recordings) in every run; the extra "
+                                     f"blocks add collision recordings only"}
     test = {lv: ds.select("test_collision", int(lv)) + ds.select("test_free", int(lv)) for lv in LEVELS}
     forces = report.event_peaks_by_level(test, "contact_force")
     light_below = float(cfg["collision"]["light_force"][1])
@@ -145,7 +166,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
     for kind, s, b in bar:
         train = list(base) + [r for blk in extra[: b - 1] for r in blk]
         bar.set_postfix_str(f"seed {s}, {b * unit:g} min")
-        det, train_s = _fit(model, s, train, quick, progress=False, options=model_options)
+        det, train_s = _fit(model, s, train, quick, progress=False, options=model_options, arm_model=arm_model)
         runs.append({"kind": kind, "train_seed": s, "train_minutes": round(b * unit, 6), "blocks": b,
                      "train_recordings": len(train), "train_events": int(sum(r.n_events for r in train)),
                      "train_s": round(train_s, 2), "levels": score(det, test, forces, light_below)})
@@ -158,7 +179,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
                    "scenario": scenario, "config_hash": config_hash(cfg), "library_version": __version__,
                    "light_below_N": light_below, "block_minutes": unit, "evaluation": "causal, no continuous filter",
                    "extra_data": "train_collision split of data seeds data_seed + 1, + 2, ... (level 4)",
-                   "wall_s": round(time.perf_counter() - t_start, 1)},
+                   "hybrid": hybrid, "wall_s": round(time.perf_counter() - t_start, 1)},
         "runs": runs,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -192,6 +213,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
              f"Paper protocol (data seed {cfg['data_seed']}, scale {cfg['scale']:g}); each detector scored on "
              f"the test sets of levels 4, 3, 2, {cfg['evaluation']}. Hits: peak contact force >= "
              f"{cfg['light_below_N']:g} N; light touches: below.", ""]
+    if cfg.get("hybrid"):
+        lines += [f"Hybrid: residual of the {cfg['hybrid']['residual']}; also trained on the "
+                  f"{cfg['hybrid']['also_trained_on']}.", ""]
     hdr = ["Training", "train events", "L4 detected %", "L3 detected %", "L2 detected %", "total DFn",
            "hits detected %", "light detected %", "DD mean (ms)", "FPn free (total)", "train (s)"]
 
@@ -276,8 +300,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     a = p.parse_args(argv)
     from learned.models import MODEL_NAMES
 
-    if a.model not in MODEL_NAMES or a.model == "Hybrid":
-        p.error(f"--model: expected one of {[m for m in MODEL_NAMES if m != 'Hybrid']}, got {a.model!r}")
+    if a.model not in MODEL_NAMES:
+        p.error(f"--model: expected one of {list(MODEL_NAMES)}, got {a.model!r}")
     try:
         import torch
 

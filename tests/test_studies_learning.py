@@ -72,8 +72,26 @@ def test_bad_arguments_are_refused(tmp_path, capsys):
     with pytest.raises(ConfigError, match="at least one training seed"):
         learning.run(tmp_path, seeds=[], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
     with pytest.raises(SystemExit):
-        learning.main(["--model", "Hybrid", "--quick"])
+        learning.main(["--model", "NoSuchNet", "--quick"])
     assert "--model" in capsys.readouterr().err
+
+
+def test_hybrid_trains_on_the_identified_residual_and_the_free_motion(quick, tmp_path):
+    _, data, base = quick
+    out = tmp_path / "hyb"
+    res = learning.main(["--quick", "--model", "Hybrid", "--seeds", "0", "--minutes", "4", "--out", str(out),
+                         "--data", str(data), "--no-progress"])
+    from vsadyn import ArmModel
+
+    arm = ArmModel.load_json(out / "identified_model.json")  # the residual's model, saved beside the results
+    assert arm.n_joints == 2
+    (run,) = res["runs"]
+    ref = base["runs"][0]  # MAD-CNN, same data seed and training seed, collision recordings only
+    assert run["train_recordings"] > ref["train_recordings"]  # plus the level-4 free motion
+    assert run["train_events"] == ref["train_events"]  # free motion adds no event
+    assert "free motion" in res["config"]["hybrid"]["also_trained_on"]
+    assert "Hybrid: residual of the" in (out / "learning.md").read_text()
+    assert base["config"]["hybrid"] is None
 
 
 def test_architecture_options_reach_the_model_and_the_report(quick, tmp_path, capsys):
