@@ -108,10 +108,12 @@ def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: b
 
     kw: dict[str, Any] = {"epochs": 3} if quick else {}
     if model == "Hybrid":
-        det = HybridDetector(arm_model=arm_model, seed=seed, progress=progress, model_options=dict(options or {}),
-                             **kw)
+        kw["arm_model"] = arm_model
+        cls: type = HybridDetector
     else:
-        det = LearnedDetector(model, seed=seed, progress=progress, model_options=dict(options or {}), **kw)
+        kw["model"] = model
+        cls = LearnedDetector
+    det = cls(seed=seed, progress=progress, model_options=dict(options or {}), **kw)
     t0 = time.perf_counter()
     det.fit(train)
     return det, time.perf_counter() - t0

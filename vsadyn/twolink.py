@@ -27,8 +27,8 @@ import numpy as np
 
 from .errors import ConfigError, DimensionError
 
-__all__ = ["TwoLinkParams", "planar_parameters", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea", "forward_dynamics",
-           "potential_energy", "kinetic_energy"]
+__all__ = ["TwoLinkParams", "planar_parameters", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea",
+           "forward_dynamics", "potential_energy", "kinetic_energy"]
 
 
 @dataclass(frozen=True)
