@@ -26,7 +26,6 @@ Modules:
 - `identification.fit`: ``python -m identification.fit --data DIR --out model.json``.
 """
 
-from .excitation import FourierTrajectory, load_excitation, optimise_excitation, regressor_condition
 from .friction import FrictionFit, StiffnessFit, fit_friction, fit_motor_side, fit_stiffness
 from .identify import IdentificationResult, estimate_noise_floor, identify, parameter_errors, parameter_table
 from .lsq import LSQResult, irls, ols, wls
@@ -64,3 +63,15 @@ __all__ = [
     "FilterSpec",
     "process_recording",
 ]
+
+
+_EXCITATION = ("FourierTrajectory", "load_excitation", "optimise_excitation", "regressor_condition")
+
+
+def __getattr__(name: str):
+    # imported on first use, so that ``python -m identification.excitation`` runs the module only once
+    if name in _EXCITATION:
+        from . import excitation
+
+        return getattr(excitation, name)
+    raise AttributeError(f"module 'identification' has no attribute {name!r}")

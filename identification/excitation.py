@@ -42,6 +42,16 @@ band-limited series reaches). `condition_floor` divides a trajectory's
 largest singular value by that cap: no trajectory with the same largest
 singular value (set by gravity of link 2, about ``g sqrt(N)``, in SI units)
 can be conditioned better.
+
+Two sharper statements hold for this arm. The link-2 gravity columns
+``g cos(q1 + q2)`` and ``g sin(q1 + q2)`` act on both joints' rows, so their
+squared norms add up to ``2 g^2 N`` whatever the motion: every trajectory has a
+largest singular value of at least ``g sqrt(N)`` (``gravity_bound``). And a
+Fourier series of the given period and harmonics cannot reach the two-valued
+speed distribution: `family_friction_cap` searches, within the optimiser's own
+constraints, the best smallest singular value one joint's friction pair can
+have on its own (multi-start SLSQP, so a best-found value, not a certificate).
+The ratio of the two is the floor of the whole family.
 """
 
 from __future__ import annotations
@@ -72,6 +82,7 @@ __all__ = [
     "regressor_condition",
     "friction_separation_bound",
     "condition_floor",
+    "family_friction_cap",
     "random_fourier",
     "optimise_excitation",
     "load_excitation",
@@ -279,16 +290,23 @@ def friction_separation_bound(v_limit: float, v_smooth: float, n_grid: int = 300
 
 
 def condition_floor(traj: "FourierTrajectory", model: ArmModel, config: Mapping[str, Any] | None = None,
-                    bp: BaseParameters | None = None, n_points: int = 200) -> dict:
+                    bp: BaseParameters | None = None, n_points: int = 200,
+                    family_cap: list[float] | None = None) -> dict:
     """How far a trajectory's conditioning is from what its velocity limits allow.
 
-    Returns ``{"sv_max", "sv_min", "friction_cap": [per joint], "floor"}``:
-    the regressor's largest and smallest singular values over one period
-    (``n_points`` samples, as `regressor_condition`), each joint's cap
-    ``sqrt(n_points lambda*)`` on the smallest singular value
+    Returns ``{"sv_max", "sv_min", "friction_cap": [per joint], "floor",
+    "gravity_bound"}``: the regressor's largest and smallest singular values
+    over one period (``n_points`` samples, as `regressor_condition`), each
+    joint's cap ``sqrt(n_points lambda*)`` on the smallest singular value
     (`friction_separation_bound` at the joint's ``v_max`` of
-    ``config["motion"]``) and ``floor = sv_max / min(cap)``, the lowest
-    condition number any trajectory with this largest singular value can have.
+    ``config["motion"]``), ``floor = sv_max / min(cap)``, the lowest condition
+    number any trajectory with this largest singular value can have, and
+    ``gravity_bound = |g| sqrt(n_points)``, under every trajectory's largest
+    singular value (the link-2 gravity columns, see the module notes).
+
+    If ``family_cap`` (per joint, from `family_friction_cap`) is given, the
+    result also holds it and ``family_floor = gravity_bound / min(family_cap)``:
+    no trajectory of that Fourier family is conditioned better.
     """
     bp = base_parameters(model) if bp is None else bp
     v_max, _, _ = _limits(config, model.n_joints)
@@ -296,7 +314,99 @@ def condition_floor(traj: "FourierTrajectory", model: ArmModel, config: Mapping[
     s = np.linalg.svd(_design(model, bp, *traj.evaluate(t)), compute_uv=False)
     vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
     cap = [float(np.sqrt(n_points * friction_separation_bound(float(v), float(w)))) for v, w in zip(v_max, vs)]
-    return {"sv_max": float(s[0]), "sv_min": float(s[-1]), "friction_cap": cap, "floor": float(s[0] / min(cap))}
+    g = float(np.linalg.norm(model.pin_model.gravity.linear))
+    out = {"sv_max": float(s[0]), "sv_min": float(s[-1]), "friction_cap": cap, "floor": float(s[0] / min(cap)),
+           "gravity_bound": g * float(np.sqrt(n_points))}
+    if family_cap is not None:
+        fc = [float(c) for c in family_cap]
+        if len(fc) != model.n_joints or not all(np.isfinite(c) and c > 0 for c in fc):
+            raise ConfigError(f"family_cap: expected {model.n_joints} positive values, got {family_cap!r}")
+        out.update(family_cap=fc, family_floor=out["gravity_bound"] / min(fc))
+    return out
+
+
+def family_friction_cap(
+    model: ArmModel,
+    config: Mapping[str, Any] | None = None,
+    base_freq: float = 0.1,
+    n_harmonics: int = 5,
+    n_points: int = 200,
+    n_starts: int = 30,
+    seed: int = 0,
+    maxiter: int = 300,
+    headroom: float = 0.97,
+) -> list[float]:
+    """Best smallest singular value of each joint's Coulomb/viscous pair within a Fourier family.
+
+    For each joint, maximise the smallest singular value of ``[tanh(v /
+    v_smooth), v]`` over one period (``n_points`` samples) across the
+    joint's Fourier coefficients, under the constraints `optimise_excitation`
+    imposes (rest at ``t = 0``, the excitation box's half-width about the
+    offset, ``headroom`` times ``v_max`` and ``a_max``, all on the grid). The
+    full regressor's smallest singular value is at most this value, since the
+    pair's columns act on that joint's rows only.
+
+    Parameters
+    ----------
+    model : ArmModel
+        Kinematics (for the box) and friction smoothing.
+    config : mapping, optional
+        Configuration with a ``motion`` section (default configuration if omitted).
+    base_freq, n_harmonics : float, int
+        The family: fundamental [Hz] and harmonics per joint.
+    n_points : int
+        Samples per period (as `regressor_condition`).
+    n_starts, seed, maxiter : int
+        SLSQP runs from seeded random feasible starts; iterations per run.
+    headroom : float
+        Share of the limits used, as in `optimise_excitation` (0.97).
+
+    Returns
+    -------
+    list of float
+        Per joint, the best value found. The search is local from several
+        starts, so it is a best-found value and not a certificate.
+    """
+    nj = model.n_joints
+    if nj != 2:
+        raise DimensionError(f"model: expected a two-link arm for the paper's joint-space box, got {nj} joints")
+    if int(n_harmonics) < 1 or int(n_starts) < 1 or int(n_points) < 4 * int(n_harmonics):
+        raise ConfigError(f"n_harmonics, n_starts, n_points: expected >= 1, >= 1 and >= 4 H, got "
+                          f"{n_harmonics}, {n_starts}, {n_points}")
+    v_max, a_max, theta_m = _limits(config, nj)
+    box = excitation_box(*link_lengths(model), theta_m)
+    vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
+    H = int(n_harmonics)
+    st = _Structure(1, H, base_freq, np.arange(int(n_points)) / (int(n_points) * base_freq))
+    ab = slice(1, None)  # the joint's (a, b); the offset column plays no part
+    P, V, A = st.joint_matrix(st.P, 0, False)[:, ab], st.joint_matrix(st.V, 0, False)[:, ab], \
+        st.joint_matrix(st.A, 0, False)[:, ab]
+    E = st.rest_constraints()[:, ab]
+    rng = np.random.default_rng(seed)
+    caps = []
+    for j in range(nj):
+        half = (box[j, 1] - box[j, 0]) / 2
+        G = np.vstack([P, -P, V, -V, A, -A])
+        lim = np.concatenate([np.full(2 * st.n, half), np.full(2 * st.n, headroom * v_max[j]),
+                              np.full(2 * st.n, headroom * a_max[j])])  # G x <= lim
+
+        def neg_smin(x, w=float(vs[j])):
+            v = V @ x
+            return -float(np.linalg.svd(np.column_stack([np.tanh(v / w), v]), compute_uv=False)[-1])
+
+        cons = [{"type": "ineq", "fun": lambda x: lim - G @ x, "jac": lambda x: -G},
+                {"type": "eq", "fun": lambda x: E @ x, "jac": lambda x: E}]
+        best = 0.0
+        for _ in range(int(n_starts)):
+            x0 = rng.standard_normal(2 * H)
+            x0 -= E.T @ np.linalg.solve(E @ E.T, E @ x0)
+            x0 *= 0.9 * float(np.min(lim / np.maximum(np.abs(G @ x0), 1e-300)))
+            sol = scipy.optimize.minimize(neg_smin, x0, method="SLSQP", constraints=cons,
+                                          options={"maxiter": int(maxiter), "ftol": 1e-10})
+            if np.all(lim - G @ sol.x >= -1e-7) and np.max(np.abs(E @ sol.x)) <= 1e-7:
+                best = max(best, -float(sol.fun))
+        caps.append(best)
+    return caps
 
 
 # ----------------------------------------------------------- linear structure
@@ -537,6 +647,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-duration", type=float, default=60.0, help="held-out trajectory length [s]")
     ap.add_argument("--starts", type=int, default=8, help="random starts of the optimiser")
     ap.add_argument("--random", type=int, default=20, help="random trajectories for the comparison")
+    ap.add_argument("--family-starts", type=int, default=30,
+                    help="starts of the search for the family's friction cap (family_friction_cap)")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -568,7 +680,8 @@ def main(argv: list[str] | None = None) -> int:
         n_random=args.random,
         seed=args.seed,
         limits={"v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m, "box": box.tolist()},
-        floor=condition_floor(traj, model, cfg, bp),
+        floor=condition_floor(traj, model, cfg, bp, family_cap=family_friction_cap(
+            model, cfg, args.base_freq, args.harmonics, n_starts=args.family_starts, seed=args.seed)),
         regressor="base inertial parameters (QR-pivoted Pinocchio regressor) + link Coulomb/viscous columns, "
                   "SI units, 200 samples per period",
     )
@@ -581,6 +694,12 @@ def main(argv: list[str] | None = None) -> int:
           f"columns cap the smallest at {', '.join(f'{c:.2f}' for c in fl['friction_cap'])} (joints) within v_max, "
           f"so no trajectory with this largest value gets below {fl['floor']:.1f} "
           f"({fl['floor'] / c_r:.3f} of random)")
+    j = int(np.argmin(fl["family_cap"]))
+    print(f"within this family ({args.base_freq:g} Hz, {args.harmonics} harmonics, the optimiser's limits) the best "
+          f"friction pair found on joint {j + 1} alone reaches {fl['family_cap'][j]:.2f} "
+          f"({fl['family_cap'][j] / fl['friction_cap'][j]:.0%} of its cap); with the largest singular value at "
+          f"least |g| sqrt(N) = {fl['gravity_bound']:.1f}, no member gets below {fl['family_floor']:.1f} "
+          f"({fl['family_floor'] / c_r:.3f} of random)")
     print(f"wrote {args.out}")
     return 0
 

@@ -12,6 +12,7 @@ from identification.excitation import (
     check_trajectory,
     condition_floor,
     excitation_box,
+    family_friction_cap,
     friction_separation_bound,
     link_lengths,
     load_excitation,
@@ -106,9 +107,10 @@ def test_optimised_excitation_is_much_better_conditioned_than_random(shipped):
     assert d["condition_number"] <= 0.3 * d["random_condition_median"]
 
 
-@pytest.mark.xfail(strict=True, reason="measured 0.264 (25.4 / 96.2); the velocity limits put a floor of 17.4 "
-                                       "(0.18 of random) under any trajectory: 0.2 needs the smallest singular value "
-                                       "at 90 % of the friction cap, which only a bang-bang velocity approaches")
+@pytest.mark.xfail(strict=True, reason="measured 0.264 (25.4 / 96.2); within this Fourier family (0.1 Hz, 5 "
+                                       "harmonics, the limits) joint 1's friction pair alone reaches at best 5.63 and "
+                                       "gravity keeps the largest singular value >= 138.7, a floor of 24.7 (0.256 of "
+                                       "random): see test_the_shipped_excitation_sits_on_its_family_floor")
 def test_optimised_excitation_meets_the_one_fifth_target(shipped):
     _, _, d = shipped
     assert d["condition_number"] <= TARGET_RATIO * d["random_condition_median"]
@@ -202,10 +204,61 @@ def test_command_line_writes_a_loadable_file_with_its_floor(tmp_path, capsys):
 
     out = tmp_path / "exc.json"
     assert main(["--out", str(out), "--harmonics", "2", "--duration", "20", "--val-duration", "10",
-                 "--starts", "1", "--random", "3"]) == 0
+                 "--starts", "1", "--random", "3", "--family-starts", "2"]) == 0
     text = capsys.readouterr().out
-    assert "optimised condition number" in text and "cap the smallest" in text
+    assert "optimised condition number" in text and "cap the smallest" in text and "no member gets below" in text
     tr, val, d = load_excitation(out)
     assert tr.n_harmonics == 2 and val.duration == 10.0
     assert d["floor"]["floor"] <= d["condition_number"]
     assert d["floor"]["sv_min"] <= min(d["floor"]["friction_cap"])
+    assert 0 < min(d["floor"]["family_cap"]) and d["floor"]["family_floor"] >= d["floor"]["gravity_bound"] / max(
+        d["floor"]["friction_cap"])
+
+
+@pytest.fixture(scope="module")
+def family_cap(nominal):
+    return family_friction_cap(nominal, default_config(), 0.1, 5, n_starts=8, seed=1)
+
+
+def test_gravity_bounds_every_largest_singular_value(nominal, bp):
+    """The link-2 gravity columns' squared norms add up to 2 g^2 N, so sv_max >= |g| sqrt(N) for any motion."""
+    cfg = default_config()
+    box = excitation_box(*link_lengths(nominal), cfg["motion"]["theta_m"])
+    v, a = np.asarray(cfg["motion"]["v_max"]), np.asarray(cfg["motion"]["a_max"])
+    rng = np.random.default_rng(11)
+    for H in (2, 5, 8):
+        r = condition_floor(random_fourier(rng, 0.1, H, 30.0, box, v, a), nominal, cfg, bp)
+        assert r["gravity_bound"] == pytest.approx(9.81 * np.sqrt(200), rel=1e-3)
+        assert r["sv_max"] >= r["gravity_bound"]
+    # a motion at rest still carries gravity: the bound is tight to within link 1's share
+    rest = FourierTrajectory(0.1, [1.5708, 0.0], np.zeros((2, 1)), np.zeros((2, 1)), 10.0)
+    t = np.arange(200) * rest.period / 200
+    from identification.excitation import _design
+
+    W = _design(nominal, bp, *rest.evaluate(t))
+    assert np.linalg.norm(W, 2) >= condition_floor(rest, nominal, cfg, bp, n_points=200)["gravity_bound"]
+
+
+def test_family_cap_lies_between_the_optimum_and_the_distribution_cap(shipped, nominal, bp, family_cap):
+    """An independent search over one joint's coefficients bounds the full optimiser's smallest singular value."""
+    cfg = default_config()
+    tr, _, _ = shipped
+    fl = condition_floor(tr, nominal, cfg, bp, family_cap=family_cap)
+    for j in range(2):
+        assert family_cap[j] < fl["friction_cap"][j]  # a band-limited speed never reaches the two-valued optimum
+    # the full regressor's smallest singular value cannot exceed that of a column subset; the search from random
+    # starts (not from the shipped trajectory) finds pairs at least as separated (within 2 % with 8 starts)
+    assert fl["sv_min"] <= 1.02 * min(family_cap)
+    assert fl["family_floor"] == pytest.approx(fl["gravity_bound"] / min(family_cap))
+    with pytest.raises(ConfigError, match="2 positive values"):
+        condition_floor(tr, nominal, cfg, bp, family_cap=[1.0])
+
+
+def test_the_shipped_excitation_sits_on_its_family_floor(shipped, nominal, bp, family_cap):
+    """Why the one-fifth target is out of reach for this family: measured floor 24.7, 0.256 of random."""
+    cfg = default_config()
+    tr, _, d = shipped
+    fl = condition_floor(tr, nominal, cfg, bp, family_cap=family_cap)
+    assert fl["family_floor"] <= 1.02 * d["condition_number"]  # within the 2 % search tolerance
+    assert fl["family_floor"] > TARGET_RATIO * d["random_condition_median"]
+    assert d["condition_number"] <= 1.1 * fl["family_floor"]  # the optimiser is within 10 % of the floor
