@@ -325,6 +325,10 @@ def condition_floor(traj: "FourierTrajectory", model: ArmModel, config: Mapping[
     return out
 
 
+def _half(row: np.ndarray) -> float:
+    return float(row[1] - row[0]) / 2
+
+
 def family_friction_cap(
     model: ArmModel,
     config: Mapping[str, Any] | None = None,
@@ -341,8 +345,8 @@ def family_friction_cap(
     For each joint, maximise the smallest singular value of ``[tanh(v /
     v_smooth), v]`` over one period (``n_points`` samples) across the
     joint's Fourier coefficients, under the constraints `optimise_excitation`
-    imposes (rest at ``t = 0``, the excitation box's half-width about the
-    offset, ``headroom`` times ``v_max`` and ``a_max``, all on the grid). The
+    imposes (rest at ``t = 0``, the position inside the excitation box with
+    the offset free, ``headroom`` times ``v_max`` and ``a_max``, all on the grid). The
     full regressor's smallest singular value is at most this value, since the
     pair's columns act on that joint's rows only.
 
@@ -378,17 +382,15 @@ def family_friction_cap(
     vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
     H = int(n_harmonics)
     st = _Structure(1, H, base_freq, np.arange(int(n_points)) / (int(n_points) * base_freq))
-    ab = slice(1, None)  # the joint's (a, b); the offset column plays no part
-    P, V, A = st.joint_matrix(st.P, 0, False)[:, ab], st.joint_matrix(st.V, 0, False)[:, ab], \
-        st.joint_matrix(st.A, 0, False)[:, ab]
-    E = st.rest_constraints()[:, ab]
+    # x = [q0, a (H), b (H)] of one joint; the offset is free, as in the optimiser
+    P, V, A = st.joint_matrix(st.P, 0, True), st.joint_matrix(st.V, 0, False), st.joint_matrix(st.A, 0, False)
+    E = st.rest_constraints()
+    G = np.vstack([P, -P, V, -V, A, -A])
     rng = np.random.default_rng(seed)
     caps = []
     for j in range(nj):
-        half = (box[j, 1] - box[j, 0]) / 2
-        G = np.vstack([P, -P, V, -V, A, -A])
-        lim = np.concatenate([np.full(2 * st.n, half), np.full(2 * st.n, headroom * v_max[j]),
-                              np.full(2 * st.n, headroom * a_max[j])])  # G x <= lim
+        lim = np.concatenate([np.full(st.n, box[j, 1]), np.full(st.n, -box[j, 0]),
+                              np.full(2 * st.n, headroom * v_max[j]), np.full(2 * st.n, headroom * a_max[j])])
 
         def neg_smin(x, w=float(vs[j])):
             v = V @ x
@@ -398,9 +400,12 @@ def family_friction_cap(
                 {"type": "eq", "fun": lambda x: E @ x, "jac": lambda x: E}]
         best = 0.0
         for _ in range(int(n_starts)):
-            x0 = rng.standard_normal(2 * H)
+            x0 = np.concatenate([[0.0], rng.standard_normal(2 * H)])
             x0 -= E.T @ np.linalg.solve(E @ E.T, E @ x0)
-            x0 *= 0.9 * float(np.min(lim / np.maximum(np.abs(G @ x0), 1e-300)))
+            x0 *= 0.9 * float(np.min(_half(box[j]) / np.maximum(np.abs(P @ x0), 1e-300)))  # about the centre
+            x0 *= min(1.0, 0.9 * headroom * min(v_max[j] / max(np.max(np.abs(V @ x0)), 1e-300),
+                                                a_max[j] / max(np.max(np.abs(A @ x0)), 1e-300)))
+            x0[0] = box[j].mean()
             sol = scipy.optimize.minimize(neg_smin, x0, method="SLSQP", constraints=cons,
                                           options={"maxiter": int(maxiter), "ftol": 1e-10})
             if np.all(lim - G @ sol.x >= -1e-7) and np.max(np.abs(E @ sol.x)) <= 1e-7:
@@ -647,7 +652,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-duration", type=float, default=60.0, help="held-out trajectory length [s]")
     ap.add_argument("--starts", type=int, default=8, help="random starts of the optimiser")
     ap.add_argument("--random", type=int, default=20, help="random trajectories for the comparison")
-    ap.add_argument("--family-starts", type=int, default=30,
+    ap.add_argument("--family-starts", type=int, default=100,
                     help="starts of the search for the family's friction cap (family_friction_cap)")
     args = ap.parse_args(argv)
 

@@ -108,8 +108,8 @@ def test_optimised_excitation_is_much_better_conditioned_than_random(shipped):
 
 
 @pytest.mark.xfail(strict=True, reason="measured 0.264 (25.4 / 96.2); within this Fourier family (0.1 Hz, 5 "
-                                       "harmonics, the limits) joint 1's friction pair alone reaches at best 5.63 and "
-                                       "gravity keeps the largest singular value >= 138.7, a floor of 24.7 (0.256 of "
+                                       "harmonics, the limits) joint 1's friction pair alone reaches at best 5.98 and "
+                                       "gravity keeps the largest singular value >= 138.7, a floor of 23.2 (0.241 of "
                                        "random): see test_the_shipped_excitation_sits_on_its_family_floor")
 def test_optimised_excitation_meets_the_one_fifth_target(shipped):
     _, _, d = shipped
@@ -255,10 +255,10 @@ def test_family_cap_lies_between_the_optimum_and_the_distribution_cap(shipped, n
 
 
 def test_the_shipped_excitation_sits_on_its_family_floor(shipped, nominal, bp, family_cap):
-    """Why the one-fifth target is out of reach for this family: measured floor 24.7, 0.256 of random."""
+    """Why the one-fifth target is out of reach for this family: measured floor 23.2, 0.241 of random."""
     cfg = default_config()
     tr, _, d = shipped
     fl = condition_floor(tr, nominal, cfg, bp, family_cap=family_cap)
     assert fl["family_floor"] <= 1.02 * d["condition_number"]  # within the 2 % search tolerance
     assert fl["family_floor"] > TARGET_RATIO * d["random_condition_median"]
-    assert d["condition_number"] <= 1.1 * fl["family_floor"]  # the optimiser is within 10 % of the floor
+    assert d["condition_number"] <= 1.15 * fl["family_floor"]  # measured: the optimum is 9 % above it
