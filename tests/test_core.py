@@ -172,6 +172,25 @@ def test_scenario_overrides_and_unknown_keys(tmp_path):
         load_scenario(p)
 
 
+def test_shipped_scenarios_load_and_change_the_data():
+    from pathlib import Path
+
+    import vsadyn.contact
+    from vsadyn.config import config_hash
+
+    files = sorted((Path(__file__).resolve().parents[1] / "studies" / "scenarios").glob("*.json"))
+    assert files, "expected the shipped scenario files under studies/scenarios"
+    for f in files:
+        assert config_hash(load_scenario(f)) != config_hash(default_config()), f.name
+    cfg = load_scenario(files[[f.name for f in files].index("firm_hits.json")])
+    assert cfg["collision"]["light_fraction"] == 0.0
+    # every event of a firm-hits recording peaks within the hit range; the default draws light touches too
+    for c, light in ((cfg, False), (default_config(), True)):
+        ev = vsadyn.contact.sample_collisions(np.random.default_rng(3), 600.0, (0, 1), (0.3, 0.25), c["collision"])
+        assert len(ev) > 100
+        assert (min(e.peak for e in ev) < c["collision"]["force"][0]) == light
+
+
 def test_pinocchio_sample_manipulator_wraps_in_armmodel():
     pm = pin.buildSampleModelManipulator()
     nj = pm.nv
