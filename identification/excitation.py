@@ -90,6 +90,9 @@ __all__ = [
 ]
 
 
+HEADROOM = 0.97  # share of v_max and a_max the optimiser uses on its grid, so the limits hold between grid points
+
+
 @dataclass(frozen=True)
 class FourierTrajectory:
     """A periodic finite-Fourier-series joint trajectory.
@@ -338,7 +341,7 @@ def family_friction_cap(
     n_starts: int = 30,
     seed: int = 0,
     maxiter: int = 300,
-    headroom: float = 0.97,
+    headroom: float = HEADROOM,
 ) -> list[float]:
     """Best smallest singular value of each joint's Coulomb/viscous pair within a Fourier family.
 
@@ -363,7 +366,7 @@ def family_friction_cap(
     n_starts, seed, maxiter : int
         SLSQP runs from seeded random feasible starts; iterations per run.
     headroom : float
-        Share of the limits used, as in `optimise_excitation` (0.97).
+        Share of the limits used, as in `optimise_excitation` (`HEADROOM`).
 
     Returns
     -------
@@ -568,7 +571,7 @@ def optimise_excitation(
     bp = base_parameters(model) if bp is None else bp
     v_max, a_max, theta_m = _limits(config, nj)
     # the constraints hold on the grid; 3 % headroom keeps them between grid points too
-    v_max, a_max = 0.97 * v_max, 0.97 * a_max
+    v_max, a_max = HEADROOM * v_max, HEADROOM * a_max
     l1, l2 = link_lengths(model)
     box = excitation_box(l1, l2, theta_m)
     t = np.arange(n_grid) / (n_grid * base_freq)
