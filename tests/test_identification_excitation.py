@@ -230,7 +230,7 @@ def test_gravity_bounds_every_largest_singular_value(nominal, bp):
         r = condition_floor(random_fourier(rng, 0.1, H, 30.0, box, v, a), nominal, cfg, bp)
         assert r["gravity_bound"] == pytest.approx(9.81 * np.sqrt(200), rel=1e-3)
         assert r["sv_max"] >= r["gravity_bound"]
-    # a motion at rest still carries gravity: the bound is tight to within link 1's share
+    # a motion at rest still carries gravity, so the bound holds there too
     rest = FourierTrajectory(0.1, [1.5708, 0.0], np.zeros((2, 1)), np.zeros((2, 1)), 10.0)
     t = np.arange(200) * rest.period / 200
     from identification.excitation import _design
