@@ -182,13 +182,22 @@ def test_shipped_scenarios_load_and_change_the_data():
     assert files, "expected the shipped scenario files under studies/scenarios"
     for f in files:
         assert config_hash(load_scenario(f)) != config_hash(default_config()), f.name
-    cfg = load_scenario(files[[f.name for f in files].index("firm_hits.json")])
-    assert cfg["collision"]["light_fraction"] == 0.0
-    # every event of a firm-hits recording peaks within the hit range; the default draws light touches too
-    for c, light in ((cfg, False), (default_config(), True)):
-        ev = vsadyn.contact.sample_collisions(np.random.default_rng(3), 600.0, (0, 1), (0.3, 0.25), c["collision"])
-        assert len(ev) > 100
-        assert (min(e.peak for e in ev) < c["collision"]["force"][0]) == light
+    names = [f.name for f in files]
+    firm = load_scenario(files[names.index("firm_hits.json")])
+    fewer = load_scenario(files[names.index("light_10pct.json")])
+    assert firm["collision"]["light_fraction"] == 0.0
+    assert fewer["collision"]["light_fraction"] == 0.1
+    # the share of light touches among the sampled events is the configured one (binomial, 4 sd), and a
+    # firm-hits recording has none: every event peaks within the hit range
+    for c in (firm, fewer, default_config()):
+        col = c["collision"]
+        ev = vsadyn.contact.sample_collisions(np.random.default_rng(3), 3000.0, (0, 1), (0.3, 0.25), col)
+        assert len(ev) > 500
+        light = np.array([e.peak < col["force"][0] for e in ev])
+        share, p = light.mean(), col["light_fraction"]
+        assert abs(share - p) <= 4.0 * np.sqrt(p * (1.0 - p) / len(ev)) + 1e-12, (share, p)
+        if p > 0:
+            assert light.any() and min(e.peak for e in ev) >= col["light_force"][0]
 
 
 def test_pinocchio_sample_manipulator_wraps_in_armmodel():
