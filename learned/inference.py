@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from scipy.special import erf
 from torch import nn
 
-from .models import Branch, ModularCNN
+from .models import Branch, ModularCNN, max_pool2
 
 __all__ = ["FrozenModularCNN", "TorchInference", "make_inference"]
 
@@ -37,8 +37,8 @@ def _gelu_np(x: np.ndarray) -> np.ndarray:
 def _fold_conv_bn(conv, bn) -> tuple[torch.Tensor, torch.Tensor]:
     w, b = conv.banded_weight()
     s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-    s_rep = s.repeat_interleave(conv.t_out)
-    shift = (bn.bias - bn.running_mean * s).repeat_interleave(conv.t_out)
+    s_rep = conv.per_column(s)
+    shift = conv.per_column(bn.bias - bn.running_mean * s)
     return w * s_rep, b * s_rep + shift
 
 
@@ -54,23 +54,25 @@ class _FrozenBranch:
         self.c = (br.conv1.out_channels, br.conv2.out_channels)
         self.tl = (br.conv1.t_out, br.conv2.t_out)
 
+    # the convolutions' columns are time-major (see `Branch`): pool over axis 1 of (batch, time, channels),
+    # then read the last map in (channels, time) order as ``fc`` does
     def torch(self, x: torch.Tensor) -> torch.Tensor:
         h = x
         for (w, b), c, t in zip(self.t[:2], self.c, self.tl):
             h = F.gelu(torch.addmm(b, h.reshape(h.shape[0], -1), w))
-            h = F.max_pool1d(h.view(h.shape[0], c, t), 2)
+            h = max_pool2(h.view(h.shape[0], t, c), dim=1)
         w, b = self.t[2]
-        return F.gelu(torch.addmm(b, h.reshape(h.shape[0], -1), w))
+        return F.gelu(torch.addmm(b, h.transpose(1, 2).reshape(h.shape[0], -1), w))
 
     def numpy(self, x: np.ndarray) -> np.ndarray:
         h = x
         for (w, b), c, t in zip(self.n[:2], self.c, self.tl):
             h = _gelu_np(h.reshape(h.shape[0], -1) @ w + b)
             m = t // 2
-            h = h.reshape(h.shape[0], c, t)
-            h = np.maximum(h[:, :, 0:2 * m:2], h[:, :, 1:2 * m:2])
+            h = h.reshape(h.shape[0], t, c)
+            h = np.maximum(h[:, 0:2 * m:2], h[:, 1:2 * m:2])
         w, b = self.n[2]
-        return _gelu_np(h.reshape(h.shape[0], -1) @ w + b)
+        return _gelu_np(h.transpose(0, 2, 1).reshape(h.shape[0], -1) @ w + b)
 
 
 class FrozenModularCNN:

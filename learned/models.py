@@ -48,7 +48,11 @@ Convolutions hold their parameters as ordinary ``nn.Conv1d`` modules (same
 ``state_dict`` keys and shapes) but, because the windows are only a few points
 long, apply them as the equivalent banded (Toeplitz) matrix in one GEMM, which
 is several times faster on a CPU than the convolution kernel and equal to
-``F.conv1d`` up to float rounding (tested).
+``F.conv1d`` up to float rounding (tested). Inside a branch the activations
+are kept time-major, (batch, time, channels), so that BatchNorm runs on a
+contiguous (batch * time, channels) matrix, whose CPU kernel is several times
+faster than on (batch, channels, time); the statistics and the result are the
+same (tested against ``nn.Conv1d`` + ``nn.BatchNorm1d`` + ``F.max_pool1d``).
 """
 
 from __future__ import annotations
@@ -79,6 +83,9 @@ def _conv_out_len(t_in: int, kernel: int, dilation: int, padding: int) -> int:
     return t_in + 2 * padding - dilation * (kernel - 1)
 
 
+_LAYOUTS = ("ct", "tc")
+
+
 class BandedConv1d(nn.Conv1d):
     """A stride-1 `nn.Conv1d` on inputs of a fixed length, applied as one banded matrix product.
 
@@ -88,14 +95,23 @@ class BandedConv1d(nn.Conv1d):
         As for `nn.Conv1d` (zero padding, stride 1).
     t_in : int
         Length of the input's time axis.
+    in_layout, out_layout : {"ct", "tc"}
+        Axis order of the input and of the output after the batch axis:
+        ``"ct"`` (channels, time) as for `nn.Conv1d` (the default), or ``"tc"``
+        (time, channels). The parameters mean the same in every layout.
 
-    Input (batch, in_channels, t_in); output (batch, out_channels, t_out) with
+    Input (batch, in_channels, t_in) or (batch, t_in, in_channels); output
+    (batch, out_channels, t_out) or (batch, t_out, out_channels), with
     ``t_out = t_in + 2 padding - dilation (kernel_size - 1)``.
     """
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, *, dilation: int = 1,
-                 padding: int = 0, t_in: int) -> None:
+                 padding: int = 0, t_in: int, in_layout: str = "ct", out_layout: str = "ct") -> None:
         super().__init__(in_channels, out_channels, kernel_size, dilation=dilation, padding=padding)
+        for name, v in (("in_layout", in_layout), ("out_layout", out_layout)):
+            if v not in _LAYOUTS:
+                raise ConfigError(f"{name}: expected 'ct' or 'tc', got {v!r}")
+        self.in_layout, self.out_layout = in_layout, out_layout
         t_out = _conv_out_len(t_in, kernel_size, dilation, padding)
         if t_out < 1:
             raise ConfigError(
@@ -112,7 +128,16 @@ class BandedConv1d(nn.Conv1d):
                 ti = o + j * dilation - padding
                 if 0 <= ti < t_in:
                     idx[:, ti, :, o] = flat * kernel_size + j
-        self.register_buffer("band_index", idx.reshape(in_channels * t_in, out_channels * t_out), persistent=False)
+        if in_layout == "tc":
+            idx = idx.permute(1, 0, 2, 3)
+        if out_layout == "tc":
+            idx = idx.permute(0, 1, 3, 2)
+        self.register_buffer("band_index", idx.reshape(in_channels * t_in, out_channels * t_out).contiguous(),
+                             persistent=False)
+
+    def per_column(self, v: torch.Tensor) -> torch.Tensor:
+        """A per-output-channel vector ``v`` (out_channels,) spread over the matrix's columns (out*t_out,)."""
+        return v.repeat_interleave(self.t_out) if self.out_layout == "ct" else v.repeat(self.t_out)
 
     def banded_weight(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The equivalent matrix, shape (in*t_in, out*t_out), and bias, shape (out*t_out,).
@@ -126,26 +151,29 @@ class BandedConv1d(nn.Conv1d):
             if cached is not None and cached[0] == key:
                 return cached[1], cached[2]
         w = torch.cat([self.weight.reshape(-1), self.weight.new_zeros(1)])[self.band_index]
-        b = self.bias.repeat_interleave(self.t_out)
+        b = self.per_column(self.bias)
         if frozen:
             self._band_cache = (key, w, b)
         return w, b
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.shape[-1] != self.t_in:
-            raise DimensionError(f"x: expected {self.t_in} time points, got {x.shape[-1]}")
+        shape_in = (self.in_channels, self.t_in) if self.in_layout == "ct" else (self.t_in, self.in_channels)
+        if x.ndim != 3 or tuple(x.shape[1:]) != shape_in:
+            raise DimensionError(f"x: expected shape (batch, {shape_in[0]}, {shape_in[1]}), got {tuple(x.shape)}")
         w, b = self.banded_weight()
-        return torch.addmm(b, x.reshape(x.shape[0], -1), w).view(x.shape[0], self.out_channels, self.t_out)
+        shape_out = (self.out_channels, self.t_out) if self.out_layout == "ct" else (self.t_out, self.out_channels)
+        return torch.addmm(b, x.reshape(x.shape[0], -1), w).view(x.shape[0], *shape_out)
 
 
-def max_pool2(x: torch.Tensor) -> torch.Tensor:
-    """``MaxPool1d(2)`` (stride 2, trailing odd point dropped) as a maximum over reshaped pairs.
+def max_pool2(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """``MaxPool1d(2)`` (stride 2, trailing odd point dropped) along ``dim``, as a maximum over reshaped pairs.
 
-    Same values and gradients as `F.max_pool1d(x, 2)`; cheaper forward and
-    backward on a CPU for short time axes.
+    Same values and gradients as `F.max_pool1d(x, 2)` along the last axis;
+    cheaper forward and backward on a CPU for short time axes.
     """
-    m = x.shape[-1] // 2
-    return x[..., :2 * m].unflatten(-1, (m, 2)).max(dim=-1).values
+    dim = dim % x.ndim
+    m = x.shape[dim] // 2
+    return x.narrow(dim, 0, 2 * m).unflatten(dim, (m, 2)).max(dim=dim + 1).values
 
 
 class Branch(nn.Module):
@@ -153,7 +181,11 @@ class Branch(nn.Module):
 
     Input (batch, in_channels, n_points); output (batch, n_out), float32.
     ``dilations=(4, 8)`` for the dilated models, ``(1, 1)`` for M-CNN / MA-CNN;
-    padding equals the dilation, so each convolution keeps the length.
+    padding equals the dilation, so each convolution keeps the length. The
+    convolutions' outputs are time-major (batch, time, channels) so that each
+    BatchNorm sees a (batch * time, channels) matrix; the last pooled map is put
+    back to (channels, time) order before the flatten, so ``fc`` reads its input
+    as after ``nn.Conv1d``.
     """
 
     def __init__(self, in_channels: int, n_points: int, n_out: int = 32, dilations: tuple[int, int] = (4, 8),
@@ -161,10 +193,10 @@ class Branch(nn.Module):
         super().__init__()
         d1, d2 = dilations
         w1, w2 = widths
-        self.conv1 = BandedConv1d(in_channels, w1, 3, dilation=d1, padding=d1, t_in=n_points)
+        self.conv1 = BandedConv1d(in_channels, w1, 3, dilation=d1, padding=d1, t_in=n_points, out_layout="tc")
         self.bn1 = nn.BatchNorm1d(w1)
         t1 = self.conv1.t_out // 2
-        self.conv2 = BandedConv1d(w1, w2, 3, dilation=d2, padding=d2, t_in=t1)
+        self.conv2 = BandedConv1d(w1, w2, 3, dilation=d2, padding=d2, t_in=t1, in_layout="tc", out_layout="tc")
         self.bn2 = nn.BatchNorm1d(w2)
         t2 = self.conv2.t_out // 2
         if t2 < 1:
@@ -173,9 +205,15 @@ class Branch(nn.Module):
         self.act = nn.GELU()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = max_pool2(self.act(self.bn1(self.conv1(x))))
-        x = max_pool2(self.act(self.bn2(self.conv2(x))))
-        return self.act(self.fc(x.flatten(1)))
+        h = max_pool2(self.act(self._bn(self.bn1, self.conv1(x))), dim=1)
+        h = max_pool2(self.act(self._bn(self.bn2, self.conv2(h))), dim=1)
+        return self.act(self.fc(h.transpose(1, 2).flatten(1)))
+
+    @staticmethod
+    def _bn(bn: nn.BatchNorm1d, h: torch.Tensor) -> torch.Tensor:
+        """BatchNorm of a time-major map (batch, time, channels) as one (batch * time, channels) matrix."""
+        b, t, c = h.shape
+        return bn(h.reshape(b * t, c)).view(b, t, c)
 
 
 class ModularCNN(nn.Module):

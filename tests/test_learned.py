@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from learned import HybridDetector, LearnedDetector, MinMaxScaler, WindowSpec, build_model, make_windows
 from learned.inference import FrozenModularCNN, make_inference
@@ -116,26 +117,92 @@ def test_model_refuses_wrong_channel_count(name):
         m(torch.rand(3, 5, 11))
 
 
+@pytest.mark.parametrize("layouts", [("ct", "ct"), ("ct", "tc"), ("tc", "tc"), ("tc", "ct")])
 @pytest.mark.parametrize("cin,cout,k,d,p,t", [(2, 16, 3, 4, 4, 11), (16, 32, 3, 8, 8, 5), (3, 5, 3, 1, 1, 7),
                                               (4, 6, 3, 2, 0, 9)])
-def test_banded_conv_equals_conv1d(cin, cout, k, d, p, t):
+def test_banded_conv_equals_conv1d(cin, cout, k, d, p, t, layouts):
     torch.manual_seed(0)
-    c = BandedConv1d(cin, cout, k, dilation=d, padding=p, t_in=t)
+    lin, lout = layouts
+    c = BandedConv1d(cin, cout, k, dilation=d, padding=p, t_in=t, in_layout=lin, out_layout=lout)
     x = torch.randn(9, cin, t)
+    xin = x if lin == "ct" else x.transpose(1, 2).contiguous()
+
+    def as_ct(y):
+        return y if lout == "ct" else y.transpose(1, 2)
+
     ref = F.conv1d(x, c.weight, c.bias, dilation=d, padding=p)
-    torch.testing.assert_close(c(x), ref, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(as_ct(c(xin)), ref, atol=1e-5, rtol=1e-5)
     # same gradients as the convolution
     g = torch.randn_like(ref)
-    (c(x) * g).sum().backward()
-    gw = c.weight.grad.clone()
-    c.weight.grad = None
+    (as_ct(c(xin)) * g).sum().backward()
+    gw, gb = c.weight.grad.clone(), c.bias.grad.clone()
+    c.weight.grad = c.bias.grad = None
     (F.conv1d(x, c.weight, c.bias, dilation=d, padding=p) * g).sum().backward()
     torch.testing.assert_close(gw, c.weight.grad, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(gb, c.bias.grad, atol=1e-4, rtol=1e-4)
+    with pytest.raises(DimensionError, match="expected shape"):
+        c(xin.transpose(1, 2) if cin != t else xin[:, :-1])
+
+
+def test_banded_conv_refuses_unknown_layout():
+    with pytest.raises(ConfigError, match="expected 'ct' or 'tc'"):
+        BandedConv1d(2, 4, 3, t_in=5, out_layout="nct")
 
 
 def test_max_pool2_equals_max_pool1d():
     x = torch.randn(5, 3, 11)
     torch.testing.assert_close(max_pool2(x), F.max_pool1d(x, 2), atol=0, rtol=0)
+    # along another axis: the same as pooling the transposed map
+    torch.testing.assert_close(max_pool2(x.transpose(1, 2), dim=1), F.max_pool1d(x, 2).transpose(1, 2),
+                               atol=0, rtol=0)
+
+
+@pytest.mark.parametrize("dilations", [(4, 8), (1, 1)])
+def test_branch_equals_conv1d_batchnorm_maxpool(dilations):
+    """The time-major banded branch against the textbook modules, in training mode (batch statistics):
+    forward, every parameter's gradient and the BatchNorm running statistics."""
+    from learned.models import Branch
+
+    torch.manual_seed(1)
+    br = Branch(2, 11, 32, dilations)
+    d1, d2 = dilations
+    conv1 = nn.Conv1d(2, 16, 3, dilation=d1, padding=d1)
+    conv2 = nn.Conv1d(16, 32, 3, dilation=d2, padding=d2)
+    bn1, bn2, fc = nn.BatchNorm1d(16), nn.BatchNorm1d(32), nn.Linear(64, 32)
+    with torch.no_grad():
+        for a, b in ((conv1, br.conv1), (conv2, br.conv2), (fc, br.fc)):
+            a.weight.copy_(b.weight)
+            a.bias.copy_(b.bias)
+        for a, b in ((bn1, br.bn1), (bn2, br.bn2)):
+            a.weight.copy_(torch.rand_like(a.weight) + 0.5)
+            a.bias.copy_(torch.randn_like(a.bias))
+            b.weight.copy_(a.weight)
+            b.bias.copy_(a.bias)
+    br.train()
+
+    def reference(x):
+        h = F.max_pool1d(F.gelu(bn1(conv1(x))), 2)
+        h = F.max_pool1d(F.gelu(bn2(conv2(h))), 2)
+        return F.gelu(fc(h.flatten(1)))
+
+    x = torch.randn(64, 2, 11) * torch.tensor([3.0, 0.5]).view(1, 2, 1) + 1.0
+    g = torch.randn(64, 32)
+    y, ref = br(x), reference(x)
+    torch.testing.assert_close(y, ref, atol=1e-5, rtol=1e-5)
+    (y * g).sum().backward()
+    (ref * g).sum().backward()
+    for mine, theirs in ((br.conv1, conv1), (br.conv2, conv2), (br.fc, fc), (br.bn1, bn1), (br.bn2, bn2)):
+        for name in ("weight", "bias"):
+            torch.testing.assert_close(getattr(mine, name).grad, getattr(theirs, name).grad, atol=1e-4, rtol=1e-4)
+    for mine, theirs in ((br.bn1, bn1), (br.bn2, bn2)):
+        torch.testing.assert_close(mine.running_mean, theirs.running_mean, atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(mine.running_var, theirs.running_var, atol=1e-6, rtol=1e-5)
+    # and in eval mode with the running statistics
+    br.eval()
+    for m in (bn1, bn2):
+        m.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(br(x), reference(x), atol=1e-5, rtol=1e-5)
 
 
 def test_token_attention_is_multihead_attention_on_one_token():
