@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from scipy.special import erf
 from torch import nn
 
-from .models import Branch, ModularCNN, max_pool2
+from .models import Branch, ModularCNN
 
 __all__ = ["FrozenModularCNN", "TorchInference", "make_inference"]
 
@@ -59,8 +59,9 @@ class _FrozenBranch:
     def torch(self, x: torch.Tensor) -> torch.Tensor:
         h = x
         for (w, b), c, t in zip(self.t[:2], self.c, self.tl):
-            h = F.gelu(torch.addmm(b, h.reshape(h.shape[0], -1), w))
-            h = max_pool2(h.view(h.shape[0], t, c), dim=1)
+            h = F.gelu(torch.addmm(b, h.reshape(h.shape[0], -1), w)).view(h.shape[0], t, c)
+            m = t // 2
+            h = torch.maximum(h[:, 0:2 * m:2], h[:, 1:2 * m:2])  # no gradient here: the pairs' maximum
         w, b = self.t[2]
         return F.gelu(torch.addmm(b, h.transpose(1, 2).reshape(h.shape[0], -1), w))
 
