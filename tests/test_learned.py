@@ -678,9 +678,9 @@ def level4_detection():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="measured 88.6 % with training seed 0; seeds 0-4 give 88.6 / 95.2 / 91.0 / 93.4 / 89.2 % "
-                   "(91.4 +- 2.8 %, target 95 %; python -m studies.learning): the published recipe on 4 minutes "
-                   "of data misses light touches; 8 minutes give 96.4 %",
+@pytest.mark.xfail(reason="measured 88.6 % with training seed 0; seeds 0-4 give 88.6 / 95.2 / 91.0 / 92.8 / 89.8 % "
+                   "(91.4 +- 2.6 %, target 95 %; python -m studies.learning): the published recipe on 4 minutes "
+                   "of data misses light touches; 8 minutes give 95.2 %, and 10 % light touches 95.9 +- 0.8 %",
                    strict=False)
 def test_mad_cnn_paper_protocol_level4_detection(level4_detection):
     """The issue's accuracy check: >= 95 % of the level-4 test collisions detected."""
@@ -692,7 +692,7 @@ def test_mad_cnn_paper_protocol_level4_detection(level4_detection):
 @pytest.mark.slow
 def test_mad_cnn_paper_protocol_detects_firm_hits(level4_detection):
     """On the hits (peak force >= 8 N, the 80 % of events that are not light touches) MAD-CNN as published
-    reaches the paper's level: on all three levels 95.5 % with seed 0 and 97.7 +- 1.7 % over seeds 0-4,
+    reaches the paper's level: on all three levels 95.5 % with seed 0 and 97.7 +- 1.6 % over seeds 0-4,
     against 63 +- 10 % of the light touches (`python -m studies.learning`)."""
     detected, force = level4_detection
     firm = force >= 8.0
