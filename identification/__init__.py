@@ -5,14 +5,18 @@ observers run on an identified `vsadyn.ArmModel` and never on the simulator's
 truth::
 
     from identification import identify
-    res = identify(recordings, ArmModel.nominal())    # collision-free, stiffness level 4
+    res = identify(recordings, nominal)               # collision-free, stiffness level 4; nominal: an ArmModel
     res.model.save_json("model.json")                 # ArmModel named "identified", metrics in info
-    res.validate(held_out, true_model=ArmModel.true_plant())
+    res.validate(held_out, true_model=true)           # the truth, where it is known (simulation)
+
+Everything comes from the caller: the recordings and the nominal model (for the
+simulated arm, `vsadyn.sim.nominal_arm`); the package never imports the simulator.
 
 Modules:
 
 - `identification.excitation`: optimised periodic Fourier excitation (Swevers)
-  in the paper's constrained joint space; ``python -m identification.excitation``.
+  in the paper's constrained joint space (``python -m studies.excitation`` runs it
+  for the simulated arm).
 - `identification.signals`: offline zero-phase filtering and differentiation.
 - `identification.regressor`: Pinocchio's joint torque regressor, base
   parameters by QR with column pivoting, friction columns.
@@ -20,6 +24,8 @@ Modules:
   squares with relative standard deviations.
 - `identification.friction`: Coulomb + viscous + Stribeck friction by separable
   non-linear least squares; rotor inertia and spring stiffness from the motor side.
+- `identification.torque_map`: the per-joint torque map (`vsadyn.TorqueMap`) of a
+  robot that logs its own model torque (`fit_torque_map`).
 - `identification.identify`: the whole procedure and its validation.
 - `identification.metrics`: RMSE, R^2, symmetric relative error.
 - `identification.synthetic`: exact noise-free recordings of a model (tests).
@@ -32,6 +38,7 @@ from .lsq import LSQResult, irls, ols, wls
 from .metrics import r2, rmse, symmetric_relative_error
 from .regressor import BaseParameters, base_parameters, friction_regressor, joint_torque_regressor, stacked_regressor
 from .signals import FilterSpec, process_recording
+from .torque_map import fit_torque_map
 
 __all__ = [
     "identify",
@@ -48,6 +55,7 @@ __all__ = [
     "fit_friction",
     "fit_motor_side",
     "fit_stiffness",
+    "fit_torque_map",
     "LSQResult",
     "ols",
     "wls",
@@ -69,7 +77,7 @@ _EXCITATION = ("FourierTrajectory", "load_excitation", "optimise_excitation", "r
 
 
 def __getattr__(name: str):
-    # imported on first use, so that ``python -m identification.excitation`` runs the module only once
+    # imported on first use (the optimiser is only needed to design an excitation)
     if name in _EXCITATION:
         from . import excitation
 

@@ -9,13 +9,13 @@ coefficients are chosen to minimise the condition number of the stacked
 identification regressor (base inertial columns plus link-friction columns)
 over one period, subject to
 
-- the paper's constrained joint space (`vsadyn.motion.satisfies_constraints`): the optimiser keeps
+- the paper's constrained joint space (`vsadyn.twolink.satisfies_constraints`): the optimiser keeps
   the motion inside its central region ``theta_1 in [asin(l2/l1), pi -
   asin(l2/l1)]``, where the bounds on the relative elbow angle are constant,
   ``q2 in [-pi + theta_m, pi - theta_m]`` (a box, so linear constraints on the
   coefficients), shrunk by 0.02 rad;
-- the velocity and acceleration limits of ``config["motion"]`` (``v_max``,
-  ``a_max``), imposed at 97 % on a grid of 200 samples per period so that they
+- the velocity and acceleration limits the caller passes (``config["motion"]``:
+  ``v_max``, ``a_max``, ``theta_m``), imposed at 97 % on a grid of 200 samples per period so that they
   also hold between the grid points (checked on a dense grid afterwards);
 - rest at ``t = 0`` (``dq(0) = ddq(0) = 0``, hence at the start of every
   period) so the simulator starts the trajectory from standstill.
@@ -25,8 +25,8 @@ started from several seeded random feasible trajectories; the comparison
 baseline is the median condition number of random Fourier trajectories with
 the same period, harmonics and duration, scaled to use the same limits.
 
-Run ``python -m identification.excitation --out vsadyn/data/excitation.json``
-to regenerate the shipped file.
+``python -m studies.excitation --out vsadyn/sim/data/excitation.json``
+regenerates the simulator's shipped file for the simulated arm.
 
 What limits the condition number
 --------------------------------
@@ -56,9 +56,6 @@ The ratio of the two is the floor of the whole family.
 
 from __future__ import annotations
 
-import argparse
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -66,11 +63,10 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.optimize
 
-from vsadyn.config import default_config
-from vsadyn.errors import ConfigError, DimensionError
-from vsadyn.fileio import atomic_write_json
+from vsadyn.errors import ConfigError, DataFileError, DimensionError
+from vsadyn.excitation import load_excitation as read_excitation
 from vsadyn.model import ArmModel
-from vsadyn.motion import satisfies_constraints
+from vsadyn.twolink import satisfies_constraints
 
 from .regressor import BaseParameters, base_parameters, friction_regressor, stacked_regressor
 
@@ -86,7 +82,7 @@ __all__ = [
     "random_fourier",
     "optimise_excitation",
     "load_excitation",
-    "main",
+    "limits",
 ]
 
 
@@ -203,7 +199,7 @@ def check_trajectory(traj: FourierTrajectory, model: ArmModel, config: Mapping[s
     Returns ``{"in_joint_space": bool, "max_velocity": [...], "max_acceleration": [...],
     "velocity_ok": bool, "acceleration_ok": bool, "rest_at_start": bool}``.
     """
-    v_max, a_max, theta_m = _limits(config, model.n_joints)
+    v_max, a_max, theta_m = limits(config, model.n_joints)
     t, q, dq, ddq = traj.sample(fs)
     vm = np.max(np.abs(dq), axis=0)
     am = np.max(np.abs(ddq), axis=0)
@@ -312,7 +308,7 @@ def condition_floor(traj: "FourierTrajectory", model: ArmModel, config: Mapping[
     no trajectory of that Fourier family is conditioned better.
     """
     bp = base_parameters(model) if bp is None else bp
-    v_max, _, _ = _limits(config, model.n_joints)
+    v_max, _, _ = limits(config, model.n_joints)
     t = np.arange(n_points) * traj.period / n_points
     s = np.linalg.svd(_design(model, bp, *traj.evaluate(t)), compute_uv=False)
     vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
@@ -380,7 +376,7 @@ def family_friction_cap(
     if int(n_harmonics) < 1 or int(n_starts) < 1 or int(n_points) < 4 * int(n_harmonics):
         raise ConfigError(f"n_harmonics, n_starts, n_points: expected >= 1, >= 1 and >= 4 H, got "
                           f"{n_harmonics}, {n_starts}, {n_points}")
-    v_max, a_max, theta_m = _limits(config, nj)
+    v_max, a_max, theta_m = limits(config, nj)
     box = excitation_box(*link_lengths(model), theta_m)
     vs = np.asarray(model.link_friction.v_smooth, dtype=np.float64).reshape(-1)
     H = int(n_harmonics)
@@ -464,12 +460,20 @@ class _Structure:
         return np.array(rows)
 
 
-def _limits(config: Mapping[str, Any] | None, nj: int) -> tuple[np.ndarray, np.ndarray, float]:
-    cfg = default_config() if config is None else config
-    mot = cfg.get("motion", {})
-    v_max = np.broadcast_to(np.asarray(mot.get("v_max", 2.5), dtype=np.float64), (nj,)).copy()
-    a_max = np.broadcast_to(np.asarray(mot.get("a_max", 15.0), dtype=np.float64), (nj,)).copy()
-    theta_m = float(mot.get("theta_m", 0.2))
+def limits(config: Mapping[str, Any] | None, nj: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(v_max, a_max, theta_m)`` from ``config["motion"]``; the caller's robot limits, never a default."""
+    mot = config.get("motion") if isinstance(config, Mapping) else None
+    if not isinstance(mot, Mapping) or not {"v_max", "a_max", "theta_m"} <= set(mot):
+        raise ConfigError("config: expected the robot's motion limits, a mapping with a 'motion' section holding "
+                          "v_max [rad/s], a_max [rad/s^2] (one per joint) and theta_m [rad]")
+    try:
+        v_max = np.broadcast_to(np.asarray(mot["v_max"], dtype=np.float64), (nj,)).copy()
+        a_max = np.broadcast_to(np.asarray(mot["a_max"], dtype=np.float64), (nj,)).copy()
+        theta_m = float(mot["theta_m"])
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"config['motion']: expected v_max, a_max of {nj} values and a number theta_m: {exc}") from exc
+    if not (np.all(v_max > 0) and np.all(a_max > 0) and np.isfinite(theta_m)):
+        raise ConfigError("config['motion']: expected positive v_max, a_max and a finite theta_m")
     return v_max, a_max, theta_m
 
 
@@ -523,8 +527,8 @@ def random_fourier(
 
 
 def optimise_excitation(
-    model: ArmModel | None = None,
-    config: Mapping[str, Any] | None = None,
+    model: ArmModel,
+    config: Mapping[str, Any],
     base_freq: float = 0.1,
     n_harmonics: int = 5,
     duration: float = 120.0,
@@ -538,11 +542,10 @@ def optimise_excitation(
 
     Parameters
     ----------
-    model : ArmModel, optional
-        The nominal model (kinematics, gravity, friction smoothing); `ArmModel.nominal` if omitted.
-    config : mapping, optional
-        Configuration with a ``motion`` section (``v_max``, ``a_max``, ``theta_m``);
-        the default configuration if omitted.
+    model : ArmModel
+        The nominal model (kinematics, gravity, friction smoothing).
+    config : mapping
+        The robot's limits: a ``motion`` section with ``v_max``, ``a_max``, ``theta_m`` (`limits`).
     base_freq : float
         Fundamental frequency [Hz].
     n_harmonics : int
@@ -564,12 +567,11 @@ def optimise_excitation(
     info : dict
         ``condition_number`` and the optimiser's diagnostics.
     """
-    model = ArmModel.nominal(config) if model is None else model
     nj = model.n_joints
     if nj != 2:
         raise DimensionError(f"model: expected a two-link arm for the paper's joint-space constraint, got {nj} joints")
     bp = base_parameters(model) if bp is None else bp
-    v_max, a_max, theta_m = _limits(config, nj)
+    v_max, a_max, theta_m = limits(config, nj)
     # the constraints hold on the grid; 3 % headroom keeps them between grid points too
     v_max, a_max = HEADROOM * v_max, HEADROOM * a_max
     l1, l2 = link_lengths(model)
@@ -626,91 +628,17 @@ def optimise_excitation(
                   "v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m}
 
 
-def load_excitation(path: str | Path | None = None) -> tuple[FourierTrajectory, FourierTrajectory, dict]:
-    """Read an excitation file (the shipped ``vsadyn/data/excitation.json`` if ``path`` is None).
+def load_excitation(path: str | Path) -> tuple[FourierTrajectory, FourierTrajectory, dict]:
+    """Read an excitation file (e.g. the simulator's shipped ``vsadyn/sim/data/excitation.json``).
 
-    The file is parsed and checked by `vsadyn.motion.load_excitation`, the one
+    The file is parsed and checked by `vsadyn.excitation.load_excitation`, the one
     reader of the format. Returns the identification trajectory, the held-out
     validation trajectory and the file's entries (trajectory and provenance).
     """
-    from vsadyn.motion import excitation_path, load_excitation as read_excitation
-
-    p = excitation_path() if path is None else Path(path)
+    p = Path(path)
     d = read_excitation(p)
     if d is None:
-        raise ConfigError(f"excitation file {p}: no such file")
+        raise DataFileError(f"excitation file {p}: no such file")
     if "val" not in d:
-        raise ConfigError(f"excitation file {p}: missing key 'val' (the held-out trajectory)")
+        raise DataFileError(f"excitation file {p}: missing key 'val' (the held-out trajectory)")
     return FourierTrajectory.from_dict(d), FourierTrajectory.from_dict(d["val"]), d
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command line: optimise the excitation and its held-out twin, compare with random trajectories."""
-    ap = argparse.ArgumentParser(prog="python -m identification.excitation", description=__doc__.split("\n")[0])
-    ap.add_argument("--out", required=True, help="output JSON (e.g. vsadyn/data/excitation.json)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--base-freq", type=float, default=0.1, help="fundamental frequency [Hz]")
-    ap.add_argument("--harmonics", type=int, default=5)
-    ap.add_argument("--duration", type=float, default=120.0, help="identification trajectory length [s]")
-    ap.add_argument("--val-duration", type=float, default=60.0, help="held-out trajectory length [s]")
-    ap.add_argument("--starts", type=int, default=8, help="random starts of the optimiser")
-    ap.add_argument("--random", type=int, default=20, help="random trajectories for the comparison")
-    ap.add_argument("--family-starts", type=int, default=100,
-                    help="starts of the search for the family's friction cap (family_friction_cap)")
-    args = ap.parse_args(argv)
-
-    t0 = time.perf_counter()
-    cfg = default_config()
-    model = ArmModel.nominal(cfg)
-    bp = base_parameters(model)
-    traj, info = optimise_excitation(model, cfg, args.base_freq, args.harmonics, args.duration, args.seed,
-                                     args.starts, bp=bp)
-    val, vinfo = optimise_excitation(model, cfg, args.base_freq, args.harmonics, args.val_duration,
-                                     args.seed + 1000, max(args.starts // 2, 1), bp=bp)
-    for name, tr in (("excitation", traj), ("val", val)):
-        chk = check_trajectory(tr, model, cfg)
-        if not (chk["in_joint_space"] and chk["velocity_ok"] and chk["acceleration_ok"] and chk["rest_at_start"]):
-            raise ConfigError(f"excitation: the optimised {name} trajectory violates a constraint: {chk}")
-    v_max, a_max, theta_m = _limits(cfg, model.n_joints)
-    box = excitation_box(*link_lengths(model), theta_m)
-    rng = np.random.default_rng(args.seed + 2000)
-    rand = [regressor_condition(random_fourier(rng, args.base_freq, args.harmonics, args.duration, box, v_max, a_max),
-                                model, bp) for _ in range(args.random)]
-    c_r = float(np.median(rand))
-    out = traj.to_dict()
-    vd = val.to_dict()
-    vd["condition_number"] = vinfo["condition_number"]
-    out.update(
-        val=vd,
-        condition_number=info["condition_number"],
-        random_condition_median=c_r,
-        random_condition_quartiles=[float(np.percentile(rand, 25)), float(np.percentile(rand, 75))],
-        n_random=args.random,
-        seed=args.seed,
-        limits={"v_max": v_max.tolist(), "a_max": a_max.tolist(), "theta_m": theta_m, "box": box.tolist()},
-        floor=condition_floor(traj, model, cfg, bp, family_cap=family_friction_cap(
-            model, cfg, args.base_freq, args.harmonics, n_starts=args.family_starts, seed=args.seed)),
-        regressor="base inertial parameters (QR-pivoted Pinocchio regressor) + link Coulomb/viscous columns, "
-                  "SI units, 200 samples per period",
-    )
-    atomic_write_json(args.out, out)
-    print(f"optimised condition number {info['condition_number']:.2f}; held-out {vinfo['condition_number']:.2f}")
-    print(f"random Fourier trajectories ({args.random}): median {c_r:.2f} "
-          f"(ratio {info['condition_number'] / c_r:.3f}); {time.perf_counter() - t0:.1f} s")
-    fl = out["floor"]
-    print(f"largest singular value {fl['sv_max']:.1f}, smallest {fl['sv_min']:.2f}; the link Coulomb/viscous "
-          f"columns cap the smallest at {', '.join(f'{c:.2f}' for c in fl['friction_cap'])} (joints) within v_max, "
-          f"so no trajectory with this largest value gets below {fl['floor']:.1f} "
-          f"({fl['floor'] / c_r:.3f} of random)")
-    j = int(np.argmin(fl["family_cap"]))
-    print(f"within this family ({args.base_freq:g} Hz, {args.harmonics} harmonics, the optimiser's limits) the best "
-          f"friction pair found on joint {j + 1} alone reaches {fl['family_cap'][j]:.2f} "
-          f"({fl['family_cap'][j] / fl['friction_cap'][j]:.0%} of its cap); with the largest singular value at "
-          f"least |g| sqrt(N) = {fl['gravity_bound']:.1f}, no member gets below {fl['family_floor']:.1f} "
-          f"({fl['family_floor'] / c_r:.3f} of random)")
-    print(f"wrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -4,7 +4,7 @@ Usage::
 
     python -m identification.fit --data DIR --out model.json [--method wls] [--torque identified]
 
-``DIR`` is a dataset folder written by `vsadyn.dataset.generate_dataset`. Only
+``DIR`` is a dataset folder (`vsadyn.load_dataset`; the simulator writes them). Only
 the collision-free level-4 recordings a lab would record for identification
 are used: ``train_free`` and ``excitation``; ``excitation_val`` is held out for
 validation. The command prints a parameter table (identified, nominal, true,
@@ -13,27 +13,31 @@ metrics (joint-torque RMSE per joint, absolute and relative to the joint-torque
 noise floor, R^2), and writes the identified `vsadyn.ArmModel` to ``--out`` with
 the metrics in its ``info``.
 
-The noise floor is the sensor noise the dataset's configuration states
-(``sensors.tau_J_noise``) when the manifest carries it, and otherwise is
-estimated from the data; the estimate is printed beside it either way.
+The starting model is the dataset's nominal model (the manifest's
+``models.nominal``, as a lab knows its robot), or ``--nominal MODEL.json``; the
+true model for the parameter errors is the manifest's ``models.true`` when the
+data are simulated (``--true MODEL.json`` otherwise; without it the parameter
+errors are left out). The noise floor is the sensor noise the dataset's
+configuration states (``sensors.tau_J_noise``) when the manifest carries it, and
+otherwise is estimated from the data; the estimate is printed beside it either way.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from vsadyn.dataset import load_dataset
+from vsadyn.cli import ArgumentParser, run_command
+from vsadyn.dataset import Dataset, load_dataset
 from vsadyn.errors import DataFileError
 from vsadyn.model import ArmModel
 
 from .identify import estimate_noise_floor, identify, parameter_table
 
-__all__ = ["main", "format_table", "run", "fit_and_validate", "print_summary"]
+__all__ = ["main", "format_table", "run", "fit_and_validate", "print_summary", "dataset_models"]
 
 
 def format_table(rows: list[dict]) -> str:
@@ -57,15 +61,31 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def fit_and_validate(train: list, val: list, config=None, method: str = "wls", torque: str = "identified"):
-    """Identify from ``train`` recordings and validate on ``val`` (the dataset's ``config`` gives the models).
+def dataset_models(ds: Dataset) -> tuple[ArmModel | None, ArmModel | None]:
+    """The ``(nominal, true)`` models a dataset's manifest carries (None where it has none)."""
+    models = ds.manifest.get("models") or {}
+    if not isinstance(models, Mapping):
+        raise DataFileError(f"{ds.root}/manifest.json: 'models' expected an object")
+    out = []
+    for key in ("nominal", "true"):
+        d = models.get(key)
+        try:
+            out.append(None if d is None else ArmModel.from_dict(d))
+        except DataFileError as exc:
+            raise DataFileError(f"{ds.root}/manifest.json: models.{key}: {exc}") from exc
+    return out[0], out[1]
 
-    Returns ``(result, summary)``: the `IdentificationResult` (its model's
-    ``info`` holds the validation) and a JSON-serialisable summary.
+
+def fit_and_validate(train: list, val: list, nominal: ArmModel, true: ArmModel | None = None,
+                     config: Mapping[str, Any] | None = None, method: str = "wls", torque: str = "identified"):
+    """Identify from ``train`` recordings, starting from ``nominal``, and validate on ``val``.
+
+    ``true`` (optional) gives the parameter errors; ``config`` (optional, a
+    dataset's configuration) gives the sensor noise floor. Returns ``(result,
+    summary)``: the `IdentificationResult` (its model's ``info`` holds the
+    validation) and a JSON-serialisable summary.
     """
     t0 = time.perf_counter()
-    nominal = ArmModel.nominal(config)
-    true = ArmModel.true_plant(config)
     res = identify(train, nominal, method=method, torque=torque)
     floor_cfg = None
     if config is not None and "sensors" in config and "tau_J_noise" in config["sensors"]:
@@ -105,24 +125,32 @@ def print_summary(summary: dict) -> None:
     for j in range(len(fl)):
         print(f"  joint {j}: tau_J RMSE {v['rmse'][j]:.4f} N m = {v['rmse_over_noise'][j]:.3f} x noise floor, "
               f"R^2 {v['r2'][j]:.6f}; tau_m RMSE {metrics['tau_m']['rmse'][j]:.4f} N m")
-    pe = metrics["parameter_errors"]
+    pe = metrics.get("parameter_errors")
+    if pe is None:
+        print("no true model: parameter errors not computed")
+        return
     print(f"symmetric relative parameter error: median {100 * pe['median_identified']:.2f} % "
           f"(nominal model {100 * pe['median_nominal']:.2f} %), max {100 * pe['max_identified']:.2f} % "
           f"({pe['worst_identified']}) over {pe['n_compared']} parameters with a non-zero true value")
 
 
-def run(data: str | Path, out: str | Path | None = None, method: str = "wls", torque: str = "identified",
-        verbose: bool = True) -> dict:
+def run_dataset(data: str | Path, out: str | Path | None = None, method: str = "wls", torque: str = "identified",
+                verbose: bool = True, nominal: ArmModel | None = None, true: ArmModel | None = None) -> dict:
     """Identify from dataset folder ``data``, validate, optionally save the model to ``out``; returns the summary."""
     ds = load_dataset(data)
     cfg = ds.manifest.get("config")
+    m_nom, m_true = dataset_models(ds)
+    nominal = m_nom if nominal is None else nominal
+    true = m_true if true is None else true
+    if nominal is None:
+        raise DataFileError(f"{data}: the manifest carries no nominal model (models.nominal); pass --nominal MODEL.json")
     train = ds.select(split="train_free", level=4) + ds.select(split="excitation", level=4)
     val = ds.select(split="excitation_val", level=4)
     if not train:
         raise DataFileError(f"{data}: no train_free or excitation recordings at level 4")
     if not val:
         raise DataFileError(f"{data}: no excitation_val recording at level 4 to validate on")
-    res, summary = fit_and_validate(train, val, cfg, method, torque)
+    res, summary = fit_and_validate(train, val, nominal, true, cfg, method, torque)
     summary["data"] = str(data)
     if out is not None:
         res.model.save_json(out)
@@ -133,17 +161,29 @@ def run(data: str | Path, out: str | Path | None = None, method: str = "wls", to
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m identification.fit", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="dataset folder (vsadyn.dataset.generate_dataset)")
-    ap.add_argument("--out", required=True, help="identified model JSON")
-    ap.add_argument("--method", default="wls", choices=["ols", "wls", "irls"])
-    ap.add_argument("--torque", default="identified", choices=["identified", "reported"],
-                    help="link regression on K_id (theta - q) (default) or on the reported tau_J")
-    args = ap.parse_args(argv)
-    run(args.data, args.out, args.method, args.torque)
-    return 0
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m identification.fit", __doc__)
+    p.add_argument("--data", required=True, help="dataset folder (vsadyn.load_dataset)")
+    p.add_argument("--out", required=True, help="identified model JSON")
+    p.add_argument("--method", default="wls", choices=["ols", "wls", "irls"], help="least-squares method")
+    p.add_argument("--torque", default="identified", choices=["identified", "reported"],
+                   help="link regression on K_id (theta - q) or on the reported tau_J")
+    p.add_argument("--nominal", default=None, help="starting model JSON (default: the manifest's nominal model)")
+    p.add_argument("--true", default=None, help="true model JSON for parameter errors (default: the manifest's)")
+    return p
+
+
+def run(argv: Sequence[str] | None = None) -> dict:
+    """The command's work: parse ``argv``, identify, write ``--out``; returns the summary."""
+    args = build_parser().parse_args(argv)
+    nominal = None if args.nominal is None else ArmModel.load_json(args.nominal)
+    true = None if args.true is None else ArmModel.load_json(args.true)
+    return run_dataset(args.data, args.out, args.method, args.torque, nominal=nominal, true=true)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

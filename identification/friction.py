@@ -1,6 +1,6 @@
 """Friction and motor-side fits: Coulomb + viscous + Stribeck, rotor inertia, spring stiffness.
 
-Friction model (that of `vsadyn.Friction`), per joint, velocity ``v`` [rad/s]::
+Friction model (`vsadyn.friction_law`, that of `vsadyn.Friction`), per joint, velocity ``v`` [rad/s]::
 
     tau_f(v) = (fc + fs exp(-(v / vs)^2)) tanh(v / v_smooth) + fv v
 
@@ -31,16 +31,11 @@ import numpy as np
 import scipy.optimize
 
 from vsadyn.errors import DimensionError, NonFiniteError, RankDeficientError
+from vsadyn.model import friction_law
 
 from .lsq import check_excitation, ols
 
-__all__ = ["FrictionFit", "friction_torque", "fit_friction", "fit_motor_side", "StiffnessFit", "fit_stiffness"]
-
-
-def friction_torque(v, fc, fv, fs, vs, v_smooth):
-    """Friction torque [N m] of the Coulomb + viscous + Stribeck model at velocity ``v`` [rad/s]."""
-    v = np.asarray(v, dtype=np.float64)
-    return (fc + fs * np.exp(-((v / vs) ** 2))) * np.tanh(v / v_smooth) + fv * v
+__all__ = ["FrictionFit", "fit_friction", "fit_motor_side", "StiffnessFit", "fit_stiffness"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +70,7 @@ class FrictionFit:
     def torque(self, v) -> np.ndarray:
         """Identified friction torque [N m] at velocity ``v`` [rad/s]."""
         p = self.params
-        return friction_torque(v, p["fc"], p["fv"], p["fs"], p["vs"], self.v_smooth)
+        return friction_law(np.asarray(v, dtype=np.float64), p["fc"], p["fv"], p["fs"], p["vs"], self.v_smooth)
 
 
 def _columns(v, extra, vs, v_smooth, stribeck):

@@ -44,7 +44,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import scipy.signal
 
-from vsadyn.errors import ConfigError, DataFileError, DimensionError, RankDeficientError, StiffnessLevelError
+from vsadyn.detector import as_recording_list, require_signals
+from vsadyn.errors import ConfigError, DimensionError, RankDeficientError, StiffnessLevelError, TrainingDataError
 from vsadyn.model import ArmModel, Friction
 from vsadyn.recording import Recording
 
@@ -61,25 +62,11 @@ _METHODS = {"ols", "wls", "irls"}
 _TORQUES = {"identified", "reported"}
 
 
-def _as_list(recordings) -> list[Recording]:
-    if isinstance(recordings, Recording):
-        return [recordings]
-    recs = list(recordings)
-    if not recs:
-        raise DataFileError("identification: expected at least one recording, got none")
-    for r in recs:
-        if not isinstance(r, Recording):
-            raise DataFileError(f"identification: expected vsadyn.Recording objects, got {type(r).__name__}")
-    return recs
-
-
 def _check_recording(rec: Recording, level: int | None, nj: int, need: Sequence[str]) -> None:
     name = rec.meta.get("name", "?")
     if rec.n_joints != nj:
         raise DimensionError(f"recording {name!r}: expected {nj} joints like the model, got {rec.n_joints}")
-    for s in need:
-        if getattr(rec, s) is None:
-            raise DataFileError(f"recording {name!r}: identification needs the signal {s!r}, which it lacks")
+    require_signals(rec, need, "identification")
     if level is not None:
         if rec.stiffness_level is None:
             raise StiffnessLevelError(f"recording {name!r}: no stiffness_level; expected level {level}")
@@ -89,7 +76,7 @@ def _check_recording(rec: Recording, level: int | None, nj: int, need: Sequence[
                 f"recording {name!r}: expected stiffness level {level} on every sample, got levels {bad.tolist()} too"
             )
     if rec.label is not None and np.any(rec.label):
-        raise DataFileError(
+        raise TrainingDataError(
             f"recording {name!r}: expected collision-free motion, got {rec.n_events} collision events"
         )
 
@@ -204,7 +191,7 @@ class IdentificationResult:
             for the motor torque; ``noise_floor`` and its ``noise_floor_source``;
             ``parameter_errors`` (symmetric relative errors) when ``true_model`` is given.
         """
-        recs = _as_list(recordings)
+        recs = as_recording_list(recordings)
         nj = self.model.n_joints
         meas_J, pred_J, meas_m, pred_m = [], [], [], []
         for rec in recs:
@@ -378,17 +365,22 @@ def identify(
     RankDeficientError
         The recordings do not excite every base parameter (message: rank,
         condition number, least excited parameter), or are too short.
-    DimensionError, NonFiniteError, StiffnessLevelError, DataFileError
-        Bad recordings (too short to filter, NaN samples, wrong level, collisions, missing signals).
+    DimensionError, NonFiniteError, StiffnessLevelError, SignalError, TrainingDataError
+        Bad recordings (too short to filter, NaN samples, wrong level, missing signals, collisions).
     """
     if method not in _METHODS:
         raise ConfigError(f"method: expected one of {sorted(_METHODS)}, got {method!r}")
     if torque not in _TORQUES:
         raise ConfigError(f"torque: expected one of {sorted(_TORQUES)}, got {torque!r}")
+    if not isinstance(nominal, ArmModel):
+        raise TypeError(f"nominal: expected a vsadyn.ArmModel, got {type(nominal).__name__}")
+    if nominal.stiffness_table is None:
+        raise ConfigError(f"nominal: model {nominal.name!r} has rigid joints (no stiffness table); this procedure "
+                          "identifies series-elastic joints (link side, motor side and spring stiffness)")
     if not (isinstance(level, (int, np.integer)) and 1 <= level <= nominal.stiffness_table.shape[1]):
         raise StiffnessLevelError(f"level: expected an integer 1..{nominal.stiffness_table.shape[1]}, got {level!r}")
     spec = FilterSpec() if filter_spec is None else filter_spec
-    recs = _as_list(recordings)
+    recs = as_recording_list(recordings)
     nj = nominal.n_joints
     for r in recs:
         _check_recording(r, level, nj, ("theta", "tau_m") + (("tau_J",) if torque == "reported" else ()))
@@ -444,7 +436,7 @@ def identify(
             raise StiffnessLevelError(
                 f"other_levels: expected levels 1..{table.shape[1]} other than {level}, got {lv!r}"
             )
-        lrecs = _as_list(lrecs)
+        lrecs = as_recording_list(lrecs)
         for r in lrecs:
             _check_recording(r, int(lv), nj, ("theta", "tau_m"))
         ls = process_recordings(lrecs, spec)

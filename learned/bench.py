@@ -16,16 +16,16 @@ every architecture. The last line printed is a JSON object.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import sys
 import time
+from typing import Any, Sequence
 
 import numpy as np
 import torch
 
+from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 
 
@@ -36,17 +36,24 @@ def _step_us(det, rec, n: int) -> float:
         return streaming_step_us(det, rec, n)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m learned.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=None, help="dataset folder; default synthetic data")
-    ap.add_argument("--minutes", type=float, default=4.0, help="training data when synthetic [min]")
-    ap.add_argument("--epochs", type=int, default=30)
-    ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--steps", type=int, default=5000, help="streaming steps to time")
-    ap.add_argument("--all", action="store_true", help="every architecture's parameters and step time")
-    ap.add_argument("--progress", action="store_true")
-    args = ap.parse_args(argv)
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m learned.bench", __doc__)
+    p.add_argument("--data", default=None, help="dataset folder (synthetic data if not given)")
+    p.add_argument("--minutes", type=float, default=4.0, help="training data when synthetic [min]")
+    p.add_argument("--epochs", type=int, default=30, help="training epochs")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (min(2, cpu count) if not given)")
+    p.add_argument("--steps", type=int, default=5000, help="streaming steps to time")
+    p.add_argument("--all", action="store_true", help="every architecture's parameters and step time")
+    add_progress(p)
+    return p
 
+
+def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Train and time MAD-CNN; print and return the JSON object."""
+    p = build_parser()
+    args = p.parse_args(argv)
+    if args.minutes <= 0 or args.epochs < 1 or args.steps < 1 or (args.threads is not None and args.threads < 1):
+        p.error("--minutes, --epochs, --steps, --threads: expected positive values")
     from .detector import LearnedDetector
     from .models import MODEL_NAMES, build_model, count_parameters
     from .synthetic import synthetic_recording
@@ -54,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     from .windows import make_windows
 
     if args.data is not None:
-        from vsadyn.dataset import load_dataset
+        from vsadyn import load_dataset
 
         train = list(load_dataset(args.data).select(split="train_collision"))
         source = f"dataset:{args.data}"
@@ -111,8 +118,12 @@ def main(argv: list[str] | None = None) -> int:
             out["params"][name] = d.n_parameters_
             out["step_us"][name] = round(_step_us(d, test, 2000), 1)
     print(json.dumps(out))
-    return 0
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

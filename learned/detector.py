@@ -31,10 +31,11 @@ from vsadyn.detector import Detector, StreamingDetector, as_recording_list, chec
 from vsadyn.errors import (
     CheckpointError,
     ConfigError,
-    DataFileError,
     DimensionError,
     NonFiniteError,
+    SignalError,
     TimeAxisError,
+    TrainingDataError,
 )
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
@@ -177,11 +178,12 @@ class LearnedDetector(Detector):
         nj = recs[0].n_joints
         for r in recs:
             if r.fs != fs:
-                raise TimeAxisError(f"recording {r.meta.get('name', '?')!r}: expected fs={fs} Hz like the first, got {r.fs}")
+                raise TrainingDataError(f"recording {r.meta.get('name', '?')!r}: expected fs={fs} Hz like the first, got {r.fs}")
             if r.n_joints != nj:
-                raise DimensionError(f"recording {r.meta.get('name', '?')!r}: expected {nj} joints, got {r.n_joints}")
+                raise TrainingDataError(f"recording {r.meta.get('name', '?')!r}: expected {nj} joints like the first, "
+                                        f"got {r.n_joints}")
             if r.label is None:
-                raise DataFileError(f"recording {r.meta.get('name', '?')!r}: training needs a 'label' signal")
+                raise SignalError(f"recording {r.meta.get('name', '?')!r}: training needs a 'label' signal")
         spec = (WindowSpec.from_seconds(self.spacing_s, fs, self.n_points) if self.spacing_s is not None
                 else WindowSpec(self.n_points, self.spacing))
         self._prepare_fit(recs)

@@ -31,7 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
-from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from vsadyn.errors import ConfigError, DimensionError, NonFiniteError, TimeAxisError, TrainingDataError
 from vsadyn.recording import Recording
 
 __all__ = [
@@ -173,7 +173,7 @@ class MinMaxScaler:
     def fit(self, arrays: Sequence[np.ndarray]) -> "MinMaxScaler":
         """Fit on a list of feature arrays of shape (N_i, n_joints, n_channels)."""
         if not arrays:
-            raise DataFileError("expected at least one feature array to fit the normalisation, got none")
+            raise TrainingDataError("expected at least one feature array to fit the normalisation, got none")
         lo = np.min([a.min(axis=0) for a in arrays], axis=0)
         hi = np.max([a.max(axis=0) for a in arrays], axis=0)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):

@@ -16,6 +16,15 @@ A library of its own on top of `vsadyn`::
   (`observers.thresholds`; CasADi is imported only when tuning).
 - `MomentumObserverDetector`, `KalmanObserverDetector`: detectors following the
   protocol of `vsadyn.detector` (fit/score/predict/stream, isolation).
+- `ResidualDetector`, `TorqueMapResidual`: for a robot that logs its own model
+  torque (no model here): the residual of an identified `vsadyn.TorqueMap`
+  and its threshold (`observers.torque_map`).
+
+Everything the observers need comes from the caller: the model (identified,
+nominal, or a plain ``pinocchio.Model`` of any robot), the sampling rate, and,
+for series-elastic joints whose reported torque uses a data-sheet stiffness,
+that table (``reported_stiffness``). The package never imports the simulator
+(`vsadyn.sim`).
 - `transfer_function`, `bandwidth`, `observer_summary`: python-control analysis.
 
 ``python -m observers.bench`` measures one streaming step.
@@ -35,6 +44,7 @@ from .inputs import ObserverInputs
 from .kalman import KalmanDisturbanceObserver, steady_state_gain
 from .momentum import MomentumObserver
 from .thresholds import ConstantThreshold, DynamicThreshold, tune_dynamic_threshold
+from .torque_map import ResidualDetector, ResidualStream, TorqueMapResidual, with_reference_acceleration
 
 __all__ = [
     "MomentumObserver",
@@ -47,6 +57,10 @@ __all__ = [
     "MomentumObserverDetector",
     "KalmanObserverDetector",
     "ObserverStream",
+    "ResidualDetector",
+    "ResidualStream",
+    "TorqueMapResidual",
+    "with_reference_acceleration",
     "Isolation",
     "collision_free",
     "ObserverInputs",

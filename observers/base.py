@@ -69,11 +69,11 @@ class ResidualObserver(abc.ABC):
     """
 
     def __init__(self, model: Any, side: str = "link", fs: float = 1000.0, friction: bool = True,
-                 rescale_tau_J: bool = True, reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
+                 reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
         fs = float(fs)
         if not (math.isfinite(fs) and fs > 0):
             raise ConfigError(f"fs: expected a positive sampling rate [Hz], got {fs!r}")
-        self.inputs = ObserverInputs(model, side, friction, rescale_tau_J, reported_stiffness, closed_form)
+        self.inputs = ObserverInputs(model, side, friction, reported_stiffness, closed_form)
         self.model = self.inputs.model
         self.side = side
         self.nj = self.inputs.nj

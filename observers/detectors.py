@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
-from vsadyn.errors import ConfigError, DataFileError, TimeAxisError
+from vsadyn.errors import ConfigError, DimensionError, TimeAxisError, TrainingDataError
 from vsadyn.recording import Recording, Sample
 
 from .kalman import KalmanDisturbanceObserver
@@ -47,7 +47,7 @@ __all__ = ["ObserverDetector", "MomentumObserverDetector", "KalmanObserverDetect
 def collision_free(recordings: Sequence[Recording]) -> list[Recording]:
     """The recordings whose label is all zero; all of them if none carries a label.
 
-    Raises `DataFileError` when labels exist but no recording is collision-free.
+    Raises `TrainingDataError` when labels exist but no recording is collision-free.
     """
     recs = list(recordings)
     labelled = [r for r in recs if r.label is not None]
@@ -55,7 +55,7 @@ def collision_free(recordings: Sequence[Recording]) -> list[Recording]:
         return recs
     free = [r for r in recs if r.label is None or not np.any(r.label)]
     if not free:
-        raise DataFileError(
+        raise TrainingDataError(
             "fit: expected at least one collision-free training recording (label all 0) to tune the threshold, "
             f"got {len(recs)} recordings that all contain collisions"
         )
@@ -98,7 +98,7 @@ class ObserverDetector(Detector):
     threshold : {"constant", "dynamic"} or a ConstantThreshold / DynamicThreshold
         An unfitted threshold (copied at `fit`); the names use the defaults.
     side : {"link", "motor"}
-    friction, rescale_tau_J, reported_stiffness, closed_form
+    friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
 
     Attributes (after `fit`)
@@ -112,12 +112,11 @@ class ObserverDetector(Detector):
     kind = "model-based"
 
     def __init__(self, model: Any, threshold: Any = "constant", side: str = "link", friction: bool = True,
-                 rescale_tau_J: bool = True, reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
+                 reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
         self.model = model
         self.threshold = threshold
         self.side = side
         self.friction = friction
-        self.rescale_tau_J = rescale_tau_J
         self.reported_stiffness = reported_stiffness
         self.closed_form = closed_form
 
@@ -127,8 +126,8 @@ class ObserverDetector(Detector):
         ...
 
     def _observer_kwargs(self, fs: float) -> dict[str, Any]:
-        return dict(side=self.side, fs=fs, friction=self.friction, rescale_tau_J=self.rescale_tau_J,
-                    reported_stiffness=self.reported_stiffness, closed_form=self.closed_form)
+        return dict(side=self.side, fs=fs, friction=self.friction, reported_stiffness=self.reported_stiffness,
+                    closed_form=self.closed_form)
 
     def _threshold_template(self) -> ConstantThreshold | DynamicThreshold:
         th = self.threshold
@@ -148,7 +147,10 @@ class ObserverDetector(Detector):
         recs = collision_free(as_recording_list(recordings))
         fss = sorted({float(r.fs) for r in recs})
         if len(fss) != 1:
-            raise TimeAxisError(f"fit: expected training recordings at one sampling rate, got {fss} Hz")
+            raise TrainingDataError(f"fit: expected training recordings at one sampling rate, got {fss} Hz")
+        njs = sorted({r.n_joints for r in recs})
+        if len(njs) != 1:
+            raise TrainingDataError(f"fit: expected training recordings of one joint count, got {njs}")
         obs = self._make_observer(fss[0])
         th = self._threshold_template()
         residuals = [obs.residual(r) for r in recs]
@@ -216,14 +218,14 @@ class MomentumObserverDetector(ObserverDetector):
     model : vsadyn.ArmModel or pinocchio.Model
     gains : float or array_like, shape (nj,)
         Observer gains ``K_O`` [rad/s].
-    threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form
+    threshold, side, friction, reported_stiffness, closed_form
         See `ObserverDetector`.
     """
 
     def __init__(self, model: Any, gains: Any = 50.0, threshold: Any = "constant", side: str = "link",
-                 friction: bool = True, rescale_tau_J: bool = True, reported_stiffness: Any = None,
+                 friction: bool = True, reported_stiffness: Any = None,
                  closed_form: bool | None = None) -> None:
-        super().__init__(model, threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form)
+        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form)
         self.gains = gains
 
     def _make_observer(self, fs: float) -> MomentumObserver:
@@ -239,15 +241,15 @@ class KalmanObserverDetector(ObserverDetector):
     q_tau, q_p, r_p : float or array_like, shape (nj,)
         Noise intensities (see `KalmanDisturbanceObserver`).
     implementation : {"fast", "filterpy"}
-    threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form
+    threshold, side, friction, reported_stiffness, closed_form
         See `ObserverDetector`.
     """
 
     def __init__(self, model: Any, q_tau: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  threshold: Any = "constant", side: str = "link", friction: bool = True,
-                 rescale_tau_J: bool = True, reported_stiffness: Any = None, closed_form: bool | None = None,
+                 reported_stiffness: Any = None, closed_form: bool | None = None,
                  implementation: str = "fast") -> None:
-        super().__init__(model, threshold, side, friction, rescale_tau_J, reported_stiffness, closed_form)
+        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form)
         self.q_tau = q_tau
         self.q_p = q_p
         self.r_p = r_p

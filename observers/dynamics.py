@@ -20,7 +20,7 @@ Two implementations give the same numbers:
 
 `link_dynamics(model)` picks the closed form when the model allows it. Models
 are `vsadyn.ArmModel` objects; `as_arm_model` wraps a plain ``pinocchio.Model``
-(zero friction, zero rotor inertia, a unit stiffness table).
+(rigid joints: no stiffness table, zero friction and rotor inertia).
 """
 
 from __future__ import annotations
@@ -34,8 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from vsadyn.errors import ConfigError, DimensionError
-from vsadyn.model import ArmModel, Friction
-from vsadyn.recording import N_LEVELS
+from vsadyn.model import ArmModel
 from vsadyn.twolink import planar_parameters
 
 __all__ = [
@@ -44,7 +43,6 @@ __all__ = [
     "LinkDynamics",
     "PlanarTwoLinkDynamics",
     "PinocchioDynamics",
-    "friction_scalar",
 ]
 
 def as_arm_model(model: Any) -> ArmModel:
@@ -53,31 +51,17 @@ def as_arm_model(model: Any) -> ArmModel:
     Parameters
     ----------
     model : ArmModel or pinocchio.Model
-        A plain Pinocchio model is wrapped with zero link and motor friction,
-        zero rotor inertia and a unit stiffness table (so the reported joint
-        torque is used as it is).
+        A plain Pinocchio model is wrapped as a rigid-joint robot: no stiffness
+        table, zero link and motor friction, zero rotor inertia (the reported
+        joint torque is used as it is). Its gravity is the model's own: a model
+        loaded from a URDF has Pinocchio's default (0, 0, -9.81) until
+        ``model.gravity.linear`` is set.
     """
     if isinstance(model, ArmModel):
         return model
     if isinstance(model, pin.Model):
-        n = int(model.nv)
-        return ArmModel(
-            pin_model=model,
-            rotor_inertia=np.zeros(n),
-            stiffness_table=np.ones((n, N_LEVELS)),
-            motor_friction=Friction.zero(n),
-            link_friction=Friction.zero(n),
-            name=str(model.name) or "pinocchio",
-        )
+        return ArmModel(pin_model=model, name=str(model.name) or "pinocchio")
     raise TypeError(f"model: expected a vsadyn.ArmModel or a pinocchio.Model, got {type(model).__name__}")
-
-
-def friction_scalar(fr: Friction) -> list[tuple[float, float, float, float, float]]:
-    """Per-joint friction parameters as plain floats ``(fc, fv, fs, vs, v_smooth)`` for scalar code."""
-    return [
-        (float(fr.coulomb[j]), float(fr.viscous[j]), float(fr.stribeck[j]), float(fr.v_stribeck[j]), float(fr.v_smooth[j]))
-        for j in range(fr.coulomb.shape[0])
-    ]
 
 
 class LinkDynamics(abc.ABC):

@@ -19,14 +19,16 @@ The motor-side form adds the link and motor equations of the elastic joint so
 that the spring torque cancels; it needs the motor friction, which is what
 friction identification buys.
 
-**Stiffness rescaling.** A DVSA reports ``tau_J = K_reported(level) (theta - q)``
-with the data-sheet stiffness. When the observer's model carries another
-stiffness table (an identified one), the joint torque actually transmitted is
-``K_model(level) / K_reported(level) * tau_J``; with ``rescale_tau_J=True``
-(the default) the observer applies this factor ``s(level)`` per joint and
-level, which is 1 when the tables agree. The reported table defaults to the
-data-sheet table of `vsadyn.DEFAULT_CONFIG` when its shape matches the model,
-else to the model's own table (no rescaling).
+**Stiffness rescaling** (series-elastic joints only, and only when asked). A
+DVSA reports ``tau_J = K_reported(level) (theta - q)`` with the data-sheet
+stiffness. When the observer's model carries another stiffness table (an
+identified one), the joint torque actually transmitted is ``K_model(level) /
+K_reported(level) * tau_J``. Given ``reported_stiffness`` (the table the robot
+reports with), the observer applies this factor ``s(level)`` per joint and
+level and reads the recording's ``stiffness_level``. Without it, ``tau_J`` is
+used as it is: the library never assumes a robot's table, so a plain
+``pinocchio.Model`` (or any model without a stiffness table) means "tau_J is
+the joint torque".
 """
 
 from __future__ import annotations
@@ -36,11 +38,12 @@ from typing import Any
 
 import numpy as np
 
-from vsadyn.config import DEFAULT_CONFIG
-from vsadyn.errors import ConfigError, DataFileError, DimensionError
-from vsadyn.recording import N_LEVELS, Recording, Sample, check_levels
+from vsadyn.detector import require_signals
+from vsadyn.errors import ConfigError, DimensionError, StiffnessLevelError
+from vsadyn.model import friction_law
+from vsadyn.recording import Recording, Sample, check_levels
 
-from .dynamics import as_arm_model, friction_scalar, link_dynamics
+from .dynamics import as_arm_model, link_dynamics
 
 __all__ = ["ObserverInputs", "SIDES"]
 
@@ -48,10 +51,7 @@ SIDES = ("link", "motor")
 
 
 def _fric_scalar(v: float, fc: float, fv: float, fs: float, vs: float, vsm: float) -> float:
-    if fs != 0.0:
-        x = v / vs
-        return (fc + fs * math.exp(-x * x)) * math.tanh(v / vsm) + fv * v
-    return fc * math.tanh(v / vsm) + fv * v
+    return friction_law(v, fc, fv, fs, vs, vsm, exp=math.exp, tanh=math.tanh)
 
 
 class ObserverInputs:
@@ -67,10 +67,10 @@ class ObserverInputs:
         Subtract the model's friction (link side: link friction; motor side:
         link and motor friction). False ignores friction (to measure what
         identifying it buys).
-    rescale_tau_J : bool
-        Rescale the reported joint torque by ``K_model / K_reported`` (link side).
-    reported_stiffness : array_like, shape (nj, 4), optional
-        The stiffness table the robot uses to report tau_J [N m/rad].
+    reported_stiffness : array_like, shape (nj, n_levels), optional
+        The stiffness table the robot uses to report tau_J [N m/rad]; given,
+        the link side rescales tau_J by ``K_model / K_reported`` (the model
+        must have a stiffness table of the same shape). None: no rescaling.
     closed_form : bool or None
         Passed to `observers.dynamics.link_dynamics`.
     """
@@ -80,7 +80,6 @@ class ObserverInputs:
         model: Any,
         side: str = "link",
         friction: bool = True,
-        rescale_tau_J: bool = True,
         reported_stiffness: Any = None,
         closed_form: bool | None = None,
     ) -> None:
@@ -92,22 +91,26 @@ class ObserverInputs:
         self.dyn = link_dynamics(self.model, closed_form)
         self.nj = self.dyn.nj
         nj = self.nj
-        K = self.model.stiffness_table
-        if reported_stiffness is None:
-            default = np.asarray(DEFAULT_CONFIG["actuator"]["stiffness"], dtype=np.float64)
-            reported = default if default.shape == K.shape else K
-        else:
+        self.rescale = reported_stiffness is not None and side == "link"
+        if reported_stiffness is not None:
+            K = self.model.stiffness_table
+            if K is None:
+                raise ConfigError(f"reported_stiffness: given, but the model {self.model.name!r} has no stiffness "
+                                  "table to rescale tau_J with (rigid joints use tau_J as it is)")
             reported = np.asarray(reported_stiffness, dtype=np.float64)
-            if reported.shape != (nj, N_LEVELS):
-                raise DimensionError(f"reported_stiffness: expected shape ({nj}, {N_LEVELS}), got {reported.shape}")
+            if reported.shape != K.shape:
+                raise DimensionError(f"reported_stiffness: expected shape {K.shape} (the model's stiffness table), "
+                                     f"got {reported.shape}")
             if np.any(reported <= 0) or not np.all(np.isfinite(reported)):
                 raise ConfigError("reported_stiffness: expected positive finite stiffness values")
-        ratio = K / reported
-        self.tau_J_scale = ratio  # (nj, 4)
-        self.rescale = bool(rescale_tau_J) and side == "link" and not np.all(ratio == 1.0)
-        self._ratio_rows = [list(map(float, ratio[j])) for j in range(nj)]
-        self._lf = friction_scalar(self.model.link_friction)
-        self._mf = friction_scalar(self.model.motor_friction)
+            ratio = K / reported
+        else:
+            ratio = None
+        self.tau_J_scale = ratio  # (nj, n_levels) or None
+        self.n_levels = 0 if ratio is None else int(ratio.shape[1])
+        self._ratio_rows = None if ratio is None else [list(map(float, ratio[j])) for j in range(nj)]
+        self._lf = self.model.link_friction.joint_params()
+        self._mf = self.model.motor_friction.joint_params()
         self._B = [float(b) for b in self.model.rotor_inertia]
         self.fast = self.dyn.closed_form
         if side == "link":
@@ -123,14 +126,11 @@ class ObserverInputs:
     # ------------------------------------------------------------ batched
     def batch(self, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
         """``(z, u)`` for every sample of ``rec``, both shape (N, nj)."""
+        if not isinstance(rec, Recording):
+            raise TypeError(f"expected a vsadyn.Recording, got {type(rec).__name__}")
         if rec.n_joints != self.nj:
             raise DimensionError(f"q: expected shape (N, {self.nj}), got {rec.q.shape}")
-        for name in self.needed:
-            if getattr(rec, name) is None:
-                raise DataFileError(
-                    f"recording {rec.meta.get('name', '?')!r} has no signal {name!r}, "
-                    f"which the {self.side}-side observer needs"
-                )
+        require_signals(rec, self.needed, f"the {self.side}-side observer")
         q, dq = rec.q, rec.dq
         z, beta = self.dyn.momentum_batch(q, dq)
         u = beta
@@ -150,6 +150,9 @@ class ObserverInputs:
 
     def _scale_batch(self, lv0: np.ndarray) -> np.ndarray:
         """Per-sample rescaling factors, shape (N, nj), from 0-based levels."""
+        if np.any(lv0 >= self.n_levels):
+            raise StiffnessLevelError(f"stiffness_level: expected integer levels 1..{self.n_levels} (the reported "
+                                      f"table's), got {sorted(set((lv0[lv0 >= self.n_levels] + 1).tolist()))}")
         out = np.empty(lv0.shape)
         for j in range(self.nj):
             out[:, j] = self.tau_J_scale[j][lv0[:, j]]
@@ -161,7 +164,7 @@ class ObserverInputs:
 
         A sample is dropped when ``s.valid`` is False, a signal this side
         needs is missing (None), a value is non-finite, or a stiffness level
-        is outside 1..4. For the two-link closed form ``z`` and ``u`` are
+        is outside the table. For the two-link closed form ``z`` and ``u`` are
         tuples of floats, else arrays of shape (nj,).
         """
         if not s.valid:
@@ -195,7 +198,7 @@ class ObserverInputs:
             if lv is None:
                 return None
             l0, l1 = int(lv[0]), int(lv[1])
-            if not (1 <= l0 <= N_LEVELS and 1 <= l1 <= N_LEVELS):
+            if not (1 <= l0 <= self.n_levels and 1 <= l1 <= self.n_levels):
                 return None
             t0 *= self._ratio_rows[0][l0 - 1]
             t1 *= self._ratio_rows[1][l1 - 1]
@@ -221,8 +224,8 @@ class ObserverInputs:
             if lv is None:
                 return None
             try:
-                lv0 = check_levels(np.asarray(lv)).astype(np.int64) - 1
-            except ValueError:
+                lv0 = check_levels(np.asarray(lv), self.n_levels).astype(np.int64) - 1
+            except StiffnessLevelError:
                 return None
             if lv0.shape != (self.nj,):
                 return None

@@ -49,7 +49,7 @@ class MomentumObserver(ResidualObserver):
         tau_m (see `observers.inputs`).
     fs : float
         Nominal sampling rate [Hz].
-    friction, rescale_tau_J, reported_stiffness, closed_form
+    friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
 
     Attributes
@@ -64,14 +64,15 @@ class MomentumObserver(ResidualObserver):
     Examples
     --------
     >>> from vsadyn import ArmModel
-    >>> obs = MomentumObserver(ArmModel.nominal(), gains=50.0)
-    >>> r = obs.residual(recording)           # doctest: +SKIP
+    >>> model = ArmModel.load_json("identified_model.json")   # doctest: +SKIP
+    >>> obs = MomentumObserver(model, gains=50.0)              # doctest: +SKIP
+    >>> r = obs.residual(recording)                            # doctest: +SKIP
     """
 
     def __init__(self, model: Any, gains: Any = 50.0, side: str = "link", fs: float = 1000.0,
-                 friction: bool = True, rescale_tau_J: bool = True, reported_stiffness: Any = None,
+                 friction: bool = True, reported_stiffness: Any = None,
                  closed_form: bool | None = None) -> None:
-        super().__init__(model, side, fs, friction, rescale_tau_J, reported_stiffness, closed_form)
+        super().__init__(model, side, fs, friction, reported_stiffness, closed_form)
         self.K = per_joint("gains", gains, self.nj)
         self._a = [math.exp(-k * self.dt) for k in self.K]
         self._b = [-math.expm1(-k * self.dt) for k in self.K]

@@ -29,7 +29,6 @@ Outputs in ``--out``: ``results.json`` (schema 1), ``results.md``,
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from dataclasses import dataclass
@@ -39,14 +38,14 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import ArmModel, ConfigError, Recording, __version__, load_scenario
-from vsadyn.config import config_hash
-from vsadyn.dataset import generate_dataset
+from vsadyn import ArmModel, ConfigError, OracleDetector, Recording, __version__
+from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
+from vsadyn.sim import config_hash, generate_dataset, load_scenario, nominal_arm, true_arm
 
 from . import report
-from .metrics import STRENGTH_EDGES, detection_by_strength, oracle_decision
+from .metrics import STRENGTH_EDGES, detection_by_strength
 
 __all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "main"]
 
@@ -67,6 +66,7 @@ METHODS = (
     "Oracle",
 )
 LEVELS = (4, 3, 2)
+QUICK_SCALE = 0.04
 SWEEP_MS = tuple(float(c) for c in range(0, 21))
 MAIN_CF = (0.0, 15.0)
 
@@ -100,65 +100,50 @@ def _specs() -> dict[str, MethodSpec]:
             "Hybrid", "hybrid", ("train_collision", "train_free"),
             "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the level-4 free motion",
         ),
-        "Oracle": MethodSpec("Oracle", "oracle", (), "true external torque above 3 sigma of the joint-torque noise (not causal-realisable)"),
+        "Oracle": MethodSpec("Oracle", "reference", ("train_free",),
+                             "true external torque above 3 sigma of the joint-torque noise (reads ground truth; learns nothing)"),
     }
 
 
 SPECS = _specs()
 
 
-class OracleDetector:
-    """The earliest possible detection: |true external torque| above k sigma of the torque noise.
-
-    It reads ground truth (``tau_ext``), so it is a lower bound, not a detector
-    a robot could run.
-    """
-
-    kind = "oracle"
-
-    def __init__(self, noise_std: Sequence[float]):
-        self.noise_std = np.asarray(noise_std, dtype=np.float64)
-
-    def fit(self, recordings: Sequence[Recording]) -> "OracleDetector":
-        return self
-
-    def predict(self, recording: Recording) -> np.ndarray:
-        if recording.tau_ext is None:
-            raise ConfigError("Oracle: the recording carries no true external torque (tau_ext)")
-        return oracle_decision(recording.tau_ext, self.noise_std)
-
-
 def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool,
                    progress: bool = False) -> Any:
-    """A fresh, unfitted detector for method ``name`` (see `METHODS`)."""
+    """A fresh, unfitted detector for method ``name`` (see `METHODS`).
+
+    What the detectors need of the simulated arm comes from ``cfg`` here: the
+    joint-torque noise (the oracle) and the data-sheet stiffness table the
+    robot reports tau_J with (the link-side observers rescale by the identified
+    table over it).
+    """
     if name not in SPECS:
         raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
     if name == "Oracle":
         return OracleDetector(cfg["sensors"]["tau_J_noise"])
+    reported = {"reported_stiffness": cfg["actuator"]["stiffness"]}
     if SPECS[name].kind == "model-based":
         from observers import KalmanObserverDetector, MomentumObserverDetector
 
         if name == "MOB-const":
-            return MomentumObserverDetector(model, threshold="constant")
+            return MomentumObserverDetector(model, threshold="constant", **reported)
         if name == "MOB-dyn":
-            return MomentumObserverDetector(model, threshold="dynamic")
+            return MomentumObserverDetector(model, threshold="dynamic", **reported)
         if name == "MOB-motor":
             return MomentumObserverDetector(model, threshold="dynamic", side="motor")
-        return KalmanObserverDetector(model, threshold="dynamic")
+        return KalmanObserverDetector(model, threshold="dynamic", **reported)
     from learned import HybridDetector, LearnedDetector
 
     kw: dict[str, Any] = {"seed": seed, "progress": progress}
     if quick:
         kw["epochs"] = 3
     if name == "Hybrid":
-        return HybridDetector(arm_model=model, **kw)
+        return HybridDetector(arm_model=model, observer_options=reported, **kw)
     return LearnedDetector(model=name, **kw)
 
 
-def _step_us(det: Any, rec: Recording, n: int) -> float | None:
+def _step_us(det: Any, rec: Recording, n: int) -> float:
     """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``."""
-    if not hasattr(det, "stream"):
-        return None
     return streaming_step_us(det, rec, n)
 
 
@@ -168,8 +153,8 @@ def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path
     from identification import identify
 
     train = split("train_free") + split("excitation")
-    res = identify(train, ArmModel.nominal(cfg))
-    val = res.validate(split("excitation_val"), true_model=ArmModel.true_plant(cfg),
+    res = identify(train, nominal_arm(cfg))
+    val = res.validate(split("excitation_val"), true_model=true_arm(cfg),
                        noise_floor=cfg["sensors"]["tau_J_noise"])
     res.model.save_json(out / "identified_model.json")
     return res.model, val
@@ -256,10 +241,7 @@ def _pool_strength(per_seed: Sequence[Mapping[str, Any]], methods: Sequence[str]
 
 
 def _example_signals(det: Any, rec: Recording, decision: np.ndarray) -> dict[str, np.ndarray]:
-    out = {"decision": np.asarray(decision, dtype=bool)}
-    if hasattr(det, "score"):
-        out["score"] = np.asarray(det.score(rec), dtype=np.float64)
-    return out
+    return {"decision": np.asarray(decision, dtype=bool), "score": np.asarray(det.score(rec), dtype=np.float64)}
 
 
 def _best(rows: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: str) -> str | None:
@@ -310,19 +292,25 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     return [str(p) for p in written]
 
 
-def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m studies.compare", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="runs/compare", help="output folder (default runs/compare)")
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m studies.compare", __doc__)
+    p.add_argument("--out", default="runs/compare", help="output folder")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--seed", type=int, default=None, help="one seed (data and training); default 0")
+    g.add_argument("--seed", type=int, default=None, help="one seed (data and training); 0 if neither is given")
     g.add_argument("--seeds", type=int, nargs="+", help="several seeds: results are their mean and spread")
-    p.add_argument("--scale", type=float, default=None, help="shrink every duration of the protocol (default 1)")
-    p.add_argument("--quick", action="store_true", help="small data (scale 0.04) and 3 epochs; minutes, for tests")
+    p.add_argument("--scale", type=float, default=None,
+                   help="shrink every duration of the protocol (1, or 0.04 with --quick, if not given)")
+    p.add_argument("--quick", action="store_true", help=f"small data (scale {QUICK_SCALE}) and short training: "
+                   "minutes, for a first look and the tests")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
     p.add_argument("--scenario", default=None, help="JSON overrides of the arm/sensor/collision configuration")
-    p.add_argument("--data", default="runs/data", help="where generated datasets are cached (default runs/data)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    add_progress(p)
+    return p
+
+
+def parse_args(argv: Sequence[str] | None = None):
+    p = build_parser()
     a = p.parse_args(argv)
     if a.methods:
         bad = [m for m in a.methods if m not in METHODS]
@@ -330,17 +318,20 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
             p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
     if a.scale is not None and not (a.scale > 0):
         p.error(f"--scale: expected a positive factor, got {a.scale}")
+    if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
+        p.error("--seed/--seeds: expected non-negative integers")
     return a
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    a = _parse(argv)
+def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The study: parse ``argv``, generate or reuse the data, fit, evaluate, write ``--out``; returns the results."""
+    a = parse_args(argv)
     seeds = a.seeds if a.seeds else [0 if a.seed is None else a.seed]
-    scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
+    scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else 1.0)
     methods = [m for m in METHODS if (a.methods is None or m in a.methods)]
-    cfg = load_scenario(a.scenario)
+    cfg = load_scenario(a.scenario)  # a bad scenario fails here, before anything is written
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    data_root = out / "data" if a.data is None else Path(a.data)
     try:
         import torch
 
@@ -350,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     per_seed = []
     for s in seeds:
-        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, Path(a.data), progress=not a.no_progress))
+        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, data_root, progress=a.progress))
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -390,5 +381,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return results
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -34,7 +34,6 @@ Outputs in ``--out``: ``learning.json``, ``learning.md`` and
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -45,19 +44,20 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import ConfigError, Recording, __version__, load_scenario
-from vsadyn.config import config_hash
-from vsadyn.dataset import generate_dataset, protocol_scenarios
+from vsadyn import ConfigError, Recording, __version__
+from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.fileio import atomic_write_json, atomic_write_text
-from vsadyn.sim import simulate
+from vsadyn.sim import config_hash, generate_dataset, load_scenario, protocol_scenarios, simulate
 
 from . import report
 
-__all__ = ["extra_training", "score", "run", "render_markdown", "main"]
+__all__ = ["extra_training", "score", "study", "run", "render_markdown", "main"]
 
 LEVELS = ("4", "3", "2")
 #: training minutes of the paper's protocol (level-4 collisions)
 PAPER_MINUTES = 4.0
+#: training epochs in --quick mode
+QUICK_EPOCHS = 3
 FORMAT = "studies.learning"
 
 
@@ -103,12 +103,14 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
 
 
 def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool,
-         options: Mapping[str, Any] | None = None, arm_model: Any = None) -> tuple[Any, float]:
+         options: Mapping[str, Any] | None = None, arm_model: Any = None,
+         reported_stiffness: Any = None) -> tuple[Any, float]:
     from learned import HybridDetector, LearnedDetector
 
-    kw: dict[str, Any] = {"epochs": 3} if quick else {}
+    kw: dict[str, Any] = {"epochs": QUICK_EPOCHS} if quick else {}
     if model == "Hybrid":
         kw["arm_model"] = arm_model
+        kw["observer_options"] = {"reported_stiffness": reported_stiffness}
         cls: type = HybridDetector
     else:
         kw["model"] = model
@@ -119,9 +121,9 @@ def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: b
     return det, time.perf_counter() - t0
 
 
-def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4),
+def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4),
         minutes: Sequence[float] = (4.0, 8.0, 16.0), scale: float = 1.0, quick: bool = False,
-        data_seed: int = 0, data_root: Path = Path("runs/data"), scenario: str | None = None,
+        data_seed: int = 0, data_root: Path | None = None, scenario: str | None = None,
         progress: bool = True, model_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Train and score every seed (at 4 min) and every training length (with ``seeds[0]``).
 
@@ -141,6 +143,7 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
                               f"got {m!r}")
         blocks.append(int(round(k)))
     cfg = load_scenario(scenario)
+    data_root = Path(out) / "data" if data_root is None else Path(data_root)
     t_start = time.perf_counter()
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{data_seed}-scale{scale:g}-{config_hash(cfg)}",
                           seed=data_seed, scale=scale, config=cfg, progress=progress)
@@ -168,7 +171,8 @@ def run(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3, 4
     for kind, s, b in bar:
         train = list(base) + [r for blk in extra[: b - 1] for r in blk]
         bar.set_postfix_str(f"seed {s}, {b * unit:g} min")
-        det, train_s = _fit(model, s, train, quick, progress=False, options=model_options, arm_model=arm_model)
+        det, train_s = _fit(model, s, train, quick, progress=False, options=model_options, arm_model=arm_model,
+                            reported_stiffness=cfg["actuator"]["stiffness"])
         runs.append({"kind": kind, "train_seed": s, "train_minutes": round(b * unit, 6), "blocks": b,
                      "train_recordings": len(train), "train_events": int(sum(r.n_events for r in train)),
                      "train_s": round(train_s, 2), "levels": score(det, test, forces, light_below)})
@@ -284,47 +288,60 @@ def _figure(res: Mapping[str, Any], path: Path) -> Path:
     return _save(fig, path)
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    p = argparse.ArgumentParser(prog="python -m studies.learning", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="runs/learning")
-    p.add_argument("--model", default="MAD-CNN")
-    p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default 0 1 2 3 4)")
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m studies.learning", __doc__)
+    p.add_argument("--out", default="runs/learning", help="output folder")
+    p.add_argument("--model", default="MAD-CNN", help="learned architecture or Hybrid (learned.MODEL_NAMES)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (0 1 2 3 4; 0 1 with --quick)")
     p.add_argument("--minutes", type=float, nargs="+", default=None,
-                   help="training lengths, multiples of 4 min, scaled by --scale like every duration (default 4 8 16)")
-    p.add_argument("--scale", type=float, default=None, help="shrink every duration (default 1)")
-    p.add_argument("--data-seed", type=int, default=0)
-    p.add_argument("--data", default="runs/data", help="where generated datasets are cached")
+                   help="training lengths, multiples of 4 min, scaled by --scale like every duration "
+                        "(4 8 16; 4 8 with --quick)")
+    p.add_argument("--scale", type=float, default=None, help="shrink every duration (1; 0.04 with --quick)")
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the simulated data")
+    p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
     p.add_argument("--scenario", default=None, help="JSON overrides of the configuration")
     p.add_argument("--options", default=None,
                    help='architecture options as JSON, e.g. \'{"attention": "joints"}\' (paper variants of MAD-CNN)')
-    p.add_argument("--quick", action="store_true", help="scale 0.04, 3 epochs, seeds 0 1, minutes 4 8 (tests)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--quick", action="store_true", help=f"scale 0.04, {QUICK_EPOCHS} epochs, seeds 0 1, minutes 4 8")
+    add_progress(p)
+    return p
+
+
+def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The command: parse ``argv``, run `study`, print its table; returns the study's results."""
+    p = build_parser()
     a = p.parse_args(argv)
     from learned.models import MODEL_NAMES
 
     if a.model not in MODEL_NAMES:
         p.error(f"--model: expected one of {list(MODEL_NAMES)}, got {a.model!r}")
     try:
-        import torch
-
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
-    try:
         options = json.loads(a.options) if a.options else {}
     except json.JSONDecodeError as exc:
         p.error(f"--options: expected a JSON object, got {a.options!r} ({exc})")
     if not isinstance(options, dict):
         p.error(f"--options: expected a JSON object, got {a.options!r}")
+    if a.scale is not None and not a.scale > 0:
+        p.error(f"--scale: expected a positive factor, got {a.scale}")
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
     seeds = a.seeds or ([0, 1] if a.quick else [0, 1, 2, 3, 4])
     minutes = a.minutes or ([4.0, 8.0] if a.quick else [4.0, 8.0, 16.0])
     scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
-    res = run(Path(a.out), a.model, seeds, minutes, scale, a.quick, a.data_seed, Path(a.data), a.scenario,
-              progress=not a.no_progress, model_options=options)
+    res = study(Path(a.out), a.model, seeds, minutes, scale, a.quick, a.data_seed,
+                None if a.data is None else Path(a.data), a.scenario, progress=a.progress, model_options=options)
     print(render_markdown(res))
     print(f"wrote {Path(a.out) / 'learning.json'}, {Path(a.out) / 'learning.md'} and {res['figures'][0]}")
     return res
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -39,7 +39,7 @@ recording's rate ``fs``):
   "successive FPs within the time step are considered as one FP").
 - **oracle**: the earliest sample at which the true external torque exceeds
   ``k`` times the measured joint torque's noise floor on any joint
-  (`oracle_decision`); evaluated like any detector, it is the lower bound on
+  (`vsadyn.reference.oracle_decision`); evaluated like any detector, it is the lower bound on
   DD that no causal detector can beat by much.
 
 Everything here is vectorised over runs, not samples: one evaluation of a
@@ -55,11 +55,12 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from vsadyn.errors import ConfigError, DimensionError, NonFiniteError, SignalError, TimeAxisError
+from vsadyn.events import event_runs, runs
+from vsadyn.reference import ORACLE_K, oracle_decision
 
 __all__ = [
     "CF_MODES",
-    "ORACLE_K",
     "Evaluation",
     "events_from_labels",
     "runs_from_decision",
@@ -71,7 +72,6 @@ __all__ = [
     "evaluate_many",
     "fp_per_hour",
     "estimate_noise_std",
-    "oracle_decision",
     "oracle_detection_times",
     "dd_vs_oracle",
     "operating_point",
@@ -82,9 +82,6 @@ __all__ = [
 
 #: the continuous filter's modes: "causal" (default) and "paper" (acausal, the authors' protocol)
 CF_MODES = ("causal", "paper")
-
-#: the oracle's threshold in units of the joint torque noise standard deviation
-ORACLE_K = 3.0
 
 #: band edges [N m] of the events' peak external joint torque in `detection_by_strength`
 STRENGTH_EDGES = (0.0, 0.5, 1.0, 2.0, 4.0, math.inf)
@@ -100,14 +97,14 @@ def _check_binary(name: str, a: Any, n: int | None = None) -> np.ndarray:
     if arr.dtype == bool:
         return arr
     if arr.dtype.kind not in "biuf":
-        raise DataFileError(f"{name}: expected a boolean or 0/1 array, got dtype {arr.dtype}")
+        raise SignalError(f"{name}: expected a boolean or 0/1 array, got dtype {arr.dtype}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         k = int(np.argmax(~np.isfinite(arr)))
         raise NonFiniteError(f"{name}: expected finite 0/1 values, got {arr[k]} at sample {k}")
     bad = (arr != 0) & (arr != 1)
     if bad.any():
         k = int(np.argmax(bad))
-        raise DataFileError(f"{name}: expected values 0 or 1, got {arr[k]!r} at sample {k}")
+        raise SignalError(f"{name}: expected values 0 or 1, got {arr[k]!r} at sample {k}")
     return arr.astype(bool)
 
 
@@ -151,11 +148,7 @@ def runs_from_decision(x: Any) -> tuple[np.ndarray, np.ndarray]:
         First sample of each run and the sample after its last (exclusive),
         in increasing order.
     """
-    b = _check_binary("decision", x)
-    if b.size == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    d = np.diff(np.concatenate(([0], b.view(np.int8), [0])))
-    return np.flatnonzero(d == 1).astype(np.int64), np.flatnonzero(d == -1).astype(np.int64)
+    return runs(_check_binary("decision", x))
 
 
 def events_from_labels(label: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -172,8 +165,7 @@ def events_from_labels(label: Any) -> tuple[np.ndarray, np.ndarray]:
         Onset (first sample) of each event and its end (first sample after it,
         exclusive). An event still running at the last sample ends at N.
     """
-    b = _check_binary("label", label)
-    return runs_from_decision(b)
+    return event_runs(_check_binary("label", label))
 
 
 def cf_samples(cf_ms: float, fs: float) -> int:
@@ -438,11 +430,11 @@ def _prepare(label: Any, decision: Any, fs: float, free: bool, merge_ms: float) 
     dec = _check_binary("decision", decision)
     n = dec.size
     if label is None and not free:
-        raise DataFileError("label: expected a 0/1 array for a collision recording, got None")
+        raise SignalError("label: expected a 0/1 array for a collision recording, got None")
     lab = np.zeros(n, bool) if label is None else _check_binary("label", label, n)
     on, off = runs_from_decision(lab)
     if free and on.size:
-        raise DataFileError(
+        raise SignalError(
             f"label: expected no collision event in a collision-free recording, got {on.size} events"
         )
     rs, re = runs_from_decision(dec)
@@ -634,41 +626,6 @@ def estimate_noise_std(signal: Any) -> np.ndarray:
     d = np.diff(x, axis=0)
     mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
     return 1.4826 * mad / math.sqrt(2.0)
-
-
-def oracle_decision(tau_ext: Any, noise_std: Any, k: float = ORACLE_K) -> np.ndarray:
-    """The oracle's decision: the true external torque is above the sensor noise on some joint.
-
-    Parameters
-    ----------
-    tau_ext : array_like, shape (N, nj)
-        True external joint torque [N m] (ground truth of the simulator).
-    noise_std : float or array_like, shape (nj,)
-        Standard deviation of the measured joint torque's noise [N m] (from
-        the sensor configuration, or `estimate_noise_std`).
-    k : float
-        Threshold in noise standard deviations (default `ORACLE_K` = 3: a
-        3-sigma excursion, about 0.3 % of the noise samples per joint).
-
-    Returns
-    -------
-    ndarray of bool, shape (N,)
-        ``any_j |tau_ext[:, j]| > k * noise_std[j]``.
-    """
-    te = np.asarray(tau_ext, dtype=np.float64)
-    if te.ndim != 2:
-        raise DimensionError(f"tau_ext: expected shape (N, nj), got {te.shape}")
-    if not np.all(np.isfinite(te)):
-        raise NonFiniteError("tau_ext: expected finite values")
-    sd = np.broadcast_to(np.asarray(noise_std, dtype=np.float64), (te.shape[1],)) if np.ndim(noise_std) == 0 \
-        else np.asarray(noise_std, dtype=np.float64)
-    if sd.shape != (te.shape[1],):
-        raise DimensionError(f"noise_std: expected shape ({te.shape[1]},), got {sd.shape}")
-    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
-        raise NonFiniteError(f"noise_std: expected positive finite values, got {sd.tolist()}")
-    if not (math.isfinite(k) and k > 0):
-        raise ConfigError(f"k: expected a positive number of standard deviations, got {k!r}")
-    return np.any(np.abs(te) > k * sd, axis=1)
 
 
 def oracle_detection_times(label: Any, tau_ext: Any, noise_std: Any, fs: float, k: float = ORACLE_K) -> np.ndarray:

@@ -40,8 +40,6 @@ and figures.
 
 from __future__ import annotations
 
-import argparse
-import copy
 import os
 import time
 from pathlib import Path
@@ -50,222 +48,47 @@ from typing import Any, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import ConfigError, DataFileError, Recording, Sample, __version__
-from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted, streaming_step_us
-from vsadyn.doosan import collision_free_segments, load_doosan_split
+from identification import fit_torque_map
+from observers import ResidualDetector, TorqueMapResidual, with_reference_acceleration
+from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments
+from vsadyn.cli import ArgumentParser, add_progress, run_command
+from vsadyn.detector import streaming_step_us
+from vsadyn.io import load_doosan_split
 
 from . import report
 
-__all__ = ["TorqueMapResidual", "ResidualDetector", "with_reference_acceleration", "METHODS", "main"]
+__all__ = ["METHODS", "build_detector", "fit_map", "run", "main"]
 
 METHODS = ("Res-const", "Res-dyn", "MAD-CNN", "MNN", "1D-CNN", "Hybrid")
 SWEEP_MS = tuple(float(c) for c in range(0, 101, 10))
 MAIN_CF = (0.0, 30.0)
-#: smoothing velocity of the Coulomb term of the friction map [rad/s]
-V_SMOOTH = 0.02
+#: collision-free stretches for the map and the thresholds: this far from every event [s], at least this long [s]
+FREE_MARGIN_S, FREE_MIN_S = 0.5, 2.0
 
 
-def with_reference_acceleration(rec: Recording) -> Recording:
-    """A copy with ``ddq_ref`` = backward difference of ``dq_ref`` (causal; 0 at the first sample)."""
-    if rec.dq_ref is None:
-        raise DataFileError("recording has no dq_ref to differentiate")
-    out = copy.copy(rec)
-    dd = np.zeros_like(rec.dq_ref)
-    dd[1:] = np.diff(rec.dq_ref, axis=0) * rec.fs
-    out.ddq_ref = dd
-    return out
+def fit_map(train: Recording) -> TorqueMap:
+    """The torque map identified on the collision-free stretches of the training part."""
+    free = collision_free_segments(train, margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
+    if not free:
+        raise ConfigError("the training part has no collision-free stretch to identify the torque map on")
+    return fit_torque_map(free)
 
 
-class TorqueMapResidual:
-    """Residual of an identified per-joint map from the robot's model torque and velocity to its motor torque.
-
-    ``r_j = tau_m,j - (a_j tau_dyn,j + b_j + tau_f,j(q'_j))`` with
-    ``tau_f(v) = (fc + fs exp(-(v/vs)^2)) tanh(v / v_smooth) + fv v``.
-
-    The map is instantaneous, hence causal; it has the residual-source face
-    the hybrid detector expects (``residual``, ``reset``, ``step``).
-
-    Attributes (after fit)
-    ----------------------
-    fits_ : list of identification.friction.FrictionFit, one per joint
-    """
-
-    def __init__(self, v_smooth: float = V_SMOOTH, stribeck: bool = True) -> None:
-        self.v_smooth = v_smooth
-        self.stribeck = stribeck
-        self.fits_ = None
-
-    def fit(self, recordings: Sequence[Recording]) -> "TorqueMapResidual":
-        from identification.friction import fit_friction
-
-        recs = as_recording_list(recordings)
-        v = np.concatenate([r.dq for r in recs])
-        y = np.concatenate([r.signal("tau_m") for r in recs])
-        td = np.concatenate([r.signal("tau_dyn") for r in recs])
-        nj = v.shape[1]
-        fits = []
-        for j in range(nj):
-            extra = np.column_stack([td[:, j], np.ones(v.shape[0])])
-            fits.append(fit_friction(v[:, j], y[:, j], self.v_smooth, extra=extra, extra_names=("a", "b"),
-                                     stribeck=self.stribeck))
-        self.fits_ = fits
-        return self
-
-    def _predict(self, v: np.ndarray, td: np.ndarray) -> np.ndarray:
-        check_is_fitted(self, "fits_")
-        out = np.empty(np.broadcast(v, td).shape)
-        for j, f in enumerate(self.fits_):
-            out[..., j] = f.params["a"] * td[..., j] + f.params["b"] + f.torque(v[..., j])
-        return out
-
-    def residual(self, rec: Recording) -> np.ndarray:
-        """Residual [torque units of the log], shape (N, nj)."""
-        return rec.signal("tau_m") - self._predict(rec.dq, rec.signal("tau_dyn"))
-
-    def reset(self) -> None:
-        self._last = None
-
-    def step(self, sample: Sample) -> np.ndarray:
-        """Residual of one sample; a dropped or non-finite sample repeats the last residual (NaN before any)."""
-        td = sample.extras.get("tau_dyn")
-        ok = sample.valid and sample.tau_m is not None and sample.dq is not None and td is not None
-        if ok:
-            r = np.asarray(sample.tau_m) - self._predict(np.asarray(sample.dq), np.asarray(td))
-            ok = bool(np.all(np.isfinite(r)))
-        if not ok:
-            last = getattr(self, "_last", None)
-            return np.full(len(self.fits_), np.nan) if last is None else last
-        self._last = r
-        return r
-
-    def table(self) -> list[dict[str, Any]]:
-        """Identified parameters per joint (with relative standard deviations [%])."""
-        check_is_fitted(self, "fits_")
-        return [{"joint": j + 1, **{k: float(v) for k, v in f.params.items()},
-                 "rmse": float(f.rmse), **{f"rel_std_{k}": float(v) for k, v in f.rel_std.items()}}
-                for j, f in enumerate(self.fits_)]
-
-
-class ResidualDetector(Detector):
-    """Threshold on the `TorqueMapResidual` (constant envelope or CasADi-tuned dynamic threshold).
-
-    Parameters
-    ----------
-    threshold : {"constant", "dynamic"}
-    margin_s, min_s : float
-        Collision-free stretches used for fitting keep ``margin_s`` [s] away
-        from every event and last at least ``min_s`` [s].
-    """
-
-    kind = "model-based"
-    FEATURES = ("1", "dq", "ddq_ref", "tau_m")
-
-    def __init__(self, threshold: str = "dynamic", margin_s: float = 0.5, min_s: float = 2.0) -> None:
-        self.threshold = threshold
-        self.margin_s = margin_s
-        self.min_s = min_s
-        self.map_ = None
-
-    def _features(self, rec: Recording) -> np.ndarray:
-        rec = rec if rec.ddq_ref is not None else with_reference_acceleration(rec)
-        cols = [np.ones_like(rec.q), np.abs(rec.dq), np.abs(rec.ddq_ref), np.abs(rec.signal("tau_m"))]
-        return np.stack(cols, axis=2)
-
-    def fit(self, recordings: Sequence[Recording]) -> "ResidualDetector":
-        from observers import ConstantThreshold, DynamicThreshold
-
-        if self.threshold not in ("constant", "dynamic"):
-            raise ConfigError(f"threshold: expected 'constant' or 'dynamic', got {self.threshold!r}")
-        free = [s for r in as_recording_list(recordings)
-                for s in collision_free_segments(r, margin_s=self.margin_s, min_s=self.min_s)]
-        if not free:
-            raise DataFileError("no collision-free stretch long enough to identify the torque map")
-        free = [with_reference_acceleration(s) for s in free]
-        self.map_ = TorqueMapResidual().fit(free)
-        res = [np.abs(self.map_.residual(s)) for s in free]
-        if self.threshold == "dynamic":
-            th = DynamicThreshold(features=("1", "dq", "ddq_ref", "tau"))
-            self.threshold_ = th.fit(res, [self._features(s) for s in free])
-        else:
-            self.threshold_ = ConstantThreshold().fit(res)
-        self.n_free_samples_ = int(sum(s.n_samples for s in free))
-        self.fs_ = float(free[0].fs)
-        return self
-
-    def _eps(self, rec: Recording) -> np.ndarray:
-        th = self.threshold_
-        if hasattr(th, "coef_") and np.ndim(th.coef_) == 2 and np.shape(th.coef_)[1] == len(self.FEATURES):
-            return th.value(self._features(rec))
-        return np.broadcast_to(np.asarray(th.eps_, dtype=np.float64), rec.q.shape)
-
-    def score(self, recording: Recording) -> np.ndarray:
-        check_is_fitted(self, "map_")
-        r = np.abs(self.map_.residual(recording))
-        return np.max(r / self._eps(recording), axis=1)
-
-    def stream(self) -> "ResidualStream":
-        check_is_fitted(self, "map_")
-        return ResidualStream(self)
-
-
-class ResidualStream(StreamingDetector):
-    """Streaming form of `ResidualDetector`: a dropped or non-finite sample sets ``fault`` and repeats the last decision."""
-
-    def __init__(self, det: ResidualDetector) -> None:
-        self.det = det
-        self.map = copy.deepcopy(det.map_)
-        self.map.reset()
-        self._prev_dq_ref = None
-        self._decision = False
-        self._score = float("nan")
-        self.fault = False
-
-    def last_score(self) -> float:
-        return self._score
-
-    def step(self, sample: Sample) -> bool:
-        ok = (sample.valid and sample.dq is not None and sample.tau_m is not None and sample.dq_ref is not None
-              and "tau_dyn" in sample.extras)
-        if ok:
-            vals = np.concatenate([sample.dq, sample.tau_m, sample.dq_ref, np.asarray(sample.extras["tau_dyn"])])
-            ok = bool(np.all(np.isfinite(vals)))
-        if not ok:
-            self.fault = True
-            return self._decision
-        self.fault = False
-        dq_ref = np.asarray(sample.dq_ref, dtype=np.float64)
-        if self._prev_dq_ref is None:
-            ddq_ref = np.zeros_like(dq_ref)
-        else:
-            ddq_ref = (dq_ref - self._prev_dq_ref) * self.det.fs_
-        self._prev_dq_ref = dq_ref
-        r = np.abs(self.map.step(sample))
-        th = self.det.threshold_
-        if hasattr(th, "coef_") and np.ndim(th.coef_) == 2 and np.shape(th.coef_)[1] == len(ResidualDetector.FEATURES):
-            phi = np.stack([np.ones_like(dq_ref), np.abs(sample.dq), np.abs(ddq_ref), np.abs(sample.tau_m)], axis=1)
-            eps = np.einsum("jf,jf->j", phi, th.coef_)
-        else:
-            eps = np.asarray(th.eps_, dtype=np.float64)
-        self._score = float(np.max(r / eps))
-        self._decision = self._score > 1.0
-        return self._decision
-
-
-def build_detector(name: str, seed: int, epochs: int | None, residual: TorqueMapResidual | None) -> Any:
+def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueMap | None) -> Any:
     """A fresh detector for ``name`` (see `METHODS`) configured for the six-joint 100 Hz stream."""
+    if name in ("Res-const", "Res-dyn", "Hybrid") and torque_map is None:
+        raise ConfigError(f"{name}: needs the identified torque map")
     if name == "Res-const":
-        return ResidualDetector(threshold="constant")
+        return ResidualDetector(torque_map, threshold="constant", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
     if name == "Res-dyn":
-        return ResidualDetector(threshold="dynamic")
+        return ResidualDetector(torque_map, threshold="dynamic", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
     from learned import HybridDetector, LearnedDetector
 
     kw: dict[str, Any] = {"seed": seed, "channels": ("tau_m", "dq"), "spacing_s": 0.01}
     if epochs is not None:
         kw["epochs"] = epochs
     if name == "Hybrid":
-        if residual is None:
-            raise ConfigError("Hybrid: needs the fitted torque-map residual")
-        return HybridDetector(residual=residual, **kw)
+        return HybridDetector(residual=TorqueMapResidual(torque_map), **kw)
     if name not in report.METHOD_NAMES:
         raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
     return LearnedDetector(model=name, **kw)
@@ -278,48 +101,46 @@ def _step_us(det: Any, rec: Recording, n: int = 2000) -> float | None:
         return None
 
 
-def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m studies.real", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m studies.real", __doc__)
     p.add_argument("--data", required=True, help="folder holding test_stream.csv.gz (or the file itself)")
-    p.add_argument("--out", default="runs/real", help="output folder (default runs/real)")
-    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    p.add_argument("--out", default="runs/real", help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: the published 30)")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)} (ablations allowed too)")
     p.add_argument("--cache", default=None, help="folder for a binary cache of the parsed CSV (outside the repository)")
-    p.add_argument("--no-progress", action="store_true")
+    add_progress(p)
+    return p
+
+
+def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The study: parse ``argv``, fit, evaluate, write ``--out``; returns the results object."""
+    p = build_parser()
     a = p.parse_args(argv)
     if a.methods:
         bad = [m for m in a.methods if m not in report.METHOD_NAMES or m in ("Oracle", "MOB-const", "MOB-dyn",
                                                                                  "MOB-motor", "KF")]
         if bad:
             p.error(f"methods {bad} cannot run on the real stream; choose from {list(METHODS)} or the ablations")
-    return a
-
-
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    a = _parse(argv)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if a.epochs is not None and a.epochs < 1:
+        p.error(f"--epochs: expected a positive integer, got {a.epochs}")
     import torch
 
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     t_start = time.perf_counter()
-    split = load_doosan_split(a.data, cache_dir=a.cache)
+    split = load_doosan_split(a.data, cache_dir=a.cache)  # a missing or damaged file fails before anything is written
     train = with_reference_acceleration(split.train)
     evalr = with_reference_acceleration(split.eval)
     evalr.meta = dict(evalr.meta, split="eval")
     methods = list(a.methods or METHODS)
-    if "Hybrid" in methods:  # the hybrid needs the residual map, fitted on the training part only
-        res_det = ResidualDetector(threshold="dynamic").fit([train])
-        residual = res_det.map_
-    else:
-        residual = None
+    # the residual detectors and the hybrid share one map, identified on the training part only
+    torque_map = fit_map(train) if {"Res-const", "Res-dyn", "Hybrid"} & set(methods) else None
     rows: list[dict] = []
     info: dict[str, dict] = {}
     evals = {}
     scores = {}
-    for name in tqdm(methods, desc="real robot: methods", disable=a.no_progress, unit="method"):
-        det = build_detector(name, a.seed, a.epochs, residual)
+    for name in tqdm(methods, desc="real robot: methods", disable=not a.progress, unit="method"):
+        det = build_detector(name, a.seed, a.epochs, torque_map)
         t0 = time.perf_counter()
         det.fit([train])
         train_s = time.perf_counter() - t0
@@ -349,11 +170,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "fp_definition": "rising edges of the filtered decision starting outside every event of the evaluation stream",
     }
     extra = {}
-    if residual is not None:
-        extra["torque_map"] = residual.table()
+    if torque_map is not None:
+        extra["torque_map"] = torque_map.info["joints"]
     ops = report.operating_points(rows, methods=methods, max_fp=10.0, fp_key="FP_per_hour_collision",
                                   level="real", cf_max_ms=SWEEP_MS[-1])
     results = report.build_results(config, info, rows, operating_points=ops, **extra)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
     from . import figures
@@ -374,5 +197,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return results
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

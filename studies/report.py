@@ -9,7 +9,7 @@ decisions per level, calls `evaluate_method` to get one result row per
 
     {"schema": 1,
      "config": {...},                      # what produced the numbers (free form, JSON)
-     "methods": {NAME: {"kind": "model-based" | "learned" | "hybrid" | "oracle",
+     "methods": {NAME: {"kind": "model-based" | "learned" | "hybrid" | "reference",
                         "train_s": float, "step_us": float}},
      "rows": [{"method", "level", "cf_ms", "cf_mode", "events", "DFn",
                "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms",
@@ -84,11 +84,11 @@ METHOD_KINDS = {
     "MOB-const": "model-based", "MOB-dyn": "model-based", "MOB-motor": "model-based", "KF": "model-based",
     "MAD-CNN": "learned", "M-CNN": "learned", "MD-CNN": "learned", "MA-CNN": "learned",
     "AD-CNN": "learned", "MNN": "learned", "1D-CNN": "learned",
-    "Hybrid": "hybrid", "Oracle": "oracle",
+    "Hybrid": "hybrid", "Oracle": "reference",
     # real robot without a dynamic model of its own: identified map of the controller's model torque
     "Res-const": "model-based", "Res-dyn": "model-based",
 }
-KINDS = ("model-based", "learned", "hybrid", "oracle")
+KINDS = ("model-based", "learned", "hybrid", "reference")
 LEVELS = ("4", "3", "2", "total", "real")
 _LEVEL_TITLES = {"4": "Level 4 (highest)", "3": "Level 3", "2": "Level 2", "total": "Total", "real": "Real robot"}
 

@@ -16,12 +16,11 @@ from vsadyn import (
     Friction,
     NonFiniteError,
     Recording,
+    SignalError,
     StiffnessLevelError,
     TimeAxisError,
-    default_config,
-    load_scenario,
-    merge_config,
 )
+from vsadyn.sim import default_config, load_scenario, merge_config, nominal_arm, true_arm
 
 RTOL = 1e-12
 
@@ -43,7 +42,7 @@ def _rec(n=50, nj=2, seed=0, **kw):
 
 def test_true_plant_differs_from_nominal_by_the_stated_amounts():
     cfg = default_config()
-    nom, true = ArmModel.nominal(cfg), ArmModel.true_plant(cfg)
+    nom, true = nominal_arm(cfg), true_arm(cfg)
     dev = cfg["plant_deviation"]
     for j in range(2):
         assert true.pin_model.inertias[j + 1].mass == pytest.approx(
@@ -56,7 +55,7 @@ def test_true_plant_differs_from_nominal_by_the_stated_amounts():
 
 
 def test_model_json_round_trip_keeps_dynamics(tmp_path):
-    true = ArmModel.true_plant()
+    true = true_arm()
     path = true.save_json(tmp_path / "m.json")
     back = ArmModel.load_json(path)
     rng = np.random.default_rng(3)
@@ -68,7 +67,7 @@ def test_model_json_round_trip_keeps_dynamics(tmp_path):
 
 
 def test_inertial_parameters_round_trip_and_gravity_is_planar():
-    m = ArmModel.nominal()
+    m = nominal_arm()
     pi = m.inertial_parameters()
     m2 = m.with_inertial_parameters(pi * 1.1)
     q = np.array([0.3, -0.4])
@@ -100,19 +99,19 @@ def test_friction_formula_matches_hand_computation():
 @pytest.mark.parametrize(
     "levels, exc, match",
     [
-        (np.array([0, 4]), StiffnessLevelError, r"expected 1\.\.4, got \[0\]"),
+        (np.array([0, 4]), StiffnessLevelError, r"expected integer levels 1\.\.4, got \[0\]"),
         (np.array([5, 4]), StiffnessLevelError, r"got \[5\]"),
         (np.array([4, 4, 4]), DimensionError, r"expected shape \(\.\.\., 2\)"),
-        (np.array([2.5, 4.0]), StiffnessLevelError, "integers"),
+        (np.array([2.5, 4.0]), StiffnessLevelError, "integer levels"),
     ],
 )
 def test_stiffness_bad_levels(levels, exc, match):
     with pytest.raises(exc, match=match):
-        ArmModel.nominal().stiffness(levels)
+        nominal_arm().stiffness(levels)
 
 
 def test_stiffness_lookup():
-    m = ArmModel.nominal()
+    m = nominal_arm()
     np.testing.assert_array_equal(m.stiffness(np.array([[1, 4], [3, 2]])), [[60.0, 400.0], [300.0, 95.0]])
 
 
@@ -137,8 +136,8 @@ def test_recording_round_trip_is_exact(tmp_path):
         ({"dq": np.zeros((49, 2))}, DimensionError, r"dq: expected shape \(50, 2\), got \(49, 2\)"),
         ({"tau_J": np.full((50, 2), np.nan)}, NonFiniteError, r"tau_J: expected finite values, got nan at sample 0"),
         ({"t": np.r_[np.arange(25), np.arange(25)] / 1e3}, TimeAxisError, "strictly increasing"),
-        ({"stiffness_level": np.full((50, 2), 7)}, StiffnessLevelError, r"expected levels 1\.\.4, got \[7\]"),
-        ({"label": np.full(50, 2)}, DataFileError, "0 or 1"),
+        ({"stiffness_level": np.full((50, 2), 7)}, StiffnessLevelError, r"expected integer levels 1\.\.4, got \[7\]"),
+        ({"label": np.full(50, 2)}, SignalError, "0 or 1"),
     ],
 )
 def test_recording_bad_input_table(change, exc, match):
@@ -175,8 +174,8 @@ def test_scenario_overrides_and_unknown_keys(tmp_path):
 def test_shipped_scenarios_load_and_change_the_data():
     from pathlib import Path
 
-    import vsadyn.contact
-    from vsadyn.config import config_hash
+    import vsadyn.sim.contact
+    from vsadyn.sim.config import config_hash
 
     files = sorted((Path(__file__).resolve().parents[1] / "studies" / "scenarios").glob("*.json"))
     assert files, "expected the shipped scenario files under studies/scenarios"
@@ -191,7 +190,7 @@ def test_shipped_scenarios_load_and_change_the_data():
     # firm-hits recording has none: every event peaks within the hit range
     for c in (firm, fewer, default_config()):
         col = c["collision"]
-        ev = vsadyn.contact.sample_collisions(np.random.default_rng(3), 3000.0, (0, 1), (0.3, 0.25), col)
+        ev = vsadyn.sim.contact.sample_collisions(np.random.default_rng(3), 3000.0, (0, 1), (0.3, 0.25), col)
         assert len(ev) > 500
         light = np.array([e.peak < col["force"][0] for e in ev])
         share, p = light.mean(), col["light_fraction"]

@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vsadyn.doosan import (
+from vsadyn.io.doosan import (
     DOOSAN_FS,
     REQUIRED_COLUMNS,
-    collision_free_segments,
     load_doosan,
     load_doosan_split,
     split_doosan,
 )
 from vsadyn.errors import ConfigError, DataFileError
+from vsadyn.events import collision_free_segments
 
 REAL = Path(os.environ.get("DOOSAN_DATA", Path(__file__).resolve().parents[1].parent / "shared/datasets/doosan-6dof"))
 REAL_FILE = REAL / "test_stream.csv.gz" if REAL.is_dir() else REAL

@@ -7,7 +7,8 @@ import pinocchio as pin
 import pytest
 
 from identification.excitation import FourierTrajectory
-from identification.friction import fit_friction, fit_motor_side, fit_stiffness, friction_torque
+from identification.friction import fit_friction, fit_motor_side, fit_stiffness
+from vsadyn import friction_law
 from identification.identify import estimate_noise_floor, identify
 from identification.lsq import irls, ols, wls
 from identification.metrics import r2, rmse, symmetric_relative_error
@@ -15,13 +16,16 @@ from identification.regressor import base_parameters, friction_regressor, joint_
 from identification.signals import FilterSpec, differentiate, lowpass, process_recording
 from identification.synthetic import link_torque, noise_free_recording
 from vsadyn import ArmModel
+from vsadyn.sim import nominal_arm, true_arm
 from vsadyn.errors import (
     ConfigError,
     DataFileError,
     DimensionError,
     NonFiniteError,
     RankDeficientError,
+    SignalError,
     StiffnessLevelError,
+    TrainingDataError,
 )
 from vsadyn.recording import Recording
 
@@ -41,12 +45,12 @@ TRAJ = FourierTrajectory(
 
 @pytest.fixture(scope="module")
 def nominal():
-    return ArmModel.nominal()
+    return nominal_arm()
 
 
 @pytest.fixture(scope="module")
 def true():
-    return ArmModel.true_plant()
+    return true_arm()
 
 
 @pytest.fixture(scope="module")
@@ -169,7 +173,7 @@ def test_stribeck_fit_recovers_a_noisy_curve():
     rng = np.random.default_rng(5)
     v = rng.uniform(-1.5, 1.5, 4000)
     p = dict(fc=0.4, fv=0.3, fs=0.18, vs=0.1)
-    y = friction_torque(v, **p, v_smooth=0.01) + 0.005 * rng.standard_normal(v.size)
+    y = friction_law(v, p["fc"], p["fv"], p["fs"], p["vs"], 0.01) + 0.005 * rng.standard_normal(v.size)
     fit = fit_friction(v, y, 0.01)
     for k, val in p.items():
         assert fit.params[k] == pytest.approx(val, rel=0.03), k
@@ -180,7 +184,7 @@ def test_motor_side_separates_inertia_stiffness_friction():
     rng = np.random.default_rng(6)
     n = 3000
     dd, de, v = rng.standard_normal(n) * 5, rng.standard_normal(n) * 0.01, rng.uniform(-2, 2, n)
-    tau = 0.06 * dd + 600.0 * de + friction_torque(v, 0.4, 0.3, 0.2, 0.12, 0.01)
+    tau = 0.06 * dd + 600.0 * de + friction_law(v, 0.4, 0.3, 0.2, 0.12, 0.01)
     fit = fit_motor_side(dd, de, v, tau, 0.01)
     assert fit.params["B"] == pytest.approx(0.06, rel=1e-6)
     assert fit.params["K"] == pytest.approx(600.0, rel=1e-6)
@@ -340,9 +344,9 @@ BAD = [
      r"rank deficient.*joint 1 moves faster than"),
     ("nan", lambda rec, t, n: [_with_nan(rec)], {}, NonFiniteError, r"q: expected finite values.*sample 1234"),
     ("level", lambda rec, t, n: [_level3(rec)], {}, StiffnessLevelError, r"expected stiffness level 4.*\[3\]"),
-    ("collision", lambda rec, t, n: [_collision(rec)], {}, DataFileError, r"expected collision-free.*1 collision"),
-    ("no tau_m", lambda rec, t, n: [_no_motor(rec)], {}, DataFileError, r"needs the signal 'tau_m'"),
-    ("empty", lambda rec, t, n: [], {}, DataFileError, r"at least one recording"),
+    ("collision", lambda rec, t, n: [_collision(rec)], {}, TrainingDataError, r"expected collision-free.*1 collision"),
+    ("no tau_m", lambda rec, t, n: [_no_motor(rec)], {}, SignalError, r"no signal 'tau_m', which identification needs"),
+    ("empty", lambda rec, t, n: [], {}, TrainingDataError, r"at least one training recording"),
     ("method", lambda rec, t, n: [rec], {"method": "lasso"}, ConfigError, r"method: expected one of"),
     ("level arg", lambda rec, t, n: [rec], {"level": 5}, StiffnessLevelError, r"level: expected an integer 1..4"),
 ]

@@ -21,10 +21,12 @@ from identification.excitation import (
     regressor_condition,
 )
 from identification.regressor import base_parameters
-from vsadyn import ArmModel, default_config
-from vsadyn.errors import ConfigError, DimensionError
-from vsadyn.model import builtin_urdf_path
-from vsadyn.motion import fourier_reference, load_excitation as vsadyn_load_excitation, satisfies_constraints
+from vsadyn import ArmModel
+from vsadyn.errors import ConfigError, DataFileError, DimensionError
+from vsadyn.excitation import load_excitation as vsadyn_load_excitation
+from vsadyn.sim import builtin_urdf_path, default_config, nominal_arm
+from vsadyn.sim.motion import fourier_reference
+from vsadyn.twolink import satisfies_constraints
 
 SHIPPED = builtin_urdf_path("excitation.json")
 TARGET_RATIO = 0.2  # the target: optimised condition number <= 1/5 of a random trajectory's
@@ -32,7 +34,7 @@ TARGET_RATIO = 0.2  # the issue's target: optimised condition number <= 1/5 of a
 
 @pytest.fixture(scope="module")
 def nominal():
-    return ArmModel.nominal()
+    return nominal_arm()
 
 
 @pytest.fixture(scope="module")
@@ -117,12 +119,12 @@ def test_optimised_excitation_meets_the_one_fifth_target(shipped):
 
 
 def test_optimiser_improves_on_its_start_and_stays_feasible(nominal, bp):
-    tr, info = optimise_excitation(nominal, None, n_harmonics=3, duration=20.0, seed=3, n_starts=1, n_grid=100,
+    tr, info = optimise_excitation(nominal, default_config(), n_harmonics=3, duration=20.0, seed=3, n_starts=1, n_grid=100,
                                    maxiter=25, bp=bp)
     run = info["runs"][0]
     assert run["cond"] < 0.8 * run["start_cond"]
     assert run["max_violation"] <= 1e-7
-    chk = check_trajectory(tr, nominal)
+    chk = check_trajectory(tr, nominal, default_config())
     assert chk["in_joint_space"] and chk["velocity_ok"] and chk["acceleration_ok"] and chk["rest_at_start"]
 
 
@@ -144,8 +146,10 @@ def test_bad_trajectories_are_refused(tmp_path):
         FourierTrajectory(0.0, [0, 0], np.zeros((2, 3)), np.zeros((2, 3)), 10)
     p = tmp_path / "e.json"
     p.write_text(json.dumps({"base_freq": 0.1, "a": [[0], [0]], "b": [[0], [0]], "q0": [0, 0], "duration": 1}))
-    with pytest.raises(ConfigError, match="missing key 'val'"):
+    with pytest.raises(DataFileError, match="missing key 'val'"):
         load_excitation(p)
+    with pytest.raises(ConfigError, match="motion limits"):
+        optimise_excitation(nominal_arm(), None)
 
 
 def _general_separation(v_limit: float, v_smooth: float) -> float:
@@ -200,7 +204,7 @@ def test_no_trajectory_beats_the_friction_cap(shipped, nominal, bp):
 
 
 def test_command_line_writes_a_loadable_file_with_its_floor(tmp_path, capsys):
-    from identification.excitation import main
+    from studies.excitation import main
 
     out = tmp_path / "exc.json"
     assert main(["--out", str(out), "--harmonics", "2", "--duration", "20", "--val-duration", "10",

@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from identification.fit import main, run
+from identification.fit import main, run_dataset
 from vsadyn import ArmModel
-from vsadyn.dataset import generate_dataset
+from vsadyn.sim import default_config, generate_dataset, nominal_arm, true_arm
 from vsadyn.errors import DataFileError
 
 RMSE_TARGET = 1.3  # held-out joint-torque RMSE over the sensor noise floor, per joint
+REPORTED = default_config()["actuator"]["stiffness"]  # the data-sheet table the simulated robot reports tau_J with
 
 
 @pytest.fixture(scope="module")
@@ -40,16 +41,20 @@ def test_cli_writes_a_loadable_model_with_metrics(small_data, tmp_path, capsys):
     json.dumps(info)  # serialisable
 
 
-def test_cli_refuses_a_folder_without_a_dataset(tmp_path):
-    with pytest.raises(DataFileError):
-        run(tmp_path, None, verbose=False)
+def test_cli_refuses_a_folder_without_a_dataset(tmp_path, capsys):
+    with pytest.raises(DataFileError, match="no dataset manifest"):
+        run_dataset(tmp_path, None, verbose=False)
+    assert main(["--data", str(tmp_path), "--out", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "manifest" in err[0]
+    assert not (tmp_path / "m.json").exists()
 
 
 @pytest.mark.slow
 def test_paper_scale_targets(tmp_path_factory):
     root = tmp_path_factory.getbasetemp() / "ident_dataset_scale1"
     generate_dataset(protocol="paper", out=root, seed=0, scale=1.0)
-    s = run(root, None, verbose=False)
+    s = run_dataset(root, None, verbose=False)
     v = s["validation"]
     assert np.all(np.asarray(v["tau_J"]["rmse_over_noise"]) <= RMSE_TARGET), v["tau_J"]
     assert v["parameter_errors"]["median_identified"] < 0.01
@@ -60,14 +65,15 @@ def test_identified_model_keeps_the_observer_residual_near_the_true_models(small
     from vsadyn.dataset import load_dataset
 
     out = tmp_path / "model.json"
-    run(small_data, out, verbose=False)
+    run_dataset(small_data, out, verbose=False)
     ident = ArmModel.load_json(out)
     ds = load_dataset(small_data)
     for level in (4, 2):
         recs = ds.select(split="test_free", level=level)
         rms = {}
-        for name, m in (("true", ArmModel.true_plant()), ("identified", ident), ("nominal", ArmModel.nominal())):
-            r = np.concatenate([observers.MomentumObserver(m, gains=50.0).residual(x)[500:] for x in recs])
+        for name, m in (("true", true_arm()), ("identified", ident), ("nominal", nominal_arm())):
+            obs = observers.MomentumObserver(m, gains=50.0, reported_stiffness=REPORTED)
+            r = np.concatenate([obs.residual(x)[500:] for x in recs])
             rms[name] = np.sqrt(np.mean(r**2, axis=0))
         assert np.all(rms["identified"] <= 2.0 * rms["true"]), rms  # the downstream target
         assert np.all(rms["nominal"] > 2.0 * rms["true"])  # and the nominal model would fail it

@@ -20,7 +20,8 @@ from learned.windows import savgol_velocity
 from vsadyn import (
     CheckpointError,
     ConfigError,
-    DataFileError,
+    SignalError,
+    TrainingDataError,
     DimensionError,
     NonFiniteError,
     NotFittedError,
@@ -417,13 +418,13 @@ def test_predict_before_fit():
 
 BAD_FIT = [
     ([synthetic_recording(0.05, seed=1)], DimensionError, r"at least 101 samples for one window"),
-    ([synthetic_recording(1.0, seed=1), synthetic_recording(1.0, seed=2, n_joints=3)], DimensionError,
-     r"expected 2 joints, got 3"),
-    ([synthetic_recording(1.0, seed=1), synthetic_recording(1.0, seed=2, fs=500.0)], TimeAxisError,
+    ([synthetic_recording(1.0, seed=1), synthetic_recording(1.0, seed=2, n_joints=3)], TrainingDataError,
+     r"expected 2 joints like the first, got 3"),
+    ([synthetic_recording(1.0, seed=1), synthetic_recording(1.0, seed=2, fs=500.0)], TrainingDataError,
      r"expected fs=1000.0 Hz"),
     ([Recording(t=np.arange(300) / 1e3, q=np.zeros((300, 2)), dq=np.zeros((300, 2)), tau_J=np.zeros((300, 2)))],
-     DataFileError, r"needs a 'label'"),
-    ([], DataFileError, r"at least one training recording"),
+     SignalError, r"needs a 'label'"),
+    ([], TrainingDataError, r"at least one training recording"),
 ]
 
 
@@ -437,7 +438,7 @@ def test_fit_bad_input(recs, exc, msg):
     (dict(model="Transformer"), ConfigError, "expected one of"),
     (dict(channels=()), ConfigError, "non-empty"),
     (dict(channels=("tau_J", "tau_J")), ConfigError, "distinct"),
-    (dict(channels=("tau_J", "theta")), DataFileError, "has no signal 'theta'"),
+    (dict(channels=("tau_J", "theta")), SignalError, "has no signal 'theta'"),
     (dict(threshold=1.5), ConfigError, "probability"),
     (dict(epochs=0), ConfigError, "epochs"),
     (dict(spacing_s=0.0015), TimeAxisError, "whole number"),
@@ -600,9 +601,9 @@ def test_hybrid_batch_only_callable_has_no_stream(train_recs):
 
 def test_hybrid_with_momentum_observer(train_recs, test_rec):
     pytest.importorskip("observers.momentum")
-    from vsadyn import ArmModel
+    from vsadyn.sim import nominal_arm
 
-    det = HybridDetector(arm_model=ArmModel.nominal(), epochs=1, n_threads=1).fit(train_recs)
+    det = HybridDetector(arm_model=nominal_arm(), epochs=1, n_threads=1).fit(train_recs)
     k = 600
     base = det.score(test_rec)
     tau = test_rec.tau_J.copy()
@@ -632,7 +633,7 @@ def test_bench_command_line(capsys):
 
 
 def test_train_command_line(monkeypatch, tmp_path, capsys):
-    import vsadyn.dataset
+    import vsadyn
     from learned import train
 
     class _Fake:
@@ -643,22 +644,25 @@ def test_train_command_line(monkeypatch, tmp_path, capsys):
             return {"train_collision": [synthetic_recording(2.0, seed=31, name="c")],
                     "train_free": [synthetic_recording(2.0, seed=32, event_rate=0.0, name="f")]}[split]
 
-    monkeypatch.setattr(vsadyn.dataset, "load_dataset", _Fake)
+    monkeypatch.setattr(vsadyn, "load_dataset", _Fake)
     out = tmp_path / "m.pt"
     assert train.main(["--data", "DIR", "--model", "M-CNN", "--out", str(out), "--epochs", "1",
                        "--threads", "1", "--with-free"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["recordings"] == ["c", "f"] and res["with_free"] and res["params"] == PARAMS["M-CNN"]
     assert LearnedDetector.load(out).model == "M-CNN"
-    with pytest.raises(SystemExit):
-        train.main(["--data", "DIR", "--model", "Hybrid", "--out", str(out)])
+    capsys.readouterr()
+    assert train.main(["--data", "DIR", "--model", "Hybrid", "--out", str(tmp_path / "h.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --model Hybrid needs --arm-model (the identified model's JSON)"]
+    assert not (tmp_path / "h.pt").exists()
 
 
 def _level4_detection(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """MAD-CNN trained as published on the 4-minute level-4 collisions: per level-4 test event,
     whether it was detected (raw decision, causal, no continuous filter) and its peak contact force [N].
     Simulates the paper dataset into runs/data (cached) on first use."""
-    from vsadyn.dataset import generate_dataset
+    from vsadyn.sim import generate_dataset
 
     ds = generate_dataset(protocol="paper", out="runs/data/paper-seed0", seed=0, scale=1.0)
     det = LearnedDetector("MAD-CNN", seed=seed).fit(ds.select(split="train_collision"))

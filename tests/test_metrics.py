@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from vsadyn.reference import oracle_decision
 from studies.metrics import (
     CF_MODES,
     STRENGTH_EDGES,
@@ -23,10 +24,9 @@ from studies.metrics import (
     events_from_labels,
     fp_per_hour,
     operating_point,
-    oracle_decision,
     oracle_detection_times,
 )
-from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from vsadyn.errors import ConfigError, DimensionError, NonFiniteError, SignalError, TimeAxisError
 
 FS = 1000.0  # 1 sample = 1 ms
 
@@ -322,16 +322,16 @@ BAD = [
     (dict(label=np.zeros((5, 1)), decision=np.zeros(5)), DimensionError, r"label: expected shape \(5,\)"),
     (dict(label=np.zeros(5), decision=np.zeros((5, 2))), DimensionError, r"decision: expected shape \(N,\)"),
     (dict(label=np.zeros(3), decision=np.array([0, np.nan, 1])), NonFiniteError, "decision: expected finite"),
-    (dict(label=np.array([0, 2, 0]), decision=np.zeros(3)), DataFileError, "label: expected values 0 or 1"),
-    (dict(label=np.zeros(3), decision=np.array([0.0, 0.5, 1.0])), DataFileError, "decision: expected values 0 or 1"),
-    (dict(label=np.zeros(3), decision=np.array(["a", "b", "c"])), DataFileError, "boolean or 0/1"),
+    (dict(label=np.array([0, 2, 0]), decision=np.zeros(3)), SignalError, "label: expected values 0 or 1"),
+    (dict(label=np.zeros(3), decision=np.array([0.0, 0.5, 1.0])), SignalError, "decision: expected values 0 or 1"),
+    (dict(label=np.zeros(3), decision=np.array(["a", "b", "c"])), SignalError, "boolean or 0/1"),
     (dict(label=np.zeros(3), decision=np.zeros(3), fs=0.0), TimeAxisError, "fs: expected a positive"),
     (dict(label=np.zeros(3), decision=np.zeros(3), fs=float("nan")), TimeAxisError, "fs: expected a positive"),
     (dict(label=np.zeros(3), decision=np.zeros(3), cf_ms=-1), ConfigError, r"cf_ms: expected a duration >= 0"),
     (dict(label=np.zeros(3), decision=np.zeros(3), cf_mode="acausal"), ConfigError, "cf_mode: expected one of"),
     (dict(label=np.zeros(3), decision=np.zeros(3), merge_ms=float("inf")), ConfigError, "merge_ms"),
-    (dict(label=np.array([0, 1, 0]), decision=np.zeros(3), free=True), DataFileError, "no collision event"),
-    (dict(label=None, decision=np.zeros(3)), DataFileError, "label: expected a 0/1 array"),
+    (dict(label=np.array([0, 1, 0]), decision=np.zeros(3), free=True), SignalError, "no collision event"),
+    (dict(label=None, decision=np.zeros(3)), SignalError, "label: expected a 0/1 array"),
 ]
 
 

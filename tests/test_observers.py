@@ -27,7 +27,8 @@ from observers import (
     transfer_function,
 )
 from observers.inputs import ObserverInputs
-from vsadyn import ArmModel, ConfigError, DataFileError, DimensionError, Recording, Sample
+from vsadyn import ArmModel, ConfigError, DataFileError, DimensionError, Recording, Sample, SignalError
+from vsadyn.sim import nominal_arm, true_arm
 
 FS = 1000.0
 STEP_RTOL = 1e-3  # the issue's tolerance on the step response
@@ -86,7 +87,7 @@ def _elastic_run(model: ArmModel, duration: float = 1.0, t_step: float = T_STEP,
 
 @pytest.fixture(scope="module")
 def true_model():
-    return ArmModel.true_plant()
+    return true_arm()
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +103,7 @@ def _step_expectation(t, K, tau):
 # ----------------------------------------------------------------------- dynamics
 @pytest.mark.parametrize("which", ["nominal", "true", "random_params"])
 def test_closed_form_equals_pinocchio(which):
-    model = ArmModel.nominal() if which == "nominal" else ArmModel.true_plant()
+    model = nominal_arm() if which == "nominal" else true_arm()
     rng = np.random.default_rng(3)
     if which == "random_params":
         model = model.with_inertial_parameters(model.inertial_parameters() * rng.uniform(0.5, 1.5, 20))
@@ -161,14 +162,14 @@ def test_mob_step_response_follows_first_order(step_rec, true_model, side, gains
 
 def test_stiffness_rescaling_restores_the_true_torque(step_rec, true_model):
     """The robot reports tau_J with the data-sheet table; rescaling to the model's table undoes it."""
-    nominal_K = ArmModel.nominal().stiffness_table
+    nominal_K = nominal_arm().stiffness_table
     reported = step_rec.tau_J * nominal_K[:, -1] / true_model.stiffness_table[:, -1]
     rec = Recording(t=step_rec.t, q=step_rec.q, dq=step_rec.dq, tau_J=reported,
                     stiffness_level=step_rec.stiffness_level, fs=FS)
-    r_rescaled = MomentumObserver(true_model).residual(rec)  # default: reported table = data sheet
+    r_rescaled = MomentumObserver(true_model, reported_stiffness=nominal_K).residual(rec)
     r_exact = MomentumObserver(true_model, reported_stiffness=true_model.stiffness_table).residual(step_rec)
     np.testing.assert_allclose(r_rescaled, r_exact, atol=1e-9, rtol=0)
-    r_off = MomentumObserver(true_model, rescale_tau_J=False).residual(rec)
+    r_off = MomentumObserver(true_model).residual(rec)  # no table given: tau_J is used as it is
     assert np.abs(r_off - r_exact).max() > 1e-3
 
 
@@ -258,12 +259,12 @@ def test_kalman_limiting_case_equals_momentum_observer(step_rec, true_model):
 ])
 def test_kalman_bad_parameters(bad, exc, msg):
     with pytest.raises(exc, match=msg):
-        KalmanDisturbanceObserver(ArmModel.nominal(), **bad)
+        KalmanDisturbanceObserver(nominal_arm(), **bad)
 
 
 # ------------------------------------------------------------------ linear analysis
 def test_transfer_functions_and_bandwidth():
-    model = ArmModel.nominal()
+    model = nominal_arm()
     mob = MomentumObserver(model, gains=[50.0, 20.0])
     G = transfer_function(mob, 0)
     assert G.dt == pytest.approx(1e-3)
@@ -324,7 +325,7 @@ def test_gap_in_stream_equals_batch_on_nonuniform_time(step_rec, true_model):
 
 
 def test_stream_before_first_sample_is_nan_not_zero():
-    obs = MomentumObserver(ArmModel.nominal())
+    obs = MomentumObserver(nominal_arm())
     r = obs.step(Sample(t=0.0, valid=False))
     assert obs.fault and np.all(np.isnan(r))
 
@@ -346,19 +347,19 @@ def test_time_must_increase_in_stream(step_rec, true_model):
 ])
 def test_mob_bad_parameters(kw, exc, msg):
     with pytest.raises(exc, match=msg):
-        MomentumObserver(ArmModel.nominal(), **kw)
+        MomentumObserver(nominal_arm(), **kw)
 
 
 def test_mob_bad_recordings(step_rec):
-    obs = MomentumObserver(ArmModel.nominal())
+    obs = MomentumObserver(nominal_arm())
     no_tau = Recording(t=step_rec.t, q=step_rec.q, dq=step_rec.dq, fs=FS)
-    with pytest.raises(DataFileError, match="has no signal 'tau_J'"):
+    with pytest.raises(SignalError, match="has no signal 'tau_J'"):
         obs.residual(no_tau)
     three = Recording(t=step_rec.t, q=np.zeros((step_rec.n_samples, 3)), dq=np.zeros((step_rec.n_samples, 3)), fs=FS)
     with pytest.raises(DimensionError, match=r"q: expected shape \(N, 2\), got \(1001, 3\)"):
         obs.residual(three)
-    with pytest.raises(DataFileError, match="has no signal 'dtheta'"):
-        MomentumObserver(ArmModel.nominal(), side="motor").residual(no_tau)
+    with pytest.raises(SignalError, match="has no signal 'dtheta'"):
+        MomentumObserver(nominal_arm(), side="motor").residual(no_tau)
     with pytest.raises(TypeError, match="expected a vsadyn.ArmModel or a pinocchio.Model"):
         MomentumObserver("arm.urdf")
 

@@ -14,8 +14,8 @@ from observers import (
     MomentumObserver,
     MomentumObserverDetector,
 )
-from vsadyn import ArmModel, ConfigError, DataFileError, NotFittedError, Recording, TimeAxisError
-from vsadyn.sim import Scenario, simulate
+from vsadyn import ArmModel, ConfigError, NotFittedError, Recording, SignalError, TrainingDataError
+from vsadyn.sim import Scenario, default_config, nominal_arm, simulate, true_arm
 
 SCORE_TOL = 1e-9
 
@@ -36,16 +36,19 @@ def sim():
 
 @pytest.fixture(scope="module")
 def models():
-    return {"true": ArmModel.true_plant(), "nominal": ArmModel.nominal()}
+    return {"true": true_arm(), "nominal": nominal_arm()}
 
+
+#: the data-sheet stiffness table the simulated robot reports tau_J with (the link side rescales by it)
+REPORTED = {"reported_stiffness": default_config()["actuator"]["stiffness"]}
 
 VARIANTS = {
-    "mob_link_constant": lambda m: MomentumObserverDetector(m),
-    "mob_link_dynamic": lambda m: MomentumObserverDetector(m, threshold="dynamic"),
+    "mob_link_constant": lambda m: MomentumObserverDetector(m, **REPORTED),
+    "mob_link_dynamic": lambda m: MomentumObserverDetector(m, threshold="dynamic", **REPORTED),
     "mob_motor_constant": lambda m: MomentumObserverDetector(m, side="motor", gains=[40.0, 60.0]),
-    "kf_link_constant": lambda m: KalmanObserverDetector(m),
+    "kf_link_constant": lambda m: KalmanObserverDetector(m, **REPORTED),
     "kf_motor_dynamic": lambda m: KalmanObserverDetector(m, side="motor", threshold="dynamic"),
-    "kf_filterpy": lambda m: KalmanObserverDetector(m, implementation="filterpy"),
+    "kf_filterpy": lambda m: KalmanObserverDetector(m, implementation="filterpy", **REPORTED),
 }
 
 
@@ -164,11 +167,11 @@ def test_stream_before_first_good_sample(fitted, sim):
 
 @pytest.mark.parametrize("make, recs, exc, msg", [
     (lambda m: MomentumObserverDetector(m, threshold="adaptive"), "free", ConfigError, "threshold: expected 'constant'"),
-    (lambda m: MomentumObserverDetector(m), "collision_only", DataFileError, "at least one collision-free"),
-    (lambda m: MomentumObserverDetector(m), "empty", DataFileError, "at least one training recording"),
-    (lambda m: MomentumObserverDetector(m), "two_rates", TimeAxisError, "one sampling rate"),
+    (lambda m: MomentumObserverDetector(m), "collision_only", TrainingDataError, "at least one collision-free"),
+    (lambda m: MomentumObserverDetector(m), "empty", TrainingDataError, "at least one training recording"),
+    (lambda m: MomentumObserverDetector(m), "two_rates", TrainingDataError, "one sampling rate"),
     (lambda m: MomentumObserverDetector(m, threshold=DynamicThreshold(features=("1", "jerk"))), "free",
-     DataFileError, "has no signal 'jerk'"),
+     SignalError, "has no signal 'jerk'"),
     (lambda m: MomentumObserverDetector(m, gains=0.0), "free", ConfigError, "gains: expected positive"),
     (lambda m: KalmanObserverDetector(m, r_p=-1.0), "free", ConfigError, "r_p: expected positive"),
 ])
@@ -187,21 +190,21 @@ def test_bad_input(make, recs, exc, msg, sim, models):
 
 def test_fit_uses_only_collision_free_recordings(sim, models):
     free = _short(sim["train_free"], 5000)
-    a = MomentumObserverDetector(models["true"]).fit([free])
-    b = MomentumObserverDetector(models["true"]).fit([free, sim["test_collision"]])
+    a = MomentumObserverDetector(models["true"], **REPORTED).fit([free])
+    b = MomentumObserverDetector(models["true"], **REPORTED).fit([free, sim["test_collision"]])
     np.testing.assert_array_equal(a.threshold_.eps_, b.threshold_.eps_)
 
 
 # ------------------------------------------------------------- simulated data
 def test_free_residual_at_sensor_noise_level(sim, models):
     """True model: free-motion residual at the level of the joint-torque sensor noise; nominal is worse."""
-    from vsadyn.config import DEFAULT_CONFIG
+    from vsadyn.sim.config import DEFAULT_CONFIG
 
     noise = np.asarray(DEFAULT_CONFIG["sensors"]["tau_J_noise"])
     rec = sim["test_free"]
     rms = {}
     for name, m in models.items():
-        r = MomentumObserver(m).residual(rec)[200:]
+        r = MomentumObserver(m, **REPORTED).residual(rec)[200:]
         rms[name] = np.sqrt(np.mean(r**2, axis=0))
         if name == "true":
             assert np.all(np.abs(r.mean(axis=0)) < 0.2 * noise)  # no bias beyond a fraction of the noise
@@ -210,7 +213,7 @@ def test_free_residual_at_sensor_noise_level(sim, models):
     # with the exact link state the floor is the filtered torque noise itself
     exact = Recording(t=rec.t, q=rec.q_true, dq=rec.dq_true, tau_J=rec.tau_J,
                       stiffness_level=rec.stiffness_level, fs=rec.fs)
-    obs = MomentumObserver(models["true"])
+    obs = MomentumObserver(models["true"], **REPORTED)
     r = obs.residual(exact)[200:]
     a = float(np.exp(-obs.K[0] / rec.fs))
     filtered_noise = noise * np.sqrt((1 - a) / (1 + a))  # white noise through (1-a)/(1 - a z^-1)
@@ -222,11 +225,11 @@ def test_dynamic_threshold_budget_and_lower_than_constant(sim, models):
     for m in models.values():
         for cls in (MomentumObserverDetector, KalmanObserverDetector):
             budget = 1e-3
-            dyn = cls(m, threshold=DynamicThreshold(budget=budget)).fit([train])
+            dyn = cls(m, threshold=DynamicThreshold(budget=budget), **REPORTED).fit([train])
             fa = np.mean(dyn.predict(train))
             assert fa <= budget
             assert dyn.threshold_.train_false_alarm_rate_ == pytest.approx(fa)
-            const = cls(m, threshold=ConstantThreshold()).fit([train])  # the default constant threshold
+            const = cls(m, threshold=ConstantThreshold(), **REPORTED).fit([train])  # the default constant threshold
             assert dyn.thresholds(train).mean() < const.thresholds(train).mean()
     # against the bare envelope (margin 1) the dynamic threshold is lower when the model is off
     env = MomentumObserverDetector(models["nominal"], threshold=ConstantThreshold(margin=1.0)).fit([train])
@@ -260,7 +263,7 @@ def test_identified_model_within_twice_the_true_model(sim, models):
     for side in ("link", "motor"):
         rms = {}
         for name, m in (("true", models["true"]), ("identified", res.model)):
-            r = MomentumObserver(m, side=side).residual(rec)[200:]
+            r = MomentumObserver(m, side=side, **REPORTED).residual(rec)[200:]
             rms[name] = np.sqrt(np.mean(r**2, axis=0))
         assert np.all(rms["identified"] <= 2.0 * rms["true"]), (side, rms)
 

@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 
 from studies import compare, report
-from vsadyn import ConfigError, default_config
+from vsadyn import ConfigError
+from vsadyn.sim import default_config
 
 
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
     data = tmp_path_factory.mktemp("data")
-    res = compare.main(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
+    res = compare.run(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
     return out, res
 
 
@@ -82,14 +83,15 @@ def test_quick_comparison_writes_tables_and_figures(quick_results):
     assert model["name"] == "identified"
 
 
-def test_unknown_method_is_refused(capsys):
-    with pytest.raises(SystemExit):
-        compare.main(["--quick", "--methods", "MAD-CNNN"])
-    assert "unknown methods" in capsys.readouterr().err
+def test_unknown_method_is_refused(capsys, tmp_path):
+    assert compare.main(["--quick", "--methods", "MAD-CNNN", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: unknown methods ['MAD-CNNN']")
+    assert not (tmp_path / "o").exists()
 
 
 def test_several_seeds_give_mean_and_spread(tmp_path):
-    res = compare.main(["--quick", "--seeds", "0", "1", "--methods", "MOB-const", "Oracle", "--out", str(tmp_path / "o"),
+    res = compare.run(["--quick", "--seeds", "0", "1", "--methods", "MOB-const", "Oracle", "--out", str(tmp_path / "o"),
                         "--data", str(tmp_path / "d"), "--no-progress"])
     assert res["config"]["seeds"] == [0, 1]
     row = next(r for r in res["rows"] if r["method"] == "Oracle" and r["level"] == "total"
@@ -107,8 +109,8 @@ def test_scenario_file_changes_the_simulated_robot(tmp_path):
     scen = tmp_path / "heavy_rotors.json"
     scen.write_text(json.dumps({"plant_deviation": {"rotor_inertia": [0.30, 0.25]}}))
     args = ["--quick", "--methods", "MOB-const", "Oracle", "--data", str(tmp_path / "d"), "--no-progress"]
-    base = compare.main(args + ["--out", str(tmp_path / "a")])
-    heavy = compare.main(args + ["--out", str(tmp_path / "b"), "--scenario", str(scen)])
+    base = compare.run(args + ["--out", str(tmp_path / "a")])
+    heavy = compare.run(args + ["--out", str(tmp_path / "b"), "--scenario", str(scen)])
     assert heavy["config"]["config_hash"] != base["config"]["config_hash"]
     assert heavy["config"]["scenario"] == str(scen)
     nominal_B = np.array(default_config()["actuator"]["rotor_inertia"])
@@ -119,4 +121,5 @@ def test_scenario_file_changes_the_simulated_robot(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"sensors": {"tau_J_nosie": [0.1, 0.1]}}))
     with pytest.raises(ConfigError, match="unknown config key 'sensors.tau_J_nosie'"):
-        compare.main(args + ["--out", str(tmp_path / "c"), "--scenario", str(bad)])
+        compare.run(args + ["--out", str(tmp_path / "c"), "--scenario", str(bad)])
+    assert not (tmp_path / "c").exists()

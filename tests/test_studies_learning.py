@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from studies import learning
-from vsadyn import ConfigError, default_config
+from vsadyn import ConfigError
+from vsadyn.sim import default_config
 from vsadyn.dataset import recording_bytes
 
 
@@ -16,7 +17,7 @@ from vsadyn.dataset import recording_bytes
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("learning")
     data = tmp_path_factory.mktemp("data")
-    res = learning.main(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
+    res = learning.run(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
     return out, data, res
 
 
@@ -68,18 +69,19 @@ def test_extra_blocks_are_new_recordings_not_test_data(quick):
 
 def test_bad_arguments_are_refused(tmp_path, capsys):
     with pytest.raises(ConfigError, match="multiples of 4"):
-        learning.run(tmp_path, minutes=[6.0], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
+        learning.study(tmp_path, minutes=[6.0], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
     with pytest.raises(ConfigError, match="at least one training seed"):
-        learning.run(tmp_path, seeds=[], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
-    with pytest.raises(SystemExit):
-        learning.main(["--model", "NoSuchNet", "--quick"])
-    assert "--model" in capsys.readouterr().err
+        learning.study(tmp_path, seeds=[], scale=0.04, quick=True, data_root=tmp_path / "d", progress=False)
+    assert learning.main(["--model", "NoSuchNet", "--quick", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --model: expected one of")
+    assert not (tmp_path / "x").exists()
 
 
 def test_hybrid_trains_on_the_identified_residual_and_the_free_motion(quick, tmp_path):
     _, data, base = quick
     out = tmp_path / "hyb"
-    res = learning.main(["--quick", "--model", "Hybrid", "--seeds", "0", "--minutes", "4", "--out", str(out),
+    res = learning.run(["--quick", "--model", "Hybrid", "--seeds", "0", "--minutes", "4", "--out", str(out),
                          "--data", str(data), "--no-progress"])
     from vsadyn import ArmModel
 
@@ -96,13 +98,12 @@ def test_hybrid_trains_on_the_identified_residual_and_the_free_motion(quick, tmp
 
 def test_architecture_options_reach_the_model_and_the_report(quick, tmp_path, capsys):
     _, data, _ = quick
-    res = learning.run(tmp_path / "o", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
+    res = learning.study(tmp_path / "o", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
                        progress=False, model_options={"attention": "joints"})
     assert res["model_options"] == {"attention": "joints"}
     assert (tmp_path / "o" / "learning.md").read_text().startswith('# MAD-CNN {"attention": "joints"}')
     with pytest.raises(ConfigError, match="unknown option"):
-        learning.run(tmp_path / "p", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
+        learning.study(tmp_path / "p", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
                      progress=False, model_options={"heads": 4})
-    with pytest.raises(SystemExit):
-        learning.main(["--quick", "--options", "{not json"])
+    assert learning.main(["--quick", "--options", "{not json"]) == 2
     assert "--options: expected a JSON object" in capsys.readouterr().err

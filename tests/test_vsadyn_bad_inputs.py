@@ -17,9 +17,10 @@ from vsadyn import (
     StiffnessLevelError,
     TimeAxisError,
 )
-from vsadyn.dataset import Dataset, generate_dataset, load_dataset, protocol_scenarios, recording_bytes
-from vsadyn.motion import Reference
-from vsadyn.sim import Scenario, integrate, simulate
+from vsadyn.dataset import Dataset, load_dataset, recording_bytes
+from vsadyn.sim import generate_dataset, nominal_arm, protocol_scenarios, true_arm
+from vsadyn.sim.motion import Reference
+from vsadyn.sim.simulator import Scenario, integrate, simulate
 
 
 def _rec(n=100):
@@ -51,18 +52,18 @@ REF = dict(t=np.arange(10) / 1000.0, q=np.zeros((10, 2)), dq=np.zeros((10, 2)), 
 
 CASES = [
     ("unknown level", lambda tmp: lambda: Scenario("s", 1.0, 0, levels=(5, 4)), StiffnessLevelError,
-     r"expected levels 1\.\.4, got \[5, 4\]"),
+     r"expected integer levels 1\.\.4, got \[5\]"),
     ("level zero in schedule", lambda tmp: lambda: Scenario("s", 1.0, 0, levels=[(0.0, (4, 4)), (0.5, (0, 4))]),
-     StiffnessLevelError, r"levels\[1\]: expected levels 1\.\.4"),
+     StiffnessLevelError, r"levels\[1\]: expected integer levels 1\.\.4"),
     ("non-integer level", lambda tmp: lambda: Scenario("s", 1.0, 0, levels=(3.5, 4)), StiffnessLevelError,
-     "expected levels 1..4"),
-    ("model stiffness level", lambda tmp: lambda: ArmModel.nominal().stiffness(np.array([4, 7])),
-     StiffnessLevelError, r"expected 1\.\.4, got \[7\]"),
+     "expected integer levels 1..4"),
+    ("model stiffness level", lambda tmp: lambda: nominal_arm().stiffness(np.array([4, 7])),
+     StiffnessLevelError, r"expected integer levels 1\.\.4, got \[7\]"),
     ("levels wrong shape", lambda tmp: lambda: Scenario("s", 1.0, 0, levels=(4, 4, 4)), DimensionError,
      r"expected a pair of levels"),
     ("reference wrong shape", lambda tmp: lambda: Reference(**{**REF, "q": np.zeros((10, 3))}), DimensionError,
      r"reference q: expected shape \(10, 2\), got \(10, 3\)"),
-    ("initial state wrong shape", lambda tmp: lambda: integrate(ArmModel.true_plant(), np.zeros((2, 6)), 0.01),
+    ("initial state wrong shape", lambda tmp: lambda: integrate(true_arm(), np.zeros((2, 6)), 0.01),
      DimensionError, r"x0: expected shape \(B, 8\), got \(2, 6\)"),
     ("recording wrong shape", lambda tmp: lambda: Recording(t=np.arange(5.0), q=np.zeros((5, 2)),
                                                             dq=np.zeros((4, 2))),
@@ -94,7 +95,7 @@ CASES = [
     ("unknown split", lambda tmp: lambda: Dataset(tmp, {"files": []}).select("test"), ConfigError,
      "split: expected one of"),
     ("select unknown level", lambda tmp: lambda: Dataset(tmp, {"files": []}).select("test_free", level=5),
-     StiffnessLevelError, "level: expected 1..4"),
+     StiffnessLevelError, "level: expected integer levels 1..4"),
     ("negative duration", lambda tmp: lambda: Scenario("s", -1.0, 0), ConfigError, "duration expected > 0 s"),
     ("bad collisions", lambda tmp: lambda: Scenario("s", 1.0, 0, collisions="many"), ConfigError,
      "collisions expected 'random' or a list"),

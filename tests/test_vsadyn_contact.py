@@ -6,8 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from vsadyn import ArmModel, ConfigError, default_config
-from vsadyn.contact import Collision, collision_tracks, contact_torque, force_profile, sample_collisions
+from vsadyn import ArmModel, ConfigError
+from vsadyn.sim import default_config, nominal_arm, true_arm
+from vsadyn.sim.contact import Collision, collision_tracks, contact_torque, force_profile, sample_collisions
 from vsadyn import twolink as tl
 
 CFG = default_config()["collision"]
@@ -24,7 +25,7 @@ def test_force_profile_peak_rise_and_duration():
 
 
 def test_contact_torque_is_jacobian_transpose_times_force():
-    arm = ArmModel.true_plant()
+    arm = true_arm()
     p = tl.TwoLinkParams.from_model(arm)
     model = arm.pin_model.copy()
     rng = np.random.default_rng(1)

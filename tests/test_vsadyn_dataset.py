@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from vsadyn import DataFileError, Recording
-from vsadyn.dataset import SPLITS, generate_dataset, load_dataset, protocol_scenarios
-from vsadyn.motion import satisfies_constraints
+from vsadyn.dataset import SPLITS, load_dataset
+from vsadyn.sim import generate_dataset, protocol_scenarios
+from vsadyn.twolink import satisfies_constraints
 
 SCALE = 0.005
 #: denser collisions so that the seconds-long recordings of this small scale still hold events

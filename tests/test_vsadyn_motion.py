@@ -7,18 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from vsadyn import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError, default_config
-from vsadyn.motion import (
+from vsadyn import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from vsadyn.excitation import load_excitation
+from vsadyn.sim import default_config
+from vsadyn.sim.motion import (
     Reference,
-    end_effector,
     fourier_reference,
-    load_excitation,
     point_to_point_reference,
     random_fourier_coefficients,
     sample_target,
-    satisfies_constraints,
-    theta2_range,
 )
+from vsadyn.twolink import end_effector, satisfies_constraints, theta2_range
 
 L1, L2 = 0.30, 0.25
 CFG = default_config()

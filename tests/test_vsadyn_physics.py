@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsadyn import ArmModel, Friction, merge_config, default_config
+from vsadyn import ArmModel, Friction
 from vsadyn import twolink as tl
-from vsadyn.sim import integrate
+from vsadyn.sim import default_config, integrate, merge_config, nominal_arm, true_arm
 
 ENERGY_DRIFT = 1e-6  # relative, over 10 s
 FREQ_RTOL = 0.01
@@ -16,11 +16,11 @@ DEFLECTION_TOL = 1e-7  # [rad]
 
 def _no_gravity_plant():
     cfg = merge_config(default_config(), {"arm": {"gravity": [0.0, 0.0, 0.0]}})
-    return ArmModel.true_plant(cfg)
+    return true_arm(cfg)
 
 
 def test_energy_is_conserved_without_friction_and_control():
-    plant = ArmModel.true_plant()
+    plant = true_arm()
     rng = np.random.default_rng(11)
     B = 3
     q = np.column_stack([rng.uniform(0.5, 2.5, B), rng.uniform(-1.5, 1.5, B)])
@@ -38,7 +38,7 @@ def test_energy_is_conserved_without_friction_and_control():
 
 
 def test_energy_decreases_with_friction():
-    plant = ArmModel.true_plant()
+    plant = true_arm()
     x0 = np.array([[1.0, 0.5, 1.0, -1.0, 1.02, 0.48, 0.5, -0.5]])
     tr = integrate(plant, x0, duration=2.0, rate=2000.0, levels=(4, 4), friction=True, out_every=10)
     assert np.all(np.diff(tr.energy[:, 0]) <= 1e-9)
@@ -47,7 +47,7 @@ def test_energy_decreases_with_friction():
 
 @pytest.mark.parametrize("level", [1, 4])
 def test_static_deflection_equals_torque_over_stiffness(level):
-    base = ArmModel.true_plant()
+    base = true_arm()
     damped = Friction(np.zeros(2), np.array([0.8, 0.4]), np.zeros(2), np.full(2, 0.1), np.full(2, 0.01))
     plant = base.replace(link_friction=damped, motor_friction=Friction.zero(2))
     theta = np.array([1.1, -0.6])

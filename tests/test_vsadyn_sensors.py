@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsadyn.sensors import VelocityEstimator, encoder_resolution, quantise, velocity_alpha, velocity_estimate
+from vsadyn.sim.sensors import VelocityEstimator, encoder_resolution, quantise, velocity_alpha, velocity_estimate
 
 
 def test_quantisation_step_and_error():

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsadyn import ArmModel, default_config
+from vsadyn import ArmModel
 from vsadyn import twolink as tl
-from vsadyn.contact import Collision
-from vsadyn.motion import Reference
-from vsadyn.sensors import encoder_resolution, quantise, velocity_estimate
-from vsadyn.sim import Scenario, simulate, stiffness_track
+from vsadyn.sim import default_config, nominal_arm, true_arm
+from vsadyn.sim.contact import Collision
+from vsadyn.sim.motion import Reference
+from vsadyn.sim.sensors import encoder_resolution, quantise, velocity_estimate
+from vsadyn.sim.simulator import Scenario, simulate, stiffness_track
 
 CFG = default_config()
 FS = 1000.0
@@ -37,7 +38,7 @@ def test_tracking_error_is_small(free_runs):
 
 def test_measured_torque_uses_nominal_stiffness(free_runs):
     rec = free_runs[2]
-    nominal = ArmModel.nominal()
+    nominal = nominal_arm()
     K_nom = nominal.stiffness(rec.stiffness_level)
     np.testing.assert_allclose(rec.tau_J, K_nom * (rec.theta - rec.q), rtol=0, atol=1e-12)
     res = encoder_resolution(CFG["sensors"]["link_encoder_counts"])
@@ -63,8 +64,8 @@ def test_velocity_estimate_is_the_documented_causal_filter(free_runs):
 
 def test_stiffness_error_appears_as_torque_error():
     cfg = {"sim": {"friction": False}}
-    plant = ArmModel.true_plant()
-    nominal = ArmModel.nominal()
+    plant = true_arm()
+    nominal = nominal_arm()
     q0 = np.array([[1.2, -1.2]])  # link 2 horizontal: both joints carry gravity
     ref = Reference(np.array([0.0]), q0, np.zeros((1, 2)), np.zeros((1, 2)))
     rec = simulate([Scenario("hold", 3.0, seed=0, levels=(3, 3), reference=ref, collisions=[], noise=False)],
@@ -82,7 +83,7 @@ def test_stiffness_error_appears_as_torque_error():
 
 
 def test_stiffness_schedule_and_transient():
-    table = ArmModel.true_plant().stiffness_table
+    table = true_arm().stiffness_table
     t = np.arange(0, 3, 1e-3)
     sched = [(0.0, (4, 4)), (1.0, (2, 3))]
     lv, K = stiffness_track(sched, table, t, 0.02)

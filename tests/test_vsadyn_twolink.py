@@ -8,18 +8,19 @@ import pytest
 
 from vsadyn import ArmModel, ConfigError
 from vsadyn import twolink as tl
+from vsadyn.sim import nominal_arm, true_arm
 
 TOL = 1e-10
 N_STATES = 25
 
 
 def _models():
-    nom = ArmModel.nominal()
+    nom = nominal_arm()
     rng = np.random.default_rng(7)
     # a physically inconsistent parameter vector, as identification may return
     pi = nom.inertial_parameters() * (1 + 0.3 * rng.standard_normal(20))
     pi[[2, 12]] = [0.05, -0.03]  # first moments off the link axis
-    return [nom, ArmModel.true_plant(), nom.with_inertial_parameters(pi, name="perturbed")]
+    return [nom, true_arm(), nom.with_inertial_parameters(pi, name="perturbed")]
 
 
 @pytest.mark.parametrize("arm", _models(), ids=lambda a: a.name)
@@ -43,7 +44,7 @@ def test_closed_form_equals_pinocchio(arm):
 
 
 def test_batched_equals_single():
-    p = tl.TwoLinkParams.from_model(ArmModel.true_plant())
+    p = tl.TwoLinkParams.from_model(true_arm())
     rng = np.random.default_rng(3)
     q, dq, ddq = rng.standard_normal((3, 4, 5, 2))
     tau = tl.rnea(p, q, dq, ddq)
@@ -52,7 +53,7 @@ def test_batched_equals_single():
 
 
 def test_gravity_is_gradient_of_potential():
-    p = tl.TwoLinkParams.from_model(ArmModel.true_plant())
+    p = tl.TwoLinkParams.from_model(true_arm())
     q = np.array([0.7, -0.4])
     eps = 1e-6
     num = [(tl.potential_energy(p, q + eps * e) - tl.potential_energy(p, q - eps * e)) / (2 * eps) for e in np.eye(2)]
@@ -60,11 +61,11 @@ def test_gravity_is_gradient_of_potential():
 
 
 def test_link_lengths_from_urdf():
-    assert tl.TwoLinkParams.from_model(ArmModel.nominal()).link_lengths == pytest.approx((0.30, 0.25))
+    assert tl.TwoLinkParams.from_model(nominal_arm()).link_lengths == pytest.approx((0.30, 0.25))
 
 
 def test_non_planar_model_is_refused():
-    arm = ArmModel.nominal()
+    arm = nominal_arm()
     m = arm.pin_model.copy()
     m.jointPlacements[2] = pin.SE3(pin.utils.rpyToMatrix(0.3, 0, 0), np.array([0.3, 0, 0]))
     with pytest.raises(ConfigError, match="rotate only about z"):
@@ -76,7 +77,7 @@ def test_non_planar_model_is_refused():
 def test_rotated_placements_fold_into_planar_parameters():
     """Placements rotated about z and a moved base joint: the simulator refuses them, the dynamics form
     folds them in and matches Pinocchio's RNEA on the rotated model."""
-    m = ArmModel.true_plant().pin_model.copy()
+    m = true_arm().pin_model.copy()
     m.jointPlacements[1] = pin.SE3(pin.utils.rpyToMatrix(0, 0, 0.7), np.array([0.1, -0.2, 0.05]))
     m.jointPlacements[2] = pin.SE3(pin.utils.rpyToMatrix(0, 0, -1.1), np.array([0.3, 0.02, 0.01]))
     with pytest.raises(ConfigError, match="must not rotate"):

@@ -1,55 +1,80 @@
-"""vsadyn: a two-link arm with discrete variable stiffness actuators, its simulator and data protocols."""
+"""vsadyn: the foundation every package of this library shares.
 
-from .config import DEFAULT_CONFIG, default_config, load_scenario, merge_config
+``import vsadyn`` loads only the light core (numpy, scipy, Pinocchio):
+
+- `Recording`, `Sample` and their files (`vsadyn.recording`), datasets on disk
+  (`vsadyn.dataset`);
+- event runs and collision-free segments, one implementation (`vsadyn.events`);
+- `ArmModel` (Pinocchio link model + actuators), `Friction` and the one friction
+  law `friction_law`, `TorqueMap` (`vsadyn.model`); the planar two-link closed
+  form and the paper's joint space (`vsadyn.twolink`);
+- the detector protocol (`Detector`, `StreamingDetector`), its conformance suite
+  `check_detector`, and the reference detectors (`OracleDetector`);
+- the exception family (`vsadyn.errors`), atomic file writes (`vsadyn.fileio`) and
+  the command-line convention of every entry point (`vsadyn.cli`).
+
+The simulator of the two-link DVSA arm is the subpackage `vsadyn.sim`; loaders
+of real recordings are in `vsadyn.io`. Neither is imported here.
+"""
+
+__version__ = "0.1.0"
+
+from .checks import CHECKS, check_detector
+from .dataset import Dataset, load_dataset
+from .detector import Detector, StreamingDetector, check_is_fitted
 from .errors import (
     CheckpointError,
     ConfigError,
+    ConformanceError,
     DataFileError,
     DimensionError,
     NonFiniteError,
     NotFittedError,
     RankDeficientError,
+    SignalError,
     StiffnessLevelError,
     TimeAxisError,
+    TrainingDataError,
     VsadynError,
 )
-from .model import ArmModel, Friction
-from .recording import Recording, Sample
-
-# the simulator and its data protocol
-from .contact import Collision
-from .motion import Reference, fourier_reference
-from .sim import Scenario, simulate
-from .dataset import Dataset, generate_dataset, load_dataset
-
-__version__ = "0.1.0"
+from .events import collision_free_segments, count_runs, event_runs, runs
+from .model import ArmModel, Friction, TorqueMap, friction_law
+from .recording import N_LEVELS, Recording, Sample, check_levels
+from .reference import OracleDetector
 
 __all__ = [
-    "ArmModel",
-    "Friction",
+    "__version__",
     "Recording",
     "Sample",
-    "Collision",
-    "Reference",
-    "fourier_reference",
-    "Scenario",
-    "simulate",
+    "N_LEVELS",
+    "check_levels",
     "Dataset",
-    "generate_dataset",
     "load_dataset",
-    "DEFAULT_CONFIG",
-    "default_config",
-    "load_scenario",
-    "merge_config",
+    "runs",
+    "event_runs",
+    "count_runs",
+    "collision_free_segments",
+    "ArmModel",
+    "Friction",
+    "TorqueMap",
+    "friction_law",
+    "Detector",
+    "StreamingDetector",
+    "check_is_fitted",
+    "check_detector",
+    "CHECKS",
+    "OracleDetector",
     "VsadynError",
     "DimensionError",
     "NonFiniteError",
     "TimeAxisError",
     "StiffnessLevelError",
     "DataFileError",
+    "SignalError",
+    "TrainingDataError",
     "ConfigError",
     "NotFittedError",
     "RankDeficientError",
     "CheckpointError",
-    "__version__",
+    "ConformanceError",
 ]

@@ -12,6 +12,9 @@ Every detector has the same face, so a study is one loop over a list:
   decisions one `Sample` at a time, as on the robot.
 
 Causality is a contract: the decision at sample k depends only on samples 0..k.
+
+`vsadyn.check_detector` is the conformance suite every detector of the
+library passes (`vsadyn.checks`).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .errors import DataFileError, NotFittedError
+from .errors import NotFittedError, SignalError, TrainingDataError
 from .recording import Recording, Sample
 
 __all__ = [
@@ -56,8 +59,10 @@ class StreamingDetector(abc.ABC):
 class Detector(abc.ABC):
     """Base class of every detector (see the module docstring for the protocol)."""
 
-    #: "model-based", "learned" or "hybrid"
+    #: "model-based", "learned", "hybrid" or "reference" (reads ground truth or nothing: not a robot's detector)
     kind: str = "model-based"
+    #: True for a reference detector whose stream reads ground truth (`Sample.tau_ext`)
+    needs_truth: bool = False
 
     @abc.abstractmethod
     def fit(self, recordings: Sequence[Recording]) -> "Detector":
@@ -78,7 +83,8 @@ class Detector(abc.ABC):
     def predict_stream(self, recording: Recording) -> np.ndarray:
         """Decisions from `stream` over a whole recording (slow; for checks)."""
         s = self.stream()
-        return np.fromiter((s.step(x) for x in recording.samples()), dtype=bool, count=recording.n_samples)
+        return np.fromiter((s.step(x) for x in recording.samples(self.needs_truth)), dtype=bool,
+                           count=recording.n_samples)
 
 
 def check_is_fitted(obj: object, attribute: str) -> None:
@@ -93,19 +99,26 @@ def as_recording_list(recordings: Recording | Iterable[Recording]) -> list[Recor
     """Accept one recording or an iterable of them; refuse anything else clearly."""
     if isinstance(recordings, Recording):
         return [recordings]
-    out = list(recordings)
+    try:
+        out = list(recordings)
+    except TypeError:
+        raise TypeError(f"expected a vsadyn.Recording or a list of them, got {type(recordings).__name__}") from None
     if not out:
-        raise DataFileError("expected at least one training recording, got none")
+        raise TrainingDataError("expected at least one training recording, got none")
     for r in out:
         if not isinstance(r, Recording):
             raise TypeError(f"expected vsadyn.Recording objects, got {type(r).__name__}")
     return out
 
 
-def require_signals(recording: Recording, names: Iterable[str]) -> None:
-    """Raise `DataFileError` naming the first signal the recording lacks."""
+def require_signals(recording: Recording, names: Iterable[str], who: str = "this detector") -> None:
+    """Raise `SignalError` naming the first signal in ``names`` that the recording lacks."""
+    if not isinstance(recording, Recording):
+        raise TypeError(f"expected a vsadyn.Recording, got {type(recording).__name__}")
     for n in names:
-        recording.signal(n)
+        v = getattr(recording, n, None) if n in recording.__dataclass_fields__ else None
+        if v is None and n not in recording.extras:
+            raise SignalError(f"recording {recording.meta.get('name', '?')!r} has no signal {n!r}, which {who} needs")
 
 
 def streaming_step_us(detector: Detector, recording: Recording, n: int = 2000, warmup: int = 200) -> float:
@@ -114,9 +127,9 @@ def streaming_step_us(detector: Detector, recording: Recording, n: int = 2000, w
     A first stream runs ``warmup`` samples (buffers, caches), then a fresh
     stream is timed; the samples are built before timing starts.
     """
-    samples = [recording.sample(k) for k in range(min(n, recording.n_samples))]
+    samples = [recording.sample(k, detector.needs_truth) for k in range(min(n, recording.n_samples))]
     if not samples:
-        raise DataFileError("streaming_step_us: the recording has no samples")
+        raise SignalError("streaming_step_us: the recording has no samples")
     s = detector.stream()
     for x in samples[:warmup]:
         s.step(x)

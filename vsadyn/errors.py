@@ -14,10 +14,13 @@ __all__ = [
     "TimeAxisError",
     "StiffnessLevelError",
     "DataFileError",
+    "SignalError",
+    "TrainingDataError",
     "ConfigError",
     "NotFittedError",
     "RankDeficientError",
     "CheckpointError",
+    "ConformanceError",
 ]
 
 
@@ -45,6 +48,16 @@ class DataFileError(VsadynError, ValueError):
     """A data file is missing, truncated, corrupted or of an unknown format."""
 
 
+class SignalError(VsadynError, ValueError):
+    """A recording lacks a signal that is asked for, or a signal holds values outside its domain
+    (a label that is not 0/1, a decision that is not boolean)."""
+
+
+class TrainingDataError(VsadynError, ValueError):
+    """Training data that cannot be used: no recordings, no collision-free recording where one is
+    needed, recordings at different rates or with different joint counts."""
+
+
 class ConfigError(VsadynError, ValueError):
     """A configuration (scenario, protocol, model file) has an unknown or invalid entry."""
 
@@ -59,3 +72,7 @@ class RankDeficientError(VsadynError, ValueError):
 
 class CheckpointError(VsadynError, ValueError):
     """A checkpoint belongs to another architecture, channel set or format."""
+
+
+class ConformanceError(VsadynError, AssertionError):
+    """A detector breaks the detector protocol (raised by `vsadyn.check_detector`)."""

@@ -8,9 +8,16 @@ Motor side, referred to the link (rotor inertia ``B``)::
 
     B theta'' + tau_J + tau_f,motor(theta') = tau_m
 
-Series spring at stiffness level ``l`` (1..4)::
+Series spring at stiffness level ``l`` (1..n_levels), for a robot with
+series-elastic joints::
 
     tau_J = K_l (theta - q)
+
+A rigid-joint robot has no stiffness table (``stiffness_table=None``) and, if
+its motor side is unknown, zero rotor inertia and zero motor friction.
+
+The friction law of the whole library is `friction_law` (Coulomb + viscous +
+Stribeck, smoothed by ``tanh``); `Friction` holds its per-joint parameters.
 
 The model is fixed (like ``pinocchio.Model``); algorithms that need a
 workspace create their own ``pinocchio.Data`` (`create_data`). The convenience
@@ -22,27 +29,47 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from .config import default_config
-from .errors import ConfigError, DataFileError, DimensionError, StiffnessLevelError
+from .errors import ConfigError, DataFileError, DimensionError
 from .fileio import atomic_write_json
-from .recording import N_LEVELS
+from .recording import check_levels
 
-__all__ = ["Friction", "ArmModel", "builtin_urdf_path", "MODEL_FORMAT"]
+__all__ = ["friction_law", "Friction", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
 
 MODEL_FORMAT = "vsadyn.ArmModel"
+TORQUE_MAP_FORMAT = "vsadyn.TorqueMap"
+_FRICTION_KEYS = ("coulomb", "viscous", "stribeck", "v_stribeck", "v_smooth")
 
 
-def builtin_urdf_path(name: str = "dvsa_2link.urdf") -> Path:
-    """Path of a URDF shipped as package data of `vsadyn`."""
-    return Path(str(resources.files("vsadyn") / "data" / name))
+def friction_law(v: Any, coulomb: Any, viscous: Any, stribeck: Any, v_stribeck: Any, v_smooth: Any,
+                 exp: Callable = np.exp, tanh: Callable = np.tanh) -> Any:
+    """The friction torque of the Coulomb + viscous + Stribeck model [N m].
+
+    ``tau_f(v) = (fc + fs exp(-(v / vs)^2)) tanh(v / v_smooth) + fv v``
+
+    The one implementation of the law in this library: the simulator, the
+    model, the observers and the identification all call it. Arguments
+    broadcast (numpy); scalar code passes ``exp=math.exp, tanh=math.tanh`` to
+    compute the same expression on plain floats, faster.
+
+    Parameters
+    ----------
+    v : float or ndarray
+        Velocity of the friction interface [rad/s].
+    coulomb, viscous, stribeck : float or ndarray
+        fc [N m], fv [N m s/rad], fs (extra static friction) [N m].
+    v_stribeck, v_smooth : float or ndarray
+        Stribeck velocity vs and tanh smoothing velocity [rad/s], positive.
+    """
+    r = v * (1.0 / v_stribeck)
+    return (coulomb + stribeck * exp(-(r * r))) * tanh(v * (1.0 / v_smooth)) + viscous * v
 
 
 def _vec(name: str, v: Any, n: int) -> np.ndarray:
@@ -52,7 +79,7 @@ def _vec(name: str, v: Any, n: int) -> np.ndarray:
     if a.shape != (n,):
         raise DimensionError(f"{name}: expected {n} values (one per joint), got {a.shape[0]}")
     if not np.all(np.isfinite(a)):
-        raise DimensionError(f"{name}: expected finite values, got {a.tolist()}")
+        raise ConfigError(f"{name}: expected finite values, got {a.tolist()}")
     return a
 
 
@@ -75,7 +102,10 @@ class Friction:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], n: int) -> "Friction":
-        keys = ("coulomb", "viscous", "stribeck", "v_stribeck", "v_smooth")
+        """Per-joint parameters from a mapping (``stribeck``, ``v_stribeck``, ``v_smooth`` optional)."""
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"friction: expected a mapping of {list(_FRICTION_KEYS)}, got {type(d).__name__}")
+        keys = _FRICTION_KEYS
         unknown = set(d) - set(keys)
         if unknown:
             raise ConfigError(f"friction: unknown keys {sorted(unknown)}; expected {list(keys)}")
@@ -95,17 +125,29 @@ class Friction:
         return cls(z, z.copy(), z.copy(), np.full(n, 0.1), np.full(n, 0.01))
 
     def to_dict(self) -> dict[str, list[float]]:
-        return {k: getattr(self, k).tolist() for k in ("coulomb", "viscous", "stribeck", "v_stribeck", "v_smooth")}
+        return {k: getattr(self, k).tolist() for k in _FRICTION_KEYS}
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.coulomb.shape[0])
 
     def torque(self, v: np.ndarray) -> np.ndarray:
-        """Friction torque [N m] at velocity ``v`` [rad/s], shape (..., nj)."""
+        """Friction torque [N m] at velocity ``v`` [rad/s], shape (..., nj) (`friction_law`)."""
         v = np.asarray(v, dtype=np.float64)
-        sat = self.coulomb + self.stribeck * np.exp(-((v / self.v_stribeck) ** 2))
-        return sat * np.tanh(v / self.v_smooth) + self.viscous * v
+        return friction_law(v, self.coulomb, self.viscous, self.stribeck, self.v_stribeck, self.v_smooth)
+
+    def joint_params(self) -> list[tuple[float, float, float, float, float]]:
+        """Per joint, the parameters ``(fc, fv, fs, vs, v_smooth)`` as plain floats (for scalar code)."""
+        return [tuple(float(getattr(self, k)[j]) for k in _FRICTION_KEYS) for j in range(self.n_joints)]
+
+    def torque_scalar(self, v: float, joint: int) -> float:
+        """`friction_law` of one joint at one velocity [rad/s], on plain floats (streaming code)."""
+        fc, fv, fs, vs, vsm = (float(getattr(self, k)[joint]) for k in _FRICTION_KEYS)
+        return friction_law(float(v), fc, fv, fs, vs, vsm, exp=math.exp, tanh=math.tanh)
 
     def scaled(self, **rel: Any) -> "Friction":
         """A copy with ``coulomb``/``viscous``/``stribeck`` multiplied by ``1 + rel[k]``."""
-        d = {k: getattr(self, k).copy() for k in ("coulomb", "viscous", "stribeck", "v_stribeck", "v_smooth")}
+        d = {k: getattr(self, k).copy() for k in _FRICTION_KEYS}
         for k, r in rel.items():
             if k not in d:
                 raise ConfigError(f"friction.scaled: unknown parameter {k!r}")
@@ -115,17 +157,22 @@ class Friction:
 
 @dataclass
 class ArmModel:
-    """The robot model: Pinocchio link dynamics plus DVSA actuators and friction.
+    """The robot model: Pinocchio link dynamics plus actuators (series springs, rotors) and friction.
 
     Parameters
     ----------
     pin_model : pinocchio.Model
-        Link dynamics (inertial parameters, kinematics, gravity).
-    rotor_inertia : ndarray, shape (nj,)
-        Motor + gearbox inertia referred to the link side, ``B`` [kg m^2].
-    stiffness_table : ndarray, shape (nj, 4)
-        Spring stiffness [N m/rad] of each joint at levels 1..4.
-    motor_friction, link_friction : Friction
+        Link dynamics (inertial parameters, kinematics, gravity). A model loaded
+        from a URDF has Pinocchio's default gravity (0, 0, -9.81); set
+        ``pin_model.gravity.linear`` to the robot's own.
+    rotor_inertia : ndarray, shape (nj,), optional
+        Motor + gearbox inertia referred to the link side, ``B`` [kg m^2]
+        (zero if omitted: the motor side is unknown).
+    stiffness_table : ndarray, shape (nj, n_levels), optional
+        Spring stiffness [N m/rad] of each joint at levels 1..n_levels, for
+        series-elastic joints; None for rigid joints.
+    motor_friction, link_friction : Friction, optional
+        Zero friction if omitted.
     name : str
         ``"nominal"``, ``"true"``, ``"identified"`` or a user name.
     urdf : str
@@ -137,24 +184,35 @@ class ArmModel:
     """
 
     pin_model: Any
-    rotor_inertia: np.ndarray
-    stiffness_table: np.ndarray
-    motor_friction: Friction
-    link_friction: Friction
+    rotor_inertia: np.ndarray | None = None
+    stiffness_table: np.ndarray | None = None
+    motor_friction: Friction | None = None
+    link_friction: Friction | None = None
     name: str = "model"
     urdf: str = ""
     switch_time: float = 0.02
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.pin_model, pin.Model):
+            raise TypeError(f"pin_model: expected a pinocchio.Model, got {type(self.pin_model).__name__}")
         n = self.pin_model.nv
-        self.rotor_inertia = _vec("rotor_inertia", self.rotor_inertia, n)
-        st = np.asarray(self.stiffness_table, dtype=np.float64)
-        if st.shape != (n, N_LEVELS):
-            raise DimensionError(f"stiffness_table: expected shape ({n}, {N_LEVELS}), got {st.shape}")
-        if np.any(st <= 0) or not np.all(np.isfinite(st)):
-            raise ConfigError("stiffness_table: expected positive finite stiffness values")
-        self.stiffness_table = st
+        self.rotor_inertia = _vec("rotor_inertia", np.zeros(n) if self.rotor_inertia is None else self.rotor_inertia, n)
+        if self.stiffness_table is not None:
+            st = np.asarray(self.stiffness_table, dtype=np.float64)
+            if st.ndim != 2 or st.shape[0] != n or st.shape[1] < 1:
+                raise DimensionError(f"stiffness_table: expected shape ({n}, n_levels), got {st.shape}")
+            if np.any(st <= 0) or not np.all(np.isfinite(st)):
+                raise ConfigError("stiffness_table: expected positive finite stiffness values")
+            self.stiffness_table = st
+        for side in ("motor_friction", "link_friction"):
+            fr = getattr(self, side)
+            if fr is None:
+                setattr(self, side, Friction.zero(n))
+            elif not isinstance(fr, Friction):
+                raise TypeError(f"{side}: expected a vsadyn.Friction, got {type(fr).__name__}")
+            elif fr.n_joints != n:
+                raise DimensionError(f"{side}: expected parameters for {n} joints, got {fr.n_joints}")
         self._data = self.pin_model.createData()
 
     # ---------------------------------------------------------------- sizes
@@ -170,6 +228,11 @@ class ArmModel:
     def n_joints(self) -> int:
         return int(self.pin_model.nv)
 
+    @property
+    def n_levels(self) -> int:
+        """Number of stiffness levels (0 for rigid joints)."""
+        return 0 if self.stiffness_table is None else int(self.stiffness_table.shape[1])
+
     def create_data(self):
         """A fresh ``pinocchio.Data`` workspace for this model."""
         return self.pin_model.createData()
@@ -178,75 +241,47 @@ class ArmModel:
     @classmethod
     def from_urdf(
         cls,
-        urdf: str | Path | None = None,
-        config: Mapping[str, Any] | None = None,
-        name: str = "nominal",
+        urdf: str | Path,
+        gravity: Any = None,
+        name: str = "model",
+        **actuators: Any,
     ) -> "ArmModel":
-        """Load a URDF (a path, URDF text, or the built-in arm) with actuators and friction from ``config``."""
-        cfg = default_config() if config is None else config
-        if urdf is None:
-            urdf = builtin_urdf_path(cfg["arm"]["urdf"])
+        """Load a URDF (a path or the URDF text) into a model.
+
+        Parameters
+        ----------
+        urdf : path or str
+            A URDF file, or its text.
+        gravity : array_like, shape (3,), optional
+            Gravity in the base frame [m/s^2]; Pinocchio's default (0, 0, -9.81) if omitted.
+        name : str
+        **actuators
+            ``rotor_inertia``, ``stiffness_table``, ``motor_friction``,
+            ``link_friction`` (a `Friction` or a mapping for `Friction.from_dict`),
+            ``switch_time``, ``info``.
+        """
         text = _read_urdf_text(urdf)
-        model = pin.buildModelFromXML(text)
-        model.gravity.linear = np.asarray(cfg["arm"]["gravity"], dtype=np.float64)
-        n = model.nv
-        act = cfg["actuator"]
-        return cls(
-            pin_model=model,
-            rotor_inertia=act["rotor_inertia"],
-            stiffness_table=act["stiffness"],
-            motor_friction=Friction.from_dict(cfg["motor_friction"], n),
-            link_friction=Friction.from_dict(cfg["link_friction"], n),
-            name=name,
-            urdf=text,
-            switch_time=float(act["switch_time"]),
-        )
-
-    @classmethod
-    def nominal(cls, config: Mapping[str, Any] | None = None) -> "ArmModel":
-        """The nominal CAD model: the URDF and data sheet values as a user would have them."""
-        return cls.from_urdf(None, config, name="nominal")
-
-    @classmethod
-    def true_plant(cls, config: Mapping[str, Any] | None = None) -> "ArmModel":
-        """The simulated "true" plant: nominal perturbed by ``config["plant_deviation"]``."""
-        cfg = default_config() if config is None else config
-        nom = cls.nominal(cfg)
-        dev = cfg["plant_deviation"]
-        n = nom.n_joints
-        model = nom.pin_model.copy()
-        for j in range(n):
-            jid = j + 1
-            old = model.inertias[jid]
-            mass = old.mass * (1.0 + dev["mass"][j])
-            lever = old.lever.copy()
-            norm = np.linalg.norm(lever)
-            axis = lever / norm if norm > 0 else np.array([1.0, 0.0, 0.0])
-            lever = lever + dev["com_shift"][j] * axis
-            inertia_c = old.inertia * (1.0 + dev["inertia"][j])
-            model.inertias[jid] = pin.Inertia(mass, lever, inertia_c)
-        mf = nom.motor_friction.scaled(
-            coulomb=dev["motor_coulomb"], viscous=dev["motor_viscous"], stribeck=dev["motor_stribeck"]
-        )
-        lf = nom.link_friction.scaled(coulomb=dev["link_coulomb"], viscous=dev["link_viscous"])
-        k = nom.stiffness_table * (1.0 + np.asarray(dev["stiffness"], dtype=np.float64))[:, None]
-        return cls(
-            pin_model=model,
-            rotor_inertia=nom.rotor_inertia * (1.0 + np.asarray(dev["rotor_inertia"])),
-            stiffness_table=k,
-            motor_friction=mf,
-            link_friction=lf,
-            name="true",
-            urdf=nom.urdf,
-            switch_time=nom.switch_time,
-        )
+        try:
+            model = pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as exc:
+            raise DataFileError(f"URDF: not a model Pinocchio can read: {exc}") from exc
+        if gravity is not None:
+            g = np.asarray(gravity, dtype=np.float64)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ConfigError(f"gravity: expected 3 finite values, got {np.shape(g)}")
+            model.gravity.linear = g
+        for side in ("motor_friction", "link_friction"):
+            fr = actuators.get(side)
+            if fr is not None and not isinstance(fr, Friction):
+                actuators[side] = Friction.from_dict(fr, model.nv)
+        return cls(pin_model=model, name=name, urdf=text, **actuators)
 
     def replace(self, **changes: Any) -> "ArmModel":
         """A copy with some attributes replaced (the Pinocchio model is copied)."""
         kw = dict(
             pin_model=self.pin_model.copy(),
             rotor_inertia=self.rotor_inertia.copy(),
-            stiffness_table=self.stiffness_table.copy(),
+            stiffness_table=None if self.stiffness_table is None else self.stiffness_table.copy(),
             motor_friction=self.motor_friction,
             link_friction=self.link_friction,
             name=self.name,
@@ -311,20 +346,18 @@ class ArmModel:
         return pin.nonLinearEffects(self.pin_model, self._data, self._q(q), self._q(dq, "dq")).copy()
 
     def stiffness(self, levels: Any) -> np.ndarray:
-        """Spring stiffness [N m/rad] for stiffness levels (1..4), shape of ``levels``.
+        """Spring stiffness [N m/rad] for stiffness levels (1..n_levels), shape of ``levels``.
 
         ``levels`` has shape (..., nj); raises `StiffnessLevelError` for a level
-        outside 1..4.
+        outside the table (`vsadyn.recording.check_levels`) and `ConfigError`
+        for a rigid-joint model (no table).
         """
+        if self.stiffness_table is None:
+            raise ConfigError(f"model {self.name!r} has rigid joints (no stiffness table); no stiffness to look up")
         lv = np.asarray(levels)
         if lv.shape[-1:] != (self.n_joints,):
             raise DimensionError(f"stiffness levels: expected shape (..., {self.n_joints}), got {lv.shape}")
-        if lv.dtype.kind not in "iu" and not np.all(lv == np.round(lv)):
-            raise StiffnessLevelError(f"stiffness levels: expected integers 1..{N_LEVELS}, got {lv!r}")
-        if np.any((lv < 1) | (lv > N_LEVELS)):
-            bad = np.unique(lv[(lv < 1) | (lv > N_LEVELS)]).tolist()
-            raise StiffnessLevelError(f"stiffness level: expected 1..{N_LEVELS}, got {bad}")
-        idx = lv.astype(np.int64) - 1
+        idx = check_levels(lv, self.n_levels, "stiffness levels").astype(np.int64) - 1
         return np.take_along_axis(
             np.broadcast_to(self.stiffness_table, lv.shape[:-1] + self.stiffness_table.shape),
             idx[..., None],
@@ -334,6 +367,9 @@ class ArmModel:
     # --------------------------------------------------------------- files
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description (URDF text, inertial parameters, actuators, friction)."""
+        if not self.urdf:
+            raise ConfigError(f"model {self.name!r} carries no URDF text, so it cannot be written; "
+                              "build it with ArmModel.from_urdf to save it")
         return {
             "format": MODEL_FORMAT,
             "version": 1,
@@ -342,7 +378,7 @@ class ArmModel:
             "gravity": np.asarray(self.pin_model.gravity.linear).tolist(),
             "inertial_parameters": self.inertial_parameters().tolist(),
             "rotor_inertia": self.rotor_inertia.tolist(),
-            "stiffness_table": self.stiffness_table.tolist(),
+            "stiffness_table": None if self.stiffness_table is None else self.stiffness_table.tolist(),
             "motor_friction": self.motor_friction.to_dict(),
             "link_friction": self.link_friction.to_dict(),
             "switch_time": self.switch_time,
@@ -351,6 +387,9 @@ class ArmModel:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ArmModel":
+        """The model described by `to_dict`; raises `DataFileError` for any other description."""
+        if not isinstance(d, Mapping):
+            raise DataFileError(f"expected a {MODEL_FORMAT} description (a JSON object), got {type(d).__name__}")
         if d.get("format") != MODEL_FORMAT or d.get("version") != 1:
             raise DataFileError(
                 f"expected a {MODEL_FORMAT} version 1 description, got {d.get('format')!r} version {d.get('version')!r}"
@@ -373,6 +412,10 @@ class ArmModel:
             return arm.with_inertial_parameters(np.asarray(d["inertial_parameters"]))
         except KeyError as exc:
             raise DataFileError(f"model description lacks the entry {exc}") from exc
+        except (ConfigError, DimensionError, TypeError, ValueError, RuntimeError) as exc:
+            if isinstance(exc, DataFileError):
+                raise
+            raise DataFileError(f"model description is invalid: {exc}") from exc
 
     def save_json(self, path: str | Path) -> Path:
         """Write the model as JSON, atomically."""
@@ -396,8 +439,77 @@ class ArmModel:
     def __repr__(self) -> str:
         return (
             f"ArmModel(name={self.name!r}, nj={self.n_joints}, B={self.rotor_inertia.round(4).tolist()}, "
-            f"K4={self.stiffness_table[:, -1].round(1).tolist()})"
+            f"K_max={None if self.stiffness_table is None else self.stiffness_table[:, -1].round(1).tolist()})"
         )
+
+
+@dataclass(frozen=True, eq=False)
+class TorqueMap:
+    """A per-joint map from a robot's own model torque and velocity to its measured torque.
+
+    For a robot without a dynamic model of its own in this library (only the
+    torque its controller logs, e.g. a commercial arm's ``tau_dyn``)::
+
+        tau_hat_j = gain_j * ref_j + offset_j + tau_f,j(v_j)
+
+    with ``ref`` the logged model torque (signal ``reference_signal``), ``v`` the
+    velocity (``velocity_signal``) and ``tau_f`` the `friction_law`. The map is
+    instantaneous, hence causal. `identification.fit_torque_map` fits it;
+    `observers.TorqueMapResidual` turns it into a residual.
+
+    Attributes
+    ----------
+    gain, offset : ndarray, shape (nj,)
+        Dimensionless gain on ``ref`` and offset [units of the torque signal].
+    friction : Friction
+    torque_signal, reference_signal, velocity_signal : str
+        Names of the signals (`Recording.signal`) the map reads.
+    info : dict
+        Provenance (fit statistics).
+    """
+
+    gain: np.ndarray
+    offset: np.ndarray
+    friction: Friction
+    torque_signal: str = "tau_m"
+    reference_signal: str = "tau_dyn"
+    velocity_signal: str = "dq"
+    info: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.friction, Friction):
+            raise TypeError(f"friction: expected a vsadyn.Friction, got {type(self.friction).__name__}")
+        n = self.friction.n_joints
+        object.__setattr__(self, "gain", _vec("gain", self.gain, n))
+        object.__setattr__(self, "offset", _vec("offset", self.offset, n))
+
+    @property
+    def n_joints(self) -> int:
+        return self.friction.n_joints
+
+    def predict(self, reference: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Predicted torque, shape (..., nj), from the reference torque and velocity (shape (..., nj))."""
+        ref = np.asarray(reference, dtype=np.float64)
+        v = np.asarray(velocity, dtype=np.float64)
+        return self.gain * ref + self.offset + self.friction.torque(v)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": TORQUE_MAP_FORMAT, "version": 1, "gain": self.gain.tolist(), "offset": self.offset.tolist(),
+                "friction": self.friction.to_dict(), "torque_signal": self.torque_signal,
+                "reference_signal": self.reference_signal, "velocity_signal": self.velocity_signal,
+                "info": self.info}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "TorqueMap":
+        if not isinstance(d, Mapping) or d.get("format") != TORQUE_MAP_FORMAT or d.get("version") != 1:
+            raise DataFileError(f"expected a {TORQUE_MAP_FORMAT} version 1 description")
+        try:
+            n = len(d["gain"])
+            return cls(gain=d["gain"], offset=d["offset"], friction=Friction.from_dict(d["friction"], n),
+                       torque_signal=d["torque_signal"], reference_signal=d["reference_signal"],
+                       velocity_signal=d["velocity_signal"], info=dict(d.get("info", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataFileError(f"torque map description is invalid: {exc}") from exc
 
 
 def _read_urdf_text(urdf: str | Path) -> str:

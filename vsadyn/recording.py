@@ -24,9 +24,11 @@ from .errors import (
     DataFileError,
     DimensionError,
     NonFiniteError,
+    SignalError,
     StiffnessLevelError,
     TimeAxisError,
 )
+from .events import count_runs
 from .fileio import atomic_write
 
 __all__ = [
@@ -69,15 +71,24 @@ def check_joint_array(name: str, a: Any, n: int | None = None, nj: int | None = 
 
 
 def check_levels(levels: Any, n_levels: int = N_LEVELS, name: str = "stiffness_level") -> np.ndarray:
-    """Return ``levels`` as int8, or raise `StiffnessLevelError` if any is outside 1..n_levels."""
-    arr = np.asarray(levels)
+    """Return ``levels`` as int8, or raise `StiffnessLevelError` if any is not an integer in 1..n_levels.
+
+    The one check of a stiffness level: recordings, models, scenarios and
+    observers all call it.
+    """
+    try:
+        arr = np.asarray(levels)
+    except (TypeError, ValueError) as exc:
+        raise StiffnessLevelError(f"{name}: expected integer levels 1..{n_levels}, got {levels!r}") from exc
+    if arr.dtype.kind not in "biuf":
+        raise StiffnessLevelError(f"{name}: expected integer levels 1..{n_levels}, got {levels!r}")
     if arr.dtype.kind == "f":
         if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
             raise StiffnessLevelError(f"{name}: expected integer levels 1..{n_levels}, got non-integer values")
     bad = (arr < 1) | (arr > n_levels)
     if np.any(bad):
         raise StiffnessLevelError(
-            f"{name}: expected levels 1..{n_levels}, got {np.unique(arr[bad]).tolist()}"
+            f"{name}: expected integer levels 1..{n_levels}, got {np.unique(arr[bad]).tolist()}"
         )
     return arr.astype(np.int8)
 
@@ -106,6 +117,7 @@ class Sample:
     stiffness_level: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
     valid: bool = True
+    tau_ext: np.ndarray | None = None
 
 
 @dataclass
@@ -181,10 +193,7 @@ class Recording:
     @property
     def n_events(self) -> int:
         """Number of collision events (maximal runs of ``label == 1``)."""
-        if self.label is None or self.n_samples == 0:
-            return 0
-        lab = self.label.astype(np.int8)
-        return int(np.count_nonzero(np.diff(np.concatenate([[0], lab])) == 1))
+        return 0 if self.label is None else count_runs(self.label)
 
     # ------------------------------------------------------------- validation
     def validate(self) -> None:
@@ -201,8 +210,13 @@ class Recording:
                 raise TimeAxisError(
                     f"t: expected strictly increasing time, got t[{k + 1}]={t[k + 1]!r} <= t[{k}]={t[k]!r}"
                 )
-        if not (np.isfinite(self.fs) and self.fs > 0):
+        try:
+            fs = float(self.fs)
+        except (TypeError, ValueError):
+            fs = float("nan")
+        if not (np.isfinite(fs) and fs > 0):
             raise TimeAxisError(f"fs: expected a positive sampling rate, got {self.fs!r}")
+        self.fs = fs
         self.t = t
         n = t.shape[0]
         self.q = check_joint_array("q", self.q, n)
@@ -221,7 +235,7 @@ class Recording:
             if lab.shape != (n,):
                 raise DimensionError(f"label: expected shape ({n},), got {lab.shape}")
             if not np.all((lab == 0) | (lab == 1)):
-                raise DataFileError("label: expected values 0 or 1")
+                raise SignalError("label: expected values 0 or 1")
             self.label = lab.astype(np.int8)
         for name in _TRUTH_SAMPLE_FIELDS:
             v = getattr(self, name)
@@ -245,30 +259,31 @@ class Recording:
     def signal(self, name: str) -> np.ndarray:
         """Return a per-joint signal by name (a field or an extra), shape (N, nj).
 
-        Raises `DataFileError` if the recording does not carry it.
+        Raises `SignalError` if the recording does not carry it.
         """
         v = getattr(self, name, None) if name in MEASURED_JOINT_FIELDS + TRUTH_JOINT_FIELDS else None
         if v is None:
             v = self.extras.get(name)
         if v is None:
             have = [f for f in MEASURED_JOINT_FIELDS if getattr(self, f) is not None] + sorted(self.extras)
-            raise DataFileError(f"recording {self.meta.get('name', '?')!r} has no signal {name!r}; it has {have}")
+            raise SignalError(f"recording {self.meta.get('name', '?')!r} has no signal {name!r}; it has {have}")
         return v
 
-    def sample(self, k: int) -> Sample:
-        """The measured signals at index ``k`` as a `Sample` (no ground truth)."""
+    def sample(self, k: int, truth: bool = False) -> Sample:
+        """The measured signals at index ``k`` as a `Sample`; ``truth=True`` adds the true ``tau_ext``."""
         kw = {}
         for name in MEASURED_JOINT_FIELDS:
             v = getattr(self, name)
             kw[name] = None if v is None else v[k]
         lv = None if self.stiffness_level is None else self.stiffness_level[k]
         ex = {key: val[k] for key, val in self.extras.items()}
-        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, **kw)
+        te = self.tau_ext[k] if truth and self.tau_ext is not None else None
+        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, **kw)
 
-    def samples(self) -> Iterator[Sample]:
-        """Iterate over the measured samples in time order (as a robot streams them)."""
+    def samples(self, truth: bool = False) -> Iterator[Sample]:
+        """Iterate over the measured samples in time order (as a robot streams them); see `sample`."""
         for k in range(self.n_samples):
-            yield self.sample(k)
+            yield self.sample(k, truth)
 
     def slice(self, start: int, stop: int) -> "Recording":
         """A new recording of samples ``start:stop`` (meta copied, ``slice`` noted)."""
@@ -341,7 +356,7 @@ class Recording:
                 raise DataFileError(f"{path}: required array {req!r} is missing")
         try:
             return cls(extras=extras, meta=header.get("meta", {}), fs=float(header["fs"]), **data)
-        except (DimensionError, NonFiniteError, TimeAxisError, StiffnessLevelError) as exc:
+        except (DimensionError, NonFiniteError, TimeAxisError, StiffnessLevelError, SignalError) as exc:
             raise type(exc)(f"{path}: {exc}") from exc
 
     def save_bytes(self) -> bytes:

@@ -16,6 +16,10 @@ about the joint axis. Joint 2 sits at ``a = (a_x, a_y)`` in link 1's frame. With
     g   = gradient of  V = -g0 . (R(q1) u1 + R(q1 + q2) h2),   u1 = h1 + m2 a
 
 Arrays are batched on the leading axes: ``q`` has shape (..., 2).
+
+The module also holds the geometry of the paper's arm that the simulator's
+motion generator and the excitation design share: the constrained joint space
+(`theta2_range`, `satisfies_constraints`) and the end-effector position.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ import numpy as np
 from .errors import ConfigError, DimensionError
 
 __all__ = ["TwoLinkParams", "planar_parameters", "mass_matrix", "coriolis_matrix", "gravity", "nle", "rnea",
-           "forward_dynamics", "potential_energy", "kinetic_energy"]
+           "forward_dynamics", "potential_energy", "kinetic_energy", "theta2_range", "satisfies_constraints",
+           "end_effector"]
 
 
 @dataclass(frozen=True)
@@ -248,3 +253,60 @@ def forward_dynamics(p: TwoLinkParams, q: np.ndarray, dq: np.ndarray, tau: np.nd
     a1 = (M[..., 1, 1] * rhs[..., 0] - M[..., 0, 1] * rhs[..., 1]) / det
     a2 = (M[..., 0, 0] * rhs[..., 1] - M[..., 0, 1] * rhs[..., 0]) / det
     return np.stack([a1, a2], -1)
+
+
+# ------------------------------------------- the paper's constrained joint space
+def theta2_range(theta1: np.ndarray, l1: float, l2: float, theta_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Allowed absolute angle of link 2 for link-1 angle ``theta1`` (the paper's equation).
+
+    Parameters
+    ----------
+    theta1 : array_like
+        Link 1 angle from +x [rad].
+    l1, l2 : float
+        Link lengths [m], ``l2 < l1`` as the equation assumes.
+    theta_m : float
+        Safety margin [rad].
+
+    Returns
+    -------
+    lo, hi : ndarray, shape of ``theta1``
+        Bounds of ``theta_2 = q1 + q2`` [rad]; NaN where ``theta1`` is outside
+        ``[theta_m, pi - theta_m]``.
+    """
+    if not (0 < l2 < l1):
+        raise ConfigError(f"joint-space constraint: expected 0 < l2 < l1, got l1={l1}, l2={l2}")
+    th1 = np.asarray(theta1, dtype=np.float64)
+    s = np.arcsin(l2 / l1)
+    pi = np.pi
+    lo = np.full(th1.shape, np.nan)
+    hi = np.full(th1.shape, np.nan)
+    c1 = (th1 >= theta_m) & (th1 <= s)
+    c2 = (th1 >= pi - s) & (th1 <= pi - theta_m)
+    c3 = (th1 > s) & (th1 < pi - s)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(c1, np.arcsin(np.clip(l1 * np.sin(th1) / l2, -1, 1)) + theta_m, lo)
+        hi = np.where(c1, pi + th1 - theta_m, hi)
+        lo = np.where(c2, theta_m - (pi - th1), lo)
+        hi = np.where(c2, pi + np.arcsin(np.clip(l1 * np.sin(pi - th1) / l2, -1, 1)), hi)
+        lo = np.where(c3, theta_m - (pi - th1), lo)
+        hi = np.where(c3, pi + th1 - theta_m, hi)
+    return lo, hi
+
+
+def satisfies_constraints(q: np.ndarray, l1: float, l2: float, theta_m: float) -> np.ndarray:
+    """Whether link angles ``q`` (shape (..., 2), our convention) lie in the paper's constrained space."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[-1:] != (2,):
+        raise DimensionError(f"q: expected shape (..., 2), got {q.shape}")
+    lo, hi = theta2_range(q[..., 0], l1, l2, theta_m)
+    th2 = q[..., 0] + q[..., 1]
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(lo) & (th2 >= lo) & (th2 <= hi)
+
+
+def end_effector(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """End-effector position (x, y) [m], shape (..., 2)."""
+    q = np.asarray(q, dtype=np.float64)
+    th2 = q[..., 0] + q[..., 1]
+    return np.stack([l1 * np.cos(q[..., 0]) + l2 * np.cos(th2), l1 * np.sin(q[..., 0]) + l2 * np.sin(th2)], -1)

@@ -1,4 +1,7 @@
-"""Sensor models at the logging rate (config section ``sensors``).
+"""Sensor models at the logging rate (config section ``sensors``): the only home of the robot's sensors.
+
+The simulator's batched loop and its recordings call these functions; nothing
+else models a sensor.
 
 - Encoders (link and motor, the motor one referred to the link side) quantise
   the angle to ``2 pi / counts``: ``quantise(x) = res * round(x / res)``.
@@ -15,12 +18,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter
 
-__all__ = ["encoder_resolution", "quantise", "velocity_alpha", "VelocityEstimator", "velocity_estimate"]
+__all__ = ["encoder_resolution", "quantise", "velocity_alpha", "VelocityEstimator", "velocity_estimate",
+           "reported_joint_torque", "white_noise"]
 
 
 def encoder_resolution(counts: float) -> float:
@@ -81,6 +85,16 @@ def velocity_estimate(x: np.ndarray, fs: float, cutoff: float, v0: Any = 0.0) ->
     return np.concatenate([v0[None], out], axis=0)
 
 
-def noise_std(cfg: Mapping[str, Any], key: str) -> np.ndarray:
-    """Per-joint noise std of sensor ``key`` (``tau_J_noise`` or ``tau_m_noise``) [N m]."""
-    return np.asarray(cfg[key], dtype=np.float64)
+def reported_joint_torque(theta: np.ndarray, q: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """The joint torque a DVSA reports, ``K_reported (theta_meas - q_meas)`` [N m], before noise.
+
+    ``stiffness`` is the data-sheet stiffness of the current level per sample
+    and joint (shape of ``theta``): the robot does not know its springs' true
+    stiffness, so a stiffness error of the plant shows up as a torque error.
+    """
+    return stiffness * (theta - q)
+
+
+def white_noise(rng: np.random.Generator, shape: tuple, std: Any) -> np.ndarray:
+    """Gaussian white noise of per-joint standard deviation ``std`` (broadcast on the last axis)."""
+    return rng.standard_normal(shape) * np.asarray(std, dtype=np.float64)

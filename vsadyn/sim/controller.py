@@ -22,9 +22,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import twolink
-from .errors import DimensionError
-from .recording import N_LEVELS
+from .. import twolink
+from ..errors import DimensionError
+from ..recording import N_LEVELS
 
 __all__ = ["GainScheduledPID"]
 

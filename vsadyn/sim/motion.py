@@ -10,7 +10,7 @@ margin ``theta_m`` and ``s = asin(l2 / l1)`` (``l2 < l1``), link 1 must satisfy
     theta_1 in [pi - s, pi - theta_m]: theta_2 in [theta_m - (pi - theta_1), pi + asin(l1 sin(pi - theta_1) / l2)]
     theta_1 in [s, pi - s]:           theta_2 in [theta_m - (pi - theta_1), pi + theta_1 - theta_m]
 
-This is implemented exactly as published (`theta2_range`). Note that the first
+This is implemented exactly as published (`vsadyn.twolink.theta2_range`). Note that the first
 case, as published, is stricter than the table alone requires (it keeps link 2
 pointing above the horizontal by ``asin(l1 sin theta_1 / l2) + theta_m``), so the
 allowed space is not mirror-symmetric; both cases keep the arm above the table
@@ -35,18 +35,16 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from ..errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from ..excitation import fourier_coefficients
+from ..twolink import end_effector, satisfies_constraints, theta2_range
 
 __all__ = [
     "Reference",
-    "theta2_range",
-    "satisfies_constraints",
-    "end_effector",
     "sample_target",
     "point_to_point_reference",
     "fourier_reference",
     "random_fourier_coefficients",
-    "load_excitation",
     "excitation_path",
 ]
 
@@ -104,63 +102,6 @@ class Reference:
                 v[~inside] = 0.0
             out.append(v)
         return out[0], out[1], out[2]
-
-
-# ----------------------------------------------------------- constraints
-def theta2_range(theta1: np.ndarray, l1: float, l2: float, theta_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Allowed absolute angle of link 2 for link-1 angle ``theta1`` (the paper's equation).
-
-    Parameters
-    ----------
-    theta1 : array_like
-        Link 1 angle from +x [rad].
-    l1, l2 : float
-        Link lengths [m], ``l2 < l1`` as the equation assumes.
-    theta_m : float
-        Safety margin [rad].
-
-    Returns
-    -------
-    lo, hi : ndarray, shape of ``theta1``
-        Bounds of ``theta_2 = q1 + q2`` [rad]; NaN where ``theta1`` is outside
-        ``[theta_m, pi - theta_m]``.
-    """
-    if not (0 < l2 < l1):
-        raise ConfigError(f"joint-space constraint: expected 0 < l2 < l1, got l1={l1}, l2={l2}")
-    th1 = np.asarray(theta1, dtype=np.float64)
-    s = np.arcsin(l2 / l1)
-    pi = np.pi
-    lo = np.full(th1.shape, np.nan)
-    hi = np.full(th1.shape, np.nan)
-    c1 = (th1 >= theta_m) & (th1 <= s)
-    c2 = (th1 >= pi - s) & (th1 <= pi - theta_m)
-    c3 = (th1 > s) & (th1 < pi - s)
-    with np.errstate(invalid="ignore"):
-        lo = np.where(c1, np.arcsin(np.clip(l1 * np.sin(th1) / l2, -1, 1)) + theta_m, lo)
-        hi = np.where(c1, pi + th1 - theta_m, hi)
-        lo = np.where(c2, theta_m - (pi - th1), lo)
-        hi = np.where(c2, pi + np.arcsin(np.clip(l1 * np.sin(pi - th1) / l2, -1, 1)), hi)
-        lo = np.where(c3, theta_m - (pi - th1), lo)
-        hi = np.where(c3, pi + th1 - theta_m, hi)
-    return lo, hi
-
-
-def satisfies_constraints(q: np.ndarray, l1: float, l2: float, theta_m: float) -> np.ndarray:
-    """Whether link angles ``q`` (shape (..., 2), our convention) lie in the paper's constrained space."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape[-1:] != (2,):
-        raise DimensionError(f"q: expected shape (..., 2), got {q.shape}")
-    lo, hi = theta2_range(q[..., 0], l1, l2, theta_m)
-    th2 = q[..., 0] + q[..., 1]
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(lo) & (th2 >= lo) & (th2 <= hi)
-
-
-def end_effector(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """End-effector position (x, y) [m], shape (..., 2)."""
-    q = np.asarray(q, dtype=np.float64)
-    th2 = q[..., 0] + q[..., 1]
-    return np.stack([l1 * np.cos(q[..., 0]) + l2 * np.cos(th2), l1 * np.sin(q[..., 0]) + l2 * np.sin(th2)], -1)
 
 
 def _path_ok(qa: np.ndarray, qb: np.ndarray, l1: float, l2: float, theta_m: float, n: int = 64) -> bool:
@@ -259,23 +200,6 @@ def point_to_point_reference(
 
 
 # -------------------------------------------------------------- Fourier
-def _coeffs(coeffs: Any) -> tuple[np.ndarray, np.ndarray]:
-    if isinstance(coeffs, Mapping):
-        a, b = coeffs.get("a"), coeffs.get("b")
-    else:
-        try:
-            a, b = coeffs
-        except (TypeError, ValueError) as exc:
-            raise ConfigError("Fourier coefficients: expected (a, b) or {'a': ..., 'b': ...}") from exc
-    a = np.atleast_2d(np.asarray(a, dtype=np.float64))
-    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
-    if a.shape != b.shape or a.shape[0] != 2:
-        raise DimensionError(f"Fourier coefficients: expected a and b of shape (2, H), got {a.shape} and {b.shape}")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise NonFiniteError("Fourier coefficients: expected finite values")
-    return a, b
-
-
 def fourier_reference(
     coeffs: Any, base_freq: float, duration: float, fs: float, q0: Any, t0: float = 0.0
 ) -> Reference:
@@ -295,7 +219,7 @@ def fourier_reference(
     q0 : array_like, shape (2,)
         Offset [rad].
     """
-    a, b = _coeffs(coeffs)
+    a, b = fourier_coefficients(coeffs)
     if not (np.isfinite(base_freq) and base_freq > 0):
         raise ConfigError(f"base_freq: expected a positive frequency, got {base_freq}")
     q0 = np.asarray(q0, dtype=np.float64).reshape(-1)
@@ -326,7 +250,7 @@ def random_fourier_coefficients(
     Used when no optimised excitation is shipped. Coefficients are drawn, scaled
     so that the excursion stays within ``excitation["amplitude"]`` and 80 % of the
     limits, and accepted when a whole period (sampled at 200 Hz) satisfies the
-    joint-space constraint. Returns the same keys as `load_excitation`.
+    joint-space constraint. Returns the same keys as `vsadyn.excitation.load_excitation`.
     """
     H = int(excitation["n_harmonics"])
     f = float(excitation["base_freq"])
@@ -352,49 +276,5 @@ def random_fourier_coefficients(
 
 
 def excitation_path(name: str = "excitation.json") -> Path:
-    """Path of the shipped excitation file (package data of `vsadyn`)."""
-    return Path(str(resources.files("vsadyn") / "data" / name))
-
-
-def load_excitation(path: str | Path | None = None) -> dict[str, Any] | None:
-    """The optimised excitation trajectory, or ``None`` if the file does not exist.
-
-    The file is JSON: ``{"base_freq": f, "n_harmonics": H, "a": [[...]], "b": [[...]],
-    "q0": [...], "duration": T}`` and optionally ``"val": {...}`` (a second
-    trajectory of the same form, for validation). This is the only function that
-    reads the format. Further entries (provenance such as the seed and the
-    condition numbers) are passed through unchanged. Raises `DataFileError`
-    for an unreadable or malformed file.
-    """
-    p = excitation_path() if path is None else Path(path)
-    if not p.is_file():
-        return None
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataFileError(f"{p}: not a readable excitation JSON file: {exc}") from exc
-
-    def check(e: Any, where: str) -> dict[str, Any]:
-        if not isinstance(e, Mapping):
-            raise DataFileError(f"{p}: {where}: expected a JSON object")
-        for k in ("base_freq", "a", "b", "q0"):
-            if k not in e:
-                raise DataFileError(f"{p}: {where}: missing key {k!r}")
-        try:
-            a, b = _coeffs((e["a"], e["b"]))
-            q0 = np.asarray(e["q0"], dtype=np.float64).reshape(-1)
-            f = float(e["base_freq"])
-        except (DimensionError, NonFiniteError, ConfigError, TypeError, ValueError) as exc:
-            raise DataFileError(f"{p}: {where}: {exc}") from exc
-        if q0.shape != (2,) or not f > 0:
-            raise DataFileError(f"{p}: {where}: expected q0 of 2 values and base_freq > 0")
-        out = {k: v for k, v in e.items() if k != "val"}
-        out.update(base_freq=f, n_harmonics=a.shape[1], a=a.tolist(), b=b.tolist(), q0=q0.tolist(), source=str(p.name))
-        if "duration" in e:
-            out["duration"] = float(e["duration"])
-        return out
-
-    out = check(d, "excitation")
-    if "val" in d:
-        out["val"] = check(d["val"], "val")
-    return out
+    """Path of the shipped excitation file (package data of `vsadyn.sim`)."""
+    return Path(str(resources.files("vsadyn.sim") / "data" / name))

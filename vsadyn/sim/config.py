@@ -7,7 +7,9 @@ springs, and are named as such in every result this library writes.
 
 The configuration is a nested dictionary. A scenario file (JSON) overrides any
 subset of it (`load_scenario`); unknown keys are refused with `ConfigError` so a
-typo never passes silently.
+typo never passes silently, and so is a value of another kind than the default's:
+a number where a number stands, a flag for a flag, and a table (list) of the
+same shape as the default's (a ragged or resized table is refused).
 """
 
 from __future__ import annotations
@@ -18,9 +20,11 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import ConfigError
+import numpy as np
 
-__all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "load_scenario", "config_hash"]
+from ..errors import ConfigError
+
+__all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "full_config", "load_scenario", "config_hash"]
 
 DEFAULT_CONFIG: dict[str, Any] = {
     # ------------------------------------------------------------------ arm
@@ -152,8 +156,46 @@ def default_config() -> dict[str, Any]:
     return copy.deepcopy(DEFAULT_CONFIG)
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_value(where: str, default: Any, val: Any) -> None:
+    """Refuse an override of another kind or shape than the default value (see the module docstring)."""
+    if isinstance(default, bool):
+        if not isinstance(val, bool):
+            raise ConfigError(f"config key {where!r}: expected true or false, got {val!r}")
+    elif _is_number(default):
+        if not _is_number(val) or not np.isfinite(val):
+            raise ConfigError(f"config key {where!r}: expected a finite number, got {val!r}")
+    elif isinstance(default, str):
+        if not isinstance(val, str):
+            raise ConfigError(f"config key {where!r}: expected a string, got {val!r}")
+    elif isinstance(default, (list, tuple)):
+        shape = np.shape(default)
+        if not isinstance(val, (list, tuple)):
+            raise ConfigError(f"config key {where!r}: expected a list of shape {list(shape)}, got {val!r}")
+        try:
+            arr = np.array(val, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(f"config key {where!r}: expected a table of numbers of shape {list(shape)}, "
+                              f"got a ragged or non-numeric table {val!r}") from None
+        if arr.shape != shape:
+            raise ConfigError(f"config key {where!r}: expected a table of shape {list(shape)}, got shape "
+                              f"{list(arr.shape)}")
+        if not np.all(np.isfinite(arr)) or any(isinstance(x, bool) for x in np.ravel(np.array(val, dtype=object))):
+            raise ConfigError(f"config key {where!r}: expected finite numbers, got {val!r}")
+
+
 def merge_config(base: Mapping[str, Any], overrides: Mapping[str, Any], _path: str = "") -> dict[str, Any]:
-    """Deep-merge ``overrides`` into a copy of ``base``; unknown keys raise `ConfigError`."""
+    """Deep-merge ``overrides`` into a copy of ``base``.
+
+    Unknown keys, and values of another kind or shape than the base's, raise
+    `ConfigError` naming the key.
+    """
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"config{' ' + _path.rstrip('.') if _path else ''}: expected a mapping, "
+                          f"got {type(overrides).__name__}")
     out = copy.deepcopy(dict(base))
     for key, val in overrides.items():
         where = f"{_path}{key}"
@@ -164,8 +206,14 @@ def merge_config(base: Mapping[str, Any], overrides: Mapping[str, Any], _path: s
                 raise ConfigError(f"config key {where!r}: expected a mapping, got {type(val).__name__}")
             out[key] = merge_config(out[key], val, where + ".")
         else:
+            _check_value(where, out[key], val)
             out[key] = copy.deepcopy(val)
     return out
+
+
+def full_config(config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The default configuration with ``config`` (a full or partial configuration) merged in."""
+    return default_config() if config is None else merge_config(default_config(), config)
 
 
 def load_scenario(path: str | Path | None = None, base: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -31,32 +31,25 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from . import twolink
-from .config import config_hash, default_config, merge_config
+from .. import __version__, twolink
+from ..errors import ConfigError, DimensionError
+from ..model import ArmModel, Friction, friction_law
+from ..recording import N_LEVELS, Recording, check_levels
+from .arm import nominal_arm, true_arm
+from .config import config_hash, full_config
 from .contact import Collision, collision_tracks, contact_torque, sample_collisions
 from .controller import GainScheduledPID
-from .errors import ConfigError, DimensionError, StiffnessLevelError
-from .model import ArmModel, Friction
 from .motion import Reference, point_to_point_reference
-from .recording import N_LEVELS, Recording
-from .sensors import encoder_resolution, velocity_alpha
+from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
 
-__all__ = ["Scenario", "PlantDynamics", "Trajectory", "integrate", "simulate", "stiffness_track", "VERSION"]
-
-VERSION = "0.1.0"
+__all__ = ["Scenario", "PlantDynamics", "Trajectory", "integrate", "simulate", "stiffness_track"]
 
 
 def _check_level_pair(lv: Any, where: str) -> tuple[int, int]:
-    vals = list(np.asarray(lv).reshape(-1)) if np.ndim(lv) else [lv]
-    if np.ndim(lv) != 1 or len(vals) != 2:
+    if np.ndim(lv) != 1 or np.shape(lv)[0] != 2:
         raise DimensionError(f"{where}: expected a pair of levels (l1, l2), got shape {np.shape(lv)}")
-    try:
-        fl = [float(v) for v in vals]
-    except (TypeError, ValueError) as exc:
-        raise StiffnessLevelError(f"{where}: expected integer levels 1..{N_LEVELS}, got {np.asarray(lv).tolist()}") from exc
-    if any(not (np.isfinite(v) and v == round(v) and 1 <= v <= N_LEVELS) for v in fl):
-        raise StiffnessLevelError(f"{where}: expected levels 1..{N_LEVELS}, got {np.asarray(lv).tolist()}")
-    return int(fl[0]), int(fl[1])
+    l1, l2 = check_levels(lv, N_LEVELS, where).tolist()
+    return int(l1), int(l2)
 
 
 @dataclass
@@ -212,16 +205,15 @@ class PlantDynamics:
             lf = mf = Friction.zero(2)
         col = lambda k: np.stack([getattr(lf, k), getattr(mf, k)])[:, :, None]  # (2 sides, 2 joints, 1)
         self.fc, self.fv, self.fs = col("coulomb"), col("viscous"), col("stribeck")
-        self.inv_vs, self.inv_vsm = 1.0 / col("v_stribeck"), 1.0 / col("v_smooth")
+        self.vs, self.vsm = col("v_stribeck"), col("v_smooth")
         self.friction = bool(friction) and bool(np.any(self.fc) or np.any(self.fv) or np.any(self.fs))
         self.hold = None if hold is None else np.asarray(hold, dtype=bool)
         if self.hold is not None and self.hold.shape != (4,):
             raise DimensionError(f"hold: expected 4 flags (link1, link2, motor1, motor2), got {self.hold.shape}")
 
     def friction_torque(self, v: np.ndarray) -> np.ndarray:
-        """Link and motor friction for velocities ``v`` of shape (2, 2, B) (side, joint, run)."""
-        r = v * self.inv_vs
-        return (self.fc + self.fs * np.exp(-r * r)) * np.tanh(v * self.inv_vsm) + self.fv * v
+        """Link and motor friction (`vsadyn.friction_law`) for velocities ``v`` of shape (2, 2, B) (side, joint, run)."""
+        return friction_law(v, self.fc, self.fv, self.fs, self.vs, self.vsm)
 
     def derivative(
         self, x: np.ndarray, tau_m: np.ndarray, K: np.ndarray, F: np.ndarray, s: np.ndarray, on2: np.ndarray,
@@ -381,10 +373,6 @@ def integrate(
 
 
 # -------------------------------------------------------- closed loop runs
-def _full_config(config: Mapping[str, Any] | None) -> dict[str, Any]:
-    return default_config() if config is None else merge_config(default_config(), config)
-
-
 def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainScheduledPID, cfg: Mapping[str, Any]) -> dict:
     """Everything of one run that does not depend on the closed loop: reference, levels, contacts, plan."""
     fs = float(cfg["controller"]["rate"])
@@ -464,11 +452,13 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
         raise ConfigError(f"sensors.rate: expected the controller rate {fs} Hz, got {sens['rate']}")
     res_q = encoder_resolution(sens["link_encoder_counts"])
     res_th = encoder_resolution(sens["motor_encoder_counts"])
-    alpha = velocity_alpha(float(sens["velocity_cutoff"]), fs)
+    cutoff = float(sens["velocity_cutoff"])
     x = np.stack([p["x0"] for p in preps], axis=-1)  # (4, 2, B)
-    qm = res_q * np.round(x[0] / res_q)
-    thm = res_th * np.round(x[1] / res_th)
-    vq, vth = x[2].copy(), x[3].copy()
+    # the robot's sensors: quantised encoders and causal velocity estimates, started at the true velocity
+    qm, thm = quantise(x[0], res_q), quantise(x[1], res_th)
+    est_q = VelocityEstimator(qm, fs, cutoff, v0=x[2])
+    est_th = VelocityEstimator(thm, fs, cutoff, v0=x[3])
+    vq, vth = est_q.v, est_th.v
     ctrl.reset(B)
     h = 1.0 / rate
     fr = np.array([[i / nsub, (i + 0.5) / nsub, (i + 1) / nsub] for i in range(nsub)]).reshape(-1, 1)
@@ -486,11 +476,8 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
         steps = tqdm(steps, desc=f"batch {position}", position=position, leave=False, mininterval=1.0)
     for k in steps:
         if k > 0:
-            qn = res_q * np.round(x[0] / res_q)
-            thn = res_th * np.round(x[1] / res_th)
-            vq = vq + alpha * ((qn - qm) * fs - vq)
-            vth = vth + alpha * ((thn - thm) * fs - vth)
-            qm, thm = qn, thn
+            qm, thm = quantise(x[0], res_q), quantise(x[1], res_th)
+            vq, vth = est_q.step(qm), est_th.step(thm)
         Q[k] = x[0]; TH[k] = x[1]; DQ[k] = x[2]; DTH[k] = x[3]; VQ[k] = vq; VTH[k] = vth
         tau = ctrl.step(thd[k], tff[k], qr[k], dqr[k], lvi[k], qm, vq, thm, vth)
         TAU[k] = tau
@@ -513,18 +500,15 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     a, b = prep["n_w"], prep["n_w"] + prep["n"]
     take = lambda key: out[key][a:b, :, j]
     q_true, th_true = take("Q"), take("TH")
-    res_q = encoder_resolution(sens["link_encoder_counts"])
-    res_th = encoder_resolution(sens["motor_encoder_counts"])
-    q_m = res_q * np.round(q_true / res_q)
-    th_m = res_th * np.round(th_true / res_th)
+    q_m = quantise(q_true, encoder_resolution(sens["link_encoder_counts"]))
+    th_m = quantise(th_true, encoder_resolution(sens["motor_encoder_counts"]))
     levels = prep["levels"][a:b]
-    K_nom = nominal.stiffness_table[np.arange(2)[None, :], levels.astype(np.int64) - 1]
-    tau_J = K_nom * (th_m - q_m)
+    tau_J = reported_joint_torque(th_m, q_m, nominal.stiffness(levels))
     tau_m = take("TAU").copy()
     if sc.noise:
-        rng = np.random.default_rng(prep["noise_seed"])
-        tau_J = tau_J + rng.standard_normal(tau_J.shape) * np.asarray(sens["tau_J_noise"], dtype=np.float64)
-        tau_m = tau_m + rng.standard_normal(tau_m.shape) * np.asarray(sens["tau_m_noise"], dtype=np.float64)
+        rng = np.random.default_rng(prep["noise_seed"])  # one stream: the joint torque's noise, then the current's
+        tau_J = tau_J + white_noise(rng, tau_J.shape, sens["tau_J_noise"])
+        tau_m = tau_m + white_noise(rng, tau_m.shape, sens["tau_m_noise"])
     tr = {k: v[a:b] for k, v in prep["tracks"].items()}
     p = twolink.TwoLinkParams.from_model(plant)
     tau_ext = contact_torque(q_true, tr["signed"], tr["point"], tr["link"], p.a)
@@ -538,7 +522,7 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
         "scenario": desc,
         "level": int(sc.schedule[0][1][0]) if constant else None,
         "config_hash": chash,
-        "version": VERSION,
+        "version": __version__,
         "plant": plant.name,
         "plant_deviation": cfg["plant_deviation"],
         "collisions": cols,
@@ -605,7 +589,7 @@ def simulate(
     ----------
     scenarios : list of Scenario
     plant : ArmModel, optional
-        The simulated arm (default: ``ArmModel.true_plant(config)``).
+        The simulated arm (default: `vsadyn.sim.true_arm` of ``config``).
     config : mapping, optional
         Overrides of the default configuration (unknown keys raise `ConfigError`).
     progress : bool
@@ -616,20 +600,20 @@ def simulate(
         calls this with more than one worker needs the ``if __name__ == "__main__":`` guard.
     nominal : ArmModel, optional
         The model the controller uses and the robot's torque report assumes
-        (default: ``ArmModel.nominal(config)``).
+        (default: `vsadyn.sim.nominal_arm` of ``config``).
     sink : callable, optional
         Called with each recording inside the process that simulated it (it must be
         picklable); its return values replace the recordings in the result.
     """
-    cfg = _full_config(config)
+    cfg = full_config(config)
     scenarios = list(scenarios)
     if not scenarios:
         return []
     for sc in scenarios:
         if not isinstance(sc, Scenario):
             raise ConfigError(f"simulate: expected Scenario objects, got {type(sc).__name__}")
-    plant = ArmModel.true_plant(cfg) if plant is None else plant
-    nominal = ArmModel.nominal(cfg) if nominal is None else nominal
+    plant = true_arm(cfg) if plant is None else plant
+    nominal = nominal_arm(cfg) if nominal is None else nominal
     nb = max(1, min(int(cfg["sim"]["n_batches"]), len(scenarios)))
     groups = [list(range(b, len(scenarios), nb)) for b in range(nb)]
     chash = config_hash(cfg)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import Recording
+from ..recording import Recording
 
 __all__ = ["plot_recording", "pick_stretch"]
 

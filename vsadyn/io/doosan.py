@@ -49,9 +49,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError, DataFileError
-from .fileio import atomic_write
-from .recording import Recording
+from ..errors import ConfigError, DataFileError, SignalError
+from ..events import event_runs
+from ..fileio import atomic_write
+from ..recording import Recording
 
 __all__ = [
     "DOOSAN_FS",
@@ -63,7 +64,6 @@ __all__ = [
     "load_doosan",
     "split_doosan",
     "load_doosan_split",
-    "collision_free_segments",
 ]
 
 #: sampling rate of the stream [Hz]
@@ -275,18 +275,16 @@ def split_doosan(rec: Recording, train_fraction: float = TRAIN_FRACTION) -> Doos
     if not (isinstance(train_fraction, (int, float)) and 0.0 < float(train_fraction) < 1.0):
         raise ConfigError(f"train_fraction: expected a number in (0, 1), got {train_fraction!r}")
     if rec.label is None:
-        raise DataFileError(f"recording {rec.meta.get('name', '?')!r}: expected a collision label to split on")
+        raise SignalError(f"recording {rec.meta.get('name', '?')!r}: expected a collision label to split on")
     n = rec.n_samples
     b = int(np.floor(float(train_fraction) * n))
-    lab = rec.label.astype(np.int8)
-    d = np.diff(np.concatenate(([0], lab, [0])))
-    on, off = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    on, off = event_runs(rec.label)
     straddle = (on < b) & (off > b)
     dropped = [(int(s), int(e)) for s, e in zip(on[straddle], off[straddle])]
     train_stop = min([b] + [s for s, _ in dropped])
     eval_start = max([b] + [e for _, e in dropped])
     if train_stop <= 0 or eval_start >= n:
-        raise DataFileError(f"split at row {b} of {n} leaves an empty part")
+        raise ConfigError(f"train_fraction {train_fraction}: the split at row {b} of {n} leaves an empty part")
     train = rec.slice(0, train_stop)
     ev = rec.slice(eval_start, n)
     for part, name in ((train, "train"), (ev, "eval")):
@@ -303,44 +301,3 @@ def load_doosan_split(
 ) -> DoosanSplit:
     """`load_doosan` then `split_doosan`."""
     return split_doosan(load_doosan(path, cache_dir=cache_dir), train_fraction)
-
-
-def collision_free_segments(rec: Recording, margin_s: float = 0.5, min_s: float = 2.0) -> list[Recording]:
-    """The stretches of a recording at least ``margin_s`` away from every collision event.
-
-    Useful to identify a model from the collision-free part of a training
-    stream: each event is widened by ``margin_s`` on both sides (the arm
-    still moves off the contact after the label falls), and the stretches
-    that remain and last at least ``min_s`` are returned as recordings.
-
-    Parameters
-    ----------
-    rec : Recording
-    margin_s : float
-        Guard time around each event [s].
-    min_s : float
-        Shortest stretch kept [s].
-
-    Returns
-    -------
-    list of Recording
-        Slices of ``rec`` in time order (``meta["slice"]`` gives their rows).
-    """
-    if not (margin_s >= 0 and min_s > 0):
-        raise ConfigError(f"margin_s, min_s: expected margin_s >= 0 and min_s > 0, got {margin_s!r}, {min_s!r}")
-    n = rec.n_samples
-    if rec.label is None:
-        busy = np.zeros(n, bool)
-    else:
-        m = int(round(margin_s * rec.fs))
-        lab = rec.label.astype(bool)
-        busy = lab.copy()
-        if m > 0 and lab.any():
-            c = np.concatenate(([0], np.cumsum(lab, dtype=np.int64)))
-            lo = np.clip(np.arange(n) - m, 0, n)
-            hi = np.clip(np.arange(n) + m + 1, 0, n)
-            busy = (c[hi] - c[lo]) > 0
-    d = np.diff(np.concatenate(([0], (~busy).astype(np.int8), [0])))
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    k = int(np.ceil(min_s * rec.fs))
-    return [rec.slice(int(s), int(e)) for s, e in zip(starts, ends) if e - s >= k]

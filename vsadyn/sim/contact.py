@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 __all__ = ["Collision", "sample_collisions", "force_profile", "contact_torque", "collision_tracks"]
 

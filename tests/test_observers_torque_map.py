@@ -1,0 +1,88 @@
+"""The torque-map residual detector (observers) and the map's fit (identification) on a synthetic 6-joint stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from identification import fit_torque_map
+from observers import ResidualDetector, TorqueMapResidual
+from vsadyn import DimensionError, NotFittedError, Recording, SignalError, TorqueMap, collision_free_segments
+
+FS = 100.0
+
+
+def stream(n=6000, nj=6, seed=0, events=((2500, 2560), (4200, 4230))) -> Recording:
+    """A synthetic 6-joint stream: tau_m = 0.5 tau_dyn + friction + noise, plus contact torque during events."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / FS
+    phase = rng.uniform(0, 2 * np.pi, nj)
+    q = 0.5 * np.sin(0.7 * t[:, None] + phase)
+    dq = 0.35 * np.cos(0.7 * t[:, None] + phase)
+    tau_dyn = 3.0 * np.sin(q) + 0.2 * dq
+    tau_m = 0.5 * tau_dyn + 0.3 * np.tanh(dq / 0.02) + 0.4 * dq + 0.01 * rng.normal(size=(n, nj))
+    label = np.zeros(n, np.int8)
+    for a, b in events:
+        label[a:b] = 1
+        tau_m[a:b, 1] += 0.8
+    return Recording(t=t, q=q, dq=dq, tau_m=tau_m, q_ref=q, dq_ref=dq, label=label, extras={"tau_dyn": tau_dyn},
+                     meta={"name": "synthetic", "split": "train"}, fs=FS)
+
+
+def fitted_map(rec: Recording) -> TorqueMap:
+    return fit_torque_map(collision_free_segments(rec, margin_s=0.5, min_s=2.0))
+
+
+def test_fit_recovers_the_map():
+    m = fitted_map(stream(seed=1))
+    np.testing.assert_allclose(m.gain, 0.5, rtol=0.02)
+    np.testing.assert_allclose(m.friction.coulomb, 0.3, rtol=0.05)
+    np.testing.assert_allclose(m.friction.viscous, 0.4, rtol=0.05)
+    assert len(m.info["joints"]) == 6 and m.info["joints"][0]["rmse"] < 0.02
+    assert TorqueMap.from_dict(m.to_dict()).to_dict() == m.to_dict()
+
+
+@pytest.mark.parametrize("threshold", ["constant", "dynamic"])
+def test_detects_and_streams_like_predict(threshold):
+    train, test = stream(seed=1), stream(seed=2)
+    det = ResidualDetector(fitted_map(train), threshold=threshold).fit([train])
+    dec = det.predict(test)
+    assert dec[2500:2560].any() and dec[4200:4230].any()
+    assert dec[:2400].mean() < 0.01
+    np.testing.assert_array_equal(det.predict_stream(test), dec)
+
+
+def test_is_causal():
+    train, test = stream(seed=1), stream(seed=2)
+    det = ResidualDetector(fitted_map(train)).fit([train])
+    base = det.score(test)
+    k = 3000
+    bumped = test.slice(0, test.n_samples)
+    bumped.tau_m = bumped.tau_m.copy()
+    bumped.tau_m[k + 1:] += 5.0
+    bumped.dq_ref = bumped.dq_ref.copy()
+    bumped.dq_ref[k + 1:] *= -1
+    np.testing.assert_array_equal(det.score(bumped)[: k + 1], base[: k + 1])
+
+
+def test_before_fit_dropped_samples_and_bad_recordings():
+    train = stream(seed=1)
+    det = ResidualDetector(fitted_map(train))
+    with pytest.raises(NotFittedError, match="call fit"):
+        det.score(stream())
+    det.fit([train])
+    s = det.stream()
+    rec = stream(seed=2)
+    first = s.step(rec.sample(0))
+    bad = rec.sample(1)
+    bad.tau_m = np.full(6, np.nan)
+    assert s.step(bad) == first and s.fault
+    s.step(rec.sample(2))
+    assert not s.fault
+    no_ref = Recording(t=rec.t, q=rec.q, dq=rec.dq, tau_m=rec.tau_m, fs=FS)
+    with pytest.raises(SignalError, match="no signal 'tau_dyn', which the torque map needs"):
+        det.score(no_ref)
+    with pytest.raises(DimensionError, match="expected 6 joints"):
+        TorqueMapResidual(det.torque_map).residual(stream(nj=5))
+    with pytest.raises(TypeError, match="vsadyn.TorqueMap"):
+        TorqueMapResidual({"gain": [1.0]})

@@ -1,0 +1,41 @@
+"""vsadyn.sim: the simulator of the two-link DVSA arm and the paper's data protocol.
+
+- `config`: every assumed number of the simulated arm (`DEFAULT_CONFIG`, scenario files);
+- `arm`: the nominal and the "true" `vsadyn.ArmModel` (`nominal_arm`, `true_arm`);
+- `simulator`: the batched closed-loop integrator (`Scenario`, `simulate`, `integrate`);
+- `sensors`, `controller`, `contact`, `motion`: encoders, torque report and noise; the
+  gain-scheduled PID; the operator's collisions; point-to-point and Fourier references;
+- `protocol`: the paper's splits written as a dataset (`generate_dataset`);
+- ``python -m vsadyn.generate`` and ``python -m vsadyn.bench``: the commands.
+
+The libraries (`observers`, `identification`, `learned`) never import this
+package: what they need of the simulated arm, the caller passes.
+"""
+
+from .arm import builtin_urdf_path, nominal_arm, true_arm
+from .config import DEFAULT_CONFIG, config_hash, default_config, full_config, load_scenario, merge_config
+from .contact import Collision
+from .motion import Reference, fourier_reference
+from .protocol import PROTOCOLS, generate_dataset, protocol_scenarios
+from .simulator import Scenario, integrate, simulate
+
+__all__ = [
+    "DEFAULT_CONFIG",
+    "default_config",
+    "full_config",
+    "merge_config",
+    "load_scenario",
+    "config_hash",
+    "builtin_urdf_path",
+    "nominal_arm",
+    "true_arm",
+    "Collision",
+    "Reference",
+    "fourier_reference",
+    "Scenario",
+    "simulate",
+    "integrate",
+    "PROTOCOLS",
+    "generate_dataset",
+    "protocol_scenarios",
+]

@@ -1,0 +1,225 @@
+"""The paper's data protocol: splits, files, caching.
+
+``generate_dataset(protocol="paper", out=DIR, seed=0, scale=1.0)`` simulates the
+splits below (durations times ``scale``), cutting long ones into recordings of
+at most ``sim.chunk_duration`` seconds, and writes::
+
+    DIR/<split>_L<level>_<k>.npz     one Recording per file, k = 000, 001, ... within (split, level)
+    DIR/manifest.json                name, protocol, seed, scale, config_hash, version, and per file:
+                                     file, name, split, level, duration, events, sha256
+
+=================  =====  ===================================================  ===========
+split              level  content                                              duration
+=================  =====  ===================================================  ===========
+train_collision    4      random collisions, first half link 1, second link 2  240 s
+train_free         4      collision-free point-to-point motion                 300 s
+test_collision     4,3,2  random collisions, half link 1, half link 2          600 s each
+test_free          4,3,2  collision-free point-to-point motion                 900 s each
+excitation         4      Fourier excitation (identification), collision-free  180 s
+excitation_val     4      a second excitation segment / trajectory             60 s
+=================  =====  ===================================================  ===========
+
+The excitation splits use the optimised trajectory shipped as
+``vsadyn/sim/data/excitation.json`` when it exists (its ``val`` entry, if present,
+for ``excitation_val``; otherwise the segment of the same series that follows
+the ``excitation`` split). Without that file a seeded random Fourier series
+inside the constraints is used, and a second one for ``excitation_val``.
+
+Every recording draws from ``SeedSequence((seed, split index, level, k))``, so a
+file does not depend on which other files are generated with it, nor on the
+number of worker processes (tested). Files are written atomically, with fixed zip
+timestamps so that the same seed gives bit-identical files. A second call with
+the same protocol, seed, scale and configuration verifies the sha256 of every
+file and reuses them; a missing or mismatching file is simulated again (alone:
+a run's numbers do not depend on which other runs share its batch).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .. import __version__
+from ..dataset import SPLITS, Dataset, file_ok, read_manifest, write_dataset, write_recording
+from ..errors import ConfigError, DataFileError
+from ..recording import Recording
+from ..twolink import TwoLinkParams
+from .arm import nominal_arm, true_arm
+from .config import config_hash, full_config
+from ..excitation import load_excitation
+from .motion import Reference, excitation_path, fourier_reference, random_fourier_coefficients
+from .simulator import Scenario, simulate
+
+__all__ = ["PROTOCOLS", "generate_dataset", "protocol_scenarios"]
+
+#: split -> list of (level, [(duration [s], collision links or None for collision-free), ...], kind)
+PROTOCOLS: dict[str, list[tuple[str, int, list[tuple[float, tuple | None]], str]]] = {
+    "paper": (
+        [("train_collision", 4, [(120.0, (0,)), (120.0, (1,))], "p2p"), ("train_free", 4, [(300.0, None)], "p2p")]
+        + [("test_collision", lv, [(300.0, (0,)), (300.0, (1,))], "p2p") for lv in (4, 3, 2)]
+        + [("test_free", lv, [(900.0, None)], "p2p") for lv in (4, 3, 2)]
+        + [("excitation", 4, [(180.0, None)], "excitation"), ("excitation_val", 4, [(60.0, None)], "excitation")]
+    ),
+}
+
+
+def _excitation_coeffs(seed: int, cfg: Mapping[str, Any], l1: float, l2: float) -> dict[str, Any]:
+    """The excitation trajectories: ``{"train": coeffs, "val": coeffs or None, "source": ...}``."""
+    shipped = load_excitation(excitation_path(cfg["excitation"]["file"]))
+    if shipped is not None:
+        return {"train": shipped, "val": shipped.get("val"), "source": shipped["source"]}
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), len(SPLITS), 0, 0]))
+    tr = random_fourier_coefficients(rng, l1, l2, cfg["motion"], cfg["excitation"])
+    va = random_fourier_coefficients(rng, l1, l2, cfg["motion"], cfg["excitation"])
+    return {"train": tr, "val": va, "source": "random"}
+
+
+def protocol_scenarios(
+    protocol: str = "paper", seed: int = 0, scale: float = 1.0, config: Mapping[str, Any] | None = None
+) -> list[Scenario]:
+    """The scenarios of a protocol, in file order (see the module docstring)."""
+    if protocol not in PROTOCOLS:
+        raise ConfigError(f"protocol: expected one of {sorted(PROTOCOLS)}, got {protocol!r}")
+    if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
+        raise ConfigError(f"scale: expected a positive number, got {scale!r}")
+    cfg = full_config(config)
+    chunk = float(cfg["sim"]["chunk_duration"])
+    fs = float(cfg["controller"]["rate"])
+    warm = float(cfg["sim"]["warmup"])
+    if chunk <= 0:
+        raise ConfigError(f"sim.chunk_duration: expected > 0, got {chunk}")
+    nominal = nominal_arm(cfg)
+    l1, l2 = TwoLinkParams.from_model(nominal).link_lengths
+    exc = None
+    out: list[Scenario] = []
+    for split, level, parts, kind in PROTOCOLS[protocol]:
+        k = 0
+        offset = 0.0
+        for dur, links in parts:
+            d = dur * scale
+            n_chunks = max(1, math.ceil(d / chunk - 1e-9))
+            d_chunk = round(d / n_chunks * fs) / fs
+            if d_chunk <= 0:
+                raise ConfigError(f"scale {scale}: split {split} would have empty recordings")
+            for _ in range(n_chunks):
+                name = f"{split}_L{level}_{k:03d}"
+                sseed = (int(seed), SPLITS.index(split), int(level), k)
+                meta = {"split": split, "level": int(level), "protocol": protocol, "index": k,
+                        "collision_links": [] if links is None else list(links)}
+                ref = None
+                if kind == "excitation":
+                    if exc is None:
+                        exc = _excitation_coeffs(seed, cfg, l1, l2)
+                    coeffs = exc["train"]
+                    start = offset
+                    if split == "excitation_val":
+                        if exc["val"] is not None:
+                            coeffs = exc["val"]
+                        else:
+                            start = offset + 180.0 * scale
+                    n = int(round((d_chunk + warm) * fs)) + 2
+                    r = fourier_reference(coeffs, coeffs["base_freq"], n / fs, fs, coeffs["q0"], t0=start - warm)
+                    ref = Reference(r.t - start, r.q, r.dq, r.ddq)
+                    meta["excitation"] = {"source": exc["source"], "start": start,
+                                          "base_freq": coeffs["base_freq"]}
+                out.append(Scenario(
+                    name=name, duration=d_chunk, seed=sseed, levels=(level, level), reference=ref,
+                    collisions="random" if links is not None else [],
+                    collision_links=tuple(links) if links is not None else (0, 1), meta=meta,
+                ))
+                k += 1
+                offset += d_chunk
+    return out
+
+
+class _Saver:
+    """Sink of `simulate`: writes a recording into ``root`` and returns its manifest entry."""
+
+    def __init__(self, root: str) -> None:
+        self.root = root
+
+    def __call__(self, rec: Recording) -> dict[str, Any]:
+        return write_recording(rec, self.root)
+
+
+def _dataset_key(protocol: str, seed: int, scale: float, cfg: Mapping[str, Any]) -> str:
+    exc = load_excitation(excitation_path(cfg["excitation"]["file"]))
+    return config_hash({"protocol": protocol, "seed": int(seed), "scale": float(scale), "config": cfg,
+                        "version": __version__, "excitation": exc})
+
+
+def generate_dataset(
+    protocol: str = "paper",
+    out: str | Path = "runs/data",
+    seed: int = 0,
+    scale: float = 1.0,
+    config: Mapping[str, Any] | None = None,
+    n_workers: int | None = None,
+    progress: bool = False,
+    force: bool = False,
+) -> Dataset:
+    """Simulate a protocol's splits into ``out`` (or reuse the files of an identical earlier run).
+
+    Parameters
+    ----------
+    protocol : str
+        ``"paper"`` (see the module docstring).
+    out : path
+        Dataset folder (created).
+    seed : int
+    scale : float
+        Multiplies every duration (0.05 gives a quick dataset).
+    config : mapping, optional
+        Overrides of the default configuration.
+    n_workers : int, optional
+        Worker processes (never changes the files).
+    progress : bool
+        tqdm progress bars.
+    force : bool
+        Regenerate even if an identical dataset is present.
+    """
+    cfg = full_config(config)
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
+    scenarios = protocol_scenarios(protocol, seed, scale, cfg)
+    root = Path(out)
+    key = _dataset_key(protocol, seed, scale, cfg)
+    previous: dict[str, dict[str, Any]] = {}
+    if not force and (root / "manifest.json").is_file():
+        try:
+            m = read_manifest(root)
+        except DataFileError:
+            m = None
+        if m is not None and m["config_hash"] == key:
+            previous = {e["name"]: e for e in m["files"] if file_ok(root, e)}
+            if len(previous) == len(m["files"]) == len(scenarios):
+                return Dataset(root=root, manifest=m)
+    root.mkdir(parents=True, exist_ok=True)
+    for sc in scenarios:
+        sc.meta["config_hash"] = key
+        sc.meta["dataset_seed"] = int(seed)
+    todo = [sc for sc in scenarios if sc.name not in previous]
+    nominal, true = nominal_arm(cfg), true_arm(cfg)
+    made = simulate(todo, true, cfg, progress=progress, n_workers=n_workers, nominal=nominal,
+                    sink=_Saver(str(root)))
+    by_name = dict(previous)
+    by_name.update({e["name"]: e for e in made})
+    entries = [by_name[sc.name] for sc in scenarios]
+    return write_dataset(
+        root, entries,
+        name=f"{protocol}-seed{seed}-scale{scale:g}",
+        protocol=protocol,
+        seed=int(seed),
+        scale=float(scale),
+        config_hash=key,
+        version=__version__,
+        fs=float(cfg["controller"]["rate"]),
+        assumptions="simulated DVSA arm; every number in 'config' is a stated assumption (vsadyn.sim.config)",
+        config=cfg,
+        # the robot as a lab knows it (nominal CAD model, the data sheet's stiffness table) and the simulated truth,
+        # so that identification and validation need nothing but the dataset
+        models={"nominal": nominal.to_dict(), "true": true.to_dict()},
+    )
