@@ -45,6 +45,7 @@ import numpy as np
 import scipy.signal
 
 from vsadyn.detector import as_recording_list, require_signals
+from vsadyn.recording import check_levels
 from vsadyn.errors import ConfigError, DimensionError, RankDeficientError, StiffnessLevelError, TrainingDataError
 from vsadyn.model import ArmModel, Friction
 from vsadyn.recording import Recording
@@ -377,8 +378,9 @@ def identify(
     if nominal.stiffness_table is None:
         raise ConfigError(f"nominal: model {nominal.name!r} has rigid joints (no stiffness table); this procedure "
                           "identifies series-elastic joints (link side, motor side and spring stiffness)")
-    if not (isinstance(level, (int, np.integer)) and 1 <= level <= nominal.stiffness_table.shape[1]):
-        raise StiffnessLevelError(f"level: expected an integer 1..{nominal.stiffness_table.shape[1]}, got {level!r}")
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)):
+        raise StiffnessLevelError(f"level: expected an integer 1..{nominal.n_levels}, got {level!r}")
+    level = int(check_levels(level, nominal.n_levels, "level"))
     spec = FilterSpec() if filter_spec is None else filter_spec
     recs = as_recording_list(recordings)
     nj = nominal.n_joints

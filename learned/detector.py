@@ -327,7 +327,9 @@ class LearnedDetector(Detector):
         try:
             ck = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises several types for foreign or damaged files
-            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): {exc}") from exc
+            first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
+            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
+                                  f"{type(exc).__name__}: {first}") from exc
         if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
             raise CheckpointError(f"{path}: expected a {CHECKPOINT_FORMAT} file")
         if ck.get("version") != CHECKPOINT_VERSION:

@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
-from vsadyn.errors import ConfigError, DimensionError, TimeAxisError, TrainingDataError
+from vsadyn.errors import ConfigError, TrainingDataError
 from vsadyn.recording import Recording, Sample
 
 from .kalman import KalmanDisturbanceObserver

@@ -108,6 +108,7 @@ class ObserverInputs:
             ratio = None
         self.tau_J_scale = ratio  # (nj, n_levels) or None
         self.n_levels = 0 if ratio is None else int(ratio.shape[1])
+        self._levels = range(1, self.n_levels + 1)
         self._ratio_rows = None if ratio is None else [list(map(float, ratio[j])) for j in range(nj)]
         self._lf = self.model.link_friction.joint_params()
         self._mf = self.model.motor_friction.joint_params()
@@ -198,7 +199,7 @@ class ObserverInputs:
             if lv is None:
                 return None
             l0, l1 = int(lv[0]), int(lv[1])
-            if not (1 <= l0 <= self.n_levels and 1 <= l1 <= self.n_levels):
+            if l0 not in self._levels or l1 not in self._levels:  # the reported table's levels
                 return None
             t0 *= self._ratio_rows[0][l0 - 1]
             t1 *= self._ratio_rows[1][l1 - 1]

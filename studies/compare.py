@@ -38,11 +38,11 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import ArmModel, ConfigError, OracleDetector, Recording, __version__
+from vsadyn import ArmModel, ConfigError, OracleDetector, Recording, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
-from vsadyn.sim import config_hash, generate_dataset, load_scenario, nominal_arm, true_arm
+from vsadyn.sim import config_hash, generate_dataset, load_scenario, nominal_arm, protocol_scenarios, simulate, true_arm
 
 from . import report
 from .metrics import STRENGTH_EDGES, detection_by_strength
@@ -66,7 +66,13 @@ METHODS = (
     "Oracle",
 )
 LEVELS = (4, 3, 2)
+#: --quick: every duration of the protocol times QUICK_SCALE, except the learned detectors' training collisions
+#: (times QUICK_TRAIN_SCALE: about a dozen events, fewer teach MAD-CNN nothing), trained for QUICK_EPOCHS epochs
 QUICK_SCALE = 0.04
+QUICK_TRAIN_SCALE = 0.15
+QUICK_EPOCHS = 10
+#: a learned detector that detects fewer than this share of its own training collisions has learned nothing
+LEARNED_MIN_TRAIN_SHARE = 0.5
 SWEEP_MS = tuple(float(c) for c in range(0, 21))
 MAIN_CF = (0.0, 15.0)
 
@@ -136,7 +142,7 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
 
     kw: dict[str, Any] = {"seed": seed, "progress": progress}
     if quick:
-        kw["epochs"] = 3
+        kw["epochs"] = QUICK_EPOCHS
     if name == "Hybrid":
         return HybridDetector(arm_model=model, observer_options=reported, **kw)
     return LearnedDetector(model=name, **kw)
@@ -179,7 +185,8 @@ def run_seed(
 
     def split(name: str) -> list[Recording]:  # each training split is read from disk once
         if name not in loaded:
-            loaded[name] = ds.select(name)
+            loaded[name] = quick_training_collisions(seed, cfg) if quick and name == "train_collision" \
+                else ds.select(name)
         return loaded[name]
 
     model, ident = identify_arm(split, cfg, out)
@@ -207,6 +214,8 @@ def run_seed(
         step = _step_us(det, example, 300 if quick else 3000)
         info[name] = {"kind": spec.kind, "train_s": float(train_s), "step_us": step, "note": spec.note,
                       "train_splits": list(spec.train)}
+        if spec.kind in ("learned", "hybrid"):
+            info[name].update(_learned_something(det, train, fs, quick))
         grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
         evals[name] = grid
         strength[name] = _strength(grid, peaks)
@@ -214,6 +223,31 @@ def run_seed(
         traces[name] = _example_signals(det, example, decisions["4"][ex_i][1])
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
             "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
+
+
+def quick_training_collisions(seed: int, cfg: Mapping[str, Any]) -> list[Recording]:
+    """The ``train_collision`` split simulated at `QUICK_TRAIN_SCALE` (the learned detectors' --quick training)."""
+    scenarios = [sc for sc in protocol_scenarios("paper", seed=seed, scale=QUICK_TRAIN_SCALE, config=cfg)
+                 if sc.meta["split"] == "train_collision"]
+    return list(simulate(scenarios, config=cfg))
+
+
+def _learned_something(det: Any, train: Sequence[Recording], fs: float, quick: bool) -> dict[str, Any]:
+    """How many of its own training collisions a learned detector detects (causal, no filter).
+
+    In a --quick run a detector below `LEARNED_MIN_TRAIN_SHARE` has learned nothing at that scale: its rows
+    are kept in results.json but marked, and the report does not show them as results.
+    """
+    coll = [r for r in train if r.n_events]
+    ev = report.evaluate_grid({"4": [report.trace(r, det.predict(r), free=False) for r in coll]}, fs, (0.0,),
+                              ("causal",))[("4", 0.0, "causal")]
+    detected = ev.events - ev.DFn
+    out: dict[str, Any] = {"train_events": int(ev.events), "train_detected": int(detected)}
+    if quick and ev.events and detected < LEARNED_MIN_TRAIN_SHARE * ev.events:
+        out["learned"] = False
+        out["note"] = (f"learned nothing at --quick scale: detects {detected} of its {ev.events} training "
+                       "collisions; not a result")
+    return out
 
 
 def _strength(grid: Mapping[tuple, Any], peaks: Mapping[str, np.ndarray]) -> list[dict]:
@@ -255,7 +289,7 @@ def _best(rows: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: s
 
 
 def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mapping[str, Any],
-             by_strength: Mapping[str, Any] | None = None) -> list[str]:
+             by_strength: Mapping[str, Any] | None = None, shown: set[str] | None = None) -> list[str]:
     from . import figures
 
     fig = out / "figures"
@@ -269,7 +303,9 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     for cf in MAIN_CF:
         written.append(figures.per_level_bars(rows, fig / f"per_level_cf{int(cf)}ms.png", cf_ms=cf, cf_mode="causal",
                                               title=f"DFn / DD / FPn per level, causal CF {cf:g} ms"))
-    dd = {m: g[("total", 0.0, "causal")].dd_ms for m, g in res0["evals"].items() if ("total", 0.0, "causal") in g}
+    shown = set(kinds) if shown is None else shown
+    dd = {m: g[("total", 0.0, "causal")].dd_ms for m, g in res0["evals"].items()
+          if ("total", 0.0, "causal") in g and m in shown}
     if dd:
         written.append(figures.dd_distributions(dd, fig / "dd_distributions.png",
                                                 title="Detection delay, all levels, no filter"))
@@ -278,8 +314,8 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
             by_strength, fig / "detection_by_strength.png",
             title="Detected share by collision strength (all levels, causal, no filter)"))
     ex: Recording = res0["example"]
-    onset = int(np.flatnonzero(ex.label)[0])
-    scores = {m: s["score"] for m, s in res0["traces"].items() if "score" in s and m != "Oracle"}
+    onset = int(event_runs(ex.label)[0][0])
+    scores = {m: s["score"] for m, s in res0["traces"].items() if m != "Oracle" and m in shown}
     pick = {m: scores[m] for m in ("MOB-dyn", "KF", "MAD-CNN", "Hybrid") if m in scores}
     written.append(figures.example_trace(
         ex.t, ex.label, fig / "example_trace.png",
@@ -300,8 +336,10 @@ def build_parser() -> ArgumentParser:
     g.add_argument("--seeds", type=int, nargs="+", help="several seeds: results are their mean and spread")
     p.add_argument("--scale", type=float, default=None,
                    help="shrink every duration of the protocol (1, or 0.04 with --quick, if not given)")
-    p.add_argument("--quick", action="store_true", help=f"small data (scale {QUICK_SCALE}) and short training: "
-                   "minutes, for a first look and the tests")
+    p.add_argument("--quick", action="store_true",
+                   help=f"a first look in minutes: test data at scale {QUICK_SCALE}, the learned detectors' training "
+                        f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
+                        "are marked, not reported")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
     p.add_argument("--scenario", default=None, help="JSON overrides of the arm/sensor/collision configuration")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
@@ -351,6 +389,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         minfo[name] = dict(per_seed[0]["methods"][name])
         minfo[name]["train_s"] = float(np.mean(ts))
         minfo[name]["step_us"] = float(np.mean(st)) if st else None
+        if "train_events" in minfo[name]:
+            for key in ("train_events", "train_detected"):
+                minfo[name][key] = int(sum(r["methods"][name][key] for r in per_seed))
+            flagged = [r["methods"][name] for r in per_seed if r["methods"][name].get("learned") is False]
+            if flagged:
+                minfo[name].update(learned=False, note=flagged[0]["note"])
     config = {
         "protocol": "paper",
         "seeds": seeds,
@@ -365,15 +409,18 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "wall_s": round(wall, 1),
         "datasets": [r["dataset"] for r in per_seed],
         "data_summary": per_seed[0]["summary"],
-        "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/config.py)",
+        "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/sim/config.py)",
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
     results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"],
                                    by_strength=_pool_strength(per_seed, methods))
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
-    kinds = {m: minfo[m]["kind"] for m in minfo}
-    figs = _figures(out, rows, kinds, per_seed[0], results["by_strength"])
+    shown = {m for m in minfo if minfo[m].get("learned") is not False}  # the figures show results only
+    kinds = {m: minfo[m]["kind"] for m in shown}
+    by_strength = dict(results["by_strength"], methods={m: v for m, v in results["by_strength"]["methods"].items()
+                                                          if m in shown})
+    figs = _figures(out, [r for r in rows if r["method"] in shown], kinds, per_seed[0], by_strength, shown)
     atomic_write_json(out / "figures.json", {"figures": figs})
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "

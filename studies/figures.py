@@ -30,6 +30,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vsadyn.errors import ConfigError, DimensionError  # noqa: E402
+from vsadyn.events import event_runs  # noqa: E402
 from vsadyn.fileio import atomic_write  # noqa: E402
 
 from .report import LEVELS, METHOD_NAMES  # noqa: E402
@@ -294,7 +295,7 @@ def example_trace(
     if t.ndim != 1 or lab.shape != (n,):
         raise DimensionError(f"t, label: expected shapes (N,) and (N,), got {t.shape} and {lab.shape}")
     if onset is None:
-        on = np.flatnonzero(np.diff(np.concatenate(([0], lab.astype(np.int8)))) == 1)
+        on, _ = event_runs(lab)
         if on.size == 0:
             raise ConfigError("example_trace: the label holds no collision event; give onset explicitly")
         onset = int(on[0])

@@ -45,12 +45,11 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 from tqdm.auto import tqdm
 
 from identification import fit_torque_map
 from observers import ResidualDetector, TorqueMapResidual, with_reference_acceleration
-from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments
+from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.io import load_doosan_split
@@ -187,7 +186,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                          title="Real robot: continuous filter sweep (FP per hour of the evaluation stream)")
     dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items()}
     figures.dd_distributions(dd, fig / "dd_distributions.png", title="Real robot: detection delay, no filter")
-    onset = int(np.flatnonzero(np.diff(np.r_[0, evalr.label]) == 1)[len(np.flatnonzero(np.diff(np.r_[0, evalr.label]) == 1)) // 2])
+    onsets, _ = event_runs(evalr.label)
+    onset = int(onsets[len(onsets) // 2])
     figures.example_trace(evalr.t, evalr.label, fig / "example_trace.png",
                           torque={f"tau_cmd[{j + 1}]": evalr.tau_m[:, j] for j in range(3)},
                           scores=scores, onset=onset, window_ms=(-500.0, 1500.0),

@@ -636,6 +636,9 @@ def render_markdown(
     the winner of each column; train and streaming step time.
     """
     validate_results(results)
+    hidden = {m: v for m, v in results["methods"].items() if v.get("learned") is False}
+    if hidden:  # a learned detector that learned nothing (--quick) is not a result: left out of every table
+        results = _without_methods(results, set(hidden))
     rows = results["rows"]
     idx = _index(rows)
     present = [m for m in METHOD_NAMES if m in results["methods"]]
@@ -880,10 +883,38 @@ def render_markdown(
     # ---- timing
     out.append("## Training time and streaming step time")
     out.append("")
-    body = [[m, results["methods"][m]["kind"], _fmt(results["methods"][m].get("train_s"), 1),
-             _fmt(results["methods"][m].get("step_us"), 1)] for m in present]
-    out.extend(_table(["Method", "Kind", "train (s)", "step (us)"], body))
+    meth = results["methods"]
+
+    def own(m: str) -> str:
+        n = meth[m].get("train_events")
+        return "-" if n is None else f"{meth[m]['train_detected']}/{n}"
+
+    body = [[m, meth[m]["kind"], _fmt(meth[m].get("train_s"), 1), _fmt(meth[m].get("step_us"), 1), own(m)]
+            for m in present]
+    out.extend(_table(["Method", "Kind", "train (s)", "step (us)", "own training collisions detected"], body))
+    if hidden:
+        out.append("## Not reported: learned nothing at this scale")
+        out.append("")
+        out.append("These learned detectors detect fewer than half of the collisions they were trained on, so "
+                   "their numbers here say nothing about them (their rows stay in results.json, marked "
+                   "`learned: false`). Run without --quick for results.")
+        out.append("")
+        out.extend(_table(["Method", "own training collisions detected"],
+                          [[m, f"{v.get('train_detected')}/{v.get('train_events')}"] for m, v in hidden.items()]))
     return "\n".join(out).rstrip() + "\n"
+
+
+def _without_methods(results: Mapping[str, Any], drop: set[str]) -> dict[str, Any]:
+    """A copy of a results object without the methods in ``drop`` (rows, operating points, strength bands)."""
+    out = dict(results)
+    out["methods"] = {m: v for m, v in results["methods"].items() if m not in drop}
+    out["rows"] = [r for r in results["rows"] if r["method"] not in drop]
+    out["operating_points"] = [o for o in results.get("operating_points", []) if o["method"] not in drop]
+    if isinstance(results.get("by_strength"), Mapping) and "methods" in results["by_strength"]:
+        bs = dict(results["by_strength"])
+        bs["methods"] = {m: v for m, v in bs["methods"].items() if m not in drop}
+        out["by_strength"] = bs
+    return out
 
 
 def write_markdown(path: str | Path, results: Mapping[str, Any], **kwargs: Any) -> Path:

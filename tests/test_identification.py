@@ -19,7 +19,6 @@ from vsadyn import ArmModel
 from vsadyn.sim import nominal_arm, true_arm
 from vsadyn.errors import (
     ConfigError,
-    DataFileError,
     DimensionError,
     NonFiniteError,
     RankDeficientError,
@@ -348,7 +347,7 @@ BAD = [
     ("no tau_m", lambda rec, t, n: [_no_motor(rec)], {}, SignalError, r"no signal 'tau_m', which identification needs"),
     ("empty", lambda rec, t, n: [], {}, TrainingDataError, r"at least one training recording"),
     ("method", lambda rec, t, n: [rec], {"method": "lasso"}, ConfigError, r"method: expected one of"),
-    ("level arg", lambda rec, t, n: [rec], {"level": 5}, StiffnessLevelError, r"level: expected an integer 1..4"),
+    ("level arg", lambda rec, t, n: [rec], {"level": 5}, StiffnessLevelError, r"level: expected integer levels 1..4, got \[5\]"),
 ]
 
 

@@ -21,7 +21,6 @@ from identification.excitation import (
     regressor_condition,
 )
 from identification.regressor import base_parameters
-from vsadyn import ArmModel
 from vsadyn.errors import ConfigError, DataFileError, DimensionError
 from vsadyn.excitation import load_excitation as vsadyn_load_excitation
 from vsadyn.sim import builtin_urdf_path, default_config, nominal_arm

@@ -24,7 +24,6 @@ from vsadyn import (
     TrainingDataError,
     DimensionError,
     NonFiniteError,
-    NotFittedError,
     Recording,
     TimeAxisError,
 )
@@ -347,6 +346,7 @@ def test_mad_cnn_learns_synthetic_collisions():
 
 
 # ------------------------------------------------------------- the protocol
+# (fit/predict-before-fit/causality/refit/round trips: tests/test_conformance.py runs check_detector on every model)
 
 
 @pytest.mark.parametrize("name", [n for n in MODEL_NAMES if n != "Hybrid"])
@@ -360,22 +360,7 @@ def test_score_predict_shapes(fitted, test_rec, name):
 
 
 @pytest.mark.parametrize("name", [n for n in MODEL_NAMES if n != "Hybrid"])
-def test_causality(fitted, test_rec, name):
-    det = fitted[name]
-    base = det.score(test_rec)
-    k = 700
-    tau = test_rec.tau_J.copy()
-    tau[k + 1:] += 50.0
-    dq = test_rec.dq.copy()
-    dq[k + 1:] *= -3.0
-    pert = Recording(t=test_rec.t, q=test_rec.q, dq=dq, tau_J=tau, fs=test_rec.fs)
-    after = det.score(pert)
-    np.testing.assert_array_equal(after[:k + 1], base[:k + 1])
-    assert not np.array_equal(after[k + 1:], base[k + 1:])
-
-
-@pytest.mark.parametrize("name", [n for n in MODEL_NAMES if n != "Hybrid"])
-def test_step_equals_predict(fitted, test_rec, name):
+def test_stream_scores_equal_batch_scores(fitted, test_rec, name):
     det = fitted[name]
     s = det.stream()
     p = det.score(test_rec)
@@ -406,14 +391,6 @@ def test_stream_dropped_sample(fitted, test_rec):
     assert s.fault  # the window still spans the gap
     s.step(test_rec.sample(302))
     assert not s.fault
-
-
-def test_predict_before_fit():
-    det = LearnedDetector()
-    with pytest.raises(NotFittedError, match="call fit"):
-        det.predict(synthetic_recording(1.0))
-    with pytest.raises(NotFittedError):
-        det.stream()
 
 
 BAD_FIT = [

@@ -27,7 +27,7 @@ from observers import (
     transfer_function,
 )
 from observers.inputs import ObserverInputs
-from vsadyn import ArmModel, ConfigError, DataFileError, DimensionError, Recording, Sample, SignalError
+from vsadyn import ArmModel, ConfigError, DimensionError, Recording, Sample, SignalError
 from vsadyn.sim import nominal_arm, true_arm
 
 FS = 1000.0

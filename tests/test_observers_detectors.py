@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from observers import (
     MomentumObserver,
     MomentumObserverDetector,
 )
-from vsadyn import ArmModel, ConfigError, NotFittedError, Recording, SignalError, TrainingDataError
+from vsadyn import ConfigError, Recording, SignalError, TrainingDataError
 from vsadyn.sim import Scenario, default_config, nominal_arm, simulate, true_arm
 
 SCORE_TOL = 1e-9
@@ -65,21 +64,10 @@ def fitted(sim, models):
     return out
 
 
-# ----------------------------------------------------------------- conformance
+# ------------------------------------------------- streaming scores and isolation
+# (the protocol itself: tests/test_conformance.py runs check_detector on every observer detector)
 @pytest.mark.parametrize("name", sorted(VARIANTS))
-def test_fit_returns_self_and_predict_before_fit_raises(name, sim, models):
-    det = VARIANTS[name](models["true"])
-    rec = _short(sim["test_free"], 300)
-    with pytest.raises(NotFittedError, match="call fit"):
-        det.predict(rec)
-    with pytest.raises(NotFittedError, match="call fit"):
-        det.stream()
-    assert det.fit([_short(sim["train_free"], 3000)]) is det
-    assert det.kind == "model-based"
-
-
-@pytest.mark.parametrize("name", sorted(VARIANTS))
-def test_step_equals_predict(name, fitted, sim):
+def test_stream_scores_and_isolation_equal_batch(name, fitted, sim):
     det = fitted[name]
     rec = _short(sim["test_collision"], 2500 if "filterpy" in name else 12000)
     score = det.score(rec)
@@ -98,32 +86,6 @@ def test_step_equals_predict(name, fitted, sim):
     np.testing.assert_allclose(scores, score, rtol=SCORE_TOL, atol=SCORE_TOL)
     np.testing.assert_array_equal(decisions, pred)
     np.testing.assert_array_equal(links, det.isolate(rec).link)
-
-
-@pytest.mark.parametrize("name", sorted(VARIANTS))
-def test_causality(name, fitted, sim):
-    """Perturbing samples after k changes nothing up to k."""
-    det = fitted[name]
-    rec = _short(sim["test_collision"], 1500 if "filterpy" in name else 6000)
-    k = rec.n_samples // 2
-    pert = copy.deepcopy(rec)
-    rng = np.random.default_rng(5)
-    for f in ("q", "dq", "theta", "dtheta", "tau_J", "tau_m", "ddq_ref"):
-        a = getattr(pert, f)
-        a[k + 1 :] += rng.standard_normal(a[k + 1 :].shape)
-    s0, s1 = det.score(rec), det.score(pert)
-    np.testing.assert_array_equal(s0[: k + 1], s1[: k + 1])
-    assert np.any(s0[k + 1 :] != s1[k + 1 :])
-
-
-@pytest.mark.parametrize("name", sorted(VARIANTS))
-def test_refit_is_reproducible(name, sim, models):
-    train = [_short(sim["train_free"], 3000)]
-    a = VARIANTS[name](models["true"]).fit(train)
-    b = VARIANTS[name](models["true"]).fit(train)
-    np.testing.assert_array_equal(a.threshold_.coef_, b.threshold_.coef_)
-    rec = _short(sim["test_free"], 1000)
-    np.testing.assert_array_equal(a.score(rec), b.score(rec))
 
 
 @pytest.mark.parametrize("name", ["mob_link_dynamic", "kf_link_constant"])

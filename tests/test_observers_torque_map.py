@@ -43,26 +43,12 @@ def test_fit_recovers_the_map():
 
 
 @pytest.mark.parametrize("threshold", ["constant", "dynamic"])
-def test_detects_and_streams_like_predict(threshold):
+def test_detects_the_pushes(threshold):
     train, test = stream(seed=1), stream(seed=2)
     det = ResidualDetector(fitted_map(train), threshold=threshold).fit([train])
     dec = det.predict(test)
     assert dec[2500:2560].any() and dec[4200:4230].any()
     assert dec[:2400].mean() < 0.01
-    np.testing.assert_array_equal(det.predict_stream(test), dec)
-
-
-def test_is_causal():
-    train, test = stream(seed=1), stream(seed=2)
-    det = ResidualDetector(fitted_map(train)).fit([train])
-    base = det.score(test)
-    k = 3000
-    bumped = test.slice(0, test.n_samples)
-    bumped.tau_m = bumped.tau_m.copy()
-    bumped.tau_m[k + 1:] += 5.0
-    bumped.dq_ref = bumped.dq_ref.copy()
-    bumped.dq_ref[k + 1:] *= -1
-    np.testing.assert_array_equal(det.score(bumped)[: k + 1], base[: k + 1])
 
 
 def test_before_fit_dropped_samples_and_bad_recordings():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -81,6 +82,27 @@ def test_quick_comparison_writes_tables_and_figures(quick_results):
         assert blob == b"\x89PNG\r\n\x1a\n"
     model = json.loads((out / "identified_model.json").read_text())
     assert model["name"] == "identified"
+
+
+def test_quick_mode_trains_enough_and_marks_what_learned_nothing(quick_results):
+    out, res = quick_results
+    by = {(r["method"], r["level"], r["cf_ms"], r["cf_mode"]): r for r in res["rows"]}
+    mad = by[("MAD-CNN", "total", 0.0, "causal")]
+    assert mad["events"] - mad["DFn"] >= mad["events"] / 2  # MAD-CNN detects at least half of the quick test set
+    md = (out / "results.md").read_text()
+    tables, _, hidden_section = md.partition("## Not reported: learned nothing at this scale")
+    for name, m in res["methods"].items():
+        if m["kind"] in ("learned", "hybrid"):
+            assert 0 <= m["train_detected"] <= m["train_events"] and m["train_events"] > 0
+            nothing = m["train_detected"] < compare.LEARNED_MIN_TRAIN_SHARE * m["train_events"]
+            assert (m.get("learned") is False) == nothing, name
+            cell = re.compile(rf"\| {re.escape(name)} \|")
+            if nothing:  # marked, and never shown as a result
+                assert cell.search(hidden_section) and not cell.search(tables), name
+            else:
+                assert cell.search(tables), name
+        else:
+            assert "learned" not in m
 
 
 def test_unknown_method_is_refused(capsys, tmp_path):

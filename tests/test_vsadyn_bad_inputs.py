@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from vsadyn import (
-    ArmModel,
     ConfigError,
     DataFileError,
     DimensionError,

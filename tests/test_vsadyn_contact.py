@@ -6,8 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from vsadyn import ArmModel, ConfigError
-from vsadyn.sim import default_config, nominal_arm, true_arm
+from vsadyn import ConfigError
+from vsadyn.sim import default_config, true_arm
 from vsadyn.sim.contact import Collision, collision_tracks, contact_torque, force_profile, sample_collisions
 from vsadyn import twolink as tl
 

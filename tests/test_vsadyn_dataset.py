@@ -7,13 +7,12 @@ import json
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vsadyn import DataFileError, Recording
-from vsadyn.dataset import SPLITS, load_dataset
+from vsadyn.dataset import load_dataset
 from vsadyn.sim import generate_dataset, protocol_scenarios
 from vsadyn.twolink import satisfies_constraints
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsadyn import ArmModel, Friction
+from vsadyn import Friction
 from vsadyn import twolink as tl
-from vsadyn.sim import default_config, integrate, merge_config, nominal_arm, true_arm
+from vsadyn.sim import default_config, integrate, merge_config, true_arm
 
 ENERGY_DRIFT = 1e-6  # relative, over 10 s
 FREQ_RTOL = 0.01

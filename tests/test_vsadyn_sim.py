@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsadyn import ArmModel
 from vsadyn import twolink as tl
 from vsadyn.sim import default_config, nominal_arm, true_arm
 from vsadyn.sim.contact import Collision

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from vsadyn import ArmModel, ConfigError
+from vsadyn import ConfigError
 from vsadyn import twolink as tl
 from vsadyn.sim import nominal_arm, true_arm
 

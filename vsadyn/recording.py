@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 import zipfile
+import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Iterator
@@ -333,7 +335,8 @@ class Recording:
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+        except (zipfile.BadZipFile, zlib.error, struct.error, EOFError, OSError, ValueError, KeyError,
+                NotImplementedError, RuntimeError) as exc:  # zipfile's answers to damaged headers
             raise DataFileError(f"{path}: not a readable .npz recording (truncated or corrupted?): {exc}") from exc
         if "__header__" not in data:
             raise DataFileError(f"{path}: expected a vsadyn.Recording file, found no header")

@@ -94,7 +94,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
         "tau_max": [40.0, 25.0],  # motor torque saturation (link side) [N m]
     },
     # -------------------------------------------------------------- motion
-    # Random point-to-point rest-to-rest moves in the paper's constrained joint space (vsadyn.motion).
+    # Random point-to-point rest-to-rest moves in the paper's constrained joint space (vsadyn.sim.motion).
     "motion": {
         "theta_m": 0.20,  # safety margin theta_m of the joint-space constraint [rad]
         "v_max": [1.5, 2.0],  # joint velocity limit [rad/s]
@@ -114,7 +114,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
         "amplitude": [0.7, 0.9],  # fallback: largest excursion from q0 [rad]
     },
     # ---------------------------------------------------------- collisions
-    # An operator's tool pushes normal to a link with a smooth force profile (vsadyn.contact):
+    # An operator's tool pushes normal to a link with a smooth force profile (vsadyn.sim.contact):
     #   raised-cosine rise to the peak in `rise`, raised-cosine decay to zero at `duration`.
     # The tool's limit switch closes while the force exceeds `switch_threshold` (the ground-truth label).
     "collision": {

@@ -27,7 +27,6 @@ constraint (checked on a fine grid), because the allowed space is not convex.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..errors import ConfigError, DataFileError, DimensionError, NonFiniteError, TimeAxisError
+from ..errors import ConfigError, DimensionError, NonFiniteError, TimeAxisError
 from ..excitation import fourier_coefficients
 from ..twolink import end_effector, satisfies_constraints, theta2_range
 

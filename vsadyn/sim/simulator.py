@@ -13,7 +13,7 @@ the model's ``switch_time``. The link dynamics are the closed form of
 the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
 advanced by fixed-step RK4 at ``sim.rate`` (>= 2 kHz) with the motor torque
 held over each 1 kHz control period. Sensors and controller run at 1 kHz
-(`vsadyn.sensors`, `vsadyn.controller`). Contact forces (`vsadyn.contact`) are
+(`vsadyn.sim.sensors`, `vsadyn.sim.controller`). Contact forces (`vsadyn.sim.contact`) are
 linear in time between control instants.
 
 Reproducibility: every run draws from its own ``numpy.random.SeedSequence``
@@ -32,7 +32,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .. import __version__, twolink
-from ..errors import ConfigError, DimensionError
+from ..errors import ConfigError, DimensionError, StiffnessLevelError
 from ..model import ArmModel, Friction, friction_law
 from ..recording import N_LEVELS, Recording, check_levels
 from .arm import nominal_arm, true_arm
@@ -123,7 +123,7 @@ class Scenario:
                     raise ConfigError(f"scenario {self.name!r}: collisions expected Collision objects, got {type(c).__name__}")
             self.collisions = cols
         if self.reference is not None and not isinstance(self.reference, Reference):
-            raise ConfigError(f"scenario {self.name!r}: reference expected a vsadyn.motion.Reference")
+            raise ConfigError(f"scenario {self.name!r}: reference expected a vsadyn.sim.motion.Reference")
 
     def seed_sequence(self) -> np.random.SeedSequence:
         s = self.seed
@@ -223,7 +223,7 @@ class PlantDynamics:
 
         The contact force ``F`` (signed by its direction, shape (B,)) acts at
         distance ``s`` (B,) from the joint of link 2 where ``on2`` is 1, else of
-        link 1 (`vsadyn.contact.contact_torque`). ``tau_e`` (2, B), optional, is a
+        link 1 (`vsadyn.sim.contact.contact_torque`). ``tau_e`` (2, B), optional, is a
         further generalised external torque on the links [N m].
         """
         q, th = x[0], x[1]

@@ -2,11 +2,11 @@
 <!--
   Two-link arm with discrete variable stiffness actuators (DVSA), nominal CAD model.
   The arm moves in the vertical x-y plane (both joints rotate about z; gravity is -y,
-  set by vsadyn.ArmModel because URDF carries no gravity). The table top is the plane
+  set by vsadyn.sim.nominal_arm from config arm.gravity, because URDF carries no gravity). The table top is the plane
   y = 0 through the base joint. Joint 1 at q1 = 0 points link 1 along +x; q2 is the
   elbow angle relative to link 1.
   ASSUMPTIONS: the published DVSA arm's geometry and inertias are not available;
-  these numbers are stated assumptions of this library (see vsadyn/config.py).
+  these numbers are stated assumptions of this library (see vsadyn/sim/config.py).
 -->
 <robot name="dvsa_2link">
   <link name="base_link"/>

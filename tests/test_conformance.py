@@ -1,0 +1,226 @@
+"""Every detector the library ships passes `vsadyn.check_detector`, the one conformance suite.
+
+A new detector joins `DETECTORS` in the same commit. The suite itself is tested
+on detectors that break the protocol on purpose: each must be caught by the
+check that names its fault.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from identification import fit_torque_map
+from learned import HybridDetector, LearnedDetector
+from learned.models import MODEL_NAMES
+from observers import (
+    KalmanObserverDetector,
+    MomentumObserverDetector,
+    ResidualDetector,
+    TorqueMapResidual,
+)
+from vsadyn import (
+    CHECKS,
+    ConformanceError,
+    Detector,
+    OracleDetector,
+    Recording,
+    StreamingDetector,
+    check_detector,
+    check_is_fitted,
+    collision_free_segments,
+)
+from vsadyn.sim import Scenario, default_config, nominal_arm, simulate
+
+CFG = default_config()
+REPORTED = {"reported_stiffness": CFG["actuator"]["stiffness"]}
+LEARNED = dict(epochs=1, n_threads=1, seed=0)
+
+
+@pytest.fixture(scope="module")
+def arm():
+    """A short simulated DVSA run: free motion and collisions (level 4), and the nominal model."""
+    recs = simulate([Scenario("free", 6.0, seed=201, collisions=[]),
+                     Scenario("collision", 8.0, seed=202),
+                     Scenario("test", 5.0, seed=203)], n_workers=1)
+    free, coll, test = recs
+    assert coll.n_events >= 1
+    return {"free": free, "collision": coll, "test": test, "model": nominal_arm()}
+
+
+def _doosan_like(n: int = 3000, nj: int = 3, seed: int = 0) -> Recording:
+    """A 100 Hz stream of a robot that logs its own model torque (tau_dyn), with two labelled pushes."""
+    rng = np.random.default_rng(seed)
+    fs = 100.0
+    t = np.arange(n) / fs
+    ph = rng.uniform(0, 2 * np.pi, nj)
+    q = 0.5 * np.sin(0.7 * t[:, None] + ph)
+    dq = 0.35 * np.cos(0.7 * t[:, None] + ph)
+    tau_dyn = 3.0 * np.sin(q) + 0.2 * dq
+    tau_m = 0.5 * tau_dyn + 0.3 * np.tanh(dq / 0.02) + 0.4 * dq + 0.01 * rng.normal(size=(n, nj))
+    label = np.zeros(n, np.int8)
+    for a, b in ((1200, 1260), (2300, 2330)):
+        label[a:b] = 1
+        tau_m[a:b, 1] += 0.8
+    return Recording(t=t, q=q, dq=dq, tau_m=tau_m, q_ref=q, dq_ref=dq, label=label, extras={"tau_dyn": tau_dyn},
+                     meta={"name": f"doosan-like-{seed}"}, fs=fs)
+
+
+@pytest.fixture(scope="module")
+def stream():
+    train, test = _doosan_like(seed=1), _doosan_like(seed=2)
+    return {"train": train, "test": test, "map": fit_torque_map(collision_free_segments(train, 0.5, 2.0))}
+
+
+def _arm_case(make, train):
+    return lambda d: (make(d["model"]), [d[k] for k in train], [d["test"], d["collision"]])
+
+
+#: name -> (fixture, build(data) -> (unfitted detector, train recordings, test recordings))
+DETECTORS = {
+    "MOB link, constant": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, **REPORTED), ["free"])),
+    "MOB link, dynamic": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, threshold="dynamic", **REPORTED),
+                                           ["free"])),
+    "MOB motor, dynamic": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, threshold="dynamic", side="motor"),
+                                            ["free"])),
+    "KF link, dynamic": ("arm", _arm_case(lambda m: KalmanObserverDetector(m, threshold="dynamic", **REPORTED),
+                                          ["free"])),
+    "KF motor, constant": ("arm", _arm_case(lambda m: KalmanObserverDetector(m, side="motor"), ["free"])),
+    "KF filterpy": ("arm", _arm_case(lambda m: KalmanObserverDetector(m, implementation="filterpy", **REPORTED),
+                                     ["free"])),
+    "Oracle": ("arm", _arm_case(lambda m: OracleDetector(CFG["sensors"]["tau_J_noise"]), ["free"])),
+    **{name: ("arm", _arm_case(lambda m, name=name: LearnedDetector(name, **LEARNED), ["collision"]))
+       for name in MODEL_NAMES if name != "Hybrid"},
+    "Hybrid (momentum observer)": ("arm", _arm_case(
+        lambda m: HybridDetector(arm_model=m, observer_options=REPORTED, **LEARNED), ["collision", "free"])),
+    "Res-const (torque map)": ("stream", lambda d: (ResidualDetector(d["map"], threshold="constant"), [d["train"]],
+                                                    [d["test"]])),
+    "Res-dyn (torque map)": ("stream", lambda d: (ResidualDetector(d["map"], threshold="dynamic"), [d["train"]],
+                                                  [d["test"]])),
+    "Hybrid (torque map)": ("stream", lambda d: (
+        HybridDetector(residual=TorqueMapResidual(d["map"]), channels=("tau_m", "dq"), spacing=1, **LEARNED),
+        [d["train"]], [d["test"]])),
+}
+
+
+def test_every_architecture_is_covered():
+    assert {n for n in MODEL_NAMES if n != "Hybrid"} <= set(DETECTORS)
+
+
+@pytest.mark.parametrize("name", sorted(DETECTORS))
+def test_detector_conforms(name, request):
+    fixture, build = DETECTORS[name]
+    det, train, test = build(request.getfixturevalue(fixture))
+    # the learned streams evaluate one window per sample: their stream check runs on a prefix
+    prefix = 1500 if det.kind in ("learned", "hybrid") else None
+    assert check_detector(det, train, test, stream_samples=prefix) == {c: "passed" for c in CHECKS}
+
+
+# --------------------------------------------------------------- the suite catches what it should
+class _Base(Detector):
+    """A minimal conforming detector (the torque's magnitude above a fitted level); faulty variants below."""
+
+    kind = "model-based"
+
+    def __init__(self, k: float = 3.0) -> None:
+        self.k = k
+
+    def fit(self, recordings):
+        from vsadyn.detector import as_recording_list
+
+        recs = as_recording_list(recordings)
+        self.level_ = self.k * float(np.concatenate([np.abs(r.signal("tau_J")) for r in recs]).std())
+        self.n_joints_ = recs[0].n_joints
+        return self
+
+    def _tau(self, rec):
+        check_is_fitted(self, "level_")
+        if not isinstance(rec, Recording):
+            raise TypeError("expected a vsadyn.Recording")
+        if rec.n_joints != self.n_joints_:
+            from vsadyn import DimensionError
+
+            raise DimensionError("wrong joint count")
+        return rec.signal("tau_J")
+
+    def score(self, rec):
+        return np.abs(self._tau(rec)).max(axis=1) / self.level_
+
+    def stream(self):
+        check_is_fitted(self, "level_")
+        return _BaseStream(self)
+
+
+class _BaseStream(StreamingDetector):
+    def __init__(self, det):
+        self.det, self.fault, self.last = det, False, False
+
+    def step(self, sample):
+        if not sample.valid or sample.tau_J is None or not np.all(np.isfinite(sample.tau_J)):
+            self.fault = True
+            return self.last
+        self.fault = False
+        self.last = bool(np.abs(sample.tau_J).max() / self.det.level_ > 1.0)
+        return self.last
+
+
+class _LooksAhead(_Base):
+    def score(self, rec):
+        s = super().score(rec)
+        return np.maximum(s, np.r_[s[1:], s[-1:]])  # the next sample leaks in
+
+
+class _StreamDisagrees(_Base):
+    def stream(self):
+        check_is_fitted(self, "level_")
+        st = _BaseStream(self)
+        st.step = lambda sample: False
+        return st
+
+
+class _Unseeded(_Base):
+    def fit(self, recordings):
+        super().fit(recordings)
+        self.level_ *= 1.0 + 0.01 * np.random.default_rng().random()
+        return self
+
+
+class _CrashesOnDrop(_Base):
+    def stream(self):
+        check_is_fitted(self, "level_")
+        st = _BaseStream(self)
+
+        def step(sample):
+            return bool(np.abs(sample.tau_J).max() / self.level_ > 1.0) if sample.valid else 1 / 0
+
+        st.step = step
+        return st
+
+
+class _NoNotFitted(_Base):
+    def score(self, rec):
+        return np.abs(rec.signal("tau_J")).max(axis=1) / getattr(self, "level_", 1.0)
+
+
+class _WrongError(_Base):
+    def _tau(self, rec):
+        if not isinstance(rec, Recording):
+            raise TypeError("expected a vsadyn.Recording")
+        check_is_fitted(self, "level_")
+        return rec.tau_J  # no joint-count check, None when missing
+
+
+@pytest.mark.parametrize("cls, check", [
+    (_LooksAhead, "causality"),
+    (_StreamDisagrees, "stream"),
+    (_Unseeded, "refit"),
+    (_CrashesOnDrop, "dropped_samples"),
+    (_NoNotFitted, "not_fitted"),
+    (_WrongError, "bad_input"),
+])
+def test_the_suite_catches_a_broken_detector(cls, check, arm):
+    assert check_detector(_Base(), [arm["free"]], [arm["collision"]]) == {c: "passed" for c in CHECKS}
+    with pytest.raises(ConformanceError, match=rf"check_detector\({cls.__name__}\): {check}: "):
+        check_detector(cls(), [arm["free"]], [arm["collision"]], checks=(check,))
+    with pytest.raises(ConformanceError):  # and the whole suite fails too
+        check_detector(cls(), [arm["free"]], [arm["collision"]])
