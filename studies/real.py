@@ -14,12 +14,13 @@ Detectors
 ---------
 - ``Res-const`` / ``Res-dyn`` (model-based, no dynamic model of this robot):
   per joint, ``tau_cmd ~ a tau_dyn + b + tau_f(q')`` with Coulomb + viscous +
-  Stribeck friction, identified by least squares (`identification.friction`)
-  on the collision-free stretches of the training part; the residual
-  ``tau_cmd - prediction`` is compared with a constant envelope threshold or
-  the CasADi-tuned dynamic threshold of `observers` (features ``1, |q'|,
-  |q''_ref|, |tau_cmd|``; ``q''_ref`` is the backward difference of the logged
-  desired velocity, which is causal).
+  Stribeck friction (`vsadyn.TorqueMap`), identified by least squares
+  (`identification.fit_torque_map`) on the collision-free stretches of the
+  training part; the residual ``tau_cmd - prediction`` is compared with a
+  constant envelope threshold or the CasADi-tuned dynamic threshold
+  (`observers.ResidualDetector`; features ``1, |q'|, |q''_ref|, |tau_cmd|``;
+  ``q''_ref`` is the backward difference of the logged desired velocity, which
+  is causal).
 - ``MAD-CNN``, ``MNN``, ``1D-CNN`` (learned): trained on the whole training
   part (its 102 events and the free motion in between) with the published
   recipe; channels ``[tau_cmd, q']`` per joint; MAD-CNN's branch shared by the

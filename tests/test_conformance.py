@@ -48,27 +48,11 @@ def arm():
     return {"free": free, "collision": coll, "test": test, "model": nominal_arm()}
 
 
-def _doosan_like(n: int = 3000, nj: int = 3, seed: int = 0) -> Recording:
-    """A 100 Hz stream of a robot that logs its own model torque (tau_dyn), with two labelled pushes."""
-    rng = np.random.default_rng(seed)
-    fs = 100.0
-    t = np.arange(n) / fs
-    ph = rng.uniform(0, 2 * np.pi, nj)
-    q = 0.5 * np.sin(0.7 * t[:, None] + ph)
-    dq = 0.35 * np.cos(0.7 * t[:, None] + ph)
-    tau_dyn = 3.0 * np.sin(q) + 0.2 * dq
-    tau_m = 0.5 * tau_dyn + 0.3 * np.tanh(dq / 0.02) + 0.4 * dq + 0.01 * rng.normal(size=(n, nj))
-    label = np.zeros(n, np.int8)
-    for a, b in ((1200, 1260), (2300, 2330)):
-        label[a:b] = 1
-        tau_m[a:b, 1] += 0.8
-    return Recording(t=t, q=q, dq=dq, tau_m=tau_m, q_ref=q, dq_ref=dq, label=label, extras={"tau_dyn": tau_dyn},
-                     meta={"name": f"doosan-like-{seed}"}, fs=fs)
-
-
 @pytest.fixture(scope="module")
-def stream():
-    train, test = _doosan_like(seed=1), _doosan_like(seed=2)
+def stream(doosan_like):
+    """A 3-joint 100 Hz robot that logs its own model torque, with two labelled pushes per recording."""
+    train = doosan_like(n=3000, nj=3, seed=1, events=((1200, 1260), (2300, 2330)))
+    test = doosan_like(n=3000, nj=3, seed=2, events=((1200, 1260), (2300, 2330)))
     return {"train": train, "test": test, "map": fit_torque_map(collision_free_segments(train, 0.5, 2.0))}
 
 

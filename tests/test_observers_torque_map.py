@@ -12,28 +12,16 @@ from vsadyn import DimensionError, NotFittedError, Recording, SignalError, Torqu
 FS = 100.0
 
 
-def stream(n=6000, nj=6, seed=0, events=((2500, 2560), (4200, 4230))) -> Recording:
-    """A synthetic 6-joint stream: tau_m = 0.5 tau_dyn + friction + noise, plus contact torque during events."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) / FS
-    phase = rng.uniform(0, 2 * np.pi, nj)
-    q = 0.5 * np.sin(0.7 * t[:, None] + phase)
-    dq = 0.35 * np.cos(0.7 * t[:, None] + phase)
-    tau_dyn = 3.0 * np.sin(q) + 0.2 * dq
-    tau_m = 0.5 * tau_dyn + 0.3 * np.tanh(dq / 0.02) + 0.4 * dq + 0.01 * rng.normal(size=(n, nj))
-    label = np.zeros(n, np.int8)
-    for a, b in events:
-        label[a:b] = 1
-        tau_m[a:b, 1] += 0.8
-    return Recording(t=t, q=q, dq=dq, tau_m=tau_m, q_ref=q, dq_ref=dq, label=label, extras={"tau_dyn": tau_dyn},
-                     meta={"name": "synthetic", "split": "train"}, fs=FS)
+@pytest.fixture(scope="module")
+def stream(doosan_like):
+    return doosan_like
 
 
 def fitted_map(rec: Recording) -> TorqueMap:
     return fit_torque_map(collision_free_segments(rec, margin_s=0.5, min_s=2.0))
 
 
-def test_fit_recovers_the_map():
+def test_fit_recovers_the_map(stream):
     m = fitted_map(stream(seed=1))
     np.testing.assert_allclose(m.gain, 0.5, rtol=0.02)
     np.testing.assert_allclose(m.friction.coulomb, 0.3, rtol=0.05)
@@ -43,7 +31,7 @@ def test_fit_recovers_the_map():
 
 
 @pytest.mark.parametrize("threshold", ["constant", "dynamic"])
-def test_detects_the_pushes(threshold):
+def test_detects_the_pushes(threshold, stream):
     train, test = stream(seed=1), stream(seed=2)
     det = ResidualDetector(fitted_map(train), threshold=threshold).fit([train])
     dec = det.predict(test)
@@ -51,7 +39,7 @@ def test_detects_the_pushes(threshold):
     assert dec[:2400].mean() < 0.01
 
 
-def test_before_fit_dropped_samples_and_bad_recordings():
+def test_before_fit_dropped_samples_and_bad_recordings(stream):
     train = stream(seed=1)
     det = ResidualDetector(fitted_map(train))
     with pytest.raises(NotFittedError, match="call fit"):
