@@ -5,13 +5,19 @@ What it shows
 On the paper's protocol (train on 4 min of level-4 collisions, or on 5 min of
 level-4 free motion for the model-based detectors; test on 10 min of
 collisions and 15 min of free motion at each of the levels 4, 3, 2), every
-detector is scored with one causal evaluation: detection failures (DFn),
-detection delay (DD), false positives in free motion (FPn) and inside
-collision recordings, per stiffness level and in total, with no continuous
-filter and with a 15 ms filter in both the causal mode (the default: a filter
-adds its delay) and the paper's after-the-fact mode; a 0-20 ms filter sweep
-for every detector, and the operating point of each detector (shortest causal
-filter with at most 10 free-motion false positives over the 45 test minutes).
+detector is scored with one evaluation, the robot's (`studies.metrics`): a
+filtered positive raises an alarm that holds for 1 s; an alarm that starts in
+an event's window (from the true contact start to the event's end) detects
+it, with the delay (DD) from the label onset; every other alarm, but those
+within 300 ms after an event (release alarms), is a false alarm, counted per
+hour of motion. Detection failures (DFn), DD (with and without the misses in
+it) and false alarms per level and in total, with no continuous filter and
+with a 15 ms causal filter; the paper's own evaluation (after-the-fact filter,
+rising edges) beside it; a 0-20 ms filter sweep for every detector; each
+detector's operating point (shortest causal filter with at most 10 false
+alarms per 45 min of free motion); and each detector's trade-off curve
+(detected share against false alarms, its threshold scaled 0.5-3x at its
+operating filter). Always-on and Never are reference rows beside the oracle.
 
 The model-based detectors run on the model **identified** from the level-4
 free-motion and excitation recordings, never on the simulator's truth.
@@ -23,7 +29,7 @@ Run
     python -m studies.compare --out runs/compare [--seed N | --seeds 0 1 2] [--scale F]
         [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario overrides.json] [--data DIR]
 
-Outputs in ``--out``: ``results.json`` (schema 1), ``results.md``,
+Outputs in ``--out``: ``results.json`` (schema 2), ``results.md``,
 ``identified_model.json``, ``figures/*.png``.
 """
 
@@ -38,14 +44,14 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import ArmModel, ConfigError, OracleDetector, Recording, __version__, event_runs
+from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
 from vsadyn.sim import config_hash, generate_dataset, load_scenario, nominal_arm, protocol_scenarios, simulate, true_arm
 
-from . import report
-from .metrics import STRENGTH_EDGES, detection_by_strength
+from . import report, tradeoff
+from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
 __all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "main"]
 
@@ -64,6 +70,8 @@ METHODS = (
     "1D-CNN",
     "Hybrid",
     "Oracle",
+    "Always-on",
+    "Never",
 )
 LEVELS = (4, 3, 2)
 #: --quick: every duration of the protocol times QUICK_SCALE, except the learned detectors' training collisions
@@ -108,6 +116,8 @@ def _specs() -> dict[str, MethodSpec]:
         ),
         "Oracle": MethodSpec("Oracle", "reference", ("train_free",),
                              "true external torque above 3 sigma of the joint-torque noise (reads ground truth; learns nothing)"),
+        "Always-on": MethodSpec("Always-on", "reference", ("train_free",), "always positive (a trivial detector)"),
+        "Never": MethodSpec("Never", "reference", ("train_free",), "never positive (a trivial detector)"),
     }
 
 
@@ -127,6 +137,10 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
         raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
     if name == "Oracle":
         return OracleDetector(cfg["sensors"]["tau_J_noise"])
+    if name == "Always-on":
+        return AlwaysOn()
+    if name == "Never":
+        return Never()
     reported = {"reported_stiffness": cfg["actuator"]["stiffness"]}
     if SPECS[name].kind == "model-based":
         from observers import KalmanObserverDetector, MomentumObserverDetector
@@ -199,6 +213,8 @@ def run_seed(
     # each test event's peak true external joint torque, in the evaluation's event order
     peaks = report.event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
     strength: dict[str, list[dict]] = {}
+    curves: dict[str, list[dict]] = {}
+    points: dict[str, dict] = {}
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     example = test[4][ex_i]
     bar = tqdm(methods, desc=f"seed {seed}: methods", disable=not progress, unit="method")
@@ -210,7 +226,13 @@ def run_seed(
         t0 = time.perf_counter()
         det.fit(train)
         train_s = time.perf_counter() - t0
-        decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
+        thr = tradeoff.decision_threshold(det)
+        if thr is None:  # the reference rows: their own predict
+            scores = None
+            decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
+        else:  # predict is score > threshold: score once, for the decisions and the trade-off curve
+            scores = {str(lv): [(rec, det.score(rec)) for rec in test[lv]] for lv in LEVELS}
+            decisions = {lv: [report.trace(rec, sc > thr) for rec, sc in pairs] for lv, pairs in scores.items()}
         step = _step_us(det, example, 300 if quick else 3000)
         info[name] = {"kind": spec.kind, "train_s": float(train_s), "step_us": step, "note": spec.note,
                       "train_splits": list(spec.train)}
@@ -219,10 +241,18 @@ def run_seed(
         grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
         evals[name] = grid
         strength[name] = _strength(grid, peaks)
-        rows += report.rows_from_grid(name, grid)
-        traces[name] = _example_signals(det, example, decisions["4"][ex_i][1])
+        rows_m = report.rows_from_grid(name, grid)
+        rows += rows_m
+        op = report.operating_points(rows_m)[0]
+        if scores is None:
+            points[name] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
+        else:  # at the operating filter, or the longest one where the budget is never met
+            curves[name] = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1])
+        del scores
+        traces[name] = _example_signals(det, example, decisions["4"][ex_i][1], thr)
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
-            "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary()}
+            "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary(),
+            "tradeoff": {"curves": curves, "points": points}}
 
 
 def quick_training_collisions(seed: int, cfg: Mapping[str, Any]) -> list[Recording]:
@@ -274,36 +304,44 @@ def _pool_strength(per_seed: Sequence[Mapping[str, Any]], methods: Sequence[str]
             "level": "total", "cf_ms": 0.0, "cf_mode": "causal", "methods": out}
 
 
-def _example_signals(det: Any, rec: Recording, decision: np.ndarray) -> dict[str, np.ndarray]:
-    return {"decision": np.asarray(decision, dtype=bool), "score": np.asarray(det.score(rec), dtype=np.float64)}
+def _example_signals(det: Any, rec: Recording, decision: np.ndarray, threshold: float | None) -> dict[str, Any]:
+    return {"decision": np.asarray(decision, dtype=bool), "score": np.asarray(det.score(rec), dtype=np.float64),
+            "threshold": threshold}
 
 
-def _best(rows: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: str) -> str | None:
-    """The method of a kind with the fewest DFn, then the lowest mean DD, at the 15 ms causal filter."""
-    sel = [r for r in rows if r["level"] == "total" and r["cf_mode"] == "causal" and float(r["cf_ms"]) == 15.0
-           and kind_of.get(r["method"]) == kind]
+def _best(ops: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: str) -> str | None:
+    """The method of a kind with the fewest DFn, then the lowest mean DD, at its operating point."""
+    sel = [o for o in ops if o["reached"] and kind_of.get(o["method"]) == kind]
     if not sel:
         return None
-    sel.sort(key=lambda r: (r["DFn"], r["FPn_free"], r["DD_mean_ms"] if r["DD_mean_ms"] is not None else 1e9))
+    sel.sort(key=lambda o: (o["DFn"], o["DD_mean_ms"] if o["DD_mean_ms"] is not None else 1e9))
     return sel[0]["method"]
 
 
 def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mapping[str, Any],
-             by_strength: Mapping[str, Any] | None = None, shown: set[str] | None = None) -> list[str]:
+             ops: Sequence[Mapping[str, Any]], by_strength: Mapping[str, Any] | None = None,
+             shown: set[str] | None = None) -> list[str]:
     from . import figures
 
     fig = out / "figures"
     fig.mkdir(parents=True, exist_ok=True)
     written = []
-    best_mb = _best(rows, kinds, "model-based")
+    shown = set(kinds) if shown is None else shown
+    tr = res0["tradeoff"]
+    curves = {m: c for m, c in tr["curves"].items() if m in shown}
+    points = {m: p for m, p in tr["points"].items() if m in shown}
+    if curves or points:
+        written.append(figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key="FA_per_hour_free",
+                                        budget=report.MAX_FA_PER_HOUR_FREE,
+                                        title="Detected share against false alarms (all levels)"))
+    best_mb = _best(ops, kinds, "model-based")
     sweep_methods = [m for m in ("MAD-CNN", best_mb, "Hybrid") if m and any(r["method"] == m for r in rows)]
     if sweep_methods:
         written.append(figures.filter_sweep(rows, fig / "filter_sweep.png", methods=sweep_methods,
                                             title="Continuous filter sweep (all levels)"))
     for cf in MAIN_CF:
         written.append(figures.per_level_bars(rows, fig / f"per_level_cf{int(cf)}ms.png", cf_ms=cf, cf_mode="causal",
-                                              title=f"DFn / DD / FPn per level, causal CF {cf:g} ms"))
-    shown = set(kinds) if shown is None else shown
+                                              title=f"DFn / DD / false alarms per level, causal filter {cf:g} ms"))
     dd = {m: g[("total", 0.0, "causal")].dd_ms for m, g in res0["evals"].items()
           if ("total", 0.0, "causal") in g and m in shown}
     if dd:
@@ -312,18 +350,20 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     if by_strength:
         written.append(figures.detection_by_strength(
             by_strength, fig / "detection_by_strength.png",
-            title="Detected share by collision strength (all levels, causal, no filter)"))
+            title="Detected share by collision strength (all levels, no filter)"))
     ex: Recording = res0["example"]
     onset = int(event_runs(ex.label)[0][0])
-    scores = {m: s["score"] for m, s in res0["traces"].items() if m != "Oracle" and m in shown}
-    pick = {m: scores[m] for m in ("MOB-dyn", "KF", "MAD-CNN", "Hybrid") if m in scores}
+    traces = {m: s for m, s in res0["traces"].items() if m in shown and s["threshold"] is not None}
+    pick = [m for m in ("MOB-dyn", "KF", "MAD-CNN", "Hybrid") if m in traces]
+    units = {m: "probability" if kinds.get(m) in ("learned", "hybrid") else "|r| / threshold" for m in pick}
     written.append(figures.example_trace(
         ex.t, ex.label, fig / "example_trace.png",
         torque={f"tau_J[{j}]": ex.tau_J[:, j] for j in range(ex.n_joints)} | {f"tau_ext[{j}]": ex.tau_ext[:, j] for j in range(ex.n_joints)},
-        scores=pick or None,
-        decisions={m: s["decision"] for m, s in res0["traces"].items() if m in pick} or None,
-        onset=onset,
-        title="One level-4 collision: torque, detector scores (threshold at 1 or 0.5), label",
+        scores={m: traces[m]["score"] for m in pick} or None,
+        thresholds={m: traces[m]["threshold"] for m in pick},
+        decisions={m: traces[m]["decision"] for m in pick} or None,
+        onset=onset, units=units,
+        title="One level-4 collision: torque, detector scores and thresholds, label and decisions",
     ))
     return [str(p) for p in written]
 
@@ -410,17 +450,24 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "datasets": [r["dataset"] for r in per_seed],
         "data_summary": per_seed[0]["summary"],
         "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/sim/config.py)",
+        "evaluation": {"reset_s": RESET_S, "release_ms": RELEASE_MS,
+                       "window": "at the true contact start (contact_force > 0, ground truth)",
+                       "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion"},
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
     results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"],
-                                   by_strength=_pool_strength(per_seed, methods))
+                                   by_strength=_pool_strength(per_seed, methods),
+                                   tradeoff={"fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE,
+                                             "scales": list(tradeoff.SCALES), "seed": seeds[0],
+                                             **per_seed[0]["tradeoff"]})
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
     shown = {m for m in minfo if minfo[m].get("learned") is not False}  # the figures show results only
     kinds = {m: minfo[m]["kind"] for m in shown}
     by_strength = dict(results["by_strength"], methods={m: v for m, v in results["by_strength"]["methods"].items()
                                                           if m in shown})
-    figs = _figures(out, [r for r in rows if r["method"] in shown], kinds, per_seed[0], by_strength, shown)
+    figs = _figures(out, [r for r in rows if r["method"] in shown], kinds, per_seed[0],
+                    [o for o in results["operating_points"] if o["method"] in shown], by_strength, shown)
     atomic_write_json(out / "figures.json", {"figures": figs})
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "

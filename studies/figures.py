@@ -1,10 +1,13 @@
 """PNG figures of a comparison (matplotlib, Agg backend; nothing is shown on screen).
 
-- `filter_sweep`: DFn, mean DD and FPn against the continuous filter's length
-  (the paper's CF figure), one line per detector, causal solid and paper mode
-  dashed.
-- `per_level_bars`: DFn, mean DD and FPn per stiffness level and detector
-  (grouped bars, like the paper's comparison figure).
+- `tradeoff`: detected share against false alarms per hour, each detector's
+  curve traced by scaling its tuned threshold at its operating filter; the
+  reference rows as points. The figure a reader compares detectors on.
+- `filter_sweep`: DFn, mean DD and false alarms (per hour) against the
+  continuous filter's length (the paper's CF figure), one line per detector,
+  the robot's evaluation solid and the paper's dashed.
+- `per_level_bars`: DFn, mean DD and false alarms per stiffness level and
+  detector (grouped bars, like the paper's comparison figure).
 - `dd_distributions`: each detector's detection delays (box plot, mean marked).
 - `detection_by_strength`: the share of events each detector detects per
   band of the events' peak external torque (where the light touches go missing).
@@ -12,7 +15,10 @@
   score with its threshold, and the label with the decisions.
 
 Every function takes plain rows (`studies.report` schema) or arrays, writes
-one PNG atomically and returns its path.
+one PNG atomically and returns its path. Each detector has one colour in every
+figure: one hue per family (model-based blues, learned greens, the hybrid
+purple, the reference rows greys and black) in distinct shades, and one marker.
+Legends sit beside the axes, never over the data.
 """
 
 from __future__ import annotations
@@ -33,24 +39,45 @@ from vsadyn.errors import ConfigError, DimensionError  # noqa: E402
 from vsadyn.events import event_runs  # noqa: E402
 from vsadyn.fileio import atomic_write  # noqa: E402
 
-from .report import LEVELS, METHOD_NAMES  # noqa: E402
+from .report import LEVELS, METHOD_NAMES, REFERENCE_METHODS  # noqa: E402
 
-__all__ = ["filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength", "example_trace"]
+__all__ = ["tradeoff", "filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength",
+           "example_trace", "COLORS", "MARKERS"]
 
 _LEVEL_TITLES = {"4": "level 4", "3": "level 3", "2": "level 2", "total": "total", "real": "real"}
 
 
-#: one fixed, distinct colour per detector (the same in every figure)
-_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
-            "#bcbd22", "#17becf", "#000000", "#aec7e8", "#ffbb78", "#98df8a")
+#: one fixed colour per detector: a hue per family (model-based blue, learned green, hybrid purple,
+#: reference grey/black), distinct shades within it
+COLORS = {
+    "MOB-const": "#08306b", "MOB-dyn": "#2171b5", "MOB-motor": "#4eb3d3", "KF": "#7b9fd4",
+    "Res-const": "#08306b", "Res-dyn": "#2171b5",
+    "MAD-CNN": "#00441b", "M-CNN": "#1b7837", "MD-CNN": "#41ab5d", "MA-CNN": "#7fbc41", "AD-CNN": "#b8e186",
+    "MNN": "#8c6d31", "1D-CNN": "#bd9e39",
+    "Hybrid": "#6a3d9a",
+    "Oracle": "#000000", "Always-on": "#969696", "Never": "#525252",
+}
+#: one marker per detector, so that shades of one family stay apart
+MARKERS = {
+    "MOB-const": "o", "MOB-dyn": "s", "MOB-motor": "^", "KF": "D", "Res-const": "o", "Res-dyn": "s",
+    "MAD-CNN": "o", "M-CNN": "s", "MD-CNN": "^", "MA-CNN": "v", "AD-CNN": "D", "MNN": "P", "1D-CNN": "X",
+    "Hybrid": "*", "Oracle": "o", "Always-on": "s", "Never": "x",
+}
+_SPARE = ("#d62728", "#ff7f0e", "#e377c2", "#17becf", "#bcbd22")
 
 
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
-    out = {}
-    for i, m in enumerate(methods):
-        k = METHOD_NAMES.index(m) if m in METHOD_NAMES else len(METHOD_NAMES) + i
-        out[m] = _PALETTE[k % len(_PALETTE)]
-    return out
+    spare = iter(_SPARE * 4)
+    return {m: COLORS[m] if m in COLORS else next(spare) for m in methods}
+
+
+def _legend_beside(ax_or_fig: Any, handles: Any = None, **kw: Any) -> None:
+    """A legend to the right of the axes (never over the data)."""
+    kw = dict(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
+    if handles is None:
+        ax_or_fig.legend(**kw)
+    else:
+        ax_or_fig.legend(handles=handles, **kw)
 
 
 def _save(fig: "plt.Figure", path: str | Path) -> Path:
@@ -71,16 +98,21 @@ def _methods_in(rows: Sequence[Mapping[str, Any]], methods: Sequence[str] | None
     return list(methods)
 
 
+#: the false-alarm field drawn for each filter mode: alarms (causal) and the paper's rising edges, both per hour
+FP_KEYS_FREE = {"causal": "FA_per_hour_free", "paper": "FP_per_hour_free"}
+FP_KEYS_STREAM = {"causal": "FA_per_hour_collision", "paper": "FP_per_hour_collision"}
+
+
 def filter_sweep(
     rows: Sequence[Mapping[str, Any]],
     path: str | Path,
     methods: Sequence[str] | None = None,
     level: str = "total",
     modes: Sequence[str] = ("causal", "paper"),
-    fp_key: str = "FPn_free",
+    fp_keys: Mapping[str, str] | None = None,
     title: str | None = None,
 ) -> Path:
-    """DFn, mean DD [ms] and false positives against the filter length [ms].
+    """DFn, mean DD [ms] and false alarms per hour against the filter length [ms].
 
     Parameters
     ----------
@@ -88,14 +120,16 @@ def filter_sweep(
     path : output PNG
     methods : detectors to draw (default: all in ``rows``)
     level : level of the rows to draw ("total")
-    modes : filter modes; causal is drawn solid, paper dashed
-    fp_key : the false-positive field ("FPn_free", or "FPn_collision" for a real stream)
+    modes : filter modes; the robot's (causal) is drawn solid, the paper's dashed
+    fp_keys : mode -> the false-alarm field (default `FP_KEYS_FREE`; `FP_KEYS_STREAM` for a real stream)
     """
     methods = _methods_in(rows, methods)
+    fp_keys = dict(FP_KEYS_FREE if fp_keys is None else fp_keys)
     col = _colors(methods)
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), constrained_layout=True)
     style = {"causal": "-", "paper": "--"}
     drawn = False
+    fp_vals = []
     for m in methods:
         for mode in modes:
             sel = sorted((r for r in rows if r["method"] == m and str(r["level"]) == level and r["cf_mode"] == mode),
@@ -105,31 +139,30 @@ def filter_sweep(
             drawn = True
             x = [float(r["cf_ms"]) for r in sel]
             dd = [np.nan if r["DD_mean_ms"] is None else r["DD_mean_ms"] for r in sel]
-            kw = dict(color=col[m], ls=style.get(mode, ":"), marker="o" if mode == "causal" else "x", ms=3.5,
-                      mfc=col[m], label="_nolegend_")
+            fp = [np.nan if r.get(fp_keys.get(mode, "")) is None else float(r[fp_keys[mode]]) for r in sel]
+            fp_vals += [v for v in fp if np.isfinite(v)]
+            kw = dict(color=col[m], ls=style.get(mode, ":"), marker=MARKERS.get(m, "o"), ms=3.5,
+                      mfc=col[m] if mode == "causal" else "none", label="_nolegend_")
             axes[0].plot(x, [r["DFn"] for r in sel], **kw)
             axes[1].plot(x, dd, **kw)
-            axes[2].plot(x, [r[fp_key] for r in sel], **kw)
+            axes[2].plot(x, fp, **kw)
     if not drawn:
         plt.close(fig)
         raise ConfigError(f"filter_sweep: no rows at level {level!r} in modes {list(modes)}")
-    fp_title = {"FPn_free": "FPn (free motion)", "FPn_collision": "FPn (outside events)",
-                "FP_per_hour_collision": "FP per hour (outside events)", "FP_per_hour_free": "FP per hour (free)"}
-    for ax, lab in zip(axes, ("DFn", "mean DD (ms)", fp_title.get(fp_key, fp_key))):
+    for ax, lab in zip(axes, ("DFn (missed events)", "mean DD over detected events (ms)",
+                              "false alarms per hour\n(paper: false positives per hour)")):
         ax.set_xlabel("continuous filter (ms)")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    fp_vals = [r[fp_key] for r in rows if str(r["level"]) == level and r.get(fp_key)]
-    if fp_vals and max(fp_vals) > 50 * max(1, min(fp_vals)):
+    if fp_vals and max(fp_vals) > 50 * max(1.0, min(fp_vals)):
         axes[2].set_yscale("symlog", linthresh=1)
     dfn_max = max([r["DFn"] for r in rows if str(r["level"]) == level] + [0])
     axes[0].set_ylim(0, max(1.0, 1.1 * dfn_max))
     axes[0].yaxis.set_major_locator(MaxNLocator(integer=True))
-    handles = [Line2D([], [], color=col[m], lw=2, label=m) for m in methods]
-    handles += [Line2D([], [], color="0.3", ls=style[md], marker="o" if md == "causal" else "x",
-                       label=f"{md} filter" + (" (acausal)" if md == "paper" else "")) for md in modes if md in style]
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=8,
-               bbox_to_anchor=(0.5, -0.08 - 0.04 * (len(handles) // 9)))
+    handles = [Line2D([], [], color=col[m], lw=2, marker=MARKERS.get(m, "o"), label=m) for m in methods]
+    handles += [Line2D([], [], color="0.3", ls=style[md], label="robot: causal filter, alarms" if md == "causal"
+                       else "paper: after-the-fact filter, rising edges") for md in modes if md in style]
+    _legend_beside(axes[2], handles)
     fig.suptitle(title or f"Continuous filter sweep ({_LEVEL_TITLES.get(level, level)})")
     return _save(fig, path)
 
@@ -143,7 +176,11 @@ def per_level_bars(
     levels: Sequence[str] | None = None,
     title: str | None = None,
 ) -> Path:
-    """Grouped bars of DFn, mean DD [ms] and FPn (free and in collision recordings) per level and method."""
+    """Grouped bars of DFn, mean DD [ms] and false alarms per level and method.
+
+    A detector that detected nothing has no mean DD: it gets an "x" at the foot
+    of its bar's place, while a true zero is drawn as a thin bar on the axis.
+    """
     methods = _methods_in(rows, methods)
     sel = [r for r in rows if float(r["cf_ms"]) == float(cf_ms) and r["cf_mode"] == cf_mode]
     if not sel:
@@ -153,28 +190,105 @@ def per_level_bars(
     idx = {(r["method"], str(r["level"])): r for r in sel}
     col = _colors(methods)
     has_free = any(r["free_minutes"] for r in sel)
-    panels = [("DFn", "DFn"), ("DD_mean_ms", "mean DD (ms)")]
-    panels += [("FPn_free", "FPn (free motion)")] if has_free else []
-    panels += [("FPn_collision", "FPn (in collision recordings)")]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.2))
+    panels = [("DFn", "DFn (missed events)"), ("DD_mean_ms", "mean DD (ms)")]
+    if cf_mode == "causal":
+        panels += [("FA_per_hour_free", "false alarms per hour\n(free motion)")] if has_free else []
+        panels += [("FA_per_hour_collision", "false alarms per hour\n(collision recordings)")]
+    else:
+        panels += [("FPn_free", "FPn (free motion)")] if has_free else []
+        panels += [("FPn_collision", "FPn (in collision recordings)")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.2), constrained_layout=True)
     w = 0.8 / max(1, len(methods))
     x = np.arange(len(levels))
     for ax, (key, lab) in zip(axes, panels):
+        top = max([float(r[key]) for r in sel if r.get(key) is not None] + [0.0])
         for i, m in enumerate(methods):
             v = [idx.get((m, lv), {}).get(key) for lv in levels]
-            v = [np.nan if a is None else float(a) for a in v]
-            ax.bar(x - 0.4 + w * (i + 0.5), v, w, color=col[m], label=m)
+            xs = x - 0.4 + w * (i + 0.5)
+            vals = np.array([np.nan if a is None else float(a) for a in v])
+            ax.bar(xs, vals, w, color=col[m], label=m)
+            zero = vals == 0
+            if zero.any():  # a true zero: a visible sliver on the axis
+                ax.bar(xs[zero], np.full(zero.sum(), 0.012 * max(top, 1.0)), w, color=col[m], alpha=0.8)
+            none = np.isnan(vals)
+            if none.any():  # undefined (e.g. no event detected): marked, not a zero
+                ax.plot(xs[none], np.zeros(none.sum()), "x", color=col[m], ms=5, mew=1.5, clip_on=False)
         ax.set_xticks(x, [_LEVEL_TITLES.get(lv, lv) for lv in levels])
         ax.set_ylabel(lab)
-        if key != "DD_mean_ms":
-            top = max([float(r[key]) for r in sel if r.get(key) is not None] + [0.0])
-            ax.set_ylim(0, max(1.0, 1.1 * top))
+        if key == "DFn":
             ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        if key != "DD_mean_ms":
+            ax.set_ylim(0, max(1.0, 1.1 * top))
         ax.grid(axis="y", alpha=0.3)
-    axes[-1].legend(fontsize=7, ncol=1 + len(methods) // 8)
-    cf = "no filter" if float(cf_ms) == 0 else f"{cf_ms:g} ms filter, {cf_mode}"
-    fig.suptitle(title or f"Per level and detector ({cf})")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=col[m], label=m) for m in methods]
+    handles.append(Line2D([], [], ls="none", marker="x", color="0.3", label="undefined (no detection)"))
+    _legend_beside(axes[-1], handles, ncol=1 + len(methods) // 14)
+    cf = "no filter" if float(cf_ms) == 0 else f"{cf_ms:g} ms filter"
+    who = "robot's evaluation" if cf_mode == "causal" else "paper's evaluation"
+    fig.suptitle(title or f"Per level and detector ({cf}, {who})")
     return _save(fig, path)
+
+
+def tradeoff(
+    curves: Mapping[str, Sequence[Mapping[str, Any]]],
+    path: str | Path,
+    points: Mapping[str, Mapping[str, Any]] | None = None,
+    fa_key: str = "FA_per_hour_free",
+    budget: float | None = None,
+    title: str = "Detected share against false alarms",
+) -> Path:
+    """Detected share [%] against false alarms per hour: one curve per detector, the references as points.
+
+    Parameters
+    ----------
+    curves : mapping name -> sequence of {"scale", "detected", "events", fa_key, "cf_ms"}
+        Each detector's evaluation with its tuned threshold scaled by ``scale``,
+        at its operating filter ``cf_ms``.
+    points : mapping name -> {"detected", "events", fa_key}, optional
+        Single points (the Oracle, Always-on, Never).
+    fa_key : str
+        The false-alarm field on the x axis.
+    budget : float, optional
+        The operating point's false-alarm budget: a vertical line.
+    """
+    if not curves and not points:
+        raise ConfigError("tradeoff: expected at least one curve or point")
+    names = list(curves) + [m for m in (points or {}) if m not in curves]
+    col = _colors(names)
+    fig, ax = plt.subplots(figsize=(8.5, 5.0))
+    floor = 0.5  # false alarms per hour drawn at the axis' foot when there are none (log axis)
+    for m, pts in curves.items():
+        pts = sorted(pts, key=lambda p: p["scale"])
+        fa = np.array([max(float(p[fa_key]), floor) if p.get(fa_key) is not None else np.nan for p in pts])
+        det = np.array([100.0 * p["detected"] / p["events"] if p["events"] else np.nan for p in pts])
+        cf = pts[0].get("cf_ms", 0.0) if pts else 0.0
+        ax.plot(fa, det, "-", color=col[m], lw=1.4, marker=MARKERS.get(m, "o"), ms=4,
+                label=f"{m} ({_num_ms(cf)})")
+        tuned = [i for i, p in enumerate(pts) if p["scale"] == 1.0]
+        if tuned:
+            ax.plot(fa[tuned], det[tuned], marker=MARKERS.get(m, "o"), ms=9, mfc="none", mec=col[m], mew=1.5,
+                    ls="none", label="_nolegend_")
+    for m, p in (points or {}).items():
+        if p.get(fa_key) is None:
+            continue
+        ax.plot(max(float(p[fa_key]), floor), 100.0 * p["detected"] / p["events"] if p["events"] else np.nan,
+                MARKERS.get(m, "o"), color=col[m], ms=8, ls="none", label=f"{m} (reference)")
+    if budget is not None:
+        ax.axvline(budget, color="tab:red", ls=":", lw=1, label=f"budget: {budget:.1f} per hour")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"false alarms per hour ({'free motion' if fa_key.endswith('free') else 'of motion'}; "
+                  f"none drawn at {floor:g})")
+    ax.set_ylabel("events detected (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3, which="both")
+    _legend_beside(ax)
+    ax.set_title(title + "\n(each curve: threshold x 0.5 ... 3 at the detector's operating filter; ring: as tuned)",
+                 fontsize=10)
+    return _save(fig, path)
+
+
+def _num_ms(cf: float) -> str:
+    return "no filter" if float(cf) == 0 else f"{float(cf):g} ms filter"
 
 
 def dd_distributions(
@@ -228,10 +342,10 @@ def detection_by_strength(
         The ``by_strength`` entry of a results object (`studies.compare`):
         ``{"signal", "methods": {name: [{"lo", "hi", "events", "detected"}, ...]}, ...}``.
     path : output PNG
-    methods : detectors to draw (default: all, Oracle excluded)
+    methods : detectors to draw (default: all, the reference rows excluded)
     """
     per = by_strength.get("methods", {}) if isinstance(by_strength, Mapping) else {}
-    names = [m for m in (methods or [m for m in METHOD_NAMES if m in per and m != "Oracle"]) if m in per]
+    names = [m for m in (methods or [m for m in METHOD_NAMES if m in per and m not in REFERENCE_METHODS]) if m in per]
     if not names:
         raise ConfigError("detection_by_strength: expected at least one method with strength bands")
     bands = per[names[0]]
@@ -244,13 +358,13 @@ def detection_by_strength(
         if len(per[m]) != len(bands):
             raise DimensionError(f"by_strength[{m!r}]: expected {len(bands)} bands, got {len(per[m])}")
         y = np.array([100.0 * b["detected"] / b["events"] if b["events"] else np.nan for b in per[m]])
-        ax.plot(x, y, "o-", color=col[m], label=m, lw=1.5, ms=4)
+        ax.plot(x, y, "-", marker=MARKERS.get(m, "o"), color=col[m], label=m, lw=1.5, ms=4)
     ax.set_xticks(x, labels, fontsize=8)
     ax.set_xlabel("peak external joint torque of the event (N m)")
     ax.set_ylabel("events detected (%)")
     ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    _legend_beside(ax)
     ax.set_title(title)
     return _save(fig, path)
 
@@ -264,6 +378,7 @@ def example_trace(
     thresholds: Mapping[str, float] | None = None,
     decisions: Mapping[str, Any] | None = None,
     onset: int | None = None,
+    units: Mapping[str, str] | None = None,
     window_ms: tuple[float, float] = (-150.0, 350.0),
     title: str | None = None,
 ) -> Path:
@@ -284,6 +399,8 @@ def example_trace(
         A horizontal line in the panel of the score of the same name.
     decisions : mapping name -> array_like of bool, shape (N,), optional
         Drawn as offset steps in the last panel, under the label.
+    units : mapping name -> str, optional
+        The y label of each score panel (e.g. "|r| / threshold" or "probability").
     onset : int, optional
         Sample index to centre on (default: the first event's onset).
     window_ms : (float, float)
@@ -308,7 +425,7 @@ def example_trace(
     thresholds = dict(thresholds or {})
     decisions = dict(decisions or {})
     n_panels = 1 + len(scores) + 1
-    fig, axes = plt.subplots(n_panels, 1, figsize=(9, 1.9 * n_panels + 0.6), sharex=True)
+    fig, axes = plt.subplots(n_panels, 1, figsize=(9, 1.9 * n_panels + 0.6), sharex=True, constrained_layout=True)
 
     def shade(ax):
         ax.fill_between(x, 0, 1, where=lab[sl], color="0.85", transform=ax.get_xaxis_transform(),
@@ -324,17 +441,19 @@ def example_trace(
         for j in range(a.shape[1]):
             ax.plot(x, a[sl, j], lw=1, label=f"{name} j{j}" if a.shape[1] > 1 else name)
     ax.set_ylabel("torque (N m)")
-    ax.legend(fontsize=7, ncol=4, loc="upper left")
+    _legend_beside(ax)
+    col = _colors(list(scores))
+    units = dict(units or {})
     for ax, (name, v) in zip(axes[1:-1], scores.items()):
         a = np.asarray(v, dtype=np.float64)
         if a.shape != (n,):
             raise DimensionError(f"scores[{name!r}]: expected shape ({n},), got {a.shape}")
         shade(ax)
-        ax.plot(x, a[sl], lw=1, color="tab:blue", label=name)
+        ax.plot(x, a[sl], lw=1, color=col[name], label=f"{name} score")
         if name in thresholds:
-            ax.axhline(thresholds[name], color="tab:red", ls="--", lw=1, label="threshold")
-        ax.set_ylabel(name, fontsize=8)
-        ax.legend(fontsize=7, loc="upper left")
+            ax.axhline(thresholds[name], color="tab:red", ls="--", lw=1, label=f"threshold {thresholds[name]:g}")
+        ax.set_ylabel(f"{name}\n{units.get(name, 'score')}", fontsize=8)
+        _legend_beside(ax)
     ax = axes[-1]
     shade(ax)
     ax.step(x, lab[sl].astype(float), where="mid", color="k", lw=1.2, label="label")
@@ -342,10 +461,10 @@ def example_trace(
         a = np.asarray(v).astype(bool)
         if a.shape != (n,):
             raise DimensionError(f"decisions[{name!r}]: expected shape ({n},), got {a.shape}")
-        ax.step(x, a[sl] * 0.8 - 1.2 * (i + 1), where="mid", lw=1, label=name)
+        ax.step(x, a[sl] * 0.8 - 1.2 * (i + 1), where="mid", lw=1, color=_colors([name])[name], label=name)
     ax.set_yticks([])
     ax.set_ylabel("label / decisions", fontsize=8)
-    ax.legend(fontsize=7, ncol=4, loc="lower left")
+    _legend_beside(ax)
     ax.set_xlabel("time from onset (ms)")
     fig.suptitle(title or "Around one collision")
     return _save(fig, path)

@@ -14,10 +14,10 @@ its training seed and how much is the 4 minutes of training data:
   ...), so it never repeats a test recording.
 
 Each trained detector is scored on the paper's test sets (levels 4, 3, 2) with
-the common evaluation (causal, no continuous filter): DFn, mean DD,
-free-motion FPn, and the detected share of the hits and of the light touches
-(events whose peak contact force is below the upper end of
-``collision.light_force``).
+the common evaluation (the robot's: alarms and event windows, no continuous
+filter): DFn, mean DD, false alarms per hour of free motion, and the detected
+share of the hits and of the light touches (events whose peak contact force is
+below the upper end of ``collision.light_force``).
 
 ``--model Hybrid`` runs the residual + MAD-CNN hybrid as the main comparison
 does: the residual comes from the model identified on the data seed's
@@ -80,7 +80,8 @@ def extra_training(n_blocks: int, data_seed: int, scale: float, config: Mapping[
 
 def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str, np.ndarray],
           light_below: float) -> dict[str, dict[str, Any]]:
-    """Per level and in total: events, DFn, detected share [%], mean DD [ms], free-motion FPn,
+    """Per level and in total: events, DFn, detected share [%], mean DD [ms], free-motion FPn (rising edges)
+    and false alarms per hour (the robot's evaluation, `studies.metrics`),
     and the detected share of the hits and of the light touches (peak force below ``light_below`` [N])."""
     fs = next(iter(test.values()))[0].fs
     decisions = {lv: [report.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
@@ -97,7 +98,8 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
             return float(100.0 * ev.detected[mask].mean()) if mask.any() else None
 
         out[lv] = {"events": ev.events, "DFn": ev.DFn, "detected_pct": share(np.ones_like(light)),
-                   "DD_mean_ms": ev.DD_mean_ms, "FPn_free": ev.fp_free, "hits": int((~light).sum()),
+                   "DD_mean_ms": ev.DD_mean_ms, "FPn_free": ev.fp_free, "FA_per_hour_free": ev.FA_per_hour_free,
+                   "hits": int((~light).sum()),
                    "hits_pct": share(~light), "light": int(light.sum()), "light_pct": share(light)}
     return out
 
@@ -183,7 +185,8 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
         "model_options": dict(model_options or {}),
         "config": {"protocol": "paper", "data_seed": data_seed, "scale": scale, "quick": bool(quick),
                    "scenario": scenario, "config_hash": config_hash(cfg), "library_version": __version__,
-                   "light_below_N": light_below, "block_minutes": unit, "evaluation": "causal, no continuous filter",
+                   "light_below_N": light_below, "block_minutes": unit,
+                   "evaluation": "the robot's evaluation (alarms, windows from the contact start), no continuous filter",
                    "extra_data": "train_collision split of data seeds data_seed + 1, + 2, ... (level 4)",
                    "hybrid": hybrid, "wall_s": round(time.perf_counter() - t_start, 1)},
         "runs": runs,
@@ -223,14 +226,14 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         lines += [f"Hybrid: residual of the {cfg['hybrid']['residual']}; also trained on the "
                   f"{cfg['hybrid']['also_trained_on']}.", ""]
     hdr = ["Training", "train events", "L4 detected %", "L3 detected %", "L2 detected %", "total DFn",
-           "hits detected %", "light detected %", "DD mean (ms)", "FPn free (total)", "train (s)"]
+           "hits detected %", "light detected %", "DD mean (ms)", "FA/h free (total)", "train (s)"]
 
     def row(name: str, r: Mapping[str, Any]) -> list[str]:
         lv = r["levels"]
         t = lv["total"]
         return [name, str(r["train_events"])] + [_f(lv[x]["detected_pct"]) for x in LEVELS] + [
             f"{t['DFn']}/{t['events']}", _f(t["hits_pct"]), _f(t["light_pct"]), _f(t["DD_mean_ms"]),
-            str(t["FPn_free"]), _f(r["train_s"], 0)]
+            _f(t.get("FA_per_hour_free"), 0), _f(r["train_s"], 0)]
 
     seeds = [r for r in res["runs"] if r["kind"] == "seed"]
     if seeds:
@@ -242,7 +245,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
                                                for x in LEVELS]
                         + [_mean_sd([t["DFn"] for t in tot]), _mean_sd([t["hits_pct"] for t in tot]),
                            _mean_sd([t["light_pct"] for t in tot]), _mean_sd([t["DD_mean_ms"] for t in tot]),
-                           _mean_sd([t["FPn_free"] for t in tot]), "-"])
+                           _mean_sd([t.get("FA_per_hour_free") for t in tot]), "-"])
         lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
         lines += ["| " + " | ".join(b) + " |" for b in body] + [""]
     curve = sorted([r for r in res["runs"] if r["kind"] == "minutes"]
@@ -275,12 +278,12 @@ def _figure(res: Mapping[str, Any], path: Path) -> Path:
     a1.set_ylabel("test events detected, all levels (%)")
     a1.legend(fontsize=8)
     a1.grid(alpha=0.3)
-    a2.plot([r["train_minutes"] for r in curve], [r["levels"]["total"]["FPn_free"] for r in curve], "o-", color="k")
-    a2.plot(np.full(len(seeds), res["config"]["block_minutes"]), [r["levels"]["total"]["FPn_free"] for r in seeds], "x",
-            color="k", alpha=0.6)
+    fa = lambda r: r["levels"]["total"].get("FA_per_hour_free") or 0.0  # noqa: E731
+    a2.plot([r["train_minutes"] for r in curve], [fa(r) for r in curve], "o-", color="k")
+    a2.plot(np.full(len(seeds), res["config"]["block_minutes"]), [fa(r) for r in seeds], "x", color="k", alpha=0.6)
     a2.set_xlabel("training minutes (level-4 collisions)")
-    a2.set_ylabel("free-motion false positives, all levels")
-    if any(r["levels"]["total"]["FPn_free"] > 0 for r in curve + seeds):
+    a2.set_ylabel("false alarms per hour of free motion, all levels")
+    if any(fa(r) > 0 for r in curve + seeds):
         a2.set_yscale("log")
     a2.grid(alpha=0.3, which="both")
     fig.tight_layout(rect=(0, 0, 1, 0.94))

@@ -1,4 +1,4 @@
-"""The common evaluation of every detector: events, continuous filter, DFn, DD, FPn, oracle.
+"""The common evaluation of every detector: events, windows, continuous filter, alarms, DFn, DD, false alarms.
 
 Definitions (all counted in samples and converted to milliseconds at the
 recording's rate ``fs``):
@@ -22,25 +22,53 @@ recording's rate ``fs``):
   the identity. A filter of ``cf_ms`` milliseconds at ``fs`` Hz uses
   ``n = ceil(cf_ms * fs / 1000)`` samples (see `cf_samples`), so the
   filter never asks for less than ``cf_ms`` of consecutive positives.
-- **detection delay** (DD) of an event: the first sample at or after the
-  onset, and before the event's end, where the filtered decision is 1, minus
-  the onset. An event with no such sample is a **detection failure** (DF).
-  A positive run that began before the onset and continues into the event
-  detects it *at the onset* (DD = 0); the run itself started outside every
-  event, so it is also counted as a false positive (see below).
+
+**The robot's evaluation** (``cf_mode="causal"``, the default; what every report leads with):
+
+- **alarm**: a filtered positive raises an alarm, which triggers the robot's
+  reaction and holds for the reset time (``reset_s``, default 1 s); if the
+  filtered decision is still, or again, positive when the reset has passed,
+  that is a new alarm (`alarm_starts`). A detector that is always on raises
+  one alarm per reset time; staying on after a detection buys nothing.
+- **event window**: where an alarm detects the event. It opens at the true
+  contact start (the contact run, e.g. ``contact_force > 0``, that holds the
+  onset) where the data know it, else ``pre_onset_ms`` (default 50 ms) before
+  the onset, and closes at the event's end. A **release tolerance** of
+  ``release_ms`` (default 300 ms) after the end holds the arm's ringing after
+  the release: alarms that start there are *release alarms*, counted apart.
+- **detection delay** (DD): the first alarm in the window minus the label
+  onset (the paper's reference); DD <= 0 is an early detection (the contact
+  had begun, the limit switch had not closed yet). No alarm in the window is
+  a **detection failure** (DF). An alarm raised before the window and still
+  held does not detect the event: it started as a false alarm.
+- **false alarms** (FA): alarms that start outside every window and every
+  release tolerance; in a collision-free recording every alarm. Reported per
+  hour of motion, for free-motion and collision recordings apart and together.
+- **delay with misses**: the share of events detected within 5, 10, 15, 20
+  and 50 ms, and the median and 95th percentile of DD over all events with
+  misses counted as infinite (None when the quantile falls on a miss), beside
+  the mean DD over the detected events.
+
+**The paper's evaluation** (``cf_mode="paper"``; reproduces its tables):
+
+- **detection delay**: the first sample at or after the onset, and before the
+  event's end, where the filtered decision is 1, minus the onset; none is a
+  detection failure. A positive run that began before the onset and
+  continues into the event detects it *at the onset* (DD = 0).
 - **false positives** (FPn): rising edges of the filtered decision (starts of
   its maximal positive runs; a run that is positive at sample 0 counts as
   one). In a collision-free recording every rising edge is a false positive
   (``FPn_free``, the paper's count). In a collision recording the rising
   edges that start outside every event are counted apart
-  (``FPn_collision``); a run that starts inside an event and outlasts it is
-  not a false positive. With ``merge_ms > 0``, positive runs separated by a
+  (``FPn_collision``). With ``merge_ms > 0``, positive runs separated by a
   gap shorter than ``merge_ms`` are merged and count once (the paper's
-  "successive FPs within the time step are considered as one FP").
+  "successive FPs within the time step are considered as one FP"). The
+  rising-edge counts are also given beside the alarms in causal rows.
+
 - **oracle**: the earliest sample at which the true external torque exceeds
   ``k`` times the measured joint torque's noise floor on any joint
-  (`vsadyn.reference.oracle_decision`); evaluated like any detector, it is the lower bound on
-  DD that no causal detector can beat by much.
+  (`vsadyn.reference.oracle_decision`); evaluated like any detector, it is the
+  lower bound on DD that no causal detector can beat by much.
 
 Everything here is vectorised over runs, not samples: one evaluation of a
 4.5 M-sample test set takes milliseconds once the raw decision's runs are
@@ -61,6 +89,12 @@ from vsadyn.reference import ORACLE_K, oracle_decision
 
 __all__ = [
     "CF_MODES",
+    "RESET_S",
+    "RELEASE_MS",
+    "PRE_ONSET_MS",
+    "WITHIN_MS",
+    "alarm_starts",
+    "event_windows",
     "Evaluation",
     "events_from_labels",
     "runs_from_decision",
@@ -70,6 +104,7 @@ __all__ = [
     "evaluate",
     "evaluate_sweep",
     "evaluate_many",
+    "unpack_trace",
     "fp_per_hour",
     "estimate_noise_std",
     "oracle_detection_times",
@@ -82,6 +117,15 @@ __all__ = [
 
 #: the continuous filter's modes: "causal" (default) and "paper" (acausal, the authors' protocol)
 CF_MODES = ("causal", "paper")
+
+#: how long an alarm holds before the detector can raise a new one [s]
+RESET_S = 1.0
+#: after an event's end, alarms within this tolerance are release alarms, not false alarms [ms]
+RELEASE_MS = 300.0
+#: where the data do not give the contact start, the window opens this long before the label onset [ms]
+PRE_ONSET_MS = 50.0
+#: the delays at which the share of detected events is reported [ms]
+WITHIN_MS = (5.0, 10.0, 15.0, 20.0, 50.0)
 
 #: band edges [N m] of the events' peak external joint torque in `detection_by_strength`
 STRENGTH_EDGES = (0.0, 0.5, 1.0, 2.0, 4.0, math.inf)
@@ -257,6 +301,75 @@ def _merge_runs(starts: np.ndarray, ends: np.ndarray, gap: int) -> tuple[np.ndar
     return starts[idx], ends[last]
 
 
+def alarm_starts(starts: Any, ends: Any, reset: int) -> np.ndarray:
+    """The samples at which alarms start, from the filtered decision's positive runs.
+
+    An alarm starts at the first positive sample and holds for ``reset``
+    samples; the first positive sample at or after the end of the hold starts
+    the next one (so a decision positive for T samples raises ``ceil(T / reset)``
+    alarms).
+
+    Parameters
+    ----------
+    starts, ends : array_like of int, shape (R,)
+        Disjoint positive runs in time order (`runs_from_decision`, `filtered_runs`).
+    reset : int
+        Hold of an alarm [samples], at least 1.
+
+    Returns
+    -------
+    ndarray of int64, shape (A,)
+        Increasing alarm start samples.
+    """
+    reset = int(reset)
+    if reset < 1:
+        raise ConfigError(f"reset: expected at least one sample, got {reset}")
+    out: list[np.ndarray] = []
+    nxt = np.iinfo(np.int64).min  # the first sample at which a new alarm may start
+    for s_, e_ in zip(np.asarray(starts, dtype=np.int64).tolist(), np.asarray(ends, dtype=np.int64).tolist()):
+        k = s_ if s_ >= nxt else nxt
+        if k >= e_:
+            continue  # the whole run falls inside the current alarm's hold
+        m = (e_ - 1 - k) // reset + 1  # alarms at k, k + reset, ... before the run ends
+        out.append(np.arange(k, k + m * reset, reset, dtype=np.int64))
+        nxt = k + m * reset
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def event_windows(on: np.ndarray, off: np.ndarray, contact: Any, fs: float,
+                  pre_onset_ms: float = PRE_ONSET_MS) -> np.ndarray:
+    """Where each event's window opens [sample]: its contact run's start, else ``pre_onset_ms`` before the onset.
+
+    Parameters
+    ----------
+    on, off : ndarray of int, shape (E,)
+        Event onsets and ends (`events_from_labels`).
+    contact : array_like of bool, shape (N,), or None
+        True while the contact is physically on (e.g. ``contact_force > 0``).
+    fs : float
+        Sampling rate [Hz].
+    pre_onset_ms : float
+        The fixed tolerance where ``contact`` is None or off at the onset [ms].
+
+    Returns
+    -------
+    ndarray of int64, shape (E,)
+        Never before the previous event's end nor before sample 0, never after the onset.
+    """
+    on = np.asarray(on, dtype=np.int64)
+    off = np.asarray(off, dtype=np.int64)
+    pre = int(math.ceil(_check_ms("pre_onset_ms", pre_onset_ms) * _check_fs(fs) / 1000.0 - 1e-9))
+    w0 = on - pre
+    if contact is not None and on.size:
+        c = np.asarray(contact, dtype=bool)
+        cs, ce = runs(c)
+        j = np.searchsorted(cs, on, side="right") - 1  # the contact run starting at or before each onset
+        inside = (j >= 0) & (ce[np.maximum(j, 0)] > on)
+        w0 = np.where(inside, cs[np.maximum(j, 0)], w0)
+    prev_end = np.concatenate(([0], off[:-1])) if on.size else np.zeros(0, np.int64)
+    return np.minimum(np.maximum(w0, prev_end), on)
+
+
 # --------------------------------------------------------------------------- the evaluation
 def _stat(a: np.ndarray, fn) -> float | None:
     return None if a.size == 0 else float(fn(a))
@@ -284,6 +397,14 @@ class Evaluation:
         The continuous filter's length [ms].
     cf_mode : str
         ``"causal"`` or ``"paper"``.
+    alarms_free, alarms_collision : int
+        Alarms raised in collision-free and in collision recordings (causal mode).
+    fa_free, fa_collision : int
+        False alarms among them (every alarm of a collision-free recording).
+    release_alarms : int
+        Alarms that started within the release tolerance after an event.
+    has_alarms : bool
+        Whether the alarm fields were evaluated (the causal mode); the paper mode has none.
     """
 
     events: int = 0
@@ -295,6 +416,12 @@ class Evaluation:
     collision_s: float = 0.0
     cf_ms: float = 0.0
     cf_mode: str = "causal"
+    alarms_free: int = 0
+    alarms_collision: int = 0
+    fa_free: int = 0
+    fa_collision: int = 0
+    release_alarms: int = 0
+    has_alarms: bool = False
 
     # ------------------------------------------------------------------ derived
     @property
@@ -342,6 +469,44 @@ class Evaluation:
         """False positives outside events per hour of collision recordings; None without them."""
         return fp_per_hour(self.fp_collision, self.collision_s)
 
+    @property
+    def FA_per_hour_free(self) -> float | None:
+        """False alarms per hour of collision-free motion; None without it (or in the paper mode)."""
+        return fp_per_hour(self.fa_free, self.free_s) if self.has_alarms else None
+
+    @property
+    def FA_per_hour_collision(self) -> float | None:
+        """False alarms per hour of collision recordings; None without them (or in the paper mode)."""
+        return fp_per_hour(self.fa_collision, self.collision_s) if self.has_alarms else None
+
+    @property
+    def FA_per_hour(self) -> float | None:
+        """False alarms per hour of all motion, free and collision recordings together."""
+        return fp_per_hour(self.fa_free + self.fa_collision, self.free_s + self.collision_s) \
+            if self.has_alarms else None
+
+    @property
+    def early(self) -> int:
+        """Detected events whose first alarm came at or before the label onset (DD <= 0)."""
+        return int(np.count_nonzero(self.dd_ms <= 0.0))
+
+    def within(self, ms: float) -> float | None:
+        """Share of all events detected within ``ms`` of the onset (early detections included); None without events."""
+        if self.events == 0:
+            return None
+        return float(np.count_nonzero(self.detected & (np.nan_to_num(self.dd_all_ms, nan=np.inf) <= ms))) / self.events
+
+    def dd_quantile_all(self, q: float) -> float | None:
+        """The q-th percentile of DD over all events, a miss counting as infinite (nearest rank) [ms].
+
+        None when there are no events or the quantile falls on a miss.
+        """
+        if self.events == 0:
+            return None
+        a = np.sort(np.where(self.detected, self.dd_all_ms, np.inf))
+        v = float(a[max(0, int(math.ceil(q / 100.0 * a.size)) - 1)])
+        return v if math.isfinite(v) else None
+
     # ------------------------------------------------------------------ combine
     @classmethod
     def merge(cls, evaluations: Iterable["Evaluation"]) -> "Evaluation":
@@ -353,7 +518,7 @@ class Evaluation:
         evs = list(evaluations)
         if not evs:
             return cls()
-        keys = {(e.cf_ms, e.cf_mode) for e in evs}
+        keys = {(e.cf_ms, e.cf_mode, e.has_alarms) for e in evs}
         if len(keys) > 1:
             raise ConfigError(f"Evaluation.merge: expected one filter setting, got {sorted(keys)}")
         return cls(
@@ -366,6 +531,12 @@ class Evaluation:
             collision_s=float(sum(e.collision_s for e in evs)),
             cf_ms=evs[0].cf_ms,
             cf_mode=evs[0].cf_mode,
+            alarms_free=sum(e.alarms_free for e in evs),
+            alarms_collision=sum(e.alarms_collision for e in evs),
+            fa_free=sum(e.fa_free for e in evs),
+            fa_collision=sum(e.fa_collision for e in evs),
+            release_alarms=sum(e.release_alarms for e in evs),
+            has_alarms=evs[0].has_alarms,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -385,7 +556,28 @@ class Evaluation:
             "collision_minutes": float(self.collision_minutes),
             "FP_per_hour_free": self.FP_per_hour_free,
             "FP_per_hour_collision": self.FP_per_hour_collision,
+            **self.alarm_dict(),
         }
+
+    def alarm_dict(self) -> dict[str, Any]:
+        """The robot's evaluation (alarms, false alarms, delays with misses); None in the paper mode."""
+        keys = ("alarms_free", "alarms_collision", "FA_free", "FA_collision", "release_alarms", "FA_per_hour_free",
+                "FA_per_hour_collision", "FA_per_hour", "early", "DD_p50_all_ms", "DD_p95_all_ms") \
+            + tuple(_within_key(ms) for ms in WITHIN_MS)
+        if not self.has_alarms:
+            return dict.fromkeys(keys)
+        out = {"alarms_free": int(self.alarms_free), "alarms_collision": int(self.alarms_collision),
+               "FA_free": int(self.fa_free), "FA_collision": int(self.fa_collision),
+               "release_alarms": int(self.release_alarms), "FA_per_hour_free": self.FA_per_hour_free,
+               "FA_per_hour_collision": self.FA_per_hour_collision, "FA_per_hour": self.FA_per_hour,
+               "early": self.early, "DD_p50_all_ms": self.dd_quantile_all(50.0),
+               "DD_p95_all_ms": self.dd_quantile_all(95.0)}
+        out.update({_within_key(ms): self.within(ms) for ms in WITHIN_MS})
+        return out
+
+
+def _within_key(ms: float) -> str:
+    return f"within_{ms:g}ms"
 
 
 def evaluate_sweep(
@@ -396,17 +588,21 @@ def evaluate_sweep(
     modes: Sequence[str] = ("causal",),
     free: bool = False,
     merge_ms: float = 0.0,
+    contact: Any = None,
+    reset_s: float = RESET_S,
+    release_ms: float = RELEASE_MS,
+    pre_onset_ms: float = PRE_ONSET_MS,
 ) -> dict[tuple[float, str], Evaluation]:
     """`evaluate` one recording for several filter lengths and modes at once.
 
-    The raw decision's runs and the events are found once, so a 0-20 ms sweep
-    costs little more than one evaluation.
+    The raw decision's runs, the events and their windows are found once, so a
+    0-20 ms sweep costs little more than one evaluation.
 
     Returns
     -------
     dict (cf_ms, mode) -> Evaluation
     """
-    prep = _prepare(label, decision, fs, free, merge_ms)
+    prep = _prepare(label, decision, fs, free, merge_ms, contact, reset_s, release_ms, pre_onset_ms)
     return {(_check_ms("cf_ms", c), _check_mode(m)): _evaluate_prepared(prep, float(c), m)
             for c in cf_ms_list for m in modes}
 
@@ -422,9 +618,13 @@ class _Prepared:
     off: np.ndarray
     rs: np.ndarray
     re: np.ndarray
+    w0: np.ndarray
+    reset: int
+    release: int
 
 
-def _prepare(label: Any, decision: Any, fs: float, free: bool, merge_ms: float) -> _Prepared:
+def _prepare(label: Any, decision: Any, fs: float, free: bool, merge_ms: float, contact: Any = None,
+             reset_s: float = RESET_S, release_ms: float = RELEASE_MS, pre_onset_ms: float = PRE_ONSET_MS) -> _Prepared:
     f = _check_fs(fs)
     gap = int(math.ceil(_check_ms("merge_ms", merge_ms) * f / 1000.0 - 1e-9))
     dec = _check_binary("decision", decision)
@@ -437,23 +637,23 @@ def _prepare(label: Any, decision: Any, fs: float, free: bool, merge_ms: float) 
         raise SignalError(
             f"label: expected no collision event in a collision-free recording, got {on.size} events"
         )
+    if contact is not None:
+        contact = _check_binary("contact", contact, n)
+    if isinstance(reset_s, bool) or not isinstance(reset_s, (int, float)) or not (math.isfinite(reset_s)
+                                                                                    and reset_s > 0):
+        raise ConfigError(f"reset_s: expected a positive duration [s], got {reset_s!r}")
+    reset = max(1, int(round(float(reset_s) * f)))
+    release = int(math.ceil(_check_ms("release_ms", release_ms) * f / 1000.0 - 1e-9))
+    w0 = event_windows(on, off, contact, f, pre_onset_ms)
     rs, re = runs_from_decision(dec)
-    return _Prepared(f, n, bool(free), gap, lab, on, off, rs, re)
+    return _Prepared(f, n, bool(free), gap, lab, on, off, rs, re, w0, reset, release)
 
 
 def _evaluate_prepared(p: _Prepared, cf_ms: float, cf_mode: str) -> Evaluation:
     s, e = filtered_runs(p.rs, p.re, cf_samples(cf_ms, p.fs), cf_mode)
     on, off = p.on, p.off
     ms = 1000.0 / p.fs
-    # detection: the first filtered run that ends after the onset, if it starts before the event's end
-    if s.size:
-        idx = np.searchsorted(e, on, side="right")
-        first = s[np.minimum(idx, s.size - 1)]
-        detected = (idx < s.size) & (first < off)
-    else:
-        first = np.zeros(on.size, np.int64)
-        detected = np.zeros(on.size, bool)
-    dd = np.where(detected, (np.maximum(first, on) - on) * ms, np.nan)
+    # the paper's false positives: rising edges of the filtered decision (outside every event)
     ms_, _ = _merge_runs(s, e, p.gap)
     if p.free:
         fp_free, fp_coll = int(ms_.size), 0
@@ -461,17 +661,39 @@ def _evaluate_prepared(p: _Prepared, cf_ms: float, cf_mode: str) -> Evaluation:
         fp_free = 0
         fp_coll = int(np.count_nonzero(~p.lab[ms_])) if ms_.size else 0
     dur = p.n / p.fs
-    return Evaluation(
-        events=int(on.size),
-        detected=detected.astype(bool),
-        dd_all_ms=dd.astype(np.float64),
-        fp_free=fp_free,
-        fp_collision=fp_coll,
-        free_s=dur if p.free else 0.0,
-        collision_s=0.0 if p.free else dur,
-        cf_ms=cf_ms,
-        cf_mode=cf_mode,
-    )
+    common = dict(events=int(on.size), fp_free=fp_free, fp_collision=fp_coll, free_s=dur if p.free else 0.0,
+                  collision_s=0.0 if p.free else dur, cf_ms=cf_ms, cf_mode=cf_mode)
+    if cf_mode == "paper":
+        # the paper's detection: the first filtered run that ends after the onset, if it starts before the event's end
+        if s.size:
+            idx = np.searchsorted(e, on, side="right")
+            first = s[np.minimum(idx, s.size - 1)]
+            detected = (idx < s.size) & (first < off)
+        else:
+            first = np.zeros(on.size, np.int64)
+            detected = np.zeros(on.size, bool)
+        dd = np.where(detected, (np.maximum(first, on) - on) * ms, np.nan)
+        return Evaluation(detected=detected.astype(bool), dd_all_ms=dd.astype(np.float64), **common)
+    # the robot's evaluation: alarms against the event windows
+    a = alarm_starts(s, e, p.reset)
+    if on.size and a.size:
+        idx = np.searchsorted(a, p.w0, side="left")  # the first alarm at or after each window opens
+        first = a[np.minimum(idx, a.size - 1)]
+        detected = (idx < a.size) & (first < off)
+        j = np.searchsorted(p.w0, a, side="right") - 1  # the last window opened at or before each alarm
+        jj = np.maximum(j, 0)
+        in_window = (j >= 0) & (a < off[jj])
+        in_release = (j >= 0) & ~in_window & (a < off[jj] + p.release)
+    else:
+        first = np.zeros(on.size, np.int64)
+        detected = np.zeros(on.size, bool)
+        in_window = in_release = np.zeros(a.size, bool)
+    dd = np.where(detected, (first - on) * ms, np.nan)
+    n_fa = int(np.count_nonzero(~in_window & ~in_release))
+    return Evaluation(detected=detected.astype(bool), dd_all_ms=dd.astype(np.float64),
+                      alarms_free=int(a.size) if p.free else 0, alarms_collision=0 if p.free else int(a.size),
+                      fa_free=n_fa if p.free else 0, fa_collision=0 if p.free else n_fa,
+                      release_alarms=int(np.count_nonzero(in_release)), has_alarms=True, **common)
 
 
 def evaluate(
@@ -482,6 +704,10 @@ def evaluate(
     cf_mode: str = "causal",
     free: bool = False,
     merge_ms: float = 0.0,
+    contact: Any = None,
+    reset_s: float = RESET_S,
+    release_ms: float = RELEASE_MS,
+    pre_onset_ms: float = PRE_ONSET_MS,
 ) -> Evaluation:
     """Evaluate one raw decision sequence against its labels.
 
@@ -497,12 +723,22 @@ def evaluate(
     cf_ms : float
         Continuous filter length [ms] (0: none); see `cf_samples`.
     cf_mode : {"causal", "paper"}
-        Filter mode; ``"paper"`` is acausal (module docstring).
+        ``"causal"``: the robot's evaluation (alarms, windows); ``"paper"``: the
+        paper's (acausal filter, rising edges); see the module docstring.
     free : bool
-        True for a collision-free recording: every rising edge counts in
-        ``fp_free``. Its label must hold no event.
+        True for a collision-free recording: every alarm (every rising edge)
+        is false. Its label must hold no event.
     merge_ms : float
-        False-positive runs separated by less than this gap [ms] count once.
+        The paper's rising edges separated by less than this gap [ms] count once.
+    contact : array_like of bool, shape (N,), optional
+        True while the contact is physically on (``contact_force > 0``): the
+        event windows open at its start. Without it, ``pre_onset_ms`` before the onset.
+    reset_s : float
+        How long an alarm holds [s].
+    release_ms : float
+        Release tolerance after each event [ms].
+    pre_onset_ms : float
+        The window's opening before the onset where ``contact`` is not given [ms].
 
     Returns
     -------
@@ -510,21 +746,35 @@ def evaluate(
     """
     _check_mode(cf_mode)
     cf = _check_ms("cf_ms", cf_ms)
-    return _evaluate_prepared(_prepare(label, decision, fs, free, merge_ms), cf, cf_mode)
+    prep = _prepare(label, decision, fs, free, merge_ms, contact, reset_s, release_ms, pre_onset_ms)
+    return _evaluate_prepared(prep, cf, cf_mode)
 
 
 def evaluate_many(
-    traces: Iterable[tuple[Any, Any, bool]],
+    traces: Iterable[tuple[Any, ...]],
     fs: float,
     cf_ms: float = 0.0,
     cf_mode: str = "causal",
     merge_ms: float = 0.0,
+    **windows: Any,
 ) -> Evaluation:
-    """`evaluate` each ``(label, decision, free)`` triple and pool the results (`Evaluation.merge`)."""
-    evs = [evaluate(lab, dec, fs, cf_ms, cf_mode, free=free, merge_ms=merge_ms) for lab, dec, free in traces]
+    """`evaluate` each ``(label, decision, free[, contact])`` tuple and pool the results (`Evaluation.merge`).
+
+    ``windows`` are `evaluate`'s ``reset_s``, ``release_ms``, ``pre_onset_ms``.
+    """
+    evs = [evaluate(*unpack_trace(tr)[:2], fs, cf_ms, cf_mode, free=unpack_trace(tr)[2], merge_ms=merge_ms,
+                    contact=unpack_trace(tr)[3], **windows) for tr in traces]
     if not evs:
-        return Evaluation(cf_ms=_check_ms("cf_ms", cf_ms), cf_mode=_check_mode(cf_mode))
+        return Evaluation(cf_ms=_check_ms("cf_ms", cf_ms), cf_mode=_check_mode(cf_mode),
+                          has_alarms=cf_mode == "causal")
     return Evaluation.merge(evs)
+
+
+def unpack_trace(trace: Sequence[Any]) -> tuple[Any, Any, bool, Any]:
+    """``(label, decision, free, contact)`` from a 3- or 4-tuple (contact None when absent)."""
+    if len(trace) not in (3, 4):
+        raise DimensionError(f"trace: expected (label, decision, free[, contact]), got {len(trace)} items")
+    return (trace[0], trace[1], bool(trace[2]), trace[3] if len(trace) == 4 else None)
 
 
 def fp_per_hour(count: int, seconds: float) -> float | None:
@@ -682,6 +932,11 @@ def dd_vs_oracle(method: Evaluation, oracle: Evaluation) -> dict[str, float | No
 
 
 # --------------------------------------------------------------------------- operating point
+#: further row fields an operating point carries when its row has them (the robot's evaluation)
+_OP_EXTRA = ("DD_p50_all_ms", "DD_p95_all_ms", "within_10ms", "within_20ms", "FA_per_hour_free",
+             "FA_per_hour_collision", "FA_per_hour", "release_alarms", "early", "FPn_free", "FPn_collision")
+
+
 def operating_point(
     rows: Sequence[Mapping[str, Any]],
     method: str,
@@ -703,11 +958,12 @@ def operating_point(
     method : str
         The detector's name.
     max_fp : float
-        Largest acceptable value of ``fp_key`` (default 10 false positives
-        over the 45 free-motion minutes).
+        Largest acceptable value of ``fp_key``.
     fp_key : str
-        Row field compared with ``max_fp``: ``"FPn_free"`` (simulation) or
-        ``"FP_per_hour_collision"`` (a real stream, FPs per hour of motion).
+        Row field compared with ``max_fp``: ``"FA_per_hour_free"`` (simulation:
+        false alarms per hour of free motion; `studies.report` uses 10 per 45
+        min), ``"FA_per_hour_collision"`` (a real stream), or the paper's
+        ``"FPn_free"``.
     level : str
         Which level's rows ("total" by default, "real" for the real robot).
     cf_mode : str
@@ -742,5 +998,8 @@ def operating_point(
             out.update(reached=True, cf_ms=float(r["cf_ms"]))
             for key in ("events", "DFn", "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", fp_key):
                 out[key] = r.get(key)
+            for key in _OP_EXTRA:
+                if key in r:
+                    out[key] = r[key]
             break
     return out

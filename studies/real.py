@@ -27,9 +27,13 @@ Detectors
   six joints; the window is 11 points at 10 ms spacing (1 sample at 100 Hz).
 - ``Hybrid``: MAD-CNN with the ``Res`` residual as a third channel.
 
-False positives are rising edges of the (filtered) decision that start outside
-every event of the evaluation stream, also given per hour. At 100 Hz a causal
-filter of N ms holds ceil(N / 10) samples, so the filter sweep runs 0-100 ms.
+The evaluation is the robot's (`studies.metrics`): alarms that hold 1 s, event
+windows that open 50 ms before the label's onset (this robot logs no contact
+signal), release alarms within 300 ms after an event, false alarms per hour of
+the evaluation stream; the paper's rising-edge counts stay beside them.
+Always-on and Never are reference rows. At 100 Hz a causal filter of N ms
+holds ceil(N / 10) samples, so the filter sweep runs 0-100 ms; the operating
+point is the shortest filter with at most 10 false alarms per hour.
 
 Run
 ---
@@ -50,16 +54,17 @@ from tqdm.auto import tqdm
 
 from identification import fit_torque_map
 from observers import ResidualDetector, TorqueMapResidual, with_reference_acceleration
-from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments, event_runs
+from vsadyn import AlwaysOn, ConfigError, Never, Recording, TorqueMap, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.io import load_doosan_split
 
-from . import report
+from . import report, tradeoff
+from .metrics import PRE_ONSET_MS, RELEASE_MS, RESET_S
 
 __all__ = ["METHODS", "build_detector", "fit_map", "run", "main"]
 
-METHODS = ("Res-const", "Res-dyn", "MAD-CNN", "MNN", "1D-CNN", "Hybrid")
+METHODS = ("Res-const", "Res-dyn", "MAD-CNN", "MNN", "1D-CNN", "Hybrid", "Always-on", "Never")
 SWEEP_MS = tuple(float(c) for c in range(0, 101, 10))
 MAIN_CF = (0.0, 30.0)
 #: collision-free stretches for the map and the thresholds: this far from every event [s], at least this long [s]
@@ -78,6 +83,10 @@ def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueM
     """A fresh detector for ``name`` (see `METHODS`) configured for the six-joint 100 Hz stream."""
     if name in ("Res-const", "Res-dyn", "Hybrid") and torque_map is None:
         raise ConfigError(f"{name}: needs the identified torque map")
+    if name == "Always-on":
+        return AlwaysOn()
+    if name == "Never":
+        return Never()
     if name == "Res-const":
         return ResidualDetector(torque_map, threshold="constant", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
     if name == "Res-dyn":
@@ -139,17 +148,32 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     info: dict[str, dict] = {}
     evals = {}
     scores = {}
+    thresholds = {}
+    curves: dict[str, list] = {}
+    points: dict[str, dict] = {}
+    fa_key = "FA_per_hour_collision"
     for name in tqdm(methods, desc="real robot: methods", disable=not a.progress, unit="method"):
         det = build_detector(name, a.seed, a.epochs, torque_map)
         t0 = time.perf_counter()
         det.fit([train])
         train_s = time.perf_counter() - t0
-        dec = det.predict(evalr)
+        thr = tradeoff.decision_threshold(det)
         scores[name] = det.score(evalr)
+        dec = det.predict(evalr) if thr is None else scores[name] > thr
+        # no contact signal on a real robot: each window opens PRE_ONSET_MS before the label's onset
         grid = report.evaluate_grid({"real": [report.trace(evalr, dec, free=False)]}, evalr.fs, SWEEP_MS,
                                     report.CF_MODES, total=False)
         evals[name] = grid
-        rows += report.rows_from_grid(name, grid)
+        rows_m = report.rows_from_grid(name, grid)
+        rows += rows_m
+        op = report.operating_points(rows_m, max_fp=report.MAX_FA_PER_HOUR_STREAM, fp_key=fa_key, level="real",
+                                     cf_max_ms=SWEEP_MS[-1])[0]
+        if thr is None:
+            points[name] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0, fa_key, "real")
+        else:
+            thresholds[name] = thr
+            curves[name] = tradeoff.curve({"real": [(evalr, scores[name])]}, thr, evalr.fs,
+                                          op["cf_ms"] if op["reached"] else SWEEP_MS[-1], fa_key, "real")
         info[name] = {"kind": report.METHOD_KINDS[name], "train_s": float(train_s), "step_us": _step_us(det, evalr)}
     wall = time.perf_counter() - t_start
     config = {
@@ -167,13 +191,18 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "cf_ms_sweep": list(SWEEP_MS),
         "library_version": __version__,
         "wall_s": round(wall, 1),
-        "fp_definition": "rising edges of the filtered decision starting outside every event of the evaluation stream",
+        "fp_definition": "the paper's FPn: rising edges of the filtered decision starting outside every event",
+        "evaluation": {"reset_s": RESET_S, "release_ms": RELEASE_MS, "pre_onset_ms": PRE_ONSET_MS,
+                       "window": f"{PRE_ONSET_MS:g} ms before the label onset (no contact signal on this robot)",
+                       "operating_point": "shortest causal filter with at most 10 false alarms per hour of motion"},
     }
     extra = {}
     if torque_map is not None:
         extra["torque_map"] = torque_map.info["joints"]
-    ops = report.operating_points(rows, methods=methods, max_fp=10.0, fp_key="FP_per_hour_collision",
+    ops = report.operating_points(rows, methods=methods, max_fp=report.MAX_FA_PER_HOUR_STREAM, fp_key=fa_key,
                                   level="real", cf_max_ms=SWEEP_MS[-1])
+    extra["tradeoff"] = {"fa_key": fa_key, "budget": report.MAX_FA_PER_HOUR_STREAM, "scales": list(tradeoff.SCALES),
+                         "curves": curves, "points": points}
     results = report.build_results(config, info, rows, operating_points=ops, **extra)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -183,16 +212,22 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     fig = out / "figures"
     fig.mkdir(parents=True, exist_ok=True)
-    figures.filter_sweep(rows, fig / "filter_sweep.png", level="real", fp_key="FP_per_hour_collision",
-                         title="Real robot: continuous filter sweep (FP per hour of the evaluation stream)")
-    dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items()}
+    figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key=fa_key, budget=report.MAX_FA_PER_HOUR_STREAM,
+                     title="Real robot: detected share against false alarms per hour of motion")
+    figures.filter_sweep(rows, fig / "filter_sweep.png", level="real", fp_keys=figures.FP_KEYS_STREAM,
+                         title="Real robot: continuous filter sweep (per hour of the evaluation stream)")
+    dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items() if m not in report.REFERENCE_METHODS}
     figures.dd_distributions(dd, fig / "dd_distributions.png", title="Real robot: detection delay, no filter")
     onsets, _ = event_runs(evalr.label)
     onset = int(onsets[len(onsets) // 2])
+    kinds = {m: report.METHOD_KINDS[m] for m in thresholds}
     figures.example_trace(evalr.t, evalr.label, fig / "example_trace.png",
                           torque={f"tau_cmd[{j + 1}]": evalr.tau_m[:, j] for j in range(3)},
-                          scores=scores, onset=onset, window_ms=(-500.0, 1500.0),
-                          title="Real robot: one collision, motor torque and detector scores")
+                          scores={m: scores[m] for m in thresholds}, thresholds=thresholds, onset=onset,
+                          units={m: "probability" if kinds[m] in ("learned", "hybrid") else "|r| / threshold"
+                                 for m in thresholds},
+                          window_ms=(-500.0, 1500.0),
+                          title="Real robot: one collision, motor torque, detector scores and thresholds")
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}; wall time {wall:.0f} s")
     return results

@@ -5,17 +5,20 @@ decisions per level, calls `evaluate_method` to get one result row per
 (level, filter length, filter mode), picks `operating_points`, and writes
 `build_results` with `write_results` and `write_markdown`.
 
-``results.json`` (``"schema": 1``)::
+``results.json`` (``"schema": 2``)::
 
-    {"schema": 1,
+    {"schema": 2,
      "config": {...},                      # what produced the numbers (free form, JSON)
      "methods": {NAME: {"kind": "model-based" | "learned" | "hybrid" | "reference",
                         "train_s": float, "step_us": float}},
      "rows": [{"method", "level", "cf_ms", "cf_mode", "events", "DFn",
                "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms",
                "FPn_free", "FPn_collision", "free_minutes",
-               # optional: "collision_minutes", "FP_per_hour_free",
-               # "FP_per_hour_collision", "seed", "n_seeds", "<field>_std"
+               # optional: "collision_minutes", "FP_per_hour_free", "FP_per_hour_collision",
+               # the robot's evaluation (causal rows; null in paper rows): "alarms_free", "alarms_collision",
+               # "FA_free", "FA_collision", "release_alarms", "FA_per_hour_free", "FA_per_hour_collision",
+               # "FA_per_hour", "early", "DD_p50_all_ms", "DD_p95_all_ms", "within_5ms" ... "within_50ms",
+               # "seed", "n_seeds", "<field>_std"
                }, ...],
      "operating_points": [{"method", "level", "cf_mode", "max_fp", "fp_key", "reached",
                            "cf_ms", "events", "DFn", "DD_mean_ms", ...}, ...],
@@ -23,9 +26,12 @@ decisions per level, calls `evaluate_method` to get one result row per
      "by_strength": {"signal", "level", "cf_ms", "cf_mode",
                      "methods": {NAME: [{"lo", "hi", "events", "detected"}, ...]}}}
 
-Method names are exactly those of `METHOD_NAMES`; levels are ``"4"``,
-``"3"``, ``"2"``, ``"total"`` (simulation) or ``"real"`` (a real robot's
-stream). A delay that is undefined (no event detected) is ``null``, never NaN.
+In a ``"causal"`` row, DFn and DD are the robot's evaluation (alarms against
+the event windows, `studies.metrics`); in a ``"paper"`` row they are the
+paper's (after-the-fact filter, rising edges). Method names are exactly those
+of `METHOD_NAMES`; levels are ``"4"``, ``"3"``, ``"2"``, ``"total"``
+(simulation) or ``"real"`` (a real robot's stream). A delay that is undefined
+(no event detected, or a quantile that falls on a miss) is ``null``, never NaN.
 """
 
 from __future__ import annotations
@@ -41,13 +47,28 @@ from vsadyn.errors import ConfigError, DataFileError
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.recording import Recording
 
-from .metrics import CF_MODES, Evaluation, evaluate_sweep, event_peaks, operating_point
+from .metrics import (
+    CF_MODES,
+    PRE_ONSET_MS,
+    RELEASE_MS,
+    RESET_S,
+    WITHIN_MS,
+    Evaluation,
+    evaluate_sweep,
+    event_peaks,
+    operating_point,
+    unpack_trace,
+)
 
 __all__ = [
     "SCHEMA",
     "METHOD_NAMES",
     "METHOD_KINDS",
     "KINDS",
+    "REFERENCE_METHODS",
+    "ALARM_FIELDS",
+    "MAX_FA_PER_HOUR_FREE",
+    "MAX_FA_PER_HOUR_STREAM",
     "LEVELS",
     "ROW_FIELDS",
     "OPTIONAL_ROW_FIELDS",
@@ -70,13 +91,13 @@ __all__ = [
     "write_markdown",
 ]
 
-SCHEMA = 1
+SCHEMA = 2
 
 #: every detector's name, in the order tables list them
 METHOD_NAMES = (
     "MOB-const", "MOB-dyn", "MOB-motor", "KF",
     "MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN",
-    "Hybrid", "Oracle",
+    "Hybrid", "Oracle", "Always-on", "Never",
     "Res-const", "Res-dyn",
 )
 #: the kind of each detector
@@ -84,11 +105,13 @@ METHOD_KINDS = {
     "MOB-const": "model-based", "MOB-dyn": "model-based", "MOB-motor": "model-based", "KF": "model-based",
     "MAD-CNN": "learned", "M-CNN": "learned", "MD-CNN": "learned", "MA-CNN": "learned",
     "AD-CNN": "learned", "MNN": "learned", "1D-CNN": "learned",
-    "Hybrid": "hybrid", "Oracle": "reference",
+    "Hybrid": "hybrid", "Oracle": "reference", "Always-on": "reference", "Never": "reference",
     # real robot without a dynamic model of its own: identified map of the controller's model torque
     "Res-const": "model-based", "Res-dyn": "model-based",
 }
 KINDS = ("model-based", "learned", "hybrid", "reference")
+#: the reference rows: they bound the real detectors and never win a column
+REFERENCE_METHODS = ("Oracle", "Always-on", "Never")
 LEVELS = ("4", "3", "2", "total", "real")
 _LEVEL_TITLES = {"4": "Level 4 (highest)", "3": "Level 3", "2": "Level 2", "total": "Total", "real": "Real robot"}
 
@@ -97,12 +120,25 @@ ROW_FIELDS = (
     "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms",
     "FPn_free", "FPn_collision", "free_minutes",
 )
-OPTIONAL_ROW_FIELDS = ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision", "seed", "n_seeds")
+#: the robot's evaluation (alarms, false alarms, delays with misses): causal rows only, null in paper rows
+ALARM_FIELDS = ("alarms_free", "alarms_collision", "FA_free", "FA_collision", "release_alarms", "FA_per_hour_free",
+                "FA_per_hour_collision", "FA_per_hour", "early", "DD_p50_all_ms", "DD_p95_all_ms") \
+    + tuple(f"within_{ms:g}ms" for ms in WITHIN_MS)
+OPTIONAL_ROW_FIELDS = ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision", "seed", "n_seeds") \
+    + ALARM_FIELDS
 _NUMERIC_FIELDS = (
     "events", "DFn", "DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FPn_free", "FPn_collision",
     "free_minutes", "collision_minutes", "FP_per_hour_free", "FP_per_hour_collision",
-)
-_NULLABLE = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FP_per_hour_free", "FP_per_hour_collision"}
+) + ALARM_FIELDS
+_NULLABLE = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FP_per_hour_free",
+             "FP_per_hour_collision"} | set(ALARM_FIELDS)
+#: DD may be negative in a causal row (an early detection: the alarm came before the label's onset)
+_SIGNED = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "DD_p50_all_ms", "DD_p95_all_ms"}
+
+#: the operating point's false-alarm budget: 10 false alarms per 45 minutes of free motion (simulation) ...
+MAX_FA_PER_HOUR_FREE = 10.0 / 0.75
+#: ... and 10 per hour of motion on a real robot's stream (no collision-free recordings)
+MAX_FA_PER_HOUR_STREAM = 10.0
 
 #: the project's goals for the best detector (simulated protocol, causal filter included in DD)
 GOALS = {"DFn": 0, "FPn_free": 10, "DD_mean_ms": 15.0}
@@ -112,17 +148,20 @@ PAPER_MAD_CNN = {"events": 516, "DFn": 0, "DD_mean_ms": 12.0502, "FPn": 581, "cf
 
 
 # --------------------------------------------------------------------------- the evaluation grid
-def trace(recording: Recording, decision: Any, free: bool | None = None) -> tuple[np.ndarray | None, np.ndarray, bool]:
-    """The ``(label, decision, free)`` triple of a recording and a detector's raw decision.
+def trace(recording: Recording, decision: Any, free: bool | None = None
+          ) -> tuple[np.ndarray | None, np.ndarray, bool, np.ndarray | None]:
+    """The ``(label, decision, free, contact)`` of a recording and a detector's raw decision.
 
     ``free`` defaults to whether ``recording.meta["split"]`` ends in
     ``"free"`` (``"test_free"``, ``"train_free"``); a recording without a
-    label is collision-free.
+    label is collision-free. ``contact`` is ``contact_force > 0`` where the
+    recording has the ground truth (the event windows open there), else None.
     """
     if free is None:
         split = str(recording.meta.get("split", ""))
         free = split.endswith("free") or recording.label is None
-    return recording.label, np.asarray(decision), bool(free)
+    contact = None if recording.contact_force is None else recording.contact_force > 0.0
+    return recording.label, np.asarray(decision), bool(free), contact
 
 
 def event_peaks_by_level(recordings_by_level: Mapping[str, Sequence[Recording]], field: str) -> dict[str, np.ndarray]:
@@ -157,16 +196,19 @@ def evaluate_grid(
     modes: Sequence[str] = CF_MODES,
     total: bool | None = None,
     merge_ms: float = 0.0,
+    reset_s: float = RESET_S,
+    release_ms: float = RELEASE_MS,
+    pre_onset_ms: float = PRE_ONSET_MS,
 ) -> dict[tuple[str, float, str], Evaluation]:
     """Evaluate one detector's decisions on every level, filter length and mode.
 
     Parameters
     ----------
-    decisions_by_level : mapping level -> sequence of (label, decision, free)
+    decisions_by_level : mapping level -> sequence of (label, decision, free[, contact])
         Level keys among `LEVELS` (``"4"``, ``"3"``, ``"2"``, or ``"real"``);
-        each triple is one recording (see `trace`): label (N,) 0/1 or None
-        for a free recording, raw decision (N,) bool, and whether the
-        recording is collision-free.
+        each tuple is one recording (see `trace`): label (N,) 0/1 or None
+        for a free recording, raw decision (N,) bool, whether the recording
+        is collision-free, and where the contact is on (or None).
     fs : float
         Sampling rate [Hz].
     cf_ms_list : sequence of float
@@ -178,6 +220,9 @@ def evaluate_grid(
         more than one level.
     merge_ms : float
         False-positive merging gap [ms] (`studies.metrics.evaluate`).
+    reset_s, release_ms, pre_onset_ms : float
+        The alarms' reset time, the release tolerance and the window's opening
+        before the onset without a contact signal (`studies.metrics.evaluate`).
 
     Returns
     -------
@@ -192,13 +237,17 @@ def evaluate_grid(
     grid: dict[tuple[str, float, str], Evaluation] = {}
     per_level: dict[str, list[dict]] = {}
     for lv, traces in decisions_by_level.items():
-        per_level[str(lv)] = [
-            evaluate_sweep(lab, dec, fs, cf_ms_list, modes, free=free, merge_ms=merge_ms) for lab, dec, free in traces
-        ]
+        per_level[str(lv)] = []
+        for tr in traces:
+            lab, dec, free, contact = unpack_trace(tr)
+            per_level[str(lv)].append(evaluate_sweep(lab, dec, fs, cf_ms_list, modes, free=free, merge_ms=merge_ms,
+                                                     contact=contact, reset_s=reset_s, release_ms=release_ms,
+                                                     pre_onset_ms=pre_onset_ms))
     keys = [(float(c), m) for c in cf_ms_list for m in modes]
     for lv, sweeps in per_level.items():
         for c, m in keys:
-            grid[(lv, c, m)] = Evaluation.merge(s[(c, m)] for s in sweeps) if sweeps else Evaluation(cf_ms=c, cf_mode=m)
+            grid[(lv, c, m)] = Evaluation.merge(s[(c, m)] for s in sweeps) if sweeps else \
+                Evaluation(cf_ms=c, cf_mode=m, has_alarms=m == "causal")
     if total is None:
         total = len(per_level) > 1
     if total:
@@ -212,7 +261,7 @@ def row_from_evaluation(method: str, level: str, ev: Evaluation, **extra: Any) -
     d = ev.as_dict()
     row = {"method": method, "level": str(level)}
     row.update({k: d[k] for k in ROW_FIELDS[2:]})
-    row.update({k: d[k] for k in ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision")})
+    row.update({k: d[k] for k in ("collision_minutes", "FP_per_hour_free", "FP_per_hour_collision") + ALARM_FIELDS})
     row.update(extra)
     return row
 
@@ -272,12 +321,17 @@ def mean_over_seeds(rows_per_seed: Sequence[Sequence[Mapping[str, Any]]]) -> lis
 def operating_points(
     rows: Sequence[Mapping[str, Any]],
     methods: Iterable[str] | None = None,
-    max_fp: float = 10.0,
-    fp_key: str = "FPn_free",
+    max_fp: float = MAX_FA_PER_HOUR_FREE,
+    fp_key: str = "FA_per_hour_free",
     level: str = "total",
     cf_max_ms: float = 20.0,
 ) -> list[dict[str, Any]]:
-    """`studies.metrics.operating_point` of each method (default: every method in ``rows``)."""
+    """`studies.metrics.operating_point` of each method (default: every method in ``rows``).
+
+    The default budget is 10 false alarms per 45 minutes of free motion
+    (`MAX_FA_PER_HOUR_FREE` per hour); a real stream uses ``FA_per_hour_collision``
+    and `MAX_FA_PER_HOUR_STREAM`.
+    """
     if methods is None:
         present = {r["method"] for r in rows}
         methods = [m for m in METHOD_NAMES if m in present]
@@ -296,10 +350,15 @@ def winners(
     level: str = "total",
     cf_ms: float = 0.0,
     cf_mode: str = "causal",
-    columns: Sequence[str] = ("DFn", "DD_mean_ms", "FPn_free", "FPn_collision"),
-    exclude: Sequence[str] = ("Oracle",),
+    columns: Sequence[str] | None = None,
+    exclude: Sequence[str] = REFERENCE_METHODS,
 ) -> list[dict[str, Any]]:
     """Which detector wins each column (lowest value), and by how much over the runner-up.
+
+    ``columns`` default: DFn, mean DD and the false alarms per hour (free, and in
+    collision recordings) for causal rows; the paper's FPn for paper rows. The
+    reference rows (`REFERENCE_METHODS`) never win: Never would win every
+    false-alarm column, Always-on every delay.
 
     Returns one dict per column: ``column, winners`` (list; several on a
     tie), ``value``, ``runner_up``, ``runner_up_value``, ``margin``
@@ -312,8 +371,11 @@ def winners(
         if str(r["level"]) == str(level) and float(r["cf_ms"]) == float(cf_ms) and r["cf_mode"] == cf_mode
         and r["method"] not in exclude
     ]
+    if columns is None:
+        columns = ("DFn", "DD_mean_ms", "FA_per_hour_free", "FA_per_hour_collision") if cf_mode == "causal" \
+            else ("DFn", "DD_mean_ms", "FPn_free", "FPn_collision")
     if all(r.get("free_minutes", 0) == 0 for r in sel):
-        columns = [c for c in columns if c != "FPn_free"]
+        columns = [c for c in columns if c not in ("FPn_free", "FA_per_hour_free")]
     return _rank(sel, columns)
 
 
@@ -402,7 +464,8 @@ def build_results(
             operating_points = _operating_points(rows)
         else:
             lv = "real" if "real" in levels else sorted(levels)[0]
-            operating_points = _operating_points(rows, fp_key="FP_per_hour_collision", level=lv)
+            operating_points = _operating_points(rows, max_fp=MAX_FA_PER_HOUR_STREAM, fp_key="FA_per_hour_collision",
+                                                 level=lv)
     obj = {"schema": SCHEMA, "config": dict(config), "methods": meth, "rows": [dict(r) for r in rows],
            "operating_points": [dict(o) for o in operating_points]}
     for k, v in extra.items():
@@ -475,7 +538,9 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) ->
                 if f in _NULLABLE or f.endswith("_std"):
                     continue
                 raise DataFileError(f"{where}.{f}: expected a number, got null")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise DataFileError(f"{where}.{f}: expected a finite number, got {v!r}")
+            if v < 0 and f not in _SIGNED:
                 raise DataFileError(f"{where}.{f}: expected a finite number >= 0, got {v!r}")
         if r["DFn"] > r["events"]:
             raise DataFileError(f"{where}: DFn {r['DFn']} exceeds events {r['events']}")
@@ -564,7 +629,8 @@ def _fmt(v: Any, nd: int = 1) -> str:
 
 
 _FP_TITLES = {"FPn_free": "FPn (free)", "FPn_collision": "FPn (in collision rec.)",
-              "FP_per_hour_collision": "FP per hour", "FP_per_hour_free": "FP per hour (free)"}
+              "FP_per_hour_collision": "FP per hour", "FP_per_hour_free": "FP per hour (free)",
+              "FA_per_hour_free": "FA per hour (free)", "FA_per_hour_collision": "FA per hour (stream)"}
 
 
 def _with_cf(cf: float) -> str:
@@ -597,9 +663,11 @@ def _index(rows: Sequence[Mapping[str, Any]]) -> dict[tuple, Mapping[str, Any]]:
 
 
 def _cf_title(cf: float, mode: str) -> str:
+    who = "the robot's evaluation (alarms)" if mode == "causal" else "the paper's evaluation (rising edges)"
     if cf == 0:
-        return "no continuous filter"
-    return f"{_fmt(cf, 0 if float(cf).is_integer() else 1)} ms continuous filter, {mode} mode"
+        return f"no continuous filter, {who}"
+    kind = "causal" if mode == "causal" else "after-the-fact (acausal)"
+    return f"{_fmt(cf, 0 if float(cf).is_integer() else 1)} ms {kind} filter, {who}"
 
 
 def _band_title(b: Mapping[str, Any]) -> str:
@@ -619,6 +687,19 @@ def _dfn(r: Mapping[str, Any] | None) -> str:
     return f"{_fmt_int(r['DFn'])}/{_fmt_int(r['events'])}"
 
 
+def _miss(r: Mapping[str, Any] | None, key: str) -> str:
+    """A delay quantile with misses counted as infinite: 'miss' where it falls on one."""
+    if r is None:
+        return "-"
+    if r.get(key) is None:
+        return "miss" if r.get("events") else "-"
+    return _fmt(r[key])
+
+
+def _pct(v: Any) -> str:
+    return "-" if v is None else f"{100.0 * float(v):.0f} %"
+
+
 def render_markdown(
     results: Mapping[str, Any],
     title: str = "Collision detection comparison",
@@ -627,13 +708,13 @@ def render_markdown(
 ) -> str:
     """The human-readable report of a results object.
 
-    Sections: set-up; for each filter in ``main_cf`` (causal mode, and the
-    paper mode for filters > 0) a table laid out like the paper's ablation
-    table (rows DFn / DD / FPn per level, columns methods); the comparison
-    laid out like the paper's comparison figure (total, without and with the
-    filter, both modes); the causal-versus-paper difference; DD
-    distributions; delay over the oracle's; the operating points; the goals;
-    the winner of each column; train and streaming step time.
+    Sections: set-up; for each filter in ``main_cf`` the robot's evaluation per
+    level (causal filter, alarms, false alarms per hour, delays with misses);
+    the paper's tables (after-the-fact filter, rising edges) for filters > 0;
+    the comparison laid out like the paper's comparison figure; the causal
+    versus paper difference; DD distributions; delay over the oracle's; the
+    operating points; the goals; the winner of each column; train and
+    streaming step time.
     """
     validate_results(results)
     hidden = {m: v for m, v in results["methods"].items() if v.get("learned") is False}
@@ -664,16 +745,23 @@ def render_markdown(
                        f"{_fmt(r0['free_minutes'], 1)} min of collision-free motion")
         elif r0 is not None:
             out.append(f"- {top} evaluation stream: {_fmt_int(r0['events'])} collision events in "
-                       f"{_fmt(r0.get('collision_minutes'), 1)} min; false positives are rising edges "
-                       "outside every event")
+                       f"{_fmt(r0.get('collision_minutes'), 1)} min")
+        ev = cfg.get("evaluation") if isinstance(cfg.get("evaluation"), Mapping) else {}
+        out.append(f"- the robot's evaluation (causal rows): a filtered positive raises an alarm that holds "
+                   f"{_num(ev.get('reset_s', RESET_S))} s; an alarm detects an event when it starts inside the "
+                   f"event's window, which opens {ev.get('window', 'at the true contact start')} and closes at the "
+                   f"event's end; DD is measured from the label onset (DD <= 0: an early detection); alarms within "
+                   f"{_num(ev.get('release_ms', RELEASE_MS))} ms after an event are release alarms; every other "
+                   "alarm is a false alarm (FA), given per hour of motion")
         out.append("- the causal filter delays each detection by (N - 1) samples and that delay is in DD; "
-                   "the paper mode removes short positive runs after the fact (acausal) and hides it")
+                   "the paper mode removes short positive runs after the fact (acausal), hides that delay, and "
+                   "counts false positives as rising edges (FPn), as the paper does")
         out.append("")
     for n in notes:
         out += [n, ""]
 
-    # ---- ablation-style tables
-    def ablation(cf: float, mode: str) -> None:
+    # ---- per-level tables: the robot's evaluation (causal), the paper's (paper mode)
+    def per_level(cf: float, mode: str) -> None:
         out.append(f"## Per level, {_cf_title(cf, mode)}")
         out.append("")
         body = []
@@ -681,20 +769,30 @@ def render_markdown(
             get = lambda m: idx.get((m, lv, cf, mode))  # noqa: E731
             body.append([f"{_LEVEL_TITLES[lv]}", "DFn"] + [_dfn(get(m)) for m in present])
             body.append(["", "DD mean (ms)"] + [_fmt(get(m) and get(m)["DD_mean_ms"]) for m in present])
-            if has_free:
-                body.append(["", "FPn (free)"] + [_fmt_int(get(m) and get(m)["FPn_free"]) for m in present])
-            body.append(["", "FPn (in collision rec.)"] + [_fmt_int(get(m) and get(m)["FPn_collision"])
-                                                           for m in present])
-            if not has_free:
-                body.append(["", "FP per hour"] + [_fmt(get(m) and get(m).get("FP_per_hour_collision"))
-                                                   for m in present])
+            if mode == "causal":
+                body.append(["", "DD p95, misses in (ms)"] + [_miss(get(m), "DD_p95_all_ms") for m in present])
+                if has_free:
+                    body.append(["", "FA per hour (free)"] + [_fmt(get(m) and get(m).get("FA_per_hour_free"))
+                                                             for m in present])
+                body.append(["", "FA per hour (collision rec.)"] + [
+                    _fmt(get(m) and get(m).get("FA_per_hour_collision")) for m in present])
+                body.append(["", "release alarms"] + [_fmt_int(get(m) and get(m).get("release_alarms"))
+                                                      for m in present])
+            else:
+                if has_free:
+                    body.append(["", "FPn (free)"] + [_fmt_int(get(m) and get(m)["FPn_free"]) for m in present])
+                body.append(["", "FPn (in collision rec.)"] + [_fmt_int(get(m) and get(m)["FPn_collision"])
+                                                               for m in present])
+                if not has_free:
+                    body.append(["", "FP per hour"] + [_fmt(get(m) and get(m).get("FP_per_hour_collision"))
+                                                       for m in present])
         out.extend(_table(["Level", "Metric"] + present, body))
 
     for cf in main:
-        ablation(cf, "causal")
+        per_level(cf, "causal")
     for cf in main:
         if cf > 0 and any(k[2] == float(cf) and k[3] == "paper" for k in idx):
-            ablation(cf, "paper")
+            per_level(cf, "paper")
 
     # ---- comparison-figure layout
     fcf = [c for c in main if c > 0]
@@ -702,53 +800,63 @@ def render_markdown(
         c = fcf[-1]
         out.append(f"## Comparison ({_LEVEL_TITLES[top].lower()}), without and with a {_fmt(c, 0)} ms filter")
         out.append("")
+        fa_col = "FA_per_hour_free" if has_free else "FA_per_hour_collision"
         fp_col = "FPn_free" if has_free else "FPn_collision"
         hdr = ["Method", "DFn w/o CF", "DFn causal", "DFn paper", "DD w/o CF", "DD causal", "DD paper",
-               f"{'FPn' if has_free else 'FPn (stream)'} w/o CF", "FPn causal", "FPn paper"]
+               "FA/h w/o CF", "FA/h causal", f"{'FPn' if has_free else 'FPn (stream)'} paper"]
         body = []
         for m in present:
-            a, b, p = idx.get((m, top, 0.0, "causal")), idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
-            body.append([m, _dfn(a), _dfn(b), _dfn(p), _fmt(a and a["DD_mean_ms"]), _fmt(b and b["DD_mean_ms"]),
-                         _fmt(p and p["DD_mean_ms"]), _fmt_int(a and a[fp_col]), _fmt_int(b and b[fp_col]),
-                         _fmt_int(p and p[fp_col])])
+            a_, b_, p_ = idx.get((m, top, 0.0, "causal")), idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
+            body.append([m, _dfn(a_), _dfn(b_), _dfn(p_), _fmt(a_ and a_["DD_mean_ms"]), _fmt(b_ and b_["DD_mean_ms"]),
+                         _fmt(p_ and p_["DD_mean_ms"]), _fmt(a_ and a_.get(fa_col)), _fmt(b_ and b_.get(fa_col)),
+                         _fmt_int(p_ and p_[fp_col])])
         out.extend(_table(hdr, body))
 
     # ---- causal versus paper
     pairs = sorted({k[2] for k in idx if k[3] == "paper" and k[2] > 0 and k[2] in main
                     and (k[0], k[1], k[2], "causal") in idx})
     if pairs:
-        out.append(f"## Causal versus paper filter ({_LEVEL_TITLES[top].lower()})")
+        out.append(f"## The robot's evaluation versus the paper's ({_LEVEL_TITLES[top].lower()})")
         out.append("")
-        out.append("Both modes keep the same positive runs, so free-motion FPn are equal; the paper mode moves "
-                   "each detection back to its run's start (acausal), which hides the filter's delay. The DD "
-                   "difference is what the paper's protocol does not count; DFn can differ where a run starts "
-                   "inside an event but reaches N samples only after it.")
+        out.append("The same filter length, evaluated as a robot reacts (causal filter, alarms, windows) and as "
+                   "the paper counts (after-the-fact filter, detection at the run's start, rising edges). The "
+                   "difference in DD is the filter's delay the paper's protocol does not count; the false "
+                   "alarms and the paper's FPn count different things (an alarm holds for the reset time; "
+                   "an alarm in an event's window or release is not false).")
         out.append("")
         body = []
         for m in present:
             for c in pairs:
-                a, p = idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
-                if a is None or p is None:
+                a_, p_ = idx.get((m, top, c, "causal")), idx.get((m, top, c, "paper"))
+                if a_ is None or p_ is None:
                     continue
-                diff = (None if a["DD_mean_ms"] is None or p["DD_mean_ms"] is None
-                        else a["DD_mean_ms"] - p["DD_mean_ms"])
-                body.append([m, _fmt(c, 0), _dfn(a), _dfn(p), _fmt(a["DD_mean_ms"]), _fmt(p["DD_mean_ms"]),
-                             _fmt(diff), _fmt_int(a["FPn_collision"]), _fmt_int(p["FPn_collision"])])
-        out.extend(_table(["Method", "CF (ms)", "DFn causal", "DFn paper", "DD causal", "DD paper",
-                           "DD difference (ms)", "FPn in coll. causal", "FPn in coll. paper"], body))
+                diff = (None if a_["DD_mean_ms"] is None or p_["DD_mean_ms"] is None
+                        else a_["DD_mean_ms"] - p_["DD_mean_ms"])
+                body.append([m, _fmt(c, 0), _dfn(a_), _dfn(p_), _fmt(a_["DD_mean_ms"]), _fmt(p_["DD_mean_ms"]),
+                             _fmt(diff), _fmt_int(a_.get("FA_collision")), _fmt_int(p_["FPn_collision"])])
+        out.extend(_table(["Method", "CF (ms)", "DFn robot", "DFn paper", "DD robot", "DD paper",
+                           "DD difference (ms)", "FA in coll. rec.", "FPn in coll. rec. (paper)"], body))
 
     # ---- DD distributions
     for cf in main:
         out.append(f"## Detection delay distribution ({_LEVEL_TITLES[top].lower()}, {_cf_title(cf, 'causal')})")
+        out.append("")
+        out.append("Detected within x ms: the share of all events whose first alarm came at most x ms after the "
+                   "label onset (early detections included). The quantiles with misses count a missed event as "
+                   "infinitely late ('miss' where the quantile falls on one); mean, p95 and max are over the "
+                   "detected events.")
         out.append("")
         body = []
         for m in present:
             r = idx.get((m, top, cf, "causal"))
             if r is None:
                 continue
-            body.append([m, _dfn(r), _fmt(r["DD_mean_ms"]), _fmt(r["DD_median_ms"]), _fmt(r["DD_p95_ms"]),
-                         _fmt(r["DD_max_ms"])])
-        out.extend(_table(["Method", "DFn", "mean (ms)", "median (ms)", "p95 (ms)", "max (ms)"], body))
+            body.append([m, _dfn(r), _fmt_int(r.get("early"))]
+                        + [_pct(r.get(f"within_{ms:g}ms")) for ms in WITHIN_MS]
+                        + [_miss(r, "DD_p50_all_ms"), _miss(r, "DD_p95_all_ms"), _fmt(r["DD_mean_ms"]),
+                           _fmt(r["DD_p95_ms"]), _fmt(r["DD_max_ms"])])
+        out.extend(_table(["Method", "DFn", "early"] + [f"within {ms:g} ms" for ms in WITHIN_MS]
+                          + ["p50, misses in", "p95, misses in", "mean (ms)", "p95 (ms)", "max (ms)"], body))
 
     # ---- collision strength
     bs = results.get("by_strength")
@@ -775,7 +883,7 @@ def render_markdown(
         out.append("")
         body = []
         for m in present:
-            if m == "Oracle":
+            if m in REFERENCE_METHODS:
                 continue
             vals = []
             for cf in main:
@@ -791,42 +899,44 @@ def render_markdown(
     ops = results.get("operating_points", [])
     if ops:
         o = ops[0]
-        crit = (f"at most {_fmt_int(o['max_fp'])} free-motion false positives over "
-                f"{_fmt(next((r['free_minutes'] for r in rows if str(r['level']) == o['level']), 0.0), 1)} min"
-                if o["fp_key"] == "FPn_free" else
-                f"at most {_fmt_int(o['max_fp'])} false positives per hour of motion"
-                if o["fp_key"] == "FP_per_hour_collision" else f"at most {_fmt_int(o['max_fp'])} {o['fp_key']}")
+        fk = o["fp_key"]
+        crit = {"FA_per_hour_free": f"at most {_fmt(o['max_fp'] * 0.75, 0)} false alarms per 45 min of free motion",
+                "FA_per_hour_collision": f"at most {_fmt(o['max_fp'], 0)} false alarms per hour of motion",
+                "FPn_free": f"at most {_fmt_int(o['max_fp'])} free-motion false positives (rising edges)",
+                "FP_per_hour_collision": f"at most {_fmt_int(o['max_fp'])} false positives per hour of motion",
+                }.get(fk, f"at most {_fmt_int(o['max_fp'])} {fk}")
         cf_max = o.get("cf_max_ms", 20.0)
         out.append("## Operating points (causal filter)")
         out.append("")
-        out.append(f"The shortest causal filter (0-{_fmt(cf_max, 0)} ms) with {crit}, and the detector's DFn and DD there "
-                   "(the filter's delay included). This is the fair head-to-head.")
+        out.append(f"The shortest causal filter (0-{_fmt(cf_max, 0)} ms) with {crit}, and the detector's DFn and "
+                   "DD there (the filter's delay included). This is the fair head-to-head; an always-on "
+                   "detector raises one alarm per reset time and can never reach it.")
         out.append("")
         body = []
         for op in ops:
             if not op["reached"]:
-                body.append([op["method"], "not reached", "-", "-", "-", "-"])
+                body.append([op["method"], "not reached", "-", "-", "-", "-", "-"])
             else:
                 body.append([op["method"], _fmt(op["cf_ms"], 0), _dfn(op), _fmt(op["DD_mean_ms"]),
-                             _fmt(op.get("DD_p95_ms")), _fmt(op.get(op["fp_key"]), 0 if op["fp_key"] == "FPn_free"
-                                                             else 1)])
-        out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "DD p95 (ms)",
-                           _FP_TITLES.get(o["fp_key"], o["fp_key"])], body))
+                             _miss(op, "DD_p95_all_ms") if "DD_p95_all_ms" in op else _fmt(op.get("DD_p95_ms")),
+                             _pct(op.get("within_20ms")), _fmt(op.get(fk), 1)])
+        out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "DD p95, misses in (ms)",
+                           "within 20 ms", _FP_TITLES.get(fk, fk)], body))
 
         # ---- goals
         if has_free:
             out.append("## Goals")
             out.append("")
-            out.append(f"Goals for the best detector: DFn {GOALS['DFn']}, at most {GOALS['FPn_free']} free-motion "
-                       f"false positives, mean DD at most {GOALS['DD_mean_ms']:g} ms including the filter's delay "
-                       "(checked at each detector's operating point). Published MAD-CNN (paper, no filter): "
-                       f"{PAPER_MAD_CNN['DFn']}/{PAPER_MAD_CNN['events']}, DD {PAPER_MAD_CNN['DD_mean_ms']:.2f} ms, "
-                       f"{PAPER_MAD_CNN['FPn']} FP.")
+            out.append(f"Goals for the best detector: DFn {GOALS['DFn']}, at most {GOALS['FPn_free']} false alarms "
+                       f"per 45 min of free motion, mean DD at most {GOALS['DD_mean_ms']:g} ms including the "
+                       "filter's delay (checked at each detector's operating point). Published MAD-CNN (paper, no "
+                       f"filter): {PAPER_MAD_CNN['DFn']}/{PAPER_MAD_CNN['events']}, DD "
+                       f"{PAPER_MAD_CNN['DD_mean_ms']:.2f} ms, {PAPER_MAD_CNN['FPn']} FP.")
             out.append("")
             body = []
             scored = []
             for op in ops:
-                if op["method"] == "Oracle":
+                if op["method"] in REFERENCE_METHODS:
                     continue
                 if not op["reached"]:
                     body.append([op["method"], "not reached", "-", "-", "no", "-", "-", "no"])
@@ -837,18 +947,18 @@ def render_markdown(
                              "yes" if g1 else "no", "yes" if g3 else "no", "yes" if g1 and g3 else "no"])
                 dd = op["DD_mean_ms"] if op["DD_mean_ms"] is not None else math.inf
                 scored.append((-(1 + g1 + g3), op["DFn"], dd, op["method"]))
-            out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "FP goal", "DFn goal", "DD goal",
+            out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "FA goal", "DFn goal", "DD goal",
                                "all goals"], body))
             if scored:
                 best = min(scored)[3]
                 bop = next(op for op in ops if op["method"] == best)
                 line = (f"Best detector at its operating point: **{best}** ({_dfn(bop)} failures, mean DD "
                         f"{_fmt(bop['DD_mean_ms'])} ms {_with_cf(bop['cf_ms'])}, "
-                        f"{_fmt_int(bop.get('FPn_free'))} free-motion FPs); "
+                        f"{_fmt(bop.get(fk))} {_FP_TITLES.get(fk, fk)}); "
                         f"{'meets' if -min(scored)[0] == 3 else 'does not meet'} all goals.")
                 mad = next((op for op in ops if op["method"] == "MAD-CNN"), None)
                 if mad is not None and best != "MAD-CNN":
-                    line += (" MAD-CNN: " + ("no filter up to 20 ms reaches the FP goal." if not mad["reached"] else
+                    line += (" MAD-CNN: " + ("no filter up to 20 ms reaches the FA budget." if not mad["reached"] else
                              f"{_dfn(mad)} failures, mean DD {_fmt(mad['DD_mean_ms'])} ms "
                              f"{_with_cf(mad['cf_ms'])}."))
                 out += [line, ""]
@@ -860,16 +970,16 @@ def render_markdown(
                                                   and any(k[2] == cf and k[3] == "paper" for k in idx)]
     body = []
     names = {"DFn": "DFn", "DD_mean_ms": "DD mean (ms)", "FPn_free": "FPn (free)",
-             "FPn_collision": "FPn (in collision rec.)", "FP_per_hour_collision": "FP per hour"}
-    cols = ("DFn", "DD_mean_ms", "FPn_free", "FPn_collision") if has_free else ("DFn", "DD_mean_ms", "FPn_collision")
+             "FPn_collision": "FPn (in collision rec.)", "FP_per_hour_collision": "FP per hour",
+             "FA_per_hour_free": "FA per hour (free)", "FA_per_hour_collision": "FA per hour (collision rec.)"}
     for cf, mode in settings:
-        for w in winners(rows, top, cf, mode, cols):
+        for w in winners(rows, top, cf, mode):
             by = "-" if w["runner_up"] is None else (
                 f"{_num(w['margin'])} less than {w['runner_up']} ({_num(w['runner_up_value'])})"
                 + ("" if w["ratio"] is None else f", {w['ratio']:.2f}x"))
             body.append([_cf_title(cf, mode), names[w["column"]], ", ".join(w["winners"]), _num(w["value"]), by])
     if ops:
-        reached = [op for op in ops if op["reached"] and op["method"] != "Oracle"]
+        reached = [op for op in ops if op["reached"] and op["method"] not in REFERENCE_METHODS]
         for w in _rank(reached, ("DFn", "DD_mean_ms")):
             by = "-" if w["runner_up"] is None else (
                 f"{_num(w['margin'])} less than {w['runner_up']} ({_num(w['runner_up_value'])})"
@@ -877,7 +987,8 @@ def render_markdown(
             body.append(["operating point", names[w["column"]], ", ".join(w["winners"]), _num(w["value"]), by])
     out.extend(_table(["Setting", "Column", "Winner", "Value", "By"], body))
     if body:
-        out.append("Oracle excluded (it reads the true external torque). Lower is better in every column.")
+        out.append("The reference rows (Oracle, Always-on, Never) are excluded: they bound the detectors. Lower is "
+                   "better in every column.")
         out.append("")
 
     # ---- timing

@@ -21,6 +21,8 @@ from observers import (
 )
 from vsadyn import (
     CHECKS,
+    AlwaysOn,
+    Never,
     ConformanceError,
     Detector,
     OracleDetector,
@@ -73,6 +75,8 @@ DETECTORS = {
     "KF filterpy": ("arm", _arm_case(lambda m: KalmanObserverDetector(m, implementation="filterpy", **REPORTED),
                                      ["free"])),
     "Oracle": ("arm", _arm_case(lambda m: OracleDetector(CFG["sensors"]["tau_J_noise"]), ["free"])),
+    "Always-on": ("arm", _arm_case(lambda m: AlwaysOn(), ["free"])),
+    "Never": ("arm", _arm_case(lambda m: Never(), ["free"])),
     **{name: ("arm", _arm_case(lambda m, name=name: LearnedDetector(name, **LEARNED), ["collision"]))
        for name in MODEL_NAMES if name != "Hybrid"},
     "Hybrid (momentum observer)": ("arm", _arm_case(

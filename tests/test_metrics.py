@@ -82,6 +82,56 @@ def naive_eval(label: np.ndarray, y: np.ndarray, free: bool) -> tuple[list, int]
     return dds, fps
 
 
+def naive_alarms(label: np.ndarray, y: np.ndarray, free: bool, reset: int, pre: int, release: int,
+                 contact: np.ndarray | None = None) -> tuple[list, int, int, int]:
+    """Alarms by a sample loop over a filtered decision: per-event DD from the onset (None = DF), alarms,
+    false alarms and release alarms. Windows open at the contact start (or ``pre`` samples early)."""
+    alarms, allowed = [], -10**9
+    for k in range(len(y)):
+        if y[k] and k >= allowed:
+            alarms.append(k)
+            allowed = k + reset
+    events = []
+    k = 0
+    while k < len(label):
+        if label[k] and (k == 0 or not label[k - 1]):
+            j = k
+            while j < len(label) and label[j]:
+                j += 1
+            events.append([k, j])
+            k = j
+        else:
+            k += 1
+    prev_end = 0
+    for ev in events:
+        on = ev[0]
+        w = on - pre
+        if contact is not None and contact[on]:
+            w = on
+            while w > 0 and contact[w - 1]:
+                w -= 1
+        ev.append(min(max(w, prev_end), on))
+        prev_end = ev[1]
+    dds = []
+    for on, off, w in events:
+        first = next((a for a in alarms if w <= a < off), None)
+        dds.append(None if first is None else first - on)
+    fa = rel = 0
+    for a in alarms:
+        if free:
+            fa += 1
+            continue
+        if any(w <= a < off for on, off, w in events):
+            continue
+        # a release alarm: after the end of the last event whose window opened before it, within the tolerance
+        last = [ev for ev in events if ev[2] <= a]
+        if last and a < last[-1][1] + release:
+            rel += 1
+        else:
+            fa += 1
+    return dds, len(alarms), fa, rel
+
+
 # ----------------------------------------------------------------------------- events
 def test_events_from_labels_runs_with_exclusive_end():
     on, off = events_from_labels(seq("0110 0011 1"))
@@ -156,15 +206,26 @@ def test_causal_filter_adds_n_minus_one_samples_of_delay():
     assert evaluate(label, dec, 100.0, cf_ms=15).dd_ms.tolist() == [40.0]
 
 
-def test_positive_run_that_began_before_onset_detects_at_onset_and_is_a_false_positive():
+def test_positive_run_that_began_before_onset():
     label = seq("0000 0111 1100 00")
     dec = seq("0011 1111 0000 00")
-    ev = evaluate(label, dec, FS)
+    # the paper: detected at the onset (DD 0), and the run that started outside the event is a false positive
+    ev = evaluate(label, dec, FS, cf_mode="paper")
     assert ev.DFn == 0 and ev.dd_ms.tolist() == [0.0]
-    assert ev.fp_collision == 1  # the run started outside the event
-    # with a causal 3-sample filter the run is positive from sample 4: still before the onset
-    ev3 = evaluate(label, dec, FS, cf_ms=3)
-    assert ev3.dd_ms.tolist() == [0.0] and ev3.fp_collision == 1
+    assert ev.fp_collision == 1
+    # the robot: the alarm at sample 2 lies in the window that opens 50 ms before the onset: an early detection
+    rob = evaluate(label, dec, FS)
+    assert rob.DFn == 0 and rob.dd_ms.tolist() == [-3.0] and rob.early == 1
+    assert rob.fa_collision == 0 and rob.alarms_collision == 1
+    assert rob.fp_collision == 1  # the paper's rising-edge count stays beside the alarms
+    # with the physical contact start at sample 4 the alarm at 2 came before any contact: a false alarm that
+    # holds for the reset time, so the event is missed
+    contact = seq("0000 1111 1110 00")
+    phys = evaluate(label, dec, FS, contact=contact)
+    assert phys.DFn == 1 and phys.fa_collision == 1
+    # with a causal 3-sample filter the first positive is sample 4: the contact's start, 1 ms early
+    ev3 = evaluate(label, dec, FS, cf_ms=3, contact=contact)
+    assert ev3.dd_ms.tolist() == [-1.0] and ev3.fa_collision == 0
 
 
 def test_event_at_the_end_of_the_file():
@@ -259,8 +320,19 @@ def test_evaluate_matches_a_sample_loop(seed, cf_ms, mode):
     dec = (rng.random(n) < 0.08) | (label & (rng.random(n) < 0.6))
     dec = naive_paper(dec, 2) | (rng.random(n) < 0.02)
     y = naive_causal(dec, cf_ms) if mode == "causal" else naive_paper(dec, cf_ms)
-    dds, fps = naive_eval(label, y, free=False)
-    ev = evaluate(label, dec, FS, cf_ms, mode)
+    _, fps = naive_eval(label, y, free=False)
+    if mode == "paper":
+        dds, _ = naive_eval(label, y, free=False)
+    else:  # alarms with a 40-sample reset, windows 20 samples before the onset (or from the contact), release 30
+        contact = label.copy()
+        for o in np.flatnonzero(np.diff(np.r_[0, label.astype(int)]) == 1):
+            contact[max(0, o - int(rng.integers(0, 15))):o] = True
+        use = contact if seed % 2 else None
+        dds, n_alarms, fa, rel = naive_alarms(label, y, False, 40, 20, 30, use)
+        ev = evaluate(label, dec, FS, cf_ms, mode, contact=use, reset_s=0.04, pre_onset_ms=20, release_ms=30)
+        assert (ev.alarms_collision, ev.fa_collision, ev.release_alarms) == (n_alarms, fa, rel)
+    ev = evaluate(label, dec, FS, cf_ms, mode, contact=use, reset_s=0.04, pre_onset_ms=20, release_ms=30) \
+        if mode == "causal" else evaluate(label, dec, FS, cf_ms, mode)
     assert ev.events == len(dds)
     assert ev.DFn == sum(d is None for d in dds)
     assert ev.dd_ms.tolist() == [float(d) for d in dds if d is not None]
@@ -292,19 +364,22 @@ def test_statistics_and_merge():
     dec = np.zeros(1000, bool)
     for o, d in zip(onsets, [2, 4, 10]):  # the fourth event is missed
         dec[o + d:o + 30] = True
-    ev = evaluate(label, dec, FS)
+    ev = evaluate(label, dec, FS, reset_s=0.05)
     assert ev.DFn == 1 and ev.DD_mean_ms == pytest.approx(16 / 3)
     assert ev.DD_median_ms == 4.0 and ev.DD_max_ms == 10.0
     assert ev.DD_p95_ms == pytest.approx(np.percentile([2, 4, 10], 95))
-    free = evaluate(None, seq("0110 0000 1"), FS, free=True)
+    free = evaluate(None, seq("0110 0000 1"), FS, free=True, reset_s=0.05)
     both = Evaluation.merge([ev, free])
     assert both.events == 4 and both.DFn == 1 and both.fp_free == 2 and both.fp_collision == 0
     assert both.free_s == pytest.approx(0.009) and both.collision_s == pytest.approx(1.0)
     assert both.dd_all_ms.shape == (4,)
     with pytest.raises(ConfigError, match="one filter setting"):
         Evaluation.merge([ev, evaluate(label, dec, FS, cf_ms=5)])
-    many = evaluate_many([(label, dec, False), (None, seq("0110 0000 1"), True)], FS)
+    many = evaluate_many([(label, dec, False), (None, seq("0110 0000 1"), True)], FS, reset_s=0.05)
     assert many.as_dict() == both.as_dict()
+    # the delays with the miss in them: 3 of 4 within 10 ms, the median is the second delay, p95 is the miss
+    assert ev.within(1.0) == 0.0 and ev.within(2.0) == 0.25 and ev.within(10.0) == 0.75
+    assert ev.dd_quantile_all(50) == 4.0 and ev.dd_quantile_all(95) is None
 
 
 def test_fp_per_hour():
@@ -384,7 +459,7 @@ def test_dd_versus_oracle():
     oracle[12:60] = oracle[102:160] = oracle[204:260] = True
     det = np.zeros(300, bool)
     det[20:40] = det[110:130] = True  # third event missed
-    o, m = evaluate(label, oracle, FS), evaluate(label, det, FS)
+    o, m = evaluate(label, oracle, FS, reset_s=0.02), evaluate(label, det, FS, reset_s=0.02)
     cmp = dd_vs_oracle(m, o)
     assert cmp["shared"] == 2 and cmp["ratio"] == pytest.approx(10 / 2)
     assert cmp["excess_mean_ms"] == pytest.approx(8.0)

@@ -34,17 +34,24 @@ FS = 1000.0
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _collision(seed: int, n: int = 4000, n_events: int = 6, delay: int = 8, fp_rate: float = 0.002):
-    """A label with ``n_events`` events and a decision that detects each after ``delay`` samples."""
+def _collision(seed: int, n: int = 20000, n_events: int = 6, delay: int = 8, fp_rate: float = 0.002):
+    """A label with ``n_events`` events and a decision that detects each after ``delay`` samples.
+
+    False-positive blips fall in the quiet stretches only (from 0.4 s after an event's end to 1.1 s before
+    the next onset), so that no blip's alarm is still held when an event begins.
+    """
     rng = np.random.default_rng(seed)
     label = np.zeros(n, bool)
-    onsets = np.linspace(200, n - 300, n_events).astype(int)
+    onsets = np.linspace(1200, n - 600, n_events).astype(int)
     for o in onsets:
         label[o:o + 150] = True
     dec = np.zeros(n, bool)
     for o in onsets:
         dec[o + delay:o + 120] = True
-    blips = rng.integers(0, n, int(fp_rate * n))
+    quiet = np.ones(n, bool)
+    for o in onsets:
+        quiet[max(0, o - 1100):o + 150 + 400] = False
+    blips = rng.choice(np.flatnonzero(quiet), int(fp_rate * n))
     for b in blips:
         dec[b:b + rng.integers(1, 25)] = True
     return label, dec
@@ -132,7 +139,7 @@ def test_round_trip(results, tmp_path):
     p = write_results(tmp_path / "results.json", results)
     back = load_results(p)
     assert back == results
-    assert back["schema"] == 1 and back["methods"]["MAD-CNN"]["kind"] == "learned"
+    assert back["schema"] == 2 and back["methods"]["MAD-CNN"]["kind"] == "learned"
     assert back["methods"]["MOB-dyn"]["kind"] == "model-based"
     assert {o["method"] for o in back["operating_points"]} == {"MAD-CNN", "MOB-dyn", "MNN"}
     json.loads(p.read_text())  # strict JSON
@@ -156,7 +163,7 @@ def _bad(mutate):
 
 
 BAD = [
-    (_bad(lambda r: r.update(schema=2)), "schema: expected 1"),
+    (_bad(lambda r: r.update(schema=1)), "schema: expected 2"),
     (_bad(lambda r: r.pop("rows")), "missing entry 'rows'"),
     (_bad(lambda r: r["methods"].update({"SVM": {"kind": "learned", "train_s": 1, "step_us": 1}})), "SVM"),
     (_bad(lambda r: r["methods"]["MNN"].update(kind="neural")), "kind: expected one of"),
@@ -189,14 +196,14 @@ def test_load_results_errors(tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(DataFileError, match="not a readable JSON"):
         load_results(tmp_path / "bad.json")
-    (tmp_path / "nan.json").write_text('{"schema": 1, "config": {}, "methods": {}, "rows": [1]}')
+    (tmp_path / "nan.json").write_text('{"schema": 2, "config": {}, "methods": {}, "rows": [1]}')
     with pytest.raises(DataFileError, match=r"rows\[0\]: expected an object"):
         load_results(tmp_path / "nan.json")
 
 
 def test_build_results_refuses_to_overwrite_schema_entries(results):
     with pytest.raises(ConfigError, match="overwrite"):
-        build_results({}, {}, [], operating_points=[], schema=2)
+        build_results({}, {}, [], operating_points=[], schema=3)
 
 
 # ----------------------------------------------------------------------------- seeds, winners, points
@@ -218,7 +225,8 @@ def test_winners_name_the_best_and_the_margin(results):
     # MOB-dyn detects 3 samples after onset, MAD-CNN 5, MNN 12 (plus 0, 1, 2 per level)
     assert ws["DD_mean_ms"]["winners"] == ["MOB-dyn"] and ws["DD_mean_ms"]["runner_up"] == "MAD-CNN"
     assert ws["DD_mean_ms"]["margin"] == pytest.approx(2.0)
-    assert ws["FPn_free"]["winners"] == ["MOB-dyn"]
+    assert ws["FA_per_hour_free"]["winners"] == ["MOB-dyn"]
+    assert {w["column"] for w in winners(results["rows"], "total", 15.0, "paper")} >= {"FPn_free", "FPn_collision"}
     assert ws["DFn"]["winners"] == ["MOB-dyn", "MAD-CNN", "MNN"] and ws["DFn"]["runner_up"] is None
     # the causal filter delays everyone by cf - 1 samples
     w15 = {w["column"]: w for w in winners(results["rows"], "total", 15.0, "causal")}
@@ -234,16 +242,18 @@ def test_operating_points_of_every_method(results):
         if o["reached"]:
             sweep = sorted((r for r in results["rows"] if r["method"] == o["method"] and r["level"] == "total"
                             and r["cf_mode"] == "causal"), key=lambda r: r["cf_ms"])
-            first = next(r for r in sweep if r["FPn_free"] <= 10)
+            first = next(r for r in sweep if r["FA_per_hour_free"] <= 10)
             assert o["cf_ms"] == first["cf_ms"] and o["DD_mean_ms"] == first["DD_mean_ms"]
 
 
 # ----------------------------------------------------------------------------- results.md
 def test_markdown_has_every_section(results, tmp_path):
     md = render_markdown(results)
-    for heading in ("## Per level, no continuous filter", "## Per level, 15 ms continuous filter, causal mode",
-                    "## Per level, 15 ms continuous filter, paper mode", "## Comparison (total)",
-                    "## Causal versus paper filter", "## Detection delay distribution",
+    for heading in ("## Per level, no continuous filter, the robot's evaluation (alarms)",
+                    "## Per level, 15 ms causal filter, the robot's evaluation (alarms)",
+                    "## Per level, 15 ms after-the-fact (acausal) filter, the paper's evaluation (rising edges)",
+                    "## Comparison (total)", "## The robot's evaluation versus the paper's",
+                    "## Detection delay distribution",
                     "## Operating points (causal filter)", "## Goals", "## Winner per column",
                     "## Training time and streaming step time"):
         assert heading in md, heading
@@ -259,10 +269,10 @@ def test_markdown_for_a_real_stream_uses_fp_per_hour():
     rows += evaluate_method("MOB-dyn", {"real": [(lab, np.roll(dec, 1), False)]}, 100.0, [0.0, 10.0, 20.0])
     res = build_results({"data": "real"}, {"MAD-CNN": {"train_s": 1, "step_us": 1},
                                            "MOB-dyn": {"train_s": 1, "step_us": 1}}, rows)
-    assert res["operating_points"][0]["fp_key"] == "FP_per_hour_collision"
+    assert res["operating_points"][0]["fp_key"] == "FA_per_hour_collision"
     assert res["operating_points"][0]["level"] == "real"
     md = render_markdown(res, main_cf=(0.0, 20.0))
-    assert "Real robot" in md and "FP per hour" in md and "## Goals" not in md
+    assert "Real robot" in md and "FA per hour (collision rec.)" in md and "## Goals" not in md
 
 
 # ----------------------------------------------------------------------------- figures
@@ -303,7 +313,7 @@ def test_figure_bad_input(results, tmp_path):
 
 def test_strength_table_and_figure(results, tmp_path):
     md = render_markdown(results)
-    assert "## Detected share by collision strength (total, no continuous filter)" in md
+    assert "## Detected share by collision strength (total, no continuous filter, the robot's evaluation" in md
     assert "| MAD-CNN | 60.0 % (6/10) | 100.0 % (8/8) |" in md
     assert "0-1 N m (n=10)" in md and ">= 1 N m (n=8)" in md
     p = figures.detection_by_strength(results["by_strength"], tmp_path / "s.png")

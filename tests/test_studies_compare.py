@@ -50,10 +50,12 @@ def test_quick_comparison_counts_are_consistent(quick_results):
         tot = by[(name, "total", 0.0, "causal")]
         assert tot["events"] == sum(by[(name, lv, 0.0, "causal")]["events"] for lv in ("4", "3", "2"))
         assert tot["FPn_free"] == sum(by[(name, lv, 0.0, "causal")]["FPn_free"] for lv in ("4", "3", "2"))
-        # a causal filter can only remove positives and delay detections
+        # a causal filter can only remove positives: never more alarms nor rising edges (it may detect more
+        # events: fewer false alarms hold the reaction when a collision begins)
         f15 = by[(name, "total", 15.0, "causal")]
-        assert f15["DFn"] >= tot["DFn"]
+        assert f15["alarms_free"] <= tot["alarms_free"] and f15["alarms_collision"] <= tot["alarms_collision"]
         assert f15["FPn_free"] <= tot["FPn_free"]
+        assert f15["FA_free"] + f15["FA_collision"] + f15["release_alarms"] <= f15["alarms_free"] + f15["alarms_collision"]
         # both filter modes keep the same runs, so free-motion false positives agree
         assert by[(name, "total", 15.0, "paper")]["FPn_free"] == f15["FPn_free"]
     # the strength bands split exactly the evaluated events and detections of each method
@@ -64,10 +66,17 @@ def test_quick_comparison_counts_are_consistent(quick_results):
         assert sum(b["events"] for b in bands) == tot["events"]
         assert sum(b["detected"] for b in bands) == tot["events"] - tot["DFn"]
     assert all(b["detected"] == b["events"] for b in bs["methods"]["Oracle"])
-    # the oracle reads the true external torque: it misses nothing and fires within a few ms of the switch
+    # the oracle reads the true external torque: it misses nothing and fires within a few ms of the switch,
+    # often before it (the contact starts before the force reaches the switch's 1 N)
     orc = by[("Oracle", "total", 0.0, "causal")]
-    assert orc["DFn"] == 0
-    assert orc["DD_mean_ms"] < 5.0
+    assert orc["DFn"] == 0 and orc["FA_free"] == 0
+    assert orc["DD_mean_ms"] < 5.0 and orc["early"] > 0
+    # the trivial detectors: Always-on pays one alarm per second of free motion, Never detects nothing
+    on = by[("Always-on", "total", 0.0, "causal")]
+    assert on["FA_per_hour_free"] == pytest.approx(3600.0, rel=0.05) and on["DFn"] > 0
+    assert by[("Never", "total", 0.0, "causal")]["DFn"] == by[("Never", "total", 0.0, "causal")]["events"]
+    ops = {o["method"]: o for o in res["operating_points"]}
+    assert not ops["Always-on"]["reached"]
 
 
 def test_quick_comparison_writes_tables_and_figures(quick_results):

@@ -9,7 +9,7 @@
   law `friction_law`, `TorqueMap` (`vsadyn.model`); the planar two-link closed
   form and the paper's joint space (`vsadyn.twolink`);
 - the detector protocol (`Detector`, `StreamingDetector`), its conformance suite
-  `check_detector`, and the reference detectors (`OracleDetector`);
+  `check_detector`, and the reference detectors (`OracleDetector`, `AlwaysOn`, `Never`);
 - the exception family (`vsadyn.errors`), atomic file writes (`vsadyn.fileio`) and
   the command-line convention of every entry point (`vsadyn.cli`).
 
@@ -40,7 +40,7 @@ from .errors import (
 from .events import collision_free_segments, count_runs, event_runs, runs
 from .model import ArmModel, Friction, TorqueMap, friction_law
 from .recording import N_LEVELS, Recording, Sample, check_levels
-from .reference import OracleDetector
+from .reference import AlwaysOn, Never, OracleDetector
 
 __all__ = [
     "__version__",
@@ -64,6 +64,8 @@ __all__ = [
     "check_detector",
     "CHECKS",
     "OracleDetector",
+    "AlwaysOn",
+    "Never",
     "VsadynError",
     "DimensionError",
     "NonFiniteError",

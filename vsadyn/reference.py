@@ -3,6 +3,8 @@
 - `OracleDetector`: the true external torque above ``k`` sigma of the torque
   noise on some joint. It reads ground truth (``tau_ext``), so it bounds what a
   causal detector can reach; no robot can run it.
+- `ConstantDetector`: always on (``AlwaysOn``) or never (``Never``): the two
+  trivial detectors an evaluation must not let win.
 
 They follow the detector protocol (`vsadyn.detector`) and pass
 `vsadyn.check_detector` like every other detector.
@@ -19,7 +21,7 @@ from .detector import Detector, StreamingDetector, as_recording_list, check_is_f
 from .errors import ConfigError, DimensionError, NonFiniteError, SignalError
 from .recording import Recording, Sample
 
-__all__ = ["ORACLE_K", "oracle_decision", "OracleDetector", "OracleStream"]
+__all__ = ["ORACLE_K", "oracle_decision", "OracleDetector", "OracleStream", "ConstantDetector", "AlwaysOn", "Never"]
 
 #: the oracle's threshold in units of the joint torque noise standard deviation
 ORACLE_K = 3.0
@@ -157,3 +159,77 @@ class OracleStream(StreamingDetector):
         self._score = float((a / self.limit).max())
         self._decision = bool(np.any(a > self.limit))
         return self._decision
+
+
+class ConstantDetector(Detector):
+    """A detector whose decision never changes: always positive (``on=True``) or never.
+
+    ``fit`` only records the joint count (nothing is learned); ``score`` is 1.0
+    or 0.0 per sample and ``predict`` is ``score > 0.5``. An evaluation that
+    such a detector could win is broken: it is a reference row of every study.
+
+    Parameters
+    ----------
+    on : bool
+        The constant decision.
+    """
+
+    kind = "reference"
+
+    def __init__(self, on: bool) -> None:
+        self.on = on
+
+    def fit(self, recordings: Recording | Sequence[Recording]) -> "ConstantDetector":
+        if not isinstance(self.on, (bool, np.bool_)):
+            raise ConfigError(f"on: expected True or False, got {self.on!r}")
+        self.n_joints_ = as_recording_list(recordings)[0].n_joints
+        return self
+
+    def score(self, recording: Recording) -> np.ndarray:
+        check_is_fitted(self, "n_joints_")
+        if not isinstance(recording, Recording):
+            raise TypeError(f"expected a vsadyn.Recording, got {type(recording).__name__}")
+        if recording.n_joints != self.n_joints_:
+            raise DimensionError(f"recording {recording.meta.get('name', '?')!r}: expected {self.n_joints_} joints, "
+                                 f"got {recording.n_joints}")
+        return np.full(recording.n_samples, 1.0 if self.on else 0.0)
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        return self.score(recording) > 0.5
+
+    def stream(self) -> "ConstantStream":
+        check_is_fitted(self, "n_joints_")
+        return ConstantStream(bool(self.on))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class ConstantStream(StreamingDetector):
+    """The stream of a `ConstantDetector`; a dropped sample raises ``fault`` and answers the same."""
+
+    def __init__(self, on: bool) -> None:
+        self.on = on
+        self.fault = False
+
+    def last_score(self) -> float:
+        return 1.0 if self.on else 0.0
+
+    def step(self, sample: Sample) -> bool:
+        ok = sample.valid and sample.q is not None and bool(np.all(np.isfinite(sample.q)))
+        self.fault = not ok
+        return self.on
+
+
+class AlwaysOn(ConstantDetector):
+    """Always positive: detects every event at once and raises one alarm per reset time."""
+
+    def __init__(self) -> None:
+        super().__init__(True)
+
+
+class Never(ConstantDetector):
+    """Never positive: no false alarm, and every event missed."""
+
+    def __init__(self) -> None:
+        super().__init__(False)
