@@ -13,7 +13,8 @@ Run
 [--arm-model MODEL.json] [--reported-stiffness JSON]``. A Hybrid checkpoint
 needs the identified model its residual was computed with (``--arm-model``)
 and, for series-elastic joints, the table the robot reports tau_J with. Writes
-``results.json`` (schema of `studies.compare`) and ``results.md``.
+``results.json`` (schema of `studies.compare`), ``results.md`` and the
+trade-off figure ``figures/tradeoff.png``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from vsadyn import ArmModel, CheckpointError, DataFileError, __version__, load_d
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 
-from . import report
+from . import report, tradeoff
+from .metrics import PRE_ONSET_MS, RELEASE_MS, RESET_S
 
 __all__ = ["build_parser", "load_detector", "run", "main"]
 
@@ -85,27 +87,42 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     bar = tqdm(total=sum(len(v) for v in test.values()), desc=f"{det.model}: test recordings", unit="rec",
                disable=not a.progress)
-    decisions: dict[str, list] = {}
+    thr = tradeoff.decision_threshold(det)
+    scores: dict[str, list] = {}
     for lv, recs in test.items():
-        decisions[lv] = []
+        scores[lv] = []
         for r in recs:
-            decisions[lv].append(report.trace(r, det.predict(r)))
+            scores[lv].append((r, det.score(r)))
             bar.update()
     bar.close()
+    decisions = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
     fs = next(iter(test.values()))[0].fs
     grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
     name = det.model
+    rows_m = report.rows_from_grid(name, grid)
+    op = report.operating_points(rows_m)[0]
+    curve = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1])
     example = next(r for recs in test.values() for r in recs)
     info = {name: {"kind": det.kind, "train_s": 0.0, "step_us": streaming_step_us(det, example, 2000),
                    "note": f"loaded from {Path(a.checkpoint).name}"}}
-    rows = report.rows_from_grid(name, grid)
+    rows = rows_m
+    contact = all(r.contact_force is not None for recs in test.values() for r in recs)
     config = {"checkpoint": str(a.checkpoint), "dataset": str(a.data), "fs": fs, "levels": list(test),
               "library_version": __version__, "cf_ms_sweep": list(SWEEP_MS),
+              "evaluation": {"reset_s": RESET_S, "release_ms": RELEASE_MS,
+                             "window": "at the true contact start (contact_force > 0)" if contact
+                             else f"{PRE_ONSET_MS:g} ms before the label onset"},
               "evaluation_s": round(time.perf_counter() - t0, 1)}
-    results = report.build_results(config, info, rows)
+    results = report.build_results(config, info, rows, tradeoff={
+        "fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE, "scales": list(tradeoff.SCALES),
+        "curves": {name: curve}, "points": {}})
     out = Path(a.out)
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, title=f"{name} from {Path(a.checkpoint).name}")
+    from .figures import tradeoff as draw
+
+    draw({name: curve}, out / "figures" / "tradeoff.png", budget=report.MAX_FA_PER_HOUR_FREE,
+         title=f"{name}: detected share against false alarms")
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return results

@@ -320,7 +320,7 @@ def dd_distributions(
         ax.boxplot([data[i] for i in ok], positions=pos[ok], whis=(5, 95), showfliers=True,
                    flierprops=dict(ms=2, alpha=0.4))
         ax.plot(pos[ok], [data[i].mean() for i in ok], "o", color="tab:red", ms=4, label="mean")
-        ax.legend(fontsize=8)
+        _legend_beside(ax)
     ax.set_xticks(pos, [f"{m}\n(n={a.size})" for m, a in zip(names, data)], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("detection delay (ms)")
     ax.grid(axis="y", alpha=0.3)

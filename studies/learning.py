@@ -49,7 +49,7 @@ from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.sim import config_hash, generate_dataset, load_scenario, protocol_scenarios, simulate
 
-from . import report
+from . import report, tradeoff
 
 __all__ = ["extra_training", "score", "study", "run", "render_markdown", "main"]
 
@@ -82,11 +82,16 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
           light_below: float) -> dict[str, dict[str, Any]]:
     """Per level and in total: events, DFn, detected share [%], mean DD [ms], free-motion FPn (rising edges)
     and false alarms per hour (the robot's evaluation, `studies.metrics`),
-    and the detected share of the hits and of the light touches (peak force below ``light_below`` [N])."""
+    and the detected share of the hits and of the light touches (peak force below ``light_below`` [N]).
+
+    ``out["tradeoff"]`` is the detector's trade-off curve without a filter (`studies.tradeoff`); `study`
+    keeps it beside the levels."""
     fs = next(iter(test.values()))[0].fs
-    decisions = {lv: [report.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
+    thr = tradeoff.decision_threshold(det)
+    scores = {lv: [(r, det.score(r)) for r in recs] for lv, recs in test.items()}
+    decisions = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
     grid = report.evaluate_grid(decisions, fs, (0.0,), ("causal",))
-    out = {}
+    out: dict[str, Any] = {"tradeoff": tradeoff.curve(scores, thr, fs, 0.0)}
     for lv in list(test) + ["total"]:
         ev = grid[(lv, 0.0, "causal")]
         f = np.concatenate([forces[x] for x in test]) if lv == "total" else forces[lv]
@@ -175,9 +180,11 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
         bar.set_postfix_str(f"seed {s}, {b * unit:g} min")
         det, train_s = _fit(model, s, train, quick, progress=False, options=model_options, arm_model=arm_model,
                             reported_stiffness=cfg["actuator"]["stiffness"])
+        levels = score(det, test, forces, light_below)
+        curve = levels.pop("tradeoff")
         runs.append({"kind": kind, "train_seed": s, "train_minutes": round(b * unit, 6), "blocks": b,
                      "train_recordings": len(train), "train_events": int(sum(r.n_events for r in train)),
-                     "train_s": round(train_s, 2), "levels": score(det, test, forces, light_below)})
+                     "train_s": round(train_s, 2), "levels": levels, "tradeoff": curve})
     res = {
         "format": FORMAT,
         "version": 1,
@@ -195,7 +202,8 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
     atomic_write_json(out / "learning.json", res)
     atomic_write_text(out / "learning.md", render_markdown(res))
     (out / "figures").mkdir(exist_ok=True)
-    res["figures"] = [str(_figure(res, out / "figures" / "learning.png"))]
+    res["figures"] = [str(_figure(res, out / "figures" / "learning.png")), str(_tradeoff_figure(res, out / "figures"
+                                                                                                 / "tradeoff.png"))]
     atomic_write_json(out / "learning.json", res)
     return res
 
@@ -256,6 +264,18 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
         lines += ["| " + " | ".join(row(f"{r['train_minutes']:g} min", r)) + " |" for r in curve] + [""]
     return "\n".join(lines)
+
+
+def _tradeoff_figure(res: Mapping[str, Any], path: Path) -> Path:
+    """Each run's detected share against false alarms per hour, its threshold scaled, no filter."""
+    from .figures import tradeoff as draw
+
+    curves = {}
+    for r in res["runs"]:
+        name = f"seed {r['train_seed']}" if r["kind"] == "seed" else f"{r['train_minutes']:g} min"
+        curves[name] = r["tradeoff"]
+    return draw(curves, path, budget=report.MAX_FA_PER_HOUR_FREE,
+                title=f"{res['model']}: detected share against false alarms, per training seed and length")
 
 
 def _figure(res: Mapping[str, Any], path: Path) -> Path:

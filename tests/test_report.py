@@ -281,6 +281,18 @@ def _is_png(p):
     return b[:8] == PNG and len(b) > 5000
 
 
+def test_tradeoff_figure(tmp_path):
+    curves = {"MOB-dyn": [{"scale": s, "cf_ms": 2.0, "events": 20, "detected": d, "FA_per_hour_free": fa}
+                          for s, d, fa in ((0.5, 12, 900.0), (1.0, 20, 4.0), (2.0, 17, 0.0))],
+              "MAD-CNN": [{"scale": s, "cf_ms": 20.0, "events": 20, "detected": d, "FA_per_hour_free": fa}
+                          for s, d, fa in ((0.5, 14, 300.0), (1.0, 18, 40.0), (3.0, 9, 2.0))]}
+    points = {"Oracle": {"events": 20, "detected": 20, "FA_per_hour_free": 0.0},
+              "Always-on": {"events": 20, "detected": 5, "FA_per_hour_free": 3600.0}}
+    assert _is_png(figures.tradeoff(curves, tmp_path / "t.png", points=points, budget=13.3))
+    with pytest.raises(ConfigError, match="at least one curve"):
+        figures.tradeoff({}, tmp_path / "none.png")
+
+
 def test_figures_are_written(results, tmp_path):
     rows = results["rows"]
     assert _is_png(figures.filter_sweep(rows, tmp_path / "sweep.png", methods=["MAD-CNN", "MOB-dyn"]))
