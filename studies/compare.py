@@ -189,8 +189,13 @@ def run_seed(
     out: Path,
     data_root: Path,
     progress: bool = True,
+    windows: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
-    """Generate (or reuse) the data of one seed, identify, fit, run and evaluate every method."""
+    """Generate (or reuse) the data of one seed, identify, fit, run and evaluate every method.
+
+    ``windows`` are the evaluation's ``reset_s`` and ``release_ms`` (`studies.metrics`; its defaults if None).
+    """
+    windows = dict(windows or {})
     t_start = time.perf_counter()
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{config_hash(cfg)}",
                           seed=seed, scale=scale, config=cfg, progress=progress)
@@ -238,7 +243,7 @@ def run_seed(
                       "train_splits": list(spec.train)}
         if spec.kind in ("learned", "hybrid"):
             info[name].update(_learned_something(det, train, fs, quick))
-        grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
+        grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES, **windows)
         evals[name] = grid
         strength[name] = _strength(grid, peaks)
         rows_m = report.rows_from_grid(name, grid)
@@ -247,7 +252,7 @@ def run_seed(
         if scores is None:
             points[name] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
         else:  # at the operating filter, or the longest one where the budget is never met
-            curves[name] = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1])
+            curves[name] = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1], **windows)
         del scores
         traces[name] = _example_signals(det, example, decisions["4"][ex_i][1], thr)
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
@@ -347,7 +352,7 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     if dd:
         written.append(figures.dd_distributions(dd, fig / "dd_distributions.png",
                                                 title="Detection delay, all levels, no filter"))
-    if by_strength:
+    if by_strength and any(m not in report.REFERENCE_METHODS for m in by_strength.get("methods", {})):
         written.append(figures.detection_by_strength(
             by_strength, fig / "detection_by_strength.png",
             title="Detected share by collision strength (all levels, no filter)"))
@@ -383,6 +388,9 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
     p.add_argument("--scenario", default=None, help="JSON overrides of the arm/sensor/collision configuration")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
+    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
+                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
     add_progress(p)
     return p
 
@@ -398,6 +406,9 @@ def parse_args(argv: Sequence[str] | None = None):
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
         p.error("--seed/--seeds: expected non-negative integers")
+    if not (a.reset_s > 0 and a.release_ms >= 0):
+        p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
+                f"{a.reset_s}, {a.release_ms}")
     return a
 
 
@@ -419,7 +430,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     per_seed = []
     for s in seeds:
-        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, data_root, progress=a.progress))
+        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
+                                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}))
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -450,7 +462,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "datasets": [r["dataset"] for r in per_seed],
         "data_summary": per_seed[0]["summary"],
         "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/sim/config.py)",
-        "evaluation": {"reset_s": RESET_S, "release_ms": RELEASE_MS,
+        "evaluation": {"reset_s": a.reset_s, "release_ms": a.release_ms,
                        "window": "at the true contact start (contact_force > 0, ground truth)",
                        "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion"},
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",

@@ -118,6 +118,11 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: the published 30)")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)} (ablations allowed too)")
     p.add_argument("--cache", default=None, help="folder for a binary cache of the parsed CSV (outside the repository)")
+    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
+    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
+                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
+    p.add_argument("--pre-onset-ms", type=float, default=PRE_ONSET_MS,
+                   help="the event window opens this long before the label onset (no contact signal) [ms]")
     add_progress(p)
     return p
 
@@ -133,6 +138,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
             p.error(f"methods {bad} cannot run on the real stream; choose from {list(METHODS)} or the ablations")
     if a.epochs is not None and a.epochs < 1:
         p.error(f"--epochs: expected a positive integer, got {a.epochs}")
+    if not (a.reset_s > 0 and a.release_ms >= 0 and a.pre_onset_ms >= 0):
+        p.error("--reset-s, --release-ms, --pre-onset-ms: expected a positive reset and tolerances >= 0")
+    windows = {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": a.pre_onset_ms}
     import torch
 
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
@@ -162,7 +170,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         dec = det.predict(evalr) if thr is None else scores[name] > thr
         # no contact signal on a real robot: each window opens PRE_ONSET_MS before the label's onset
         grid = report.evaluate_grid({"real": [report.trace(evalr, dec, free=False)]}, evalr.fs, SWEEP_MS,
-                                    report.CF_MODES, total=False)
+                                    report.CF_MODES, total=False, **windows)
         evals[name] = grid
         rows_m = report.rows_from_grid(name, grid)
         rows += rows_m
@@ -173,7 +181,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         else:
             thresholds[name] = thr
             curves[name] = tradeoff.curve({"real": [(evalr, scores[name])]}, thr, evalr.fs,
-                                          op["cf_ms"] if op["reached"] else SWEEP_MS[-1], fa_key, "real")
+                                          op["cf_ms"] if op["reached"] else SWEEP_MS[-1], fa_key, "real", **windows)
         info[name] = {"kind": report.METHOD_KINDS[name], "train_s": float(train_s), "step_us": _step_us(det, evalr)}
     wall = time.perf_counter() - t_start
     config = {
@@ -192,8 +200,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "library_version": __version__,
         "wall_s": round(wall, 1),
         "fp_definition": "the paper's FPn: rising edges of the filtered decision starting outside every event",
-        "evaluation": {"reset_s": RESET_S, "release_ms": RELEASE_MS, "pre_onset_ms": PRE_ONSET_MS,
-                       "window": f"{PRE_ONSET_MS:g} ms before the label onset (no contact signal on this robot)",
+        "evaluation": {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": a.pre_onset_ms,
+                       "window": f"{a.pre_onset_ms:g} ms before the label onset (no contact signal on this robot)",
                        "operating_point": "shortest causal filter with at most 10 false alarms per hour of motion"},
     }
     extra = {}

@@ -41,7 +41,7 @@ def decision_threshold(det: Any) -> float | None:
 
 def curve(scores_by_level: Mapping[str, Sequence[tuple[Any, np.ndarray]]], threshold: float, fs: float,
           cf_ms: float, fa_key: str = "FA_per_hour_free", level: str = "total",
-          scales: Sequence[float] = SCALES) -> list[dict[str, Any]]:
+          scales: Sequence[float] = SCALES, **windows: Any) -> list[dict[str, Any]]:
     """The detector's evaluation at each threshold scale, at one causal filter.
 
     Parameters
@@ -57,6 +57,8 @@ def curve(scores_by_level: Mapping[str, Sequence[tuple[Any, np.ndarray]]], thres
         The false-alarm field reported (``"FA_per_hour_free"``; a stream: ``"FA_per_hour_collision"``).
     level : str
         The pooled level to report (``"total"``, or the only level).
+    **windows
+        The evaluation's ``reset_s``, ``release_ms``, ``pre_onset_ms`` (`studies.report.evaluate_grid`).
 
     Returns
     -------
@@ -65,7 +67,7 @@ def curve(scores_by_level: Mapping[str, Sequence[tuple[Any, np.ndarray]]], thres
     out = []
     for s in scales:
         dec = {lv: [report.trace(rec, sc > s * threshold) for rec, sc in pairs] for lv, pairs in scores_by_level.items()}
-        ev = report.evaluate_grid(dec, fs, (float(cf_ms),), ("causal",))[(level, float(cf_ms), "causal")]
+        ev = report.evaluate_grid(dec, fs, (float(cf_ms),), ("causal",), **windows)[(level, float(cf_ms), "causal")]
         out.append({"scale": float(s), "cf_ms": float(cf_ms), "events": int(ev.events),
                     "detected": int(ev.events - ev.DFn), fa_key: getattr(ev, fa_key)})
     return out

@@ -121,6 +121,15 @@ def test_unknown_method_is_refused(capsys, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_the_reset_time_is_the_always_on_detectors_price(tmp_path):
+    res = compare.run(["--quick", "--methods", "Always-on", "--reset-s", "0.5", "--out", str(tmp_path / "o"),
+                       "--data", str(tmp_path / "d"), "--no-progress"])
+    row = next(r for r in res["rows"] if r["method"] == "Always-on" and r["level"] == "total"
+               and r["cf_ms"] == 0.0 and r["cf_mode"] == "causal")
+    assert row["FA_per_hour_free"] == pytest.approx(7200.0, rel=0.05)  # two alarms per second of free motion
+    assert res["config"]["evaluation"]["reset_s"] == 0.5
+
+
 def test_several_seeds_give_mean_and_spread(tmp_path):
     res = compare.run(["--quick", "--seeds", "0", "1", "--methods", "MOB-const", "Oracle", "--out", str(tmp_path / "o"),
                         "--data", str(tmp_path / "d"), "--no-progress"])

@@ -67,7 +67,7 @@ class ArgumentParser(argparse.ArgumentParser):
 def add_progress(parser: argparse.ArgumentParser) -> None:
     """Add ``--no-progress`` (progress bars are shown by default)."""
     parser.add_argument("--no-progress", dest="progress", action="store_false",
-                        help="no progress bars (they are shown by default)")
+                        help="turn the progress bars off (progress bars without this flag: %(default)s)")
 
 
 def _wants_debug(argv: Sequence[str] | None) -> bool:
