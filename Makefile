@@ -18,7 +18,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 compare: $(STAMP)
-	$(BIN)/python -m studies.compare --out $(OUT)
+	$(BIN)/python -m studies.compare --out $(OUT) --worlds ideal realistic
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q

@@ -183,9 +183,12 @@ def process_recording(rec, spec: FilterSpec = FilterSpec()) -> ProcessedSignals:
             f"({need / fs:.2f} s) for cut-off {spec.cutoff} Hz and trim {spec.trim} s, got {n}"
         )
     t = np.asarray(rec.t)
-    d = np.diff(t)
-    if d.size and np.max(np.abs(d - 1.0 / fs)) > 1e-3 / fs:
-        raise TimeAxisError(f"t: expected uniform sampling at fs = {fs} Hz for filtering")
+    # each sample must sit in its slot of the uniform grid: a loop's jitter of a fraction of a period is
+    # accepted (the filters treat the samples as uniform), a gap or a different rate is not
+    slot = t - t[0] - np.arange(n) / fs
+    if n > 1 and np.max(np.abs(slot - np.median(slot))) >= 0.5 / fs:
+        raise TimeAxisError(f"t: expected uniform sampling at fs = {fs} Hz for filtering (each time stamp within "
+                            f"half a period of its slot), got a deviation of {np.max(np.abs(slot)) * fs:.2f} periods")
 
     def filt(name: str, x):
         if x is None:

@@ -47,8 +47,8 @@ from tqdm.auto import tqdm
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
-from vsadyn.fileio import atomic_write_json
-from vsadyn.sim import config_hash, generate_dataset, load_scenario, nominal_arm, protocol_scenarios, simulate, true_arm
+from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, protocol_scenarios, simulate, true_arm
 
 from . import report, tradeoff
 from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
@@ -190,15 +190,20 @@ def run_seed(
     data_root: Path,
     progress: bool = True,
     windows: Mapping[str, float] | None = None,
+    operation: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Generate (or reuse) the data of one seed, identify, fit, run and evaluate every method.
 
+    ``cfg`` is the calibration world (identification, training, tuning); the
+    test splits are simulated in ``operation`` when it is given and differs.
     ``windows`` are the evaluation's ``reset_s`` and ``release_ms`` (`studies.metrics`; its defaults if None).
     """
     windows = dict(windows or {})
     t_start = time.perf_counter()
-    ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{config_hash(cfg)}",
-                          seed=seed, scale=scale, config=cfg, progress=progress)
+    op = None if operation is None or config_hash(operation) == config_hash(cfg) else operation
+    tag = config_hash(cfg) if op is None else config_hash({"calibration": cfg, "operation": op})
+    ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{tag}",
+                          seed=seed, scale=scale, config=cfg, progress=progress, operation=op)
     t_data = time.perf_counter() - t_start
     loaded: dict[str, list[Recording]] = {}
 
@@ -386,7 +391,12 @@ def build_parser() -> ArgumentParser:
                         f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
                         "are marked, not reported")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
-    p.add_argument("--scenario", default=None, help="JSON overrides of the arm/sensor/collision configuration")
+    w = p.add_mutually_exclusive_group()
+    w.add_argument("--scenario", default=None,
+                   help="a scenario file: overrides of the simulated world, or a calibration and an operation world")
+    w.add_argument("--worlds", nargs="+", default=None,
+                   help="run the comparison in each of these worlds (names of studies/scenarios/*.json, e.g. "
+                        "'ideal realistic', or scenario files) and report them side by side")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
     p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
     p.add_argument("--release-ms", type=float, default=RELEASE_MS,
@@ -412,15 +422,59 @@ def parse_args(argv: Sequence[str] | None = None):
     return a
 
 
+#: the shipped scenario files (``--worlds ideal realistic``)
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+def world_file(name: str) -> Path:
+    """The scenario file of a world: a shipped name (``studies/scenarios/<name>.json``) or a path."""
+    p = Path(name)
+    if p.suffix == ".json" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"world {name!r}: no such scenario file")
+        return p
+    f = SCENARIOS_DIR / f"{name}.json"
+    if not f.is_file():
+        have = sorted(x.stem for x in SCENARIOS_DIR.glob("*.json"))
+        raise ConfigError(f"world {name!r}: expected a scenario file or one of {have}")
+    return f
+
+
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """The study: parse ``argv``, generate or reuse the data, fit, evaluate, write ``--out``; returns the results."""
+    """The study: parse ``argv``, generate or reuse the data, fit, evaluate, write ``--out``; returns the results.
+
+    With ``--worlds`` the study runs once per world into ``OUT/<world>/`` and
+    writes the side-by-side report (``OUT/worlds.md``, ``OUT/worlds.json``,
+    ``OUT/figures/worlds.png``); it returns ``{"worlds": {name: results}}``.
+    """
     a = parse_args(argv)
+    if not a.worlds:
+        return _run_world(a, a.scenario, Path(a.out))
+    files = {w: world_file(w) for w in a.worlds}
+    if len({Path(w).stem for w in files}) != len(files):
+        raise ConfigError(f"--worlds: expected distinct world names, got {a.worlds}")
+    for f in files.values():  # every bad file fails before anything is written
+        load_worlds(f)
+    out = Path(a.out)
+    data = out / "data" if a.data is None else Path(a.data)
+    labels = {w: f"studies/scenarios/{f.name}" if f.parent == SCENARIOS_DIR else w for w, f in files.items()}
+    results = {Path(w).stem: _run_world(a, str(f), out / Path(w).stem, data_root=data, label=labels[w])
+               for w, f in files.items()}
+    worlds_report(out, results, {Path(w).stem: labels[w] for w in files})
+    return {"worlds": results}
+
+
+def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None = None,
+               label: str | None = None) -> dict[str, Any]:
+    """The comparison in the world of ``scenario`` (None: the ideal world), written to ``out``.
+
+    ``label`` names the scenario in the outputs (default: the path as given)."""
     seeds = a.seeds if a.seeds else [0 if a.seed is None else a.seed]
     scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else 1.0)
     methods = [m for m in METHODS if (a.methods is None or m in a.methods)]
-    cfg = load_scenario(a.scenario)  # a bad scenario fails here, before anything is written
-    out = Path(a.out)
-    data_root = out / "data" if a.data is None else Path(a.data)
+    cfg, operation = load_worlds(scenario)  # a bad scenario fails here, before anything is written
+    if data_root is None:
+        data_root = out / "data" if a.data is None else Path(a.data)
     try:
         import torch
 
@@ -431,7 +485,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     per_seed = []
     for s in seeds:
         per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
-                                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}))
+                                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation))
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -452,8 +506,10 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "seeds": seeds,
         "scale": scale,
         "quick": bool(a.quick),
-        "scenario": a.scenario,
+        "scenario": scenario if label is None else label,
         "config_hash": config_hash(cfg),
+        "operation_config_hash": config_hash(operation),
+        "effects": {"calibration": _effects_on(cfg), "operation": _effects_on(operation)},
         "library_version": __version__,
         "fs": 1000.0,
         "levels": [str(lv) for lv in LEVELS],
@@ -485,6 +541,66 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "
           f"wall time {wall:.0f} s")
     return results
+
+
+def _effects_on(cfg: Mapping[str, Any]) -> dict[str, float]:
+    """The unmodelled effects switched on in a world, with their scales."""
+    return {k: float(v["scale"]) for k, v in cfg["effects"].items() if float(v["scale"]) > 0}
+
+
+def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Mapping[str, str]) -> dict[str, Any]:
+    """The side-by-side report of one comparison per world: ``worlds.md``, ``worlds.json``, ``figures/worlds.png``."""
+    from . import figures
+
+    worlds = list(results)
+    shown: dict[str, set] = {w: {m for m, i in r["methods"].items() if i.get("learned") is not False}
+                             for w, r in results.items()}
+    points = {w: {o["method"]: o for o in r["operating_points"] if o["method"] in shown[w]} for w, r in results.items()}
+    methods = [m for m in METHODS if any(m in points[w] for w in worlds)]
+    ident = {}
+    for w, r in results.items():
+        tj = (r.get("identification") or {}).get("tau_J") or {}
+        ident[w] = {"rmse_over_noise": tj.get("rmse_over_noise"), "rmse": tj.get("rmse")}
+    summary = {"worlds": {w: {"scenario": files[w], "results": str(out / w / "results.json"),
+                              "effects": r["config"].get("effects"), "identification": ident[w],
+                              "operating_points": points[w]} for w, r in results.items()},
+               "budget_FA_per_hour_free": report.MAX_FA_PER_HOUR_FREE}
+    atomic_write_json(out / "worlds.json", summary)
+
+    def cell(p: Mapping[str, Any] | None) -> str:
+        if p is None:
+            return "-"
+        if not p["reached"]:
+            return "not reached"
+        f = lambda v, spec: "n/a" if v is None else format(float(v), spec)
+        return (f"{f(p['cf_ms'], 'g')} ms · {p['DFn']}/{p['events']} missed · DD {f(p['DD_mean_ms'], '.1f')} ms · "
+                f"{f(p['FA_per_hour_free'], '.1f')} FA/h")
+
+    lines = ["# The comparison in several worlds", "",
+             "Each detector's operating point (the shortest causal filter with at most "
+             f"{report.MAX_FA_PER_HOUR_FREE:g} false alarms per hour of free motion, all levels), the paper's "
+             "protocol in every world. Identification, training and tuning saw only each world's calibration "
+             "session; the test data come from its operation session.", "",
+             "| detector | " + " | ".join(worlds) + " |", "|---|" + "---|" * len(worlds)]
+    for m in methods:
+        lines.append(f"| {m} | " + " | ".join(cell(points[w].get(m)) for w in worlds) + " |")
+    lines += ["", "Identified model, held-out free-motion torque RMSE over the noise floor (joint 1, joint 2):", ""]
+    for w in worlds:
+        v = ident[w]["rmse_over_noise"]
+        lines.append(f"- {w}: " + ("n/a" if v is None else " / ".join(f"{x:.2f}" for x in v))
+                     + f" (scenario `{files[w]}`; effects in operation: "
+                     + (", ".join(results[w]["config"]["effects"]["operation"]) or "none") + ")")
+    hidden = sorted({m for w, r in results.items() for m, i in r["methods"].items() if i.get("learned") is False})
+    if hidden:
+        lines += ["", f"Not shown (learned nothing in this --quick run): {', '.join(hidden)}."]
+    lines += ["", "Per-world tables: " + ", ".join(f"`{w}/results.md`" for w in worlds) + "."]
+    text = "\n".join(lines) + "\n"
+    atomic_write_text(out / "worlds.md", text)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    figures.worlds_operating_points(points, out / "figures" / "worlds.png", budget=report.MAX_FA_PER_HOUR_FREE)
+    print(text)
+    print(f"wrote {out / 'worlds.md'}, {out / 'worlds.json'} and {out / 'figures' / 'worlds.png'}")
+    return summary
 
 
 def main(argv: Sequence[str] | None = None) -> int:

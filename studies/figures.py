@@ -13,6 +13,9 @@
   band of the events' peak external torque (where the light touches go missing).
 - `example_trace`: the signals around one collision: torque, each detector's
   score with its threshold, and the label with the decisions.
+- `robustness_heatmap`: detectors against worlds (``studies.robustness``), the
+  colour the false alarms per hour (log scale, capped), each cell annotated
+  with its DFn; one panel per column of the study (tuned, retuned).
 
 Every function takes plain rows (`studies.report` schema) or arrays, writes
 one PNG atomically and returns its path. Each detector has one colour in every
@@ -42,7 +45,7 @@ from vsadyn.fileio import atomic_write  # noqa: E402
 from .report import LEVELS, METHOD_NAMES, REFERENCE_METHODS  # noqa: E402
 
 __all__ = ["tradeoff", "filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength",
-           "example_trace", "COLORS", "MARKERS"]
+           "example_trace", "robustness_heatmap", "worlds_operating_points", "COLORS", "MARKERS"]
 
 _LEVEL_TITLES = {"4": "level 4", "3": "level 3", "2": "level 2", "total": "total", "real": "real"}
 
@@ -467,4 +470,123 @@ def example_trace(
     _legend_beside(ax)
     ax.set_xlabel("time from onset (ms)")
     fig.suptitle(title or "Around one collision")
+    return _save(fig, path)
+
+
+def robustness_heatmap(
+    panels: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any] | None]]],
+    path: str | Path,
+    methods: Sequence[str],
+    columns: Sequence[str],
+    fa_key: str = "FA_per_hour_free",
+    cap: float = 1000.0,
+    floor: float = 1.0,
+    budget: float | None = None,
+    title: str | None = None,
+    note: str | None = None,
+) -> Path:
+    """Detectors (rows) against worlds (columns): colour the false alarms per hour, text the DFn.
+
+    Parameters
+    ----------
+    panels : mapping panel title -> method -> column -> result row or None
+        One panel per mapping entry, side by side; a row needs ``fa_key``,
+        ``DFn`` and ``events``. A missing or None cell is drawn blank ("n/a").
+    path : output PNG
+    methods : the rows, top to bottom
+    columns : the columns, left to right (keys of the inner mappings)
+    fa_key : the false-alarm field coloured
+    cap, floor : the colour scale's ends [per hour] (log scale); values above
+        ``cap`` take its colour (their cell says ">cap"), values below ``floor``
+        (zero included) the floor's
+    budget : a false-alarm budget marked on the colour bar
+    note : a line under the panels (e.g. which detectors are not shown)
+    """
+    from matplotlib.colors import LogNorm
+
+    if not panels or not methods or not columns:
+        raise ConfigError("robustness_heatmap: expected at least one panel, one method and one column")
+    if not (0 < floor < cap):
+        raise ConfigError(f"robustness_heatmap: expected 0 < floor < cap, got {floor}, {cap}")
+    n_p = len(panels)
+    w = max(4.0, 0.75 * len(columns) + 2.0)
+    h = max(2.5, 0.42 * len(methods) + 1.6)
+    fig, axes = plt.subplots(1, n_p, figsize=(w * n_p + 1.2, h), squeeze=False, constrained_layout=True)
+    norm = LogNorm(vmin=floor, vmax=cap)
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.92")
+    image = None
+    for ax, (ptitle, cells) in zip(axes[0], panels.items()):
+        val = np.full((len(methods), len(columns)), np.nan)
+        text = [["n/a"] * len(columns) for _ in methods]
+        for i, m in enumerate(methods):
+            for j, c in enumerate(columns):
+                r = (cells.get(m) or {}).get(c)
+                if r is None or r.get(fa_key) is None:
+                    continue
+                fa = float(r[fa_key])
+                val[i, j] = min(max(fa, floor), cap)
+                dfn = f"{int(r['DFn'])}/{int(r['events'])}" if r.get("events") else str(int(r["DFn"]))
+                text[i][j] = f"{dfn}\n>{cap:g}/h" if fa > cap else dfn
+        image = ax.imshow(np.ma.masked_invalid(val), cmap=cmap, norm=norm, aspect="auto")
+        for i in range(len(methods)):
+            for j in range(len(columns)):
+                v = val[i, j]
+                dark = np.isfinite(v) and norm(v) < 0.6
+                ax.text(j, i, text[i][j], ha="center", va="center", fontsize=7,
+                        color="white" if dark else "black")
+        ax.set_xticks(np.arange(len(columns)), list(columns), rotation=45, ha="right", fontsize=8)
+        ax.set_yticks(np.arange(len(methods)), list(methods), fontsize=8)
+        ax.set_title(ptitle, fontsize=10)
+    cb = fig.colorbar(image, ax=list(axes[0]), shrink=0.9)
+    marked = budget is not None and floor < budget < cap
+    cb.set_label(f"false alarms per hour ({'free motion' if fa_key.endswith('free') else 'of motion'}), "
+                 f"{floor:g}-{cap:g}, log" + ("; red: budget" if marked else ""), fontsize=8)
+    if marked:
+        cb.ax.axhline(budget, color="tab:red", lw=2)
+    fig.suptitle((title or "False alarms per hour (colour) and detection failures (text: DFn/events)")
+                 + ("" if note is None else f"\n{note}"), fontsize=10)
+    return _save(fig, path)
+
+
+def worlds_operating_points(points: Mapping[str, Mapping[str, Mapping[str, Any]]], path: str | Path,
+                            budget: float | None = None, title: str | None = None) -> Path:
+    """Each detector's operating point in several worlds: missed share and false alarms per hour side by side.
+
+    ``points[world][method]`` is a `studies.report` operating point; a point whose
+    budget is never met is drawn as a hatched bar at the top ("not reached").
+    """
+    worlds = list(points)
+    methods = [m for m in METHOD_NAMES if any(m in points[w] for w in worlds)]
+    methods += sorted({m for w in worlds for m in points[w]} - set(methods))
+    if not worlds or not methods:
+        raise ConfigError("worlds_operating_points: expected at least one world and one method")
+    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 0.75 * len(methods) + 3), 4.2), sharex=True)
+    x = np.arange(len(methods))
+    width = 0.8 / len(worlds)
+    shades = plt.get_cmap("viridis")(np.linspace(0.15, 0.85, len(worlds)))
+    for wi, w in enumerate(worlds):
+        miss, fa, hatch = [], [], []
+        for m in methods:
+            p = points[w].get(m)
+            ok = p is not None and p.get("reached") and p.get("events")
+            miss.append(100.0 * float(p["DFn"]) / float(p["events"]) if ok else 100.0)
+            fa.append(float(p["FA_per_hour_free"]) if ok and p.get("FA_per_hour_free") is not None else np.nan)
+            hatch.append(not ok)
+        for ax, vals in ((axes[0], miss), (axes[1], fa)):
+            bars = ax.bar(x + (wi - (len(worlds) - 1) / 2) * width, vals, width, color=shades[wi], label=w)
+            for b, h in zip(bars, hatch):
+                if h:
+                    b.set_hatch("//")
+                    b.set_alpha(0.45)
+    axes[0].set_ylabel("missed collisions at the operating point [%]\n(hatched: budget not reached)", fontsize=8)
+    axes[1].set_ylabel("false alarms per hour of free motion", fontsize=8)
+    if budget is not None:
+        axes[1].axhline(budget, color="tab:red", lw=1, ls="--", label=f"budget {budget:g}/h")
+    for ax in axes:
+        ax.set_xticks(x, methods, rotation=60, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    _legend_beside(axes[1])
+    fig.suptitle(title or "Operating points (shortest causal filter within the false-alarm budget) per world",
+                 fontsize=10)
+    fig.tight_layout()
     return _save(fig, path)

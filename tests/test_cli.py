@@ -19,6 +19,7 @@ import pytest
 COMMANDS = (
     "vsadyn.generate", "vsadyn.bench", "identification.fit", "observers.bench", "learned.train", "learned.bench",
     "studies.compare", "studies.learning", "studies.real", "studies.evaluate", "studies.excitation",
+    "studies.robustness",
 )
 
 
@@ -90,6 +91,13 @@ MISTAKES = [
     ("studies.evaluate", ["--checkpoint", "{missing}", "--data", "{missing}", "--out", "{out}"],
      r"nothing: no such checkpoint file"),
     ("studies.excitation", ["--out", "{out}/e.json", "--harmonics", "0"], r"--base-freq, --harmonics, --duration"),
+    ("studies.robustness", ["--quick", "--out", "{out}", "--effects", "gear_rippel"],
+     r"unknown effects \['gear_rippel'\]; expected some of"),
+    ("studies.robustness", ["--quick", "--out", "{out}", "--magnitudes", "0", "-1"],
+     r"--magnitudes: expected finite numbers >= 0"),
+    ("studies.robustness", ["--quick", "--out", "{out}", "--methods", "MAD-CNNN"], r"unknown methods \['MAD-CNNN'\]"),
+    ("studies.robustness", ["--quick", "--out", "{out}", "--scenario", "{ragged}"],
+     r"config key 'actuator\.stiffness': expected a table of numbers"),
 ]
 
 

@@ -179,8 +179,12 @@ def test_shipped_scenarios_load_and_change_the_data():
 
     files = sorted((Path(__file__).resolve().parents[1] / "studies" / "scenarios").glob("*.json"))
     assert files, "expected the shipped scenario files under studies/scenarios"
-    for f in files:
-        assert config_hash(load_scenario(f)) != config_hash(default_config()), f.name
+    from vsadyn.sim import load_worlds
+
+    for f in files:  # every file but the ideal world changes a world (one world, or calibration and operation)
+        worlds = load_worlds(f)
+        changed = {config_hash(w) for w in worlds} != {config_hash(default_config())}
+        assert changed == (f.name != "ideal.json"), f.name
     names = [f.name for f in files]
     firm = load_scenario(files[names.index("firm_hits.json")])
     fewer = load_scenario(files[names.index("light_10pct.json")])

@@ -141,6 +141,8 @@ class Recording:
     contact_force : shape (N,), contact force magnitude [N] (0 when none).
     contact_point : shape (N,), distance of the contact from the link's joint [m] (0 when none).
     tau_ext, q_true, dq_true : true external joint torque and true link state.
+    valid : bool, shape (N,), optional: False for a dropped sample, whose measured values repeat the
+        last received ones (``None``: every sample arrived). `sample` passes it on as ``Sample.valid``.
     extras : other named arrays of shape (N,) or (N, nj) (e.g. a robot's own model torque).
     meta : JSON-serialisable description (seed, scenario, parameters, version).
     fs : sampling rate [Hz].
@@ -164,6 +166,7 @@ class Recording:
     tau_ext: np.ndarray | None = None
     q_true: np.ndarray | None = None
     dq_true: np.ndarray | None = None
+    valid: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     fs: float = 1000.0
@@ -239,6 +242,13 @@ class Recording:
             if not np.all((lab == 0) | (lab == 1)):
                 raise SignalError("label: expected values 0 or 1")
             self.label = lab.astype(np.int8)
+        if self.valid is not None:
+            ok = np.asarray(self.valid)
+            if ok.shape != (n,):
+                raise DimensionError(f"valid: expected shape ({n},), got {ok.shape}")
+            if not np.all((ok == 0) | (ok == 1)):
+                raise SignalError("valid: expected booleans (1 for a received sample, 0 for a dropped one)")
+            self.valid = ok.astype(bool)
         for name in _TRUTH_SAMPLE_FIELDS:
             v = getattr(self, name)
             if v is None:
@@ -280,7 +290,8 @@ class Recording:
         lv = None if self.stiffness_level is None else self.stiffness_level[k]
         ex = {key: val[k] for key, val in self.extras.items()}
         te = self.tau_ext[k] if truth and self.tau_ext is not None else None
-        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, **kw)
+        ok = True if self.valid is None else bool(self.valid[k])
+        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, valid=ok, **kw)
 
     def samples(self, truth: bool = False) -> Iterator[Sample]:
         """Iterate over the measured samples in time order (as a robot streams them); see `sample`."""

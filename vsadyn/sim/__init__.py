@@ -5,16 +5,20 @@
 - `simulator`: the batched closed-loop integrator (`Scenario`, `simulate`, `integrate`);
 - `sensors`, `controller`, `contact`, `motion`: encoders, torque report and noise; the
   gain-scheduled PID; the operator's collisions; point-to-point and Fourier references;
-- `protocol`: the paper's splits written as a dataset (`generate_dataset`);
+- `protocol`: the paper's splits written as a dataset (`generate_dataset`), in one world or in a
+  calibration and an operation world;
+- `effects`: the unmodelled effects (`EFFECTS`, `with_effects`) and the two sessions of a world
+  (`load_worlds`, `operation_world`);
 - ``python -m vsadyn.generate`` and ``python -m vsadyn.bench``: the commands.
 
 The libraries (`observers`, `identification`, `learned`) never import this
 package: what they need of the simulated arm, the caller passes.
 """
 
-from .arm import builtin_urdf_path, nominal_arm, true_arm
+from .arm import builtin_urdf_path, nominal_arm, true_arm, with_payload
 from .config import DEFAULT_CONFIG, config_hash, default_config, full_config, load_scenario, merge_config
 from .contact import Collision
+from .effects import EFFECTS, load_worlds, operation_world, with_effects
 from .motion import Reference, fourier_reference
 from .protocol import PROTOCOLS, generate_dataset, protocol_scenarios
 from .simulator import Scenario, integrate, simulate
@@ -29,6 +33,11 @@ __all__ = [
     "builtin_urdf_path",
     "nominal_arm",
     "true_arm",
+    "with_payload",
+    "EFFECTS",
+    "with_effects",
+    "operation_world",
+    "load_worlds",
     "Collision",
     "Reference",
     "fourier_reference",

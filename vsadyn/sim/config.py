@@ -6,7 +6,8 @@ plausible for a 0.3 m + 0.25 m arm with harmonic-drive actuators and series
 springs, and are named as such in every result this library writes.
 
 The configuration is a nested dictionary. A scenario file (JSON) overrides any
-subset of it (`load_scenario`); unknown keys are refused with `ConfigError` so a
+subset of it (`load_scenario`; a top-level ``description`` string is allowed, and
+a file may describe a calibration and an operation world, `vsadyn.sim.load_worlds`); unknown keys are refused with `ConfigError` so a
 typo never passes silently, and so is a value of another kind than the default's:
 a number where a number stands, a flag for a flag, and a table (list) of the
 same shape as the default's (a ragged or resized table is refused).
@@ -23,6 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from .effects import EFFECT_DEFAULTS, SESSION_DEFAULTS
 
 __all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "full_config", "load_scenario", "config_hash"]
 
@@ -148,6 +150,11 @@ DEFAULT_CONFIG: dict[str, Any] = {
         "friction": True,
         "contacts": True,
     },
+    # ------------------------------------------- unmodelled effects (vsadyn.sim.effects)
+    # every effect off (scale 0): the ideal world, whose structure identification fits exactly
+    "effects": copy.deepcopy(EFFECT_DEFAULTS),
+    # the session: clock at its first recording [s], operation or calibration, a warm session's start [s]
+    "session": copy.deepcopy(SESSION_DEFAULTS),
 }
 
 
@@ -233,7 +240,20 @@ def load_scenario(path: str | Path | None = None, base: Mapping[str, Any] | None
         raise ConfigError(f"scenario file {p}: expected JSON: {exc}") from exc
     if not isinstance(overrides, dict):
         raise ConfigError(f"scenario file {p}: expected a JSON object at top level")
+    overrides = _without_description(p, overrides)
+    if "calibration" in overrides or "operation" in overrides:
+        raise ConfigError(f"scenario file {p}: describes a calibration and an operation world; "
+                          "expected one world here (read it with vsadyn.sim.load_worlds)")
     return merge_config(cfg, overrides)
+
+
+def _without_description(path: Path, overrides: dict) -> dict:
+    """The overrides of a scenario file without its optional top-level ``description`` (a string)."""
+    out = dict(overrides)
+    d = out.pop("description", "")
+    if not isinstance(d, str):
+        raise ConfigError(f"scenario file {path}: 'description' expected a string, got {type(d).__name__}")
+    return out
 
 
 def config_hash(cfg: Mapping[str, Any]) -> str:

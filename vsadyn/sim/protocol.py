@@ -25,6 +25,12 @@ for ``excitation_val``; otherwise the segment of the same series that follows
 the ``excitation`` split). Without that file a seeded random Fourier series
 inside the constraints is used, and a second one for ``excitation_val``.
 
+Calibration and operation (`vsadyn.sim.effects`): given an ``operation``
+configuration, the test splits are simulated in that world and every other
+split in ``config`` (the calibration world), so identification, training and
+tuning never see the operation world. Each world's recordings follow one
+another on its session clock (``Scenario.session_time``), in file order.
+
 Every recording draws from ``SeedSequence((seed, split index, level, k))``, so a
 file does not depend on which other files are generated with it, nor on the
 number of worker processes (tested). Files are written atomically, with fixed zip
@@ -38,7 +44,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -53,7 +59,10 @@ from ..excitation import load_excitation
 from .motion import Reference, excitation_path, fourier_reference, random_fourier_coefficients
 from .simulator import Scenario, simulate
 
-__all__ = ["PROTOCOLS", "generate_dataset", "protocol_scenarios"]
+__all__ = ["PROTOCOLS", "TEST_SPLITS", "generate_dataset", "protocol_scenarios"]
+
+#: the splits simulated in the operation world when one is given
+TEST_SPLITS = ("test_collision", "test_free")
 
 #: split -> list of (level, [(duration [s], collision links or None for collision-free), ...], kind)
 PROTOCOLS: dict[str, list[tuple[str, int, list[tuple[float, tuple | None]], str]]] = {
@@ -78,9 +87,15 @@ def _excitation_coeffs(seed: int, cfg: Mapping[str, Any], l1: float, l2: float) 
 
 
 def protocol_scenarios(
-    protocol: str = "paper", seed: int = 0, scale: float = 1.0, config: Mapping[str, Any] | None = None
+    protocol: str = "paper", seed: int = 0, scale: float = 1.0, config: Mapping[str, Any] | None = None,
+    operation: bool = False, splits: Sequence[str] | None = None,
 ) -> list[Scenario]:
-    """The scenarios of a protocol, in file order (see the module docstring)."""
+    """The scenarios of a protocol, in file order (see the module docstring).
+
+    With ``operation`` the test splits form a session of their own (their
+    ``meta["session"]`` is ``"operation"``, the others' ``"calibration"``);
+    ``splits`` keeps only the named splits (their session clocks unchanged).
+    """
     if protocol not in PROTOCOLS:
         raise ConfigError(f"protocol: expected one of {sorted(PROTOCOLS)}, got {protocol!r}")
     if not (isinstance(scale, (int, float)) and math.isfinite(scale) and scale > 0):
@@ -95,7 +110,12 @@ def protocol_scenarios(
     l1, l2 = TwoLinkParams.from_model(nominal).link_lengths
     exc = None
     out: list[Scenario] = []
+    clock = {"calibration": 0.0, "operation": 0.0}
+    known = {sp for sp, *_ in PROTOCOLS[protocol]}
+    if splits is not None and not set(splits) <= known:
+        raise ConfigError(f"splits: expected some of {sorted(known)}, got {sorted(set(splits) - known)}")
     for split, level, parts, kind in PROTOCOLS[protocol]:
+        session = "operation" if operation and split in TEST_SPLITS else "calibration"
         k = 0
         offset = 0.0
         for dur, links in parts:
@@ -125,11 +145,16 @@ def protocol_scenarios(
                     ref = Reference(r.t - start, r.q, r.dq, r.ddq)
                     meta["excitation"] = {"source": exc["source"], "start": start,
                                           "base_freq": coeffs["base_freq"]}
-                out.append(Scenario(
+                meta["session"] = session
+                sc = Scenario(
                     name=name, duration=d_chunk, seed=sseed, levels=(level, level), reference=ref,
                     collisions="random" if links is not None else [],
                     collision_links=tuple(links) if links is not None else (0, 1), meta=meta,
-                ))
+                    session_time=clock[session],
+                )
+                clock[session] += d_chunk
+                if splits is None or split in splits:
+                    out.append(sc)
                 k += 1
                 offset += d_chunk
     return out
@@ -145,10 +170,16 @@ class _Saver:
         return write_recording(rec, self.root)
 
 
-def _dataset_key(protocol: str, seed: int, scale: float, cfg: Mapping[str, Any]) -> str:
+def _dataset_key(protocol: str, seed: int, scale: float, cfg: Mapping[str, Any],
+                 operation: Mapping[str, Any] | None = None, splits: Sequence[str] | None = None) -> str:
     exc = load_excitation(excitation_path(cfg["excitation"]["file"]))
-    return config_hash({"protocol": protocol, "seed": int(seed), "scale": float(scale), "config": cfg,
-                        "version": __version__, "excitation": exc})
+    key = {"protocol": protocol, "seed": int(seed), "scale": float(scale), "config": cfg,
+           "version": __version__, "excitation": exc}
+    if operation is not None:
+        key["operation"] = operation
+    if splits is not None:
+        key["splits"] = sorted(splits)
+    return config_hash(key)
 
 
 def generate_dataset(
@@ -160,6 +191,8 @@ def generate_dataset(
     n_workers: int | None = None,
     progress: bool = False,
     force: bool = False,
+    operation: Mapping[str, Any] | None = None,
+    splits: Sequence[str] | None = None,
 ) -> Dataset:
     """Simulate a protocol's splits into ``out`` (or reuse the files of an identical earlier run).
 
@@ -180,13 +213,21 @@ def generate_dataset(
         tqdm progress bars.
     force : bool
         Regenerate even if an identical dataset is present.
+    operation : mapping, optional
+        The operation world (a configuration, e.g. `vsadyn.sim.operation_world`):
+        the test splits are simulated in it, every other split in ``config``.
+    splits : sequence of str, optional
+        Simulate and write only these splits.
     """
     cfg = full_config(config)
+    op = None if operation is None else full_config(operation)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
-    scenarios = protocol_scenarios(protocol, seed, scale, cfg)
+    scenarios = protocol_scenarios(protocol, seed, scale, cfg, operation=op is not None, splits=splits)
+    if not scenarios:
+        raise ConfigError(f"splits {list(splits or [])}: no recordings to simulate")
     root = Path(out)
-    key = _dataset_key(protocol, seed, scale, cfg)
+    key = _dataset_key(protocol, seed, scale, cfg, op, splits)
     previous: dict[str, dict[str, Any]] = {}
     if not force and (root / "manifest.json").is_file():
         try:
@@ -203,8 +244,12 @@ def generate_dataset(
         sc.meta["dataset_seed"] = int(seed)
     todo = [sc for sc in scenarios if sc.name not in previous]
     nominal, true = nominal_arm(cfg), true_arm(cfg)
-    made = simulate(todo, true, cfg, progress=progress, n_workers=n_workers, nominal=nominal,
-                    sink=_Saver(str(root)))
+    made = []
+    for session, world in (("calibration", cfg), ("operation", op)):
+        part = [sc for sc in todo if sc.meta["session"] == session]
+        if part:
+            made += simulate(part, true, world, progress=progress, n_workers=n_workers, nominal=nominal,
+                             sink=_Saver(str(root)))
     by_name = dict(previous)
     by_name.update({e["name"]: e for e in made})
     entries = [by_name[sc.name] for sc in scenarios]
@@ -222,4 +267,6 @@ def generate_dataset(
         # the robot as a lab knows it (nominal CAD model, the data sheet's stiffness table) and the simulated truth,
         # so that identification and validation need nothing but the dataset
         models={"nominal": nominal.to_dict(), "true": true.to_dict()},
+        **({} if op is None else {"operation_config": op}),
+        **({} if splits is None else {"splits": sorted(splits)}),
     )

@@ -70,6 +70,13 @@ class VelocityEstimator:
         self.x = np.array(x, dtype=np.float64)
         return self.v
 
+    def step_over(self, x: np.ndarray, gap: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """Advance where ``keep`` (a reading received ``gap`` samples after the last one); elsewhere hold."""
+        raw = (x - self.x) * (self.fs / gap)
+        self.v = np.where(keep, self.v + self.alpha * (raw - self.v), self.v)
+        self.x = np.where(keep, x, self.x)
+        return self.v
+
 
 def velocity_estimate(x: np.ndarray, fs: float, cutoff: float, v0: Any = 0.0) -> np.ndarray:
     """The `VelocityEstimator` run over a whole array ``x`` of shape (N, ...) (offline, same filter)."""

@@ -39,6 +39,8 @@ from .arm import nominal_arm, true_arm
 from .config import config_hash, full_config
 from .contact import Collision, collision_tracks, contact_torque, sample_collisions
 from .controller import GainScheduledPID
+from .effects import PlantEffects, RunEffects, effect_scale, forward_fill, level_switch_schedule, prepare_run_effects, \
+    dead_band
 from .motion import Reference, point_to_point_reference
 from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
 
@@ -76,6 +78,9 @@ class Scenario:
         Add sensor noise (encoder quantisation is always applied).
     meta : dict
         Extra entries for the recording's ``meta``.
+    session_time : float
+        When the run starts in its session [s], counted from the session's ``session.start``
+        (the clock that drives the temperature and offset drifts of `vsadyn.sim.effects`).
     """
 
     name: str
@@ -87,6 +92,7 @@ class Scenario:
     collision_links: tuple = (0, 1)
     noise: bool = True
     meta: dict = field(default_factory=dict)
+    session_time: float = 0.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -141,6 +147,7 @@ class Scenario:
             "collisions": "random" if isinstance(self.collisions, str) else [c.to_dict() for c in self.collisions],
             "collision_links": list(self.collision_links),
             "noise": bool(self.noise),
+            "session_time": float(self.session_time),
         }
 
 
@@ -185,20 +192,44 @@ class PlantDynamics:
         Hold (zero acceleration of) link 1, link 2, motor 1, motor 2; a held
         link joint is a locked joint (the other link's equation is solved with
         its own inertia). For physics checks.
+    effects : PlantEffects, optional
+        The unmodelled effects inside the dynamics (`vsadyn.sim.effects`); per
+        step, ``band`` (dead band half-width, (2, B)) and ``factor`` (motor friction
+        coefficients, `step_friction`) and ``link_extra`` (a torque on the links held over
+        the period, (2, B)) may be set on the object before `derivative` is called.
+    links : sequence of ArmModel, optional
+        One link model per run (e.g. with a payload); the rigid-body constants
+        then become arrays over the runs. ``plant`` still gives the actuators.
     """
 
-    def __init__(self, plant: ArmModel, friction: bool = True, hold: Sequence[bool] | None = None) -> None:
-        self.p = twolink.TwoLinkParams.from_model(plant)
-        p = self.p
-        self.alpha, self.beta = p.alpha, p.beta
-        self.A = p.I[0] + p.I[1] + p.m[1] * float(p.a @ p.a)
-        self.I2 = float(p.I[1])
+    _LINK_CONSTANTS = ("alpha", "beta", "A", "I2", "G1c", "G1s", "G2c", "G2s", "ax", "ay")
+
+    @staticmethod
+    def link_constants(model: ArmModel) -> dict[str, float]:
+        """The scalar constants of the closed-form link dynamics of one model."""
+        p = twolink.TwoLinkParams.from_model(model)
         u1, h2, g0 = p.u1, p.h[1], p.g0
-        self.G1c = g0[0] * u1[1] - g0[1] * u1[0]
-        self.G1s = g0[0] * u1[0] + g0[1] * u1[1]
-        self.G2c = g0[0] * h2[1] - g0[1] * h2[0]
-        self.G2s = g0[0] * h2[0] + g0[1] * h2[1]
-        self.ax, self.ay = float(p.a[0]), float(p.a[1])
+        return dict(alpha=p.alpha, beta=p.beta, A=p.I[0] + p.I[1] + p.m[1] * float(p.a @ p.a), I2=float(p.I[1]),
+                    G1c=g0[0] * u1[1] - g0[1] * u1[0], G1s=g0[0] * u1[0] + g0[1] * u1[1],
+                    G2c=g0[0] * h2[1] - g0[1] * h2[0], G2s=g0[0] * h2[0] + g0[1] * h2[1],
+                    ax=float(p.a[0]), ay=float(p.a[1]))
+
+    def __init__(self, plant: ArmModel, friction: bool = True, hold: Sequence[bool] | None = None,
+                 effects: PlantEffects | None = None, links: Sequence[ArmModel] | None = None) -> None:
+        self.p = twolink.TwoLinkParams.from_model(plant)
+        consts = self.link_constants(plant)
+        if links is not None:
+            per = [self.link_constants(m) for m in links]
+            consts = {k: (per[0][k] if all(c[k] == per[0][k] for c in per) else np.array([c[k] for c in per]))
+                      for k in self._LINK_CONSTANTS}
+        for k in self._LINK_CONSTANTS:
+            setattr(self, k, consts[k])
+        # which of the terms that vanish for the shipped arm are present (checked once, not per call)
+        self._beta, self._g1s, self._g2s, self._ay = (bool(np.any(consts[k])) for k in ("beta", "G1s", "G2s", "ay"))
+        self.effects = effects
+        self.band: np.ndarray | None = None
+        self.factor: np.ndarray | None = None
+        self.link_extra: np.ndarray | None = None
         self.Binv = (1.0 / np.asarray(plant.rotor_inertia, dtype=np.float64))[:, None]
         lf, mf = plant.link_friction, plant.motor_friction
         if not friction:
@@ -210,6 +241,18 @@ class PlantDynamics:
         self.hold = None if hold is None else np.asarray(hold, dtype=bool)
         if self.hold is not None and self.hold.shape != (4,):
             raise DimensionError(f"hold: expected 4 flags (link1, link2, motor1, motor2), got {self.hold.shape}")
+
+    def step_friction(self, factor: np.ndarray | float, tau_J: np.ndarray | None) -> tuple:
+        """The (Coulomb, viscous, Stribeck) coefficients of one control period, each (2 sides, 2, B).
+
+        The motor side's are multiplied by ``factor`` (temperature, position) and
+        its Coulomb level grows by ``load_mu |tau_J|`` (the load at the period's start).
+        """
+        fc, fv, fs = self.fc[1] * factor, self.fv[1] * factor, self.fs[1] * factor
+        if tau_J is not None and self.effects is not None and self.effects.load_mu is not None:
+            fc = fc + self.effects.load_mu * np.abs(tau_J)
+        side = lambda link, motor: np.stack(np.broadcast_arrays(link, motor))
+        return side(self.fc[0], fc), side(self.fv[0], fv), side(self.fs[0], fs)
 
     def friction_torque(self, v: np.ndarray) -> np.ndarray:
         """Link and motor friction (`vsadyn.friction_law`) for velocities ``v`` of shape (2, 2, B) (side, joint, run)."""
@@ -230,7 +273,7 @@ class PlantDynamics:
         cq, sq = np.cos(q), np.sin(q)
         c1, c2, s1, s2 = cq[0], cq[1], sq[0], sq[1]
         d1, d2 = x[2, 0], x[2, 1]
-        if self.beta:
+        if self._beta:
             P = self.alpha * c2 + self.beta * s2
             hh = self.beta * c2 - self.alpha * s2
         else:
@@ -239,13 +282,18 @@ class PlantDynamics:
         m11 = self.A + 2.0 * P
         m12 = self.I2 + P
         c12 = c1 * c2 - s1 * s2
-        if self.G2s:
+        if self._g2s:
             g2 = self.G2c * c12 + self.G2s * (s1 * c2 + c1 * s2)
         else:
             g2 = self.G2c * c12
-        g1 = (self.G1c * c1 + self.G1s * s1 if self.G1s else self.G1c * c1) + g2
-        tauJ = K * (th - q)
-        lever = self.ax * c2 + self.ay * s2 if self.ay else self.ax * c2
+        g1 = (self.G1c * c1 + self.G1s * s1 if self._g1s else self.G1c * c1) + g2
+        fx, band, fac = self.effects, self.band, self.factor
+        if fx is None and band is None:
+            tauJ = K * (th - q)
+        else:
+            d = th - q if band is None else dead_band(th - q, band)
+            tauJ = K * d if fx is None else fx.spring(d, x, K)
+        lever = self.ax * c2 + self.ay * s2 if self._ay else self.ax * c2
         Fs2 = F * on2 * s
         rhs1 = tauJ[0] + F * (s + on2 * lever) - hh * (2.0 * d1 + d2) * d2 - g1
         rhs2 = tauJ[1] + Fs2 + hh * d1 * d1 - g2
@@ -254,10 +302,21 @@ class PlantDynamics:
             rhs2 = rhs2 + tau_e[1]
         dm = tau_m - tauJ
         if self.friction:
-            f = self.friction_torque(x[2:4])
+            if fac is None:
+                f = self.friction_torque(x[2:4])
+            else:  # this control period's coefficients (temperature, position, load; `step_friction`)
+                f = friction_law(x[2:4], fac[0], fac[1], fac[2], self.vs, self.vsm)
             rhs1 = rhs1 - f[0, 0]
             rhs2 = rhs2 - f[0, 1]
             dm = dm - f[1]
+        if fx is not None:
+            rip = fx.motor_torque(th)
+            if rip is not None:
+                dm = dm - rip
+        cab = self.link_extra
+        if cab is not None:
+            rhs1 = rhs1 + cab[0]
+            rhs2 = rhs2 + cab[1]
         out = np.empty_like(x)
         out[0:2] = x[2:4]
         h = self.hold
@@ -381,7 +440,8 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
     N = n_w + n
     t = -n_w / fs + np.arange(N + 1) / fs
     ss = sc.seed_sequence()
-    s_motion, s_coll, s_noise = ss.spawn(3)
+    s_motion, s_coll, s_noise, s_effects = ss.spawn(4)  # the first three as before the effects existed
+    s_switch, s_run = s_effects.spawn(2)
     l1, l2 = ctrl.params.link_lengths
     if sc.reference is None:
         ref = point_to_point_reference(np.random.default_rng(s_motion), (N + 1) / fs, fs, l1, l2, cfg["motion"],
@@ -389,7 +449,18 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
         q_r, dq_r, ddq_r = ref.sample(t)
     else:
         q_r, dq_r, ddq_r = sc.reference.sample(t)
-    levels, K = stiffness_track(sc.schedule, plant.stiffness_table, t, float(plant.switch_time))
+    schedule = sc.schedule
+    if (effect_scale(cfg, "engagement_play") > 0 and cfg["session"]["operation"] and len(schedule) == 1
+            and schedule[0][1][0] == schedule[0][1][1]):  # the operation session switches levels during motion
+        ep = cfg["effects"]["engagement_play"]
+        schedule = level_switch_schedule(np.random.default_rng(s_switch), schedule[0][1][0], sc.duration,
+                                         float(ep["interval"]), ep["hold"], N_LEVELS)
+    levels, K = stiffness_track(schedule, plant.stiffness_table, t, float(plant.switch_time))
+    fx = prepare_run_effects(cfg, s_run, t, float(cfg["session"]["start"]) + float(sc.session_time), [ts for ts, _ in schedule[1:]], l2)
+    if fx.payload is not None:
+        from .arm import with_payload
+
+        plant = with_payload(plant, *fx.payload)
     if not cfg["sim"]["contacts"]:
         cols: list[Collision] = []
     elif isinstance(sc.collisions, str):
@@ -404,7 +475,7 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
     th0 = q0 + twolink.gravity(p_true, q0) / K[0]
     return dict(scenario=sc, n_w=n_w, n=n, N=N, t=t, q_r=q_r, dq_r=dq_r, ddq_r=ddq_r, levels=levels, K=K,
                 collisions=cols, tracks=tracks, theta_d=theta_d, tau_ff=tau_ff,
-                x0=np.stack([q0, th0, dq0, dq0]), noise_seed=s_noise)
+                x0=np.stack([q0, th0, dq0, dq0]), noise_seed=s_noise, effects=fx, plant=plant, schedule=schedule)
 
 
 def _stack(preps: list[dict], key: str, N: int, pad: str) -> np.ndarray:
@@ -446,7 +517,32 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     S = np.where(nxt, pt[1:], pt[:-1])
     L1 = np.where(nxt, link[1:] == 1, link[:-1] == 1).astype(np.float64)
     Kchange = np.any(Kt[1:] != Kt[:-1], axis=(1, 2))
-    dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]))
+    fxs: list[RunEffects] = [p["effects"] for p in preps]
+    links = [p["plant"] for p in preps] if any(fx.payload is not None for fx in fxs) else None
+    dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]), effects=PlantEffects.from_config(cfg),
+                        links=links)
+
+    def per_run(attr: str, fill: float) -> np.ndarray | None:  # a per-run effect array stacked to (N + 1, ..., B)
+        if all(getattr(fx, attr) is None for fx in fxs):
+            return None
+        arrs = []
+        for p, fx in zip(preps, fxs):
+            a = getattr(fx, attr)
+            a = np.full((p["N"] + 1,) + ((2,) if attr in ("dead_band", "friction_factor") else ()), fill) \
+                if a is None else a
+            arrs.append(np.pad(a, [(0, N + 1 - a.shape[0])] + [(0, 0)] * (a.ndim - 1), mode="edge"))
+        return np.stack(arrs, axis=-1)
+
+    band, fric = per_run("dead_band", 0.0), per_run("friction_factor", 1.0)
+    jit, dropped = per_run("jitter", 0.0), per_run("dropped", False)
+    enc = fxs[0].encoder
+    load = dyn.effects is not None and dyn.effects.load_mu is not None
+    cable = dyn.effects is not None and dyn.effects.cable_k is not None
+    pos = fxs[0].position
+    if enc is not None:
+        enc = tuple(np.asarray(v, dtype=np.float64)[:, None] for v in enc)
+    if pos is not None:
+        pos = tuple(np.asarray(v, dtype=np.float64)[:, None] for v in pos)
     sens = cfg["sensors"]
     if float(sens["rate"]) != fs:
         raise ConfigError(f"sensors.rate: expected the controller rate {fs} Hz, got {sens['rate']}")
@@ -454,8 +550,18 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     res_th = encoder_resolution(sens["motor_encoder_counts"])
     cutoff = float(sens["velocity_cutoff"])
     x = np.stack([p["x0"] for p in preps], axis=-1)  # (4, 2, B)
+
+    def measure(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The encoders' readings at sample k: taken late by the jitter, the link one with its periodic error."""
+        qs, ths = x[0], x[1]
+        if jit is not None:
+            qs, ths = qs + jit[k] * x[2], ths + jit[k] * x[3]
+        if enc is not None:
+            qs = qs + enc[0] * np.sin(enc[1] * qs + enc[2])
+        return quantise(qs, res_q), quantise(ths, res_th)
+
     # the robot's sensors: quantised encoders and causal velocity estimates, started at the true velocity
-    qm, thm = quantise(x[0], res_q), quantise(x[1], res_th)
+    qm, thm = measure(x, 0)
     est_q = VelocityEstimator(qm, fs, cutoff, v0=x[2])
     est_th = VelocityEstimator(thm, fs, cutoff, v0=x[3])
     vq, vth = est_q.v, est_th.v
@@ -464,7 +570,9 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     fr = np.array([[i / nsub, (i + 0.5) / nsub, (i + 1) / nsub] for i in range(nsub)]).reshape(-1, 1)
     Q = np.empty((N, 2, B)); TH = np.empty_like(Q); DQ = np.empty_like(Q); DTH = np.empty_like(Q)
     VQ = np.empty_like(Q); VTH = np.empty_like(Q); TAU = np.empty_like(Q)
+    QM = np.empty_like(Q); THM = np.empty_like(Q)
     f = dyn.derivative
+    gap = np.ones(B)  # samples since the last one received (a dropped sample is not seen by the controller)
     steps = range(N)
     if progress:
         from tqdm import tqdm
@@ -476,19 +584,39 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
         steps = tqdm(steps, desc=f"batch {position}", position=position, leave=False, mininterval=1.0)
     for k in steps:
         if k > 0:
-            qm, thm = quantise(x[0], res_q), quantise(x[1], res_th)
-            vq, vth = est_q.step(qm), est_th.step(thm)
+            if dropped is None:
+                qm, thm = measure(x, k)
+                vq, vth = est_q.step(qm), est_th.step(thm)
+            else:  # a dropped sample holds every reading; the next one differences over the gap
+                qn, thn = measure(x, k)
+                drop = dropped[k]
+                keep = ~drop
+                vq_n, vth_n = est_q.step_over(qn, gap, keep), est_th.step_over(thn, gap, keep)
+                qm, thm = np.where(drop, qm, qn), np.where(drop, thm, thn)
+                vq, vth = vq_n, vth_n
+                gap = np.where(drop, gap + 1.0, 1.0)
         Q[k] = x[0]; TH[k] = x[1]; DQ[k] = x[2]; DTH[k] = x[3]; VQ[k] = vq; VTH[k] = vth
+        QM[k] = qm; THM[k] = thm
         tau = ctrl.step(thd[k], tff[k], qr[k], dqr[k], lvi[k], qm, vq, thm, vth)
         TAU[k] = tau
         K0 = Kt[k]
         Fp = Fs[k] + fr * (Fs[k + 1] - Fs[k])  # (3 nsub, B)
         Kp = (K0 + fr[:, :, None] * (Kt[k + 1] - K0)) if Kchange[k] else None
         sk, lk = S[k], L1[k]
+        if band is not None:
+            dyn.band = band[k]
+        if fric is not None or pos is not None or load:
+            fac = 1.0 if fric is None else fric[k]
+            if pos is not None:
+                fac = fac * (1.0 + pos[0] * np.sin(pos[1] * x[0] + pos[2]))
+            dJ = x[1] - x[0] if band is None else dead_band(x[1] - x[0], band[k])
+            dyn.factor = dyn.step_friction(fac, K0 * dJ if load else None)
+        if cable:
+            dyn.link_extra = dyn.effects.link_torque(x[0])  # the cable's torque, held over the period
         for i in range(nsub):
             Ks = (K0, K0, K0) if Kp is None else (Kp[3 * i], Kp[3 * i + 1], Kp[3 * i + 2])
             x = _rk4(f, x, h, tau, Ks, (Fp[3 * i], Fp[3 * i + 1], Fp[3 * i + 2]), sk, lk)
-    return dict(Q=Q, TH=TH, DQ=DQ, DTH=DTH, VQ=VQ, VTH=VTH, TAU=TAU)
+    return dict(Q=Q, TH=TH, DQ=DQ, DTH=DTH, VQ=VQ, VTH=VTH, TAU=TAU, QM=QM, THM=THM)
 
 
 def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, cfg: Mapping[str, Any],
@@ -499,9 +627,8 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     sens = cfg["sensors"]
     a, b = prep["n_w"], prep["n_w"] + prep["n"]
     take = lambda key: out[key][a:b, :, j]
-    q_true, th_true = take("Q"), take("TH")
-    q_m = quantise(q_true, encoder_resolution(sens["link_encoder_counts"]))
-    th_m = quantise(th_true, encoder_resolution(sens["motor_encoder_counts"]))
+    q_true = take("Q")
+    q_m, th_m = take("QM").copy(), take("THM").copy()  # the readings the controller saw
     levels = prep["levels"][a:b]
     tau_J = reported_joint_torque(th_m, q_m, nominal.stiffness(levels))
     tau_m = take("TAU").copy()
@@ -509,8 +636,21 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
         rng = np.random.default_rng(prep["noise_seed"])  # one stream: the joint torque's noise, then the current's
         tau_J = tau_J + white_noise(rng, tau_J.shape, sens["tau_J_noise"])
         tau_m = tau_m + white_noise(rng, tau_m.shape, sens["tau_m_noise"])
+    fx: RunEffects = prep["effects"]
+    if fx.offsets is not None:
+        tau_J, tau_m = tau_J + fx.offsets[0][a:b], tau_m + fx.offsets[1][a:b]
+    if fx.coloured is not None and sc.noise:
+        tau_J, tau_m = tau_J + fx.coloured[0][a:b], tau_m + fx.coloured[1][a:b]
+    valid = None
+    t_rec = np.arange(prep["n"]) / fs
+    if fx.jitter is not None:
+        t_rec = t_rec + fx.jitter[a:b]
+    if fx.dropped is not None:
+        valid = ~fx.dropped[a:b]
+        valid[0] = True  # a recording starts with a received sample
+        tau_J, tau_m = forward_fill(tau_J, valid), forward_fill(tau_m, valid)
     tr = {k: v[a:b] for k, v in prep["tracks"].items()}
-    p = twolink.TwoLinkParams.from_model(plant)
+    p = twolink.TwoLinkParams.from_model(prep["plant"])
     tau_ext = contact_torque(q_true, tr["signed"], tr["point"], tr["link"], p.a)
     label = (tr["force"] > float(cfg["collision"]["switch_threshold"])).astype(np.int8)
     cols = [c.to_dict() for c in prep["collisions"]]
@@ -533,9 +673,15 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
                          "motor_encoder_counts": sens["motor_encoder_counts"]},
         "assumptions": "simulated DVSA arm; geometry, stiffness table, friction and noise are stated assumptions",
     }
+    active = {k: v["scale"] for k, v in cfg["effects"].items() if float(v["scale"]) > 0}
+    if active or cfg["session"]["operation"]:
+        meta["world"] = {"effects": active, "session": dict(cfg["session"]), **fx.describe()}
+        if len(prep["schedule"]) > 1:
+            meta["world"]["level_switches"] = [[t, list(p)] for t, p in prep["schedule"][1:]]
     meta.update(sc.meta)
     return Recording(
-        t=np.arange(prep["n"]) / fs,
+        t=t_rec,
+        valid=valid,
         q=q_m,
         dq=take("VQ").copy(),
         theta=th_m,

@@ -1,0 +1,801 @@
+"""Robustness: every detector tuned once in the calibration world, then run in operation worlds with effects.
+
+What it shows
+-------------
+The main comparison (`studies.compare`) fits, tunes and tests every detector
+in one world. A robot is calibrated once (identification, training,
+thresholds) and then operates in a world that differs from the one it was
+calibrated in: a warm gearbox, drifted offsets, a payload, and the effects
+the ideal simulator leaves out (`vsadyn.sim.EFFECTS`). This study measures
+what each of those effects costs each detector, one effect at a time.
+
+1. **Calibration.** The paper's protocol is simulated in the calibration
+   world (the ``"calibration"`` part of ``--scenario``; the ideal world, every
+   effect off, by default). The arm is identified from its level-4 free motion
+   and excitation (`studies.compare.identify_arm`), and every method is built
+   and fitted once, exactly as in the comparison (`studies.compare.build_detector`
+   on the splits `studies.compare.SPECS`, ``--quick`` with the comparison's
+   quick settings). Each detector's **operating filter** is chosen on the
+   calibration world's own test data: the shortest causal filter of the 0-20
+   ms sweep with at most 10 false alarms per 45 min of free motion
+   (`studies.report.operating_points`); where no filter reaches that, the
+   longest (20 ms), marked ``reached: false``.
+2. **Operation worlds.** For each effect and magnitude (0, 1 and 2 times the
+   effect's default magnitude unless ``--magnitudes`` says otherwise), the
+   world ``operation_world(with_effects(calibration, {effect: magnitude}))``
+   (`vsadyn.sim`: the operation session of that world: warm, its clock well
+   past the calibration, offsets drifted, level switches on), and one world
+   with every effect at once (``"all"``, always at magnitude 1). A scenario's
+   ``"operation"`` part replaces the calibration world as the start of every
+   operation world. Each world simulates the test splits (collisions and free
+   motion at levels 4, 3, 2, in the world's operation session) and its level-4
+   free motion (``train_free``, in the same world) with the calibration's seed:
+   the same motions and the same collisions, only the world differs. Worlds
+   with the same configuration are simulated and scored once (with the
+   effects off, the magnitude-0 worlds are one world).
+3. **Two columns**, both at each detector's calibration operating filter, in
+   the robot's evaluation (causal filter, alarms, event windows:
+   `studies.metrics`):
+
+   - **tuned**: the detector as calibrated, no retuning: decision ``score >
+     threshold`` (`studies.tradeoff.decision_threshold`); the reference rows
+     (Oracle, Always-on, Never) their own ``predict``. What the robot sees.
+   - **retuned**: the same fitted detector (same model, same weights), its
+     threshold recalibrated on the operation world's own free motion. The
+     rule: the smallest factor of `RETUNE_SCALES` (0.5 to 5 in steps of 0.05)
+     whose false alarms on a world's ``train_free`` recordings (level 4, at
+     the same filter) are at most `studies.report.MAX_FA_PER_HOUR_FREE` per
+     hour is found in the operation world (``scale_operation``; the largest,
+     marked ``retune_reached: false``, where none is) and in the calibration
+     world (``scale_calibration``); the calibrated threshold is multiplied by
+     their ratio. So the threshold moves as much as the free motion's
+     residual level moved, and with no change of world (magnitude 0) the
+     retuned rows are the tuned ones. The retuning never sees a test
+     recording. The reference rows have no threshold and no retuned rows.
+
+   The retuned column at magnitude m is the cost of the effect once the
+   false-alarm rate is restored; the tuned column's change beyond that is the
+   cost of the shifted false-alarm rate, which a recalibrated threshold cures.
+
+   Per level (4, 3, 2) and in total: DFn, DD (mean, median, p95, and p50/p95
+   with the misses counted as infinitely late), false alarms per hour of free
+   motion, of collision recordings and of both.
+4. **Identification.** For each effect at magnitude 1 (and ``"all"``), the
+   identification splits (``train_free``, ``excitation``, ``excitation_val``)
+   simulated in the calibration world with that effect, identified as in the
+   comparison: the held-out excitation's joint-torque RMSE over the noise
+   floor, per joint, sorted, so that one can say which effect dominates the
+   model error (``--no-identification`` skips it).
+
+A learned detector that learned nothing at ``--quick`` scale (it detects fewer
+than half of its own training collisions) keeps its rows in ``results.json``,
+marked ``learned: false`` in ``methods``, and is shown in no table or figure.
+
+Run
+---
+::
+
+    python -m studies.robustness --out runs/robustness [--quick] [--effects gear_ripple payload all ...]
+        [--magnitudes 0 1 2] [--methods MOB-dyn MAD-CNN ...] [--scale F] [--seed N]
+        [--scenario worlds.json] [--data DIR] [--no-identification]
+
+A scenario file may hold ``"calibration"`` and ``"operation"`` (each a partial
+configuration) beside overrides common to both (`vsadyn.sim.load_worlds`).
+
+``results.md`` has, per column, a table of detectors against worlds (each
+cell: false alarms per hour of free motion · DFn, all levels), and per effect
+(at its largest magnitude; ``"all"`` at 1) the family (model-based, learned,
+hybrid) whose detectors add the most false alarms per hour and the one that
+loses the most detections (percentage points of the events), each the median
+over the family's detectors, against the effect's magnitude-0 world (the
+calibration world for ``"all"`` or where magnitude 0 was not run).
+
+Outputs in ``--out``: ``results.json``, ``results.md``, ``identified_model.json``
+(the calibration world's identified arm), ``identification/<effect>/identified_model.json``
+and ``figures/robustness_heatmap.png`` (magnitude 1, tuned and retuned).
+
+``results.json`` (``"format": "studies.robustness"``, ``"version": 1``)::
+
+    {"config": {seed, scale, quick, effects, magnitudes, operating_filters, retune_scales, wall_s, ...},
+     "methods": {NAME: {"kind", "train_s", "note", "train_splits", "threshold", "operating_filter_ms", "reached",
+                        ["retune_scale_calibration", "retune_reached_calibration"],
+                        ["train_events", "train_detected", "learned"]}},
+     "calibration": {"rows": [...], "operating_points": [...], "identification": {...}},
+     "rows": [{the fields of a `studies.report` row (causal, at the operating filter),
+               "effect", "magnitude", "column": "tuned" | "retuned", ["threshold_scale", "retune_reached"]}],
+     "retune": [{"method", "effect", "magnitude", "cf_ms", "threshold_scale", "retune_reached",
+                 "FA_per_hour_free_train", "train_free_minutes"}],
+     "identification": [{"effect", "magnitude", "rmse_over_noise", "rmse", "r2", "worst_over_noise"}, ...]}
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from vsadyn import Recording, __version__
+from vsadyn.cli import ArgumentParser, add_progress, run_command
+from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, operation_world, with_effects
+
+from . import report, tradeoff
+from .compare import (
+    LEVELS,
+    METHODS,
+    QUICK_SCALE,
+    SPECS,
+    SWEEP_MS,
+    _learned_something,
+    build_detector,
+    identify_arm,
+    quick_training_collisions,
+)
+from .metrics import RELEASE_MS, RESET_S
+
+__all__ = ["ALL", "DEFAULT_MAGNITUDES", "DEFAULT_SCALE", "RETUNE_SCALES", "FORMAT", "operation_base", "calibrate",
+           "retune", "evaluate_world", "identification_table", "study", "degradation", "render_markdown", "run", "main"]
+
+FORMAT = "studies.robustness"
+#: the world with every effect at once (at magnitude `ALL_MAGNITUDE`)
+ALL = "all"
+ALL_MAGNITUDE = 1.0
+DEFAULT_MAGNITUDES = (0.0, 1.0, 2.0)
+#: the protocol's durations times this by default (a full run well under an hour on 2 cores)
+DEFAULT_SCALE = 0.25
+#: the retuned column's threshold factors, smallest first
+RETUNE_SCALES = tuple(round(0.5 + 0.05 * i, 2) for i in range(91))
+#: the splits simulated in each operation world
+OPERATION_SPLITS = ("test_collision", "test_free", "train_free")
+#: the splits the identification table simulates per effect
+IDENTIFICATION_SPLITS = ("train_free", "excitation", "excitation_val")
+#: the false-alarm field of the tables and the figure (the operating point's and the retuning's budget)
+FA_KEY = "FA_per_hour_free"
+#: the heat map's colour scale ends [false alarms per hour]
+HEAT_FLOOR, HEAT_CAP = 1.0, 1000.0
+COLUMNS = ("tuned", "retuned")
+PANEL_TITLES = {"tuned": "tuned: the calibration's thresholds",
+                "retuned": "retuned: threshold re-chosen on the world's free motion"}
+FAMILIES = ("model-based", "learned", "hybrid")
+
+
+# --------------------------------------------------------------------------- worlds and data
+def _world_name(effect: str, magnitude: float) -> str:
+    return f"{effect} x{magnitude:g}"
+
+
+def operation_base(operation: Mapping[str, Any]) -> dict[str, Any]:
+    """The operation session every operation world starts from.
+
+    ``operation`` is `vsadyn.sim.load_worlds`' operation world (the calibration world without a scenario's
+    ``"operation"`` part); unless it is already an operation session, `vsadyn.sim.operation_world` of it.
+    """
+    return dict(operation) if operation["session"]["operation"] else operation_world(operation)
+
+
+def _operation(base: Mapping[str, Any], effect: str, magnitude: float) -> dict[str, Any]:
+    """The operation world ``base`` (`operation_base`) with one effect (or ``"all"``) at ``magnitude``."""
+    return with_effects(base, {effect: float(magnitude)})
+
+
+def _dataset(data_root: Path, prefix: str, seed: int, scale: float, cfg: Mapping[str, Any], progress: bool,
+             **kw: Any) -> Any:
+    return generate_dataset(protocol="paper", out=data_root / f"{prefix}-seed{seed}-scale{scale:g}-{config_hash(cfg)}",
+                            seed=seed, scale=scale, progress=progress, **kw)
+
+
+# --------------------------------------------------------------------------- calibration
+def calibrate(
+    cal: Mapping[str, Any],
+    methods: Sequence[str],
+    seed: int,
+    scale: float,
+    quick: bool,
+    out: Path,
+    data_root: Path,
+    progress: bool = True,
+    windows: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """Simulate the calibration world, identify, fit every method once and find its operating filter.
+
+    Returns ``{"detectors", "thresholds", "cf_ms", "reached", "methods", "rows", "operating_points",
+    "identification", "dataset"}``: the fitted detectors, their decision thresholds (None for the
+    reference rows), operating filters, the method information of ``results.json``, the calibration
+    world's rows at the operating filter and its identification.
+    """
+    windows = dict(windows or {})
+    ds = _dataset(data_root, "calibration", seed, scale, cal, progress, config=cal)
+    loaded: dict[str, list[Recording]] = {}
+
+    def split(name: str) -> list[Recording]:  # as studies.compare.run_seed: each split read once
+        if name not in loaded:
+            loaded[name] = quick_training_collisions(seed, cal) if quick and name == "train_collision" \
+                else ds.select(name)
+        return loaded[name]
+
+    model, ident = identify_arm(split, cal, out)
+    test = {str(lv): ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
+    fs = test["4"][0].fs
+    res: dict[str, Any] = {"detectors": {}, "thresholds": {}, "cf_ms": {}, "reached": {}, "methods": {},
+                           "rows": [], "operating_points": [], "identification": ident, "dataset": str(ds.root)}
+    bar = tqdm(methods, desc="calibration: methods", disable=not progress, unit="method")
+    for name in bar:
+        bar.set_postfix_str(name)
+        spec = SPECS[name]
+        det = build_detector(name, model, cal, seed, quick, progress=progress)
+        train = [r for s in spec.train for r in split(s)]
+        t0 = time.perf_counter()
+        det.fit(train)
+        train_s = time.perf_counter() - t0
+        thr = tradeoff.decision_threshold(det)
+        decisions = _decide(det, thr, 1.0, test)
+        grid = report.evaluate_grid(decisions, fs, SWEEP_MS, ("causal",), **windows)
+        rows_m = report.rows_from_grid(name, grid)
+        op = report.operating_points(rows_m)[0]
+        cf = float(op["cf_ms"]) if op["reached"] else float(SWEEP_MS[-1])
+        info: dict[str, Any] = {"kind": spec.kind, "train_s": float(train_s), "note": spec.note,
+                                "train_splits": list(spec.train), "threshold": thr,
+                                "operating_filter_ms": cf, "reached": bool(op["reached"])}
+        if thr is not None:  # the retuning rule applied to the calibration world's own free motion, for reference
+            tune = retune([(r, det.score(r)) for r in split("train_free")], thr, fs, cf, **windows)
+            info["retune_scale_calibration"] = tune["threshold_scale"]
+            info["retune_reached_calibration"] = tune["retune_reached"]
+        if spec.kind in ("learned", "hybrid"):
+            info.update(_learned_something(det, train, fs, quick))
+        res["detectors"][name] = det
+        res["thresholds"][name] = thr
+        res["cf_ms"][name] = cf
+        res["reached"][name] = bool(op["reached"])
+        res["methods"][name] = info
+        res["rows"] += [dict(r, effect=None, magnitude=None, column="tuned") for r in rows_m if r["cf_ms"] == cf]
+        res["operating_points"].append(op)
+    return res
+
+
+def _decide(det: Any, thr: float | None, factor: float,
+            recs: Mapping[str, Sequence[Recording]]) -> dict[str, list[tuple]]:
+    """Each level's traces of ``score > factor * thr`` (or the detector's own ``predict`` when ``thr`` is None)."""
+    if thr is None:
+        return {lv: [report.trace(r, det.predict(r)) for r in rs] for lv, rs in recs.items()}
+    return {lv: [report.trace(r, det.score(r) > factor * thr) for r in rs] for lv, rs in recs.items()}
+
+
+# --------------------------------------------------------------------------- retuning
+def retune(scores: Sequence[tuple[Recording, np.ndarray]], threshold: float, fs: float, cf_ms: float,
+           budget: float = report.MAX_FA_PER_HOUR_FREE, scales: Sequence[float] = RETUNE_SCALES,
+           **windows: Any) -> dict[str, Any]:
+    """The smallest threshold factor whose false alarms on collision-free recordings are within ``budget``.
+
+    Parameters
+    ----------
+    scores : sequence of (recording, score per sample)
+        Collision-free recordings (the operation world's ``train_free``) and the detector's scores on them.
+    threshold : float
+        The calibrated decision threshold on the score.
+    fs, cf_ms : float
+        Sampling rate [Hz]; the causal filter [ms] (the detector's operating filter).
+    budget : float
+        False alarms per hour of free motion allowed.
+    scales : increasing sequence of float
+        The factors tried.
+
+    Returns
+    -------
+    dict
+        ``threshold_scale`` (the largest of ``scales`` when none meets the budget), ``retune_reached``,
+        ``FA_per_hour_free_train`` (at that factor) and ``train_free_minutes``.
+    """
+    if not scores:
+        raise ValueError("retune: expected at least one collision-free recording")
+    last: dict[str, Any] = {}
+    for s in sorted(float(x) for x in scales):
+        dec = {"4": [report.trace(r, sc > s * threshold, free=True) for r, sc in scores]}
+        ev = report.evaluate_grid(dec, fs, (float(cf_ms),), ("causal",), **windows)[("4", float(cf_ms), "causal")]
+        last = {"threshold_scale": s, "retune_reached": False, "FA_per_hour_free_train": ev.FA_per_hour_free,
+                "train_free_minutes": ev.free_minutes}
+        if ev.FA_per_hour_free is not None and ev.FA_per_hour_free <= budget:
+            last["retune_reached"] = True
+            return last
+    return last
+
+
+# --------------------------------------------------------------------------- one operation world
+def evaluate_world(calib: Mapping[str, Any], ds: Any, methods: Sequence[str],
+                   windows: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """Score every method on one operation world's data: the tuned and the retuned rows, and the retuning.
+
+    ``calib`` is `calibrate`'s result; ``ds`` the world's dataset (``test_collision``, ``test_free``,
+    ``train_free``). Returns ``{"rows": [...], "retune": [...]}``; rows without effect and magnitude.
+    """
+    windows = dict(windows or {})
+    test = {str(lv): ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
+    free = ds.select("train_free")
+    fs = test["4"][0].fs
+    rows: list[dict] = []
+    tunes: list[dict] = []
+    for name in methods:
+        det, thr, cf = calib["detectors"][name], calib["thresholds"][name], calib["cf_ms"][name]
+        if thr is None:
+            grid = report.evaluate_grid(_decide(det, None, 1.0, test), fs, (cf,), ("causal",), **windows)
+            rows += [dict(r, column="tuned") for r in report.rows_from_grid(name, grid)]
+            continue
+        scores = {lv: [(r, det.score(r)) for r in rs] for lv, rs in test.items()}
+        tuned = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
+        grid = report.evaluate_grid(tuned, fs, (cf,), ("causal",), **windows)
+        rows += [dict(r, column="tuned") for r in report.rows_from_grid(name, grid)]
+        tune = retune([(r, det.score(r)) for r in free], thr, fs, cf, **windows)
+        s_cal = float(calib["methods"][name]["retune_scale_calibration"])
+        s = tune["threshold_scale"] / s_cal  # the threshold moves as the free motion's rule moved
+        dec = {lv: [report.trace(r, sc > s * thr) for r, sc in pairs] for lv, pairs in scores.items()}
+        grid = report.evaluate_grid(dec, fs, (cf,), ("causal",), **windows)
+        rows += [dict(r, column="retuned", threshold_scale=s, retune_reached=tune["retune_reached"])
+                 for r in report.rows_from_grid(name, grid)]
+        tunes.append({"method": name, "cf_ms": cf, **tune, "threshold_scale": s,
+                      "scale_operation": tune["threshold_scale"], "scale_calibration": s_cal})
+    return {"rows": rows, "retune": tunes}
+
+
+# --------------------------------------------------------------------------- identification
+def identification_table(cal: Mapping[str, Any], effects: Sequence[str], seed: int, scale: float, out: Path,
+                         data_root: Path, progress: bool = True,
+                         baseline: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Each effect's (at magnitude 1) held-out joint-torque RMSE over the noise floor, worst first.
+
+    The identification splits are simulated in the calibration world with the effect on
+    (``with_effects(cal, {effect: 1})``, not the operation session) and identified as the
+    comparison does (`studies.compare.identify_arm`, validated on ``excitation_val``).
+    ``baseline`` (the calibration world's validation) adds the row ``effect: None``.
+    """
+    out_rows = []
+    if baseline is not None:
+        out_rows.append(_ident_row(None, 0.0, baseline))
+    bar = tqdm(list(effects), desc="identification: effects", disable=not progress, unit="world")
+    for e in bar:
+        bar.set_postfix_str(e)
+        cfg = with_effects(cal, {e: 1.0})
+        ds = _dataset(data_root, "identification", seed, scale, cfg, progress, config=cfg,
+                      splits=list(IDENTIFICATION_SPLITS))
+        _, val = identify_arm(ds.select, cfg, out / "identification" / e)
+        out_rows.append(_ident_row(e, 1.0, val))
+    return sorted(out_rows, key=lambda r: -r["worst_over_noise"])
+
+
+def _ident_row(effect: str | None, magnitude: float, val: Mapping[str, Any]) -> dict[str, Any]:
+    tj = val["tau_J"]
+    return {"effect": effect, "magnitude": magnitude, "rmse_over_noise": list(tj["rmse_over_noise"]),
+            "rmse": list(tj["rmse"]), "r2": list(tj["r2"]), "noise_floor": list(val["noise_floor"]),
+            "worst_over_noise": float(max(tj["rmse_over_noise"])), "n_samples": int(val["n_samples"])}
+
+
+# --------------------------------------------------------------------------- the study
+def study(
+    cal: Mapping[str, Any],
+    operation: Mapping[str, Any],
+    methods: Sequence[str],
+    effects: Sequence[str],
+    magnitudes: Sequence[float],
+    seed: int,
+    scale: float,
+    quick: bool,
+    out: Path,
+    data_root: Path,
+    identification: bool = True,
+    progress: bool = True,
+    windows: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """Calibrate, run every operation world and the identification table; the results (not yet written).
+
+    ``cal`` and ``operation`` are the two worlds of `vsadyn.sim.load_worlds`; the operation worlds are
+    ``with_effects(operation_base(operation), {effect: magnitude})``.
+    """
+    windows = dict(windows or {})
+    t0 = time.perf_counter()
+    calib = calibrate(cal, methods, seed, scale, quick, out, data_root, progress, windows)
+    worlds = [(e, float(m)) for e in effects if e != ALL for m in magnitudes]
+    if ALL in effects:
+        worlds.append((ALL, ALL_MAGNITUDE))
+    base = operation_base(operation)
+    done: dict[str, dict[str, Any]] = {}  # config hash -> evaluation (identical worlds are run once)
+    datasets: dict[str, str] = {}
+    rows: list[dict] = []
+    tunes: list[dict] = []
+    bar = tqdm(worlds, desc="operation worlds", disable=not progress, unit="world")
+    for e, m in bar:
+        bar.set_postfix_str(_world_name(e, m))
+        op = _operation(base, e, m)
+        key = config_hash(op)
+        if key not in done:
+            ds = _dataset(data_root, "operation", seed, scale, op, progress, config=op, operation=op,
+                          splits=list(OPERATION_SPLITS))
+            done[key] = evaluate_world(calib, ds, methods, windows)
+            done[key]["dataset"] = str(ds.root)
+        ev = done[key]
+        datasets[_world_name(e, m)] = ev["dataset"]
+        rows += [dict(r, effect=e, magnitude=m) for r in ev["rows"]]
+        tunes += [dict(t, effect=e, magnitude=m) for t in ev["retune"]]
+    ident = None
+    if identification:
+        ident = identification_table(cal, list(effects), seed, scale, out, data_root, progress,
+                                     baseline=calib["identification"])
+    wall = time.perf_counter() - t0
+    config = {
+        "protocol": "paper",
+        "seed": int(seed),
+        "scale": float(scale),
+        "quick": bool(quick),
+        "methods": list(methods),
+        "effects": list(effects),
+        "magnitudes": [float(m) for m in magnitudes],
+        "all_magnitude": ALL_MAGNITUDE,
+        "calibration_config_hash": config_hash(cal),
+        "operation_config_hash": config_hash(base),
+        "library_version": __version__,
+        "levels": [str(lv) for lv in LEVELS],
+        "cf_mode": "causal",
+        "cf_ms_sweep": list(SWEEP_MS),
+        "operating_filters": {n: {"cf_ms": calib["cf_ms"][n], "reached": calib["reached"][n]} for n in methods},
+        "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion, on the "
+                           "calibration world's test data; the longest filter of the sweep where none has",
+        "retune_scales": list(RETUNE_SCALES),
+        "retune_budget_FA_per_hour_free": report.MAX_FA_PER_HOUR_FREE,
+        "retune_data": "the operation world's train_free recordings (level 4), at the operating filter",
+        "reference_rows": "no threshold: tuned rows only (no retuned rows)",
+        "evaluation": {"reset_s": windows.get("reset_s", RESET_S), "release_ms": windows.get("release_ms", RELEASE_MS),
+                       "window": "at the true contact start (contact_force > 0, ground truth)"},
+        "wall_s": round(wall, 1),
+        "datasets": {"calibration": calib["dataset"], **datasets},
+        "assumptions": "simulated DVSA arm; all arm, sensor, collision and effect numbers are assumptions "
+                       "(vsadyn/sim/config.py)",
+    }
+    return _jsonable({
+        "format": FORMAT,
+        "version": 1,
+        "config": config,
+        "methods": calib["methods"],
+        "calibration": {"rows": calib["rows"], "operating_points": calib["operating_points"],
+                        "identification": calib["identification"]},
+        "rows": rows,
+        "retune": tunes,
+        "identification": ident,
+    })
+
+
+def _jsonable(obj: Any) -> Any:
+    """Numpy scalars and arrays to plain JSON types; NaN to None."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+# --------------------------------------------------------------------------- report
+def _shown(res: Mapping[str, Any]) -> list[str]:
+    """The methods shown as results (not those that learned nothing at --quick scale), in report order."""
+    return [m for m in res["config"]["methods"] if res["methods"][m].get("learned") is not False]
+
+
+def _index(res: Mapping[str, Any], level: str = "total") -> dict[tuple, Mapping[str, Any]]:
+    return {(r["method"], r["effect"], float(r["magnitude"]), r["column"]): r
+            for r in res["rows"] if r["level"] == level}
+
+
+def _f(v: Any, nd: int = 1) -> str:
+    return "-" if v is None else f"{float(v):.{nd}f}"
+
+
+def _cell(r: Mapping[str, Any] | None) -> str:
+    if r is None:
+        return "-"
+    return f"{_f(r.get(FA_KEY), 0)} · {int(r['DFn'])}"
+
+
+def _table(header: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
+    return (["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+            + ["| " + " | ".join(b) + " |" for b in body] + [""])
+
+
+def _world_columns(res: Mapping[str, Any], with_zero: bool = False) -> list[tuple[str, float]]:
+    cfg = res["config"]
+    cols = [(e, float(m)) for e in cfg["effects"] if e != ALL for m in cfg["magnitudes"] if with_zero or m != 0]
+    if ALL in cfg["effects"]:
+        cols.append((ALL, float(cfg["all_magnitude"])))
+    return cols
+
+
+def _missed(r: Mapping[str, Any]) -> float | None:
+    return None if not r["events"] else 100.0 * r["DFn"] / r["events"]
+
+
+def degradation(res: Mapping[str, Any], column: str = "tuned") -> list[dict[str, Any]]:
+    """Per effect (its largest magnitude; ``"all"`` at its own), each family's median change over its
+    reference: false alarms per hour of free motion added, and the missed share of events [percentage points].
+
+    The reference is the effect's magnitude-0 world when it was run, else the calibration world.
+    Families: model-based, learned, hybrid (the detectors shown, `SPECS` kinds).
+    """
+    idx = _index(res)
+    cal = {r["method"]: r for r in res["calibration"]["rows"] if r["level"] == "total"}
+    cfg = res["config"]
+    shown = _shown(res)
+    out = []
+    nonzero = [float(m) for m in cfg["magnitudes"] if m != 0]
+    targets = [(e, max(nonzero)) for e in cfg["effects"] if e != ALL and nonzero]
+    if ALL in cfg["effects"]:
+        targets.append((ALL, float(cfg["all_magnitude"])))
+    for e, m in targets:
+        has_zero = 0.0 in [float(x) for x in cfg["magnitudes"]] and e != ALL
+        fam: dict[str, dict[str, list[float]]] = {}
+        for name in shown:
+            kind = res["methods"][name]["kind"]
+            if kind not in FAMILIES:
+                continue
+            r = idx.get((name, e, m, column))
+            base = idx.get((name, e, 0.0, column)) if has_zero else cal.get(name)
+            if r is None or base is None:
+                continue
+            d = fam.setdefault(kind, {"fa": [], "miss": []})
+            if r.get(FA_KEY) is not None and base.get(FA_KEY) is not None:
+                d["fa"].append(float(r[FA_KEY]) - float(base[FA_KEY]))
+            if _missed(r) is not None and _missed(base) is not None:
+                d["miss"].append(_missed(r) - _missed(base))
+        summary = {k: {"FA_added_per_hour": float(np.median(v["fa"])) if v["fa"] else None,
+                       "missed_added_pp": float(np.median(v["miss"])) if v["miss"] else None,
+                       "n": max(len(v["fa"]), len(v["miss"]))} for k, v in fam.items()}
+        out.append({"effect": e, "magnitude": m, "column": column,
+                    "against": "magnitude 0" if has_zero else "calibration world", "families": summary})
+    return out
+
+
+def _worst(summary: Mapping[str, Mapping[str, Any]], key: str) -> str | None:
+    vals = [(v[key], k) for k, v in summary.items() if v[key] is not None]
+    if not vals:
+        return None
+    best = max(vals)
+    return best[1] if best[0] > 0 else None
+
+
+def _degradation_part(s: Mapping[str, Mapping[str, Any]], key: str, what: str, unit: str) -> str:
+    w = _worst(s, key)
+    others = ", ".join(f"{k} {s[k][key]:+.1f}" for k in FAMILIES if k in s and k != w and s[k][key] is not None)
+    if w is None:
+        return f"{what}: no family degrades ({others})"
+    return f"{what}: **{w}** {s[w][key]:+.1f} {unit} (median of {s[w]['n']})" + (f"; {others}" if others else "")
+
+
+def _degradation_lines(deg: Sequence[Mapping[str, Any]]) -> list[str]:
+    lines = []
+    for d in deg:
+        s = d["families"]
+        if s:
+            lines.append(f"- {_world_name(d['effect'], d['magnitude'])} (against {d['against']}): "
+                         + _degradation_part(s, "FA_added_per_hour", "most false alarms added", "FA/h") + "; "
+                         + _degradation_part(s, "missed_added_pp", "most detections lost", "pp of the events") + ".")
+    return lines + ([""] if lines else [])
+
+
+def render_markdown(res: Mapping[str, Any]) -> str:
+    """The study's tables: per column, detectors against worlds; the degradations; the identification."""
+    cfg = res["config"]
+    shown = _shown(res)
+    hidden = [m for m in cfg["methods"] if m not in shown]
+    idx = _index(res)
+    cal = {r["method"]: r for r in res["calibration"]["rows"] if r["level"] == "total"}
+    events = sorted({int(r["events"]) for r in res["rows"] if r["level"] == "total"})
+    out = ["# Robustness: tuned in the calibration world, run in operation worlds", "",
+           f"Paper protocol, seed {cfg['seed']}, scale {cfg['scale']:g}{', --quick' if cfg['quick'] else ''}. Every "
+           "detector is fitted and its operating filter chosen once, in the calibration world; each operation world "
+           "adds one effect (or all of them) at a magnitude times its default. All numbers are the robot's "
+           "evaluation (causal filter, alarms) at each detector's calibration operating filter, all levels pooled.",
+           "", f"A cell is **FA/h · DFn**: false alarms per hour of free motion and detection failures (of "
+           f"{'/'.join(str(x) for x in events) or '-'} events). The false-alarm budget is "
+           f"{report.MAX_FA_PER_HOUR_FREE:.1f} per hour (10 per 45 min).", ""]
+    out += ["## Calibration", "",
+            "Each detector's operating filter (on the calibration world's own test data) and its numbers there.", ""]
+    body = []
+    for m in shown:
+        info = res["methods"][m]
+        r = cal.get(m)
+        rs = info.get("retune_scale_calibration")
+        cf = f"{info['operating_filter_ms']:g}" + ("" if info["reached"] else " (not reached)")
+        body.append([m, info["kind"], cf, _cell(r), _f(r and r.get("DD_mean_ms")),
+                     "-" if rs is None else f"x{rs:g}" + ("" if info["retune_reached_calibration"] else "*")])
+    out += _table(["Method", "Kind", "filter (ms)", "FA/h · DFn", "DD mean (ms)", "retuning rule here"], body)
+    out += ["'Retuning rule here': the factor the retuning rule picks on the calibration world's own "
+            "train_free recordings; a retuned threshold is the calibrated one times the operation world's factor "
+            "over this one (so with no change of world, retuned = tuned).", ""]
+
+    cols = _world_columns(res)
+    titles = {"tuned": "Tuned: the calibration's thresholds, no retuning",
+              "retuned": "Retuned: the threshold re-chosen on the operation world's free motion"}
+    notes = {"tuned": "What the robot sees after calibration.",
+             "retuned": ("Each detector's threshold times (the smallest factor, 0.5-5, that keeps its false alarms "
+                         "on the operation world's train_free recordings within the budget) / (the same factor in "
+                         "the calibration world); its test data are never seen. The reference rows (Oracle, "
+                         "Always-on, Never) have no threshold and no retuned rows. A factor marked * never met the "
+                         "budget in the operation world (the largest was used).")}
+    for column in COLUMNS:
+        out += [f"## {titles[column]}", "", notes[column], ""]
+        meths = [m for m in shown if column == "tuned" or res["methods"][m]["threshold"] is not None]
+        body = []
+        for m in meths:
+            cells = []
+            for e, mg in cols:
+                r = idx.get((m, e, mg, column))
+                c = _cell(r)
+                if r is not None and column == "retuned":
+                    c += f" (x{r['threshold_scale']:g}{'' if r['retune_reached'] else '*'})"
+                cells.append(c)
+            body.append([m, _cell(cal.get(m)) if column == "tuned" else "-"] + cells)
+        out += _table(["Method", "calibration"] + [_world_name(e, mg) for e, mg in cols], body)
+        if 0.0 in [float(x) for x in cfg["magnitudes"]]:
+            zero = [e for e in cfg["effects"] if e != ALL]
+            if zero:
+                out += [f"Magnitude 0 (each effect off; the operation session of the calibration world), {column}:", ""]
+                out += _table(["Method"] + zero, [[m] + [_cell(idx.get((m, e, 0.0, column))) for e in zero]
+                                                  for m in meths])
+        deg = degradation(res, column)
+        if any(d["families"] for d in deg):
+            out += [f"Which family degrades most ({column}; the median change over the family's detectors):", ""]
+            out += _degradation_lines(deg)
+
+    ident = res.get("identification")
+    if ident:
+        out += ["## Identification under each effect", "",
+                "The arm identified from the calibration splits simulated with one effect at magnitude 1 (not the "
+                "operation session), validated on the held-out excitation: the joint-torque RMSE over the noise "
+                "floor per joint, worst first. 'calibration' is the calibration world itself, no effect added.", ""]
+        base = next((r for r in ident if r["effect"] is None), None)
+        body = []
+        for r in ident:
+            ratio = "-" if base is None or not base["worst_over_noise"] else \
+                f"{r['worst_over_noise'] / base['worst_over_noise']:.2f}"
+            body.append([r["effect"] or "calibration"] + [f"{v:.2f}" for v in r["rmse_over_noise"]]
+                        + [f"{v:.3f}" for v in r["rmse"]] + [ratio])
+        nj = len(ident[0]["rmse_over_noise"])
+        out += _table(["Effect"] + [f"joint {j + 1} RMSE / noise" for j in range(nj)]
+                      + [f"joint {j + 1} RMSE (N m)" for j in range(nj)] + ["worst / calibration"], body)
+        top = next((r for r in ident if r["effect"] is not None), None)
+        if top is not None:
+            out += [f"The largest model error: **{top['effect']}** ({top['worst_over_noise']:.2f} times the noise "
+                    "floor on its worst joint" + ("" if base is None else
+                                                  f", against {base['worst_over_noise']:.2f} in the calibration "
+                                                  "world") + ").",
+                    ""]
+    if hidden:
+        out += ["## Not reported: learned nothing at this scale", "",
+                "These learned detectors detect fewer than half of their own training collisions, so their numbers "
+                "say nothing about them (their rows stay in results.json; `learned: false` in methods). Run without "
+                "--quick for results.", ""]
+        out += _table(["Method", "own training collisions detected"],
+                      [[m, f"{res['methods'][m].get('train_detected')}/{res['methods'][m].get('train_events')}"]
+                       for m in hidden])
+    out.append(f"Wall time {cfg['wall_s']:.0f} s.")
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _figure(res: Mapping[str, Any], out: Path) -> Path:
+    from .figures import robustness_heatmap
+
+    cfg = res["config"]
+    mags = [float(m) for m in cfg["magnitudes"]]
+    mag = 1.0 if 1.0 in mags else (max(mags) if mags else ALL_MAGNITUDE)
+    cols = [(e, mag) for e in cfg["effects"] if e != ALL and mags]
+    if ALL in cfg["effects"]:
+        cols.append((ALL, float(cfg["all_magnitude"])))
+    shown = _shown(res)
+    hidden = [m for m in cfg["methods"] if m not in shown]
+    idx = _index(res)
+    labels = [_world_name(e, m) for e, m in cols]
+    panels = {}
+    for column in COLUMNS:
+        panels[PANEL_TITLES[column]] = {m: {lab: idx.get((m, e, mg, column)) for lab, (e, mg) in zip(labels, cols)}
+                               for m in shown}
+    note = None if not hidden else f"not shown (learned nothing at --quick scale): {', '.join(hidden)}"
+    return robustness_heatmap(
+        panels, out / "figures" / "robustness_heatmap.png", shown, labels, fa_key=FA_KEY, cap=HEAT_CAP,
+        floor=HEAT_FLOOR, budget=report.MAX_FA_PER_HOUR_FREE, note=note,
+        title=f"Calibrated once, run with each effect at magnitude {mag:g}\n"
+              "colour: false alarms per hour of free motion; text: DFn/events (all levels)")
+
+
+# --------------------------------------------------------------------------- command line
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser("python -m studies.robustness", __doc__)
+    p.add_argument("--out", default="runs/robustness", help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="seed of the data and the training")
+    p.add_argument("--scale", type=float, default=None,
+                   help=f"shrink every duration of the protocol ({DEFAULT_SCALE}, or {QUICK_SCALE} with --quick, "
+                        "if not given)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"a first look: the comparison's quick settings (scale {QUICK_SCALE}, fewer epochs); every "
+                        "effect still runs")
+    p.add_argument("--effects", nargs="+", default=None,
+                   help=f"effects, one operation world each per magnitude, and '{ALL}' (every effect at once, "
+                        f"magnitude {ALL_MAGNITUDE:g}); every one of {' '.join(EFFECTS)} and {ALL} if not given")
+    p.add_argument("--magnitudes", type=float, nargs="+", default=list(DEFAULT_MAGNITUDES),
+                   help="magnitudes of each effect, times its default (0: off)")
+    p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--scenario", default=None,
+                   help="JSON worlds file: overrides common to both worlds, and 'calibration' / 'operation' parts")
+    p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    p.add_argument("--no-identification", dest="identification", action="store_false",
+                   help="skip the identification table (identification on: %(default)s)")
+    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
+    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
+                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
+    add_progress(p)
+    return p
+
+
+def parse_args(argv: Sequence[str] | None = None):
+    p = build_parser()
+    a = p.parse_args(argv)
+    if a.methods:
+        bad = [m for m in a.methods if m not in METHODS]
+        if bad:
+            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+    if a.effects:
+        bad = [e for e in a.effects if e not in EFFECTS and e != ALL]
+        if bad:
+            p.error(f"unknown effects {bad}; expected some of {list(EFFECTS) + [ALL]}")
+    if not all(math.isfinite(m) and m >= 0 for m in a.magnitudes):
+        p.error(f"--magnitudes: expected finite numbers >= 0 (times each effect's default), got {a.magnitudes}")
+    if a.scale is not None and not (math.isfinite(a.scale) and a.scale > 0):
+        p.error(f"--scale: expected a positive factor, got {a.scale}")
+    if a.seed < 0:
+        p.error(f"--seed: expected a non-negative integer, got {a.seed}")
+    if not (a.reset_s > 0 and a.release_ms >= 0):
+        p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
+                f"{a.reset_s}, {a.release_ms}")
+    return a
+
+
+def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The study: parse ``argv``, simulate, fit, evaluate, write ``--out``; returns the results."""
+    a = parse_args(argv)
+    scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else DEFAULT_SCALE)
+    methods = [m for m in METHODS if a.methods is None or m in a.methods]
+    effects = list(EFFECTS) + [ALL] if a.effects is None else list(dict.fromkeys(a.effects))
+    magnitudes = sorted({float(m) for m in a.magnitudes})
+    cal, operation = load_worlds(a.scenario)  # a bad scenario fails here, before anything is written
+    out = Path(a.out)
+    data_root = out / "data" if a.data is None else Path(a.data)
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    res = study(cal, operation, methods, effects, magnitudes, a.seed, scale, a.quick, out, data_root,
+                identification=a.identification, progress=a.progress,
+                windows={"reset_s": a.reset_s, "release_ms": a.release_ms})
+    res["config"]["scenario"] = a.scenario
+    atomic_write_json(out / "results.json", res)
+    atomic_write_text(out / "results.md", render_markdown(res))
+    fig = _figure(res, out)
+    print((out / "results.md").read_text())
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {fig}; wall time {res['config']['wall_s']:.0f} s")
+    return res
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

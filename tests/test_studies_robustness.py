@@ -1,0 +1,186 @@
+"""The robustness study runs end to end at a tiny scale, keeps its promises, and refuses mistakes up front."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+
+import numpy as np
+import pytest
+
+from studies import compare, metrics, report, robustness
+from vsadyn import ArmModel
+from vsadyn.dataset import load_dataset
+from vsadyn.sim import default_config
+
+METHODS = ("MOB-const", "Oracle", "Never")
+EXTRA = {"effect", "magnitude", "column", "threshold_scale", "retune_reached"}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robustness")
+    data = tmp_path_factory.mktemp("data")
+    # one batch in this process: the same recordings (batches and workers change no number), no worker start-up
+    serial = tmp_path_factory.mktemp("scenario") / "serial.json"
+    serial.write_text(json.dumps({"sim": {"n_batches": 1, "n_workers": 1}}))
+    res = robustness.run(["--quick", "--effects", "gear_ripple", "--magnitudes", "0", "1", "--methods", *METHODS,
+                          "--out", str(out), "--data", str(data), "--scenario", str(serial), "--no-progress",
+                          "--no-identification"])
+    return out, res
+
+
+def _plain(row):
+    return {k: v for k, v in row.items() if k not in EXTRA}
+
+
+def test_writes_results_with_the_documented_keys(tiny):
+    out, res = tiny
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk == res
+    assert res["format"] == robustness.FORMAT and res["version"] == 1
+    cfg = res["config"]
+    for key in ("seed", "scale", "quick", "effects", "magnitudes", "operating_filters", "wall_s", "retune_scales"):
+        assert key in cfg, key
+    assert cfg["effects"] == ["gear_ripple"] and cfg["magnitudes"] == [0.0, 1.0]
+    assert cfg["scale"] == compare.QUICK_SCALE and cfg["quick"] is True
+    assert set(cfg["operating_filters"]) == set(METHODS)
+    assert res["identification"] is None
+    rows = res["rows"]
+    groups = {}
+    for r in rows:
+        assert set(report.ROW_FIELDS) | {"effect", "magnitude", "column"} <= set(r)
+        assert r["cf_mode"] == "causal" and r["cf_ms"] == cfg["operating_filters"][r["method"]]["cf_ms"]
+        groups.setdefault((r["effect"], r["magnitude"], r["column"]), []).append(r)
+    # one row per detector x world x column x level; reference rows have no retuned column
+    assert set(groups) == {("gear_ripple", m, c) for m in (0.0, 1.0) for c in ("tuned", "retuned")}
+    for (e, m, c), rs in groups.items():
+        want = set(METHODS) if c == "tuned" else {"MOB-const"}
+        assert {r["method"] for r in rs} == want
+        assert sorted((r["method"], r["level"]) for r in rs) == sorted((x, lv) for x in want
+                                                                        for lv in ("4", "3", "2", "total"))
+        # each world's rows are valid rows of the comparison's schema
+        report.validate_results({"schema": report.SCHEMA, "config": {},
+                                 "methods": {x: {"kind": report.METHOD_KINDS[x], "train_s": 0.0, "step_us": None}
+                                             for x in want},
+                                 "rows": [_plain(r) for r in rs]})
+        if c == "retuned":
+            ratios = {t["scale_operation"] / t["scale_calibration"] for t in res["retune"]
+                      if t["effect"] == e and t["magnitude"] == m and t["method"] == rs[0]["method"]}
+            assert all(t["scale_operation"] in robustness.RETUNE_SCALES for t in res["retune"])
+            assert all(r["threshold_scale"] in ratios for r in rs if r["method"] == rs[0]["method"])
+    md = (out / "results.md").read_text()
+    for needle in ("## Tuned", "## Retuned", "gear_ripple x1", "FA/h · DFn", "Which family degrades most",
+                   "MOB-const"):
+        assert needle in md, needle
+    assert (out / "figures" / "robustness_heatmap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "identified_model.json").is_file()
+
+
+def test_magnitude_zero_is_the_calibration_world(tiny):
+    """With the effect off, the operation world's test data are the calibration's: the same rows."""
+    _, res = tiny
+    cal = {(r["method"], r["level"]): _plain(r) for r in res["calibration"]["rows"]}
+    zero = [r for r in res["rows"] if r["magnitude"] == 0.0 and r["column"] == "tuned"]
+    assert len(zero) == len(cal) == 4 * len(METHODS)
+    for r in zero:
+        assert _plain(r) == cal[(r["method"], r["level"])], (r["method"], r["level"])
+
+
+def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tiny):
+    """Recomputed from the files: the detector refitted, scored on the world's train_free, evaluated by metrics."""
+    out, res = tiny
+    cal_ds = load_dataset(res["config"]["datasets"]["calibration"])
+    model = ArmModel.load_json(out / "identified_model.json")
+    det = compare.build_detector("MOB-const", model, default_config(), 0, True).fit(cal_ds.select("train_free"))
+    cf = res["config"]["operating_filters"]["MOB-const"]["cf_ms"]
+    budget = report.MAX_FA_PER_HOUR_FREE
+    for t in [t for t in res["retune"] if t["method"] == "MOB-const"]:
+        ds = load_dataset(res["config"]["datasets"][f"{t['effect']} x{t['magnitude']:g}"])
+        free = ds.select("train_free")
+        assert free and all(r.meta["split"] == "train_free" for r in free)
+        scores = [det.score(r) for r in free]
+
+        def fa_per_hour(scale, scores=scores, fs=free[0].fs):
+            ev = metrics.evaluate_many([(None, sc > scale, True) for sc in scores], fs, cf, "causal")
+            return ev.FA_per_hour_free
+
+        s_op = t["scale_operation"]
+        assert t["retune_reached"] and fa_per_hour(s_op) <= budget
+        smaller = [x for x in robustness.RETUNE_SCALES if x < s_op]
+        if smaller:  # the smallest factor that meets the budget
+            assert fa_per_hour(smaller[-1]) > budget
+        # the same rule on the calibration world's own free motion gives the reference factor
+        cal_scores = [det.score(r) for r in cal_ds.select("train_free")]
+        ok = [x for x in robustness.RETUNE_SCALES
+              if metrics.evaluate_many([(None, sc > x, True) for sc in cal_scores], free[0].fs, cf,
+                                       "causal").FA_per_hour_free <= budget]
+        assert t["scale_calibration"] == ok[0]
+        s = s_op / t["scale_calibration"]
+        if t["magnitude"] == 0:  # no change of world: the retuned threshold is the calibrated one
+            assert s == 1.0
+        # the retuned test rows are that threshold's evaluation of the world's test data
+        test = [r for lv in (4, 3, 2) for r in ds.select("test_collision", lv) + ds.select("test_free", lv)]
+        ev = metrics.evaluate_many([report.trace(r, det.score(r) > s) for r in test], test[0].fs, cf, "causal")
+        row = next(r for r in res["rows"] if r["method"] == "MOB-const" and r["effect"] == t["effect"]
+                   and r["magnitude"] == t["magnitude"] and r["column"] == "retuned" and r["level"] == "total")
+        assert (row["DFn"], row["FA_free"], row["FA_collision"]) == (ev.DFn, ev.fa_free, ev.fa_collision)
+        assert row["threshold_scale"] == s
+
+
+def test_the_retune_picks_the_smallest_scale_within_the_budget():
+    fs = 1000.0
+    score = np.zeros(60000)
+    score[[10000, 30000, 50000]] = [2.0, 1.5, 1.2]  # three spikes: the scale must clear the highest
+
+    class Rec:
+        label, contact_force, meta = None, None, {"split": "train_free"}
+
+    t = robustness.retune([(Rec(), score)], 1.0, fs, 0.0)
+    assert t["retune_reached"] and t["threshold_scale"] == 2.0 and t["FA_per_hour_free_train"] == 0.0
+    t = robustness.retune([(Rec(), score * 100)], 1.0, fs, 0.0)
+    assert not t["retune_reached"] and t["threshold_scale"] == max(robustness.RETUNE_SCALES)
+
+
+def test_a_learned_detector_that_learned_nothing_is_marked_not_shown(tiny, tmp_path):
+    _, res = tiny
+    fake = copy.deepcopy(res)
+    fake["config"]["methods"].insert(1, "MAD-CNN")
+    fake["methods"]["MAD-CNN"] = dict(fake["methods"]["MOB-const"], kind="learned", learned=False, threshold=0.5,
+                                      train_events=10, train_detected=1)
+    for key in ("rows",):
+        fake[key] += [dict(r, method="MAD-CNN") for r in res[key] if r["method"] == "MOB-const"]
+    fake["calibration"]["rows"] += [dict(r, method="MAD-CNN") for r in res["calibration"]["rows"]
+                                    if r["method"] == "MOB-const"]
+    md = robustness.render_markdown(fake)
+    tables, _, hidden = md.partition("## Not reported: learned nothing at this scale")
+    assert re.search(r"\| MAD-CNN \| 1/10 \|", hidden)
+    assert not re.search(r"\| MAD-CNN \|", tables)
+    (tmp_path / "figures").mkdir()
+    assert robustness._figure(fake, tmp_path).is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--effects", "gear_rippel"], r"unknown effects \['gear_rippel'\]; expected some of \["),
+    (["--magnitudes", "0", "-1"], r"--magnitudes: expected finite numbers >= 0"),
+    (["--magnitudes", "nan"], r"--magnitudes: expected finite numbers >= 0"),
+    (["--methods", "MOB-cnst"], r"unknown methods \['MOB-cnst'\]"),
+    (["--scale", "0"], r"--scale: expected a positive factor"),
+])
+def test_a_mistake_prints_one_line_exits_2_and_writes_nothing(args, message, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert robustness.main(["--quick", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and re.search(message, err[0]), err
+    assert not out.exists()
+
+
+def test_a_bad_worlds_file_fails_before_anything_is_written(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"operation": {"effects": {"gear_ripple": {"scael": 1.0}}}}))
+    out = tmp_path / "o"
+    assert robustness.main(["--quick", "--out", str(out), "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scael" in err[0], err
+    assert not out.exists()
