@@ -185,7 +185,7 @@ class PlantEffects:
 
     hardening: np.ndarray | None = None  # h / d_ref^2
     hysteresis: np.ndarray | None = None  # H
-    hysteresis_rate: float = 0.01
+    hysteresis_rate: Any = 0.01
     load_mu: np.ndarray | None = None
     ripple_amp: np.ndarray | None = None
     ripple_k: np.ndarray | None = None  # harmonic x gear ratio
@@ -226,13 +226,42 @@ class PlantEffects:
         return None if all(getattr(out, k) is None for k in ("hardening", "hysteresis", "load_mu", "ripple_amp",
                                                              "cable_k")) else out
 
+    _FIELDS = ("hardening", "hysteresis", "load_mu", "ripple_amp", "ripple_k", "ripple_phase", "cable_k", "cable_a",
+               "cable_rest")
+    _OFF = {"hysteresis_rate": 1.0}  # what a run without the effect gets (its amplitude is zero)
+
+    @classmethod
+    def stack(cls, per_run: "list[PlantEffects | None]") -> "PlantEffects | None":
+        """One object for a batch of runs (arrays (2, B)); a run without an effect gets a zero amplitude.
+
+        Every expression of the dynamics then reduces, for that run, to the ideal
+        world's exactly (``x * (1 + 0) = x``, ``x + 0 = x``).
+        """
+        if all(p is None for p in per_run):
+            return None
+        if len(per_run) == 1:
+            return per_run[0]
+        out = cls()
+        for k in cls._FIELDS + ("hysteresis_rate",):
+            cols = [None if p is None else getattr(p, k) for p in per_run]
+            if k != "hysteresis_rate" and all(c is None for c in cols):
+                continue
+            if k == "hysteresis_rate" and out.hysteresis is None:
+                continue
+            fill = cls._OFF.get(k, 0.0)
+            cols = [np.full((2, 1), fill) if c is None or (k == "hysteresis_rate" and p.hysteresis is None)
+                    else np.broadcast_to(np.asarray(c, dtype=np.float64), (2, 1)) for c, p in
+                    zip(cols, [p or cls() for p in per_run])]
+            setattr(out, k, np.concatenate(cols, axis=1))
+        return out
+
     def spring(self, d: np.ndarray, x: np.ndarray, K: np.ndarray) -> np.ndarray:
         """Spring torque for deflection ``d`` (after any dead band), state ``x`` (4, 2, B), stiffness ``K``."""
         tau = K * d
         if self.hardening is not None:
             tau = tau * (1.0 + self.hardening * (d * d))
         if self.hysteresis is not None:
-            tau = tau + self.hysteresis * np.tanh((x[3] - x[2]) * (1.0 / self.hysteresis_rate))
+            tau = tau + self.hysteresis * np.tanh((x[3] - x[2]) / self.hysteresis_rate)
         return tau
 
     def motor_torque(self, theta: np.ndarray) -> np.ndarray | None:

@@ -244,12 +244,9 @@ def generate_dataset(
         sc.meta["dataset_seed"] = int(seed)
     todo = [sc for sc in scenarios if sc.name not in previous]
     nominal, true = nominal_arm(cfg), true_arm(cfg)
-    made = []
-    for session, world in (("calibration", cfg), ("operation", op)):
-        part = [sc for sc in todo if sc.meta["session"] == session]
-        if part:
-            made += simulate(part, true, world, progress=progress, n_workers=n_workers, nominal=nominal,
-                             sink=_Saver(str(root)))
+    worlds = None if op is None else [op if sc.meta["session"] == "operation" else cfg for sc in todo]
+    made = simulate(todo, true, cfg, progress=progress, n_workers=n_workers, nominal=nominal,
+                    sink=_Saver(str(root)), run_configs=worlds)
     by_name = dict(previous)
     by_name.update({e["name"]: e for e in made})
     entries = [by_name[sc.name] for sc in scenarios]

@@ -230,6 +230,7 @@ class PlantDynamics:
         self.band: np.ndarray | None = None
         self.factor: np.ndarray | None = None
         self.link_extra: np.ndarray | None = None
+        self._fbuf: tuple | None = None
         self.Binv = (1.0 / np.asarray(plant.rotor_inertia, dtype=np.float64))[:, None]
         lf, mf = plant.link_friction, plant.motor_friction
         if not friction:
@@ -251,8 +252,14 @@ class PlantDynamics:
         fc, fv, fs = self.fc[1] * factor, self.fv[1] * factor, self.fs[1] * factor
         if tau_J is not None and self.effects is not None and self.effects.load_mu is not None:
             fc = fc + self.effects.load_mu * np.abs(tau_J)
-        side = lambda link, motor: np.stack(np.broadcast_arrays(link, motor))
-        return side(self.fc[0], fc), side(self.fv[0], fv), side(self.fs[0], fs)
+        shape = (2,) + np.broadcast_shapes(np.shape(fc), np.shape(fv), np.shape(fs), self.fc.shape[1:])
+        if self._fbuf is None or self._fbuf[0].shape != shape:  # the link rows are constant: set them once
+            self._fbuf = tuple(np.empty(shape) for _ in range(3))
+            for buf, c in zip(self._fbuf, (self.fc, self.fv, self.fs)):
+                buf[0] = c[0]
+        for buf, motor in zip(self._fbuf, (fc, fv, fs)):
+            buf[1] = motor
+        return self._fbuf
 
     def friction_torque(self, v: np.ndarray) -> np.ndarray:
         """Link and motor friction (`vsadyn.friction_law`) for velocities ``v`` of shape (2, 2, B) (side, joint, run)."""
@@ -519,7 +526,8 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     Kchange = np.any(Kt[1:] != Kt[:-1], axis=(1, 2))
     fxs: list[RunEffects] = [p["effects"] for p in preps]
     links = [p["plant"] for p in preps] if any(fx.payload is not None for fx in fxs) else None
-    dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]), effects=PlantEffects.from_config(cfg),
+    dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]),
+                        effects=PlantEffects.stack([PlantEffects.from_config(p.get("cfg", cfg)) for p in preps]),
                         links=links)
 
     def per_run(attr: str, fill: float) -> np.ndarray | None:  # a per-run effect array stacked to (N + 1, ..., B)
@@ -535,14 +543,17 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
 
     band, fric = per_run("dead_band", 0.0), per_run("friction_factor", 1.0)
     jit, dropped = per_run("jitter", 0.0), per_run("dropped", False)
-    enc = fxs[0].encoder
+    def per_run_constant(attr: str) -> tuple | None:  # (amplitude, periods, phase), each (2, B); zero when off
+        if all(getattr(fx, attr) is None for fx in fxs):
+            return None
+        zero = (np.zeros(2),) * 3
+        parts = [getattr(fx, attr) or zero for fx in fxs]
+        return tuple(np.stack([np.asarray(p[i], dtype=np.float64) for p in parts], axis=-1) for i in range(3))
+
+    enc = per_run_constant("encoder")
+    pos = per_run_constant("position")
     load = dyn.effects is not None and dyn.effects.load_mu is not None
     cable = dyn.effects is not None and dyn.effects.cable_k is not None
-    pos = fxs[0].position
-    if enc is not None:
-        enc = tuple(np.asarray(v, dtype=np.float64)[:, None] for v in enc)
-    if pos is not None:
-        pos = tuple(np.asarray(v, dtype=np.float64)[:, None] for v in pos)
     sens = cfg["sensors"]
     if float(sens["rate"]) != fs:
         raise ConfigError(f"sensors.rate: expected the controller rate {fs} Hz, got {sens['rate']}")
@@ -710,14 +721,25 @@ def _batch_job(payload: dict) -> list:
     nominal = ArmModel.from_dict(payload["nominal"])
     cfg = payload["config"]
     ctrl = GainScheduledPID(nominal, cfg["controller"], float(cfg["controller"]["rate"]))
-    preps = [_prepare(sc, plant, nominal, ctrl, cfg) for sc in payload["scenarios"]]
+    worlds = payload["run_configs"] or [None] * len(payload["scenarios"])
+    preps = []
+    for sc, w in zip(payload["scenarios"], worlds):
+        prep = _prepare(sc, plant, nominal, ctrl, cfg if w is None else w)
+        prep["cfg"] = cfg if w is None else w
+        preps.append(prep)
     out = _run_batch(preps, plant, ctrl, cfg, progress=payload["progress"], position=payload["index"])
     sink = payload["sink"]
     res = []
-    for j, prep in enumerate(preps):
-        rec = _finish(prep, out, j, plant, nominal, cfg, payload["config_hash"])
+    hashes: dict[int, str] = {}
+    for j, (prep, w) in enumerate(zip(preps, worlds)):
+        chash = payload["config_hash"] if w is None else hashes.setdefault(id(w), config_hash(w))
+        rec = _finish(prep, out, j, plant, nominal, prep["cfg"], chash)
         res.append(rec if sink is None else sink(rec))
     return res
+
+
+#: the sections in which the runs of one `simulate` call may differ (`run_configs`)
+RUN_SECTIONS = ("effects", "session")
 
 
 def simulate(
@@ -728,6 +750,7 @@ def simulate(
     n_workers: int | None = None,
     nominal: ArmModel | None = None,
     sink: Callable[[Recording], Any] | None = None,
+    run_configs: Sequence[Mapping[str, Any]] | None = None,
 ) -> list:
     """Simulate scenarios in closed loop and return one `Recording` per scenario (in order).
 
@@ -750,6 +773,11 @@ def simulate(
     sink : callable, optional
         Called with each recording inside the process that simulated it (it must be
         picklable); its return values replace the recordings in the result.
+    run_configs : sequence of mapping, optional
+        One configuration per scenario (e.g. the calibration and the operation
+        world of `vsadyn.sim.effects`), differing from ``config`` only in the
+        sections `RUN_SECTIONS`; runs of several worlds then share batches (and
+        each run's numbers are those it has alone).
     """
     cfg = full_config(config)
     scenarios = list(scenarios)
@@ -758,6 +786,22 @@ def simulate(
     for sc in scenarios:
         if not isinstance(sc, Scenario):
             raise ConfigError(f"simulate: expected Scenario objects, got {type(sc).__name__}")
+    worlds = None
+    if run_configs is not None:
+        if len(run_configs) != len(scenarios):
+            raise ConfigError(f"run_configs: expected one per scenario ({len(scenarios)}), got {len(run_configs)}")
+        full = {}
+        worlds = []
+        for w in run_configs:  # one full configuration per distinct world (shared by its runs)
+            key = id(w)
+            if key not in full:
+                fw = full_config(w)
+                bad = [k for k in fw if k not in RUN_SECTIONS and fw[k] != cfg[k]]
+                if bad:
+                    raise ConfigError(f"run_configs: a run's configuration may differ from config only in "
+                                      f"{list(RUN_SECTIONS)}, got differences in {bad}")
+                full[key] = fw
+            worlds.append(full[key])
     plant = true_arm(cfg) if plant is None else plant
     nominal = nominal_arm(cfg) if nominal is None else nominal
     nb = max(1, min(int(cfg["sim"]["n_batches"]), len(scenarios)))
@@ -765,7 +809,8 @@ def simulate(
     chash = config_hash(cfg)
     payloads = [
         dict(scenarios=[scenarios[i] for i in g], plant=plant.to_dict(), nominal=nominal.to_dict(), config=cfg,
-             config_hash=chash, progress=progress, index=b, sink=sink)
+             config_hash=chash, progress=progress, index=b, sink=sink,
+             run_configs=None if worlds is None else [worlds[i] for i in g])
         for b, g in enumerate(groups)
     ]
     nw = int(cfg["sim"]["n_workers"] if n_workers is None else n_workers)
