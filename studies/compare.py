@@ -24,13 +24,18 @@ free-motion and excitation recordings, never on the simulator's truth.
 
 Run
 ---
-``make compare`` (full paper scale, one seed, under 30 min on 2 cores), or::
+``make compare`` (full paper scale, one seed, the ideal and the realistic world), or::
 
     python -m studies.compare --out runs/compare [--seed N | --seeds 0 1 2] [--scale F]
-        [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario overrides.json] [--data DIR]
+        [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario FILE | --worlds ideal realistic] [--data DIR]
 
 Outputs in ``--out``: ``results.json`` (schema 2), ``results.md``,
-``identified_model.json``, ``figures/*.png``.
+``identified_model.json``, ``figures/*.png``. A scenario file may describe a
+calibration and an operation world (`vsadyn.sim.load_worlds`): everything is
+identified, trained and tuned in the first, tested in the second. With
+``--worlds`` each world's outputs go to ``OUT/<world>/`` and the worlds are
+reported side by side in ``OUT/worlds.md``, ``OUT/worlds.json`` and
+``OUT/figures/worlds.png``.
 """
 
 from __future__ import annotations

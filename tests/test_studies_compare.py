@@ -163,3 +163,31 @@ def test_scenario_file_changes_the_simulated_robot(tmp_path):
     with pytest.raises(ConfigError, match="unknown config key 'sensors.tau_J_nosie'"):
         compare.run(args + ["--out", str(tmp_path / "c"), "--scenario", str(bad)])
     assert not (tmp_path / "c").exists()
+
+
+def test_worlds_side_by_side(tmp_path, quick_results):
+    """--worlds runs the comparison per world; the ideal world's rows are those of the plain run."""
+    out0, res0 = quick_results
+    args = ["--quick", "--methods", "MOB-const", "Oracle", "Never", "--data", str(tmp_path / "d"), "--no-progress",
+            "--worlds", "ideal", "offset_drift", "--out", str(tmp_path / "w")]
+    res = compare.run(args)
+    assert set(res["worlds"]) == {"ideal", "offset_drift"}
+    plain = {(r["method"], r["level"], r["cf_ms"], r["cf_mode"]): r for r in res0["rows"]
+             if r["method"] in ("MOB-const", "Oracle", "Never")}
+    ideal = {(r["method"], r["level"], r["cf_ms"], r["cf_mode"]): r for r in res["worlds"]["ideal"]["rows"]}
+    assert ideal.keys() == plain.keys()
+    assert all(ideal[k]["DFn"] == plain[k]["DFn"] and ideal[k]["FA_free"] == plain[k]["FA_free"] for k in ideal)
+    drift = res["worlds"]["offset_drift"]["config"]
+    assert drift["effects"] == {"calibration": {"offset_drift": 1.0}, "operation": {"offset_drift": 1.0}}
+    assert drift["scenario"] == "studies/scenarios/offset_drift.json"
+    summary = json.loads((tmp_path / "w" / "worlds.json").read_text())
+    assert set(summary["worlds"]) == {"ideal", "offset_drift"}
+    for w in ("ideal", "offset_drift"):
+        assert (tmp_path / "w" / w / "results.json").is_file()
+        assert summary["worlds"][w]["operating_points"]["MOB-const"]["method"] == "MOB-const"
+    md = (tmp_path / "w" / "worlds.md").read_text()
+    assert "| MOB-const |" in md and "offset_drift" in md and "RMSE over the noise floor" in md
+    assert (tmp_path / "w" / "figures" / "worlds.png").stat().st_size > 10_000
+    # the drifted offsets move the model-based detector's false alarms, not the reference rows'
+    never = [r for r in res["worlds"]["offset_drift"]["rows"] if r["method"] == "Never" and r["level"] == "total"]
+    assert all(r["DFn"] == r["events"] for r in never)
