@@ -583,8 +583,8 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
 
     lines = ["# The comparison in several worlds", "",
              "Each detector's operating point (the shortest causal filter with at most "
-             f"{report.MAX_FA_PER_HOUR_FREE:g} false alarms per hour of free motion, all levels), the paper's "
-             "protocol in every world. Identification, training and tuning saw only each world's calibration "
+             f"{report.MAX_FA_PER_HOUR_FREE:.1f} false alarms per hour of free motion (10 per 45 min), all levels), "
+             "the paper's protocol in every world. Identification, training and tuning saw only each world's calibration "
              "session; the test data come from its operation session.", "",
              "| detector | " + " | ".join(worlds) + " |", "|---|" + "---|" * len(worlds)]
     for m in methods:

@@ -581,7 +581,7 @@ def worlds_operating_points(points: Mapping[str, Mapping[str, Mapping[str, Any]]
     axes[0].set_ylabel("missed collisions at the operating point [%]\n(hatched: budget not reached)", fontsize=8)
     axes[1].set_ylabel("false alarms per hour of free motion", fontsize=8)
     if budget is not None:
-        axes[1].axhline(budget, color="tab:red", lw=1, ls="--", label=f"budget {budget:g}/h")
+        axes[1].axhline(budget, color="tab:red", lw=1, ls="--", label=f"budget {budget:.1f}/h")
     for ax in axes:
         ax.set_xticks(x, methods, rotation=60, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)

@@ -232,6 +232,19 @@ def load_scenario(path: str | Path | None = None, base: Mapping[str, Any] | None
     if path is None:
         return cfg
     p = Path(path)
+    overrides = read_scenario_file(p)
+    if "calibration" in overrides or "operation" in overrides:
+        raise ConfigError(f"scenario file {p}: describes a calibration and an operation world; "
+                          "expected one world here (read it with vsadyn.sim.load_worlds)")
+    return merge_config(cfg, overrides)
+
+
+def read_scenario_file(path: str | Path) -> dict[str, Any]:
+    """The overrides of a JSON scenario file (its optional top-level ``description`` string dropped).
+
+    Raises `ConfigError` when the file is unreadable, not JSON or not an object.
+    """
+    p = Path(path)
     try:
         overrides = json.loads(p.read_text())
     except OSError as exc:
@@ -240,20 +253,12 @@ def load_scenario(path: str | Path | None = None, base: Mapping[str, Any] | None
         raise ConfigError(f"scenario file {p}: expected JSON: {exc}") from exc
     if not isinstance(overrides, dict):
         raise ConfigError(f"scenario file {p}: expected a JSON object at top level")
-    overrides = _without_description(p, overrides)
-    if "calibration" in overrides or "operation" in overrides:
-        raise ConfigError(f"scenario file {p}: describes a calibration and an operation world; "
-                          "expected one world here (read it with vsadyn.sim.load_worlds)")
-    return merge_config(cfg, overrides)
-
-
-def _without_description(path: Path, overrides: dict) -> dict:
-    """The overrides of a scenario file without its optional top-level ``description`` (a string)."""
     out = dict(overrides)
     d = out.pop("description", "")
     if not isinstance(d, str):
-        raise ConfigError(f"scenario file {path}: 'description' expected a string, got {type(d).__name__}")
+        raise ConfigError(f"scenario file {p}: 'description' expected a string, got {type(d).__name__}")
     return out
+
 
 
 def config_hash(cfg: Mapping[str, Any]) -> str:

@@ -44,7 +44,6 @@ the calibration world, the test splits only the operation world.
 from __future__ import annotations
 
 import copy
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +56,7 @@ from ..errors import ConfigError
 
 __all__ = ["EFFECT_DEFAULTS", "SESSION_DEFAULTS", "EFFECTS", "effect_scale", "with_effects", "operation_world",
            "load_worlds", "PlantEffects", "RunEffects", "prepare_run_effects", "dead_band",
-           "level_switch_schedule", "coloured_noise", "offset_drift", "forward_fill"]
+           "level_switch_schedule", "coloured_noise", "offset_drift", "forward_fill", "smoothstep"]
 
 #: the effects, their default magnitudes and the sources of those numbers (all assumptions for this arm)
 EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -156,23 +155,12 @@ def load_worlds(path: str | Path | None = None) -> tuple[dict[str, Any], dict[st
     override both worlds; those two, the one session each. A file without them
     describes one world used for both sessions (the paper's protocol).
     """
-    from .config import default_config, merge_config
+    from .config import default_config, merge_config, read_scenario_file
 
     base = default_config()
     if path is None:
         return base, copy.deepcopy(base)
-    p = Path(path)
-    try:
-        raw = json.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError(f"scenario file {p}: cannot read: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"scenario file {p}: expected JSON: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise ConfigError(f"scenario file {p}: expected a JSON object at top level")
-    from .config import _without_description
-
-    raw = _without_description(p, raw)
+    raw = read_scenario_file(path)
     cal_o, op_o = raw.pop("calibration", {}), raw.pop("operation", {})
     common = merge_config(base, raw)  # its errors name the key (as `load_scenario`'s do)
     return merge_config(common, cal_o, "calibration."), merge_config(common, op_o, "operation.")
@@ -350,7 +338,8 @@ def forward_fill(a: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return a[idx]
 
 
-def _smoothstep(s: np.ndarray) -> np.ndarray:
+def smoothstep(s: np.ndarray) -> np.ndarray:
+    """``3 s^2 - 2 s^3`` of ``s`` clipped to [0, 1]: a smooth blend from 0 to 1 (level changes, play)."""
     s = np.clip(s, 0.0, 1.0)
     return 3 * s**2 - 2 * s**3
 
@@ -390,7 +379,7 @@ def prepare_run_effects(cfg: Mapping[str, Any], rng_seed: np.random.SeedSequence
         play = s * np.asarray(ep["play"])[None, :]
         for t_s in switch_times:
             sel = (t >= t_s) & (t < t_s + float(ep["play_time"]))
-            band[sel] += play * (1.0 - _smoothstep((t[sel] - t_s) / float(ep["play_time"])))[:, None]
+            band[sel] += play * (1.0 - smoothstep((t[sel] - t_s) / float(ep["play_time"])))[:, None]
         has_band = True
     if has_band:
         out.dead_band = band

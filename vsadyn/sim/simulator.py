@@ -39,8 +39,8 @@ from .arm import nominal_arm, true_arm
 from .config import config_hash, full_config
 from .contact import Collision, collision_tracks, contact_torque, sample_collisions
 from .controller import GainScheduledPID
-from .effects import PlantEffects, RunEffects, effect_scale, forward_fill, level_switch_schedule, prepare_run_effects, \
-    dead_band
+from .effects import PlantEffects, RunEffects, dead_band, effect_scale, forward_fill, level_switch_schedule, \
+    prepare_run_effects, smoothstep
 from .motion import Reference, point_to_point_reference
 from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
 
@@ -174,7 +174,7 @@ def stiffness_track(
             K[sel] = k_new
         else:
             s = np.clip((t[sel] - ts) / switch_time, 0.0, 1.0)[:, None]
-            K[sel] = prev + (k_new - prev) * (3 * s**2 - 2 * s**3)
+            K[sel] = prev + (k_new - prev) * smoothstep(s)
         prev = k_new
     return levels, K
 
