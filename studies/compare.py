@@ -40,6 +40,7 @@ reported side by side in ``OUT/worlds.md``, ``OUT/worlds.json`` and
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -58,7 +59,8 @@ from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, 
 from . import report, tradeoff
 from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "main"]
+__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "add_evaluation_options",
+           "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
 METHODS = (
@@ -403,27 +405,37 @@ def build_parser() -> ArgumentParser:
                    help="run the comparison in each of these worlds (names of studies/scenarios/*.json, e.g. "
                         "'ideal realistic', or scenario files) and report them side by side")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    add_evaluation_options(p)
+    add_progress(p)
+    return p
+
+
+def add_evaluation_options(p: ArgumentParser) -> None:
+    """The evaluation's windows on the command line (``--reset-s``, ``--release-ms``), shared by the studies."""
     p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
     p.add_argument("--release-ms", type=float, default=RELEASE_MS,
                    help="alarms this long after an event's end are release alarms, not false alarms [ms]")
-    add_progress(p)
-    return p
+
+
+def check_common_args(p: ArgumentParser, a: Any) -> None:
+    """Refuse unknown ``--methods``, a non-positive ``--scale`` and bad evaluation windows (one line, exit 2)."""
+    if a.methods:
+        bad = [m for m in a.methods if m not in METHODS]
+        if bad:
+            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+    if a.scale is not None and not (math.isfinite(a.scale) and a.scale > 0):
+        p.error(f"--scale: expected a positive factor, got {a.scale}")
+    if not (a.reset_s > 0 and a.release_ms >= 0):
+        p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
+                f"{a.reset_s}, {a.release_ms}")
 
 
 def parse_args(argv: Sequence[str] | None = None):
     p = build_parser()
     a = p.parse_args(argv)
-    if a.methods:
-        bad = [m for m in a.methods if m not in METHODS]
-        if bad:
-            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
-    if a.scale is not None and not (a.scale > 0):
-        p.error(f"--scale: expected a positive factor, got {a.scale}")
+    check_common_args(p, a)
     if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
         p.error("--seed/--seeds: expected non-negative integers")
-    if not (a.reset_s > 0 and a.release_ms >= 0):
-        p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
-                f"{a.reset_s}, {a.release_ms}")
     return a
 
 

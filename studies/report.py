@@ -84,6 +84,7 @@ __all__ = [
     "operating_points",
     "winners",
     "build_results",
+    "jsonable",
     "validate_results",
     "write_results",
     "load_results",
@@ -408,14 +409,14 @@ def _finite_or_none(name: str, v: Any) -> float | None:
     return f
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
     """Numpy scalars and arrays to plain JSON types; NaN to None."""
     if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer,)):
@@ -424,6 +425,9 @@ def _jsonable(obj: Any) -> Any:
         f = float(obj)
         return f if math.isfinite(f) else None
     return obj
+
+
+_jsonable = jsonable
 
 
 def build_results(

@@ -124,7 +124,7 @@ from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, operation_world, with_effects
 
-from . import report, tradeoff
+from . import compare, report, tradeoff
 from .compare import (
     LEVELS,
     METHODS,
@@ -465,22 +465,7 @@ def study(
     })
 
 
-def _jsonable(obj: Any) -> Any:
-    """Numpy scalars and arrays to plain JSON types; NaN to None."""
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    return obj
+_jsonable = report.jsonable
 
 
 # --------------------------------------------------------------------------- report
@@ -735,9 +720,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
     p.add_argument("--no-identification", dest="identification", action="store_false",
                    help="skip the identification table (identification on: %(default)s)")
-    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
-    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
-                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
+    compare.add_evaluation_options(p)
     add_progress(p)
     return p
 
@@ -745,23 +728,15 @@ def build_parser() -> ArgumentParser:
 def parse_args(argv: Sequence[str] | None = None):
     p = build_parser()
     a = p.parse_args(argv)
-    if a.methods:
-        bad = [m for m in a.methods if m not in METHODS]
-        if bad:
-            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+    compare.check_common_args(p, a)
     if a.effects:
         bad = [e for e in a.effects if e not in EFFECTS and e != ALL]
         if bad:
             p.error(f"unknown effects {bad}; expected some of {list(EFFECTS) + [ALL]}")
     if not all(math.isfinite(m) and m >= 0 for m in a.magnitudes):
         p.error(f"--magnitudes: expected finite numbers >= 0 (times each effect's default), got {a.magnitudes}")
-    if a.scale is not None and not (math.isfinite(a.scale) and a.scale > 0):
-        p.error(f"--scale: expected a positive factor, got {a.scale}")
     if a.seed < 0:
         p.error(f"--seed: expected a non-negative integer, got {a.seed}")
-    if not (a.reset_s > 0 and a.release_ms >= 0):
-        p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
-                f"{a.reset_s}, {a.release_ms}")
     return a
 
 
