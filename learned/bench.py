@@ -11,7 +11,13 @@ recordings of the same size (`learned.synthetic`); the JSON says which.
 ``madcnn_step_us`` is the mean time of one ``stream().step`` on one torch
 thread; ``madcnn_windows_per_s`` is batch scoring of ready-made windows with
 the training thread count. ``--all`` adds parameter counts and step times of
-every architecture. The last line printed is a JSON object.
+every architecture. ``estimator_step_us`` is the mean time of one
+`learned.estimator.EstimatorStream` step of a `TorqueEstimator` (default
+settings, 2 joints) fitted on its own 20 s collision-free synthetic recording.
+``fm_net_step_us`` and ``pi_hybrid_step_us`` time the whole detectors built on
+it (`observers.AdaptiveResidualDetector` with the estimator as its correction:
+on the measured torque, and on the momentum observer of `observers.bench`'s
+arm with the online compensation). The last line printed is a JSON object.
 """
 
 from __future__ import annotations
@@ -34,6 +40,54 @@ def _step_us(det, rec, n: int) -> float:
 
     with torch_threads(1):
         return streaming_step_us(det, rec, n)
+
+
+def _estimator_recording(duration: float, seed: int, n_joints: int = 2):
+    """A collision-free synthetic recording with the reference signals the estimator reads by default."""
+    from vsadyn.recording import Recording
+
+    from .synthetic import synthetic_recording
+
+    r = synthetic_recording(duration, seed=seed, n_joints=n_joints, event_rate=0.0, name="bench_estimator")
+    ddq_ref = np.gradient(r.dq_true, r.dt, axis=0)  # the planned reference is known ahead
+    return Recording(t=r.t, q=r.q, dq=r.dq, tau_J=r.tau_J, q_ref=r.q_true, dq_ref=r.dq_true, ddq_ref=ddq_ref,
+                     stiffness_level=r.stiffness_level, fs=r.fs, meta=r.meta)
+
+
+def _estimator_step_us(threads: int, n: int, progress: bool = False) -> float:
+    """Mean wall time [us] of one `EstimatorStream.step` (as `streaming_step_us`: warm-up, then a fresh stream)."""
+    from .estimator import TorqueEstimator
+
+    rec = _estimator_recording(20.0, seed=4)
+    est = TorqueEstimator(n_threads=threads, progress=progress).fit([rec], [rec.tau_J])
+    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
+    s = est.stream()
+    for x in samples[:200]:
+        s.step(x)
+    s = est.stream()
+    t0 = time.perf_counter()
+    for x in samples:
+        s.step(x)
+    return (time.perf_counter() - t0) / len(samples) * 1e6
+
+
+def _free_motion_detectors_step_us(threads: int, n: int) -> dict[str, float]:
+    """Step times [us] of FM-Net and PI-Hybrid on `observers.bench`'s two-link arm (collision-free data)."""
+    from observers import AdaptiveResidualDetector
+    from observers.bench import ADAPT, BENCH_REPORTED, bench_arm, synthetic_recording as arm_recording
+
+    from .estimator import TorqueEstimator
+
+    model = bench_arm()
+    train, rec = arm_recording(20000, seed=1), arm_recording(max(n, 400), seed=2)
+    est = dict(spacing_s=0.005, n_threads=threads, epochs=5)
+    dets = {
+        "fm_net_step_us": AdaptiveResidualDetector("tau_J", correction=TorqueEstimator(**est), adapt=(),
+                                                   kind="learned"),
+        "pi_hybrid_step_us": AdaptiveResidualDetector(model, correction=TorqueEstimator(**est), adapt=ADAPT,
+                                                      kind="hybrid", reported_stiffness=BENCH_REPORTED),
+    }
+    return {k: round(streaming_step_us(d.fit([train]), rec, n), 1) for k, d in dets.items()}
 
 
 def build_parser() -> ArgumentParser:
@@ -92,6 +146,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     det.score(test)
     score_wps = test.n_samples / (time.perf_counter() - t0)
+    est_step_us = _estimator_step_us(threads, args.steps, args.progress)
+    fm_steps = _free_motion_detectors_step_us(threads, args.steps)
 
     out = {
         "madcnn_params": det.n_parameters_,
@@ -101,6 +157,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "madcnn_step_us": round(step_us, 1),
         "madcnn_windows_per_s": round(wps),
         "madcnn_score_samples_per_s": round(score_wps),
+        "estimator_step_us": round(est_step_us, 1),
+        **fm_steps,
         "data": source,
         "threads": threads,
         "cpu_count": os.cpu_count(),

@@ -16,6 +16,10 @@ A library of its own on top of `vsadyn`::
   (`observers.thresholds`; CasADi is imported only when tuning).
 - `MomentumObserverDetector`, `KalmanObserverDetector`: detectors following the
   protocol of `vsadyn.detector` (fit/score/predict/stream, isolation).
+- `AdaptiveResidualDetector`, `BiasKalmanDetector`: detectors that follow what
+  the identified model misses (online least squares of offset, friction and
+  payload terms, or a Kalman bias state, frozen around alarms) against
+  thresholds that follow the operating state (`observers.adaptive`).
 - `ResidualDetector`, `TorqueMapResidual`: for a robot that logs its own model
   torque (no model here): the residual of an identified `vsadyn.TorqueMap`
   and its threshold (`observers.torque_map`).
@@ -30,6 +34,7 @@ that table (``reported_stiffness``). The package never imports the simulator
 ``python -m observers.bench`` measures one streaming step.
 """
 
+from .adaptive import AdaptiveResidualDetector, AdaptiveStream, BiasKalmanDetector, BiasKalmanStream
 from .analysis import bandwidth, observer_summary, transfer_function
 from .detectors import (
     Isolation,
@@ -57,6 +62,10 @@ __all__ = [
     "MomentumObserverDetector",
     "KalmanObserverDetector",
     "ObserverStream",
+    "AdaptiveResidualDetector",
+    "AdaptiveStream",
+    "BiasKalmanDetector",
+    "BiasKalmanStream",
     "ResidualDetector",
     "ResidualStream",
     "TorqueMapResidual",

@@ -127,17 +127,34 @@ class ResidualObserver(abc.ABC):
         """External torque estimate at every sample of ``recording``, shape (N, nj) [N m].
 
         Equal (to rounding) to calling `step` on each sample after `reset`;
-        causal: row k depends on samples 0..k only. The observer's streaming
-        state is not changed.
+        causal: row k depends on samples 0..k only. A dropped sample
+        (``recording.valid`` False) is skipped as the stream skips it: its row
+        holds the last good estimate (NaN before the first). The observer's
+        streaming state is not changed.
         """
         z, u = self.inputs.batch(recording)
         n = recording.n_samples
         if n == 0:
             return np.zeros((0, self.nj))
-        dt = np.diff(recording.t)
+        t = recording.t
+        keep = None if recording.valid is None else np.asarray(recording.valid, dtype=bool)
+        if keep is not None and not keep.all():
+            # dropped samples, as the stream treats them: skipped, the estimate held until the next good one
+            idx = np.flatnonzero(keep)
+            out = np.full((n, self.nj), np.nan)
+            if idx.size:
+                out[idx] = self._batch_any(t[idx], z[idx], u[idx])
+                filled = np.maximum.accumulate(np.where(keep, np.arange(n), -1))
+                ok = filled >= 0
+                out[ok] = out[filled[ok]]
+            return out
+        return self._batch_any(t, z, u)
+
+    def _batch_any(self, t: np.ndarray, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        dt = np.diff(t)
         if np.all(np.abs(dt * self.fs - 1.0) < NOMINAL_STEP_TOL):
             return self._batch_uniform(z, u)
-        return self._batch_loop(recording.t, z, u)
+        return self._batch_loop(t, z, u)
 
     def _batch_loop(self, t: np.ndarray, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         saved = self.__dict__.copy()

@@ -6,6 +6,12 @@ printed is a JSON object with, in microseconds per sample (best of the repeats):
 - ``mob_step_us``: `MomentumObserverDetector` (link side, constant threshold);
 - ``kf_step_us``: `KalmanObserverDetector` (link side, constant threshold, fast path);
 
+- ``adaptive_step_us``: `AdaptiveResidualDetector` (momentum observer, online
+  compensation of offset, friction, spring and every link's gravity columns,
+  constant threshold); ``adaptive_state_step_us`` with the state-dependent
+  threshold;
+- ``kf_bias_step_us``: `BiasKalmanDetector`;
+
 and, for information, the dynamic-threshold, motor-side and filterpy variants
 and the batch scoring rate (samples per second).
 
@@ -48,6 +54,8 @@ _URDF = """<?xml version="1.0"?>
 #: the bench arm's spring table [N m/rad] and the (different) table its torque report uses
 BENCH_STIFFNESS = np.array([[60.0, 140.0, 300.0, 600.0], [40.0, 95.0, 200.0, 400.0]])
 BENCH_REPORTED = BENCH_STIFFNESS * np.array([[1.03], [0.975]])
+#: the adaptive detector's compensation terms in the benchmark (the studies' set for a dynamic model)
+ADAPT = ("offset", "coulomb", "viscous", "spring", "gravity")
 
 
 def bench_arm():
@@ -118,6 +126,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         build_parser().error("--steps and --repeats: expected positive integers")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+    from .adaptive import AdaptiveResidualDetector, BiasKalmanDetector
     from .detectors import KalmanObserverDetector, MomentumObserverDetector
 
     model = bench_arm()
@@ -132,6 +141,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "kf_dynamic_step_us": KalmanObserverDetector(model, threshold="dynamic", **kw),
         "mob_motor_step_us": MomentumObserverDetector(model, side="motor"),
         "kf_filterpy_step_us": KalmanObserverDetector(model, implementation="filterpy", **kw),
+        "adaptive_step_us": AdaptiveResidualDetector(model, adapt=ADAPT, **kw),
+        "adaptive_state_step_us": AdaptiveResidualDetector(model, adapt=ADAPT, threshold="state", **kw),
+        "kf_bias_step_us": BiasKalmanDetector(model, **kw),
     }
     out: dict = {}
     for key, det in dets.items():

@@ -50,7 +50,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, __version__, event_runs
+from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json, atomic_write_text
@@ -76,6 +76,11 @@ METHODS = (
     "MNN",
     "1D-CNN",
     "Hybrid",
+    "Adaptive",
+    "Adaptive-state",
+    "KF-bias",
+    "FM-Net",
+    "PI-Hybrid",
     "Oracle",
     "Always-on",
     "Never",
@@ -121,6 +126,20 @@ def _specs() -> dict[str, MethodSpec]:
             "Hybrid", "hybrid", ("train_collision", "train_free"),
             "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the level-4 free motion",
         ),
+        "Adaptive": MethodSpec("Adaptive", "model-based", mb,
+                               "momentum observer - online RLS of offset, friction, spring and gravity terms (frozen "
+                               "around alarms), constant threshold"),
+        "Adaptive-state": MethodSpec("Adaptive-state", "model-based", mb,
+                                     "Adaptive with the state-dependent CasADi threshold (|q'|, |q''_ref|, |tau|, "
+                                     "friction reversal)"),
+        "KF-bias": MethodSpec("KF-bias", "model-based", mb,
+                              "Kalman observer with an augmented bias state (frozen around alarms), constant threshold"),
+        "FM-Net": MethodSpec("FM-Net", "learned", mb,
+                             "causal network predicting tau_J from the state history, trained on free motion only; "
+                             "alarm on its prediction error"),
+        "PI-Hybrid": MethodSpec("PI-Hybrid", "hybrid", mb,
+                                "identified momentum observer + learned residual correction (free motion only) + "
+                                "online compensation, constant threshold"),
         "Oracle": MethodSpec("Oracle", "reference", ("train_free",),
                              "true external torque above 3 sigma of the joint-torque noise (reads ground truth; learns nothing)"),
         "Always-on": MethodSpec("Always-on", "reference", ("train_free",), "always positive (a trivial detector)"),
@@ -149,6 +168,9 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
     if name == "Never":
         return Never()
     reported = {"reported_stiffness": cfg["actuator"]["stiffness"]}
+    if name in ROBUST:
+        return robust_detector(name, model, reported, seed, QUICK_EPOCHS if quick else ESTIMATOR_EPOCHS,
+                               spacing_s=0.005, progress=progress)
     if SPECS[name].kind == "model-based":
         from observers import KalmanObserverDetector, MomentumObserverDetector
 
@@ -167,6 +189,49 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
     if name == "Hybrid":
         return HybridDetector(arm_model=model, observer_options=reported, **kw)
     return LearnedDetector(model=name, **kw)
+
+
+#: the detectors of issue "detectors that survive reality": adaptive model-based, free-motion-trained learned
+ROBUST = ("Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid")
+#: what the learned estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
+ESTIMATOR_INPUTS = ("q", "dq", "dq_ref", "ddq_ref")
+ESTIMATOR_EPOCHS = 15
+#: at most this many training windows (an even stride through the free motion)
+ESTIMATOR_WINDOWS = 100_000
+#: a free-motion estimator whose held-out RMSE is at least this share of its target's spread learned nothing
+ESTIMATOR_MIN_GAIN = 0.9
+#: what the online compensation follows on the simulated arm (a dynamic model: every link's gravity columns)
+ADAPT_SIM = ("offset", "coulomb", "viscous", "spring", "gravity")
+
+
+def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: int, epochs: int,
+                    spacing_s: float, torque_signal: str = "tau_J", inputs: Sequence[str] = ESTIMATOR_INPUTS,
+                    adapt: Sequence[str] = ADAPT_SIM, threshold: str = "constant", progress: bool = False) -> Any:
+    """One of `ROBUST`, on a dynamic model (the simulated arm) or a torque map (a robot's own model torque).
+
+    ``source`` is the identified `vsadyn.ArmModel` or a `vsadyn.TorqueMap`;
+    ``reported`` the observer's stiffness rescaling (empty for a rigid robot).
+    """
+    from observers import AdaptiveResidualDetector, BiasKalmanDetector
+
+    if name == "KF-bias":
+        if isinstance(source, TorqueMap):
+            raise ConfigError("KF-bias: needs a dynamic model (the momentum); a torque map has none")
+        return BiasKalmanDetector(source, threshold=threshold, **reported)
+    if name == "Adaptive":
+        return AdaptiveResidualDetector(source, adapt=adapt, threshold=threshold, **reported)
+    if name == "Adaptive-state":  # the same with the state-dependent CasADi threshold
+        return AdaptiveResidualDetector(source, adapt=adapt, threshold="state", **reported)
+    from learned import TorqueEstimator
+
+    est = TorqueEstimator(inputs=tuple(inputs), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,
+                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress)
+    if name == "FM-Net":
+        return AdaptiveResidualDetector(torque_signal, correction=est, adapt=(), threshold=threshold, kind="learned")
+    if name == "PI-Hybrid":
+        return AdaptiveResidualDetector(source, correction=est, adapt=adapt, threshold=threshold, kind="hybrid",
+                                        **reported)
+    raise ConfigError(f"method: expected one of {list(ROBUST)}, got {name!r}")
 
 
 def _step_us(det: Any, rec: Recording, n: int) -> float:
@@ -285,6 +350,9 @@ def _learned_something(det: Any, train: Sequence[Recording], fs: float, quick: b
     In a --quick run a detector below `LEARNED_MIN_TRAIN_SHARE` has learned nothing at that scale: its rows
     are kept in results.json but marked, and the report does not show them as results.
     """
+    est = getattr(det, "correction_", None)
+    if est is not None and getattr(est, "val_rmse_", None) is not None:
+        return _estimator_learned(det, est, quick)
     coll = [r for r in train if r.n_events]
     ev = report.evaluate_grid({"4": [report.trace(r, det.predict(r), free=False) for r in coll]}, fs, (0.0,),
                               ("causal",))[("4", 0.0, "causal")]
@@ -294,6 +362,24 @@ def _learned_something(det: Any, train: Sequence[Recording], fs: float, quick: b
         out["learned"] = False
         out["note"] = (f"learned nothing at --quick scale: detects {detected} of its {ev.events} training "
                        "collisions; not a result")
+    return out
+
+
+def _estimator_learned(det: Any, est: Any, quick: bool) -> dict[str, Any]:
+    """A free-motion estimator (FM-Net, PI-Hybrid) learned something when its held-out RMSE is below its target's spread.
+
+    Its target's spread is the RMS of the residual it explains on its own validation windows
+    (``val_target_rms_``, or the normalisation's standard deviation where that is missing).
+    """
+    rmse = np.asarray(est.val_rmse_, dtype=np.float64)
+    spread = np.asarray(getattr(est, "val_target_rms_", None) if getattr(est, "val_target_rms_", None) is not None
+                        else est.out_std_, dtype=np.float64)
+    share = float(np.max(rmse / np.maximum(spread, 1e-300)))
+    out: dict[str, Any] = {"val_rmse": [float(x) for x in rmse], "val_rmse_share": share}
+    if quick and share >= ESTIMATOR_MIN_GAIN:
+        out["learned"] = False
+        out["note"] = (f"learned nothing at --quick scale: its held-out error is {100 * share:.0f} % of the "
+                       "residual it should explain; not a result")
     return out
 
 

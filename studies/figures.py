@@ -65,6 +65,7 @@ MARKERS = {
     "MOB-const": "o", "MOB-dyn": "s", "MOB-motor": "^", "KF": "D", "Res-const": "o", "Res-dyn": "s",
     "MAD-CNN": "o", "M-CNN": "s", "MD-CNN": "^", "MA-CNN": "v", "AD-CNN": "D", "MNN": "P", "1D-CNN": "X",
     "Hybrid": "*", "Oracle": "o", "Always-on": "s", "Never": "x",
+    "Adaptive": "h", "Adaptive-state": "H", "KF-bias": "d", "FM-Net": "p", "PI-Hybrid": "8",
 }
 _SPARE = ("#d62728", "#ff7f0e", "#e377c2", "#17becf", "#bcbd22")
 
@@ -229,6 +230,46 @@ def per_level_bars(
     cf = "no filter" if float(cf_ms) == 0 else f"{cf_ms:g} ms filter"
     who = "robot's evaluation" if cf_mode == "causal" else "paper's evaluation"
     fig.suptitle(title or f"Per level and detector ({cf}, {who})")
+    return _save(fig, path)
+
+
+def delay_tradeoff(
+    curves: Mapping[str, Sequence[Mapping[str, Any]]],
+    path: str | Path,
+    fa_key: str = "FA_per_hour_free",
+    budget: float | None = None,
+    title: str = "Detection delay against false alarms",
+) -> Path:
+    """Mean detection delay [ms] of the detected events against false alarms per hour, one curve per detector.
+
+    ``curves`` as for `tradeoff` (each point with ``DD_mean_ms``). The tuned
+    threshold is circled and labelled with the events it misses there.
+    """
+    if not curves:
+        raise ConfigError("delay_tradeoff: expected at least one curve")
+    col = _colors(list(curves))
+    fig, ax = plt.subplots(figsize=(8.5, 5.0))
+    floor = 0.5
+    for m, pts in curves.items():
+        pts = sorted(pts, key=lambda p: p["scale"])
+        fa = np.array([max(float(p[fa_key]), floor) if p.get(fa_key) is not None else np.nan for p in pts])
+        dd = np.array([np.nan if p.get("DD_mean_ms") is None else float(p["DD_mean_ms"]) for p in pts])
+        cf = pts[0].get("cf_ms", 0.0) if pts else 0.0
+        ax.plot(fa, dd, "-", color=col[m], lw=1.4, marker=MARKERS.get(m, "o"), ms=4, label=f"{m} ({_num_ms(cf)})")
+        for i, p in enumerate(pts):
+            if p["scale"] == 1.0 and np.isfinite(dd[i]):
+                ax.plot(fa[i], dd[i], marker=MARKERS.get(m, "o"), ms=9, mfc="none", mec=col[m], mew=1.5, ls="none")
+                ax.annotate(f"{p['events'] - p['detected']} missed", (fa[i], dd[i]), textcoords="offset points",
+                            xytext=(5, 4), fontsize=7, color=col[m])
+    if budget is not None:
+        ax.axvline(budget, color="0.4", ls="--", lw=1.0, label=f"budget ({budget:g} per hour)")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"false alarms per hour ({fa_key}; none drawn at {floor})")
+    ax.set_ylabel("mean detection delay of the detected events [ms]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best", ncol=2)
+    fig.tight_layout()
     return _save(fig, path)
 
 

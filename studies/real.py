@@ -50,6 +50,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from identification import fit_torque_map
@@ -64,11 +65,14 @@ from .metrics import PRE_ONSET_MS, RELEASE_MS, RESET_S
 
 __all__ = ["METHODS", "build_detector", "fit_map", "run", "main"]
 
-METHODS = ("Res-const", "Res-dyn", "MAD-CNN", "MNN", "1D-CNN", "Hybrid", "Always-on", "Never")
+METHODS = ("Res-const", "Res-dyn", "Adaptive", "Adaptive-state", "MAD-CNN", "MNN", "1D-CNN", "FM-Net", "Hybrid", "PI-Hybrid",
+           "Always-on", "Never")
 SWEEP_MS = tuple(float(c) for c in range(0, 101, 10))
 MAIN_CF = (0.0, 30.0)
 #: collision-free stretches for the map and the thresholds: this far from every event [s], at least this long [s]
 FREE_MARGIN_S, FREE_MIN_S = 0.5, 2.0
+#: the adaptive residual on this robot: offset and friction drift (no gravity columns without a dynamic model)
+ADAPTIVE = {"adapt": ("offset", "coulomb", "viscous"), "threshold": "constant"}
 
 
 def fit_map(train: Recording) -> TorqueMap:
@@ -81,7 +85,7 @@ def fit_map(train: Recording) -> TorqueMap:
 
 def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueMap | None) -> Any:
     """A fresh detector for ``name`` (see `METHODS`) configured for the six-joint 100 Hz stream."""
-    if name in ("Res-const", "Res-dyn", "Hybrid") and torque_map is None:
+    if name in ("Res-const", "Res-dyn", "Adaptive", "Adaptive-state", "Hybrid", "PI-Hybrid") and torque_map is None:
         raise ConfigError(f"{name}: needs the identified torque map")
     if name == "Always-on":
         return AlwaysOn()
@@ -91,6 +95,13 @@ def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueM
         return ResidualDetector(torque_map, threshold="constant", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
     if name == "Res-dyn":
         return ResidualDetector(torque_map, threshold="dynamic", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
+    if name in ("Adaptive", "Adaptive-state", "FM-Net", "PI-Hybrid"):
+        from .compare import ESTIMATOR_EPOCHS, robust_detector
+
+        # the learned estimator reads the controller's model torque too; the 100 Hz window spans 80 ms
+        return robust_detector(name, torque_map, {}, seed, ESTIMATOR_EPOCHS if epochs is None else epochs, spacing_s=0.01,
+                               torque_signal="tau_m", inputs=("q", "dq", "dq_ref", "ddq_ref", "tau_dyn"),
+                               adapt=ADAPTIVE["adapt"], threshold=ADAPTIVE["threshold"])
     from learned import HybridDetector, LearnedDetector
 
     kw: dict[str, Any] = {"seed": seed, "channels": ("tau_m", "dq"), "spacing_s": 0.01}
@@ -168,6 +179,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         thr = tradeoff.decision_threshold(det)
         scores[name] = det.score(evalr)
         dec = det.predict(evalr) if thr is None else scores[name] > thr
+        if evalr.valid is not None:  # drives off (vsadyn.io.drives_off): no motion, no alarm
+            dec = dec & evalr.valid
+            scores[name] = np.where(evalr.valid, scores[name], 0.0)
         # no contact signal on a real robot: each window opens PRE_ONSET_MS before the label's onset
         grid = report.evaluate_grid({"real": [report.trace(evalr, dec, free=False)]}, evalr.fs, SWEEP_MS,
                                     report.CF_MODES, total=False, **windows)
@@ -193,6 +207,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "train_events": int(split.train.n_events),
         "eval_events": int(evalr.n_events),
         "dropped_events": [list(map(int, e)) for e in split.dropped_events],
+        "drives_off_s": {"train": float(split.train.meta.get("drives_off_samples", 0)) / evalr.fs,
+                         "eval": float(evalr.meta.get("drives_off_samples", 0)) / evalr.fs},
         "eval_minutes": round(evalr.duration / 60.0, 2),
         "seed": a.seed,
         "epochs": a.epochs if a.epochs is not None else 30,
@@ -222,6 +238,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     fig.mkdir(parents=True, exist_ok=True)
     figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key=fa_key, budget=report.MAX_FA_PER_HOUR_STREAM,
                      title="Real robot: detected share against false alarms per hour of motion")
+    figures.delay_tradeoff(curves, fig / "delay_tradeoff.png", fa_key=fa_key, budget=report.MAX_FA_PER_HOUR_STREAM,
+                           title="Real robot: mean detection delay against false alarms per hour of motion")
     figures.filter_sweep(rows, fig / "filter_sweep.png", level="real", fp_keys=figures.FP_KEYS_STREAM,
                          title="Real robot: continuous filter sweep (per hour of the evaluation stream)")
     dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items() if m not in report.REFERENCE_METHODS}

@@ -100,6 +100,7 @@ METHOD_NAMES = (
     "MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN",
     "Hybrid", "Oracle", "Always-on", "Never",
     "Res-const", "Res-dyn",
+    "Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid",
 )
 #: the kind of each detector
 METHOD_KINDS = {
@@ -109,6 +110,8 @@ METHOD_KINDS = {
     "Hybrid": "hybrid", "Oracle": "reference", "Always-on": "reference", "Never": "reference",
     # real robot without a dynamic model of its own: identified map of the controller's model torque
     "Res-const": "model-based", "Res-dyn": "model-based",
+    # detectors that adapt to what the model misses, or learn it from free motion only
+    "Adaptive": "model-based", "Adaptive-state": "model-based", "KF-bias": "model-based", "FM-Net": "learned", "PI-Hybrid": "hybrid",
 }
 KINDS = ("model-based", "learned", "hybrid", "reference")
 #: the reference rows: they bound the real detectors and never win a column

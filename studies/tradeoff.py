@@ -30,11 +30,13 @@ def decision_threshold(det: Any) -> float | None:
     probability (decision above ``det.threshold``, 0.5 as published).
     """
     from learned import LearnedDetector
-    from observers import ObserverDetector, ResidualDetector
+    from observers import AdaptiveResidualDetector, BiasKalmanDetector, ObserverDetector, ResidualDetector
 
     if isinstance(det, LearnedDetector):
         return float(det.threshold)
-    if isinstance(det, (ObserverDetector, ResidualDetector)):
+    if isinstance(det, (ObserverDetector, ResidualDetector, AdaptiveResidualDetector, BiasKalmanDetector)):
+        # the adaptive detectors freeze their adaptation at their own threshold (score 1); a curve's other
+        # scales move the decision only, not the freezes
         return 1.0
     return None
 
@@ -62,14 +64,15 @@ def curve(scores_by_level: Mapping[str, Sequence[tuple[Any, np.ndarray]]], thres
 
     Returns
     -------
-    list of {"scale", "cf_ms", "events", "detected", fa_key}
+    list of {"scale", "cf_ms", "events", "detected", "DD_mean_ms", fa_key}
+        ``DD_mean_ms``: the mean delay of the detected events, the filter's included (None when none is).
     """
     out = []
     for s in scales:
         dec = {lv: [report.trace(rec, sc > s * threshold) for rec, sc in pairs] for lv, pairs in scores_by_level.items()}
         ev = report.evaluate_grid(dec, fs, (float(cf_ms),), ("causal",), **windows)[(level, float(cf_ms), "causal")]
         out.append({"scale": float(s), "cf_ms": float(cf_ms), "events": int(ev.events),
-                    "detected": int(ev.events - ev.DFn), fa_key: getattr(ev, fa_key)})
+                    "detected": int(ev.events - ev.DFn), "DD_mean_ms": ev.DD_mean_ms, fa_key: getattr(ev, fa_key)})
     return out
 
 

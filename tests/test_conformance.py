@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from identification import fit_torque_map
-from learned import HybridDetector, LearnedDetector
+from learned import HybridDetector, LearnedDetector, TorqueEstimator
 from learned.models import MODEL_NAMES
 from observers import (
+    AdaptiveResidualDetector,
+    BiasKalmanDetector,
     KalmanObserverDetector,
     MomentumObserverDetector,
     ResidualDetector,
@@ -37,6 +39,11 @@ from vsadyn.sim import Scenario, default_config, nominal_arm, simulate
 CFG = default_config()
 REPORTED = {"reported_stiffness": CFG["actuator"]["stiffness"]}
 LEARNED = dict(epochs=1, n_threads=1, seed=0)
+ADAPT = ("offset", "coulomb", "viscous", "spring", "gravity")
+
+
+def _estimator(spacing: int = 5, inputs=("q", "dq", "dq_ref", "ddq_ref")) -> TorqueEstimator:
+    return TorqueEstimator(inputs=inputs, n_points=4, spacing=spacing, hidden=(16,), epochs=1, n_threads=1, seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +92,19 @@ DETECTORS = {
                                                     [d["test"]])),
     "Res-dyn (torque map)": ("stream", lambda d: (ResidualDetector(d["map"], threshold="dynamic"), [d["train"]],
                                                   [d["test"]])),
+    "Adaptive (momentum observer)": ("arm", _arm_case(
+        lambda m: AdaptiveResidualDetector(m, adapt=ADAPT, **REPORTED), ["free"])),
+    "Adaptive-state (momentum observer)": ("arm", _arm_case(
+        lambda m: AdaptiveResidualDetector(m, adapt=ADAPT, threshold="state", **REPORTED), ["free"])),
+    "KF-bias": ("arm", _arm_case(lambda m: BiasKalmanDetector(m, **REPORTED), ["free"])),
+    "FM-Net": ("arm", _arm_case(lambda m: AdaptiveResidualDetector(
+        "tau_J", correction=_estimator(), adapt=(), kind="learned"), ["free"])),
+    "PI-Hybrid": ("arm", _arm_case(lambda m: AdaptiveResidualDetector(
+        m, correction=_estimator(), adapt=ADAPT, kind="hybrid", **REPORTED), ["free"])),
+    "Adaptive (torque map)": ("stream", lambda d: (AdaptiveResidualDetector(d["map"]), [d["train"]], [d["test"]])),
+    "PI-Hybrid (torque map)": ("stream", lambda d: (
+        AdaptiveResidualDetector(d["map"], correction=_estimator(1, ("q", "dq", "dq_ref", "tau_dyn")), kind="hybrid",
+                                 adapt=("offset", "coulomb", "viscous")), [d["train"]], [d["test"]])),
     "Hybrid (torque map)": ("stream", lambda d: (
         HybridDetector(residual=TorqueMapResidual(d["map"]), channels=("tau_m", "dq"), spacing=1, **LEARNED),
         [d["train"]], [d["test"]])),

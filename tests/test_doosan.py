@@ -12,6 +12,7 @@ import pytest
 from vsadyn.io.doosan import (
     DOOSAN_FS,
     REQUIRED_COLUMNS,
+    drives_off,
     load_doosan,
     load_doosan_split,
     split_doosan,
@@ -226,3 +227,22 @@ def test_real_stream_split_holds_about_220_evaluation_events():
     # the recorded velocity agrees with the derivative of the position
     dq_fd = np.gradient(rec.q[:2000], 1.0 / rec.fs, axis=0)
     assert np.corrcoef(dq_fd[:, 0], rec.dq[:2000, 0])[0, 1] > 0.95
+
+
+def test_drives_off_stretches_are_invalid_and_left_out_of_free_segments(tmp_path):
+    """All six logged torques exactly zero for >= 0.5 s: the drives are off, no motion there."""
+    data = _table()
+    col = {c: i for i, c in enumerate(REQUIRED_COLUMNS)}
+    tau = [col[f"tau_cmd{j}"] for j in range(1, 7)]
+    data[140:200, tau] = 0.0  # 0.6 s: drives off
+    data[120:130, tau] = 0.0  # 0.1 s: too short to count
+    data[60, tau] = 0.0
+    rec = load_doosan(_write(tmp_path / "test_stream.csv.gz", data))
+    assert rec.meta["drives_off_samples"] == 60
+    np.testing.assert_array_equal(np.flatnonzero(~rec.valid), np.arange(140, 200))
+    assert not rec.sample(150).valid and rec.sample(125).valid
+    np.testing.assert_array_equal(drives_off(rec.tau_m, rec.fs), ~rec.valid)
+    rows = [tuple(s.meta["slice"]) for s in collision_free_segments(rec, margin_s=0.05, min_s=0.1)]
+    assert all(b <= 140 or a >= 200 for a, b in rows) and (70, 115) in rows
+    # without such a stretch every sample is valid
+    assert load_doosan(_write(tmp_path / "clean.csv.gz", _table())).valid is None

@@ -102,8 +102,12 @@ def test_quick_mode_trains_enough_and_marks_what_learned_nothing(quick_results):
     tables, _, hidden_section = md.partition("## Not reported: learned nothing at this scale")
     for name, m in res["methods"].items():
         if m["kind"] in ("learned", "hybrid"):
-            assert 0 <= m["train_detected"] <= m["train_events"] and m["train_events"] > 0
-            nothing = m["train_detected"] < compare.LEARNED_MIN_TRAIN_SHARE * m["train_events"]
+            if "val_rmse_share" in m:  # trained on free motion only: judged by its held-out prediction error
+                assert name in ("FM-Net", "PI-Hybrid") and len(m["val_rmse"]) == 2
+                nothing = m["val_rmse_share"] >= compare.ESTIMATOR_MIN_GAIN
+            else:
+                assert 0 <= m["train_detected"] <= m["train_events"] and m["train_events"] > 0
+                nothing = m["train_detected"] < compare.LEARNED_MIN_TRAIN_SHARE * m["train_events"]
             assert (m.get("learned") is False) == nothing, name
             cell = re.compile(rf"\| {re.escape(name)} \|")
             if nothing:  # marked, and never shown as a result

@@ -21,7 +21,7 @@ def _real_path() -> Path | None:
 @pytest.mark.skipif(_real_path() is None, reason="the real Doosan recording (shared/datasets/doosan-6dof) is not present")
 def test_real_study_runs_on_the_recording(tmp_path):
     res = real.run(["--data", str(_real_path()), "--out", str(tmp_path), "--methods", "Res-dyn", "MAD-CNN",
-                     "--epochs", "1", "--no-progress"])
+                     "Adaptive", "PI-Hybrid", "--epochs", "1", "--no-progress"])
     on_disk = json.loads((tmp_path / "results.json").read_text())
     validate_results(on_disk)
     assert on_disk["config"]["eval_events"] == 217
@@ -31,3 +31,8 @@ def test_real_study_runs_on_the_recording(tmp_path):
     assert r0["DFn"] < 217 // 4  # the identified residual detects most real collisions
     assert (tmp_path / "results.md").read_text().count("Res-dyn") >= 2
     assert res["operating_points"]
+    # the drives are off for 10.7 s of the evaluation part: no alarm there, for every detector
+    assert on_disk["config"]["drives_off_s"]["eval"] > 10.0
+    assert (tmp_path / "figures" / "delay_tradeoff.png").is_file()
+    assert set(on_disk["tradeoff"]["curves"]) == {"Res-dyn", "MAD-CNN", "Adaptive", "PI-Hybrid"}
+    assert all("DD_mean_ms" in p for c in on_disk["tradeoff"]["curves"].values() for p in c)

@@ -61,8 +61,10 @@ def collision_free_segments(rec: Any, margin_s: float = 0.5, min_s: float = 2.0)
 
     Useful to identify a model or tune a threshold on the collision-free part of
     a stream: each event is widened by ``margin_s`` on both sides (the arm still
-    moves off the contact after the label falls), and the stretches that remain
-    and last at least ``min_s`` are returned as recordings.
+    moves off the contact after the label falls), invalid samples
+    (``Recording.valid`` False: dropped, or the drives off) are left out too,
+    and the stretches that remain and last at least ``min_s`` are returned as
+    recordings.
 
     Parameters
     ----------
@@ -85,6 +87,8 @@ def collision_free_segments(rec: Any, margin_s: float = 0.5, min_s: float = 2.0)
         m = int(round(margin_s * rec.fs))
         for s, e in zip(*event_runs(rec.label)):
             busy[max(0, s - m):min(n, e + m)] = True
+    if getattr(rec, "valid", None) is not None:  # dropped samples, drives off: no data to learn from
+        busy |= ~np.asarray(rec.valid, dtype=bool)
     starts, ends = runs(~busy)
     k = int(np.ceil(min_s * rec.fs))
     return [rec.slice(int(s), int(e)) for s, e in zip(starts, ends) if e - s >= k]

@@ -22,6 +22,14 @@ CSV columns (j=1..6)  Recording field            conversion
 
 ``t = k / 100`` s; ``tau_J``, ``theta`` and ``stiffness_level`` are None.
 
+**Drives off.** Where the log holds exactly zero torque (motor current) on all
+six joints for at least `DRIVES_OFF_MIN_S` (the published file has one
+such stretch in each part: 23.0 s in the training part, 10.7 s in the
+evaluation part), the robot reports no motion at all; those samples are
+marked ``Recording.valid = False`` (``meta["drives_off_samples"]`` counts
+them). A detector's stream holds its state there; the studies raise no alarm
+there and do not count that time as motion.
+
 `split_doosan` applies the README's split for honest evaluation: tune and
 train on the first 30 % of the rows, report on the last 70 %. A collision
 event that straddles the boundary belongs to neither part: the training part
@@ -59,6 +67,8 @@ __all__ = [
     "DOOSAN_JOINTS",
     "DOOSAN_FILE",
     "TRAIN_FRACTION",
+    "DRIVES_OFF_MIN_S",
+    "drives_off",
     "REQUIRED_COLUMNS",
     "DoosanSplit",
     "load_doosan",
@@ -74,6 +84,8 @@ DOOSAN_JOINTS = 6
 DOOSAN_FILE = "test_stream.csv.gz"
 #: the README's split: the first 30 % of rows for tuning and training
 TRAIN_FRACTION = 0.3
+#: all logged torques exactly zero for at least this long [s]: the drives are off
+DRIVES_OFF_MIN_S = 0.5
 
 _PER_JOINT = ("tau_cmd", "q", "qdot", "qdes", "qdotdes", "tau_dyn")
 REQUIRED_COLUMNS = tuple(f"{s}{j}" for j in range(1, DOOSAN_JOINTS + 1) for s in _PER_JOINT) + (
@@ -199,6 +211,7 @@ def load_doosan(path: str | os.PathLike, cache_dir: str | os.PathLike | None = N
         )
     n = data.shape[0]
     deg = np.pi / 180.0
+    off = drives_off(block("tau_cmd"), DOOSAN_FS)
     rec = Recording(
         t=np.arange(n, dtype=np.float64) / DOOSAN_FS,
         q=block("q") * deg,
@@ -208,8 +221,10 @@ def load_doosan(path: str | os.PathLike, cache_dir: str | os.PathLike | None = N
         tau_m=block("tau_cmd"),
         extras={"tau_dyn": block("tau_dyn")},
         label=lab.astype(np.int8),
+        valid=~off if off.any() else None,
         meta={
             "name": "doosan-6dof",
+            "drives_off_samples": int(off.sum()),
             "split": "all",
             "level": None,
             "robot": "Doosan 6-DoF collaborative arm (real)",
@@ -221,6 +236,22 @@ def load_doosan(path: str | os.PathLike, cache_dir: str | os.PathLike | None = N
     )
     rec.meta["n_events"] = rec.n_events
     return rec
+
+
+def drives_off(tau: np.ndarray, fs: float, min_s: float = DRIVES_OFF_MIN_S) -> np.ndarray:
+    """True where every joint's logged torque is exactly zero for at least ``min_s`` [s], shape (N,).
+
+    A motor current of exactly zero on all joints at once does not happen in
+    motion (the arm holds itself against gravity): the drives are off.
+    """
+    zero = np.all(tau == 0.0, axis=1)
+    out = np.zeros(zero.shape[0], dtype=bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], zero.astype(np.int8), [0]])))
+    k = int(np.ceil(min_s * fs))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= k:
+            out[a:b] = True
+    return out
 
 
 @dataclass
@@ -289,7 +320,8 @@ def split_doosan(rec: Recording, train_fraction: float = TRAIN_FRACTION) -> Doos
     ev = rec.slice(eval_start, n)
     for part, name in ((train, "train"), (ev, "eval")):
         part.meta.update(split=name, n_events=part.n_events, train_fraction=float(train_fraction),
-                         boundary=b, dropped_events=[list(x) for x in dropped])
+                         boundary=b, dropped_events=[list(x) for x in dropped],
+                         drives_off_samples=0 if part.valid is None else int(np.count_nonzero(~part.valid)))
     return DoosanSplit(train=train, eval=ev, boundary=b, train_stop=train_stop, eval_start=eval_start,
                        dropped_events=dropped)
 

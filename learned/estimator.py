@@ -1,0 +1,772 @@
+"""A causal torque estimator trained on collision-free data only.
+
+`TorqueEstimator` predicts, at every sample k, a per-joint target signal (the
+measured joint torque, or the residual of an identified model) from the recent
+history of state signals. It is trained on collision-free recordings only; a
+collision detector then thresholds the prediction error.
+
+Window
+------
+At sample k the network sees every input channel of every joint at the samples
+``k - i * spacing`` for ``i = 0 .. n_points - 1`` (causal: nothing after k).
+Before the first complete window (k < span - 1, ``span = (n_points - 1) *
+spacing + 1``) the missing past is the recording's first sample (edge
+padding), identically in `TorqueEstimator.predict` and `EstimatorStream`.
+Training uses complete windows only. The flattened network input is
+time-major: ``x[(i * nj + j) * nc + c]`` is channel c of joint j at the i-th
+point, oldest first.
+
+Normalisation
+-------------
+Per joint and channel, mean and standard deviation fitted on the training
+recordings (a constant channel gets a unit standard deviation); the targets
+likewise per joint. At run time these are fixed constants (causal).
+Normalised inputs are clipped to ``[-INPUT_CLIP, INPUT_CLIP]`` (64 training
+standard deviations; the exact inference below needs a bound).
+
+Network and training
+--------------------
+An MLP on the flattened window (``nj * n_channels * n_points`` inputs), tanh
+hidden layers, ``nj`` outputs (one network for all joints, so that couplings
+are learned). Adam on the mean squared error of the normalised targets plus
+``l2 * sum ||W||^2`` over the weight matrices (not the biases), mini-batches
+from a permutation drawn each epoch by a `torch.Generator` seeded with
+``seed``; the initial weights come from the same seed (`seeded_model`).
+Training runs with deterministic algorithms and a fixed thread count
+(`torch_threads`), so the same seed gives bit-identical weights on the same
+machine. The last 10 % of the training windows (in recording order) are held
+out for validation; the weights of the epoch with the lowest validation loss
+are kept. ``fit`` refuses a recording with a labelled collision (``label ==
+1``): train on its collision-free stretches (`vsadyn.collision_free_segments`).
+
+Exact inference
+---------------
+After fitting, the weights are copied to float64 numpy arrays and inference
+runs in numpy, for ``predict`` (in chunks of rows, with BLAS) and for the
+stream (one row). To make the stream's output equal ``predict``'s rows bit for
+bit, every affine layer is evaluated in **exact** fixed-point arithmetic
+carried by float64: per layer, the inputs are rounded to a grid ``gx`` and the
+weights to a grid ``gw`` (powers of two), the bias to the grid ``gx * gw``,
+with the grids chosen so that the sum of the absolute values of all products
+and the bias is at most ``2**52`` grid units. Then every product, every
+partial sum and every fused multiply-add that any BLAS kernel may form is an
+integer multiple of ``gx * gw`` below ``2**53`` of them, hence exactly
+representable: ``x @ W + b`` is the exact value whatever the summation order,
+blocking, threading or batch size. The elementwise steps (normalisation,
+clipping, rounding to a grid by ``rint`` and power-of-two scaling, tanh and
+de-normalisation) are the same numpy ufuncs applied to each element in both
+paths. For the default layout the grids are ``2**-20`` training standard
+deviations for the inputs, ``2**-23`` for the tanh activations and ``2**-19``
+(first layer) to ``2**-22`` (other layers) of a layer's largest weight; the
+numpy inference then follows the trained network (evaluated in float64) to a
+few 1e-6 of the targets' standard deviation.
+
+Dropped samples
+---------------
+The stream skips a sample with ``valid == False`` (it holds the previous
+prediction and raises ``fault``), so after a drop its window is made of the
+received samples only; ``predict`` sees the recording's rows as they are,
+including the held values of dropped samples. The two agree sample for sample
+on recordings without dropped samples.
+
+Checkpoints (`TorqueEstimator.save`, `TorqueEstimator.load`) are ``torch.save``
+files of plain values and tensors, written atomically and read with
+``torch.load(weights_only=True)``; a SHA-256 of the weights and the
+normalisation (`checkpoint_digest`) reveals damaged tensor bytes, which
+``torch.load`` itself does not notice.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vsadyn.detector import as_recording_list, check_is_fitted
+from vsadyn.errors import (
+    CheckpointError,
+    ConfigError,
+    DimensionError,
+    NonFiniteError,
+    SignalError,
+    TimeAxisError,
+    TrainingDataError,
+)
+from vsadyn.fileio import atomic_write
+from vsadyn.recording import MEASURED_JOINT_FIELDS, TRUTH_JOINT_FIELDS, Recording, Sample, check_joint_array
+
+from .training import _deterministic, seeded_model, torch_threads
+from .windows import WindowSpec
+
+__all__ = ["TorqueEstimator", "EstimatorStream", "checkpoint_digest", "ESTIMATOR_FORMAT", "ESTIMATOR_VERSION",
+           "INPUT_CLIP"]
+
+ESTIMATOR_FORMAT = "learned.estimator"
+ESTIMATOR_VERSION = 1
+#: normalised inputs are clipped to +-INPUT_CLIP training standard deviations (a power of two)
+INPUT_CLIP = 64.0
+#: validation share of the training windows (the last ones)
+VAL_FRACTION = 0.1
+#: rows per chunk in `TorqueEstimator.predict`
+_PREDICT_CHUNK = 4096
+#: the special input name for the stiffness level (``Recording.stiffness_level`` as float)
+LEVEL = "level"
+_PARAMS = ("inputs", "n_points", "spacing", "spacing_s", "hidden", "epochs", "batch_size", "lr", "l2",
+           "max_train_samples", "seed", "n_threads", "progress")
+
+
+# ------------------------------------------------------------------ network
+
+
+def _build_net(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
+    """``Linear -> tanh`` per hidden layer, then a linear output layer."""
+    layers: list[nn.Module] = []
+    prev = n_in
+    for h in hidden:
+        layers += [nn.Linear(prev, int(h)), nn.Tanh()]
+        prev = int(h)
+    layers.append(nn.Linear(prev, n_out))
+    return nn.Sequential(*layers)
+
+
+def _exponent(m: float) -> int:
+    """The smallest e with ``m <= 2**e`` for ``m > 0`` (0 for ``m == 0``), exactly (no logarithm)."""
+    if m <= 0.0:
+        return 0
+    f, e = math.frexp(m)  # m = f * 2**e, 0.5 <= f < 1
+    return e - 1 if f == 0.5 else e
+
+
+class _ExactLayer:
+    """One affine layer on fixed-point grids (see the module docstring), float64."""
+
+    def __init__(self, w: np.ndarray, b: np.ndarray, x_exp: int) -> None:
+        k = w.shape[0]
+        w_exp = _exponent(float(np.max(np.abs(w))))
+        bound = k * 2.0 ** (x_exp + w_exp) + float(np.max(np.abs(b)))
+        u_exp = _exponent(bound) - 52  # grid unit of the sum: bound / unit <= 2**52
+        bits = x_exp + w_exp - u_exp  # bits of the input and weight integers together
+        if bits < 24:
+            raise ConfigError(f"exact inference: the bias ({float(np.max(np.abs(b))):.3g}) is too large for "
+                              f"weights of magnitude <= 2**{w_exp} (only {bits} bits left for the products)")
+        # split so that the input grid relative to an input of order 1 matches the weight grid relative to
+        # the largest weight (the first layer's inputs are bounded by INPUT_CLIP but are mostly of order 1)
+        x_bits = min(bits, (bits + x_exp + 1) // 2)
+        self.x_exp = x_exp
+        self.gx_exp = x_exp - x_bits
+        gw_exp = w_exp - (bits - x_bits)
+        self.w = np.ldexp(np.rint(np.ldexp(w, -gw_exp)), gw_exp)
+        self.b = np.ldexp(np.rint(np.ldexp(b, -u_exp)), u_exp)
+        self.x_scale = 2.0 ** -self.gx_exp  # exact powers of two
+        self.x_unit = 2.0 ** self.gx_exp
+
+    def quantize(self, x: np.ndarray) -> np.ndarray:
+        """Round ``x`` (already within ``+-2**x_exp``) to this layer's input grid, elementwise."""
+        return np.rint(x * self.x_scale) * self.x_unit
+
+
+class _ExactMLP:
+    """Float64 numpy inference of the trained MLP, exact per layer (row results do not depend on the batch)."""
+
+    def __init__(self, net: nn.Sequential) -> None:
+        lin = [m for m in net if isinstance(m, nn.Linear)]
+        self.layers: list[_ExactLayer] = []
+        x_exp = _exponent(INPUT_CLIP)
+        for m in lin:
+            w = m.weight.detach().to(torch.float64).numpy().T.copy()  # (in, out)
+            b = m.bias.detach().to(torch.float64).numpy().copy()
+            self.layers.append(_ExactLayer(w, b, x_exp))
+            x_exp = 0  # tanh outputs lie in [-1, 1]
+        self.clip = INPUT_CLIP
+
+    def prepare_inputs(self, z: np.ndarray) -> np.ndarray:
+        """Clip normalised inputs to ``+-INPUT_CLIP`` and round them to the first layer's grid (elementwise)."""
+        return self.layers[0].quantize(np.clip(z, -self.clip, self.clip))
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """Normalised outputs, shape (n, n_out), of prepared inputs ``x`` of shape (n, n_in)."""
+        h = x
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            s = h @ layer.w + layer.b  # exact (fixed point)
+            if i < last:
+                h = self.layers[i + 1].quantize(np.tanh(s))
+            else:
+                h = s
+        return h
+
+
+_DIGEST_KEYS = ("in_mean", "in_std", "out_mean", "out_std")
+
+
+def checkpoint_digest(ck: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint's weights and normalisation (names, dtypes, shapes and bytes).
+
+    Stored under ``"sha256"`` by `TorqueEstimator.save` and checked by
+    `TorqueEstimator.load`: ``torch.load`` does not notice damaged tensor bytes.
+    """
+    h = hashlib.sha256()
+    items = [(f"state_dict.{k}", v) for k, v in sorted(ck["state_dict"].items())]
+    items += [(k, ck[k]) for k in _DIGEST_KEYS]
+    for name, v in items:
+        a = v.detach().cpu().contiguous().numpy()
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------- estimator
+
+
+class TorqueEstimator:
+    """A causal MLP that predicts a per-joint target from the recent history of state signals.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+        Per-joint input signals, read with ``Recording.signal(name)`` (shape
+        (N, nj)) in `predict` and as the `Sample` attribute of the same name
+        (or ``sample.extras[name]``) in the stream. ``"level"`` is the
+        stiffness level (``stiffness_level``) as a float. Ground-truth fields
+        (``tau_ext``, ``q_true``, ``dq_true``) are refused.
+    n_points : int
+        Window points, the current sample included (8).
+    spacing : int
+        Distance between window points [samples] (1); ignored when ``spacing_s`` is given.
+    spacing_s : float or None
+        Distance between window points [s], converted at the training rate
+        (rounded to an integer >= 1 samples).
+    hidden : sequence of int
+        Widths of the tanh hidden layers ((64, 64)).
+    epochs, batch_size, lr : int, int, float
+        Adam training (20 epochs, mini-batches of 512, learning rate 1e-3).
+    l2 : float
+        Weight of ``sum ||W||^2`` over the weight matrices in the loss (1e-5).
+    max_train_samples : int
+        At most this many training windows: above it, an evenly strided subset
+        of the window end indices (deterministic).
+    seed : int
+        Seed of the initial weights and of the mini-batch shuffling.
+    n_threads : int or None
+        Torch CPU threads for training (None: ``min(2, cpu_count)``).
+    progress : bool
+        tqdm progress bar over the epochs.
+
+    Attributes (after fit)
+    ----------------------
+    net_ : torch.nn.Sequential
+        The trained network (float32, eval mode; inference uses its float64 copy).
+    window_ : WindowSpec
+        Window geometry in samples at the training rate.
+    n_joints_, fs_ : int, float
+    in_mean_, in_std_ : ndarray, shape (nj, n_channels)
+        Input normalisation.
+    out_mean_, out_std_ : ndarray, shape (nj,)
+        Target normalisation.
+    history_ : dict
+        ``{"train": [...], "val": [...]}``: per epoch, the mean training loss
+        (MSE of the normalised targets, without the L2 term, over the epoch's
+        mini-batches) and the validation MSE after the epoch.
+    best_epoch_ : int
+        Index into ``history_`` of the kept weights.
+    val_target_rms_ : ndarray, shape (nj,)
+        RMS of the validation targets about the training mean (the error of a constant prediction).
+    val_rmse_ : ndarray, shape (nj,)
+        Validation RMSE per joint in target units, of the kept weights (numpy inference).
+    n_train_windows_, n_val_windows_ : int
+    """
+
+    def __init__(self, inputs: Sequence[str] = ("q", "dq", "dq_ref", "ddq_ref"), n_points: int = 8,
+                 spacing: int = 1, spacing_s: float | None = None, hidden: Sequence[int] = (64, 64),
+                 epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, l2: float = 1e-5,
+                 max_train_samples: int = 200_000, seed: int = 0, n_threads: int | None = None,
+                 progress: bool = False) -> None:
+        self.inputs = tuple(inputs) if not isinstance(inputs, str) else (inputs,)
+        self.n_points = n_points
+        self.spacing = spacing
+        self.spacing_s = spacing_s
+        self.hidden = tuple(hidden)
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.lr = lr
+        self.l2 = l2
+        self.max_train_samples = max_train_samples
+        self.seed = seed
+        self.n_threads = n_threads
+        self.progress = progress
+        self.net_ = None
+
+    # ------------------------------------------------------------ settings
+    def get_params(self) -> dict[str, Any]:
+        """The constructor's parameters (plain python values)."""
+        out = {k: getattr(self, k) for k in _PARAMS}
+        out["inputs"] = list(self.inputs)
+        out["hidden"] = [int(h) for h in self.hidden]
+        return out
+
+    def _check_params(self) -> None:
+        if not self.inputs or not all(isinstance(c, str) for c in self.inputs):
+            raise ConfigError(f"inputs: expected a non-empty sequence of signal names, got {self.inputs!r}")
+        if len(set(self.inputs)) != len(self.inputs):
+            raise ConfigError(f"inputs: expected distinct names, got {list(self.inputs)}")
+        truth = [c for c in self.inputs if c in TRUTH_JOINT_FIELDS]
+        if truth:
+            raise ConfigError(f"inputs: {truth} are ground truth, which a robot does not measure; expected "
+                              f"measured signals such as {list(MEASURED_JOINT_FIELDS)}, an extra, or 'level'")
+        for name in ("n_points", "epochs", "batch_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ConfigError(f"{name}: expected a positive integer, got {v!r}")
+        v = self.max_train_samples
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
+            raise ConfigError(f"max_train_samples: expected an integer >= 2, got {v!r}")
+        if self.spacing_s is None:
+            v = self.spacing
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ConfigError(f"spacing: expected a positive integer number of samples, got {v!r}")
+        elif not (isinstance(self.spacing_s, (int, float)) and math.isfinite(self.spacing_s) and self.spacing_s > 0):
+            raise ConfigError(f"spacing_s: expected a positive duration [s] or None, got {self.spacing_s!r}")
+        if not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in self.hidden):
+            raise ConfigError(f"hidden: expected a sequence of positive layer widths, got {self.hidden!r}")
+        if not (isinstance(self.lr, (int, float)) and self.lr > 0):
+            raise ConfigError(f"lr: expected a positive learning rate, got {self.lr!r}")
+        if not (isinstance(self.l2, (int, float)) and self.l2 >= 0):
+            raise ConfigError(f"l2: expected a penalty weight >= 0, got {self.l2!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise ConfigError(f"seed: expected an integer, got {self.seed!r}")
+
+    # ------------------------------------------------------------ features
+    def _raw(self, rec: Recording) -> np.ndarray:
+        """The recording's inputs, shape (N, nj, n_channels), float64, finite."""
+        name = rec.meta.get("name", "?")
+        cols = []
+        for c in self.inputs:
+            if c == LEVEL:
+                if rec.stiffness_level is None:
+                    raise SignalError(f"recording {name!r} has no signal 'level' (stiffness_level), "
+                                      f"which this TorqueEstimator needs")
+                v = rec.stiffness_level
+            else:
+                v = rec.signal(c)
+            a = np.asarray(v, dtype=np.float64)
+            if a.shape != (rec.n_samples, rec.n_joints):
+                raise DimensionError(f"recording {name!r}: input {c!r}: expected shape "
+                                     f"({rec.n_samples}, {rec.n_joints}), got {a.shape}")
+            cols.append(a)
+        raw = np.stack(cols, axis=2)
+        bad = ~np.isfinite(raw)
+        if bad.any():
+            k, j, c = np.argwhere(bad)[0]
+            raise NonFiniteError(f"recording {name!r}: expected finite inputs, got {raw[k, j, c]} in "
+                                 f"{self.inputs[c]!r} at sample {k}, joint {j}")
+        return raw
+
+    def _features(self, raw: np.ndarray) -> np.ndarray:
+        """Normalised, clipped and grid-rounded inputs, same shape as ``raw`` (elementwise: rows or batches)."""
+        return self._infer.prepare_inputs((raw - self.in_mean_) / self.in_std_)
+
+    # ----------------------------------------------------------------- fit
+    def fit(self, recordings: Recording | Sequence[Recording],
+            targets: np.ndarray | Sequence[np.ndarray]) -> "TorqueEstimator":
+        """Train on collision-free recordings and their per-joint targets; returns self.
+
+        Parameters
+        ----------
+        recordings : Recording or sequence of Recording
+            Collision-free training recordings, all at the same rate and joint count.
+        targets : ndarray or sequence of ndarray
+            One float array of shape (N_i, nj) per recording (the signal to
+            predict: e.g. ``tau_J``, or a model's residual).
+
+        Raises
+        ------
+        TrainingDataError
+            No recordings, a different number of targets, different sampling
+            rates or joint counts, a recording with a labelled collision
+            (``label == 1`` anywhere), or fewer than 2 complete windows in all.
+        DimensionError, NonFiniteError
+            A target of the wrong shape, or holding NaN or inf; an input of the wrong shape.
+        SignalError
+            A recording lacks an input.
+        """
+        self._check_params()
+        if isinstance(recordings, Recording) and isinstance(targets, np.ndarray):
+            targets = [targets]
+        recs = as_recording_list(recordings)
+        if isinstance(targets, np.ndarray) or not isinstance(targets, Sequence):
+            raise TrainingDataError(f"targets: expected a list of arrays, one per recording, "
+                                    f"got {type(targets).__name__}")
+        if len(targets) != len(recs):
+            raise TrainingDataError(f"targets: expected one array per recording ({len(recs)}), got {len(targets)}")
+        fs, nj = recs[0].fs, recs[0].n_joints
+        for r in recs:
+            if r.fs != fs:
+                raise TrainingDataError(f"recording {r.meta.get('name', '?')!r}: expected fs={fs} Hz like the "
+                                        f"first, got {r.fs}")
+            if r.n_joints != nj:
+                raise TrainingDataError(f"recording {r.meta.get('name', '?')!r}: expected {nj} joints like the "
+                                        f"first, got {r.n_joints}")
+            if r.label is not None and r.label.any():
+                raise TrainingDataError(
+                    f"recording {r.meta.get('name', '?')!r}: expected collision-free training data, got "
+                    f"{r.n_events} labelled collision event(s); train on vsadyn.collision_free_segments(rec)"
+                )
+        ys = [check_joint_array(f"targets[{i}]", y, r.n_samples, nj) for i, (r, y) in enumerate(zip(recs, targets))]
+        spacing = max(1, int(round(self.spacing_s * fs))) if self.spacing_s is not None else int(self.spacing)
+        spec = WindowSpec(int(self.n_points), spacing)
+        raws = [self._raw(r) for r in recs]
+
+        # window end indices (complete windows only) into the concatenation of the recordings
+        starts = np.cumsum([0] + [a.shape[0] for a in raws])
+        ends = np.concatenate([np.arange(s + spec.span - 1, s + a.shape[0], dtype=np.int64)
+                               for s, a in zip(starts[:-1], raws)])
+        if ends.size < 2:
+            raise TrainingDataError(f"expected at least 2 complete windows of {spec.span} samples "
+                                    f"({spec.n_points} points at spacing {spec.spacing}) in the training "
+                                    f"recordings, got {ends.size}")
+        m = int(self.max_train_samples)
+        if ends.size > m:
+            ends = ends[(np.arange(m, dtype=np.int64) * ends.size) // m]
+
+        allraw = np.concatenate(raws)
+        ally = np.concatenate(ys)
+        in_mean, in_sd = allraw.mean(axis=0), allraw.std(axis=0)
+        in_std = np.where(in_sd > 0, in_sd, 1.0)
+        out_mean, out_sd = ally.mean(axis=0), ally.std(axis=0)
+        out_std = np.where(out_sd > 0, out_sd, 1.0)
+        z = np.clip((allraw - in_mean) / in_std, -INPUT_CLIP, INPUT_CLIP).reshape(allraw.shape[0], -1)
+        X = z.astype(np.float32)[ends[:, None] + spec.offsets[None, :]].reshape(ends.size, -1)
+        Y = ((ally[ends] - out_mean) / out_std).astype(np.float32)
+        n_val = max(1, int(round(VAL_FRACTION * ends.size)))
+        n_val = min(n_val, ends.size - 1)
+
+        net = seeded_model(lambda: _build_net(X.shape[1], self.hidden, nj), int(self.seed))
+        hist, best = self._train(net, X[:-n_val], Y[:-n_val], X[-n_val:], Y[-n_val:])
+        # the learned attributes are set together, once training has succeeded
+        self.in_mean_, self.in_std_, self.out_mean_, self.out_std_ = in_mean, in_std, out_mean, out_std
+        self.history_, self.best_epoch_ = hist, best
+        self.window_, self.n_joints_, self.fs_ = spec, int(nj), float(fs)
+        self.n_train_windows_, self.n_val_windows_ = int(ends.size - n_val), int(n_val)
+        self._set_net(net)
+        vend = ends[-n_val:]
+        xv = self._infer.prepare_inputs(z[vend[:, None] + spec.offsets[None, :]].reshape(n_val, -1))
+        pred = self._infer.forward(xv) * self.out_std_ + self.out_mean_
+        self.val_rmse_ = np.sqrt(np.mean((pred - ally[vend]) ** 2, axis=0))
+        # the error of predicting the training mean on the same windows: what the network has to beat
+        self.val_target_rms_ = np.sqrt(np.mean((ally[vend] - self.out_mean_) ** 2, axis=0))
+        return self
+
+    def _train(self, net: nn.Sequential, X: np.ndarray, Y: np.ndarray, Xv: np.ndarray,
+               Yv: np.ndarray) -> tuple[dict[str, list[float]], int]:
+        """Adam on MSE + L2, keeping the best validation epoch; returns the history and that epoch."""
+        from tqdm.auto import tqdm
+
+        Xt, Yt = torch.from_numpy(X), torch.from_numpy(Y)
+        Xvt, Yvt = torch.from_numpy(Xv), torch.from_numpy(Yv)
+        n, bs = Xt.shape[0], int(self.batch_size)
+        gen = torch.Generator().manual_seed(int(self.seed))
+        weights = [p for name, p in net.named_parameters() if name.endswith("weight")]
+        opt = torch.optim.Adam(net.parameters(), lr=float(self.lr))
+        hist: dict[str, list[float]] = {"train": [], "val": []}
+        best, best_val, best_state = 0, math.inf, None
+        with torch_threads(self.n_threads), _deterministic():
+            bar = tqdm(range(int(self.epochs)), desc="TorqueEstimator", disable=not self.progress, leave=False)
+            for epoch in bar:
+                net.train()
+                perm = torch.randperm(n, generator=gen)
+                total = 0.0
+                for i in range(0, n, bs):
+                    idx = perm[i:i + bs]
+                    mse = F.mse_loss(net(Xt[idx]), Yt[idx])
+                    loss = mse + self.l2 * sum((w * w).sum() for w in weights) if self.l2 else mse
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    total += float(mse.detach()) * idx.numel()
+                net.eval()
+                with torch.inference_mode():
+                    val = float(F.mse_loss(net(Xvt), Yvt))
+                hist["train"].append(total / n)
+                hist["val"].append(val)
+                if val < best_val or best_state is None:
+                    best, best_val = epoch, val
+                    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+                bar.set_postfix(train=f"{total / n:.4f}", val=f"{val:.4f}")
+        net.load_state_dict(best_state)
+        return hist, best
+
+    def _set_net(self, net: nn.Sequential) -> None:
+        self.net_ = net.eval()
+        self._infer = _ExactMLP(self.net_)
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_parameters_(self) -> int:
+        check_is_fitted(self, "net_")
+        return int(sum(p.numel() for p in self.net_.parameters()))
+
+    # ------------------------------------------------------------- predict
+    def _check_recording(self, rec: Recording) -> None:
+        if not isinstance(rec, Recording):
+            raise TypeError(f"expected a vsadyn.Recording, got {type(rec).__name__}")
+        name = rec.meta.get("name", "?")
+        if rec.n_joints != self.n_joints_:
+            raise DimensionError(f"recording {name!r}: expected {self.n_joints_} joints as in training, "
+                                 f"got {rec.n_joints}")
+        if rec.fs != self.fs_:
+            raise TimeAxisError(f"recording {name!r}: expected fs={self.fs_} Hz as in training, got {rec.fs}")
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        """Predicted target per sample, shape (N, nj), float64 (causal; edge padding at the start).
+
+        Every row is taken as received (see the module docstring on dropped
+        samples). Raises `NotFittedError` before `fit`, `DimensionError` for
+        another joint count, `TimeAxisError` for another sampling rate and
+        `SignalError` for a missing input.
+        """
+        check_is_fitted(self, "net_")
+        self._check_recording(recording)
+        feats = self._features(self._raw(recording))
+        n = feats.shape[0]
+        flat = feats.reshape(n, -1)
+        out = np.empty((n, self.n_joints_), dtype=np.float64)
+        offs = self.window_.offsets
+        for a in range(0, n, _PREDICT_CHUNK):
+            b = min(n, a + _PREDICT_CHUNK)
+            idx = np.maximum(np.arange(a, b)[:, None] + offs[None, :], 0)
+            out[a:b] = self._infer.forward(flat[idx].reshape(b - a, -1))
+        return out * self.out_std_ + self.out_mean_
+
+    def predict_stream(self, recording: Recording) -> np.ndarray:
+        """Predictions of `stream` over a whole recording, shape (N, nj) (slow; for checks).
+
+        Rows before the first good sample are NaN.
+        """
+        s = self.stream()
+        out = np.full((recording.n_samples, self.n_joints_), np.nan)
+        for k, x in enumerate(recording.samples()):
+            y = s.step(x)
+            if y is not None:
+                out[k] = y
+        return out
+
+    def stream(self) -> "EstimatorStream":
+        """A fresh streaming form of this fitted estimator."""
+        check_is_fitted(self, "net_")
+        return EstimatorStream(self)
+
+    # --------------------------------------------------------- checkpoints
+    def _checkpoint(self) -> dict[str, Any]:
+        check_is_fitted(self, "net_")
+        ck = {
+            "format": ESTIMATOR_FORMAT,
+            "version": ESTIMATOR_VERSION,
+            "params": self.get_params(),
+            "n_joints": int(self.n_joints_),
+            "fs": float(self.fs_),
+            "window": {"n_points": int(self.window_.n_points), "spacing": int(self.window_.spacing)},
+            "in_mean": torch.from_numpy(np.array(self.in_mean_, dtype=np.float64)),
+            "in_std": torch.from_numpy(np.array(self.in_std_, dtype=np.float64)),
+            "out_mean": torch.from_numpy(np.array(self.out_mean_, dtype=np.float64)),
+            "out_std": torch.from_numpy(np.array(self.out_std_, dtype=np.float64)),
+            "history": {k: [float(v) for v in vs] for k, vs in self.history_.items()},
+            "best_epoch": int(self.best_epoch_),
+            "val_rmse": torch.from_numpy(np.array(self.val_rmse_, dtype=np.float64)),
+            "n_train_windows": int(self.n_train_windows_),
+            "n_val_windows": int(self.n_val_windows_),
+            "state_dict": {k: v.detach().clone() for k, v in self.net_.state_dict().items()},
+        }
+        ck["sha256"] = checkpoint_digest(ck)
+        return ck
+
+    def save(self, path: str | Path) -> Path:
+        """Write a checkpoint atomically (format ``learned.estimator``, version 1); returns the path."""
+        buf = io.BytesIO()
+        torch.save(self._checkpoint(), buf)
+        return atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TorqueEstimator":
+        """An estimator rebuilt from a checkpoint written by `save`; it predicts identically.
+
+        Raises `CheckpointError` for a missing, truncated or corrupted file,
+        another format or version, missing entries, or weights or
+        normalisation whose shapes do not match the stored architecture.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: no such checkpoint file")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for foreign or damaged files
+            first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
+            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
+                                  f"{type(exc).__name__}: {first}") from exc
+        if not isinstance(ck, dict) or ck.get("format") != ESTIMATOR_FORMAT:
+            found = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
+            raise CheckpointError(f"{path}: expected a {ESTIMATOR_FORMAT} checkpoint, got {found!r}")
+        if ck.get("version") != ESTIMATOR_VERSION:
+            raise CheckpointError(f"{path}: expected {ESTIMATOR_FORMAT} version {ESTIMATOR_VERSION}, "
+                                  f"got {ck.get('version')!r}")
+        need = ("params", "n_joints", "fs", "window", "in_mean", "in_std", "out_mean", "out_std", "state_dict",
+                "sha256")
+        missing = [k for k in need if k not in ck]
+        if missing:
+            raise CheckpointError(f"{path}: checkpoint lacks {missing}")
+        try:
+            digest = checkpoint_digest(ck)
+        except (AttributeError, TypeError) as exc:
+            raise CheckpointError(f"{path}: expected tensors for the weights and the normalisation: {exc}") from exc
+        if digest != ck["sha256"]:
+            raise CheckpointError(f"{path}: the weights' checksum does not match (corrupted file)")
+        try:
+            est = cls(**ck["params"])
+            est._check_params()
+            nj, fs = int(ck["n_joints"]), float(ck["fs"])
+            spec = WindowSpec(int(ck["window"]["n_points"]), int(ck["window"]["spacing"]))
+        except (TypeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"{path}: invalid settings in checkpoint: {exc}") from exc
+        nc = est.n_channels
+        n_in = nj * nc * spec.n_points
+        net = _build_net(n_in, est.hidden, nj)
+        try:
+            net.load_state_dict(ck["state_dict"])
+        except (RuntimeError, TypeError, AttributeError) as exc:
+            first = str(exc).strip().split("\n")[0][:200]
+            raise CheckpointError(
+                f"{path}: weights do not match the stored architecture ({n_in} inputs = {nj} joints x {nc} "
+                f"channels x {spec.n_points} points, hidden {list(est.hidden)}, {nj} outputs): {first}"
+            ) from exc
+        if not all(torch.isfinite(v).all() for v in net.state_dict().values()):
+            raise CheckpointError(f"{path}: expected finite weights")
+        norm = {}
+        for key, shape in (("in_mean", (nj, nc)), ("in_std", (nj, nc)), ("out_mean", (nj,)), ("out_std", (nj,))):
+            v = ck[key]
+            if not isinstance(v, torch.Tensor) or tuple(v.shape) != shape:
+                got = tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__
+                raise CheckpointError(f"{path}: {key}: expected shape {shape}, got {got}")
+            a = v.numpy().astype(np.float64)
+            if not np.all(np.isfinite(a)) or (key.endswith("std") and not np.all(a > 0)):
+                raise CheckpointError(f"{path}: {key}: expected finite values (positive for a std)")
+            norm[key] = a
+        est.in_mean_, est.in_std_ = norm["in_mean"], norm["in_std"]
+        est.out_mean_, est.out_std_ = norm["out_mean"], norm["out_std"]
+        est.window_, est.n_joints_, est.fs_ = spec, nj, fs
+        hist = ck.get("history") or {"train": [], "val": []}
+        est.history_ = {k: [float(x) for x in v] for k, v in hist.items()}
+        est.best_epoch_ = int(ck.get("best_epoch", 0))
+        vr = ck.get("val_rmse")
+        est.val_rmse_ = vr.numpy().astype(np.float64) if isinstance(vr, torch.Tensor) else np.full(nj, np.nan)
+        est.n_train_windows_ = int(ck.get("n_train_windows", 0))
+        est.n_val_windows_ = int(ck.get("n_val_windows", 0))
+        try:
+            est._set_net(net)
+        except ConfigError as exc:
+            raise CheckpointError(f"{path}: {exc}") from exc
+        return est
+
+
+# ------------------------------------------------------------------- stream
+
+
+class EstimatorStream:
+    """Streaming form of a fitted `TorqueEstimator`: one `Sample` in, one prediction out.
+
+    Keeps the last ``span`` normalised input rows in a ring buffer (each row
+    written twice, so that the window is one strided slice) and evaluates the
+    window ending at the new sample with the same exact numpy inference as
+    `TorqueEstimator.predict`: on a recording without dropped samples, ``step``
+    returns ``predict``'s rows bit for bit. The first good sample fills the
+    whole buffer (edge padding, as in ``predict``).
+
+    A sample with ``valid == False``, a missing input, an input of the wrong
+    shape or a non-finite value does not enter the buffer: ``fault`` becomes
+    True and ``step`` returns the previous prediction (None before the first
+    good sample). The next good sample clears ``fault``.
+
+    Attributes
+    ----------
+    fault : bool
+        True after a bad sample, until the next good one.
+    prediction : tuple of float or None
+        The last prediction returned (nj floats), None before the first good sample.
+
+    The stream holds its own copy of the estimator's constants: refitting the
+    estimator does not change a stream made before.
+    """
+
+    def __init__(self, est: TorqueEstimator) -> None:
+        self._infer = est._infer
+        self._in_mean, self._in_std = est.in_mean_, est.in_std_
+        self._inputs = est.inputs
+        self._nj, self._nc = est.n_joints_, est.n_channels
+        self._span = est.window_.span
+        self._spacing = est.window_.spacing
+        self._out_std, self._out_mean = est.out_std_, est.out_mean_
+        self._fields = tuple(name in MEASURED_JOINT_FIELDS for name in self._inputs)
+        self._row = np.empty((self._nj, self._nc), dtype=np.float64)
+        self._buf = np.empty((2 * self._span, self._nj * self._nc), dtype=np.float64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: the next good sample starts a new padded window."""
+        self._pos = -1
+        self.fault = False
+        self.prediction: tuple[float, ...] | None = None
+
+    def _read(self, sample: Sample) -> np.ndarray | None:
+        """The sample's raw inputs, shape (nj, n_channels), or None if one is missing, misshapen or non-finite."""
+        if not sample.valid:
+            return None
+        row, nj = self._row, self._nj
+        for c, (name, is_field) in enumerate(zip(self._inputs, self._fields)):
+            if name == LEVEL:
+                v = sample.stiffness_level
+            elif is_field:
+                v = getattr(sample, name)
+            else:
+                v = sample.extras.get(name)
+            if v is None:
+                return None
+            try:
+                a = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError):
+                return None
+            if a.shape != (nj,):
+                return None
+            row[:, c] = a
+        if not np.isfinite(row).all():
+            return None
+        return row
+
+    def step(self, sample: Sample) -> tuple[float, ...] | None:
+        """Advance by one sample; the prediction for it (nj floats), see the class docstring for faults."""
+        raw = self._read(sample)
+        if raw is None:
+            self.fault = True
+            return self.prediction
+        row = self._infer.prepare_inputs((raw - self._in_mean) / self._in_std).reshape(-1)  # as `_features`
+        span, buf = self._span, self._buf
+        if self._pos < 0:
+            buf[:] = row
+            self._pos = 0
+        else:
+            self._pos = (self._pos + 1) % span
+            buf[self._pos] = row
+            buf[self._pos + span] = row
+        p = self._pos
+        x = buf[p + 1:p + 1 + span:self._spacing].reshape(1, -1)
+        y = self._infer.forward(x)[0] * self._out_std + self._out_mean
+        self.fault = False
+        self.prediction = tuple(y.tolist())
+        return self.prediction

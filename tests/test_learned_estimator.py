@@ -1,0 +1,387 @@
+"""`learned.estimator`: the causal torque estimator trained on collision-free data.
+
+The recordings here are built in the test from closed-form signals (no
+simulator): a 1-joint pendulum-like arm whose target is an exactly known
+function of the inputs, and a 2-joint arm for the stream, causality, seed,
+checkpoint and bad-input checks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from learned import EstimatorStream, TorqueEstimator
+from learned.estimator import _PREDICT_CHUNK, ESTIMATOR_FORMAT, INPUT_CLIP, _build_net, checkpoint_digest
+from vsadyn import (
+    CheckpointError,
+    ConfigError,
+    DimensionError,
+    NonFiniteError,
+    NotFittedError,
+    Recording,
+    SignalError,
+    TimeAxisError,
+    TrainingDataError,
+)
+
+torch.set_num_threads(1)
+
+#: the pendulum-like target: a * ddq_ref + b * sin(q) + c * tanh(dq / 0.01) [N m]
+A, B, C = 0.4, 3.0, 0.6
+#: the estimator must predict the held-out target to this fraction of its standard deviation
+PHYSICS_RMSE_FRACTION = 0.10
+
+
+def _multisine(t: np.ndarray, rng: np.random.Generator, nj: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration of a sum of three sines per joint (exact derivatives)."""
+    f = rng.uniform(0.15, 0.8, (3, nj))
+    a = rng.uniform(0.2, 0.6, (3, nj))
+    ph = rng.uniform(0.0, 2 * np.pi, (3, nj))
+    w = 2 * np.pi * f
+    arg = w[None] * t[:, None, None] + ph[None]
+    q = (a[None] * np.sin(arg)).sum(axis=1)
+    dq = (a[None] * w[None] * np.cos(arg)).sum(axis=1)
+    ddq = -(a[None] * w[None] ** 2 * np.sin(arg)).sum(axis=1)
+    return q, dq, ddq
+
+
+def pendulum(duration: float, seed: int, fs: float = 200.0, noise: float = 0.02) -> tuple[Recording, np.ndarray]:
+    """A 1-joint recording and its clean target ``A ddq_ref + B sin(q) + C tanh(dq / 0.01)``.
+
+    ``tau_J`` is the clean target plus Gaussian noise of ``noise`` N m.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(round(duration * fs))) / fs
+    q_ref, dq_ref, ddq_ref = _multisine(t, rng, 1)
+    q = q_ref + rng.normal(0.0, 1e-4, q_ref.shape)
+    dq = dq_ref + rng.normal(0.0, 5e-3, dq_ref.shape)
+    clean = A * ddq_ref + B * np.sin(q) + C * np.tanh(dq / 0.01)
+    tau_J = clean + rng.normal(0.0, noise, clean.shape)
+    rec = Recording(t=t, q=q, dq=dq, tau_J=tau_J, q_ref=q_ref, dq_ref=dq_ref, ddq_ref=ddq_ref, fs=fs,
+                    meta={"name": f"pendulum-{seed}"})
+    return rec, clean
+
+
+def arm2(n: int, seed: int, fs: float = 200.0, levels: bool = True) -> Recording:
+    """A 2-joint recording with references, stiffness levels and an extra ``tau_model``; target ``tau_J``."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    q_ref, dq_ref, ddq_ref = _multisine(t, rng, 2)
+    q = q_ref + rng.normal(0.0, 1e-3, q_ref.shape)
+    dq = dq_ref + rng.normal(0.0, 1e-2, q_ref.shape)
+    tau_model = 0.3 * ddq_ref + 2.0 * np.cos(q)
+    tau_J = tau_model + 0.2 * np.tanh(dq / 0.05) + 0.1 * ddq_ref[:, ::-1] + rng.normal(0.0, 0.02, q.shape)
+    lv = np.where(t[:, None] < t[-1] / 2, 4, 2) * np.ones((1, 2), dtype=np.int8) if levels else None
+    return Recording(t=t, q=q, dq=dq, tau_J=tau_J, q_ref=q_ref, dq_ref=dq_ref, ddq_ref=ddq_ref,
+                     stiffness_level=lv, extras={"tau_model": tau_model}, fs=fs, meta={"name": f"arm2-{seed}"})
+
+
+def _replace(rec: Recording, **arrays) -> Recording:
+    """A copy of ``rec`` with some arrays replaced (``extras`` copied)."""
+    kw = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
+    kw["extras"] = dict(rec.extras)
+    kw.update(arrays)
+    return Recording(**kw)
+
+
+def _stream_all(est: TorqueEstimator, samples) -> np.ndarray:
+    s = est.stream()
+    return np.array([s.step(x) for x in samples], dtype=np.float64)
+
+
+INPUTS5 = ("q", "dq", "ddq_ref", "level", "tau_model")
+
+
+@pytest.fixture(scope="module")
+def train2() -> list[Recording]:
+    return [arm2(3000, seed=1), arm2(2000, seed=2)]
+
+
+@pytest.fixture(scope="module")
+def est5(train2) -> TorqueEstimator:
+    """Five inputs (a field, a reference, the level, an extra), 5 points spaced 3 samples apart."""
+    return TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                           seed=0, n_threads=1).fit(train2, [r.tau_J for r in train2])
+
+
+@pytest.fixture(scope="module")
+def est_default(train2) -> TorqueEstimator:
+    """The default layout (q, dq, dq_ref, ddq_ref; 8 points, spacing 1; (64, 64))."""
+    return TorqueEstimator(epochs=2, seed=3, n_threads=1).fit(train2, [r.tau_J for r in train2])
+
+
+@pytest.fixture(scope="module")
+def test2() -> Recording:
+    return arm2(_PREDICT_CHUNK + 904, seed=9)  # 5000 samples: crosses a chunk boundary of `predict`
+
+
+# ------------------------------------------------------------------ physics
+
+
+def test_learns_a_known_function_of_its_inputs():
+    train = [pendulum(40.0, seed=s) for s in (1, 2, 3)]
+    held_out, clean = pendulum(20.0, seed=4)
+    est = TorqueEstimator(epochs=30, batch_size=256, seed=0, n_threads=1)
+    est.fit([r for r, _ in train], [r.tau_J for r, _ in train])
+    pred = est.predict(held_out)
+    assert pred.shape == (held_out.n_samples, 1) and pred.dtype == np.float64
+    rmse = float(np.sqrt(np.mean((pred - clean) ** 2)))
+    assert rmse < PHYSICS_RMSE_FRACTION * float(np.std(clean)), (rmse, float(np.std(clean)))
+    # the validation figures are in target units and consistent with the held-out error's order
+    assert est.val_rmse_.shape == (1,) and 0 < est.val_rmse_[0] < 2 * PHYSICS_RMSE_FRACTION * np.std(clean)
+    assert len(est.history_["train"]) == len(est.history_["val"]) == 30
+    assert est.best_epoch_ == int(np.argmin(est.history_["val"]))
+
+
+def test_numpy_inference_follows_the_trained_network(est_default, test2):
+    """The exact fixed-point inference stays within 1e-4 target standard deviations of the float64 network."""
+    est = est_default
+    z = np.clip((est._raw(test2) - est.in_mean_) / est.in_std_, -INPUT_CLIP, INPUT_CLIP).reshape(test2.n_samples, -1)
+    idx = np.maximum(np.arange(test2.n_samples)[:, None] + est.window_.offsets[None, :], 0)
+    net = _build_net(z.shape[1] * est.window_.n_points, est.hidden, 2).double()
+    net.load_state_dict({k: v.double() for k, v in est.net_.state_dict().items()})
+    with torch.no_grad():
+        ref = net(torch.from_numpy(z[idx].reshape(test2.n_samples, -1))).numpy() * est.out_std_ + est.out_mean_
+    err = np.abs(est.predict(test2) - ref).max(axis=0) / est.out_std_
+    assert np.all(err < 1e-4), err
+
+
+# ------------------------------------------------------------------- stream
+
+
+@pytest.mark.parametrize("which", ["est5", "est_default"])
+def test_stream_equals_predict_bit_for_bit(which, request, test2):
+    est = request.getfixturevalue(which)
+    batch = est.predict(test2)
+    samples = list(test2.samples())
+    stream = _stream_all(est, samples)
+    assert stream.shape == batch.shape == (5000, 2)
+    assert np.array_equal(stream, batch)  # every sample, the padded start and the chunk boundary included
+    assert est.window_.span > 1 and not np.array_equal(batch[0], batch[est.window_.span])
+    # a reset stream starts over with a padded window
+    s = est.stream()
+    for x in samples[:50]:
+        s.step(x)
+    s.reset()
+    assert s.prediction is None and not s.fault
+    assert np.array_equal(np.array([s.step(x) for x in samples[100:400]]), est.predict(test2.slice(100, 400)))
+
+
+def test_spacing_in_seconds_is_converted_at_the_training_rate(train2):
+    est = TorqueEstimator(inputs=("q", "dq"), n_points=3, spacing_s=0.0149, hidden=(8,), epochs=1,
+                          n_threads=1).fit(train2[:1], [train2[0].tau_J])
+    assert est.window_.spacing == 3  # 0.0149 s at 200 Hz = 2.98 samples
+    assert np.array_equal(est.predict_stream(train2[1]), est.predict(train2[1]))
+
+
+def test_stream_step_returns_nj_floats(est5, test2):
+    s = est5.stream()
+    assert isinstance(s, EstimatorStream)
+    y = s.step(test2.sample(0))
+    assert isinstance(y, tuple) and len(y) == 2 and all(type(v) is float for v in y)
+
+
+# ---------------------------------------------------------------- causality
+
+
+def test_changing_the_future_does_not_change_the_past(est5, test2):
+    k = 1234
+    rng = np.random.default_rng(5)
+    later = _replace(test2, q=np.where(np.arange(test2.n_samples)[:, None] > k, test2.q + 0.3, test2.q),
+                     dq=np.concatenate([test2.dq[:k + 1], rng.normal(size=(test2.n_samples - k - 1, 2))]),
+                     extras={"tau_model": np.concatenate([test2.extras["tau_model"][:k + 1],
+                                                          np.zeros((test2.n_samples - k - 1, 2))])})
+    a, b = est5.predict(test2), est5.predict(later)
+    assert np.array_equal(a[:k + 1], b[:k + 1])
+    assert not np.array_equal(a[k + 1:], b[k + 1:])
+    # a recording cut after k predicts the same up to k
+    assert np.array_equal(est5.predict(test2.slice(0, k + 1)), a[:k + 1])
+
+
+# ------------------------------------------------------------------- seeds
+
+
+def test_same_seed_same_weights_other_seed_other_weights(train2, est5, test2):
+    again = TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                            seed=0, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    for k, v in est5.net_.state_dict().items():
+        assert torch.equal(v, again.net_.state_dict()[k]), k
+    assert np.array_equal(est5.predict(test2), again.predict(test2))
+    assert est5.history_ == again.history_
+    other = TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                            seed=1, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    assert not torch.equal(est5.net_[0].weight, other.net_[0].weight)
+    assert not np.array_equal(est5.predict(test2), other.predict(test2))
+
+
+def test_max_train_samples_takes_an_even_subset(train2):
+    est = TorqueEstimator(inputs=("q",), n_points=4, hidden=(4,), epochs=1, max_train_samples=500,
+                          n_threads=1).fit(train2, [r.tau_J for r in train2])
+    assert est.n_train_windows_ + est.n_val_windows_ == 500 and est.n_val_windows_ == 50
+    full = TorqueEstimator(inputs=("q",), n_points=4, hidden=(4,), epochs=1, n_threads=1).fit(
+        train2, [r.tau_J for r in train2])
+    assert full.n_train_windows_ + full.n_val_windows_ == (3000 - 3) + (2000 - 3)
+
+
+# ------------------------------------------------------------- checkpoints
+
+
+def test_save_load_round_trip(est5, test2, tmp_path):
+    path = est5.save(tmp_path / "sub" / "est.pt")
+    assert path.is_file() and not list(path.parent.glob(".*.tmp"))
+    back = TorqueEstimator.load(path)
+    assert back.get_params() == est5.get_params()
+    assert back.window_ == est5.window_ and back.n_joints_ == 2 and back.fs_ == est5.fs_
+    assert back.history_ == est5.history_ and back.best_epoch_ == est5.best_epoch_
+    np.testing.assert_array_equal(back.val_rmse_, est5.val_rmse_)
+    pred = est5.predict(test2)
+    assert np.array_equal(back.predict(test2), pred)
+    assert np.array_equal(_stream_all(back, list(test2.samples())[:600]), pred[:600])
+    ck = torch.load(path, weights_only=True)
+    assert ck["format"] == ESTIMATOR_FORMAT and ck["version"] == 1
+
+
+def test_bad_checkpoints_raise_checkpoint_error(est5, tmp_path):
+    good = est5.save(tmp_path / "good.pt")
+    data = good.read_bytes()
+    with pytest.raises(CheckpointError, match="no such checkpoint file"):
+        TorqueEstimator.load(tmp_path / "missing.pt")
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated, corrupted"):
+        TorqueEstimator.load(cut)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(np.random.default_rng(0).bytes(4000))
+    with pytest.raises(CheckpointError, match="truncated, corrupted"):
+        TorqueEstimator.load(junk)
+    flipped = bytearray(data)
+    at = data.find(est5.net_[0].weight.detach().numpy().tobytes()[:64])  # inside the first layer's weights
+    assert at > 0
+    flipped[at:at + 64] = bytes(64)
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(bytes(flipped))
+    with pytest.raises(CheckpointError, match="checksum does not match"):
+        TorqueEstimator.load(bad)
+
+    ck = torch.load(good, weights_only=True)
+
+    def variant(name, **changes):  # a consistent file (checksum updated) with other contents
+        p = tmp_path / f"{name}.pt"
+        new = {**ck, **changes}
+        new["sha256"] = checkpoint_digest(new)
+        torch.save(new, p)
+        return p
+
+    with pytest.raises(CheckpointError, match="expected a learned.estimator checkpoint, got 'learned.checkpoint'"):
+        TorqueEstimator.load(variant("other", format="learned.checkpoint"))
+    with pytest.raises(CheckpointError, match="expected learned.estimator version 1, got 2"):
+        TorqueEstimator.load(variant("v2", version=2))
+    sd = dict(ck["state_dict"])
+    sd["0.weight"] = torch.zeros(32, 7)
+    with pytest.raises(CheckpointError, match="weights do not match the stored architecture"):
+        TorqueEstimator.load(variant("shape", state_dict=sd))
+    with pytest.raises(CheckpointError, match="weights do not match the stored architecture"):
+        TorqueEstimator.load(variant("hidden", params={**ck["params"], "hidden": [32, 32]}))
+    with pytest.raises(CheckpointError, match=r"in_std: expected shape \(2, 5\)"):
+        TorqueEstimator.load(variant("norm", in_std=torch.ones(2, 4, dtype=torch.float64)))
+    with pytest.raises(CheckpointError, match="lacks"):
+        TorqueEstimator.load(_without(tmp_path, ck, "state_dict"))
+    plain = tmp_path / "plain.pt"
+    torch.save([1, 2, 3], plain)
+    with pytest.raises(CheckpointError, match="expected a learned.estimator checkpoint"):
+        TorqueEstimator.load(plain)
+
+
+def _without(tmp_path, ck: dict, key: str):
+    p = tmp_path / f"without-{key}.pt"
+    torch.save({k: v for k, v in ck.items() if k != key}, p)
+    return p
+
+
+# --------------------------------------------------------------- bad inputs
+
+
+def test_bad_inputs_raise_specific_errors(train2, est5):
+    rec = train2[0]
+    small = dict(inputs=("q", "dq"), n_points=3, hidden=(4,), epochs=1, n_threads=1)
+    nan = rec.tau_J.copy()
+    nan[17, 1] = np.nan
+    with pytest.raises(NonFiniteError, match=r"targets\[0\]: expected finite values, got nan at sample 17, joint 1"):
+        TorqueEstimator(**small).fit([rec], [nan])
+    with pytest.raises(DimensionError, match=r"targets\[0\]: expected shape \(3000, 2\), got \(3000, 1\)"):
+        TorqueEstimator(**small).fit([rec], [rec.tau_J[:, :1]])
+    with pytest.raises(DimensionError, match=r"targets\[0\]: expected shape \(3000, 2\), got \(2999, 2\)"):
+        TorqueEstimator(**small).fit([rec], [rec.tau_J[1:]])
+    with pytest.raises(TrainingDataError, match="expected at least one training recording"):
+        TorqueEstimator(**small).fit([], [])
+    with pytest.raises(TrainingDataError, match=r"expected one array per recording \(2\), got 1"):
+        TorqueEstimator(**small).fit(train2, [rec.tau_J])
+    other_rate = _replace(train2[1], t=train2[1].t / 2, fs=400.0)
+    with pytest.raises(TrainingDataError, match="expected fs=200.0 Hz like the first, got 400.0"):
+        TorqueEstimator(**small).fit([rec, other_rate], [rec.tau_J, other_rate.tau_J])
+    hit = _replace(rec, label=(np.arange(rec.n_samples) // 100 == 7).astype(np.int8))
+    with pytest.raises(TrainingDataError, match="expected collision-free training data, got 1 labelled"):
+        TorqueEstimator(**small).fit([hit], [rec.tau_J])
+    with pytest.raises(SignalError, match="no signal 'theta'"):
+        TorqueEstimator(inputs=("q", "theta"), epochs=1).fit([rec], [rec.tau_J])
+    nolevel = _replace(rec, stiffness_level=None)
+    with pytest.raises(SignalError, match="no signal 'level'"):
+        TorqueEstimator(inputs=("q", "level"), epochs=1).fit([nolevel], [rec.tau_J])
+    with pytest.raises(SignalError, match="no signal 'level'"):
+        est5.predict(nolevel)
+    with pytest.raises(ConfigError, match="ground truth"):
+        TorqueEstimator(inputs=("q", "tau_ext"), epochs=1).fit([rec], [rec.tau_J])
+    with pytest.raises(ConfigError, match="hidden: expected"):
+        TorqueEstimator(hidden=(0,), epochs=1).fit([rec], [rec.tau_J])
+    with pytest.raises(TrainingDataError, match="at least 2 complete windows"):
+        TorqueEstimator(**small).fit([rec.slice(0, 3)], [rec.tau_J[:3]])
+    # prediction: another joint count, another rate, not fitted
+    q3 = np.zeros((50, 3))
+    three = Recording(t=np.arange(50) / 200.0, q=q3, dq=q3, fs=200.0, meta={"name": "three"})
+    with pytest.raises(DimensionError, match="recording 'three': expected 2 joints as in training, got 3"):
+        est5.predict(three)
+    with pytest.raises(TimeAxisError, match="expected fs=200.0 Hz as in training"):
+        est5.predict(other_rate)
+    fresh = TorqueEstimator()
+    with pytest.raises(NotFittedError, match="not fitted yet"):
+        fresh.predict(rec)
+    with pytest.raises(NotFittedError, match="not fitted yet"):
+        fresh.stream()
+    with pytest.raises(NotFittedError):
+        fresh.save("never.pt")
+
+
+# ---------------------------------------------------------- dropped samples
+
+
+def test_stream_faults_on_a_bad_sample_and_recovers(est5, test2):
+    samples = list(test2.samples())
+    s = est5.stream()
+    dropped = dataclasses.replace(samples[0], valid=False)
+    assert s.step(dropped) is None and s.fault  # nothing to hold before the first good sample
+    out = [s.step(x) for x in samples[:300]]
+    assert not s.fault
+    k = 300
+    prev = out[-1]
+    bad = [dataclasses.replace(samples[k], valid=False),
+           dataclasses.replace(samples[k], q=np.array([np.nan, 0.0])),
+           dataclasses.replace(samples[k], dq=np.zeros(3)),
+           dataclasses.replace(samples[k], extras={}),
+           dataclasses.replace(samples[k], stiffness_level=None)]
+    for x in bad:
+        assert s.step(x) == prev and s.fault  # the previous prediction, held
+    y = s.step(samples[k + 1])
+    assert not s.fault and y is not None and y != prev
+    rest = [y] + [s.step(x) for x in samples[k + 2:600]]
+    # the bad samples did not enter the buffer: the stream equals predict on the recording without sample k
+    keep = np.r_[0:k, k + 1:600]
+    cut = Recording(t=test2.t[keep], q=test2.q[keep], dq=test2.dq[keep], ddq_ref=test2.ddq_ref[keep],
+                    stiffness_level=test2.stiffness_level[keep], extras={"tau_model": test2.extras["tau_model"][keep]},
+                    fs=test2.fs)
+    ref = est5.predict(cut)
+    assert np.array_equal(np.array(out), ref[:k])
+    assert np.array_equal(np.array(rest), ref[k:])

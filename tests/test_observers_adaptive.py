@@ -1,0 +1,184 @@
+"""The adaptive detectors of `observers.adaptive` on Pinocchio's sample manipulator (no simulator involved).
+
+The arm follows smooth joint trajectories; tau_J is computed from the true
+inverse dynamics with Pinocchio's RNEA plus a model error the detector does
+not know (an offset and its slow drift), and, where a test says so, minus a
+constant external torque. The physics each test checks:
+
+- the compensation absorbs a drift (next to no alarm in free motion where
+  the plain momentum observer alarms all the time);
+- it does **not** learn a collision away: a 2 s constant external torque is
+  detected at its onset and the alarm holds until the torque ends;
+- the RLS recovers a known offset (an independent least-squares value);
+- the bias Kalman filter's free-mode bias converges to a constant model error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from observers import AdaptiveResidualDetector, BiasKalmanDetector, MomentumObserverDetector
+from vsadyn import ConfigError, Recording, check_detector
+
+FS = 1000.0
+NOISE = 0.05  # joint-torque noise [N m]
+
+
+def arm() -> pin.Model:
+    return pin.buildSampleModelManipulator()
+
+
+def run(model: pin.Model, seconds: float, seed: int, offset=None, drift_per_s=0.0, payload_kg=0.0,
+        tau_ext=None, ext_window=None) -> Recording:
+    """A smooth motion; tau_J = RNEA(q, q', q'') + payload gravity + offset(t) - tau_ext (model error and contact)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * FS)
+    t = np.arange(n) / FS
+    nv = model.nv
+    amp = rng.uniform(0.2, 0.6, nv)
+    w = rng.uniform(0.3, 0.8, nv)
+    ph = rng.uniform(0, 2 * np.pi, nv)
+    q = amp * np.sin(w * t[:, None] + ph)
+    dq = amp * w * np.cos(w * t[:, None] + ph)
+    ddq = -amp * w ** 2 * np.sin(w * t[:, None] + ph)
+    data = model.createData()
+    heavy = model.copy()
+    if payload_kg:
+        last = heavy.inertias[nv]
+        heavy.inertias[nv] = last + pin.Inertia(payload_kg, np.array([0.0, 0.0, 0.05]), np.eye(3) * 1e-5)
+    hdata = heavy.createData()
+    tau = np.empty((n, nv))
+    for k in range(n):
+        tau[k] = pin.rnea(heavy, hdata, q[k], dq[k], ddq[k])
+    if offset is not None:
+        tau += np.asarray(offset) + drift_per_s * t[:, None]
+    label = np.zeros(n, dtype=np.int8)
+    if tau_ext is not None:
+        a, b = (int(x * FS) for x in ext_window)
+        tau[a:b] -= tau_ext
+        label[a:b] = 1
+    del data
+    noise = np.random.default_rng(seed + 1).normal(0.0, NOISE, (n, nv))
+    return Recording(t=t, q=q, dq=dq, tau_J=tau + noise, ddq_ref=ddq, label=label, fs=FS)
+
+
+@pytest.fixture(scope="module")
+def data():
+    model = arm()
+    calib = run(model, 20.0, seed=1)
+    # operation: an offset and its drift that the calibration never saw
+    drift = run(model, 20.0, seed=2, offset=np.full(model.nv, 0.05), drift_per_s=0.002)
+    ext = np.zeros(model.nv)
+    ext[1] = 3.0
+    hit = run(model, 12.0, seed=3, offset=np.full(model.nv, 0.05), drift_per_s=0.002, tau_ext=ext,
+              ext_window=(6.0, 8.0))
+    return {"model": model, "calib": calib, "drift": drift, "hit": hit}
+
+
+def adaptive(model, adapt=("offset",), **kw):
+    """A short memory (2 s) so that the tests' drift settles within seconds (the studies use 20 s)."""
+    return AdaptiveResidualDetector(model, adapt=adapt, time_constant_s=2.0, **kw)
+
+
+def test_compensation_absorbs_a_drift(data):
+    plain = MomentumObserverDetector(data["model"], threshold="constant").fit([data["calib"]])
+    det = adaptive(data["model"], threshold="constant").fit([data["calib"]])
+    settle = int(6.0 * FS)  # frozen for max_freeze_s = 3 s at the start, then a few RLS memories (2 s)
+    assert plain.predict(data["drift"])[settle:].mean() > 0.9  # the fixed model alarms nearly all the time
+    assert det.predict(data["drift"])[settle:].mean() < 0.05  # the envelope of 20 s of calibration, margin 1
+    e = det.compensated_residual(data["drift"])[settle:]
+    assert np.sqrt(np.mean(e ** 2)) < 0.2 * np.sqrt(np.mean(plain.residual(data["drift"])[settle:] ** 2))
+
+
+@pytest.mark.parametrize("make", [
+    lambda m: adaptive(m, threshold="constant"),
+    lambda m: adaptive(m, threshold="state"),
+    lambda m: BiasKalmanDetector(m, threshold="constant", q_b=6e-5),
+], ids=["adaptive-constant", "adaptive-state", "bias-kalman"])
+def test_a_held_contact_is_not_learned_away(data, make):
+    """A 2 s constant external torque: detected at its onset, the alarm not cleared before it ends."""
+    det = make(data["model"]).fit([data["calib"]])
+    dec = det.predict(data["hit"])
+    a, b = int(6.0 * FS), int(8.0 * FS)
+    onset = a + np.argmax(dec[a:b])
+    assert dec[a:b].any() and onset - a <= 30, f"detected {onset - a} samples after the onset"
+    assert dec[onset:b].all(), f"the alarm dropped {np.count_nonzero(~dec[onset:b])} times during the contact"
+
+
+def test_rls_recovers_a_known_offset():
+    """An offset step of 0.2 N m on every joint at rest: the compensation converges to it (nothing else moves)."""
+    model = arm()
+    q0 = np.full(model.nv, 0.3)
+    n = int(10 * FS)
+    g = pin.computeGeneralizedGravity(model, model.createData(), q0)
+    rng = np.random.default_rng(0)
+    calib = Recording(t=np.arange(n) / FS, q=np.tile(q0, (n, 1)), dq=np.zeros((n, model.nv)),
+                      tau_J=g + rng.normal(0, 0.01, (n, model.nv)), ddq_ref=np.zeros((n, model.nv)), fs=FS)
+    det = AdaptiveResidualDetector(model, adapt=("offset",), threshold="constant", time_constant_s=1.0,
+                                   features=("1",)).fit([calib])
+    shifted = Recording(t=calib.t, q=calib.q, dq=calib.dq, tau_J=calib.tau_J + 0.2, ddq_ref=calib.ddq_ref, fs=FS)
+    e = det.compensated_residual(shifted)
+    # the residual of the shifted data is 0.2 (observer response) minus the adapted offset: it returns to zero
+    assert abs(e[-1000:].mean()) < 0.01
+    assert det.theta0_.shape == (model.nv, 1)
+
+
+def test_bias_kalman_free_mode_absorbs_a_constant_error(data):
+    det = BiasKalmanDetector(data["model"], threshold="constant", q_b=6e-5).fit([data["calib"]])
+    rec = data["calib"]
+    shifted = Recording(t=rec.t, q=rec.q, dq=rec.dq, tau_J=rec.tau_J + 0.5, ddq_ref=rec.ddq_ref, fs=FS)
+    d = det.residual(shifted)
+    assert np.abs(d[-2000:]).max() < 0.1 * 0.5 + np.abs(det.residual(rec)[-2000:]).max()
+
+
+@pytest.mark.parametrize("make", [
+    lambda m: adaptive(m, adapt=("offset", "coulomb", "viscous", "payload")),
+    lambda m: BiasKalmanDetector(m),
+], ids=["adaptive", "bias-kalman"])
+def test_conformance_on_a_plain_pinocchio_model(data, make):
+    det = make(data["model"])
+    rep = check_detector(det, [data["calib"].slice(0, 6000)],
+                         [data["hit"].slice(5000, 9000), data["drift"].slice(0, 3000)])
+    assert set(rep.values()) == {"passed"}
+    if isinstance(det, AdaptiveResidualDetector):  # every payload column of a 6-DoF arm moves some joint
+        assert det.fit([data["calib"].slice(0, 6000)]).terms_ == ("offset", "coulomb", "viscous") + ("payload",) * 4
+
+
+def test_bad_parameters_raise(data):
+    m = data["model"]
+    cal = [data["calib"].slice(0, 3000)]
+    with pytest.raises(ConfigError, match="adapt"):
+        AdaptiveResidualDetector(m, adapt=("wobble",)).fit(cal)
+    with pytest.raises(ConfigError, match="threshold"):
+        AdaptiveResidualDetector(m, threshold="magic").fit(cal)
+    with pytest.raises(ConfigError, match="features"):
+        AdaptiveResidualDetector(m, features=("dq",)).fit(cal)
+    with pytest.raises(ConfigError, match="time_constant_s"):
+        AdaptiveResidualDetector(m, time_constant_s=0.0).fit(cal)
+    with pytest.raises(ConfigError, match="payload"):
+        AdaptiveResidualDetector("tau_J", adapt=("payload",)).fit(cal)
+    with pytest.raises(ConfigError, match="correction"):
+        AdaptiveResidualDetector("tau_J", adapt=()).fit(cal)
+
+
+@pytest.mark.parametrize("make", [
+    lambda m: MomentumObserverDetector(m, threshold="constant"),
+    lambda m: adaptive(m, adapt=("offset", "coulomb", "viscous", "gravity"), threshold="state"),
+    lambda m: BiasKalmanDetector(m, threshold="constant", q_b=6e-5),
+], ids=["mob", "adaptive", "bias-kalman"])
+def test_batch_skips_dropped_samples_as_the_stream_does(data, make):
+    """Dropped samples (valid False, values held): the batch decisions equal the stream's, sample for sample."""
+    det = make(data["model"]).fit([data["calib"]])
+    rec = data["hit"].slice(4000, 9000)
+    valid = np.ones(rec.n_samples, dtype=bool)
+    valid[[100, 101, 102, 2050, 3999]] = False
+    held = Recording(t=rec.t.copy(), q=rec.q.copy(), dq=rec.dq.copy(), tau_J=rec.tau_J.copy(),
+                     ddq_ref=rec.ddq_ref.copy(), label=rec.label.copy(), valid=valid, fs=FS)
+    for k in np.flatnonzero(~valid):  # a dropped sample repeats the last received values
+        for name in ("q", "dq", "tau_J", "ddq_ref"):
+            getattr(held, name)[k] = getattr(held, name)[k - 1]
+    batch = det.predict(held)
+    assert batch[2000:2100].any() or batch[2100:].any()  # the contact (at 2 s into the slice) is seen
+    np.testing.assert_array_equal(batch, det.predict_stream(held))
