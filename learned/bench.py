@@ -60,15 +60,7 @@ def _estimator_step_us(threads: int, n: int, progress: bool = False) -> float:
 
     rec = _estimator_recording(20.0, seed=4)
     est = TorqueEstimator(n_threads=threads, progress=progress).fit([rec], [rec.tau_J])
-    samples = [rec.sample(k) for k in range(min(n, rec.n_samples))]
-    s = est.stream()
-    for x in samples[:200]:
-        s.step(x)
-    s = est.stream()
-    t0 = time.perf_counter()
-    for x in samples:
-        s.step(x)
-    return (time.perf_counter() - t0) / len(samples) * 1e6
+    return streaming_step_us(est, rec, n)
 
 
 def _free_motion_detectors_step_us(threads: int, n: int) -> dict[str, float]:

@@ -42,7 +42,7 @@ from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
-from .training import seeded_model, torch_threads, train_model
+from .training import read_envelope, seeded_model, torch_threads, train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
 
 __all__ = ["LearnedDetector", "LearnedStream", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
@@ -321,20 +321,7 @@ class LearnedDetector(Detector):
     @staticmethod
     def read_checkpoint(path: str | Path) -> dict[str, Any]:
         """Read and check a checkpoint file's envelope (``weights_only=True``)."""
-        path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"{path}: no such checkpoint file")
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises several types for foreign or damaged files
-            first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
-            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
-                                  f"{type(exc).__name__}: {first}") from exc
-        if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-            raise CheckpointError(f"{path}: expected a {CHECKPOINT_FORMAT} file")
-        if ck.get("version") != CHECKPOINT_VERSION:
-            raise CheckpointError(f"{path}: expected checkpoint version {CHECKPOINT_VERSION}, got {ck.get('version')!r}")
-        return ck
+        return read_envelope(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)
 
     @classmethod
     def load(cls, path: str | Path, **overrides: Any) -> "LearnedDetector":

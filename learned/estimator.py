@@ -102,7 +102,7 @@ from vsadyn.errors import (
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, TRUTH_JOINT_FIELDS, Recording, Sample, check_joint_array
 
-from .training import _deterministic, seeded_model, torch_threads
+from .training import _deterministic, read_envelope, seeded_model, torch_threads
 from .windows import WindowSpec
 
 __all__ = ["TorqueEstimator", "EstimatorStream", "checkpoint_digest", "ESTIMATOR_FORMAT", "ESTIMATOR_VERSION",
@@ -604,20 +604,7 @@ class TorqueEstimator:
         normalisation whose shapes do not match the stored architecture.
         """
         path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"{path}: no such checkpoint file")
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises several types for foreign or damaged files
-            first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
-            raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
-                                  f"{type(exc).__name__}: {first}") from exc
-        if not isinstance(ck, dict) or ck.get("format") != ESTIMATOR_FORMAT:
-            found = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
-            raise CheckpointError(f"{path}: expected a {ESTIMATOR_FORMAT} checkpoint, got {found!r}")
-        if ck.get("version") != ESTIMATOR_VERSION:
-            raise CheckpointError(f"{path}: expected {ESTIMATOR_FORMAT} version {ESTIMATOR_VERSION}, "
-                                  f"got {ck.get('version')!r}")
+        ck = read_envelope(path, ESTIMATOR_FORMAT, ESTIMATOR_VERSION)
         need = ("params", "n_joints", "fs", "window", "in_mean", "in_std", "out_mean", "out_std", "state_dict",
                 "sha256")
         missing = [k for k in need if k not in ck]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from pathlib import Path
 from typing import Callable, Iterator
 
 import numpy as np
@@ -20,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vsadyn.errors import ConfigError, DimensionError, NonFiniteError
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NonFiniteError
 
 __all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "ADAM_EPS"]
 
@@ -129,3 +130,25 @@ def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | 
             bar.set_postfix(loss=f"{history[-1]:.4f}")
         model.eval()
     return history
+
+
+def read_envelope(path: "str | os.PathLike", fmt: str, version: int) -> dict:
+    """A checkpoint's dict, read with ``torch.load(weights_only=True)``, of format ``fmt`` and ``version``.
+
+    Raises `CheckpointError` for a missing, truncated, corrupted or unsafe file, another format or version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for foreign or damaged files
+        first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
+                              f"{type(exc).__name__}: {first}") from exc
+    if not isinstance(ck, dict) or ck.get("format") != fmt:
+        found = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
+        raise CheckpointError(f"{path}: expected a {fmt} checkpoint, got {found!r}")
+    if ck.get("version") != version:
+        raise CheckpointError(f"{path}: expected {fmt} version {version}, got {ck.get('version')!r}")
+    return ck

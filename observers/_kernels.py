@@ -96,7 +96,6 @@ def adaptive_run(r, dq, ddq, tau, G, feat, coef, v_rev, tau_scale, terms, term_c
     """
     n, nj = r.shape
     p = terms.shape[0]
-    psi = np.empty(p)
     k_gain = np.empty(p)
     ph = np.empty(p)
     for k in range(n):

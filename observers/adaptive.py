@@ -368,8 +368,50 @@ def _held(values: np.ndarray, idx: np.ndarray, n: int, before: float) -> np.ndar
     return out
 
 
+class _RecursionDetector(Detector):
+    """What both detectors share: one compiled recursion over a recording's good samples, its score and stream.
+
+    Subclasses give `_inputs(rec)` (the kernel's arrays), `_run(inputs)` (score, per-joint signal, ...),
+    `_check_rec`, `_new_stream` and, where the kernel reads time steps, `_subset`.
+    """
+
+    def _new_stream(self) -> StreamingDetector:
+        raise NotImplementedError
+
+    def _subset(self, ins: tuple[np.ndarray, ...], idx: np.ndarray, recording: Recording) -> tuple[np.ndarray, ...]:
+        return tuple(np.ascontiguousarray(a[idx]) for a in ins)
+
+    def _run_recording(self, recording: Recording) -> tuple[np.ndarray, np.ndarray]:
+        """Score and per-joint signal; dropped samples are skipped and hold the last values, as in the stream."""
+        ins = self._inputs(recording)
+        idx = _valid_rows(recording)
+        if idx is None:
+            return self._run(ins)[:2]
+        score, sig = self._run(self._subset(ins, idx, recording))[:2]
+        n = recording.n_samples
+        return _held(score, idx, n, 0.0), _held(sig, idx, n, np.nan)
+
+    def _signal(self, recording: Recording) -> np.ndarray:
+        check_is_fitted(self, "threshold_")
+        self._check_rec(recording)
+        return self._run_recording(recording)[1]
+
+    def score(self, recording: Recording) -> np.ndarray:
+        """``max_j |e_j| / eps_j`` per sample, shape (N,); above 1 means collision."""
+        check_is_fitted(self, "threshold_")
+        self._check_rec(recording)
+        if recording.n_samples == 0:
+            return np.zeros(0)
+        return self._run_recording(recording)[0]
+
+    def stream(self) -> StreamingDetector:
+        """A fresh streaming form of this fitted detector."""
+        check_is_fitted(self, "threshold_")
+        return self._new_stream()
+
+
 # -------------------------------------------------------------------- detector
-class AdaptiveResidualDetector(Detector):
+class AdaptiveResidualDetector(_RecursionDetector):
     """Residual - learned correction - online compensation, against a state-dependent threshold.
 
     Parameters
@@ -660,32 +702,11 @@ class AdaptiveResidualDetector(Detector):
         return score, e
 
     # ---------------------------------------------------------------- batched
-    def _run_recording(self, recording: Recording) -> tuple[np.ndarray, np.ndarray]:
-        """Score and compensated residual; dropped samples are skipped and hold the last values, as in the stream."""
-        ins = self._inputs(recording)
-        idx = _valid_rows(recording)
-        if idx is None:
-            return self._run(ins)
-        score, e = self._run(tuple(np.ascontiguousarray(a[idx]) for a in ins))
-        n = recording.n_samples
-        return _held(score, idx, n, 0.0), _held(e, idx, n, np.nan)
-
     def compensated_residual(self, recording: Recording) -> np.ndarray:
         """The residual after the correction and the compensation, shape (N, nj)."""
-        check_is_fitted(self, "threshold_")
-        self._check_rec(recording)
-        return self._run_recording(recording)[1]
+        return self._signal(recording)
 
-    def score(self, recording: Recording) -> np.ndarray:
-        """``max_j |e_j| / eps_j`` per sample, shape (N,); above 1 means collision."""
-        check_is_fitted(self, "threshold_")
-        self._check_rec(recording)
-        if recording.n_samples == 0:
-            return np.zeros(0)
-        return self._run_recording(recording)[0]
-
-    def stream(self) -> "AdaptiveStream":
-        check_is_fitted(self, "threshold_")
+    def _new_stream(self) -> "AdaptiveStream":
         return AdaptiveStream(self)
 
     def __repr__(self) -> str:
@@ -831,7 +852,7 @@ def _bias_gains(dt: float, q_d: float, q_b: float, r_p: float, tau_d: float) -> 
     return K_free, np.array([K2[0], K2[1], 0.0]), a_d
 
 
-class BiasKalmanDetector(Detector):
+class BiasKalmanDetector(_RecursionDetector):
     """Kalman filter with an augmented bias state per joint, frozen around alarms (see the module docstring).
 
     Parameters
@@ -959,32 +980,16 @@ class BiasKalmanDetector(Detector):
                                  self._max_freeze_n, x, u_prev, counters, started, score, d)
         return score, d, x[:, 2].copy()
 
-    def _run_recording(self, recording: Recording) -> tuple[np.ndarray, np.ndarray]:
-        ins = self._inputs(recording)
-        idx = _valid_rows(recording)
-        if idx is None:
-            return self._run(ins)[:2]
-        sub = [np.ascontiguousarray(a[idx]) for a in ins]
+    def _subset(self, ins: tuple[np.ndarray, ...], idx: np.ndarray, recording: Recording) -> tuple[np.ndarray, ...]:
+        sub = list(super()._subset(ins, idx, recording))
         sub[5] = np.concatenate([[0.0], np.diff(recording.t[idx])])  # a gap is one longer interval
-        score, d, _ = self._run(tuple(sub))
-        n = recording.n_samples
-        return _held(score, idx, n, 0.0), _held(d, idx, n, np.nan)
+        return tuple(sub)
 
     def residual(self, recording: Recording) -> np.ndarray:
         """The external torque estimate ``d``, shape (N, nj) [N m]."""
-        check_is_fitted(self, "threshold_")
-        self._check_rec(recording)
-        return self._run_recording(recording)[1]
+        return self._signal(recording)
 
-    def score(self, recording: Recording) -> np.ndarray:
-        check_is_fitted(self, "threshold_")
-        self._check_rec(recording)
-        if recording.n_samples == 0:
-            return np.zeros(0)
-        return self._run_recording(recording)[0]
-
-    def stream(self) -> "BiasKalmanStream":
-        check_is_fitted(self, "threshold_")
+    def _new_stream(self) -> "BiasKalmanStream":
         return BiasKalmanStream(self)
 
     def __repr__(self) -> str:
@@ -1030,3 +1035,4 @@ class BiasKalmanStream(StreamingDetector):
         self._last = float(self._score[0])
         self._decision = self._last > 1.0
         return self._decision
+

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import abc
 import time
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -121,13 +121,16 @@ def require_signals(recording: Recording, names: Iterable[str], who: str = "this
             raise SignalError(f"recording {recording.meta.get('name', '?')!r} has no signal {n!r}, which {who} needs")
 
 
-def streaming_step_us(detector: Detector, recording: Recording, n: int = 2000, warmup: int = 200) -> float:
+def streaming_step_us(detector: Any, recording: Recording, n: int = 2000, warmup: int = 200) -> float:
     """Mean wall time [us] of one ``stream().step(sample)`` over the first ``n`` samples of ``recording``.
 
+    ``detector`` is a fitted `Detector` or anything else with a ``stream()``
+    whose ``step(sample)`` runs one sample (a residual source, an estimator).
     A first stream runs ``warmup`` samples (buffers, caches), then a fresh
     stream is timed; the samples are built before timing starts.
     """
-    samples = [recording.sample(k, detector.needs_truth) for k in range(min(n, recording.n_samples))]
+    truth = bool(getattr(detector, "needs_truth", False))
+    samples = [recording.sample(k, truth) for k in range(min(n, recording.n_samples))]
     if not samples:
         raise SignalError("streaming_step_us: the recording has no samples")
     s = detector.stream()
