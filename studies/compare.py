@@ -21,6 +21,10 @@ operating filter). Always-on and Never are reference rows beside the oracle.
 
 The model-based detectors run on the model **identified** from the level-4
 free-motion and excitation recordings, never on the simulator's truth.
+Beside the paper's detectors, those built to survive a world that differs
+from the model (`ROBUST`: ``Adaptive``, ``Adaptive-state``, ``KF-bias``,
+``FM-Net``, ``PI-Hybrid``; `observers.adaptive`, `learned.estimator`) train
+on the same level-4 free motion only, no collision data.
 
 Run
 ---

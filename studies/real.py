@@ -26,6 +26,19 @@ Detectors
   recipe; channels ``[tau_cmd, q']`` per joint; MAD-CNN's branch shared by the
   six joints; the window is 11 points at 10 ms spacing (1 sample at 100 Hz).
 - ``Hybrid``: MAD-CNN with the ``Res`` residual as a third channel.
+- ``Adaptive`` / ``Adaptive-state`` (model-based): the ``Res`` residual minus
+  an online compensation of offset and friction drift, frozen around alarms
+  (`observers.AdaptiveResidualDetector`), against a constant or a
+  state-dependent threshold.
+- ``FM-Net`` (learned, collision-free training data only): a causal network
+  predicting ``tau_cmd`` from 8 points (80 ms) of ``q, q', q'_ref, q''_ref,
+  tau_dyn``; the alarm is its prediction error. ``PI-Hybrid``: the same
+  network predicting the ``Res`` residual, and the online compensation.
+
+Where every motor current in the log is exactly zero for 0.5 s or longer the
+drives are off (`vsadyn.io.drives_off`: 23.0 s of the training part, 10.7 s
+of the evaluation part): those samples are left out of every tuning set and
+no alarm is counted there.
 
 The evaluation is the robot's (`studies.metrics`): alarms that hold 1 s, event
 windows that open 50 ms before the label's onset (this robot logs no contact
@@ -143,8 +156,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p = build_parser()
     a = p.parse_args(argv)
     if a.methods:
+        # the observers need a dynamic model of the robot, which this stream does not come with
         bad = [m for m in a.methods if m not in report.METHOD_NAMES or m in ("Oracle", "MOB-const", "MOB-dyn",
-                                                                                 "MOB-motor", "KF")]
+                                                                                 "MOB-motor", "KF", "KF-bias")]
         if bad:
             p.error(f"methods {bad} cannot run on the real stream; choose from {list(METHODS)} or the ablations")
     if a.epochs is not None and a.epochs < 1:

@@ -82,6 +82,8 @@ MISTAKES = [
      r"config key 'actuator\.stiffness': expected a table of numbers"),
     ("studies.learning", ["--quick", "--out", "{out}", "--model", "NoSuchNet"], r"--model: expected one of"),
     ("studies.real", ["--data", "{missing}", "--out", "{out}"], r"nothing: no such file; expected the Doosan stream"),
+    ("studies.real", ["--data", "{missing}", "--out", "{out}", "--methods", "KF-bias"],
+     r"methods \['KF-bias'\] cannot run on the real stream"),
     ("studies.evaluate", ["--checkpoint", "{garbage}", "--data", "{missing}", "--out", "{out}"],
      r"garbage\.pt: not a readable checkpoint \(truncated, corrupted or unsafe\)"),
     ("studies.evaluate", ["--checkpoint", "{cut}", "--data", "{missing}", "--out", "{out}"],
