@@ -81,16 +81,38 @@ def _gate(alarm: bool, counters: np.ndarray, hold_n: int, max_freeze_n: int) -> 
     return ok
 
 
+#: the RLS covariance's diagonal may grow to this multiple of its prior
+P_CAP = 100.0
+
+
 @njit(cache=True)
-def adaptive_run(r, dq, ddq, tau, G, feat, coef, v_rev, tau_scale, terms, term_col, a_f, lam, p_cap, hold_n,
+def _shrink(P, p_base, factor):
+    """Scale each joint's ``P`` so that no diagonal entry exceeds ``factor`` times ``p_base``."""
+    nj, p = p_base.shape
+    for j in range(nj):
+        big = 0.0
+        for i in range(p):
+            if p_base[j, i] > 0.0 and P[j, i, i] / (factor * p_base[j, i]) > big:
+                big = P[j, i, i] / (factor * p_base[j, i])
+        if big > 1.0:
+            for i in range(p):
+                for m in range(p):
+                    P[j, i, m] /= big
+
+
+@njit(cache=True)
+def adaptive_run(r, dq, ddq, tau, G, feat, coef, v_rev, tau_scale, terms, term_col, a_f, lam, p_base, hold_n,
                  max_freeze_n, warm_n, theta, P, psif, counters, adapt, out_score, out_e):
     """RLS compensation of a residual, frozen around alarms; writes ``out_score`` (N,) and ``out_e`` (N, nj).
 
     State (updated in place): ``theta`` (nj, p), ``P`` (nj, p, p), ``psif``
     (nj, p) (the regressors through the residual's own first-order filter
-    with pole ``a_f[j]``) and ``counters`` (4,) (see `_gate`). ``p_cap`` (nj, p) bounds the
-    diagonal of ``P``. The first ``warm_n`` samples adapt whatever the
-    alarms (``counters[4]`` counts the samples seen). ``adapt`` False disables the
+    with pole ``a_f[j]``) and ``counters`` (5,) (see `_gate`). ``p_base``
+    (nj, p) is the prior's diagonal: ``P``'s diagonal stays below `P_CAP`
+    times it. The first ``warm_n`` samples adapt whatever the alarms
+    (``counters[4]`` counts the samples seen); when they end, ``P`` is
+    scaled back under ``p_base`` so that the start's wide prior does not
+    leave the estimate agile for the rest of the recording. ``adapt`` False disables the
     update (the parameters stay at ``theta``). ``coef`` of ``inf`` gives no
     alarm (the calibration pass).
     """
@@ -126,6 +148,8 @@ def adaptive_run(r, dq, ddq, tau, G, feat, coef, v_rev, tau_scale, terms, term_c
         out_score[k] = score
         may = _gate(score > 1.0, counters, hold_n, max_freeze_n)
         counters[4] += 1
+        if counters[4] == warm_n + 1:  # the warm-up is over: back to the memory's own uncertainty
+            _shrink(P, p_base, 1.0)
         if not (adapt and (may or counters[4] <= warm_n)):
             continue
         for j in range(nj):
@@ -142,18 +166,11 @@ def adaptive_run(r, dq, ddq, tau, G, feat, coef, v_rev, tau_scale, terms, term_c
             e = out_e[k, j]
             for i in range(p):
                 theta[j, i] += k_gain[i] * e
-            big = 0.0
             for i in range(p):
                 for m in range(p):
                     P[j, i, m] = (P[j, i, m] - k_gain[i] * ph[m]) / lam
-                if P[j, i, i] / p_cap[j, i] > big:
-                    big = P[j, i, i] / p_cap[j, i]
-            # no excitation in a direction makes forgetting inflate P there: cap its scale
-            if big > 1.0:
-                f = 1.0 / big
-                for i in range(p):
-                    for m in range(p):
-                        P[j, i, m] *= f
+        # no excitation in a direction makes forgetting inflate P there: cap its scale
+        _shrink(P, p_base, P_CAP)
 
 
 @njit(cache=True)

@@ -40,10 +40,10 @@ change of the robot (a payload picked up, a drift that outran the threshold)
 and adaptation resumes inside it until a quiet ``hold_s``; a contact pressed
 longer than ``max_freeze_s`` is absorbed, by design (state it with the
 results). Each recording (each stream) starts from the calibration's
-parameters, with the uncertainty of ``warmup_s`` of data, and adapts freely
-for its first ``warmup_s`` (the power-up offsets of a session are learned
-there; its alarms are reported, a collision in that second may be partly
-absorbed). `tests/test_observers_adaptive.py` checks that a 2 s constant
+parameters. With ``warmup_s > 0`` it starts with the uncertainty of that
+much data and adapts freely for that long (the power-up offsets of a
+session); off by default: on the ideal simulated arm one second of free
+adaptation over-fits the regressors and cost 10 of 166 level-4 collisions. `tests/test_observers_adaptive.py` checks that a 2 s constant
 external torque is detected at its onset and held until it ends.
 
 **Thresholds that follow the state** (``threshold="state"``):
@@ -107,8 +107,7 @@ _MODEL_TERMS = ("payload", "gravity", "rigid")
 THRESHOLDS = ("constant", "state")
 #: v_rev = this share of the 90 % quantile of |q'| on the calibration data
 V_REV_SHARE = 0.05
-#: the diagonal of the RLS covariance may grow to this multiple of its prior
-P_CAP = 100.0
+P_CAP = _kernels.P_CAP
 _SAMPLE_FIELDS = frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level"}
 
 
@@ -443,7 +442,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
         longer than ``max_freeze_s`` [s].
     warmup_s : float
         Free adaptation at the start of each recording, from a prior worth
-        this much data [s] (0: the prior is worth ``time_constant_s``, no warm-up).
+        this much data [s] (0, the default: the prior is worth ``time_constant_s``, no warm-up).
     v_rev : float or array_like, optional
         Velocity scale of the friction reversal [rad/s] (default from data).
     gains, reported_stiffness, friction
@@ -472,7 +471,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
     def __init__(self, source: Any, correction: Any = None, adapt: Sequence[str] = ("offset", "coulomb", "viscous"),
                  threshold: str = "state", features: Sequence[str] = STATE_FEATURES, budget: float = 1e-4,
                  margin: float = 1.0, time_constant_s: float = 20.0, hold_s: float = 1.0, max_freeze_s: float = 3.0,
-                 warmup_s: float = 1.0, v_rev: Any = None, gains: Any = 50.0, reported_stiffness: Any = None, friction: bool = True,
+                 warmup_s: float = 0.0, v_rev: Any = None, gains: Any = 50.0, reported_stiffness: Any = None, friction: bool = True,
                  holdout: float = 0.3, margin_s: float = 0.5, min_s: float = 2.0, kind: str = "model-based") -> None:
         self.source = source
         self.correction = correction
@@ -696,7 +695,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
         codes = np.array([_kernels.TERM_CODES[t] for t in self.terms_], dtype=np.int64)
         _kernels.adaptive_run(r, dq, ddq, tau, G, self._feat, self._coef, self.v_rev_, self.tau_scale_, codes,
                               self._term_col,
-                              self.source_.a_f, self._lam, P_CAP * np.maximum(self.p0_, 1e-300), self._hold_n,
+                              self.source_.a_f, self._lam, self.p0_, self._hold_n,
                               self._max_freeze_n, self._warm_n, theta, P, psif, counters, len(self.terms_) > 0,
                               score, e)
         return score, e
@@ -793,7 +792,6 @@ class AdaptiveStream(StreamingDetector):
         self.state = det._state()
         self.inputs = _SampleInputs(det, det.source_.nj, det.source_.torque_signal)
         self._codes = np.array([_kernels.TERM_CODES[t] for t in det.terms_], dtype=np.int64)
-        self._cap = P_CAP * np.maximum(det.p0_, 1e-300)
         self._score = np.empty(1)
         self._e = np.empty((1, det.source_.nj))
         self._decision = False
@@ -827,7 +825,7 @@ class AdaptiveStream(StreamingDetector):
         d = self.det
         theta, P, psif, counters = self.state
         _kernels.adaptive_run(r[None], *feats, d._feat, d._coef, d.v_rev_, d.tau_scale_, self._codes, d._term_col,
-                              d.source_.a_f, d._lam, self._cap, d._hold_n, d._max_freeze_n, d._warm_n, theta, P,
+                              d.source_.a_f, d._lam, d.p0_, d._hold_n, d._max_freeze_n, d._warm_n, theta, P,
                               psif, counters, len(d.terms_) > 0, self._score, self._e)
         self.inputs.commit()
         self.fault = False

@@ -182,3 +182,14 @@ def test_batch_skips_dropped_samples_as_the_stream_does(data, make):
     batch = det.predict(held)
     assert batch[2000:2100].any() or batch[2100:].any()  # the contact (at 2 s into the slice) is seen
     np.testing.assert_array_equal(batch, det.predict_stream(held))
+
+
+def test_warm_up_learns_a_power_up_offset_faster(data):
+    """With warmup_s, the offset present from the first sample is learned in the first second, not after a freeze."""
+    rec = data["drift"]
+    cold = adaptive(data["model"], threshold="constant").fit([data["calib"]])
+    warm = adaptive(data["model"], threshold="constant", warmup_s=1.0).fit([data["calib"]])
+    part = slice(int(1.5 * FS), int(4.0 * FS))
+    assert cold.predict(rec)[part].mean() > 0.95 and warm.predict(rec)[part].mean() < 0.85
+    assert check_detector(adaptive(data["model"], warmup_s=0.5), [data["calib"].slice(0, 6000)],
+                          [data["hit"].slice(5000, 9000)])["stream"] == "passed"
