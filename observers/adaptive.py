@@ -76,6 +76,7 @@ recording's dropped samples (``Recording.valid``) the same way.
 
 from __future__ import annotations
 
+import abc
 import copy
 import math
 from typing import Any, Sequence
@@ -130,71 +131,69 @@ def _free_parts(recordings: Sequence[Recording], margin_s: float, min_s: float) 
 
 
 # --------------------------------------------------------------------- sources
-class _Source:
+class _Source(abc.ABC):
     """The residual ``r`` before compensation; ``a_f`` is its first-order filter's pole per joint (0: none)."""
 
     nj: int
     a_f: np.ndarray
     torque_signal: str
+    needed: tuple
     model: Any = None
 
+    @abc.abstractmethod
     def residual(self, rec: Recording) -> np.ndarray:
-        raise NotImplementedError
+        """The residual of a whole recording, shape (N, nj)."""
 
+    @abc.abstractmethod
     def stream(self) -> Any:
-        raise NotImplementedError
+        """An object whose ``step(sample)`` gives the residual of one sample, or None for a dropped one."""
 
 
-class _MomentumSource(_Source):
-    def __init__(self, model: Any, gains: Any, fs: float, reported_stiffness: Any, friction: bool) -> None:
-        self.observer = MomentumObserver(model, gains=gains, fs=fs, reported_stiffness=reported_stiffness,
-                                         friction=friction)
-        self.nj = self.observer.nj
-        self.a_f = np.exp(-self.observer.K / fs)
-        self.torque_signal = self.observer.inputs.torque_signal
-        self.model = self.observer.model
-        self.needed = self.observer.inputs.needed
+class _ObjectStep:
+    """A private, reset copy of a residual object; ``step`` is None where the object raised its ``fault``."""
 
-    def residual(self, rec: Recording) -> np.ndarray:
-        return self.observer.residual(rec)
-
-    def stream(self) -> "_MomentumStep":
-        return _MomentumStep(self.observer)
-
-
-class _MomentumStep:
-    def __init__(self, observer: MomentumObserver) -> None:
-        self.obs = copy.deepcopy(observer)
-        self.obs.reset()
+    def __init__(self, obj: Any, method: str) -> None:
+        self.obj = copy.deepcopy(obj)
+        self.obj.reset()
+        self._step = getattr(self.obj, method)
 
     def step(self, s: Sample) -> Any:
-        r = self.obs.step_fast(s)
-        return None if self.obs.fault or r is None else r
+        r = self._step(s)
+        return None if self.obj.fault or r is None else r
 
 
-class _MapSource(_Source):
+class _ObjectSource(_Source):
+    """A source backed by an observer or a torque-map residual (``residual``, ``reset``, a step method)."""
+
+    def __init__(self, obj: Any, step_method: str) -> None:
+        self.obj, self._method = obj, step_method
+
+    def residual(self, rec: Recording) -> np.ndarray:
+        return self.obj.residual(rec)
+
+    def stream(self) -> _ObjectStep:
+        return _ObjectStep(self.obj, self._method)
+
+
+class _MomentumSource(_ObjectSource):
+    def __init__(self, model: Any, gains: Any, fs: float, reported_stiffness: Any, friction: bool) -> None:
+        obs = MomentumObserver(model, gains=gains, fs=fs, reported_stiffness=reported_stiffness, friction=friction)
+        super().__init__(obs, "step_fast")
+        self.nj = obs.nj
+        self.a_f = np.exp(-obs.K / fs)
+        self.torque_signal = obs.inputs.torque_signal
+        self.model = obs.model
+        self.needed = obs.inputs.needed
+
+
+class _MapSource(_ObjectSource):
     def __init__(self, torque_map: TorqueMap) -> None:
-        self.res = TorqueMapResidual(torque_map)
-        self.nj = self.res.nj
+        res = TorqueMapResidual(torque_map)
+        super().__init__(res, "step")
+        self.nj = res.nj
         self.a_f = np.zeros(self.nj)
         self.torque_signal = torque_map.torque_signal
-        self.needed = self.res.signals
-
-    def residual(self, rec: Recording) -> np.ndarray:
-        return self.res.residual(rec)
-
-    def stream(self) -> "_MapStep":
-        return _MapStep(self.res)
-
-
-class _MapStep:
-    def __init__(self, res: TorqueMapResidual) -> None:
-        self.res = copy.deepcopy(res)
-        self.res.reset()
-
-    def step(self, s: Sample) -> Any:
-        r = self.res.step(s)
-        return None if self.res.fault else r
+        self.needed = res.signals
 
 
 class _SignalSource(_Source):
@@ -374,8 +373,9 @@ class _RecursionDetector(Detector):
     `_check_rec`, `_new_stream` and, where the kernel reads time steps, `_subset`.
     """
 
+    @abc.abstractmethod
     def _new_stream(self) -> StreamingDetector:
-        raise NotImplementedError
+        """A fresh stream of this fitted detector."""
 
     def _subset(self, ins: tuple[np.ndarray, ...], idx: np.ndarray, recording: Recording) -> tuple[np.ndarray, ...]:
         return tuple(np.ascontiguousarray(a[idx]) for a in ins)
