@@ -135,15 +135,33 @@ def test_bias_kalman_free_mode_absorbs_a_constant_error(data):
 
 @pytest.mark.parametrize("make", [
     lambda m: adaptive(m, adapt=("offset", "coulomb", "viscous", "payload")),
+    lambda m: adaptive(m, adapt=("offset", "spring", "rigid")),
     lambda m: BiasKalmanDetector(m),
-], ids=["adaptive", "bias-kalman"])
+], ids=["adaptive", "adaptive-rigid", "bias-kalman"])
 def test_conformance_on_a_plain_pinocchio_model(data, make):
     det = make(data["model"])
     rep = check_detector(det, [data["calib"].slice(0, 6000)],
                          [data["hit"].slice(5000, 9000), data["drift"].slice(0, 3000)])
     assert set(rep.values()) == {"passed"}
-    if isinstance(det, AdaptiveResidualDetector):  # every payload column of a 6-DoF arm moves some joint
+    if isinstance(det, AdaptiveResidualDetector) and "payload" in det.adapt:  # each payload column moves a joint
         assert det.fit([data["calib"].slice(0, 6000)]).terms_ == ("offset", "coulomb", "viscous") + ("payload",) * 4
+
+
+def test_rigid_columns_are_the_inverse_dynamics_regressor(data):
+    """The 'rigid' columns times the model's own parameters give its inverse dynamics at each interval's midpoint."""
+    from observers.adaptive import _RigidColumns
+    from observers.dynamics import as_arm_model
+
+    model = data["model"]
+    rec = data["calib"].slice(0, 400)
+    cols = _RigidColumns(as_arm_model(model)).batch(rec.q, rec.dq, FS)
+    pi = np.concatenate([model.inertias[j + 1].toDynamicParameters() for j in range(model.nv)])
+    data_ = model.createData()
+    k = 200
+    qm, dqm = 0.5 * (rec.q[k - 1] + rec.q[k]), 0.5 * (rec.dq[k - 1] + rec.dq[k])
+    tau = pin.rnea(model, data_, qm, dqm, (rec.dq[k] - rec.dq[k - 1]) * FS)
+    np.testing.assert_allclose(cols[k] @ pi, tau, rtol=1e-9, atol=1e-9)
+    assert not cols[0].any()  # the first sample's input is zero, as the observer's
 
 
 def test_bad_parameters_raise(data):
@@ -159,6 +177,8 @@ def test_bad_parameters_raise(data):
         AdaptiveResidualDetector(m, time_constant_s=0.0).fit(cal)
     with pytest.raises(ConfigError, match="payload"):
         AdaptiveResidualDetector("tau_J", adapt=("payload",)).fit(cal)
+    with pytest.raises(ConfigError, match="overlap"):
+        AdaptiveResidualDetector(m, adapt=("gravity", "rigid")).fit(cal)
     with pytest.raises(ConfigError, match="correction"):
         AdaptiveResidualDetector("tau_J", adapt=()).fit(cal)
 
