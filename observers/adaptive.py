@@ -318,6 +318,14 @@ def _numpy_features(names: Sequence[str], dq: np.ndarray, ddq: np.ndarray, tau: 
     return np.stack(cols, axis=2)
 
 
+def _velocity_scale(v_rev: Any, free: Sequence[Recording], nj: int) -> np.ndarray:
+    """``v_rev`` per joint: the caller's, or `V_REV_SHARE` of the 90 % quantile of ``|q'|`` on ``free``."""
+    if v_rev is not None:
+        return per_joint("v_rev", v_rev, nj)
+    dq_all = np.concatenate([np.abs(f.dq) for f in free])
+    return np.maximum(V_REV_SHARE * np.quantile(dq_all, 0.9, axis=0), 1e-9)
+
+
 def _check_features(features: Sequence[str]) -> tuple[str, ...]:
     f = tuple(features)
     bad = [x for x in f if x not in _kernels.FEATURE_CODES]
@@ -597,9 +605,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
         for r in recs:
             self._check_rec(r)
         free = _free_parts(recs, self.margin_s, self.min_s)
-        dq_all = np.concatenate([np.abs(f.dq) for f in free])
-        self.v_rev_ = (per_joint("v_rev", self.v_rev, nj) if self.v_rev is not None
-                       else np.maximum(V_REV_SHARE * np.quantile(dq_all, 0.9, axis=0), 1e-9))
+        self.v_rev_ = _velocity_scale(self.v_rev, free, nj)
         base = [self.source_.residual(f) for f in free]
         if self.correction is not None:
             cut = [max(1, int(round((1.0 - float(self.holdout)) * f.n_samples))) for f in free]
@@ -936,9 +942,7 @@ class BiasKalmanDetector(_RecursionDetector):
         self._hold_n = int(round(self.hold_s * fs))
         self._max_freeze_n = int(round(self.max_freeze_s * fs))
         free = _free_parts(recs, self.margin_s, self.min_s)
-        dq_all = np.concatenate([np.abs(f.dq) for f in free])
-        self.v_rev_ = (per_joint("v_rev", self.v_rev, nj) if self.v_rev is not None
-                       else np.maximum(V_REV_SHARE * np.quantile(dq_all, 0.9, axis=0), 1e-9))
+        self.v_rev_ = _velocity_scale(self.v_rev, free, nj)
         self._feat = np.array([0], dtype=np.int64)
         self._coef = np.full((nj, 1), np.inf)
         self.b0_ = np.zeros(nj)
