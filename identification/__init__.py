@@ -27,6 +27,8 @@ Modules:
 - `identification.torque_map`: the per-joint torque map (`vsadyn.TorqueMap`) of a
   robot that logs its own model torque (`fit_torque_map`).
 - `identification.identify`: the whole procedure and its validation.
+- `identification.rigid`: base parameters and joint friction of a rigid arm
+  with joint-torque sensing, any URDF (`identify_rigid`).
 - `identification.metrics`: RMSE, R^2, symmetric relative error.
 - `identification.synthetic`: exact noise-free recordings of a model (tests).
 - `identification.fit`: ``python -m identification.fit --data DIR --out model.json``.
@@ -36,6 +38,7 @@ from .friction import FrictionFit, StiffnessFit, fit_friction, fit_motor_side, f
 from .identify import IdentificationResult, estimate_noise_floor, identify, parameter_errors, parameter_table
 from .lsq import LSQResult, irls, ols, wls
 from .metrics import r2, rmse, symmetric_relative_error
+from .rigid import RigidIdentification, identify_rigid
 from .regressor import BaseParameters, base_parameters, friction_regressor, joint_torque_regressor, stacked_regressor
 from .signals import FilterSpec, process_recording
 from .torque_map import fit_torque_map
@@ -46,6 +49,8 @@ __all__ = [
     "parameter_table",
     "parameter_errors",
     "estimate_noise_floor",
+    "identify_rigid",
+    "RigidIdentification",
     "FourierTrajectory",
     "load_excitation",
     "optimise_excitation",

@@ -51,17 +51,11 @@ def as_arm_model(model: Any) -> ArmModel:
     Parameters
     ----------
     model : ArmModel or pinocchio.Model
-        A plain Pinocchio model is wrapped as a rigid-joint robot: no stiffness
-        table, zero link and motor friction, zero rotor inertia (the reported
-        joint torque is used as it is). Its gravity is the model's own: a model
-        loaded from a URDF has Pinocchio's default (0, 0, -9.81) until
-        ``model.gravity.linear`` is set.
+        A plain Pinocchio model is wrapped as a rigid-joint robot by
+        `vsadyn.ArmModel.from_pinocchio` (no stiffness table, zero friction and
+        rotor inertia: the reported joint torque is used as it is).
     """
-    if isinstance(model, ArmModel):
-        return model
-    if isinstance(model, pin.Model):
-        return ArmModel(pin_model=model, name=str(model.name) or "pinocchio")
-    raise TypeError(f"model: expected a vsadyn.ArmModel or a pinocchio.Model, got {type(model).__name__}")
+    return ArmModel.from_pinocchio(model)
 
 
 class LinkDynamics(abc.ABC):

@@ -276,6 +276,40 @@ class ArmModel:
                 actuators[side] = Friction.from_dict(fr, model.nv)
         return cls(pin_model=model, name=name, urdf=text, **actuators)
 
+    @classmethod
+    def from_pinocchio(cls, model: Any, name: str | None = None, **actuators: Any) -> "ArmModel":
+        """Wrap a plain ``pinocchio.Model`` as a rigid-joint robot (or return an `ArmModel` unchanged).
+
+        Parameters
+        ----------
+        model : pinocchio.Model or ArmModel
+            A Pinocchio model becomes an arm with no stiffness table and, unless
+            ``actuators`` say otherwise, zero link and motor friction and zero
+            rotor inertia (the reported joint torque is used as it is). Its
+            gravity is the model's own: a model loaded from a URDF has
+            Pinocchio's default (0, 0, -9.81) until ``model.gravity.linear`` is set.
+            An `ArmModel` is returned as it is (``name`` and ``actuators`` must then be omitted).
+        name : str, optional
+            The model's name (default: the Pinocchio model's own, else ``"pinocchio"``).
+        **actuators
+            ``rotor_inertia``, ``motor_friction``, ``link_friction`` (a `Friction`
+            or a mapping for `Friction.from_dict`), ``info``.
+        """
+        if isinstance(model, ArmModel):
+            if name is not None or actuators:
+                raise ConfigError(f"model: already an ArmModel ({model.name!r}); use ArmModel.replace to change it")
+            return model
+        if not isinstance(model, pin.Model):
+            raise TypeError(f"model: expected a vsadyn.ArmModel or a pinocchio.Model, got {type(model).__name__}")
+        unknown = set(actuators) - {"rotor_inertia", "motor_friction", "link_friction", "info"}
+        if unknown:
+            raise TypeError(f"ArmModel.from_pinocchio: unknown arguments {sorted(unknown)}")
+        for side in ("motor_friction", "link_friction"):
+            fr = actuators.get(side)
+            if fr is not None and not isinstance(fr, Friction):
+                actuators[side] = Friction.from_dict(fr, model.nv)
+        return cls(pin_model=model, name=(str(model.name) or "pinocchio") if name is None else name, **actuators)
+
     def replace(self, **changes: Any) -> "ArmModel":
         """A copy with some attributes replaced (the Pinocchio model is copied)."""
         kw = dict(
