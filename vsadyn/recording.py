@@ -23,6 +23,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from .errors import (
+    ConfigError,
     DataFileError,
     DimensionError,
     NonFiniteError,
@@ -42,6 +43,11 @@ __all__ = [
     "N_LEVELS",
     "check_joint_array",
     "check_levels",
+    "ANGLE_UNITS",
+    "FS_RTOL",
+    "STEP_TOL",
+    "velocity_alpha",
+    "causal_velocity",
 ]
 
 FORMAT_VERSION = 1
@@ -53,6 +59,14 @@ MEASURED_JOINT_FIELDS = ("q", "dq", "theta", "dtheta", "tau_J", "tau_m", "q_ref"
 TRUTH_JOINT_FIELDS = ("tau_ext", "q_true", "dq_true")
 #: ground-truth per-sample signals, shape (N,)
 _TRUTH_SAMPLE_FIELDS = ("contact_link", "contact_force", "contact_point")
+
+#: units `Recording.from_arrays` accepts for the angular signals (q, dq, theta, dtheta, q_ref, dq_ref, ddq_ref)
+ANGLE_UNITS = ("rad", "deg")
+_ANGULAR_FIELDS = ("q", "dq", "theta", "dtheta", "q_ref", "dq_ref", "ddq_ref")
+#: `Recording.from_arrays`: a given ``fs`` and the rate of the given time stamps agree within this share
+FS_RTOL = 1e-3
+#: `Recording.from_arrays`: each time step lies within this share of the nominal step ``1 / fs`` (default)
+STEP_TOL = 0.5
 
 
 def check_joint_array(name: str, a: Any, n: int | None = None, nj: int | None = None) -> np.ndarray:
@@ -93,6 +107,203 @@ def check_levels(levels: Any, n_levels: int = N_LEVELS, name: str = "stiffness_l
             f"{name}: expected integer levels 1..{n_levels}, got {np.unique(arr[bad]).tolist()}"
         )
     return arr.astype(np.int8)
+
+
+def velocity_alpha(cutoff: float | None, fs: float) -> float:
+    """Smoothing factor of the first-order low-pass at cut-off ``cutoff`` [Hz] and rate ``fs`` [Hz].
+
+    ``alpha = 1 - exp(-2 pi cutoff / fs)``; ``cutoff=None`` is no low-pass (``alpha = 1``).
+    """
+    if cutoff is None:
+        return 1.0
+    return float(1.0 - np.exp(-2.0 * np.pi * cutoff / fs))
+
+
+def causal_velocity(
+    x: Any,
+    fs: float,
+    cutoff: float | None = None,
+    v0: Any = 0.0,
+    valid: Any = None,
+) -> np.ndarray:
+    """Causal velocity estimate of an angle: the backward difference, optionally low-passed.
+
+    The simulator's velocity sensor (`vsadyn.sim.sensors.velocity_estimate`)
+    and the velocity `Recording.from_arrays` derives both call it::
+
+        raw_k = (x_k - x_{k-1}) fs,   v_k = v_{k-1} + alpha (raw_k - v_{k-1}),   v_0 = v0
+
+    with ``alpha`` from `velocity_alpha` (``cutoff=None``: ``v_k = raw_k``, the
+    plain backward difference). ``v_k`` depends on ``x_0 .. x_k`` only.
+
+    Parameters
+    ----------
+    x : array_like, shape (N, ...)
+        Angle readings [rad] (or any unit: the result is that unit per second).
+    fs : float
+        Sampling rate [Hz]; the step is the nominal ``1 / fs``.
+    cutoff : float, optional
+        Cut-off of the first-order low-pass [Hz]; ``None`` for none.
+    v0 : float or array_like of shape ``x.shape[1:]``
+        The estimate at the first sample (no earlier reading to difference with).
+    valid : array_like of bool, shape (N,), optional
+        False for a dropped sample: the estimate holds there, and the next
+        received sample differences over the gap, ``raw = (x_k - x_last) fs / gap``.
+        Before the first received sample the estimate is ``v0``.
+
+    Returns
+    -------
+    ndarray, shape (N, ...)
+        Velocity [rad/s].
+    """
+    x = np.asarray(x, dtype=np.float64)
+    fs = float(fs)
+    alpha = velocity_alpha(cutoff, fs)
+    v0 = np.broadcast_to(np.asarray(v0, dtype=np.float64), x.shape[1:])
+    if valid is not None:
+        keep = np.asarray(valid, dtype=bool)
+        if keep.shape != x.shape[:1]:
+            raise DimensionError(f"valid: expected shape ({x.shape[0]},), got {keep.shape}")
+        if not keep.all():
+            idx = np.flatnonzero(keep)
+            out = np.empty_like(x)
+            out[:] = v0
+            if idx.size == 0:
+                return out
+            gap = np.diff(idx).reshape((-1,) + (1,) * (x.ndim - 1))
+            raw = np.diff(x[idx], axis=0) * (fs / gap)
+            v = np.concatenate([v0[None], _low_pass(raw, alpha, v0)], axis=0)
+            last = np.maximum.accumulate(np.where(keep, np.arange(x.shape[0]), -1))
+            seen = last >= 0
+            pos = np.searchsorted(idx, last[seen])
+            out[seen] = v[pos]
+            return out
+    if x.shape[0] == 0:
+        return np.zeros_like(x)
+    raw = np.diff(x, axis=0) * fs
+    return np.concatenate([v0[None], _low_pass(raw, alpha, v0)], axis=0)
+
+
+def _low_pass(raw: np.ndarray, alpha: float, v0: np.ndarray) -> np.ndarray:
+    """``v_k = (1 - alpha) v_{k-1} + alpha raw_k`` from ``v0``, over the first axis (``alpha = 1``: ``raw``)."""
+    if alpha == 1.0:
+        return raw.copy()
+    from scipy.signal import lfilter
+
+    zi = ((1 - alpha) * v0)[None]
+    out, _ = lfilter([alpha], [1.0, -(1 - alpha)], raw, axis=0, zi=zi)
+    return out
+
+
+# ------------------------------------------------------------ from_arrays' checks
+def _numbers(name: str, a: Any) -> np.ndarray:
+    """``a`` as float64, or `DimensionError` (ragged) / `SignalError` (not numbers)."""
+    try:
+        raw = np.asarray(a)
+    except ValueError as exc:  # numpy's answer to ragged nested sequences
+        raise DimensionError(f"{name}: expected a rectangular array, got a ragged sequence ({exc})") from exc
+    if raw.dtype.kind not in "biuf":
+        raise SignalError(f"{name}: expected numbers, got an array of dtype {raw.dtype} "
+                          f"(e.g. {raw.reshape(-1)[:1].tolist()})")
+    return raw.astype(np.float64)
+
+
+def _joint_signal(name: str, a: Any, n: int, nj: int) -> np.ndarray:
+    """A per-joint signal as float64 (N, nj); shape (N,) only for one joint."""
+    arr = _numbers(name, a)
+    if arr.ndim == 1 and nj == 1:
+        arr = arr[:, None]
+    if arr.shape != (n, nj):
+        one = " or (N,) for one joint" if nj == 1 else ""
+        raise DimensionError(f"{name}: expected shape ({n}, {nj}) like q{one}, got {arr.shape}")
+    return arr
+
+
+def _binary(name: str, a: Any, n: int, what: str) -> np.ndarray:
+    """A per-sample 0/1 signal as bool (N,), or `SignalError` naming the values that are not."""
+    try:
+        arr = np.asarray(a)
+    except ValueError as exc:
+        raise DimensionError(f"{name}: expected shape ({n},), got a ragged sequence ({exc})") from exc
+    if arr.shape != (n,):
+        raise DimensionError(f"{name}: expected shape ({n},), got {arr.shape}")
+    if arr.dtype.kind not in "biuf":
+        raise SignalError(f"{name}: expected {what}, got an array of dtype {arr.dtype}")
+    bad = ~((arr == 0) | (arr == 1))
+    if bad.any():
+        vals = np.unique(arr[bad])
+        raise SignalError(f"{name}: expected {what}, got values {vals[:10].tolist()}"
+                          f"{' ...' if vals.size > 10 else ''} (first at sample {int(np.argmax(bad))})")
+    return arr.astype(bool)
+
+
+def _time_axis(t: Any, fs: Any, n: int, tol: float) -> tuple[np.ndarray, float]:
+    """The time stamps (N,) [s] and the rate [Hz] from ``t``, ``fs`` or both (see `Recording.from_arrays`)."""
+    if t is None and fs is None:
+        raise TimeAxisError("expected t (time stamps [s], shape (N,)) or fs (sampling rate [Hz]); got neither")
+    rate = None
+    if fs is not None:
+        try:
+            rate = float(fs)
+        except (TypeError, ValueError):
+            rate = float("nan")
+        if not (np.isfinite(rate) and rate > 0):
+            raise TimeAxisError(f"fs: expected a positive sampling rate [Hz], got {fs!r}")
+    if t is None:
+        return np.arange(n, dtype=np.float64) / rate, rate
+    ta = _numbers("t", t)
+    if ta.shape != (n,):
+        raise DimensionError(f"t: expected shape ({n},) like q's samples, got {ta.shape}")
+    bad = ~np.isfinite(ta)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise NonFiniteError(f"t: expected finite times, got {ta[k]} at sample {k}")
+    d = np.diff(ta)
+    if np.any(d <= 0):
+        k = int(np.argmax(d <= 0))
+        raise TimeAxisError(f"t: expected strictly increasing time, got t[{k + 1}]={float(ta[k + 1])!r} <= "
+                            f"t[{k}]={float(ta[k])!r}")
+    if n < 2:
+        if rate is None:
+            raise TimeAxisError("t: one sample gives no rate; pass fs as well")
+        return ta, rate
+    step = float(np.median(d))
+    if rate is None:
+        rate = 1.0 / step
+    elif abs(step * rate - 1.0) > FS_RTOL:
+        raise TimeAxisError(f"fs={rate:g} Hz and t disagree: t's median step is {step:g} s ({1.0 / step:g} Hz); "
+                            f"expected them to agree within {FS_RTOL:g} (relative)")
+    dev = np.abs(d * rate - 1.0)
+    if np.any(dev > tol):
+        k = int(np.argmax(dev > tol))
+        raise TimeAxisError(
+            f"t: expected a uniform rate of {rate:g} Hz (every step within {tol:g} of 1 / fs = {1.0 / rate:g} s), "
+            f"got a step of {d[k]:g} s from t[{k}]={float(ta[k])!r} to t[{k + 1}]={float(ta[k + 1])!r}; resample onto "
+            "a uniform grid, or insert the missing samples (repeating the last values) and mark them valid=False"
+        )
+    return ta, rate
+
+
+def _level_array(levels: Any, n: int, nj: int) -> np.ndarray | None:
+    """Stiffness levels as int8 (N, nj) from one int, nj per-joint values, or (N, nj) (see `Recording.from_arrays`)."""
+    if levels is None:
+        return None
+    try:
+        arr = np.asarray(levels)
+    except ValueError as exc:
+        raise DimensionError(f"stiffness_level: expected an int, {nj} per-joint values or shape ({n}, {nj}), got a "
+                             f"ragged sequence ({exc})") from exc
+    if arr.ndim == 0 or (arr.ndim == 1 and arr.shape[0] == nj):
+        shape_ok = True
+    elif arr.ndim == 1 and nj == 1 and arr.shape[0] == n:
+        arr = arr[:, None]
+        shape_ok = True
+    else:
+        shape_ok = arr.shape == (n, nj)
+    if not shape_ok:
+        raise DimensionError(f"stiffness_level: expected an int (every sample and joint), {nj} per-joint values, "
+                             f"or shape ({n}, {nj}); got shape {arr.shape}")
+    return np.broadcast_to(check_levels(arr), (n, nj)).copy()
 
 
 @dataclass
@@ -266,6 +477,175 @@ class Recording:
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise NonFiniteError(f"extras[{name!r}]: expected finite values")
             self.extras[name] = arr
+
+    # ---------------------------------------------------------- construction
+    @classmethod
+    def from_arrays(
+        cls,
+        q: Any,
+        *,
+        t: Any = None,
+        fs: float | None = None,
+        dq: Any = None,
+        theta: Any = None,
+        dtheta: Any = None,
+        tau_J: Any = None,
+        tau_m: Any = None,
+        q_ref: Any = None,
+        dq_ref: Any = None,
+        ddq_ref: Any = None,
+        stiffness_level: Any = None,
+        label: Any = None,
+        valid: Any = None,
+        tau_ext: Any = None,
+        extras: dict | None = None,
+        meta: dict | None = None,
+        units: str = "rad",
+        velocity_cutoff: float | None = None,
+        step_tolerance: float = STEP_TOL,
+    ) -> "Recording":
+        """A `Recording` from the plain arrays of any robot's log.
+
+        Every array may be a list or a NumPy array; a per-joint signal has
+        shape (N, nj), and for a single-joint robot shape (N,) is read as
+        (N, 1). Signals a robot does not log stay ``None``.
+
+        Parameters
+        ----------
+        q : array_like, shape (N, nj) or (N,)
+            Measured link angle [rad, or deg with ``units="deg"``].
+        t : array_like, shape (N,), optional
+            Time stamps [s], strictly increasing. Without ``fs`` the rate is
+            ``1 / median(diff(t))``; each step must lie within
+            ``step_tolerance`` of the nominal ``1 / fs`` (sampling jitter is
+            kept in ``t``, a gap is refused: insert the missing rows, repeat
+            the last values and mark them ``valid=False``).
+        fs : float, optional
+            Sampling rate [Hz]. Without ``t``, ``t = k / fs``. With ``t``, it
+            must agree with the rate of ``t`` within `FS_RTOL` (relative).
+            One of ``t`` and ``fs`` is required.
+        dq : array_like, shape (N, nj) or (N,), optional
+            Link velocity [rad/s or deg/s]. Absent: the causal backward
+            difference of ``q`` at the nominal step ``1 / fs`` (`causal_velocity`,
+            0 at the first sample, differenced over the gap after a dropped
+            sample), low-passed at ``velocity_cutoff`` if given.
+        theta, dtheta : array_like, shape (N, nj) or (N,), optional
+            Motor angle [rad or deg] and velocity [rad/s or deg/s], link side.
+        tau_J, tau_m : array_like, shape (N, nj) or (N,), optional
+            Joint torque as the robot reports it and motor torque [N m].
+        q_ref, dq_ref, ddq_ref : array_like, shape (N, nj) or (N,), optional
+            The controller's reference [rad, rad/s, rad/s^2, or the same in deg].
+        stiffness_level : int, sequence of nj ints, or array_like of shape (N, nj), optional
+            Stiffness level (1..`N_LEVELS`): one for every sample and joint,
+            one per joint (a 1-D sequence of length nj is always read so), or
+            per sample and joint; shape (N,) only for a single-joint robot.
+        label : array_like of 0/1 or bool, shape (N,), optional
+            Ground-truth collision label (1 during a collision).
+        valid : array_like of 0/1 or bool, shape (N,), optional
+            False for a dropped sample (its values repeat the last received ones).
+        tau_ext : array_like, shape (N, nj) or (N,), optional
+            True external joint torque [N m] (ground truth, when known).
+        extras : dict of str -> array_like of shape (N,) or (N, nj), optional
+            Other named signals, stored as given (no unit conversion).
+        meta : dict, optional
+            JSON-serialisable description; ``source_units`` and ``dq_source``
+            are added unless present.
+        units : {"rad", "deg"}
+            Unit of the angular signals (``q, dq, theta, dtheta, q_ref,
+            dq_ref, ddq_ref``); degrees are converted to radians.
+        velocity_cutoff : float, optional
+            Low-pass cut-off of the derived ``dq`` [Hz] (only when ``dq`` is absent).
+        step_tolerance : float
+            Largest relative deviation of a time step from ``1 / fs`` (default `STEP_TOL`).
+
+        Returns
+        -------
+        Recording
+            In SI units, validated.
+
+        Raises
+        ------
+        ConfigError
+            ``units`` not one of `ANGLE_UNITS`, a bad ``step_tolerance`` or
+            ``velocity_cutoff``, ``velocity_cutoff`` with a given ``dq``, ``meta``
+            or ``extras`` not a dict.
+        DimensionError
+            An array of the wrong shape (the expected one is named) or ragged.
+        SignalError
+            Non-numeric values, a label or ``valid`` not 0/1 (the values are named).
+        TimeAxisError
+            Neither ``t`` nor ``fs``, ``t`` not strictly increasing or not
+            uniform within ``step_tolerance``, ``t`` and ``fs`` disagreeing.
+        NonFiniteError
+            NaN or infinite values (sample and joint named).
+        StiffnessLevelError
+            A level outside 1..`N_LEVELS`.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> t = np.arange(2000) / 1000.0
+        >>> rec = Recording.from_arrays(np.c_[30 * np.sin(t), 20 * np.cos(t)], fs=1000.0,
+        ...                             tau_J=np.zeros((2000, 2)), stiffness_level=4, units="deg")
+        >>> rec.n_joints, rec.fs, rec.stiffness_level.shape
+        (2, 1000.0, (2000, 2))
+        """
+        if not isinstance(units, str) or units not in ANGLE_UNITS:
+            raise ConfigError(f"units: expected one of {list(ANGLE_UNITS)} (the unit of the angular signals "
+                              f"{list(_ANGULAR_FIELDS)}), got {units!r}")
+        try:
+            tol = float(step_tolerance)
+        except (TypeError, ValueError):
+            tol = float("nan")
+        if not (np.isfinite(tol) and tol > 0):
+            raise ConfigError(f"step_tolerance: expected a positive share of the step 1 / fs, got {step_tolerance!r}")
+        if meta is not None and not isinstance(meta, dict):
+            raise ConfigError(f"meta: expected a dict, got {type(meta).__name__}")
+        if extras is not None and not isinstance(extras, dict):
+            raise ConfigError(f"extras: expected a dict of named arrays, got {type(extras).__name__}")
+        if velocity_cutoff is not None:
+            if dq is not None:
+                raise ConfigError("velocity_cutoff: applies to the derived dq only; dq was given")
+            if not (isinstance(velocity_cutoff, (int, float)) and np.isfinite(velocity_cutoff) and velocity_cutoff > 0):
+                raise ConfigError(f"velocity_cutoff: expected a positive cut-off [Hz], got {velocity_cutoff!r}")
+        qa = _numbers("q", q)
+        if qa.ndim == 1:
+            qa = qa[:, None]
+        if qa.ndim != 2 or qa.shape[1] == 0:
+            raise DimensionError(f"q: expected shape (N, nj), or (N,) for one joint, got {qa.shape}")
+        n, nj = qa.shape
+        if n == 0:
+            raise DimensionError("q: expected at least one sample, got shape (0, nj)")
+        t_arr, fs_ = _time_axis(t, fs, n, tol)
+        scale = np.pi / 180.0 if units == "deg" else 1.0
+        sig: dict[str, Any] = {"q": qa}
+        given = {"dq": dq, "theta": theta, "dtheta": dtheta, "tau_J": tau_J, "tau_m": tau_m, "q_ref": q_ref,
+                 "dq_ref": dq_ref, "ddq_ref": ddq_ref, "tau_ext": tau_ext}
+        for name, v in given.items():
+            if v is not None:
+                sig[name] = _joint_signal(name, v, n, nj)
+        for name in _ANGULAR_FIELDS:
+            if name in sig and scale != 1.0:
+                sig[name] = sig[name] * scale
+        ok = None if valid is None else _binary("valid", valid, n,
+                                                "booleans (1 for a received sample, 0 for a dropped one)")
+        if dq is None:
+            check_joint_array("q", sig["q"], n, nj)  # the velocity of a NaN would hide where it came from
+            sig["dq"] = causal_velocity(sig["q"], fs_, velocity_cutoff, valid=ok)
+        meta_ = dict(meta or {})
+        meta_.setdefault("source_units", units)
+        meta_.setdefault("dq_source", "given" if dq is not None else "backward difference" + (
+            "" if velocity_cutoff is None else f", low-pass {float(velocity_cutoff):g} Hz"))
+        return cls(
+            t=t_arr,
+            stiffness_level=_level_array(stiffness_level, n, nj),
+            label=None if label is None else _binary("label", label, n, "0 or 1 (or booleans)").astype(np.int8),
+            valid=ok,
+            extras=dict(extras or {}),
+            meta=meta_,
+            fs=fs_,
+            **sig,
+        )
 
     # ---------------------------------------------------------------- access
     def signal(self, name: str) -> np.ndarray:

@@ -2,8 +2,13 @@
 
 - `load_doosan`, `split_doosan`, `load_doosan_split`: the real collision stream of a
   6-DoF Doosan collaborative arm (100 Hz, motor-current torque, labelled collisions).
+- `read_table`, `write_table`, `default_columns`: any robot's log as a CSV or Parquet
+  table (one row per sample, a column mapping to the `Recording` fields), and back
+  (`vsadyn.io.tabular`).
 
-Loaders use numpy and the standard library only; they never import the simulator.
+Loaders never import the simulator. The Doosan loader uses numpy and the standard
+library only; the tabular reader and writer import pandas (and pyarrow for Parquet)
+when called, an optional extra: ``pip install 'vsa-collision[io]'``.
 """
 
 from .doosan import (
@@ -19,6 +24,7 @@ from .doosan import (
     load_doosan_split,
     split_doosan,
 )
+from .tabular import default_columns, read_table, write_table
 
 __all__ = [
     "DOOSAN_FILE",
@@ -32,4 +38,7 @@ __all__ = [
     "load_doosan",
     "load_doosan_split",
     "split_doosan",
+    "read_table",
+    "write_table",
+    "default_columns",
 ]

@@ -21,7 +21,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
+
+from ..recording import causal_velocity, velocity_alpha
 
 __all__ = ["encoder_resolution", "quantise", "velocity_alpha", "VelocityEstimator", "velocity_estimate",
            "reported_joint_torque", "white_noise"]
@@ -35,11 +36,6 @@ def encoder_resolution(counts: float) -> float:
 def quantise(x: np.ndarray, resolution: float) -> np.ndarray:
     """Encoder reading of angle ``x`` [rad]: the nearest multiple of ``resolution``."""
     return resolution * np.round(np.asarray(x, dtype=np.float64) / resolution)
-
-
-def velocity_alpha(cutoff: float, fs: float) -> float:
-    """Smoothing factor of the first-order low-pass at cut-off ``cutoff`` [Hz] and rate ``fs`` [Hz]."""
-    return float(1.0 - np.exp(-2.0 * np.pi * cutoff / fs))
 
 
 class VelocityEstimator:
@@ -79,17 +75,11 @@ class VelocityEstimator:
 
 
 def velocity_estimate(x: np.ndarray, fs: float, cutoff: float, v0: Any = 0.0) -> np.ndarray:
-    """The `VelocityEstimator` run over a whole array ``x`` of shape (N, ...) (offline, same filter)."""
-    x = np.asarray(x, dtype=np.float64)
-    alpha = velocity_alpha(cutoff, fs)
-    raw = np.empty_like(x)
-    raw[0] = 0.0
-    raw[1:] = np.diff(x, axis=0) * fs
-    v0 = np.broadcast_to(np.asarray(v0, dtype=np.float64), x.shape[1:])
-    # v_k = (1 - alpha) v_{k-1} + alpha raw_k, v_0 = v0
-    zi = ((1 - alpha) * v0)[None]
-    out, _ = lfilter([alpha], [1.0, -(1 - alpha)], raw[1:], axis=0, zi=zi)
-    return np.concatenate([v0[None], out], axis=0)
+    """The `VelocityEstimator` run over a whole array ``x`` of shape (N, ...) (offline, same filter).
+
+    `vsadyn.recording.causal_velocity` at cut-off ``cutoff`` (the light package's causal differentiator).
+    """
+    return causal_velocity(x, fs, cutoff, v0)
 
 
 def reported_joint_torque(theta: np.ndarray, q: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
