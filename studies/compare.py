@@ -33,6 +33,10 @@ Run
     python -m studies.compare --out runs/compare [--seed N | --seeds 0 1 2] [--scale F]
         [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario FILE | --worlds ideal realistic] [--data DIR]
 
+or, on the MAD-CNN authors' own recordings instead of simulated data (`studies.madcnn_data`)::
+
+    python -m studies.compare --data-mat DIR --out runs/compare-mat [--quick] [--seed N] [--methods ...]
+
 Outputs in ``--out``: ``results.json`` (schema 2), ``results.md``,
 ``identified_model.json``, ``figures/*.png``. A scenario file may describe a
 calibration and an operation world (`vsadyn.sim.load_worlds`): everything is
@@ -465,7 +469,8 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     units = {m: "probability" if kinds.get(m) in ("learned", "hybrid") else "|r| / threshold" for m in pick}
     written.append(figures.example_trace(
         ex.t, ex.label, fig / "example_trace.png",
-        torque={f"tau_J[{j}]": ex.tau_J[:, j] for j in range(ex.n_joints)} | {f"tau_ext[{j}]": ex.tau_ext[:, j] for j in range(ex.n_joints)},
+        torque={f"tau_J[{j}]": ex.tau_J[:, j] for j in range(ex.n_joints)}
+        | ({} if ex.tau_ext is None else {f"tau_ext[{j}]": ex.tau_ext[:, j] for j in range(ex.n_joints)}),
         scores={m: traces[m]["score"] for m in pick} or None,
         thresholds={m: traces[m]["threshold"] for m in pick},
         decisions={m: traces[m]["decision"] for m in pick} or None,
@@ -495,6 +500,9 @@ def build_parser() -> ArgumentParser:
                    help="run the comparison in each of these worlds (names of studies/scenarios/*.json, e.g. "
                         "'ideal realistic', or scenario files) and report them side by side")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    p.add_argument("--data-mat", default=None, metavar="DIR",
+                   help="run on the MAD-CNN authors' .mat recordings in DIR instead of simulated data "
+                        "(studies.madcnn_data; not with --scenario, --worlds, --data, --scale, --seeds)")
     add_evaluation_options(p)
     add_progress(p)
     return p
@@ -526,6 +534,10 @@ def parse_args(argv: Sequence[str] | None = None):
     check_common_args(p, a)
     if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
         p.error("--seed/--seeds: expected non-negative integers")
+    if a.data_mat is not None:
+        from .madcnn_data import check_args
+
+        check_args(p, a)
     return a
 
 
@@ -555,6 +567,10 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     ``OUT/figures/worlds.png``); it returns ``{"worlds": {name: results}}``.
     """
     a = parse_args(argv)
+    if a.data_mat is not None:
+        from . import madcnn_data
+
+        return madcnn_data.run(a)
     if not a.worlds:
         return _run_world(a, a.scenario, Path(a.out))
     files = {w: world_file(w) for w in a.worlds}

@@ -113,9 +113,13 @@ def velocity_alpha(cutoff: float | None, fs: float) -> float:
     """Smoothing factor of the first-order low-pass at cut-off ``cutoff`` [Hz] and rate ``fs`` [Hz].
 
     ``alpha = 1 - exp(-2 pi cutoff / fs)``; ``cutoff=None`` is no low-pass (``alpha = 1``).
+    Anything but ``None`` or a positive, finite number raises `ConfigError`.
     """
     if cutoff is None:
         return 1.0
+    if isinstance(cutoff, bool) or not (isinstance(cutoff, (int, float, np.integer, np.floating))
+                                        and np.isfinite(cutoff) and cutoff > 0):
+        raise ConfigError(f"velocity_cutoff: expected a positive cut-off [Hz] or None, got {cutoff!r}")
     return float(1.0 - np.exp(-2.0 * np.pi * cutoff / fs))
 
 
@@ -606,8 +610,7 @@ class Recording:
         if velocity_cutoff is not None:
             if dq is not None:
                 raise ConfigError("velocity_cutoff: applies to the derived dq only; dq was given")
-            if not (isinstance(velocity_cutoff, (int, float)) and np.isfinite(velocity_cutoff) and velocity_cutoff > 0):
-                raise ConfigError(f"velocity_cutoff: expected a positive cut-off [Hz], got {velocity_cutoff!r}")
+            velocity_alpha(velocity_cutoff, 1.0)
         qa = _numbers("q", q)
         if qa.ndim == 1:
             qa = qa[:, None]

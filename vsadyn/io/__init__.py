@@ -5,9 +5,12 @@
 - `read_table`, `write_table`, `default_columns`: any robot's log as a CSV or Parquet
   table (one row per sample, a column mapping to the `Recording` fields), and back
   (`vsadyn.io.tabular`).
+- `load_madcnn_file`, `madcnn_protocol`: the MAD-CNN authors' DVSA recordings
+  (``signal/*.mat``, variable ``Expri_Data``, 1 kHz) and their mapping to the
+  paper's splits and stiffness levels (`vsadyn.io.madcnn`).
 
 Loaders never import the simulator. The Doosan loader uses numpy and the standard
-library only; the tabular reader and writer import pandas (and pyarrow for Parquet)
+library only, the ``.mat`` loader scipy; the tabular reader and writer import pandas (and pyarrow for Parquet)
 when called, an optional extra: ``pip install 'vsa-collision[io]'``.
 """
 
@@ -23,6 +26,17 @@ from .doosan import (
     load_doosan,
     load_doosan_split,
     split_doosan,
+)
+from .madcnn import (
+    MADCNN_FILES,
+    MADCNN_FS,
+    MADCNN_OPTIONAL_FILES,
+    MADCNN_SPLITS,
+    MADCNN_VARIABLE,
+    MadcnnData,
+    load_madcnn_file,
+    madcnn_protocol,
+    parse_madcnn_name,
 )
 from .tabular import default_columns, read_table, write_table
 
@@ -41,4 +55,13 @@ __all__ = [
     "read_table",
     "write_table",
     "default_columns",
+    "MADCNN_FILES",
+    "MADCNN_FS",
+    "MADCNN_OPTIONAL_FILES",
+    "MADCNN_SPLITS",
+    "MADCNN_VARIABLE",
+    "MadcnnData",
+    "load_madcnn_file",
+    "madcnn_protocol",
+    "parse_madcnn_name",
 ]
