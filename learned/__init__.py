@@ -8,12 +8,19 @@ Public API
 - `train_model`: training as published (`learned.training`).
 - `TorqueEstimator`, `EstimatorStream`: a causal torque estimator trained on collision-free data
   (`learned.estimator`), whose prediction error a detector thresholds.
+- Files: ``save``/``load`` of every detector and estimator (torch checkpoints read with
+  ``weights_only=True``; `vsadyn.load_detector` reads them through `load_learned_detector`).
+- `export_onnx`, `export_torchscript`: the fitted network with its normalisation as a graph
+  that takes raw windows (batch, n_joints * n_channels, n_points); `OnnxStream`: the
+  detector's stream running the ONNX graph; `raw_windows`: the graph's input from a
+  recording (`learned.export`; ONNX needs ``pip install 'vsa-collision[export]'``).
 
 Command lines: ``python -m learned.train`` and ``python -m learned.bench``.
 """
 
-from .detector import LearnedDetector, LearnedStream
+from .detector import LearnedDetector, LearnedStream, load_learned_detector
 from .estimator import EstimatorStream, TorqueEstimator
+from .export import OnnxStream, export_onnx, export_torchscript, raw_windows
 from .hybrid import HybridDetector, momentum_observer
 from .models import MODEL_NAMES, build_model, count_parameters
 from .training import train_model
@@ -22,6 +29,11 @@ from .windows import MinMaxScaler, WindowSpec, make_windows
 __all__ = [
     "LearnedDetector",
     "LearnedStream",
+    "load_learned_detector",
+    "export_onnx",
+    "export_torchscript",
+    "OnnxStream",
+    "raw_windows",
     "TorqueEstimator",
     "EstimatorStream",
     "HybridDetector",

@@ -15,7 +15,16 @@ Decisions at samples k < span - 1 use edge padding with the first sample (see
 
 Checkpoints (`save`, `load`, `load_checkpoint`) hold the weights, the
 normalisation, the window, the channels and the detector's settings; they are
-written atomically and read with ``torch.load(weights_only=True)``.
+written atomically and read with ``torch.load(weights_only=True)``. Their
+format is ``learned.checkpoint`` (version 1): a dict with ``format``,
+``version``, ``detector`` (the class), ``architecture``, ``model_options``,
+``channels``, ``n_joints``, ``fs``, ``window``, ``paper_faithful``,
+``norm_lo``/``norm_hi`` (tensors, shape (nj, nc)), ``config`` (the
+constructor's parameters), ``history``, ``n_train_windows`` and
+``state_dict``; a `HybridDetector`'s also holds ``residual``, the description
+of its residual source (`learned.hybrid`). `vsadyn.load_detector` reads any of
+them through `load_learned_detector`; a loaded detector scores bit for bit as
+the saved one.
 """
 
 from __future__ import annotations
@@ -45,7 +54,7 @@ from .models import MODEL_NAMES, build_model, count_parameters
 from .training import read_envelope, seeded_model, torch_threads, train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
 
-__all__ = ["LearnedDetector", "LearnedStream", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
+__all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
 CHECKPOINT_FORMAT = "learned.checkpoint"
 CHECKPOINT_VERSION = 1
@@ -95,6 +104,8 @@ class LearnedDetector(Detector):
 
     kind = "learned"
     extra_channels: tuple[str, ...] = ()
+    FORMAT = CHECKPOINT_FORMAT
+    FORMAT_VERSION = CHECKPOINT_VERSION
 
     def __init__(self, model: str = "MAD-CNN", channels: Sequence[str] = ("tau_J", "dq"), n_points: int = 11,
                  spacing: int = 10, spacing_s: float | None = None, epochs: int = 30, batch_size: int = 1000,
@@ -262,13 +273,17 @@ class LearnedDetector(Detector):
     # -------------------------------------------------------------- stream
     def stream(self) -> "LearnedStream":
         """A fresh streaming form (ring buffer + one-window evaluation)."""
+        self._check_streamable()
+        return LearnedStream(self)
+
+    def _check_streamable(self) -> None:
+        """Raise unless this detector is fitted and has a causal, sample-by-sample form."""
         check_is_fitted(self, "net_")
         if self.paper_faithful:
             raise ConfigError(
                 "paper_faithful=True uses a centred velocity filter and whole-file normalisation, which need "
                 "the future; it has no streaming form (use paper_faithful=False)"
             )
-        return LearnedStream(self)
 
     def _sample_features(self, sample: Sample, state: Any) -> np.ndarray | None:
         """Raw features of one sample, shape (nj, n_input_channels), or None if the sample lacks one."""
@@ -382,6 +397,23 @@ class LearnedDetector(Detector):
         return self
 
 
+def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector:
+    """The detector a ``learned.checkpoint`` file holds, of the class it names (`LearnedDetector` or `HybridDetector`).
+
+    The loader `vsadyn.load_detector` uses for this format; ``overrides`` go to
+    the class's ``load``.
+    """
+    ck = LearnedDetector.read_checkpoint(path)
+    name = ck.get("detector")
+    if name == "LearnedDetector":
+        return LearnedDetector.load(path, **overrides)
+    if name == "HybridDetector":
+        from .hybrid import HybridDetector
+
+        return HybridDetector.load(path, **overrides)
+    raise CheckpointError(f"{path}: checkpoint holds a {name!r}; expected a LearnedDetector or a HybridDetector")
+
+
 class LearnedStream(StreamingDetector):
     """Streaming form of a fitted `LearnedDetector`.
 
@@ -393,14 +425,21 @@ class LearnedStream(StreamingDetector):
     A dropped (``valid=False``) or non-finite sample is not written to the
     buffer; ``step`` returns the previous decision and ``fault`` is True until
     ``span`` valid samples have followed (the window then holds no gap again).
+
+    Subclasses change what the buffer holds (`_row`, `buffer_dtype`) and how a
+    window is evaluated (`_evaluate`); `learned.export.OnnxStream` keeps raw
+    rows and runs an exported network.
     """
+
+    #: dtype of the ring buffer's rows
+    buffer_dtype: Any = np.float32
 
     def __init__(self, det: LearnedDetector) -> None:
         self.det = det
         self.spec = det.window_
         self.span = self.spec.span
         nch = det.n_joints_ * len(det.input_channels)
-        self.buf = np.zeros((self.span, nch), dtype=np.float32)
+        self.buf = np.zeros((self.span, nch), dtype=self.buffer_dtype)
         self.head = -1  # index of the newest row
         self.started = False
         self.offsets = self.spec.offsets
@@ -415,16 +454,24 @@ class LearnedStream(StreamingDetector):
     def last_score(self) -> float:
         return self.p
 
+    def _row(self, raw: np.ndarray) -> np.ndarray:
+        """The buffer row of one sample's raw features (nj, nc): normalised, joint-major, float32."""
+        row = (raw - self._lo) / self._scale
+        if self._clip:
+            np.clip(row, 0.0, 1.0, out=row)
+        return row.reshape(-1).astype(np.float32)
+
+    def _evaluate(self, win: np.ndarray) -> float:
+        """Collision probability of one window of buffer rows, shape (nj*nc, n_points)."""
+        return self.infer.probability_one(win.astype(np.float64))
+
     def step(self, sample: Sample) -> bool:
         det = self.det
         raw = det._sample_features(sample, self.state)
         if raw is None or not np.all(np.isfinite(raw)):
             self.fault, self._clean = True, 0
             return self.decision
-        row = (raw - self._lo) / self._scale
-        if self._clip:
-            np.clip(row, 0.0, 1.0, out=row)
-        row = row.reshape(-1).astype(np.float32)
+        row = self._row(raw)
         self.head = (self.head + 1) % self.span
         if not self.started:
             self.buf[:] = row
@@ -436,6 +483,6 @@ class LearnedStream(StreamingDetector):
             if self._clean >= self.span:
                 self.fault = False
         win = self.buf[(self.head + self.offsets) % self.span].T  # (channels, points)
-        self.p = self.infer.probability_one(win.astype(np.float64))
+        self.p = self._evaluate(win)
         self.decision = self.p > det.threshold
         return self.decision

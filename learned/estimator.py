@@ -73,7 +73,10 @@ Checkpoints (`TorqueEstimator.save`, `TorqueEstimator.load`) are ``torch.save``
 files of plain values and tensors, written atomically and read with
 ``torch.load(weights_only=True)``; a SHA-256 of the weights and the
 normalisation (`checkpoint_digest`) reveals damaged tensor bytes, which
-``torch.load`` itself does not notice.
+``torch.load`` itself does not notice. Nested in a detector's JSON file (the
+unfitted template of `observers.AdaptiveResidualDetector`'s ``correction``,
+`vsadyn.detector_io`), an estimator is its settings only (``get_params``); the
+fitted one travels as its checkpoint.
 """
 
 from __future__ import annotations
@@ -283,6 +286,9 @@ class TorqueEstimator:
     n_train_windows_, n_val_windows_ : int
     """
 
+    FORMAT = ESTIMATOR_FORMAT
+    FORMAT_VERSION = ESTIMATOR_VERSION
+
     def __init__(self, inputs: Sequence[str] = ("q", "dq", "dq_ref", "ddq_ref"), n_points: int = 8,
                  spacing: int = 1, spacing_s: float | None = None, hidden: Sequence[int] = (64, 64),
                  epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, l2: float = 1e-5,
@@ -310,6 +316,18 @@ class TorqueEstimator:
         out["inputs"] = list(self.inputs)
         out["hidden"] = [int(h) for h in self.hidden]
         return out
+
+    def _json_state(self, path: Any = None) -> dict[str, Any]:
+        """The settings, as a nested object of a detector file (the fitted estimator is its checkpoint)."""
+        return {"params": self.get_params()}
+
+    @classmethod
+    def _from_json_state(cls, state: dict[str, Any], path: Any = None) -> "TorqueEstimator":
+        """An unfitted estimator with the settings of `_json_state`."""
+        try:
+            return cls(**state["params"])
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"{path}: invalid TorqueEstimator settings: {exc}") from exc
 
     def _check_params(self) -> None:
         if not self.inputs or not all(isinstance(c, str) for c in self.inputs):

@@ -19,6 +19,28 @@ Training data: like MAD-CNN, the level-4 collision recordings; the hybrid may
 also be given the level-4 free-motion recording that the observers use for
 tuning (state so beside its results: it then sees 5 more minutes of data than
 the pure learned models).
+
+Checkpoints
+-----------
+A hybrid's checkpoint (format ``learned.checkpoint``, `learned.detector`)
+holds, besides the network, the description of its residual source under
+``"residual"``: a JSON-able dict of format ``learned.hybrid.residual``
+(`RESIDUAL_FORMAT`), version 1 (`RESIDUAL_VERSION`), whose values are those
+of `vsadyn.detector_io.to_jsonable` (a model is a tagged `vsadyn.ArmModel`
+description, bit for bit)::
+
+    {"format": "learned.hybrid.residual", "version": 1,
+     "source": "momentum_observer",        # the default: momentum_observer(arm_model, fs, **options)
+     "arm_model": {...}, "options": {...} or None, "fs": 1000.0}
+
+    {"format": "learned.hybrid.residual", "version": 1,
+     "source": "torque_map",               # residual=observers.TorqueMapResidual(torque_map)
+     "torque_map": {...}}
+
+With it, `HybridDetector.load(path)` (and `vsadyn.load_detector`) needs
+nothing else. A residual source of the caller's own (any other object or a
+callable) is stored as ``None``: pass ``residual=`` (or ``arm_model=``) to
+`HybridDetector.load`, which also overrides a stored description.
 """
 
 from __future__ import annotations
@@ -29,12 +51,17 @@ from typing import Any
 
 import numpy as np
 
-from vsadyn.errors import ConfigError, DimensionError
+from vsadyn.detector_io import from_jsonable, to_jsonable
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError
 from vsadyn.recording import Recording, Sample
 
 from .detector import LearnedDetector
 
-__all__ = ["HybridDetector", "momentum_observer"]
+__all__ = ["HybridDetector", "momentum_observer", "RESIDUAL_FORMAT", "RESIDUAL_VERSION"]
+
+#: format of the residual source's description in a hybrid's checkpoint
+RESIDUAL_FORMAT = "learned.hybrid.residual"
+RESIDUAL_VERSION = 1
 
 
 def momentum_observer(arm_model: Any, fs: float = 1000.0, **options: Any) -> Any:
@@ -114,12 +141,12 @@ class HybridDetector(LearnedDetector):
         return np.concatenate([base, self._residual_of(rec)[:, :, None]], axis=2)
 
     # -------------------------------------------------------------- stream
-    def stream(self):
+    def _check_streamable(self) -> None:
+        super()._check_streamable()
         src = self.residual_
         if src is not None and not (hasattr(src, "step") and hasattr(src, "reset")):
             raise ConfigError("the hybrid's residual source is a batch-only callable; streaming needs an "
                               "observer with reset() and step(sample)")
-        return super().stream()
 
     def _stream_state(self) -> Any:
         obs = copy.deepcopy(self.residual_)
@@ -134,6 +161,50 @@ class HybridDetector(LearnedDetector):
         return np.concatenate([base, r[:, None]], axis=1)
 
     # --------------------------------------------------------- checkpoints
+    def residual_description(self) -> dict[str, Any] | None:
+        """The JSON-able description of the fitted residual source (module docstring).
+
+        None for a residual source of the caller's own, which the file cannot describe.
+        """
+        if self.residual_ is None:
+            raise ConfigError("HybridDetector: not fitted; there is no residual source to describe")
+        head = {"format": RESIDUAL_FORMAT, "version": RESIDUAL_VERSION}
+        if self.residual is None:
+            return {**head, "source": "momentum_observer", "arm_model": to_jsonable(self.residual_.model, "arm_model"),
+                    "options": to_jsonable(self.observer_options, "observer_options"), "fs": float(self.fs_)}
+        from observers.torque_map import TorqueMapResidual
+
+        if type(self.residual_) is TorqueMapResidual:
+            return {**head, "source": "torque_map", "torque_map": to_jsonable(self.residual_.map, "torque_map")}
+        return None
+
+    @staticmethod
+    def _residual_overrides(desc: Any, path: str | Path) -> dict[str, Any]:
+        """``load``'s keyword arguments that rebuild the residual source a description names."""
+        if not isinstance(desc, dict) or desc.get("format") != RESIDUAL_FORMAT:
+            found = desc.get("format") if isinstance(desc, dict) else type(desc).__name__
+            raise CheckpointError(f"{path}: residual: expected a {RESIDUAL_FORMAT} description, got {found!r}")
+        if desc.get("version") != RESIDUAL_VERSION:
+            raise CheckpointError(f"{path}: residual: expected {RESIDUAL_FORMAT} version {RESIDUAL_VERSION}, "
+                                  f"got version {desc.get('version')!r}")
+        try:
+            if desc.get("source") == "momentum_observer":
+                return {"arm_model": from_jsonable(desc["arm_model"]),
+                        "observer_options": from_jsonable(desc["options"])}
+            if desc.get("source") == "torque_map":
+                from observers.torque_map import TorqueMapResidual
+
+                return {"residual": TorqueMapResidual(from_jsonable(desc["torque_map"]))}
+        except KeyError as exc:
+            raise CheckpointError(f"{path}: residual: the description lacks {exc}") from exc
+        raise CheckpointError(f"{path}: residual: unknown source {desc.get('source')!r}; expected "
+                              "'momentum_observer' or 'torque_map'")
+
+    def _checkpoint(self) -> dict[str, Any]:
+        ck = super()._checkpoint()
+        ck["residual"] = self.residual_description()
+        return ck
+
     def load_checkpoint(self, path: str | Path, _ck: dict | None = None) -> "HybridDetector":
         """Load weights and normalisation; the residual source comes from this detector's settings."""
         super().load_checkpoint(path, _ck)
@@ -142,7 +213,18 @@ class HybridDetector(LearnedDetector):
 
     @classmethod
     def load(cls, path: str | Path, **overrides: Any) -> "HybridDetector":
-        """Rebuild from a checkpoint; pass ``arm_model=`` or ``residual=`` (not stored in the file)."""
+        """Rebuild from a checkpoint, its residual source from the stored description (module docstring).
+
+        ``arm_model=`` or ``residual=`` replace the stored source; either is
+        needed when the checkpoint holds a source of the caller's own.
+        """
         if "arm_model" not in overrides and "residual" not in overrides:
-            raise ConfigError("HybridDetector.load: pass arm_model=... (the identified model) or residual=...")
+            ck = cls.read_checkpoint(path)
+            if ck.get("detector") == cls.__name__:
+                desc = ck.get("residual")
+                if desc is None:
+                    raise ConfigError("HybridDetector.load: the checkpoint describes no residual source (one of the "
+                                      "caller's own, or a checkpoint older than the description); pass "
+                                      "arm_model=... (the identified model) or residual=...")
+                overrides = {**cls._residual_overrides(desc, path), **overrides}
         return super().load(path, **overrides)

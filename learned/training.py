@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vsadyn.detector_io import read_torch_file
 from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NonFiniteError
 
 __all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "ADAM_EPS"]
@@ -138,14 +139,7 @@ def read_envelope(path: "str | os.PathLike", fmt: str, version: int) -> dict:
     Raises `CheckpointError` for a missing, truncated, corrupted or unsafe file, another format or version.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for foreign or damaged files
-        first = str(exc).strip().split("\n")[0].split(". ")[0][:120]
-        raise CheckpointError(f"{path}: not a readable checkpoint (truncated, corrupted or unsafe): "
-                              f"{type(exc).__name__}: {first}") from exc
+    ck = read_torch_file(path)
     if not isinstance(ck, dict) or ck.get("format") != fmt:
         found = ck.get("format") if isinstance(ck, dict) else type(ck).__name__
         raise CheckpointError(f"{path}: expected a {fmt} checkpoint, got {found!r}")

@@ -31,6 +31,11 @@ that table (``reported_stiffness``). The package never imports the simulator
 (`vsadyn.sim`).
 - `transfer_function`, `bandwidth`, `observer_summary`: python-control analysis.
 
+Every detector here saves a fitted state as JSON (``det.save("det.json")``) and
+loads it bit for bit (``type(det).load(path)`` or `vsadyn.load_detector`): the
+constructor's parameters, the model or torque map, the thresholds and the
+other learned attributes (`vsadyn.detector_io`).
+
 ``python -m observers.bench`` measures one streaming step.
 """
 

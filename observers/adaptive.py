@@ -72,6 +72,18 @@ Both are causal: batch and stream run the same compiled recursion
 treats a dropped or non-finite sample as every observer here does: ``fault``,
 the state held, the previous decision returned; the batch skips the
 recording's dropped samples (``Recording.valid``) the same way.
+
+**Files.** Both save a fitted detector as JSON (`vsadyn.detector_io`, formats
+``observers.AdaptiveResidualDetector`` and ``observers.BiasKalmanDetector``,
+version 1): the constructor's parameters (the source as its model, torque map
+or signal name) and the learned attributes (the calibration fit ``theta0_``,
+``p0_``, the velocity and torque scales, the regressors in use, the
+threshold's coefficients, the gains and the bias start); the observer, the
+regressor columns and the streams are rebuilt from them, bit for bit. A
+learned correction (`learned.TorqueEstimator`) is written next to the JSON
+file as its own checkpoint: ``save("det.json")`` writes ``det.estimator.pt``
+too and records its file name, format and SHA-256 in ``det.json`` under
+``"correction_file"``; `load` refuses a missing or altered estimator file.
 """
 
 from __future__ import annotations
@@ -79,6 +91,7 @@ from __future__ import annotations
 import abc
 import copy
 import math
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -86,7 +99,8 @@ import pinocchio as pin
 import scipy.linalg
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted, require_signals
-from vsadyn.errors import ConfigError, DimensionError, SignalError, TrainingDataError
+from vsadyn.detector_io import JsonDetectorIO, file_sha256, resolve_format
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError, SignalError, TrainingDataError
 from vsadyn.events import collision_free_segments
 from vsadyn.model import TorqueMap
 from vsadyn.recording import Recording, Sample
@@ -300,6 +314,14 @@ class _RigidColumns:
         return self._row(prev[0], prev[1], q, dq, 1.0 / dt)
 
 
+def _model_columns(adapt: Sequence[str], model: Any) -> "_GravityColumns | _RigidColumns | None":
+    """The model's regressor columns that the adaptation terms ``adapt`` need (None: no model term)."""
+    grav = set(_MODEL_TERMS) & set(adapt)
+    if "rigid" in grav:
+        return _RigidColumns(model)
+    return _GravityColumns(model, every="gravity" in grav) if grav else None
+
+
 def _numpy_features(names: Sequence[str], dq: np.ndarray, ddq: np.ndarray, tau: np.ndarray,
                     v_rev: np.ndarray) -> np.ndarray:
     """The threshold features of the module docstring, shape (N, nj, nf) (for tuning only)."""
@@ -374,12 +396,21 @@ def _held(values: np.ndarray, idx: np.ndarray, n: int, before: float) -> np.ndar
     return out
 
 
-class _RecursionDetector(Detector):
+class _RecursionDetector(JsonDetectorIO, Detector):
     """What both detectors share: one compiled recursion over a recording's good samples, its score and stream.
 
     Subclasses give `_inputs(rec)` (the kernel's arrays), `_run(inputs)` (score, per-joint signal, ...),
-    `_check_rec`, `_new_stream` and, where the kernel reads time steps, `_subset`.
+    `_check_rec`, `_new_stream` and, where the kernel reads time steps, `_subset`; for their files
+    (`vsadyn.detector_io.JsonDetectorIO`) ``FORMAT``, ``_SAVED`` and ``_rebuild``.
     """
+
+    _FITTED_ATTR = "threshold_"
+
+    @property
+    def threshold_features(self) -> tuple[str, ...]:
+        """The features the threshold reads: ``features`` for ``threshold="state"``, ``("1",)`` for a constant one
+        (which therefore needs no reference or torque signal)."""
+        return self.features if self.threshold == "state" else ("1",)
 
     @abc.abstractmethod
     def _new_stream(self) -> StreamingDetector:
@@ -476,6 +507,10 @@ class AdaptiveResidualDetector(_RecursionDetector):
     fs_ : float
     """
 
+    FORMAT = "observers.AdaptiveResidualDetector"
+    _SAVED = ("fs_", "v_rev_", "tau_scale_", "terms_", "_term_col", "theta0_", "p0_", "threshold_", "_feat", "_coef",
+              "n_free_samples_", "_lam", "_hold_n", "_max_freeze_n", "_warm_n")
+
     def __init__(self, source: Any, correction: Any = None, adapt: Sequence[str] = ("offset", "coulomb", "viscous"),
                  threshold: str = "state", features: Sequence[str] = STATE_FEATURES, budget: float = 1e-4,
                  margin: float = 1.0, time_constant_s: float = 20.0, hold_s: float = 1.0, max_freeze_s: float = 3.0,
@@ -535,7 +570,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
             raise DimensionError(f"recording {rec.meta.get('name', '?')!r}: expected {self.source_.nj} joints, "
                                  f"got {rec.n_joints}")
         require_signals(rec, ("dq",) + tuple(self.source_.needed), type(self).__name__)
-        if "tau" in self.features:
+        if "tau" in self.threshold_features:
             require_signals(rec, (self.source_.torque_signal,), type(self).__name__)
 
     # ----------------------------------------------------------------- inputs
@@ -547,7 +582,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
             if self.correction_ is not None:
                 r = r - self.correction_.predict(rec)
         dq = np.ascontiguousarray(rec.dq, dtype=np.float64)
-        ddq = np.ascontiguousarray(_ddq_ref(rec) if "ddq_ref" in self.features else np.zeros_like(dq))
+        ddq = np.ascontiguousarray(_ddq_ref(rec) if "ddq_ref" in self.threshold_features else np.zeros_like(dq))
         tau = np.ascontiguousarray(rec.signal(src.torque_signal) if self._needs_tau() else np.zeros_like(dq),
                                    dtype=np.float64)
         if isinstance(self._payload, _RigidColumns):
@@ -559,7 +594,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
         return np.ascontiguousarray(r, dtype=np.float64), dq, ddq, tau, G
 
     def _needs_tau(self) -> bool:
-        return "tau" in self.features or "spring" in self.adapt
+        return "tau" in self.threshold_features or "spring" in self.adapt
 
     def _regressors(self, dq: np.ndarray, G: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The filtered regressors psi_f per sample, shape (N, nj, p) (NumPy, for the calibration fit)."""
@@ -597,11 +632,7 @@ class AdaptiveResidualDetector(_RecursionDetector):
         fs, nj = fss[0], njs[0]
         self.source_ = _make_source(self.source, fs, nj, self.gains, self.reported_stiffness, self.friction)
         self.correction_ = None
-        grav = set(_MODEL_TERMS) & set(self.adapt)
-        if "rigid" in grav:
-            self._payload = _RigidColumns(self.source_.model)
-        else:
-            self._payload = _GravityColumns(self.source_.model, every="gravity" in grav) if grav else None
+        self._payload = _model_columns(self.adapt, self.source_.model)
         for r in recs:
             self._check_rec(r)
         free = _free_parts(recs, self.margin_s, self.min_s)
@@ -661,8 +692,8 @@ class AdaptiveResidualDetector(_RecursionDetector):
         if tune is not None:
             es = [e[c:] for e, (_, _, c) in zip(es, tune)]
             ins = [tuple(a[c:] for a in x) for x, (_, _, c) in zip(ins, tune)]
-        feats = [_numpy_features(self.features, x[1], x[2], x[3], self.v_rev_) for x in ins]
-        self._feat, self._coef, self.threshold_ = _ThresholdFit.fit(self.threshold, self.features, self.budget,
+        feats = [_numpy_features(self.threshold_features, x[1], x[2], x[3], self.v_rev_) for x in ins]
+        self._feat, self._coef, self.threshold_ = _ThresholdFit.fit(self.threshold, self.threshold_features, self.budget,
                                                                     self.margin, es, feats)
         self.n_free_samples_ = int(sum(f.n_samples for f in free))
         return self
@@ -714,6 +745,51 @@ class AdaptiveResidualDetector(_RecursionDetector):
     def _new_stream(self) -> "AdaptiveStream":
         return AdaptiveStream(self)
 
+    # ------------------------------------------------------------------ files
+    @staticmethod
+    def correction_path(path: str | Path) -> Path:
+        """Where `save` writes the learned correction's checkpoint: ``det.json`` -> ``det.estimator.pt``."""
+        return Path(path).with_suffix(".estimator.pt")
+
+    def _json_state(self, path: Path | None) -> dict[str, Any]:
+        state = super()._json_state(path)
+        if self.correction_ is not None:
+            corr = self.correction_
+            fmt = getattr(type(corr), "FORMAT", None)
+            if not isinstance(fmt, str) or not callable(getattr(corr, "save", None)) or path is None:
+                raise ConfigError(f"correction: a {type(corr).__name__} has no checkpoint format of its own "
+                                  "(FORMAT, save, load), so this detector cannot be saved")
+            est = corr.save(self.correction_path(path))
+            state["correction_file"] = {"format": fmt, "file": est.name, "sha256": file_sha256(est)}
+        return state
+
+    def _rebuild(self, state: Any, path: Path | None) -> None:
+        nj = int(self.theta0_.shape[0])
+        self.source_ = _make_source(self.source, self.fs_, nj, self.gains, self.reported_stiffness, self.friction)
+        self._payload = _model_columns(self.adapt, self.source_.model)
+        cf = state.get("correction_file")
+        if (cf is None) != (self.correction is None):
+            raise CheckpointError(f"{path}: the correction and its checkpoint entry disagree "
+                                  f"(correction {'given' if self.correction is not None else 'none'}, "
+                                  f"correction_file {'none' if cf is None else 'given'})")
+        self.correction_ = None
+        if cf is not None:
+            try:
+                est = Path(path).parent / cf["file"]
+                fmt, digest = cf["format"], cf["sha256"]
+            except (KeyError, TypeError) as exc:
+                raise CheckpointError(f"{path}: correction_file: expected 'format', 'file' and 'sha256': "
+                                      f"{exc}") from exc
+            if not est.is_file():
+                raise CheckpointError(f"{path}: the correction's checkpoint {est} is missing (save writes it next "
+                                      "to the detector file)")
+            found = file_sha256(est)
+            if found != digest:
+                raise CheckpointError(f"{path}: the correction's checkpoint {est.name} does not match its "
+                                      f"checksum (expected sha256 {digest[:12]}..., got {found[:12]}...): "
+                                      "altered or from another save")
+            self.correction_ = resolve_format(fmt).load(est)
+
     def __repr__(self) -> str:
         src = type(self.source).__name__ if not isinstance(self.source, str) else repr(self.source)
         return (f"AdaptiveResidualDetector(source={src}, correction={type(self.correction).__name__ if self.correction else None}, "
@@ -726,8 +802,8 @@ class _SampleInputs:
     def __init__(self, det: Any, nj: int, tau_name: str) -> None:
         self.nj = nj
         self.fs = det.fs_
-        self.need_dd = "ddq_ref" in det.features
-        self.need_tau = "tau" in det.features or "spring" in getattr(det, "adapt", ())
+        self.need_dd = "ddq_ref" in det.threshold_features
+        self.need_tau = "tau" in det.threshold_features or "spring" in getattr(det, "adapt", ())
         self.tau_name = tau_name
         self.payload = getattr(det, "_payload", None)
         self.prev_dq_ref: np.ndarray | None = None
@@ -885,6 +961,10 @@ class BiasKalmanDetector(_RecursionDetector):
 
     kind = "model-based"
 
+    FORMAT = "observers.BiasKalmanDetector"
+    _SAVED = ("K_free_", "K_frozen_", "_a_free", "fs_", "_hold_n", "_max_freeze_n", "v_rev_", "_feat", "_coef", "b0_",
+              "threshold_")
+
     def __init__(self, model: Any, q_d: Any = 6.0e-3, q_b: Any = 6.0e-9, r_p: Any = 1.0e-6, tau_d: float = 0.5,
                  threshold: str = "state", features: Sequence[str] = STATE_FEATURES, budget: float = 1e-4,
                  margin: float = 1.0, hold_s: float = 1.0, max_freeze_s: float = 3.0, v_rev: Any = None,
@@ -951,16 +1031,16 @@ class BiasKalmanDetector(_RecursionDetector):
         # the bias the calibration data end with: the model's standing error, where every recording starts
         self.b0_ = outs[-1][2]
         ds = [o[1] for o in outs]
-        feats = [_numpy_features(self.features, x[2], x[3], x[4], self.v_rev_) for x in ins]
-        self._feat, self._coef, self.threshold_ = _ThresholdFit.fit(self.threshold, self.features, self.budget,
+        feats = [_numpy_features(self.threshold_features, x[2], x[3], x[4], self.v_rev_) for x in ins]
+        self._feat, self._coef, self.threshold_ = _ThresholdFit.fit(self.threshold, self.threshold_features, self.budget,
                                                                     self.margin, ds, feats)
         return self
 
     def _inputs(self, rec: Recording) -> tuple[np.ndarray, ...]:
         z, u = self.inputs_.batch(rec)
         dq = np.ascontiguousarray(rec.dq, dtype=np.float64)
-        ddq = np.ascontiguousarray(_ddq_ref(rec) if "ddq_ref" in self.features else np.zeros_like(dq))
-        tau = np.ascontiguousarray(rec.signal(self.inputs_.torque_signal) if "tau" in self.features
+        ddq = np.ascontiguousarray(_ddq_ref(rec) if "ddq_ref" in self.threshold_features else np.zeros_like(dq))
+        tau = np.ascontiguousarray(rec.signal(self.inputs_.torque_signal) if "tau" in self.threshold_features
                                    else np.zeros_like(dq), dtype=np.float64)
         dt = np.zeros(rec.n_samples)
         dt[1:] = np.diff(rec.t)
@@ -993,6 +1073,9 @@ class BiasKalmanDetector(_RecursionDetector):
 
     def _new_stream(self) -> "BiasKalmanStream":
         return BiasKalmanStream(self)
+
+    def _rebuild(self, state: Any, path: Path | None) -> None:
+        self.inputs_ = ObserverInputs(self.model, "link", self.friction, self.reported_stiffness)
 
     def __repr__(self) -> str:
         return f"BiasKalmanDetector(q_d={self.q_d}, q_b={self.q_b}, tau_d={self.tau_d}, threshold={self.threshold!r})"

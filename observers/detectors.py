@@ -19,6 +19,15 @@ Both share `ObserverDetector`:
 ``fault``, holds the observer state and returns the **previous decision**
 (False before the first good sample); `last_score` is held likewise (NaN before
 the first good sample). The next good sample clears ``fault``.
+
+**Files.** ``save(path)`` writes a fitted detector as JSON (`vsadyn.detector_io`:
+format ``observers.MomentumObserverDetector`` or ``observers.KalmanObserverDetector``,
+version 1): the constructor's parameters (the model as its `vsadyn.ArmModel`
+description, or Pinocchio's serialisation of a plain ``pinocchio.Model``; the
+threshold's settings) and the learned attributes (``threshold_`` with its
+envelope or coefficients, ``fs_``). ``load(path)`` (or `vsadyn.load_detector`)
+rebuilds the observer from them: scores, decisions and streams are bit for bit
+those of the saved detector.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from vsadyn.detector_io import JsonDetectorIO
 from vsadyn.errors import ConfigError, TrainingDataError
 from vsadyn.recording import Recording, Sample
 
@@ -88,7 +98,7 @@ def _most_distal(over: np.ndarray) -> np.ndarray:
     return np.where(over.any(axis=1), idx, -1).astype(np.int8)
 
 
-class ObserverDetector(Detector):
+class ObserverDetector(JsonDetectorIO, Detector):
     """Residual observer + threshold as a detector (see the module docstring).
 
     Parameters
@@ -110,6 +120,8 @@ class ObserverDetector(Detector):
     """
 
     kind = "model-based"
+    _FITTED_ATTR = "observer_"
+    _SAVED = ("threshold_", "fs_")
 
     def __init__(self, model: Any, threshold: Any = "constant", side: str = "link", friction: bool = True,
                  reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
@@ -206,6 +218,9 @@ class ObserverDetector(Detector):
         check_is_fitted(self, "observer_")
         return ObserverStream(self)
 
+    def _rebuild(self, state: Any, path: Any) -> None:
+        self.observer_ = self._make_observer(self.fs_)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(side={self.side!r}, threshold={self.threshold!r})"
 
@@ -221,6 +236,8 @@ class MomentumObserverDetector(ObserverDetector):
     threshold, side, friction, reported_stiffness, closed_form
         See `ObserverDetector`.
     """
+
+    FORMAT = "observers.MomentumObserverDetector"
 
     def __init__(self, model: Any, gains: Any = 50.0, threshold: Any = "constant", side: str = "link",
                  friction: bool = True, reported_stiffness: Any = None,
@@ -244,6 +261,8 @@ class KalmanObserverDetector(ObserverDetector):
     threshold, side, friction, reported_stiffness, closed_form
         See `ObserverDetector`.
     """
+
+    FORMAT = "observers.KalmanObserverDetector"
 
     def __init__(self, model: Any, q_tau: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  threshold: Any = "constant", side: str = "link", friction: bool = True,

@@ -32,6 +32,12 @@ streaming forms compute the ratio in a different order).
 CasADi is imported only inside `tune_dynamic_threshold`; the solver is HiGHS
 through ``casadi.conic`` (``"highs"``), or IPOPT through ``casadi.nlpsol``
 (``"ipopt"``).
+
+**In a detector file** (`vsadyn.detector_io`) a threshold is the object
+``observers.ConstantThreshold`` or ``observers.DynamicThreshold`` (version 1)
+with its parameters and, once fitted, its learned attributes (``eps_``, or
+``coef_``, ``train_false_alarm_rate_`` and ``train_mean_threshold_``), bit for
+bit.
 """
 
 from __future__ import annotations
@@ -42,7 +48,8 @@ from typing import Sequence
 import numpy as np
 import scipy.sparse
 
-from vsadyn.errors import ConfigError, DimensionError, NotFittedError
+from vsadyn.detector_io import init_params
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NotFittedError
 
 __all__ = [
     "ConstantThreshold",
@@ -58,6 +65,32 @@ DEFAULT_FEATURES = ("1", "dq", "ddq_ref", "tau")
 SOLVERS = ("highs", "ipopt")
 #: relative raise of every fitted threshold, so that no training sample sits exactly on it
 TIE_MARGIN = 1e-9
+
+
+class _ThresholdIO:
+    """The state of a threshold in a detector file: its parameters and the learned attributes it has."""
+
+    FORMAT: str = ""
+    FORMAT_VERSION: int = 1
+    _LEARNED: tuple[str, ...] = ()
+
+    def _json_state(self, path: object = None) -> dict:
+        fitted = {k: getattr(self, k) for k in self._LEARNED if getattr(self, k, None) is not None}
+        return {"params": init_params(self), "fitted": fitted}
+
+    @classmethod
+    def _from_json_state(cls, state: dict, path: object = None) -> "_ThresholdIO":
+        try:
+            th = cls(**state["params"])
+            fitted = dict(state["fitted"])
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"{cls.FORMAT}: expected its parameters and learned attributes: {exc}") from exc
+        unknown = sorted(set(fitted) - set(cls._LEARNED))
+        if unknown:
+            raise CheckpointError(f"{cls.FORMAT}: unknown learned attributes {unknown}; expected {list(cls._LEARNED)}")
+        for k, v in fitted.items():
+            setattr(th, k, v)
+        return th
 
 
 def _check_residuals(residuals: Sequence[np.ndarray]) -> tuple[np.ndarray, int]:
@@ -76,7 +109,7 @@ def _check_residuals(residuals: Sequence[np.ndarray]) -> tuple[np.ndarray, int]:
     return R, nj
 
 
-class ConstantThreshold:
+class ConstantThreshold(_ThresholdIO):
     """Constant per-joint threshold from the free-motion residual envelope.
 
     Parameters
@@ -93,6 +126,8 @@ class ConstantThreshold:
     """
 
     feature_names: tuple[str, ...] = ("1",)
+    FORMAT = "observers.ConstantThreshold"
+    _LEARNED = ("eps_",)
 
     def __init__(self, quantile: float = 1.0, margin: float = 1.2) -> None:
         self.quantile = quantile
@@ -225,7 +260,7 @@ def tune_dynamic_threshold(
     return c
 
 
-class DynamicThreshold:
+class DynamicThreshold(_ThresholdIO):
     """State-dependent threshold ``eps_i = margin * sum_f c_if phi_f,i`` tuned by a CasADi LP.
 
     Parameters
@@ -251,6 +286,9 @@ class DynamicThreshold:
     train_false_alarm_rate_ : float
         Fraction of training samples over the threshold on any joint.
     """
+
+    FORMAT = "observers.DynamicThreshold"
+    _LEARNED = ("coef_", "train_false_alarm_rate_", "train_mean_threshold_")
 
     def __init__(self, budget: float = 1e-4, margin: float = 1.0, features: Sequence[str] = DEFAULT_FEATURES,
                  subsample: int = 10, solver: str = "highs") -> None:

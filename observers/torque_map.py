@@ -15,6 +15,10 @@ is compared with a threshold:
   dynamic threshold (features ``1, |q'|, |q''_ref|, |tau|``), tuned on the
   collision-free stretches of the training recordings (`vsadyn.collision_free_segments`).
 
+`ResidualDetector` saves and loads as JSON (`vsadyn.detector_io`, format
+``observers.ResidualDetector``, version 1: the map's `vsadyn.TorqueMap`
+description, the parameters and the fitted threshold).
+
 The map is instantaneous, so both are causal. ``q''_ref`` is the recording's
 ``ddq_ref`` when it has one, else the backward difference of ``dq_ref``
 (`with_reference_acceleration`, causal: zero at the first sample).
@@ -28,6 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted, require_signals
+from vsadyn.detector_io import JsonDetectorIO
 from vsadyn.errors import ConfigError, DimensionError, SignalError, TrainingDataError
 from vsadyn.events import collision_free_segments
 from vsadyn.model import TorqueMap
@@ -114,7 +119,7 @@ class TorqueMapResidual:
         return r
 
 
-class ResidualDetector(Detector):
+class ResidualDetector(JsonDetectorIO, Detector):
     """Threshold on a `TorqueMapResidual` (constant envelope or CasADi-tuned dynamic threshold).
 
     Parameters
@@ -135,6 +140,9 @@ class ResidualDetector(Detector):
     """
 
     kind = "model-based"
+    FORMAT = "observers.ResidualDetector"
+    _FITTED_ATTR = "residual_"
+    _SAVED = ("threshold_", "n_free_samples_", "fs_")
 
     def __init__(self, torque_map: TorqueMap, threshold: str = "dynamic", margin_s: float = 0.5,
                  min_s: float = 2.0) -> None:
@@ -190,6 +198,9 @@ class ResidualDetector(Detector):
     def stream(self) -> "ResidualStream":
         check_is_fitted(self, "residual_")
         return ResidualStream(self)
+
+    def _rebuild(self, state: Any, path: Any) -> None:
+        self.residual_ = TorqueMapResidual(self.torque_map)
 
     def __repr__(self) -> str:
         return f"ResidualDetector(threshold={self.threshold!r}, margin_s={self.margin_s}, min_s={self.min_s})"

@@ -33,7 +33,10 @@ from vsadyn import (
     check_detector,
     check_is_fitted,
     collision_free_segments,
+    register_format,
 )
+from vsadyn.checks import SKIPPED_NO_SAVE
+from vsadyn.detector_io import JsonDetectorIO
 from vsadyn.sim import Scenario, default_config, nominal_arm, simulate
 
 CFG = default_config()
@@ -111,6 +114,14 @@ DETECTORS = {
 }
 
 
+def _all_passed(det) -> dict[str, str]:
+    """What `check_detector` reports for a conforming detector (``save_load`` skipped without save/load)."""
+    out = {c: "passed" for c in CHECKS}
+    if not hasattr(det, "save"):
+        out["save_load"] = SKIPPED_NO_SAVE
+    return out
+
+
 def test_every_architecture_is_covered():
     assert {n for n in MODEL_NAMES if n != "Hybrid"} <= set(DETECTORS)
 
@@ -121,7 +132,10 @@ def test_detector_conforms(name, request):
     det, train, test = build(request.getfixturevalue(fixture))
     # the learned streams evaluate one window per sample: their stream check runs on a prefix
     prefix = 1500 if det.kind in ("learned", "hybrid") else None
-    assert check_detector(det, train, test, stream_samples=prefix) == {c: "passed" for c in CHECKS}
+    report = check_detector(det, train, test, stream_samples=prefix)
+    assert report == _all_passed(det)
+    if det.kind != "reference":  # only the reference rows (ground truth or nothing) have no file format
+        assert report["save_load"] == "passed"
 
 
 # --------------------------------------------------------------- the suite catches what it should
@@ -218,7 +232,33 @@ class _WrongError(_Base):
         return rec.tau_J  # no joint-count check, None when missing
 
 
+class _Saves(JsonDetectorIO, _Base):
+    """The minimal detector with a JSON file of its own (`vsadyn.detector_io.JsonDetectorIO`)."""
+
+    FORMAT = "tests.conformance.Saves"
+    _FITTED_ATTR = "level_"
+    _SAVED = ("level_", "n_joints_")
+
+
+class _SavesRounded(_Saves):
+    FORMAT = "tests.conformance.SavesRounded"
+
+    def _json_state(self, path):
+        state = super()._json_state(path)
+        state["fitted"]["level_"] = round(self.level_, 3)  # precision lost on the way to the file
+        return state
+
+
+register_format(_Saves.FORMAT, _Saves)
+register_format(_SavesRounded.FORMAT, _SavesRounded)
+
+
+def test_a_detector_of_ones_own_saves_through_the_registry(arm):
+    assert check_detector(_Saves(), [arm["free"]], [arm["collision"]]) == {c: "passed" for c in CHECKS}
+
+
 @pytest.mark.parametrize("cls, check", [
+    (_SavesRounded, "save_load"),
     (_LooksAhead, "causality"),
     (_StreamDisagrees, "stream"),
     (_Unseeded, "refit"),
@@ -227,7 +267,7 @@ class _WrongError(_Base):
     (_WrongError, "bad_input"),
 ])
 def test_the_suite_catches_a_broken_detector(cls, check, arm):
-    assert check_detector(_Base(), [arm["free"]], [arm["collision"]]) == {c: "passed" for c in CHECKS}
+    assert check_detector(_Base(), [arm["free"]], [arm["collision"]]) == _all_passed(_Base())
     with pytest.raises(ConformanceError, match=rf"check_detector\({cls.__name__}\): {check}: "):
         check_detector(cls(), [arm["free"]], [arm["collision"]], checks=(check,))
     with pytest.raises(ConformanceError):  # and the whole suite fails too

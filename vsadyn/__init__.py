@@ -10,6 +10,8 @@
   form and the paper's joint space (`vsadyn.twolink`);
 - the detector protocol (`Detector`, `StreamingDetector`), its conformance suite
   `check_detector`, and the reference detectors (`OracleDetector`, `AlwaysOn`, `Never`);
+- detector files: `load_detector` reads any saved detector by its format header,
+  `register_format` adds a format (`vsadyn.detector_io`);
 - the exception family (`vsadyn.errors`), atomic file writes (`vsadyn.fileio`) and
   the command-line convention of every entry point (`vsadyn.cli`).
 
@@ -22,6 +24,7 @@ __version__ = "0.1.0"
 from .checks import CHECKS, check_detector
 from .dataset import Dataset, load_dataset
 from .detector import Detector, StreamingDetector, check_is_fitted
+from .detector_io import load_detector, register_format
 from .errors import (
     CheckpointError,
     ConfigError,
@@ -61,6 +64,8 @@ __all__ = [
     "Detector",
     "StreamingDetector",
     "check_is_fitted",
+    "load_detector",
+    "register_format",
     "check_detector",
     "CHECKS",
     "OracleDetector",

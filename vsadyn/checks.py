@@ -22,6 +22,11 @@ check                  what must hold
                        nor answers anything but a bool, and raises ``fault``
 ``round_trip``         ``pickle`` (and ``save``/``load_checkpoint`` where the detector has them)
                        give the same scores
+``save_load``          where the detector has ``save`` and ``load``: the fitted detector saved to a
+                       temporary folder and read back by `vsadyn.load_detector` is of the same
+                       class, scores and predicts bit for bit as before on every test recording,
+                       and its stream decides as the saved one's on the first samples; a
+                       detector without them reports ``"skipped: no save/load"``
 =====================  ==========================================================================
 
 A failing check raises `ConformanceError` naming the detector, the check and
@@ -39,14 +44,19 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .detector import as_recording_list
+from .detector_io import load_detector
 from .errors import ConformanceError, DimensionError, NotFittedError, SignalError, TrainingDataError
 from .recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
-__all__ = ["check_detector", "CHECKS", "KINDS"]
+__all__ = ["check_detector", "CHECKS", "KINDS", "SKIPPED_NO_SAVE"]
 
 KINDS = ("model-based", "learned", "hybrid", "reference")
 CHECKS = ("kind", "not_fitted", "fit_returns_self", "output", "stream", "causality", "refit", "bad_input",
-          "dropped_samples", "round_trip")
+          "dropped_samples", "round_trip", "save_load")
+#: what `check_detector` reports for ``save_load`` on a detector without ``save`` and ``load``
+SKIPPED_NO_SAVE = "skipped: no save/load"
+#: samples on which ``save_load`` compares the streams of the saved and the loaded detector
+SAVE_LOAD_STREAM_SAMPLES = 300
 
 
 class _Suite:
@@ -225,6 +235,39 @@ class _Suite:
                     self.fail("round_trip", "a detector loaded from its checkpoint scores differently")
 
 
+    def save_load(self) -> str | None:
+        det = self.fitted
+        if not (callable(getattr(det, "save", None)) and callable(getattr(type(det), "load", None))):
+            return SKIPPED_NO_SAVE
+        with tempfile.TemporaryDirectory(prefix="check-detector-") as tmp:
+            try:
+                path = det.save(Path(tmp) / "detector")
+                loaded = load_detector(path)
+            except Exception as exc:  # noqa: BLE001 - any error is the failure being reported
+                self.fail("save_load", f"saving and loading the fitted detector failed: {type(exc).__name__}: {exc}")
+        if type(loaded) is not type(det):
+            self.fail("save_load", f"load_detector returned a {type(loaded).__name__}, not a {self.name}")
+        for rec in self.test:
+            name = rec.meta.get("name", "?")
+            a, b = det.score(rec), loaded.score(rec)
+            if not np.array_equal(a, b, equal_nan=True):
+                k = int(np.flatnonzero(~((a == b) | (np.isnan(a) & np.isnan(b))))[0])
+                self.fail("save_load", f"the loaded detector scores {b[k]!r} instead of {a[k]!r} at sample {k} of "
+                                       f"{name!r}")
+            diff = np.flatnonzero(det.predict(rec) != loaded.predict(rec))
+            if diff.size:
+                self.fail("save_load", f"the loaded detector's predict differs at {diff.size} samples of {name!r}, "
+                                       f"first at sample {diff[0]}")
+        rec = self.test[0]
+        m = min(rec.n_samples, SAVE_LOAD_STREAM_SAMPLES)
+        s1, s2 = det.stream(), loaded.stream()
+        for k in range(m):
+            smp = rec.sample(k, det.needs_truth)
+            if s1.step(smp) != s2.step(smp):
+                self.fail("save_load", f"the loaded detector's stream decides otherwise at sample {k}")
+        return None
+
+
 def _perturbed_after(rec: Recording, k: int) -> Recording:
     """A copy of ``rec`` whose measured signals (and truth) from sample ``k`` on are those of other times."""
     out = copy.deepcopy(rec)
@@ -290,7 +333,8 @@ def check_detector(
     Returns
     -------
     dict
-        ``{check: "passed"}`` for every check run.
+        ``{check: "passed"}`` for every check run (``"skipped: no save/load"``
+        for ``save_load`` on a detector without ``save`` and ``load``).
 
     Raises
     ------
@@ -303,12 +347,11 @@ def check_detector(
     train_l = as_recording_list(train)
     test_l = train_l if test is None else as_recording_list(test)
     suite = _Suite(detector, train_l, test_l, seed, n_cuts, stream_samples)
-    needs_fit = {"output", "stream", "causality", "refit", "bad_input", "dropped_samples", "round_trip"}
+    needs_fit = {"output", "stream", "causality", "refit", "bad_input", "dropped_samples", "round_trip", "save_load"}
     todo = [c for c in CHECKS if c in checks]
     if needs_fit & set(todo) and "fit_returns_self" not in todo:
         todo.insert(todo.index(next(c for c in todo if c in needs_fit)), "fit_returns_self")
     done: dict[str, str] = {}
     for c in todo:
-        getattr(suite, c)()
-        done[c] = "passed"
+        done[c] = getattr(suite, c)() or "passed"
     return done

@@ -1,0 +1,457 @@
+"""Export of fitted learned detectors to ONNX and TorchScript, and a sample-by-sample ONNX stream.
+
+``export_onnx(detector, path)`` and ``export_torchscript(detector, path)``
+write the fitted network of a `LearnedDetector` (every architecture of
+`learned.models`, the `HybridDetector`'s network included) or of a
+`TorqueEstimator` as a graph that a controller runs without this library.
+
+Input of every exported graph
+-----------------------------
+``windows``: float64, shape ``(batch, n_joints * n_channels, n_points)``,
+the **raw** window as the detector builds it, before any normalisation
+(`raw_windows` builds it from a recording):
+
+- channel axis joint-major: channel ``j * n_channels + c`` is the signal
+  ``input_channels[c]`` of joint ``j`` (a detector's ``input_channels``, an
+  estimator's ``inputs``), in the recording's units (N m, rad/s, ...). For a
+  `HybridDetector` the last channel of each joint is its observer's residual
+  [N m], which the controller computes outside the graph (`OnnxStream` runs
+  the detector's own residual stream);
+- time axis: the window points ``k - (n_points - 1) * spacing, ..., k -
+  spacing, k``, oldest first (``[..., -1]`` is the current sample ``k``);
+  before the first complete window the missing past is the first sample
+  (edge padding), as in the detector.
+
+The detector's fitted normalisation is **inside** the graph: a controller
+feeds raw values.
+
+What the graph computes
+-----------------------
+- A `LearnedDetector`: ``(windows - lo) / scale`` per channel in float64 (the
+  fitted min-max normalisation, clipped to [0, 1] when the detector has
+  ``clip=True``), cast to float32, the network in eval mode, and the softmax.
+  Output ``probability``: float32, shape ``(batch,)``, the collision
+  probability (``softmax(logits)[:, 1]``); the raw decision is ``probability
+  > detector.threshold``. It equals ``detector.score_windows`` of the
+  normalised windows to float32 rounding (tested to 1e-5).
+- A `TorqueEstimator`: its normalisation, the clipping to ``+-INPUT_CLIP``
+  and the exact fixed-point MLP of `learned.estimator` in float64, then the
+  de-normalisation. Output ``prediction``: float64, shape ``(batch,
+  n_joints)``, the predicted target in its units, equal to the estimator's
+  ``predict`` rows (to a last-bit difference of ``tanh``).
+
+The batch dimension is dynamic (``batch=None``, named ``"batch"``) or fixed.
+The ONNX model's metadata (``metadata_props``) holds, under
+``"vsadyn.export"``, a JSON object with the exporter's format
+(``learned.export``, version 1) and the detector's layout: class,
+architecture, channels, joints, window points and spacing, sampling rate,
+decision threshold, input and output. A TorchScript file holds the same
+object as its extra file ``vsadyn_export.json``.
+
+`OnnxStream` is the detector's own streaming form (`LearnedStream`: ring
+buffer, edge padding, dropped samples, the hybrid's residual stream) with raw
+rows in its buffer and the ONNX graph, run by onnxruntime, as its network: on
+a recording without dropped samples its decisions are ``detector.predict``'s.
+
+ONNX export uses ``torch.onnx.export(..., dynamo=True)``; onnx, onnxscript
+and onnxruntime are the optional extra ``export``
+(``pip install 'vsa-collision[export]'``), imported only here.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import io
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vsadyn.detector import check_is_fitted
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError
+from vsadyn.fileio import atomic_write
+from vsadyn.recording import Recording
+
+from .detector import LearnedDetector, LearnedStream
+from .estimator import INPUT_CLIP, TorqueEstimator
+
+__all__ = [
+    "export_onnx",
+    "export_torchscript",
+    "export_module",
+    "export_metadata",
+    "DetectorGraph",
+    "EstimatorGraph",
+    "raw_windows",
+    "onnx_session",
+    "OnnxStream",
+    "EXPORT_FORMAT",
+    "EXPORT_VERSION",
+    "METADATA_KEY",
+    "EXPORT_TOL",
+]
+
+EXPORT_FORMAT = "learned.export"
+EXPORT_VERSION = 1
+#: key of the layout description in the ONNX metadata (a TorchScript file holds it as the extra file below)
+METADATA_KEY = "vsadyn.export"
+_TS_EXTRA = "vsadyn_export.json"
+#: largest difference allowed between an exported graph and the PyTorch module it came from (checked at export)
+EXPORT_TOL = 1e-5
+_INSTALL = "pip install 'vsa-collision[export]'"
+
+
+def _require(name: str, what: str) -> Any:
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        raise ImportError(f"{what} needs the package {name!r}, which is not installed: {_INSTALL}") from exc
+
+
+# --------------------------------------------------------------------- modules
+class DetectorGraph(nn.Module):
+    """Raw windows -> collision probability of a fitted `LearnedDetector` (module docstring)."""
+
+    def __init__(self, det: LearnedDetector) -> None:
+        super().__init__()
+        sc = det.scaler_
+        nch = det.n_joints_ * len(det.input_channels)
+        self.register_buffer("lo", torch.from_numpy(np.array(sc.lo_, dtype=np.float64).reshape(nch, 1)))
+        self.register_buffer("scale", torch.from_numpy(np.array(sc.scale_, dtype=np.float64).reshape(nch, 1)))
+        self.clip = bool(sc.clip)
+        self.net = copy.deepcopy(det.net_).eval()
+        for p in self.net.parameters():
+            p.requires_grad_(False)
+
+    def forward(self, windows: torch.Tensor) -> torch.Tensor:
+        z = (windows - self.lo) / self.scale
+        if self.clip:
+            z = torch.clamp(z, 0.0, 1.0)
+        return torch.softmax(self.net(z.to(torch.float32)), dim=1)[:, 1]
+
+
+def _f64(a: Any) -> torch.Tensor:
+    """A float64 tensor copy of ``a``."""
+    return torch.from_numpy(np.array(a, dtype=np.float64))
+
+
+class EstimatorGraph(nn.Module):
+    """Raw windows -> prediction of a fitted `TorqueEstimator`, its exact float64 inference (module docstring)."""
+
+    def __init__(self, est: TorqueEstimator) -> None:
+        super().__init__()
+        nch = est.n_joints_ * est.n_channels
+        self.register_buffer("mean", _f64(est.in_mean_).reshape(nch, 1))
+        self.register_buffer("std", _f64(est.in_std_).reshape(nch, 1))
+        self.register_buffer("out_mean", _f64(est.out_mean_))
+        self.register_buffer("out_std", _f64(est.out_std_))
+        self.clip = float(INPUT_CLIP)
+        layers = est._infer.layers
+        self.n_layers = len(layers)
+        self.grid = [(float(la.x_scale), float(la.x_unit)) for la in layers]
+        for i, la in enumerate(layers):
+            self.register_buffer(f"w{i}", _f64(la.w))
+            self.register_buffer(f"b{i}", _f64(la.b))
+
+    def forward(self, windows: torch.Tensor) -> torch.Tensor:
+        z = torch.clamp((windows - self.mean) / self.std, -self.clip, self.clip)
+        scale, unit = self.grid[0]
+        h = (torch.round(z * scale) * unit).transpose(1, 2).flatten(1)  # time-major, as the estimator's rows
+        s = h
+        for i in range(self.n_layers):
+            s = h @ getattr(self, f"w{i}") + getattr(self, f"b{i}")
+            if i < self.n_layers - 1:
+                scale, unit = self.grid[i + 1]
+                h = torch.round(torch.tanh(s) * scale) * unit
+        return s * self.out_std + self.out_mean
+
+
+def _checked(obj: Any) -> Any:
+    if isinstance(obj, LearnedDetector):
+        check_is_fitted(obj, "net_")
+        if obj.paper_faithful or obj.scaler_ is None:
+            raise ConfigError("paper_faithful=True normalises every file over itself (the future included); it has "
+                              "no fixed normalisation to export (use paper_faithful=False)")
+        return obj
+    if isinstance(obj, TorqueEstimator):
+        check_is_fitted(obj, "net_")
+        return obj
+    raise TypeError(f"expected a fitted learned.LearnedDetector, HybridDetector or TorqueEstimator, got "
+                    f"{type(obj).__name__}")
+
+
+def export_module(detector: LearnedDetector | TorqueEstimator) -> nn.Module:
+    """The PyTorch module that is exported: raw windows in, probability (or prediction) out (module docstring)."""
+    obj = _checked(detector)
+    module = DetectorGraph(obj) if isinstance(obj, LearnedDetector) else EstimatorGraph(obj)
+    return module.eval()
+
+
+def export_metadata(detector: LearnedDetector | TorqueEstimator) -> dict[str, Any]:
+    """The layout description stored with an exported graph (module docstring)."""
+    obj = _checked(detector)
+    spec = obj.window_
+    common = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, "detector": type(obj).__name__,
+              "n_joints": int(obj.n_joints_), "n_points": int(spec.n_points), "spacing": int(spec.spacing),
+              "fs": float(obj.fs_),
+              "input": {"name": "windows", "dtype": "float64",
+                        "shape": ["batch", int(obj.n_joints_) * _n_channels(obj), int(spec.n_points)],
+                        "layout": "raw values, channel j * n_channels + c = signal c of joint j, "
+                                  "window points oldest first (the last is the current sample)"}}
+    if isinstance(obj, LearnedDetector):
+        return {**common, "architecture": obj.model, "model_options": dict(obj.model_options or {}),
+                "channels": list(obj.input_channels), "threshold": float(obj.threshold), "clip": bool(obj.clip),
+                "output": {"name": "probability", "dtype": "float32", "shape": ["batch"],
+                           "meaning": "collision probability; decision: probability > threshold"}}
+    return {**common, "architecture": "TorqueEstimator MLP", "hidden": [int(h) for h in obj.hidden],
+            "channels": list(obj.inputs),
+            "output": {"name": "prediction", "dtype": "float64", "shape": ["batch", int(obj.n_joints_)],
+                       "meaning": "predicted target per joint, in its units"}}
+
+
+def _n_channels(obj: Any) -> int:
+    return len(obj.input_channels) if isinstance(obj, LearnedDetector) else obj.n_channels
+
+
+def _output_name(obj: Any) -> str:
+    return "probability" if isinstance(obj, LearnedDetector) else "prediction"
+
+
+def _example(obj: Any, batch: int, seed: int = 0) -> torch.Tensor:
+    """Raw windows spread over the training range of every channel, shape (batch, nj*nc, n_points), float64."""
+    nch = int(obj.n_joints_) * _n_channels(obj)
+    if isinstance(obj, LearnedDetector):
+        lo = np.asarray(obj.scaler_.lo_, dtype=np.float64).reshape(nch, 1)
+        width = np.asarray(obj.scaler_.scale_, dtype=np.float64).reshape(nch, 1)
+    else:
+        lo = (obj.in_mean_ - 2.0 * obj.in_std_).reshape(nch, 1)
+        width = 4.0 * obj.in_std_.reshape(nch, 1)
+    u = np.random.default_rng(seed).random((batch, nch, int(obj.window_.n_points)))
+    return torch.from_numpy(lo + width * u)
+
+
+def _target(path: str | Path) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a folder; expected a file name such as detector.onnx")
+    return p
+
+
+def _check_batch(batch: int | None) -> None:
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1):
+        raise ConfigError(f"batch: expected None (a dynamic batch) or a positive integer, got {batch!r}")
+
+
+def _compare(what: str, got: np.ndarray, ref: np.ndarray) -> None:
+    err = float(np.max(np.abs(np.asarray(got, dtype=np.float64) - np.asarray(ref, dtype=np.float64))))
+    if not err <= EXPORT_TOL:
+        raise CheckpointError(f"{what} differs from the PyTorch module by {err:.3g} (tolerance {EXPORT_TOL})")
+
+
+# ---------------------------------------------------------------------- export
+def export_onnx(detector: LearnedDetector | TorqueEstimator, path: str | Path, *, batch: int | None = None,
+                opset: int | None = None) -> Path:
+    """Write the fitted network with its normalisation as an ONNX model (module docstring); returns the path.
+
+    Parameters
+    ----------
+    detector : LearnedDetector, HybridDetector or TorqueEstimator
+        Fitted (not ``paper_faithful``).
+    path : path-like
+        The ``.onnx`` file, written atomically.
+    batch : int, optional
+        A fixed batch size; None (default) exports a dynamic batch dimension ``"batch"``.
+    opset : int, optional
+        ONNX opset version (default: the exporter's).
+
+    The exported model is checked with ``onnx.checker`` and run once in
+    onnxruntime against the PyTorch module (`EXPORT_TOL`).
+
+    Raises
+    ------
+    NotFittedError, ConfigError, TypeError
+        An unfitted or ``paper_faithful`` detector, a bad ``batch`` or ``path``, another object.
+    ImportError
+        onnx, onnxscript or onnxruntime is missing (``pip install 'vsa-collision[export]'``).
+    CheckpointError
+        The exported model disagrees with the PyTorch module.
+    """
+    obj = _checked(detector)
+    _check_batch(batch)
+    path = _target(path)
+    onnx = _require("onnx", "ONNX export")
+    _require("onnxscript", "ONNX export (torch.onnx.export(..., dynamo=True))")
+    ort = _require("onnxruntime", "checking the exported ONNX model")
+    module = export_module(obj)
+    example = _example(obj, 3 if batch is None else int(batch))
+    out_name = _output_name(obj)
+    kw: dict[str, Any] = {}
+    if batch is None:
+        kw["dynamic_shapes"] = {"windows": {0: torch.export.Dim("batch")}}
+    if opset is not None:
+        kw["opset_version"] = int(opset)
+    # grad mode on: in eval mode without it the banded convolutions cache their matrix by data pointer,
+    # which torch.export's fake tensors do not have (the parameters themselves need no gradient)
+    with torch.inference_mode(False), torch.enable_grad():
+        program = torch.onnx.export(module, (example,), dynamo=True, input_names=["windows"],
+                                    output_names=[out_name], verbose=False, **kw)
+        ref = module(example).numpy()
+    proto = program.model_proto
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps(export_metadata(obj))
+    onnx.checker.check_model(proto)
+    data = proto.SerializeToString()
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+    _compare("the exported ONNX model", session.run(None, {"windows": example.numpy()})[0], ref)
+    return atomic_write(path, lambda fh: fh.write(data))
+
+
+def export_torchscript(detector: LearnedDetector | TorqueEstimator, path: str | Path) -> Path:
+    """Write the fitted network with its normalisation as a TorchScript file (``torch.jit.load``); returns the path.
+
+    The module is traced with a dynamic batch (checked on two batch sizes
+    against the PyTorch module, `EXPORT_TOL`); input and output as for
+    `export_onnx`, the layout description in the extra file
+    ``vsadyn_export.json``. Recent PyTorch deprecates TorchScript
+    (``torch.jit.save`` and ``torch.jit.load`` warn so); ONNX is the form to
+    deploy.
+
+    Raises
+    ------
+    NotFittedError, ConfigError, TypeError
+        An unfitted or ``paper_faithful`` detector, a folder as ``path``, another object.
+    CheckpointError
+        The traced module disagrees with the PyTorch module.
+    """
+    obj = _checked(detector)
+    path = _target(path)
+    module = export_module(obj)
+    with torch.inference_mode(False), torch.enable_grad(), warnings.catch_warnings():
+        # the networks' input-shape checks read static dimensions only: the trace keeps them as constants
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        traced = torch.jit.trace(module, (_example(obj, 3),), check_trace=False)
+        for b in (1, 5):
+            x = _example(obj, b, seed=b)
+            _compare(f"the traced module (batch {b})", traced(x).numpy(), module(x).numpy())
+    buf = io.BytesIO()
+    torch.jit.save(traced, buf, _extra_files={_TS_EXTRA: json.dumps(export_metadata(obj))})
+    return atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+
+
+# ---------------------------------------------------------------------- inputs
+def raw_windows(detector: LearnedDetector | TorqueEstimator, recording: Recording, start: int = 0,
+                stop: int | None = None) -> np.ndarray:
+    """The exported graph's input for the samples ``start:stop`` of ``recording`` (module docstring).
+
+    Returns
+    -------
+    ndarray, shape (stop - start, n_joints * n_channels, n_points), float64
+        Raw windows, joint-major channels, oldest point first, edge padding
+        before the first complete window. For a `HybridDetector` the residual
+        channel is its residual source's (batch) residual.
+    """
+    obj = _checked(detector)
+    if isinstance(obj, LearnedDetector):
+        obj._check_recording(recording)
+        raw = obj._checked_raw(recording, obj.window_)
+    else:
+        obj._check_recording(recording)
+        raw = obj._raw(recording)
+    n = raw.shape[0]
+    stop = n if stop is None else int(stop)
+    if not 0 <= start <= stop <= n:
+        raise DimensionError(f"start/stop: expected 0 <= start <= stop <= {n}, got {start}, {stop}")
+    flat = raw.reshape(n, -1)
+    idx = np.maximum(np.arange(start, stop)[:, None] + obj.window_.offsets[None, :], 0)
+    return np.ascontiguousarray(flat[idx].transpose(0, 2, 1), dtype=np.float64)
+
+
+def onnx_session(path: str | Path, n_threads: int = 1) -> Any:
+    """An onnxruntime ``InferenceSession`` (CPU, ``n_threads`` threads) of an exported model.
+
+    Raises `CheckpointError` for a missing file or one that is not an ONNX
+    model, `ImportError` without onnxruntime.
+    """
+    ort = _require("onnxruntime", "running an exported ONNX model")
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"{p}: no such ONNX file")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(n_threads)
+    try:
+        return ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own types for foreign or damaged files
+        first = str(exc).strip().split("\n")[0][:160]
+        raise CheckpointError(f"{p}: not an ONNX model onnxruntime can load: {type(exc).__name__}: {first}") from exc
+
+
+def _onnx_metadata(session: Any, path: Path) -> dict[str, Any]:
+    raw = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+    if raw is None:
+        raise CheckpointError(f"{path}: an ONNX model without the {METADATA_KEY!r} metadata of learned.export_onnx")
+    meta = json.loads(raw)
+    if meta.get("format") != EXPORT_FORMAT or meta.get("version") != EXPORT_VERSION:
+        raise CheckpointError(f"{path}: expected {EXPORT_FORMAT} version {EXPORT_VERSION} metadata, got "
+                              f"{meta.get('format')!r} version {meta.get('version')!r}")
+    return meta
+
+
+class OnnxStream(LearnedStream):
+    """The streaming form of a fitted learned detector with its exported ONNX network as the network.
+
+    Parameters
+    ----------
+    detector : LearnedDetector or HybridDetector
+        The fitted detector the model was exported from: its stream's
+        buffering, dropped-sample handling and (hybrid) residual stream are
+        used as they are; the buffer holds raw rows.
+    path : path-like
+        The model written by `export_onnx` (a dynamic batch or a batch of one).
+    n_threads : int
+        onnxruntime's intra-op threads.
+
+    ``step(sample) -> bool`` runs the ONNX graph on the window ending at the
+    sample; ``last_score()`` is its probability. On a recording without
+    dropped samples the decisions are ``detector.predict``'s.
+
+    Raises
+    ------
+    TypeError, NotFittedError, ConfigError
+        Not a fitted learned detector, or one without a streaming form.
+    CheckpointError
+        A missing or foreign file, or a model exported from a detector of
+        another layout (joints, channels, window).
+    """
+
+    buffer_dtype = np.float64
+
+    def __init__(self, detector: LearnedDetector, path: str | Path, *, n_threads: int = 1) -> None:
+        if not isinstance(detector, LearnedDetector):
+            raise TypeError(f"expected a fitted learned.LearnedDetector or HybridDetector, got "
+                            f"{type(detector).__name__}")
+        detector._check_streamable()
+        path = Path(path)
+        self.session = onnx_session(path, n_threads)
+        meta = _onnx_metadata(self.session, path)
+        mine = export_metadata(detector)
+        diff = [k for k in ("detector", "architecture", "channels", "n_joints", "n_points", "spacing")
+                if meta.get(k) != mine[k]]
+        if diff:
+            raise CheckpointError(f"{path}: exported from another detector: "
+                                  + ", ".join(f"{k} {meta.get(k)!r} (this detector: {mine[k]!r})" for k in diff))
+        self.metadata = meta
+        self._input = self.session.get_inputs()[0].name
+        super().__init__(detector)
+
+    def _row(self, raw: np.ndarray) -> np.ndarray:
+        return np.array(raw, dtype=np.float64).reshape(-1)
+
+    def _evaluate(self, win: np.ndarray) -> float:
+        return float(self.session.run(None, {self._input: np.ascontiguousarray(win[None])})[0][0])
