@@ -103,7 +103,7 @@ from vsadyn.detector_io import JsonDetectorIO, file_sha256, resolve_format
 from vsadyn.errors import CheckpointError, ConfigError, DimensionError, SignalError, TrainingDataError
 from vsadyn.events import collision_free_segments
 from vsadyn.model import TorqueMap
-from vsadyn.recording import Recording, Sample
+from vsadyn.recording import Recording, Sample, causal_velocity
 
 from . import _kernels
 from .base import per_joint
@@ -253,9 +253,7 @@ def _ddq_ref(rec: Recording) -> np.ndarray:
     if rec.dq_ref is None:
         raise SignalError(f"recording {rec.meta.get('name', '?')!r} has neither ddq_ref nor dq_ref, which the "
                           "state-dependent threshold needs (feature 'ddq_ref')")
-    dd = np.zeros_like(rec.dq_ref)
-    dd[1:] = np.diff(rec.dq_ref, axis=0) * rec.fs
-    return dd
+    return causal_velocity(rec.dq_ref, rec.fs)
 
 
 class _GravityColumns:

@@ -36,7 +36,7 @@ from vsadyn.detector_io import JsonDetectorIO
 from vsadyn.errors import ConfigError, DimensionError, SignalError, TrainingDataError
 from vsadyn.events import collision_free_segments
 from vsadyn.model import TorqueMap
-from vsadyn.recording import Recording, Sample
+from vsadyn.recording import Recording, Sample, causal_velocity
 
 from .thresholds import ConstantThreshold, DynamicThreshold
 
@@ -52,8 +52,7 @@ def with_reference_acceleration(rec: Recording) -> Recording:
     if rec.dq_ref is None:
         raise SignalError(f"recording {rec.meta.get('name', '?')!r} has no dq_ref to differentiate")
     out = copy.copy(rec)
-    dd = np.zeros_like(rec.dq_ref)
-    dd[1:] = np.diff(rec.dq_ref, axis=0) * rec.fs
+    dd = causal_velocity(rec.dq_ref, rec.fs)
     out.ddq_ref = dd
     return out
 

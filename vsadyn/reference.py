@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from .detector_io import JsonDetectorIO
 from .errors import ConfigError, DimensionError, NonFiniteError, SignalError
 from .recording import Recording, Sample
 
@@ -72,7 +73,7 @@ def oracle_decision(tau_ext: Any, noise_std: Any, k: float = ORACLE_K) -> np.nda
     return np.any(np.abs(te) > _check_k(k) * sd, axis=1)
 
 
-class OracleDetector(Detector):
+class OracleDetector(JsonDetectorIO, Detector):
     """The earliest possible detection: ``|tau_ext|`` above ``k`` sigma of the torque noise on some joint.
 
     Parameters
@@ -94,6 +95,9 @@ class OracleDetector(Detector):
 
     kind = "reference"
     needs_truth = True
+    FORMAT = "vsadyn.OracleDetector"
+    _FITTED_ATTR = "noise_std_"
+    _SAVED = ("noise_std_", "n_joints_")
 
     def __init__(self, noise_std: Any, k: float = ORACLE_K) -> None:
         self.noise_std = noise_std
@@ -161,7 +165,7 @@ class OracleStream(StreamingDetector):
         return self._decision
 
 
-class ConstantDetector(Detector):
+class ConstantDetector(JsonDetectorIO, Detector):
     """A detector whose decision never changes: always positive (``on=True``) or never.
 
     ``fit`` only records the joint count (nothing is learned); ``score`` is 1.0
@@ -175,6 +179,9 @@ class ConstantDetector(Detector):
     """
 
     kind = "reference"
+    FORMAT = "vsadyn.ConstantDetector"
+    _FITTED_ATTR = "n_joints_"
+    _SAVED = ("n_joints_",)
 
     def __init__(self, on: bool) -> None:
         self.on = on
@@ -224,12 +231,16 @@ class ConstantStream(StreamingDetector):
 class AlwaysOn(ConstantDetector):
     """Always positive: detects every event at once and raises one alarm per reset time."""
 
+    FORMAT = "vsadyn.AlwaysOn"
+
     def __init__(self) -> None:
         super().__init__(True)
 
 
 class Never(ConstantDetector):
     """Never positive: no false alarm, and every event missed."""
+
+    FORMAT = "vsadyn.Never"
 
     def __init__(self) -> None:
         super().__init__(False)
