@@ -67,7 +67,7 @@ from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, 
 from . import report, tradeoff
 from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -260,6 +260,46 @@ def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path
     return res.model, val
 
 
+def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],
+                     ex_i: int, quick: bool, windows: Mapping[str, float]) -> dict[str, Any]:
+    """Fit one method's detector and evaluate it on the test recordings of every level in `LEVELS`.
+
+    ``test[level]`` are the level's recordings; ``test[4][ex_i]`` is the example
+    the trace and the step time come from; ``windows`` go to the evaluation.
+    Returns ``info`` (kind, training time, step time, and for a learned
+    detector whether it learned anything), ``grid`` (`report.evaluate_grid`),
+    ``rows``, the trade-off ``curve`` (a detector with a decision threshold) or
+    ``point`` (the reference rows, the other None) and the example's ``trace``.
+    """
+    spec = SPECS[name]
+    example = test[4][ex_i]
+    fs = example.fs
+    t0 = time.perf_counter()
+    det.fit(train)
+    train_s = time.perf_counter() - t0
+    thr = tradeoff.decision_threshold(det)
+    if thr is None:  # the reference rows: their own predict
+        scores = None
+        decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
+    else:  # predict is score > threshold: score once, for the decisions and the trade-off curve
+        scores = {str(lv): [(rec, det.score(rec)) for rec in test[lv]] for lv in LEVELS}
+        decisions = {lv: [report.trace(rec, sc > thr) for rec, sc in pairs] for lv, pairs in scores.items()}
+    info = {"kind": spec.kind, "train_s": float(train_s), "step_us": _step_us(det, example, 300 if quick else 3000),
+            "note": spec.note, "train_splits": list(spec.train)}
+    if spec.kind in ("learned", "hybrid"):
+        info.update(_learned_something(det, train, fs, quick))
+    grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES, **windows)
+    rows = report.rows_from_grid(name, grid)
+    op = report.operating_points(rows)[0]
+    curve = point = None
+    if scores is None:
+        point = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
+    else:  # at the operating filter, or the longest one where the budget is never met
+        curve = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1], **windows)
+    return {"info": info, "grid": grid, "rows": rows, "curve": curve, "point": point,
+            "trace": _example_signals(det, example, decisions["4"][ex_i][1], thr)}
+
+
 def run_seed(
     seed: int,
     cfg: Mapping[str, Any],
@@ -295,7 +335,6 @@ def run_seed(
 
     model, ident = identify_arm(split, cfg, out)
     test = {lv: ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
-    fs = test[4][0].fs
     rows: list[dict] = []
     info: dict[str, dict] = {}
     evals: dict[str, Any] = {}
@@ -312,34 +351,14 @@ def run_seed(
         bar.set_postfix_str(name)
         spec = SPECS[name]
         det = build_detector(name, model, cfg, seed, quick, progress=progress)
-        train = [r for s in spec.train for r in split(s)]
-        t0 = time.perf_counter()
-        det.fit(train)
-        train_s = time.perf_counter() - t0
-        thr = tradeoff.decision_threshold(det)
-        if thr is None:  # the reference rows: their own predict
-            scores = None
-            decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
-        else:  # predict is score > threshold: score once, for the decisions and the trade-off curve
-            scores = {str(lv): [(rec, det.score(rec)) for rec in test[lv]] for lv in LEVELS}
-            decisions = {lv: [report.trace(rec, sc > thr) for rec, sc in pairs] for lv, pairs in scores.items()}
-        step = _step_us(det, example, 300 if quick else 3000)
-        info[name] = {"kind": spec.kind, "train_s": float(train_s), "step_us": step, "note": spec.note,
-                      "train_splits": list(spec.train)}
-        if spec.kind in ("learned", "hybrid"):
-            info[name].update(_learned_something(det, train, fs, quick))
-        grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES, **windows)
-        evals[name] = grid
-        strength[name] = _strength(grid, peaks)
-        rows_m = report.rows_from_grid(name, grid)
-        rows += rows_m
-        op = report.operating_points(rows_m)[0]
-        if scores is None:
-            points[name] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
-        else:  # at the operating filter, or the longest one where the budget is never met
-            curves[name] = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1], **windows)
-        del scores
-        traces[name] = _example_signals(det, example, decisions["4"][ex_i][1], thr)
+        res = fit_and_evaluate(name, det, [r for s in spec.train for r in split(s)], test, ex_i, quick, windows)
+        info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
+        strength[name] = _strength(res["grid"], peaks)
+        rows += res["rows"]
+        if res["curve"] is None:
+            points[name] = res["point"]
+        else:
+            curves[name] = res["curve"]
     return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
             "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary(),
             "tradeoff": {"curves": curves, "points": points}}

@@ -89,7 +89,6 @@ from vsadyn import (
     __version__,
     event_runs,
 )
-from vsadyn.detector import streaming_step_us
 from vsadyn.fileio import atomic_write_json
 from vsadyn.io.madcnn import MADCNN_FS, madcnn_protocol
 from vsadyn.sim import DEFAULT_CONFIG, nominal_arm
@@ -269,34 +268,14 @@ def run(a: Any) -> dict[str, Any]:
         bar.set_postfix_str(name)
         spec = compare.SPECS[name]
         det = build_detector(name, model, seed, a.quick, progress=a.progress)
-        train = [r for s in spec.train for r in splits[s]]
-        t0 = time.perf_counter()
-        det.fit(train)
-        train_s = time.perf_counter() - t0
-        thr = tradeoff.decision_threshold(det)
-        if thr is None:  # the reference rows: their own predict
-            scores = None
-            decisions = {str(lv): [report.trace(r, det.predict(r)) for r in test[lv]] for lv in compare.LEVELS}
+        res = compare.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i, a.quick,
+                                       windows)
+        info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
+        rows += res["rows"]
+        if res["curve"] is None:
+            points[name] = res["point"]
         else:
-            scores = {str(lv): [(r, det.score(r)) for r in test[lv]] for lv in compare.LEVELS}
-            decisions = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
-        info[name] = {"kind": spec.kind, "train_s": float(train_s),
-                      "step_us": streaming_step_us(det, example, 300 if a.quick else 3000),
-                      "note": spec.note, "train_splits": list(spec.train)}
-        if spec.kind in ("learned", "hybrid"):
-            info[name].update(compare._learned_something(det, train, fs, a.quick))
-        grid = report.evaluate_grid(decisions, fs, compare.SWEEP_MS, report.CF_MODES, **windows)
-        evals[name] = grid
-        rows_m = report.rows_from_grid(name, grid)
-        rows += rows_m
-        op = report.operating_points(rows_m)[0]
-        if scores is None:
-            points[name] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
-        else:
-            curves[name] = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else compare.SWEEP_MS[-1],
-                                          **windows)
-        del scores
-        traces[name] = compare._example_signals(det, example, decisions["4"][ex_i][1], thr)
+            curves[name] = res["curve"]
     wall = time.perf_counter() - t_start
     config = {
         "protocol": "paper",

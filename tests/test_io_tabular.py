@@ -449,7 +449,7 @@ def test_import_vsadyn_and_vsadyn_io_stay_light():
 # ----------------------------------------------------------------------------- the README
 def _readme_block() -> str:
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"^## Use your own data\n(.*?)(?=^## )", text, flags=re.S | re.M)
+    m = re.search(r"^## Use your own data\n(.*?)(?=^##+ )", text, flags=re.S | re.M)
     assert m, "README.md: no section '## Use your own data'"
     blocks = re.findall(r"^```python\n(.*?)^```", m.group(1), flags=re.S | re.M)
     assert len(blocks) == 1, f"expected one python block under 'Use your own data', got {len(blocks)}"
