@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= runs/compare
+# comparison cells run at once (results never depend on it)
+WORKERS ?= 2
 
 .PHONY: compare test bench install clean
 
@@ -18,7 +20,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 compare: $(STAMP)
-	$(BIN)/python -m studies.compare --out $(OUT) --worlds ideal realistic
+	$(BIN)/python -m studies.compare --out $(OUT) --worlds ideal realistic --workers $(WORKERS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q

@@ -48,26 +48,28 @@ reported side by side in ``OUT/worlds.md``, ``OUT/worlds.json`` and
 
 from __future__ import annotations
 
+import functools
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
+from vsadyn.dataset import load_dataset
 from vsadyn.detector import streaming_step_us
+from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, protocol_scenarios, simulate, true_arm
 
 from . import report, tradeoff
+from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -159,13 +161,14 @@ SPECS = _specs()
 
 
 def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool,
-                   progress: bool = False) -> Any:
+                   progress: bool = False, threads: int | None = None) -> Any:
     """A fresh, unfitted detector for method ``name`` (see `METHODS`).
 
     What the detectors need of the simulated arm comes from ``cfg`` here: the
     joint-torque noise (the oracle) and the data-sheet stiffness table the
     robot reports tau_J with (the link-side observers rescale by the identified
-    table over it).
+    table over it). ``threads``: the learned detectors' torch threads (None:
+    their default).
     """
     if name not in SPECS:
         raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
@@ -178,7 +181,7 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
     reported = {"reported_stiffness": cfg["actuator"]["stiffness"]}
     if name in ROBUST:
         return robust_detector(name, model, reported, seed, QUICK_EPOCHS if quick else ESTIMATOR_EPOCHS,
-                               spacing_s=0.005, progress=progress)
+                               spacing_s=0.005, progress=progress, threads=threads)
     if SPECS[name].kind == "model-based":
         from observers import KalmanObserverDetector, MomentumObserverDetector
 
@@ -191,7 +194,7 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
         return KalmanObserverDetector(model, threshold="dynamic", **reported)
     from learned import HybridDetector, LearnedDetector
 
-    kw: dict[str, Any] = {"seed": seed, "progress": progress}
+    kw: dict[str, Any] = {"seed": seed, "progress": progress, "n_threads": threads}
     if quick:
         kw["epochs"] = QUICK_EPOCHS
     if name == "Hybrid":
@@ -214,7 +217,8 @@ ADAPT_SIM = ("offset", "coulomb", "viscous", "spring", "gravity")
 
 def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: int, epochs: int,
                     spacing_s: float, torque_signal: str = "tau_J", inputs: Sequence[str] = ESTIMATOR_INPUTS,
-                    adapt: Sequence[str] = ADAPT_SIM, threshold: str = "constant", progress: bool = False) -> Any:
+                    adapt: Sequence[str] = ADAPT_SIM, threshold: str = "constant", progress: bool = False,
+                    threads: int | None = None) -> Any:
     """One of `ROBUST`, on a dynamic model (the simulated arm) or a torque map (a robot's own model torque).
 
     ``source`` is the identified `vsadyn.ArmModel` or a `vsadyn.TorqueMap`;
@@ -233,7 +237,7 @@ def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: i
     from learned import TorqueEstimator
 
     est = TorqueEstimator(inputs=tuple(inputs), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,
-                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress)
+                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress, n_threads=threads)
     if name == "FM-Net":
         return AdaptiveResidualDetector(torque_signal, correction=est, adapt=(), threshold=threshold, kind="learned")
     if name == "PI-Hybrid":
@@ -300,68 +304,126 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
             "trace": _example_signals(det, example, decisions["4"][ex_i][1], thr)}
 
 
-def run_seed(
-    seed: int,
-    cfg: Mapping[str, Any],
-    methods: Sequence[str],
-    scale: float,
-    quick: bool,
-    out: Path,
-    data_root: Path,
-    progress: bool = True,
-    windows: Mapping[str, float] | None = None,
-    operation: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Generate (or reuse) the data of one seed, identify, fit, run and evaluate every method.
+def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
+                 data_root: Path, progress: bool = True, operation: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Generate (or reuse) the data of one seed and identify the arm: what every method cell of that seed reads.
 
-    ``cfg`` is the calibration world (identification, training, tuning); the
-    test splits are simulated in ``operation`` when it is given and differs.
-    ``windows`` are the evaluation's ``reset_s`` and ``release_ms`` (`studies.metrics`; its defaults if None).
+    The datasets are folders under ``data_root`` named by the seed, the scale
+    and the worlds' content hash (`vsadyn.sim.generate_dataset` reuses an
+    identical one); with ``quick`` the learned detectors' training collisions
+    are a dataset of their own at `QUICK_TRAIN_SCALE`. ``cfg`` is the
+    calibration world; the test splits are simulated in ``operation`` when it
+    is given and differs. Returns plain values: the folders, the identified
+    model as an exact JSON-able description (`vsadyn.detector_io.to_jsonable`),
+    the identification's validation, the data summary and the generation time.
     """
-    windows = dict(windows or {})
     t_start = time.perf_counter()
     op = None if operation is None or config_hash(operation) == config_hash(cfg) else operation
     tag = config_hash(cfg) if op is None else config_hash({"calibration": cfg, "operation": op})
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{tag}",
                           seed=seed, scale=scale, config=cfg, progress=progress, operation=op)
+    quick_root = None
+    if quick and any("train_collision" in SPECS[m].train for m in methods):
+        quick_root = str(generate_dataset(
+            protocol="paper", out=data_root / f"paper-seed{seed}-scale{QUICK_TRAIN_SCALE:g}-{config_hash(cfg)}-train",
+            seed=seed, scale=QUICK_TRAIN_SCALE, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
+    need_model = any(SPECS[m].kind in ("model-based", "hybrid") for m in methods)
+    model, ident = identify_arm(ds.select, cfg, out) if need_model else (None, None)
+    return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
+            "model": None if model is None else to_jsonable(model, "identified model"), "identification": ident,
+            "summary": ds.summary(), "data_s": t_data}
+
+
+def _test_entries(ds: Any, level: int) -> list[Mapping[str, Any]]:
+    """The manifest entries of a level's test recordings, in the evaluation's order (collisions, then free)."""
+    return ds.entries("test_collision", level) + ds.entries("test_free", level)
+
+
+@functools.lru_cache(maxsize=1)
+def _seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
+    """A seed's recordings, read once per process: ``split(name)`` and ``test[level]`` (see `method_cell`)."""
+    ds = load_dataset(dataset, verify=False)  # verified when `prepare_seed` made or reused it
+    quick_ds = None if quick_train is None else load_dataset(quick_train, verify=False)
     loaded: dict[str, list[Recording]] = {}
 
-    def split(name: str) -> list[Recording]:  # each training split is read from disk once
+    def split(name: str) -> list[Recording]:
         if name not in loaded:
-            loaded[name] = quick_training_collisions(seed, cfg) if quick and name == "train_collision" \
+            loaded[name] = quick_ds.select(name) if quick_ds is not None and name == "train_collision" \
                 else ds.select(name)
         return loaded[name]
 
-    model, ident = identify_arm(split, cfg, out)
-    test = {lv: ds.select("test_collision", lv) + ds.select("test_free", lv) for lv in LEVELS}
-    rows: list[dict] = []
-    info: dict[str, dict] = {}
-    evals: dict[str, Any] = {}
-    traces: dict[str, Any] = {}
+    test = {lv: [Recording.load(ds.root / e["file"]) for e in _test_entries(ds, lv)] for lv in LEVELS}
     # each test event's peak true external joint torque, in the evaluation's event order
     peaks = report.event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
-    strength: dict[str, list[dict]] = {}
-    curves: dict[str, list[dict]] = {}
-    points: dict[str, dict] = {}
+    return {"split": split, "test": test, "peaks": peaks}
+
+
+def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
+                windows: Mapping[str, float], threads: int) -> dict[str, Any]:
+    """One cell of the comparison: method ``name`` on the seed that ``prep`` (`prepare_seed`) describes.
+
+    Builds the detector (learned ones with ``threads`` torch threads), fits it
+    on its training splits, evaluates it at every level (`fit_and_evaluate`)
+    and adds its detection by collision strength. Depends on its arguments
+    only; runs in any process (`studies.cells`).
+    """
+    data = _seed_data(prep["dataset"], prep["quick_train"])
+    model = None if prep["model"] is None else from_jsonable(prep["model"])
+    spec = SPECS[name]
+    test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
-    example = test[4][ex_i]
-    bar = tqdm(methods, desc=f"seed {seed}: methods", disable=not progress, unit="method")
-    for name in bar:
-        bar.set_postfix_str(name)
-        spec = SPECS[name]
-        det = build_detector(name, model, cfg, seed, quick, progress=progress)
-        res = fit_and_evaluate(name, det, [r for s in spec.train for r in split(s)], test, ex_i, quick, windows)
-        info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
-        strength[name] = _strength(res["grid"], peaks)
-        rows += res["rows"]
-        if res["curve"] is None:
-            points[name] = res["point"]
-        else:
-            curves[name] = res["curve"]
-    return {"rows": rows, "methods": info, "evals": evals, "identification": ident, "example": example,
-            "traces": traces, "strength": strength, "data_s": t_data, "dataset": str(ds.root), "summary": ds.summary(),
-            "tradeoff": {"curves": curves, "points": points}}
+    det = build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
+    res = fit_and_evaluate(name, det, [r for s in spec.train for r in data["split"](s)], test, ex_i, quick, windows)
+    res["strength"] = _strength(res["grid"], data["peaks"])
+    res["example_index"] = ex_i
+    return res
+
+
+def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool,
+             out: Path, data_root: Path, progress: bool = True, windows: Mapping[str, float] | None = None,
+             operation: Mapping[str, Any] | None = None, backend: Mapping[str, Any] | None = None
+             ) -> list[dict[str, Any]]:
+    """The comparison's grid, seeds x methods: data and identification per seed here, then every
+    (seed, method) cell where ``backend`` says (`studies.cells.run_cells` options; default: here, one by one).
+
+    Returns one dict per seed: ``rows``, ``methods`` (per-method info), ``evals``, ``identification``,
+    ``example`` (the level-4 test recording the traces show), ``traces``, ``strength``, ``data_s``,
+    ``dataset``, ``summary``, ``tradeoff`` (``curves``, ``points``).
+    """
+    windows = dict(windows or {})
+    opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
+    preps = [prepare_seed(s, cfg, methods, scale, quick, out, data_root, progress=progress, operation=operation)
+             for s in seeds]
+    cells = [(prep, name, dict(cfg), quick, windows, opts["threads"]) for prep in preps for name in methods]
+    results = run_cells(method_cell, cells, progress=progress, desc="comparison cells", **opts)
+    _seed_data.cache_clear()
+    per_seed = []
+    for k, prep in enumerate(preps):
+        res = dict(zip(methods, results[k * len(methods):(k + 1) * len(methods)]))
+        ds = load_dataset(prep["dataset"], verify=False)
+        ex_i = next(iter(res.values()))["example_index"]
+        example = Recording.load(ds.root / _test_entries(ds, 4)[ex_i]["file"])
+        per_seed.append({
+            "rows": [row for m in methods for row in res[m]["rows"]],
+            "methods": {m: res[m]["info"] for m in methods},
+            "evals": {m: res[m]["grid"] for m in methods},
+            "identification": prep["identification"], "example": example,
+            "traces": {m: res[m]["trace"] for m in methods},
+            "strength": {m: res[m]["strength"] for m in methods},
+            "data_s": prep["data_s"], "dataset": prep["dataset"], "summary": prep["summary"],
+            "tradeoff": {"curves": {m: res[m]["curve"] for m in methods if res[m]["curve"] is not None},
+                         "points": {m: res[m]["point"] for m in methods if res[m]["curve"] is None}},
+        })
+    return per_seed
+
+
+def run_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
+             data_root: Path, progress: bool = True, windows: Mapping[str, float] | None = None,
+             operation: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """One seed of the comparison, its cells in this process (`run_grid` with one seed)."""
+    return run_grid([seed], cfg, methods, scale, quick, out, data_root, progress=progress, windows=windows,
+                    operation=operation)[0]
 
 
 def quick_training_collisions(seed: int, cfg: Mapping[str, Any]) -> list[Recording]:
@@ -518,11 +580,14 @@ def build_parser() -> ArgumentParser:
     w.add_argument("--worlds", nargs="+", default=None,
                    help="run the comparison in each of these worlds (names of studies/scenarios/*.json, e.g. "
                         "'ideal realistic', or scenario files) and report them side by side")
-    p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
+    p.add_argument("--data", "--cache", dest="data", default=None,
+                   help="where generated datasets are cached, by content hash (OUT/data if not given); with "
+                        "--backend ray on a cluster, a folder every node sees")
     p.add_argument("--data-mat", default=None, metavar="DIR",
                    help="run on the MAD-CNN authors' .mat recordings in DIR instead of simulated data "
                         "(studies.madcnn_data; not with --scenario, --worlds, --data, --scale, --seeds)")
     add_evaluation_options(p)
+    add_backend_options(p)
     add_progress(p)
     return p
 
@@ -551,6 +616,7 @@ def parse_args(argv: Sequence[str] | None = None):
     p = build_parser()
     a = p.parse_args(argv)
     check_common_args(p, a)
+    check_backend_args(p, a)
     if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
         p.error("--seed/--seeds: expected non-negative integers")
     if a.data_mat is not None:
@@ -617,17 +683,10 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
     cfg, operation = load_worlds(scenario)  # a bad scenario fails here, before anything is written
     if data_root is None:
         data_root = out / "data" if a.data is None else Path(a.data)
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
     t0 = time.perf_counter()
-    per_seed = []
-    for s in seeds:
-        per_seed.append(run_seed(s, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
-                                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation))
+    per_seed = run_grid(seeds, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
+                        windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation,
+                        backend=backend_options(a))
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -657,6 +716,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
         "levels": [str(lv) for lv in LEVELS],
         "cf_ms_sweep": list(SWEEP_MS),
         "wall_s": round(wall, 1),
+        "backend": backend_options(a),
         "datasets": [r["dataset"] for r in per_seed],
         "data_summary": per_seed[0]["summary"],
         "assumptions": "simulated DVSA arm; all arm, sensor and collision numbers are assumptions (vsadyn/sim/config.py)",
@@ -666,6 +726,8 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
     results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"],
+                                   rows_per_seed=[r["rows"] for r in per_seed], seeds=seeds,
+                                   grids=per_seed[0]["evals"], stats_cf_ms=MAIN_CF,
                                    by_strength=_pool_strength(per_seed, methods),
                                    tradeoff={"fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE,
                                              "scales": list(tradeoff.SCALES), "seed": seeds[0],

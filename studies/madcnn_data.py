@@ -126,6 +126,9 @@ def check_args(p: Any, a: Any) -> None:
     if given:
         p.error(f"--data-mat: runs on the authors' recordings; {', '.join(given)} belong to the simulated data "
                 "(use --seed for the training seed)")
+    if (a.backend, a.workers, a.address, a.threads) != ("local", 1, None, 1):
+        p.error("--data-mat: runs its methods one after the other in this process; --backend, --workers, --address "
+                "and --threads apply to the simulated comparison")
     if a.methods:
         bad = [m for m in a.methods if m in NOT_RUN]
         if bad:

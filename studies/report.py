@@ -18,13 +18,28 @@ decisions per level, calls `evaluate_method` to get one result row per
                # the robot's evaluation (causal rows; null in paper rows): "alarms_free", "alarms_collision",
                # "FA_free", "FA_collision", "release_alarms", "FA_per_hour_free", "FA_per_hour_collision",
                # "FA_per_hour", "early", "DD_p50_all_ms", "DD_p95_all_ms", "within_5ms" ... "within_50ms",
-               # "seed", "n_seeds", "<field>_std"
+               # "seed", "n_seeds", "<field>_std", "<field>_ci_low", "<field>_ci_high" (mean over seeds)
                }, ...],
      "operating_points": [{"method", "level", "cf_mode", "max_fp", "fp_key", "reached",
                            "cf_ms", "events", "DFn", "DD_mean_ms", ...}, ...],
      # optional (studies.compare): detections per band of the events' peak external torque
      "by_strength": {"signal", "level", "cf_ms", "cf_mode",
-                     "methods": {NAME: [{"lo", "hi", "events", "detected"}, ...]}}}
+                     "methods": {NAME: [{"lo", "hi", "events", "detected"}, ...]}},
+     # optional (several seeds): each seed's own rows, from which the intervals can be recomputed
+     "rows_per_seed": [{"seed": int, "rows": [row, ...]}, ...],
+     # optional (several seeds, or one seed's per-event outcomes): `results_statistics`
+     "statistics": {"over": "seeds" | "events", "level", "n_boot", "seed", "n_seeds", "seeds", "criterion",
+                    "intervals": [{"method", "level", "cf_ms", "cf_mode", "at_operating_point", "field",
+                                   "mean", "ci_low", "ci_high", "n"}, ...],
+                    "significance": [{"level", "rank", "method", "cf_ms", "n", "DFn", "DFn_ci_low", ...,
+                                      "previous", "previous_field", "previous_diff", "previous_low",
+                                      "previous_high", "previous_significant", "best", "best_...": ...}, ...],
+                    "seed_spread": [{"method", "kind", "level", "cf_ms", "at_operating_point", "seeds",
+                                     "DFn", "DFn_min", "DFn_max", "DFn_std", "fa_key", "FA", ...}, ...]}}
+
+The schema number stays 2: every entry added since (the interval fields of a
+row, ``rows_per_seed``, ``statistics``) is optional, so a file written before
+them loads unchanged.
 
 In a ``"causal"`` row, DFn and DD are the robot's evaluation (alarms against
 the event windows, `studies.metrics`); in a ``"paper"`` row they are the
@@ -59,6 +74,14 @@ from .metrics import (
     operating_point,
     unpack_trace,
 )
+from .stats import (
+    LEVEL,
+    N_BOOT,
+    bootstrap_columns_ci,
+    bootstrap_events_ci,
+    paired_difference,
+    paired_events_difference,
+)
 
 __all__ = [
     "SCHEMA",
@@ -81,6 +104,8 @@ __all__ = [
     "rows_from_grid",
     "evaluate_method",
     "mean_over_seeds",
+    "results_statistics",
+    "STAT_FIELDS",
     "operating_points",
     "winners",
     "build_results",
@@ -138,6 +163,9 @@ _NULLABLE = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "FP_per_hou
              "FP_per_hour_collision"} | set(ALARM_FIELDS)
 #: DD may be negative in a causal row (an early detection: the alarm came before the label's onset)
 _SIGNED = {"DD_mean_ms", "DD_median_ms", "DD_p95_ms", "DD_max_ms", "DD_p50_all_ms", "DD_p95_all_ms"}
+#: a numeric field's spread over seeds: the standard deviation and the interval of the mean (`mean_over_seeds`)
+_SPREAD_SUFFIXES = ("_std", "_ci_low", "_ci_high")
+_ROW_KEYS = set(ROW_FIELDS) | set(OPTIONAL_ROW_FIELDS) | {f + x for f in _NUMERIC_FIELDS for x in _SPREAD_SUFFIXES}
 
 #: the operating point's false-alarm budget: 10 false alarms per 45 minutes of free motion (simulation) ...
 MAX_FA_PER_HOUR_FREE = 10.0 / 0.75
@@ -296,27 +324,48 @@ def evaluate_method(
     return rows_from_grid(name, evaluate_grid(decisions_by_level, fs, cf_ms_list, modes, total, merge_ms))
 
 
-def mean_over_seeds(rows_per_seed: Sequence[Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:
-    """Average result rows over seeds: each numeric field's mean, plus ``<field>_std`` and ``n_seeds``.
+def mean_over_seeds(
+    rows_per_seed: Sequence[Sequence[Mapping[str, Any]]],
+    *,
+    level: float = LEVEL,
+    n_boot: int = N_BOOT,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """Average result rows over seeds: each numeric field's mean, spread and interval, and ``n_seeds``.
 
     Rows are matched by (method, level, cf_ms, cf_mode); a row missing from
     some seed is averaged over the seeds that have it. A delay that is None
     in some seeds is averaged over the others (None if all are None).
-    The spread is the sample standard deviation (0 for one seed).
+
+    Each numeric field ``f`` gets ``f_std``, the sample standard deviation
+    (0 for one seed), and ``f_ci_low``, ``f_ci_high``: the percentile-bootstrap
+    interval of the mean over the seeds (`studies.stats.bootstrap_mean_ci`;
+    zero width for one seed, None where ``f`` is None).
+
+    Parameters
+    ----------
+    rows_per_seed : sequence of sequences of row mappings
+        One sequence of rows (`evaluate_method`) per seed.
+    level, n_boot, seed
+        The intervals' coverage, resamples and random seed (`studies.stats`).
     """
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for rows in rows_per_seed:
         for r in rows:
             groups.setdefault((r["method"], str(r["level"]), float(r["cf_ms"]), r["cf_mode"]), []).append(r)
     out = []
-    for (method, level, cf, mode), rs in groups.items():
-        row: dict[str, Any] = {"method": method, "level": level, "cf_ms": cf, "cf_mode": mode}
-        for f in _NUMERIC_FIELDS:
-            vals = [float(r[f]) for r in rs if r.get(f) is not None]
-            if f not in rs[0] and not vals:
-                continue
-            row[f] = float(np.mean(vals)) if vals else None
-            row[f + "_std"] = float(np.std(vals, ddof=1)) if len(vals) > 1 else (0.0 if vals else None)
+    for (method, lv, cf, mode), rs in groups.items():
+        row: dict[str, Any] = {"method": method, "level": lv, "cf_ms": cf, "cf_mode": mode}
+        fields = [f for f in _NUMERIC_FIELDS if f in rs[0] or any(r.get(f) is not None for r in rs)]
+        table = np.array([[np.nan if r.get(f) is None else float(r[f]) for f in fields] for r in rs]).reshape(
+            len(rs), len(fields))
+        _, low, high = bootstrap_columns_ci(table, level=level, n_boot=n_boot, seed=seed) if fields else ((), (), ())
+        for j, f in enumerate(fields):
+            vals = table[~np.isnan(table[:, j]), j]
+            row[f] = float(np.mean(vals)) if vals.size else None
+            row[f + "_std"] = float(np.std(vals, ddof=1)) if vals.size > 1 else (0.0 if vals.size else None)
+            row[f + "_ci_low"] = float(low[j]) if vals.size else None
+            row[f + "_ci_high"] = float(high[j]) if vals.size else None
         row["n_seeds"] = len(rs)
         out.append(row)
     return out
@@ -402,6 +451,203 @@ def _rank(sel: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> list[dict
     return out
 
 
+# --------------------------------------------------------------------------- statistics
+#: the fields given with an interval in `results_statistics` (the report's main columns)
+STAT_FIELDS = ("DFn", "detected_share", "DD_mean_ms", "FA_per_hour_free", "FA_per_hour_collision")
+#: what the significance table ranks by: failures at the operating point, then the mean delay
+CRITERION = ("DFn", "DD_mean_ms")
+
+
+def _seed_values(per_seed: Sequence[Mapping[tuple, Mapping[str, Any]]], key: tuple, field: str) -> np.ndarray:
+    """One field of one row across the seeds, NaN where a seed lacks the row or the value."""
+    out = np.full(len(per_seed), np.nan)
+    for i, idx in enumerate(per_seed):
+        r = idx.get(key)
+        if r is None:
+            continue
+        if field == "detected_share":
+            v = None if not r.get("events") else 1.0 - float(r["DFn"]) / float(r["events"])
+        else:
+            v = r.get(field)
+        if v is not None:
+            out[i] = float(v)
+    return out
+
+
+def _pair(a: Mapping[str, Any], b: Mapping[str, Any], over: str, opts: Mapping[str, Any]) -> dict[str, Any]:
+    """The criterion's paired difference ``a - b``: in DFn, or in the mean DD where the DFn are equal."""
+    field = "DFn" if a["DFn"] != b["DFn"] else "DD_mean_ms"
+    if over == "seeds":
+        va, vb = a["_seeds"].get(field), b["_seeds"].get(field)
+        d = None if va is None or vb is None else paired_difference(va, vb, **opts)
+    elif field == "DFn":
+        ok = a["_detected"] is not None and b["_detected"] is not None and a["_detected"].shape == b["_detected"].shape
+        d = paired_events_difference(a["_detected"], b["_detected"], **opts) if ok else None
+    else:  # over the events both detect
+        ok = a["_dd"] is not None and b["_dd"] is not None and a["_dd"].shape == b["_dd"].shape \
+            and bool(np.any(~np.isnan(a["_dd"] - b["_dd"])))
+        d = paired_difference(a["_dd"], b["_dd"], **opts) if ok else None
+    if d is None:
+        return {"field": field, "diff": None, "low": None, "high": None, "significant": None}
+    return {"field": field, "diff": d["mean_diff"], "low": d["low"], "high": d["high"], "significant": d["significant"]}
+
+
+def results_statistics(
+    rows: Sequence[Mapping[str, Any]],
+    operating_points: Sequence[Mapping[str, Any]],
+    methods: Mapping[str, Mapping[str, Any]],
+    *,
+    rows_per_seed: Sequence[Sequence[Mapping[str, Any]]] | None = None,
+    seeds: Sequence[int] | None = None,
+    grids: Mapping[str, Mapping[tuple[str, float, str], Evaluation]] | None = None,
+    cf_ms: Sequence[float] = (0.0, 15.0),
+    level: float = LEVEL,
+    n_boot: int = N_BOOT,
+    seed: int = 0,
+) -> dict[str, Any] | None:
+    """Intervals, the significance of the ranking and the learned detectors' seed spread.
+
+    With several seeds (``rows_per_seed``) everything is over the seeds: the
+    mean over the seeds and its percentile-bootstrap interval
+    (`studies.stats.bootstrap_mean_ci`, the same numbers as the
+    ``<field>_ci_low/high`` of `mean_over_seeds`), and differences paired by
+    seed (`studies.stats.paired_difference`). With one seed and its
+    evaluation grids (``grids``), over that seed's events
+    (`studies.stats.bootstrap_events_ci`; DFn differences paired by event,
+    `studies.stats.paired_events_difference`; DD differences over the events
+    both detect); false alarms then get no interval.
+
+    Parameters
+    ----------
+    rows : sequence of row mappings
+        The reported rows (the mean over the seeds with several).
+    operating_points : sequence of mappings
+        `operating_points` of ``rows``: each method's operating filter.
+    methods : mapping name -> {"kind", ...}
+        A method marked ``"learned": False`` (learned nothing) is not ranked.
+    rows_per_seed : sequence of sequences of row mappings, optional
+        Each seed's rows, in the order of ``seeds``.
+    seeds : sequence of int, optional
+        The seeds' numbers (default 0, 1, ...).
+    grids : mapping name -> `evaluate_grid` result, optional
+        One seed's evaluation grid per method (its per-event outcomes).
+    cf_ms : sequence of float
+        Causal filters [ms] whose rows get intervals, besides each method's operating filter.
+    level, n_boot, seed
+        The intervals' coverage, resamples and random seed (`studies.stats`).
+
+    Returns
+    -------
+    dict or None
+        ``over, level, n_boot, seed, n_seeds, seeds, criterion, intervals,
+        significance, seed_spread`` (see the module docstring); None with
+        one seed and no grids.
+    """
+    multi = rows_per_seed is not None and len(rows_per_seed) >= 2
+    if not multi and grids is None:
+        return None
+    opts = {"level": level, "n_boot": n_boot, "seed": seed}
+    over = "seeds" if multi else "events"
+    per_seed = [_index(rs) for rs in rows_per_seed] if multi else []
+    if multi:
+        seeds = list(range(len(per_seed))) if seeds is None else [int(x) for x in seeds]
+        if len(seeds) != len(per_seed):
+            raise ConfigError(f"seeds: expected {len(per_seed)} seed numbers (one per rows_per_seed), got {len(seeds)}")
+    else:
+        seeds = None
+    idx = _index(rows)
+    present = [m for m in METHOD_NAMES if any(k[0] == m for k in idx)]
+    levels = [lv for lv in LEVELS if any(k[1] == lv for k in idx)]
+    op_cf = {o["method"]: float(o["cf_ms"]) for o in operating_points if o["reached"]}
+
+    intervals: list[dict[str, Any]] = []
+    cells: dict[tuple[str, str, float], dict[str, Any]] = {}  # what the ranking needs of each (method, level, cf)
+    for m in present:
+        for lv in levels:
+            cfs = sorted({float(c) for c in cf_ms if (m, lv, float(c), "causal") in idx}
+                         | ({op_cf[m]} if m in op_cf and (m, lv, op_cf[m], "causal") in idx else set()))
+            for cf in cfs:
+                key = (m, lv, cf, "causal")
+                cell: dict[str, Any] = {"_seeds": {}, "_detected": None, "_dd": None}
+                if multi:
+                    fields = [f for f in STAT_FIELDS if f == "detected_share" or idx[key].get(f) is not None]
+                    table = np.column_stack([_seed_values(per_seed, key, f) for f in fields])
+                    mean, low, high = bootstrap_columns_ci(table, **opts)
+                    n = (~np.isnan(table)).sum(axis=0)
+                    found = {f: (mean[j], low[j], high[j], int(n[j])) for j, f in enumerate(fields)}
+                    cell["_seeds"] = {f: table[:, j] for j, f in enumerate(fields)}
+                else:
+                    ev = grids.get(m, {}).get((lv, cf, "causal"))
+                    if ev is None or ev.events == 0:
+                        continue
+                    b = bootstrap_events_ci(ev.detected, ev.dd_all_ms, **opts)
+                    found = {f: (b[f], b[f + "_ci_low"], b[f + "_ci_high"], b["events"])
+                             for f in ("DFn", "detected_share", "DD_mean_ms")}
+                    cell["_detected"], cell["_dd"] = np.asarray(ev.detected, bool), np.asarray(ev.dd_all_ms, float)
+                for f, (v, lo, hi, n) in found.items():
+                    intervals.append({"method": m, "level": lv, "cf_ms": cf, "cf_mode": "causal",
+                                      "at_operating_point": op_cf.get(m) == cf, "field": f, "mean": v,
+                                      "ci_low": lo, "ci_high": hi, "n": n})
+                cell.update({f: found[f] for f in found})
+                cells[(m, lv, cf)] = cell
+
+    significance: list[dict[str, Any]] = []
+    ranked = [m for m in present if m in op_cf and m not in REFERENCE_METHODS
+              and methods.get(m, {}).get("learned") is not False]
+    for lv in levels:
+        cand = []
+        for m in ranked:
+            c = cells.get((m, lv, op_cf[m]))
+            if c is None or "DFn" not in c or c["DFn"][0] is None or not math.isfinite(c["DFn"][0]):
+                continue
+            dd = c.get("DD_mean_ms", (None, None, None, 0))
+            dd_v = None if dd[0] is None or not math.isfinite(dd[0]) else float(dd[0])
+            cand.append({"method": m, "cf_ms": op_cf[m], "n": c["DFn"][3], "DFn": float(c["DFn"][0]),
+                         "DFn_ci_low": c["DFn"][1], "DFn_ci_high": c["DFn"][2], "DD_mean_ms": dd_v,
+                         "DD_mean_ms_ci_low": dd[1] if dd_v is not None else None,
+                         "DD_mean_ms_ci_high": dd[2] if dd_v is not None else None,
+                         "_seeds": c["_seeds"], "_detected": c["_detected"], "_dd": c["_dd"]})
+        cand.sort(key=lambda r: (r["DFn"], math.inf if r["DD_mean_ms"] is None else r["DD_mean_ms"],
+                                 METHOD_NAMES.index(r["method"])))
+        for i, r in enumerate(cand):
+            out = {"level": lv, "rank": i + 1}
+            out.update({k: v for k, v in r.items() if not k.startswith("_")})
+            for who, j in (("previous", i - 1), ("best", 0)):
+                d = _pair(r, cand[j], over, opts) if i > 0 else \
+                    {"field": None, "diff": None, "low": None, "high": None, "significant": None}
+                out.update({who: cand[j]["method"] if i > 0 else None, f"{who}_field": d["field"],
+                            f"{who}_diff": d["diff"], f"{who}_low": d["low"], f"{who}_high": d["high"],
+                            f"{who}_significant": d["significant"]})
+            significance.append(out)
+
+    spread: list[dict[str, Any]] = []
+    if multi:
+        top = "total" if "total" in levels else (operating_points[0]["level"] if operating_points else levels[-1])
+        fa_key = operating_points[0]["fp_key"] if operating_points else "FA_per_hour_free"
+        for m in present:
+            if methods.get(m, {}).get("kind") not in ("learned", "hybrid"):
+                continue
+            cf = op_cf.get(m, 0.0)
+            key = (m, top, cf, "causal")
+            if key not in idx:
+                continue
+            r: dict[str, Any] = {"method": m, "kind": methods[m]["kind"], "level": top, "cf_ms": cf,
+                                 "at_operating_point": m in op_cf, "seeds": list(seeds), "fa_key": fa_key}
+            for name, f in (("DFn", "DFn"), ("DD_mean_ms", "DD_mean_ms"), ("FA", fa_key)):
+                v = _seed_values(per_seed, key, f)
+                ok = v[~np.isnan(v)]
+                r[name] = [None if np.isnan(x) else float(x) for x in v]
+                r[f"{name}_min"] = float(ok.min()) if ok.size else None
+                r[f"{name}_max"] = float(ok.max()) if ok.size else None
+                r[f"{name}_std"] = float(np.std(ok, ddof=1)) if ok.size > 1 else (0.0 if ok.size else None)
+            spread.append(r)
+
+    return {"over": over, "level": float(level), "n_boot": int(n_boot), "seed": int(seed),
+            "n_seeds": len(per_seed) if multi else 1, "seeds": seeds,
+            "criterion": "DFn at each method's operating filter, then the mean DD",
+            "intervals": intervals, "significance": significance, "seed_spread": spread}
+
+
 # --------------------------------------------------------------------------- results.json
 def _finite_or_none(name: str, v: Any) -> float | None:
     if v is None:
@@ -438,6 +684,11 @@ def build_results(
     methods: Mapping[str, Mapping[str, Any]],
     rows: Sequence[Mapping[str, Any]],
     operating_points: Sequence[Mapping[str, Any]] | None = None,
+    *,
+    rows_per_seed: Sequence[Sequence[Mapping[str, Any]]] | None = None,
+    seeds: Sequence[int] | None = None,
+    grids: Mapping[str, Mapping[tuple[str, float, str], Evaluation]] | None = None,
+    stats_cf_ms: Sequence[float] = (0.0, 15.0),
     **extra: Any,
 ) -> dict[str, Any]:
     """Assemble and validate a ``results.json`` object.
@@ -452,6 +703,19 @@ def build_results(
     operating_points : sequence of mappings, optional
         Default: `operating_points` of ``rows`` at level ``"total"`` if the
         rows have it, else ``"real"`` (with ``FP_per_hour_collision``).
+    rows_per_seed : sequence of sequences of row mappings, optional
+        With several seeds, each seed's rows (``rows`` being their
+        `mean_over_seeds`): kept as ``"rows_per_seed"`` and used for the
+        ``"statistics"`` over the seeds (`results_statistics`).
+    seeds : sequence of int, optional
+        The seeds' numbers, in the order of ``rows_per_seed``; default
+        ``config["seeds"]`` when it has one per seed, else 0, 1, ...
+    grids : mapping name -> `evaluate_grid` result, optional
+        With one seed, each method's evaluation grid: the ``"statistics"``
+        are then over the seed's events. Not written to the file.
+    stats_cf_ms : sequence of float
+        Causal filters [ms] whose rows get intervals in ``"statistics"``,
+        besides each method's operating filter.
     **extra
         Further top-level entries (JSON-serialisable), e.g. ``"oracle"``.
 
@@ -475,6 +739,21 @@ def build_results(
                                                  level=lv)
     obj = {"schema": SCHEMA, "config": dict(config), "methods": meth, "rows": [dict(r) for r in rows],
            "operating_points": [dict(o) for o in operating_points]}
+    multi = rows_per_seed is not None and len(rows_per_seed) >= 2
+    if multi:
+        if seeds is None:
+            cs = config.get("seeds")
+            seeds = list(cs) if isinstance(cs, (list, tuple)) and len(cs) == len(rows_per_seed) \
+                else list(range(len(rows_per_seed)))
+        if len(seeds) != len(rows_per_seed):
+            raise ConfigError(f"seeds: expected {len(rows_per_seed)} seed numbers (one per rows_per_seed), "
+                              f"got {len(seeds)}")
+        obj["rows_per_seed"] = [{"seed": int(sd), "rows": [dict(r) for r in rs]}
+                                for sd, rs in zip(seeds, rows_per_seed)]
+    st = results_statistics(rows, obj["operating_points"], meth, rows_per_seed=rows_per_seed if multi else None,
+                            seeds=seeds if multi else None, grids=None if multi else grids, cf_ms=stats_cf_ms)
+    if st is not None:
+        obj["statistics"] = st
     for k, v in extra.items():
         if k in obj:
             raise ConfigError(f"build_results: extra entry {k!r} would overwrite a schema entry")
@@ -516,45 +795,21 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) ->
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
                                   or v < 0):
                 raise DataFileError(f"{where}.{f}: expected a number >= 0 or null, got {v!r}")
-    rows = obj["rows"]
-    if not isinstance(rows, list):
-        raise DataFileError("results.rows: expected a list")
-    allowed = set(ROW_FIELDS) | set(OPTIONAL_ROW_FIELDS) | {f + "_std" for f in _NUMERIC_FIELDS}
-    seen = set()
-    for i, r in enumerate(rows):
-        where = f"results.rows[{i}]"
-        if not isinstance(r, Mapping):
-            raise DataFileError(f"{where}: expected an object")
-        for f in ROW_FIELDS:
-            if f not in r:
-                raise DataFileError(f"{where}: missing field {f!r}")
-        unknown = set(r) - allowed
-        if unknown:
-            raise DataFileError(f"{where}: unknown fields {sorted(unknown)}")
-        if r["method"] not in methods:
-            raise DataFileError(f"{where}.method: {r['method']!r} is not listed in results.methods")
-        if r["level"] not in LEVELS:
-            raise DataFileError(f"{where}.level: expected one of {list(LEVELS)}, got {r['level']!r}")
-        if r["cf_mode"] not in CF_MODES:
-            raise DataFileError(f"{where}.cf_mode: expected one of {list(CF_MODES)}, got {r['cf_mode']!r}")
-        for f in ("cf_ms",) + _NUMERIC_FIELDS + tuple(k for k in r if k.endswith("_std")):
-            if f not in r:
-                continue
-            v = r[f]
-            if v is None:
-                if f in _NULLABLE or f.endswith("_std"):
-                    continue
-                raise DataFileError(f"{where}.{f}: expected a number, got null")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise DataFileError(f"{where}.{f}: expected a finite number, got {v!r}")
-            if v < 0 and f not in _SIGNED:
-                raise DataFileError(f"{where}.{f}: expected a finite number >= 0, got {v!r}")
-        if r["DFn"] > r["events"]:
-            raise DataFileError(f"{where}: DFn {r['DFn']} exceeds events {r['events']}")
-        key = (r["method"], r["level"], float(r["cf_ms"]), r["cf_mode"], r.get("seed"))
-        if key in seen:
-            raise DataFileError(f"{where}: duplicate row for {key[:4]}")
-        seen.add(key)
+    _validate_rows(obj["rows"], methods, "results.rows")
+    rps = obj.get("rows_per_seed")
+    if rps is not None:
+        if not isinstance(rps, list):
+            raise DataFileError("results.rows_per_seed: expected a list")
+        for i, e in enumerate(rps):
+            w = f"results.rows_per_seed[{i}]"
+            if not isinstance(e, Mapping) or set(e) != {"seed", "rows"}:
+                raise DataFileError(f"{w}: expected an object with seed and rows")
+            if isinstance(e["seed"], bool) or not isinstance(e["seed"], int):
+                raise DataFileError(f"{w}.seed: expected an integer, got {e['seed']!r}")
+            _validate_rows(e["rows"], methods, f"{w}.rows")
+    st = obj.get("statistics")
+    if st is not None:
+        _validate_statistics(st, methods)
     bs = obj.get("by_strength")
     if bs is not None:
         _validate_strength(bs, methods)
@@ -575,6 +830,83 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] = METHOD_NAMES) ->
         if o["reached"] and o["cf_ms"] is None:
             raise DataFileError(f"{where}: reached but cf_ms is null")
     return obj  # type: ignore[return-value]
+
+
+def _validate_rows(rows: Any, methods: Mapping[str, Any], where_rows: str) -> None:
+    """Check a list of result rows (`validate_results`); ``where_rows`` names it in the messages."""
+    if not isinstance(rows, list):
+        raise DataFileError(f"{where_rows}: expected a list")
+    seen = set()
+    for i, r in enumerate(rows):
+        where = f"{where_rows}[{i}]"
+        if not isinstance(r, Mapping):
+            raise DataFileError(f"{where}: expected an object")
+        for f in ROW_FIELDS:
+            if f not in r:
+                raise DataFileError(f"{where}: missing field {f!r}")
+        unknown = set(r) - _ROW_KEYS
+        if unknown:
+            raise DataFileError(f"{where}: unknown fields {sorted(unknown)}")
+        if r["method"] not in methods:
+            raise DataFileError(f"{where}.method: {r['method']!r} is not listed in results.methods")
+        if r["level"] not in LEVELS:
+            raise DataFileError(f"{where}.level: expected one of {list(LEVELS)}, got {r['level']!r}")
+        if r["cf_mode"] not in CF_MODES:
+            raise DataFileError(f"{where}.cf_mode: expected one of {list(CF_MODES)}, got {r['cf_mode']!r}")
+        spread = tuple(k for k in r if k.endswith(_SPREAD_SUFFIXES))
+        for f in ("cf_ms",) + _NUMERIC_FIELDS + spread:
+            if f not in r:
+                continue
+            v = r[f]
+            if v is None:
+                if f in _NULLABLE or f in spread:
+                    continue
+                raise DataFileError(f"{where}.{f}: expected a number, got null")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise DataFileError(f"{where}.{f}: expected a finite number, got {v!r}")
+            if v < 0 and _base_field(f) not in _SIGNED:
+                raise DataFileError(f"{where}.{f}: expected a finite number >= 0, got {v!r}")
+        if r["DFn"] > r["events"]:
+            raise DataFileError(f"{where}: DFn {r['DFn']} exceeds events {r['events']}")
+        key = (r["method"], r["level"], float(r["cf_ms"]), r["cf_mode"], r.get("seed"))
+        if key in seen:
+            raise DataFileError(f"{where}: duplicate row for {key[:4]}")
+        seen.add(key)
+
+
+def _base_field(f: str) -> str:
+    """``DD_mean_ms`` of ``DD_mean_ms_ci_low`` (and of itself)."""
+    for suffix in _SPREAD_SUFFIXES:
+        if f.endswith(suffix):
+            return f[: -len(suffix)]
+    return f
+
+
+def _validate_statistics(st: Any, methods: Mapping[str, Any]) -> None:
+    where = "results.statistics"
+    if not isinstance(st, Mapping):
+        raise DataFileError(f"{where}: expected an object")
+    if st.get("over") not in ("seeds", "events"):
+        raise DataFileError(f"{where}.over: expected 'seeds' or 'events', got {st.get('over')!r}")
+    lv = st.get("level")
+    if isinstance(lv, bool) or not isinstance(lv, (int, float)) or not 0.0 < lv < 1.0:
+        raise DataFileError(f"{where}.level: expected a coverage between 0 and 1, got {lv!r}")
+    for key in ("intervals", "significance", "seed_spread"):
+        items = st.get(key)
+        if not isinstance(items, list):
+            raise DataFileError(f"{where}.{key}: expected a list")
+        for i, e in enumerate(items):
+            if not isinstance(e, Mapping):
+                raise DataFileError(f"{where}.{key}[{i}]: expected an object")
+            if e.get("method") not in methods:
+                raise DataFileError(f"{where}.{key}[{i}].method: {e.get('method')!r} is not listed in results.methods")
+            if e.get("level") not in LEVELS:
+                raise DataFileError(f"{where}.{key}[{i}].level: expected one of {list(LEVELS)}, got {e.get('level')!r}")
+    for i, e in enumerate(st["intervals"]):
+        lo, m, hi = e.get("ci_low"), e.get("mean"), e.get("ci_high")
+        if None not in (lo, m, hi) and not lo <= m <= hi:
+            raise DataFileError(f"{where}.intervals[{i}]: expected ci_low <= mean <= ci_high, "
+                                f"got {lo!r}, {m!r}, {hi!r}")
 
 
 def _validate_strength(bs: Any, methods: Mapping[str, Any]) -> None:
@@ -720,8 +1052,13 @@ def render_markdown(
     the paper's tables (after-the-fact filter, rising edges) for filters > 0;
     the comparison laid out like the paper's comparison figure; the causal
     versus paper difference; DD distributions; delay over the oracle's; the
-    operating points; the goals; the winner of each column; train and
-    streaming step time.
+    operating points; the goals; what the intervals are, the significance of
+    the ranking and the learned detectors' seed spread (`results_statistics`);
+    the winner of each column; train and streaming step time.
+
+    DFn, the mean DD and the false alarms per hour are written ``mean [low,
+    high]`` where the rows (several seeds) or the statistics (one seed's
+    events) give an interval.
     """
     validate_results(results)
     hidden = {m: v for m, v in results["methods"].items() if v.get("learned") is False}
@@ -736,6 +1073,21 @@ def render_markdown(
     main = [float(c) for c in main_cf if float(c) in cfs] or cfs[:1]
     has_free = any(r["free_minutes"] for r in rows)
     out: list[str] = [f"# {title}", ""]
+    stats = results.get("statistics")
+    ivx = {(e["method"], e["level"], float(e["cf_ms"]), e["cf_mode"], e["field"]): (e["ci_low"], e["ci_high"])
+           for e in (stats or {}).get("intervals", [])}
+
+    def ci(r: Mapping[str, Any] | None, field: str, text: str) -> str:
+        """``text [low, high]`` where the row, or the statistics, give ``field`` an interval."""
+        if r is None:
+            return text
+        lo, hi = r.get(field + "_ci_low"), r.get(field + "_ci_high")
+        if lo is None or hi is None:
+            lo, hi = ivx.get((r["method"], str(r["level"]), float(r["cf_ms"]), r["cf_mode"], field), (None, None))
+        if lo is None or hi is None:
+            return text
+        f = _num if field == "DFn" else _fmt
+        return f"{text} [{f(lo)}, {f(hi)}]"
 
     cfg = results.get("config", {})
     if cfg:
@@ -774,15 +1126,18 @@ def render_markdown(
         body = []
         for lv in levels:
             get = lambda m: idx.get((m, lv, cf, mode))  # noqa: E731
-            body.append([f"{_LEVEL_TITLES[lv]}", "DFn"] + [_dfn(get(m)) for m in present])
-            body.append(["", "DD mean (ms)"] + [_fmt(get(m) and get(m)["DD_mean_ms"]) for m in present])
+            body.append([f"{_LEVEL_TITLES[lv]}", "DFn"] + [ci(get(m), "DFn", _dfn(get(m))) for m in present])
+            body.append(["", "DD mean (ms)"] + [ci(get(m), "DD_mean_ms", _fmt(get(m) and get(m)["DD_mean_ms"]))
+                                                for m in present])
             if mode == "causal":
                 body.append(["", "DD p95, misses in (ms)"] + [_miss(get(m), "DD_p95_all_ms") for m in present])
                 if has_free:
-                    body.append(["", "FA per hour (free)"] + [_fmt(get(m) and get(m).get("FA_per_hour_free"))
-                                                             for m in present])
+                    body.append(["", "FA per hour (free)"] + [
+                        ci(get(m), "FA_per_hour_free", _fmt(get(m) and get(m).get("FA_per_hour_free")))
+                        for m in present])
                 body.append(["", "FA per hour (collision rec.)"] + [
-                    _fmt(get(m) and get(m).get("FA_per_hour_collision")) for m in present])
+                    ci(get(m), "FA_per_hour_collision", _fmt(get(m) and get(m).get("FA_per_hour_collision")))
+                    for m in present])
                 body.append(["", "release alarms"] + [_fmt_int(get(m) and get(m).get("release_alarms"))
                                                       for m in present])
             else:
@@ -924,9 +1279,11 @@ def render_markdown(
             if not op["reached"]:
                 body.append([op["method"], "not reached", "-", "-", "-", "-", "-"])
             else:
-                body.append([op["method"], _fmt(op["cf_ms"], 0), _dfn(op), _fmt(op["DD_mean_ms"]),
+                r_op = idx.get((op["method"], op["level"], float(op["cf_ms"]), "causal"))
+                body.append([op["method"], _fmt(op["cf_ms"], 0), ci(r_op, "DFn", _dfn(op)),
+                             ci(r_op, "DD_mean_ms", _fmt(op["DD_mean_ms"])),
                              _miss(op, "DD_p95_all_ms") if "DD_p95_all_ms" in op else _fmt(op.get("DD_p95_ms")),
-                             _pct(op.get("within_20ms")), _fmt(op.get(fk), 1)])
+                             _pct(op.get("within_20ms")), ci(r_op, fk, _fmt(op.get(fk), 1))])
         out.extend(_table(["Method", "CF (ms)", "DFn", "DD mean (ms)", "DD p95, misses in (ms)",
                            "within 20 ms", _FP_TITLES.get(fk, fk)], body))
 
@@ -969,6 +1326,9 @@ def render_markdown(
                              f"{_dfn(mad)} failures, mean DD {_fmt(mad['DD_mean_ms'])} ms "
                              f"{_with_cf(mad['cf_ms'])}."))
                 out += [line, ""]
+
+    # ---- intervals, significance, seed spread
+    out.extend(_statistics_markdown(results, rows))
 
     # ---- winners
     out.append("## Winner per column")
@@ -1022,12 +1382,113 @@ def render_markdown(
     return "\n".join(out).rstrip() + "\n"
 
 
+def _diff_cell(r: Mapping[str, Any], who: str) -> str:
+    """One paired difference of the significance table: ``+3 DFn [1, 5] vs X: **significant**``."""
+    other = r.get(who)
+    if other is None:
+        return "-"
+    field = r[f"{who}_field"]
+    unit, f = ("DFn", _num) if field == "DFn" else ("ms DD", _fmt)
+    if r[f"{who}_diff"] is None or r[f"{who}_low"] is None:
+        return f"vs {other}: {unit} not compared"
+    d = float(r[f"{who}_diff"])
+    verdict = "**significant**" if r[f"{who}_significant"] else "not significant"
+    return (f"{'+' if d >= 0 else ''}{f(d)} {unit} [{f(r[f'{who}_low'])}, {f(r[f'{who}_high'])}] vs {other}: "
+            f"{verdict}")
+
+
+def _statistics_markdown(results: Mapping[str, Any], rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The sections on the intervals, the ranking's significance and the learned detectors' seed spread."""
+    st = results.get("statistics")
+    n_seeds = max([int(r.get("n_seeds") or 1) for r in rows] or [1])
+    with_ci = any(k.endswith("_ci_low") for r in rows for k in r)
+    out = ["## Intervals", ""]
+    pct = "95 %" if st is None else f"{100.0 * st['level']:g} %"
+    if st is not None and st["over"] == "seeds":
+        out.append(f"A number followed by [low, high] is the mean over {st['n_seeds']} seeds "
+                   f"({', '.join(map(str, st['seeds']))}) and the {pct} percentile-bootstrap interval of that mean over the seeds ({st['n_boot']} "
+                   "resamples). With a handful of seeds the interval is close to the range of the seed means and "
+                   "optimistic; read it as how far the seeds agree.")
+    elif n_seeds > 1 and with_ci:
+        out.append(f"A number followed by [low, high] is the mean over {n_seeds} seeds and the {pct} "
+                   "percentile-bootstrap interval of that mean over the seeds. Each seed's rows were not kept, so "
+                   "there is no significance table and no seed spread.")
+    elif st is not None:
+        n_ev = max([e["n"] for e in st["intervals"] if e["field"] == "DFn"] or [0])
+        out.append(f"One seed: DFn, the detected share and the mean DD carry the {pct} percentile-bootstrap "
+                   f"interval over the seed's events (up to {n_ev} at a level, {st['n_boot']} resamples); the false "
+                   "alarms have none (they belong to the motion, not to the events). Intervals across seeds need "
+                   "several seeds (--seeds).")
+    else:
+        out.append("One seed, without its per-event outcomes: no intervals. Intervals need several seeds (--seeds), "
+                   "or the evaluation grids of one seed (over its events).")
+    out.append("")
+    if st is None:
+        return out
+
+    sig = st["significance"]
+    out += ["## Significance", ""]
+    if not sig:
+        out += ["No detector (the reference rows aside) reaches its operating point: nothing to rank.", ""]
+    else:
+        unit = "seeds" if st["over"] == "seeds" else "events"
+        out.append("Each detector at its operating filter (the operating points above), ranked at each level by DFn, "
+                   "ties broken by the mean DD. Each is compared with the detector ranked just above it and with "
+                   f"the best: the paired difference (this detector minus the other) over the same {unit}, and its "
+                   f"{pct} interval; **significant** where the interval excludes 0. Where the two DFn are equal, the "
+                   "mean DD decides" + (" (over the events both detect)." if unit == "events" else "."))
+        out.append("")
+        body = []
+        for r in sig:
+            dfn = f"{_num(r['DFn'])} [{_num(r['DFn_ci_low'])}, {_num(r['DFn_ci_high'])}]"
+            dd = "-" if r["DD_mean_ms"] is None else \
+                f"{_fmt(r['DD_mean_ms'])} [{_fmt(r['DD_mean_ms_ci_low'])}, {_fmt(r['DD_mean_ms_ci_high'])}]"
+            body.append([_LEVEL_TITLES[r["level"]], str(r["rank"]), r["method"], _fmt(r["cf_ms"], 0), dfn, dd,
+                         _diff_cell(r, "previous"), _diff_cell(r, "best")])
+        out.extend(_table(["Level", "Rank", "Method", "CF (ms)", "DFn", "DD mean (ms)", "vs the one above",
+                           "vs the best"], body))
+
+    if st["over"] == "seeds":
+        out += ["## Seed spread of the learned detectors", ""]
+        spread = st["seed_spread"]
+        if not spread:
+            out += ["No learned or hybrid detector in this comparison.", ""]
+            return out
+        fk = spread[0]["fa_key"]
+        out.append(f"Each learned and hybrid detector seed by seed ({_LEVEL_TITLES[spread[0]['level']].lower()}, "
+                   "causal, at its operating filter; without a filter where it has none): DFn, mean DD and "
+                   f"{_FP_TITLES.get(fk, fk)} per seed (seeds {', '.join(map(str, spread[0]['seeds']))}), their "
+                   "range and sample standard deviation.")
+        out.append("")
+
+        def vals(v: Sequence[Any], f: Any) -> str:
+            return ", ".join(f(x) for x in v)
+
+        body = []
+        for r in spread:
+            cf = _fmt(r["cf_ms"], 0) + ("" if r["at_operating_point"] else " (budget not reached)")
+            body.append([r["method"], r["kind"], cf,
+                         vals(r["DFn"], _num), f"{_num(r['DFn_min'])}-{_num(r['DFn_max'])}", _fmt(r["DFn_std"]),
+                         vals(r["DD_mean_ms"], _fmt), vals(r["FA"], _fmt),
+                         f"{_fmt(r['FA_min'])}-{_fmt(r['FA_max'])}", _fmt(r["FA_std"])])
+        out.extend(_table(["Method", "Kind", "CF (ms)", "DFn per seed", "DFn min-max", "DFn sd",
+                           "DD mean per seed (ms)", "FA/h per seed", "FA/h min-max", "FA/h sd"], body))
+    return out
+
+
 def _without_methods(results: Mapping[str, Any], drop: set[str]) -> dict[str, Any]:
     """A copy of a results object without the methods in ``drop`` (rows, operating points, strength bands)."""
     out = dict(results)
     out["methods"] = {m: v for m, v in results["methods"].items() if m not in drop}
     out["rows"] = [r for r in results["rows"] if r["method"] not in drop]
     out["operating_points"] = [o for o in results.get("operating_points", []) if o["method"] not in drop]
+    if isinstance(results.get("rows_per_seed"), list):
+        out["rows_per_seed"] = [dict(e, rows=[r for r in e["rows"] if r["method"] not in drop])
+                                for e in results["rows_per_seed"]]
+    if isinstance(results.get("statistics"), Mapping):
+        out["statistics"] = dict(results["statistics"], **{
+            k: [e for e in results["statistics"][k] if e["method"] not in drop]
+            for k in ("intervals", "significance", "seed_spread")})
     if isinstance(results.get("by_strength"), Mapping) and "methods" in results["by_strength"]:
         bs = dict(results["by_strength"])
         bs["methods"] = {m: v for m, v in bs["methods"].items() if m not in drop}

@@ -355,3 +355,58 @@ def test_event_peaks_by_level_follow_the_evaluation_order():
     assert grid[("4", 0.0, "causal")].events == out["4"].size
     with pytest.raises(ConfigError, match="no field 'contact_force'"):
         event_peaks_by_level(recs, "contact_force")
+
+
+# ----------------------------------------------------------------------------- intervals and per-seed rows
+def test_a_file_written_before_the_intervals_still_loads(tmp_path):
+    a = [{"method": "KF", "level": "4", "cf_ms": 0.0, "cf_mode": "causal", "events": 10, "DFn": 1,
+          "DD_mean_ms": 10.0, "DD_median_ms": 9.0, "DD_p95_ms": 20.0, "DD_max_ms": 30.0, "FPn_free": 4,
+          "FPn_collision": 2, "free_minutes": 15.0, "DFn_std": 1.0, "DD_mean_ms_std": None, "n_seeds": 2}]
+    old = {"schema": 2, "config": {"seeds": [0, 1]}, "methods": {"KF": {"kind": "model-based", "train_s": 1.0,
+                                                                        "step_us": 1.0}},
+           "rows": a, "operating_points": []}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    back = load_results(tmp_path / "old.json")
+    assert back == old and "statistics" not in back
+    assert "## Intervals" in render_markdown(back)
+
+
+def _seeded(results):
+    """The fixture's results as if from two seeds (the second: one more failure everywhere)."""
+    one = results["rows"]
+    two = [dict(r, DFn=min(r["DFn"] + 1, r["events"])) for r in one]
+    return build_results(results["config"], results["methods"], mean_over_seeds([one, two]),
+                         rows_per_seed=[one, two], seeds=[3, 8], by_strength=results["by_strength"])
+
+
+BAD_STATS = [
+    (_bad(lambda r: r["rows_per_seed"][0].update(seed="3")), r"rows_per_seed\[0\].seed: expected an integer"),
+    (_bad(lambda r: r["rows_per_seed"][1]["rows"][0].pop("DFn")), r"rows_per_seed\[1\].rows\[0\]: missing field"),
+    (_bad(lambda r: r["rows"][0].update(DFn_ci_mid=1.0)), "unknown fields"),
+    (_bad(lambda r: r["rows"][0].update(DFn_ci_low=-1.0)), r"DFn_ci_low: expected a finite number >= 0"),
+    (_bad(lambda r: r["statistics"].update(over="worlds")), "statistics.over: expected 'seeds' or 'events'"),
+    (_bad(lambda r: r["statistics"].update(level=95)), "statistics.level: expected a coverage"),
+    (_bad(lambda r: r["statistics"]["intervals"][0].update(ci_low=1e9)), "ci_low <= mean <= ci_high"),
+    (_bad(lambda r: r["statistics"]["seed_spread"][0].update(method="KF")), "not listed in results.methods"),
+]
+
+
+@pytest.mark.parametrize("make, match", BAD_STATS)
+def test_off_schema_statistics_are_rejected(results, make, match):
+    res = _seeded(results)
+    validate_results(res)
+    with pytest.raises(DataFileError, match=match):
+        validate_results(make(res))
+
+
+def test_several_seeds_build_statistics_and_keep_the_seed_rows(results, tmp_path):
+    res = _seeded(results)
+    assert [e["seed"] for e in res["rows_per_seed"]] == [3, 8]
+    assert res["statistics"]["seeds"] == [3, 8] and res["statistics"]["over"] == "seeds"
+    assert {s["method"] for s in res["statistics"]["seed_spread"]} == {"MAD-CNN", "MNN"}  # the learned ones
+    r = next(r for r in res["rows"] if r["method"] == "MOB-dyn" and r["level"] == "total" and r["cf_ms"] == 0.0
+             and r["cf_mode"] == "causal")
+    assert r["DFn_ci_low"] == r["DFn"] - 0.5 and r["DFn_ci_high"] == r["DFn"] + 0.5  # the two seeds' values
+    assert load_results(write_results(tmp_path / "r.json", res)) == res
+    with pytest.raises(ConfigError, match="seeds: expected 2 seed numbers"):
+        build_results({}, results["methods"], res["rows"], rows_per_seed=[results["rows"]] * 2, seeds=[1])
