@@ -67,14 +67,16 @@ import numpy as np
 import pinocchio as pin
 
 from identification import FilterSpec, identify_rigid
+from identification.excitation import FourierTrajectory, random_fourier
 from observers import MomentumObserver
 from vsadyn import ArmModel, Recording
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.errors import ConfigError, DataFileError
 from vsadyn.fileio import atomic_write_json
 from vsadyn.model import Friction
+from vsadyn.recording import velocity_alpha
 
-__all__ = ["panda_urdf_path", "load_panda", "PlantConfig", "FourierExcitation", "Wrench", "simulate",
+__all__ = ["panda_urdf_path", "load_panda", "PlantConfig", "random_excitation", "Wrench", "simulate",
            "external_torque", "perturbed_model", "run_example", "build_parser", "run", "main"]
 
 #: where ``example-robot-data`` installs the Panda's URDF, below its package root
@@ -171,64 +173,25 @@ class PlantConfig:
                         stribeck=np.zeros(nj), v_stribeck=np.full(nj, 0.1), v_smooth=np.full(nj, self.v_smooth))
 
 
-@dataclass(frozen=True)
-class FourierExcitation:
-    """A periodic reference ``q(t) = c + sum_k a_k sin(k w0 t) + b_k cos(k w0 t)`` per joint.
+def random_excitation(model: pin.Model, seed: int, duration: float, period: float = 10.0, harmonics: int = 5,
+                      amplitude: float = 0.8, v_max: float = 1.0, margin: float = 0.2) -> FourierTrajectory:
+    """A random periodic excitation inside the joint limits (`identification.excitation.random_fourier`).
 
-    Attributes
-    ----------
-    center : ndarray, shape (nj,)
-        Offset [rad].
-    a, b : ndarray, shape (H, nj)
-        Sine and cosine amplitudes of harmonics 1..H [rad].
-    w0 : float
-        Fundamental angular frequency [rad/s].
+    Each joint's motion stays within ``amplitude`` [rad] of the middle of its
+    range and ``margin`` [rad] inside its limits, and its speed below
+    ``min(v_max, velocityLimit / 2)`` [rad/s]; the coefficients are seeded
+    standard normal draws, the motion starts at rest.
     """
-
-    center: np.ndarray
-    a: np.ndarray
-    b: np.ndarray
-    w0: float
-
-    @classmethod
-    def random(cls, model: pin.Model, seed: int, period: float = 10.0, harmonics: int = 5, amplitude: float = 0.8,
-               v_max: float = 1.0, margin: float = 0.2) -> "FourierExcitation":
-        """Random coefficients (seeded), scaled per joint to stay inside the limits and below a speed.
-
-        Each joint's motion stays within ``amplitude`` [rad] of the middle of its
-        range and ``margin`` [rad] inside its limits, and its speed below
-        ``min(v_max, velocityLimit / 2)`` [rad/s].
-        """
-        rng = np.random.default_rng(seed)
-        nj = model.nv
-        lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-        center = 0.5 * (lo + hi)
-        amp = np.minimum(amplitude, 0.5 * (hi - lo) - margin)
-        if np.any(amp <= 0):
-            raise ConfigError(f"excitation: the joint ranges {(hi - lo).tolist()} leave no room inside a margin "
-                              f"of {margin} rad")
-        vmax = np.minimum(v_max, 0.5 * np.asarray(model.velocityLimit))
-        k = np.arange(1, harmonics + 1)[:, None]
-        a = rng.standard_normal((harmonics, nj)) / k
-        b = rng.standard_normal((harmonics, nj)) / k
-        w0 = 2 * np.pi / period
-        ex = cls(np.zeros(nj), a, b, w0)
-        tt = np.linspace(0.0, period, 4001)
-        q, dq, _ = ex.evaluate(tt)
-        scale = np.minimum(amp / np.max(np.abs(q), axis=0), vmax / np.max(np.abs(dq), axis=0))
-        return cls(center, a * scale, b * scale, w0)
-
-    def evaluate(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(q, dq, ddq)`` at times ``t`` (shape (N,)), each of shape (N, nj) [rad, rad/s, rad/s^2]."""
-        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        k = np.arange(1, self.a.shape[0] + 1)
-        wk = k * self.w0
-        ph = t[:, None] * wk[None, :]
-        s, c = np.sin(ph), np.cos(ph)
-        q = self.center + s @ self.a + c @ self.b
-        dq = (c * wk) @ self.a - (s * wk) @ self.b
-        ddq = -(s * wk**2) @ self.a - (c * wk**2) @ self.b
-        return q, dq, ddq
+    nj = model.nv
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    center = 0.5 * (lo + hi)
+    amp = np.minimum(amplitude, 0.5 * (hi - lo) - margin)
+    if np.any(amp <= 0):
+        raise ConfigError(f"excitation: the joint ranges {(hi - lo).tolist()} leave no room inside a margin "
+                          f"of {margin} rad")
+    vmax = np.minimum(v_max, 0.5 * np.asarray(model.velocityLimit))
+    return random_fourier(np.random.default_rng(seed), 1.0 / period, harmonics, float(duration),
+                          np.c_[center - amp, center + amp], vmax, np.full(nj, np.inf))
 
 
 @dataclass(frozen=True)
@@ -272,7 +235,7 @@ def _joint_forces(model: pin.Model, data: Any, frame_id: int, force: np.ndarray)
 def simulate(
     plant: pin.Model,
     controller: pin.Model,
-    excitation: FourierExcitation,
+    excitation: FourierTrajectory,
     duration: float,
     config: PlantConfig,
     seed: int,
@@ -289,7 +252,7 @@ def simulate(
     controller : pinocchio.Model
         The model the computed-torque controller uses
         (``tau = RNEA(q_m, dq_m, ddq_r + kp (q_r - q_m) + kd (dq_r - dq_m))``, measured ``q_m``, ``dq_m``).
-    excitation : FourierExcitation
+    excitation : FourierTrajectory
         The reference; the arm starts on it, at rest relative to it.
     duration : float
         [s].
@@ -329,7 +292,7 @@ def simulate(
     force = None if wrench is None else np.asarray(wrench.force, dtype=np.float64)
     q_prev = None
     dq_f = dq_r[0].copy()
-    alpha = float(np.exp(-2 * np.pi * config.velocity_cutoff / fs)) if config.velocity_cutoff > 0 else 0.0
+    alpha = velocity_alpha(config.velocity_cutoff if config.velocity_cutoff > 0 else None, fs)
     steps = range(n)
     if progress:
         from tqdm import tqdm
@@ -338,7 +301,7 @@ def simulate(
     for k in steps:
         qm = q + config.q_noise * rng.standard_normal(nj)
         if q_prev is not None:
-            dq_f = alpha * dq_f + (1.0 - alpha) * (qm - q_prev) * fs
+            dq_f = dq_f + alpha * ((qm - q_prev) * fs - dq_f)  # the law of vsadyn.recording.causal_velocity
         dqm = dq_f
         q_prev = qm
         a_cmd = ddq_r[k] + config.kp * (q_r[k] - qm) + config.kd * (dq_r[k] - dqm)
@@ -431,13 +394,13 @@ def run_example(
     wrench = Wrench(t_on=t_on, t_off=t_on + wrench_s)
     run_s = t_on + wrench_s + 1.0
 
-    excitation = FourierExcitation.random(truth, seed)
+    excitation = random_excitation(truth, seed, ex_s)
     rec_id = simulate(truth, nominal, excitation, ex_s, config, seed + 1, name="excitation", progress=progress)
     t1 = time.perf_counter()
     res = identify_rigid(rec_id, nominal, v_smooth=config.v_smooth, filter_spec=FilterSpec(cutoff=cutoff, filter_torque=True))
     t2 = time.perf_counter()
 
-    motion = FourierExcitation.random(truth, seed + 100, v_max=0.5)
+    motion = random_excitation(truth, seed + 100, run_s, v_max=0.5)
     rec_w = simulate(truth, nominal, motion, run_s, config, seed + 2, wrench=wrench, name="wrench", progress=progress)
     val = res.validate(rec_w.slice(0, int(round((t_on - 0.1) * config.fs))))
     obs = MomentumObserver(res.model, gains=gain, fs=rec_w.fs)

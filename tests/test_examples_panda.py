@@ -115,9 +115,9 @@ def test_external_torque_is_the_rnea_difference_with_fext():
 
 def test_excitation_stays_inside_the_limits():
     model = panda.load_panda()
-    ex = panda.FourierExcitation.random(model, seed=5, amplitude=0.8, v_max=1.0, margin=0.2)
+    ex = panda.random_excitation(model, seed=5, duration=20.0, amplitude=0.8, v_max=1.0, margin=0.2)
     q, dq, _ = ex.evaluate(np.linspace(0, 20, 20001))
-    tol = 1e-4  # the scaling samples one period at 2.5 ms, the check at 1 ms
+    tol = 1e-4  # the scaling samples one period at 25 ms (2 % below the limits), the check at 1 ms
     assert np.all(q >= model.lowerPositionLimit + 0.2 - tol)
     assert np.all(q <= model.upperPositionLimit - 0.2 + tol)
     assert np.max(np.abs(dq)) <= 1.0 + tol
