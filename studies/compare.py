@@ -69,7 +69,7 @@ from . import report, tradeoff
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -734,17 +734,29 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
                                              **per_seed[0]["tradeoff"]})
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
-    shown = {m for m in minfo if minfo[m].get("learned") is not False}  # the figures show results only
-    kinds = {m: minfo[m]["kind"] for m in shown}
-    by_strength = dict(results["by_strength"], methods={m: v for m, v in results["by_strength"]["methods"].items()
-                                                          if m in shown})
-    figs = _figures(out, [r for r in rows if r["method"] in shown], kinds, per_seed[0],
+    publish(out, results, rows, minfo, per_seed[0], wall, by_strength=results["by_strength"])
+    return results
+
+
+def publish(out: Path, results: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
+            methods: Mapping[str, Mapping[str, Any]], res0: Mapping[str, Any], wall: float,
+            by_strength: Mapping[str, Any] | None = None) -> list[str]:
+    """Draw a comparison's figures from its results (the methods that learned something only), write
+    ``figures.json``, print ``results.md`` and where everything went; returns the figures' paths.
+
+    ``res0`` holds one seed's ``tradeoff``, ``evals``, ``example`` and ``traces`` (`run_grid`).
+    """
+    shown = {m for m in methods if methods[m].get("learned") is not False}  # the figures show results only
+    kinds = {m: methods[m]["kind"] for m in shown}
+    if by_strength is not None:
+        by_strength = dict(by_strength, methods={m: v for m, v in by_strength["methods"].items() if m in shown})
+    figs = _figures(out, [r for r in rows if r["method"] in shown], kinds, res0,
                     [o for o in results["operating_points"] if o["method"] in shown], by_strength, shown)
     atomic_write_json(out / "figures.json", {"figures": figs})
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "
           f"wall time {wall:.0f} s")
-    return results
+    return figs
 
 
 def _effects_on(cfg: Mapping[str, Any]) -> dict[str, float]:

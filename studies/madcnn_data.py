@@ -89,7 +89,6 @@ from vsadyn import (
     __version__,
     event_runs,
 )
-from vsadyn.fileio import atomic_write_json
 from vsadyn.io.madcnn import MADCNN_FS, madcnn_protocol
 from vsadyn.sim import DEFAULT_CONFIG, nominal_arm
 
@@ -318,13 +317,6 @@ def run(a: Any) -> dict[str, Any]:
     report.write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=compare.MAIN_CF,
                           title="Collision detection comparison on the MAD-CNN authors' recordings", notes=notes)
-    shown = {m for m in info if info[m].get("learned") is not False}
-    kinds = {m: info[m]["kind"] for m in shown}
     res0 = {"tradeoff": {"curves": curves, "points": points}, "evals": evals, "example": example, "traces": traces}
-    figs = compare._figures(out, [r for r in rows if r["method"] in shown], kinds, res0,
-                            [o for o in results["operating_points"] if o["method"] in shown], None, shown)
-    atomic_write_json(out / "figures.json", {"figures": figs})
-    print((out / "results.md").read_text())
-    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {len(figs)} figures in {out / 'figures'}; "
-          f"wall time {wall:.0f} s")
+    compare.publish(out, results, rows, info, res0, wall)
     return results
