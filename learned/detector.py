@@ -266,6 +266,11 @@ class LearnedDetector(Detector):
         with torch_threads(self.n_threads), torch.inference_mode():
             return self._infer.probability_batch(torch.from_numpy(w)).numpy().astype(np.float64)
 
+    @property
+    def decision_threshold(self) -> float:
+        """The probability threshold of ``predict`` (``threshold``, 0.5 as published)."""
+        return float(self.threshold)
+
     def predict(self, recording: Recording) -> np.ndarray:
         """Collision decision per sample, ``score > threshold`` (0.5), bool shape (N,)."""
         return self.score(recording) > self.threshold

@@ -477,14 +477,15 @@ def _rows(method, fps, dfn=0, level="total"):
 def test_operating_point_is_the_shortest_filter_meeting_the_fp_budget():
     rows = _rows("MAD-CNN", [300, 100, 40, 12, 10, 8, 3] + [0] * 14) + _rows("MNN", [900] * 21)
     rows += [dict(r, cf_mode="paper", FPn_free=0) for r in _rows("MNN", [0] * 21)]  # never used
-    op = operating_point(rows, "MAD-CNN")
+    paper = {"max_fp": 10, "fp_key": "FPn_free"}  # the paper's count as the budget
+    op = operating_point(rows, "MAD-CNN", **paper)
     assert op["reached"] and op["cf_ms"] == 4.0 and op["FPn_free"] == 10 and op["DD_mean_ms"] == 9.0
     assert op["DFn"] == 0 and op["events"] == 516
-    op = operating_point(rows, "MAD-CNN", max_fp=2)
+    op = operating_point(rows, "MAD-CNN", max_fp=2, fp_key="FPn_free")
     assert op["cf_ms"] == 7.0
-    nr = operating_point(rows, "MNN")
+    nr = operating_point(rows, "MNN", **paper)
     assert not nr["reached"] and nr["cf_ms"] is None and nr["DD_mean_ms"] is None
-    assert not operating_point(rows, "MAD-CNN", max_fp=0, cf_max_ms=6)["reached"]
+    assert not operating_point(rows, "MAD-CNN", max_fp=0, fp_key="FPn_free", cf_max_ms=6)["reached"]
     with pytest.raises(ConfigError, match="lack the field"):
         operating_point(rows, "MAD-CNN", fp_key="FP_per_hour_collision")
 

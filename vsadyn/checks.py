@@ -11,7 +11,8 @@ check                  what must hold
 ``kind``               ``kind`` is one of `KINDS`
 ``not_fitted``         ``score``, ``predict`` and ``stream`` before ``fit`` raise `NotFittedError`
 ``fit_returns_self``   ``fit(train)`` returns the detector itself, which gains attributes ending in ``_``
-``output``             ``score`` is float of shape (N,), ``predict`` bool of shape (N,), on every test recording
+``output``             ``score`` is float of shape (N,), ``predict`` bool of shape (N,), on every test recording,
+                       and ``predict`` is ``score > decision_threshold`` where that is not None
 ``stream``             ``stream().step(sample)`` gives ``predict``'s decisions, sample for sample
 ``causality``          cut at random points k (and perturbed after k), the decisions up to k do not change
 ``refit``              a second copy fitted on the same data gives bit-identical scores
@@ -43,14 +44,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .detector import as_recording_list
+from .detector import KINDS, as_recording_list
 from .detector_io import load_detector
 from .errors import ConformanceError, DimensionError, NotFittedError, SignalError, TrainingDataError
 from .recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
 __all__ = ["check_detector", "CHECKS", "KINDS", "SKIPPED_NO_SAVE"]
 
-KINDS = ("model-based", "learned", "hybrid", "reference")
 CHECKS = ("kind", "not_fitted", "fit_returns_self", "output", "stream", "causality", "refit", "bad_input",
           "dropped_samples", "round_trip", "save_load")
 #: what `check_detector` reports for ``save_load`` on a detector without ``save`` and ``load``
@@ -124,6 +124,13 @@ class _Suite:
             if not isinstance(p, np.ndarray) or p.shape != (n,) or p.dtype != bool:
                 self.fail("output", f"predict: expected a bool ndarray of shape ({n},), got "
                                     f"{type(p).__name__} {getattr(p, 'dtype', '')} {np.shape(p)}")
+            thr = getattr(self.fitted, "decision_threshold", None)
+            if thr is not None:
+                diff = np.flatnonzero(p != (s > thr))
+                if diff.size:
+                    self.fail("output", f"predict differs from score > decision_threshold ({thr!r}) at "
+                                        f"{diff.size} samples (first {int(diff[0])}); set decision_threshold to "
+                                        "the threshold predict applies, or to None")
 
     def stream(self) -> None:
         for rec in self.test:

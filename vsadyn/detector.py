@@ -29,6 +29,7 @@ from .errors import NotFittedError, SignalError, TrainingDataError
 from .recording import Recording, Sample
 
 __all__ = [
+    "KINDS",
     "Detector",
     "StreamingDetector",
     "check_is_fitted",
@@ -36,6 +37,10 @@ __all__ = [
     "require_signals",
     "streaming_step_us",
 ]
+
+
+#: the families of detectors (`Detector.kind`)
+KINDS = ("model-based", "learned", "hybrid", "reference")
 
 
 class StreamingDetector(abc.ABC):
@@ -63,6 +68,11 @@ class Detector(abc.ABC):
     kind: str = "model-based"
     #: True for a reference detector whose stream reads ground truth (`Sample.tau_ext`)
     needs_truth: bool = False
+    #: the threshold ``predict`` applies to ``score``: ``predict(rec) == score(rec) > decision_threshold``.
+    #: 1.0 here (a score is a residual over its tuned threshold); a learned detector's is its probability
+    #: threshold; None for a detector whose decision is no threshold on its score (then it has no trade-off
+    #: curve). `vsadyn.check_detector` checks the identity; `vsadyn.metrics` scales it for the trade-off curve.
+    decision_threshold: float | None = 1.0
 
     @abc.abstractmethod
     def fit(self, recordings: Sequence[Recording]) -> "Detector":
@@ -73,8 +83,8 @@ class Detector(abc.ABC):
         """Raw score per sample, shape (N,)."""
 
     def predict(self, recording: Recording) -> np.ndarray:
-        """Raw decision per sample (bool, shape (N,)), before any continuous filter."""
-        return self.score(recording) > 1.0
+        """Raw decision per sample (bool, shape (N,)), before any continuous filter: ``score > decision_threshold``."""
+        return self.score(recording) > self.decision_threshold
 
     @abc.abstractmethod
     def stream(self) -> StreamingDetector:

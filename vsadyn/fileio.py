@@ -1,6 +1,8 @@
-"""Atomic file writes: write to a temporary file in the same folder, then rename.
+"""Atomic file writes (a temporary file in the same folder, then a rename) and the one JSON reader.
 
-A crash or a full disk never leaves a half-written file under the final name.
+A crash or a full disk never leaves a half-written file under the final name;
+a missing, unreadable or truncated JSON file raises one specific error naming
+the file and what it was expected to be (`read_json`).
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json"]
+from .errors import DataFileError
+
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "read_json"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> Path:
@@ -52,3 +56,34 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int = 2) -> Path:
     """Write ``obj`` as JSON atomically to ``path`` (NaN is refused, keys kept in order)."""
     return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file", error: type[Exception] = DataFileError) -> Any:
+    """The parsed content of a JSON file, or ``error`` naming the file and what it should have been.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        What the file should be, for the message (``"results file"``, ``"model file"``).
+    error : exception class
+        Raised for a missing, unreadable, non-UTF-8 or incomplete file
+        (`vsadyn.DataFileError` by default; a configuration's `ConfigError`, a
+        detector file's `CheckpointError`).
+
+    Returns
+    -------
+    object
+        What ``json.loads`` gives (no schema check: the caller validates).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{p}: no such {what}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{p}: cannot read {what}: {exc}") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{p}: not a complete JSON {what} (truncated or corrupted?): {exc}") from exc

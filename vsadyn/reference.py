@@ -94,6 +94,7 @@ class OracleDetector(JsonDetectorIO, Detector):
     """
 
     kind = "reference"
+    decision_threshold = None  # its decision is its own rule, not a threshold to scale
     needs_truth = True
     FORMAT = "vsadyn.OracleDetector"
     _FITTED_ATTR = "noise_std_"
@@ -179,6 +180,7 @@ class ConstantDetector(JsonDetectorIO, Detector):
     """
 
     kind = "reference"
+    decision_threshold = None  # its decision is its own rule, not a threshold to scale
     FORMAT = "vsadyn.ConstantDetector"
     _FITTED_ATTR = "n_joints_"
     _SAVED = ("n_joints_",)
