@@ -5,7 +5,7 @@ What it shows
 On the paper's protocol (train on 4 min of level-4 collisions, or on 5 min of
 level-4 free motion for the model-based detectors; test on 10 min of
 collisions and 15 min of free motion at each of the levels 4, 3, 2), every
-detector is scored with one evaluation, the robot's (`studies.metrics`): a
+detector is scored with one evaluation, the robot's (`vsadyn.metrics`): a
 filtered positive raises an alarm that holds for 1 s; an alarm that starts in
 an event's window (from the true contact start to the event's end) detects
 it, with the delay (DD) from the label onset; every other alarm, but those
@@ -22,7 +22,7 @@ operating filter). Always-on and Never are reference rows beside the oracle.
 The model-based detectors run on the model **identified** from the level-4
 free-motion and excitation recordings, never on the simulator's truth.
 Beside the paper's detectors, those built to survive a world that differs
-from the model (`ROBUST`: ``Adaptive``, ``Adaptive-state``, ``KF-bias``,
+from the model (`studies.methods.ROBUST`: ``Adaptive``, ``Adaptive-state``, ``KF-bias``,
 ``FM-Net``, ``PI-Hybrid``; `observers.adaptive`, `learned.estimator`) train
 on the same level-4 free motion only, no collision data.
 
@@ -51,25 +51,41 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap, __version__, event_runs
+from vsadyn import ArmModel, ConfigError, Recording, __version__, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.dataset import load_dataset
 from vsadyn.detector import streaming_step_us
 from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.metrics import (
+    CF_MODES,
+    MAX_FA_PER_HOUR_FREE,
+    RELEASE_MS,
+    RESET_S,
+    SCALES,
+    STRENGTH_EDGES,
+    build_results,
+    decide,
+    detection_by_strength,
+    evaluate_detector,
+    evaluate_grid,
+    event_peaks_by_level,
+    mean_over_seeds,
+    trace,
+    write_results,
+)
 from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, protocol_scenarios, simulate, true_arm
 
-from . import report, tradeoff
+from . import methods as registry
+from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .metrics import RELEASE_MS, RESET_S, STRENGTH_EDGES, detection_by_strength
 
-__all__ = ["METHODS", "MethodSpec", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -103,147 +119,33 @@ QUICK_TRAIN_SCALE = 0.15
 QUICK_EPOCHS = 10
 #: a learned detector that detects fewer than this share of its own training collisions has learned nothing
 LEARNED_MIN_TRAIN_SHARE = 0.5
+#: a free-motion estimator whose held-out RMSE is at least this share of its target's spread learned nothing
+ESTIMATOR_MIN_GAIN = 0.9
 SWEEP_MS = tuple(float(c) for c in range(0, 21))
 MAIN_CF = (0.0, 15.0)
 
 
-@dataclass
-class MethodSpec:
-    """How one method is built and what it trains on."""
+def simulated_context(model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
+                      progress: bool = False, threads: int | None = None) -> registry.Context:
+    """What the methods need of the simulated arm (`studies.registry.Context`), from its config ``cfg``.
 
-    name: str
-    kind: str
-    train: tuple[str, ...]  # dataset splits used by fit
-    note: str
-
-
-def _specs() -> dict[str, MethodSpec]:
-    mb = ("train_free",)
-    ln = ("train_collision",)
-    return {
-        "MOB-const": MethodSpec("MOB-const", "model-based", mb, "link-side momentum observer (K_O = 50/s), constant threshold"),
-        "MOB-dyn": MethodSpec("MOB-dyn", "model-based", mb, "link-side momentum observer, CasADi-tuned dynamic threshold"),
-        "MOB-motor": MethodSpec("MOB-motor", "model-based", mb, "motor-side (total momentum) observer from tau_m, dynamic threshold"),
-        "KF": MethodSpec("KF", "model-based", mb, "Kalman disturbance observer, dynamic threshold"),
-        "MAD-CNN": MethodSpec("MAD-CNN", "learned", ln, "as published (authors' code), causal preprocessing"),
-        "M-CNN": MethodSpec("M-CNN", "learned", ln, "ablation: modular only"),
-        "MD-CNN": MethodSpec("MD-CNN", "learned", ln, "ablation: modular + dilation"),
-        "MA-CNN": MethodSpec("MA-CNN", "learned", ln, "ablation: modular + attention"),
-        "AD-CNN": MethodSpec("AD-CNN", "learned", ln, "ablation: joint input (no modularisation)"),
-        "MNN": MethodSpec("MNN", "learned", ln, "Kim et al. 2021 baseline"),
-        "1D-CNN": MethodSpec("1D-CNN", "learned", ln, "Park et al. 2020 baseline"),
-        "Hybrid": MethodSpec(
-            "Hybrid", "hybrid", ("train_collision", "train_free"),
-            "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the level-4 free motion",
-        ),
-        "Adaptive": MethodSpec("Adaptive", "model-based", mb,
-                               "momentum observer - online RLS of offset, friction, spring and gravity terms (frozen "
-                               "around alarms), constant threshold"),
-        "Adaptive-state": MethodSpec("Adaptive-state", "model-based", mb,
-                                     "Adaptive with the state-dependent CasADi threshold (|q'|, |q''_ref|, |tau|, "
-                                     "friction reversal)"),
-        "KF-bias": MethodSpec("KF-bias", "model-based", mb,
-                              "Kalman observer with an augmented bias state (frozen around alarms), constant threshold"),
-        "FM-Net": MethodSpec("FM-Net", "learned", mb,
-                             "causal network predicting tau_J from the state history, trained on free motion only; "
-                             "alarm on its prediction error"),
-        "PI-Hybrid": MethodSpec("PI-Hybrid", "hybrid", mb,
-                                "identified momentum observer + learned residual correction (free motion only) + "
-                                "online compensation, constant threshold"),
-        "Oracle": MethodSpec("Oracle", "reference", ("train_free",),
-                             "true external torque above 3 sigma of the joint-torque noise (reads ground truth; learns nothing)"),
-        "Always-on": MethodSpec("Always-on", "reference", ("train_free",), "always positive (a trivial detector)"),
-        "Never": MethodSpec("Never", "reference", ("train_free",), "never positive (a trivial detector)"),
-    }
-
-
-SPECS = _specs()
-
-
-def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int, quick: bool,
-                   progress: bool = False, threads: int | None = None) -> Any:
-    """A fresh, unfitted detector for method ``name`` (see `METHODS`).
-
-    What the detectors need of the simulated arm comes from ``cfg`` here: the
-    joint-torque noise (the oracle) and the data-sheet stiffness table the
+    The joint-torque noise (the oracle) and the data-sheet stiffness table the
     robot reports tau_J with (the link-side observers rescale by the identified
-    table over it). ``threads``: the learned detectors' torch threads (None:
-    their default).
+    table over it) come from ``cfg``; ``quick`` trains the learned detectors for
+    `QUICK_EPOCHS` epochs. ``threads``: the learned detectors' torch threads
+    (None: their default).
     """
-    if name not in SPECS:
-        raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
-    if name == "Oracle":
-        return OracleDetector(cfg["sensors"]["tau_J_noise"])
-    if name == "Always-on":
-        return AlwaysOn()
-    if name == "Never":
-        return Never()
-    reported = {"reported_stiffness": cfg["actuator"]["stiffness"]}
-    if name in ROBUST:
-        return robust_detector(name, model, reported, seed, QUICK_EPOCHS if quick else ESTIMATOR_EPOCHS,
-                               spacing_s=0.005, progress=progress, threads=threads)
-    if SPECS[name].kind == "model-based":
-        from observers import KalmanObserverDetector, MomentumObserverDetector
-
-        if name == "MOB-const":
-            return MomentumObserverDetector(model, threshold="constant", **reported)
-        if name == "MOB-dyn":
-            return MomentumObserverDetector(model, threshold="dynamic", **reported)
-        if name == "MOB-motor":
-            return MomentumObserverDetector(model, threshold="dynamic", side="motor")
-        return KalmanObserverDetector(model, threshold="dynamic", **reported)
-    from learned import HybridDetector, LearnedDetector
-
-    kw: dict[str, Any] = {"seed": seed, "progress": progress, "n_threads": threads}
-    if quick:
-        kw["epochs"] = QUICK_EPOCHS
-    if name == "Hybrid":
-        return HybridDetector(arm_model=model, observer_options=reported, **kw)
-    return LearnedDetector(model=name, **kw)
+    return registry.Context(model=model, observer_options={"reported_stiffness": cfg["actuator"]["stiffness"]},
+                           noise_std=cfg["sensors"]["tau_J_noise"], seed=seed,
+                           epochs=QUICK_EPOCHS if quick else None,
+                           estimator_epochs=QUICK_EPOCHS if quick else registry.ESTIMATOR_EPOCHS,
+                           estimator_options={"spacing_s": 0.005}, progress=progress, threads=threads)
 
 
-#: the detectors of issue "detectors that survive reality": adaptive model-based, free-motion-trained learned
-ROBUST = ("Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid")
-#: what the learned estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
-ESTIMATOR_INPUTS = ("q", "dq", "dq_ref", "ddq_ref")
-ESTIMATOR_EPOCHS = 15
-#: at most this many training windows (an even stride through the free motion)
-ESTIMATOR_WINDOWS = 100_000
-#: a free-motion estimator whose held-out RMSE is at least this share of its target's spread learned nothing
-ESTIMATOR_MIN_GAIN = 0.9
-#: what the online compensation follows on the simulated arm (a dynamic model: every link's gravity columns)
-ADAPT_SIM = ("offset", "coulomb", "viscous", "spring", "gravity")
-
-
-def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: int, epochs: int,
-                    spacing_s: float, torque_signal: str = "tau_J", inputs: Sequence[str] = ESTIMATOR_INPUTS,
-                    adapt: Sequence[str] = ADAPT_SIM, threshold: str = "constant", progress: bool = False,
-                    threads: int | None = None) -> Any:
-    """One of `ROBUST`, on a dynamic model (the simulated arm) or a torque map (a robot's own model torque).
-
-    ``source`` is the identified `vsadyn.ArmModel` or a `vsadyn.TorqueMap`;
-    ``reported`` the observer's stiffness rescaling (empty for a rigid robot).
-    """
-    from observers import AdaptiveResidualDetector, BiasKalmanDetector
-
-    if name == "KF-bias":
-        if isinstance(source, TorqueMap):
-            raise ConfigError("KF-bias: needs a dynamic model (the momentum); a torque map has none")
-        return BiasKalmanDetector(source, threshold=threshold, **reported)
-    if name == "Adaptive":
-        return AdaptiveResidualDetector(source, adapt=adapt, threshold=threshold, **reported)
-    if name == "Adaptive-state":  # the same with the state-dependent CasADi threshold
-        return AdaptiveResidualDetector(source, adapt=adapt, threshold="state", **reported)
-    from learned import TorqueEstimator
-
-    est = TorqueEstimator(inputs=tuple(inputs), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,
-                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress, n_threads=threads)
-    if name == "FM-Net":
-        return AdaptiveResidualDetector(torque_signal, correction=est, adapt=(), threshold=threshold, kind="learned")
-    if name == "PI-Hybrid":
-        return AdaptiveResidualDetector(source, correction=est, adapt=adapt, threshold=threshold, kind="hybrid",
-                                        **reported)
-    raise ConfigError(f"method: expected one of {list(ROBUST)}, got {name!r}")
+def build_detector(name: str, model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
+                   progress: bool = False, threads: int | None = None) -> Any:
+    """A fresh, unfitted detector for method ``name`` (one of `METHODS`) on the simulated arm."""
+    return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads), among=METHODS)
 
 
 def _step_us(det: Any, rec: Recording, n: int) -> float:
@@ -252,16 +154,11 @@ def _step_us(det: Any, rec: Recording, n: int) -> float:
 
 
 def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
-    """Identify the arm from ``split("train_free") + split("excitation")``, validate it on
-    ``split("excitation_val")`` and save it as ``out/identified_model.json``; returns (model, validation)."""
-    from identification import identify
-
-    train = split("train_free") + split("excitation")
-    res = identify(train, nominal_arm(cfg))
-    val = res.validate(split("excitation_val"), true_model=true_arm(cfg),
-                       noise_floor=cfg["sensors"]["tau_J_noise"])
-    res.model.save_json(out / "identified_model.json")
-    return res.model, val
+    """The simulated arm identified from ``split("train_free") + split("excitation")`` and validated on
+    ``split("excitation_val")`` (`studies.methods.identify_arm`), saved as ``out/identified_model.json``."""
+    return registry.identify_arm(split("train_free") + split("excitation"), nominal_arm(cfg), out,
+                                validation=split("excitation_val"), true_model=true_arm(cfg),
+                                noise_floor=cfg["sensors"]["tau_J_noise"])
 
 
 def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],
@@ -269,39 +166,26 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     """Fit one method's detector and evaluate it on the test recordings of every level in `LEVELS`.
 
     ``test[level]`` are the level's recordings; ``test[4][ex_i]`` is the example
-    the trace and the step time come from; ``windows`` go to the evaluation.
+    the trace and the step time come from; ``windows`` go to the evaluation
+    (`vsadyn.metrics.evaluate_detector`, the 0-20 ms sweep in both modes).
     Returns ``info`` (kind, training time, step time, and for a learned
-    detector whether it learned anything), ``grid`` (`report.evaluate_grid`),
-    ``rows``, the trade-off ``curve`` (a detector with a decision threshold) or
-    ``point`` (the reference rows, the other None) and the example's ``trace``.
+    detector whether it learned anything), ``grid``, ``rows``, the trade-off
+    ``curve`` (a detector with a decision threshold) or ``point`` (the
+    reference rows, the other None) and the example's ``trace``.
     """
-    spec = SPECS[name]
+    spec = registry.method(name)
     example = test[4][ex_i]
-    fs = example.fs
     t0 = time.perf_counter()
     det.fit(train)
     train_s = time.perf_counter() - t0
-    thr = tradeoff.decision_threshold(det)
-    if thr is None:  # the reference rows: their own predict
-        scores = None
-        decisions = {str(lv): [report.trace(rec, det.predict(rec)) for rec in test[lv]] for lv in LEVELS}
-    else:  # predict is score > threshold: score once, for the decisions and the trade-off curve
-        scores = {str(lv): [(rec, det.score(rec)) for rec in test[lv]] for lv in LEVELS}
-        decisions = {lv: [report.trace(rec, sc > thr) for rec, sc in pairs] for lv, pairs in scores.items()}
+    ev = evaluate_detector(det, {str(lv): test[lv] for lv in LEVELS}, name=name, cf_ms=SWEEP_MS, modes=CF_MODES,
+                           **windows)
     info = {"kind": spec.kind, "train_s": float(train_s), "step_us": _step_us(det, example, 300 if quick else 3000),
             "note": spec.note, "train_splits": list(spec.train)}
     if spec.kind in ("learned", "hybrid"):
-        info.update(_learned_something(det, train, fs, quick))
-    grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES, **windows)
-    rows = report.rows_from_grid(name, grid)
-    op = report.operating_points(rows)[0]
-    curve = point = None
-    if scores is None:
-        point = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0)
-    else:  # at the operating filter, or the longest one where the budget is never met
-        curve = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1], **windows)
-    return {"info": info, "grid": grid, "rows": rows, "curve": curve, "point": point,
-            "trace": _example_signals(det, example, decisions["4"][ex_i][1], thr)}
+        info.update(_learned_something(det, train, example.fs, quick))
+    return {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
+            "trace": _example_signals(det, example, ev.threshold)}
 
 
 def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
@@ -323,12 +207,12 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
     ds = generate_dataset(protocol="paper", out=data_root / f"paper-seed{seed}-scale{scale:g}-{tag}",
                           seed=seed, scale=scale, config=cfg, progress=progress, operation=op)
     quick_root = None
-    if quick and any("train_collision" in SPECS[m].train for m in methods):
+    if quick and any("train_collision" in registry.method(m).train for m in methods):
         quick_root = str(generate_dataset(
             protocol="paper", out=data_root / f"paper-seed{seed}-scale{QUICK_TRAIN_SCALE:g}-{config_hash(cfg)}-train",
             seed=seed, scale=QUICK_TRAIN_SCALE, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
-    need_model = any(SPECS[m].kind in ("model-based", "hybrid") for m in methods)
+    need_model = any(registry.method(m).kind in ("model-based", "hybrid") for m in methods)
     model, ident = identify_arm(ds.select, cfg, out) if need_model else (None, None)
     return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
             "model": None if model is None else to_jsonable(model, "identified model"), "identification": ident,
@@ -355,7 +239,7 @@ def _seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
 
     test = {lv: [Recording.load(ds.root / e["file"]) for e in _test_entries(ds, lv)] for lv in LEVELS}
     # each test event's peak true external joint torque, in the evaluation's event order
-    peaks = report.event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
+    peaks = event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
     return {"split": split, "test": test, "peaks": peaks}
 
 
@@ -370,7 +254,7 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     """
     data = _seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
-    spec = SPECS[name]
+    spec = registry.method(name)
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     det = build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
@@ -443,8 +327,8 @@ def _learned_something(det: Any, train: Sequence[Recording], fs: float, quick: b
     if est is not None and getattr(est, "val_rmse_", None) is not None:
         return _estimator_learned(det, est, quick)
     coll = [r for r in train if r.n_events]
-    ev = report.evaluate_grid({"4": [report.trace(r, det.predict(r), free=False) for r in coll]}, fs, (0.0,),
-                              ("causal",))[("4", 0.0, "causal")]
+    ev = evaluate_grid({"train": [trace(r, det.predict(r), free=False) for r in coll]}, fs, (0.0,),
+                       ("causal",))[("train", 0.0, "causal")]
     detected = ev.events - ev.DFn
     out: dict[str, Any] = {"train_events": int(ev.events), "train_detected": int(detected)}
     if quick and ev.events and detected < LEARNED_MIN_TRAIN_SHARE * ev.events:
@@ -496,9 +380,11 @@ def _pool_strength(per_seed: Sequence[Mapping[str, Any]], methods: Sequence[str]
             "level": "total", "cf_ms": 0.0, "cf_mode": "causal", "methods": out}
 
 
-def _example_signals(det: Any, rec: Recording, decision: np.ndarray, threshold: float | None) -> dict[str, Any]:
-    return {"decision": np.asarray(decision, dtype=bool), "score": np.asarray(det.score(rec), dtype=np.float64),
-            "threshold": threshold}
+def _example_signals(det: Any, rec: Recording, threshold: float | None) -> dict[str, Any]:
+    """The example recording's score, raw decision (as the evaluation takes it) and threshold, for its figure."""
+    score = np.asarray(det.score(rec), dtype=np.float64)
+    _, traces, _ = decide(det, {"example": [rec]})
+    return {"decision": np.asarray(traces["example"][0][1], dtype=bool), "score": score, "threshold": threshold}
 
 
 def _best(ops: Sequence[Mapping[str, Any]], kind_of: Mapping[str, str], kind: str) -> str | None:
@@ -524,7 +410,7 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     points = {m: p for m, p in tr["points"].items() if m in shown}
     if curves or points:
         written.append(figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key="FA_per_hour_free",
-                                        budget=report.MAX_FA_PER_HOUR_FREE,
+                                        budget=MAX_FA_PER_HOUR_FREE,
                                         title="Detected share against false alarms (all levels)"))
     best_mb = _best(ops, kinds, "model-based")
     sweep_methods = [m for m in ("MAD-CNN", best_mb, "Hybrid") if m and any(r["method"] == m for r in rows)]
@@ -539,7 +425,7 @@ def _figures(out: Path, rows: list[dict], kinds: Mapping[str, str], res0: Mappin
     if dd:
         written.append(figures.dd_distributions(dd, fig / "dd_distributions.png",
                                                 title="Detection delay, all levels, no filter"))
-    if by_strength and any(m not in report.REFERENCE_METHODS for m in by_strength.get("methods", {})):
+    if by_strength and any(kinds.get(m) != "reference" for m in by_strength.get("methods", {})):
         written.append(figures.detection_by_strength(
             by_strength, fig / "detection_by_strength.png",
             title="Detected share by collision strength (all levels, no filter)"))
@@ -688,7 +574,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
                         windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation,
                         backend=backend_options(a))
     wall = time.perf_counter() - t0
-    rows = per_seed[0]["rows"] if len(seeds) == 1 else report.mean_over_seeds([r["rows"] for r in per_seed])
+    rows = per_seed[0]["rows"] if len(seeds) == 1 else mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
     for name in methods:
         ts = [r["methods"][name]["train_s"] for r in per_seed]
@@ -725,15 +611,15 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
                        "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion"},
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
-    results = report.build_results(config, minfo, rows, identification=per_seed[0]["identification"],
+    results = build_results(config, minfo, rows, identification=per_seed[0]["identification"],
                                    rows_per_seed=[r["rows"] for r in per_seed], seeds=seeds,
                                    grids=per_seed[0]["evals"], stats_cf_ms=MAIN_CF,
                                    by_strength=_pool_strength(per_seed, methods),
-                                   tradeoff={"fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE,
-                                             "scales": list(tradeoff.SCALES), "seed": seeds[0],
+                                   tradeoff={"fa_key": "FA_per_hour_free", "budget": MAX_FA_PER_HOUR_FREE,
+                                             "scales": list(SCALES), "seed": seeds[0],
                                              **per_seed[0]["tradeoff"]})
-    report.write_results(out / "results.json", results)
-    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
+    write_results(out / "results.json", results)
+    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF, figure="figures/tradeoff.png")
     publish(out, results, rows, minfo, per_seed[0], wall, by_strength=results["by_strength"])
     return results
 
@@ -780,7 +666,7 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
     summary = {"worlds": {w: {"scenario": files[w], "results": str(out / w / "results.json"),
                               "effects": r["config"].get("effects"), "identification": ident[w],
                               "operating_points": points[w]} for w, r in results.items()},
-               "budget_FA_per_hour_free": report.MAX_FA_PER_HOUR_FREE}
+               "budget_FA_per_hour_free": MAX_FA_PER_HOUR_FREE}
     atomic_write_json(out / "worlds.json", summary)
 
     def cell(p: Mapping[str, Any] | None) -> str:
@@ -794,7 +680,7 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
 
     lines = ["# The comparison in several worlds", "",
              "Each detector's operating point (the shortest causal filter with at most "
-             f"{report.MAX_FA_PER_HOUR_FREE:.1f} false alarms per hour of free motion (10 per 45 min), all levels), "
+             f"{MAX_FA_PER_HOUR_FREE:.1f} false alarms per hour of free motion (10 per 45 min), all levels), "
              "the paper's protocol in every world. Identification, training and tuning saw only each world's calibration "
              "session; the test data come from its operation session.", "",
              "| detector | " + " | ".join(worlds) + " |", "|---|" + "---|" * len(worlds)]
@@ -813,7 +699,7 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
     text = "\n".join(lines) + "\n"
     atomic_write_text(out / "worlds.md", text)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    figures.worlds_operating_points(points, out / "figures" / "worlds.png", budget=report.MAX_FA_PER_HOUR_FREE)
+    figures.worlds_operating_points(points, out / "figures" / "worlds.png", budget=MAX_FA_PER_HOUR_FREE)
     print(text)
     print(f"wrote {out / 'worlds.md'}, {out / 'worlds.json'} and {out / 'figures' / 'worlds.png'}")
     return summary

@@ -24,14 +24,21 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from tqdm.auto import tqdm
-
 from vsadyn import ArmModel, CheckpointError, DataFileError, __version__, load_dataset
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
+from vsadyn.metrics import (
+    CF_MODES,
+    PRE_ONSET_MS,
+    RELEASE_MS,
+    RESET_S,
+    SCALES,
+    build_results,
+    evaluate_detector,
+    write_results,
+)
 
-from . import report, tradeoff
-from .metrics import PRE_ONSET_MS, RELEASE_MS, RESET_S
+from . import report
 
 __all__ = ["build_parser", "load_detector", "run", "main"]
 
@@ -85,27 +92,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if not test:
         raise DataFileError(f"{a.data}: no test_collision or test_free recordings to evaluate on")
     t0 = time.perf_counter()
-    bar = tqdm(total=sum(len(v) for v in test.values()), desc=f"{det.model}: test recordings", unit="rec",
-               disable=not a.progress)
-    thr = tradeoff.decision_threshold(det)
-    scores: dict[str, list] = {}
-    for lv, recs in test.items():
-        scores[lv] = []
-        for r in recs:
-            scores[lv].append((r, det.score(r)))
-            bar.update()
-    bar.close()
-    decisions = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
-    fs = next(iter(test.values()))[0].fs
-    grid = report.evaluate_grid(decisions, fs, SWEEP_MS, report.CF_MODES)
     name = det.model
-    rows_m = report.rows_from_grid(name, grid)
-    op = report.operating_points(rows_m)[0]
-    curve = tradeoff.curve(scores, thr, fs, op["cf_ms"] if op["reached"] else SWEEP_MS[-1])
+    ev = evaluate_detector(det, test, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, progress=a.progress)
+    fs, rows, curve = ev.fs, ev.rows, ev.curve
     example = next(r for recs in test.values() for r in recs)
     info = {name: {"kind": det.kind, "train_s": 0.0, "step_us": streaming_step_us(det, example, 2000),
                    "note": f"loaded from {Path(a.checkpoint).name}"}}
-    rows = rows_m
     contact = all(r.contact_force is not None for recs in test.values() for r in recs)
     config = {"checkpoint": str(a.checkpoint), "dataset": str(a.data), "fs": fs, "levels": list(test),
               "library_version": __version__, "cf_ms_sweep": list(SWEEP_MS),
@@ -113,15 +105,14 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                              "window": "at the true contact start (contact_force > 0)" if contact
                              else f"{PRE_ONSET_MS:g} ms before the label onset"},
               "evaluation_s": round(time.perf_counter() - t0, 1)}
-    results = report.build_results(config, info, rows, tradeoff={
-        "fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE, "scales": list(tradeoff.SCALES),
-        "curves": {name: curve}, "points": {}})
+    results = build_results(config, info, rows, [ev.operating_point], tradeoff={
+        "fa_key": ev.fa_key, "budget": ev.budget, "scales": list(SCALES), "curves": {name: curve}, "points": {}})
     out = Path(a.out)
-    report.write_results(out / "results.json", results)
+    write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, title=f"{name} from {Path(a.checkpoint).name}")
     from .figures import tradeoff as draw
 
-    draw({name: curve}, out / "figures" / "tradeoff.png", budget=report.MAX_FA_PER_HOUR_FREE,
+    draw({name: curve}, out / "figures" / "tradeoff.png", budget=ev.budget,
          title=f"{name}: detected share against false alarms")
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}")

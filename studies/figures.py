@@ -17,7 +17,7 @@
   colour the false alarms per hour (log scale, capped), each cell annotated
   with its DFn; one panel per column of the study (tuned, retuned).
 
-Every function takes plain rows (`studies.report` schema) or arrays, writes
+Every function takes plain rows (`vsadyn.metrics` schema) or arrays, writes
 one PNG atomically and returns its path. Each detector has one colour in every
 figure: one hue per family (model-based blues, learned greens, the hybrid
 purple, the reference rows greys and black) in distinct shades, and one marker.
@@ -34,30 +34,32 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
-import numpy as np  # noqa: E402
 
 from vsadyn.errors import ConfigError, DimensionError  # noqa: E402
 from vsadyn.events import event_runs  # noqa: E402
 from vsadyn.fileio import atomic_write  # noqa: E402
+from vsadyn.metrics import level_order  # noqa: E402
 
-from .report import LEVELS, METHOD_NAMES, REFERENCE_METHODS  # noqa: E402
+from .methods import KINDS_OF, NAMES  # noqa: E402
 
 __all__ = ["tradeoff", "filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength",
            "example_trace", "robustness_heatmap", "worlds_operating_points", "COLORS", "MARKERS"]
 
-_LEVEL_TITLES = {"4": "level 4", "3": "level 3", "2": "level 2", "total": "total", "real": "real"}
+_LEVEL_TITLES = {"total": "total", "real": "real"}
 
 
-#: one fixed colour per detector: a hue per family (model-based blue, learned green, hybrid purple,
-#: reference grey/black), distinct shades within it
+#: one fixed colour per detector of the library: a hue per family (model-based blue, learned green, hybrid
+#: purple, reference grey/black), distinct shades within it
 COLORS = {
     "MOB-const": "#08306b", "MOB-dyn": "#2171b5", "MOB-motor": "#4eb3d3", "KF": "#7b9fd4",
     "Res-const": "#08306b", "Res-dyn": "#2171b5",
+    "Adaptive": "#3f007d", "Adaptive-state": "#0570b0", "KF-bias": "#74a9cf",
     "MAD-CNN": "#00441b", "M-CNN": "#1b7837", "MD-CNN": "#41ab5d", "MA-CNN": "#7fbc41", "AD-CNN": "#b8e186",
-    "MNN": "#8c6d31", "1D-CNN": "#bd9e39",
-    "Hybrid": "#6a3d9a",
+    "MNN": "#8c6d31", "1D-CNN": "#bd9e39", "FM-Net": "#006d2c",
+    "Hybrid": "#6a3d9a", "PI-Hybrid": "#9e9ac8",
     "Oracle": "#000000", "Always-on": "#969696", "Never": "#525252",
 }
 #: one marker per detector, so that shades of one family stay apart
@@ -67,12 +69,17 @@ MARKERS = {
     "Hybrid": "*", "Oracle": "o", "Always-on": "s", "Never": "x",
     "Adaptive": "h", "Adaptive-state": "H", "KF-bias": "d", "FM-Net": "p", "PI-Hybrid": "8",
 }
-_SPARE = ("#d62728", "#ff7f0e", "#e377c2", "#17becf", "#bcbd22")
+#: a user's own methods (names the library does not know): one neutral family, orange, in distinct shades
+_OTHER = ("#a63603", "#e6550d", "#fd8d3c", "#fdae6b", "#7f2704", "#f16913")
 
 
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
-    spare = iter(_SPARE * 4)
-    return {m: COLORS[m] if m in COLORS else next(spare) for m in methods}
+    other = iter(_OTHER * (len(methods) // len(_OTHER) + 1))
+    return {m: COLORS[m] if m in COLORS else next(other) for m in methods}
+
+
+def _level_title(lv: str) -> str:
+    return _LEVEL_TITLES.get(str(lv), f"level {lv}" if str(lv).isdigit() else str(lv))
 
 
 def _legend_beside(ax_or_fig: Any, handles: Any = None, **kw: Any) -> None:
@@ -95,7 +102,7 @@ def _save(fig: "plt.Figure", path: str | Path) -> Path:
 def _methods_in(rows: Sequence[Mapping[str, Any]], methods: Sequence[str] | None) -> list[str]:
     present = {r["method"] for r in rows}
     if methods is None:
-        return [m for m in METHOD_NAMES if m in present] + sorted(present - set(METHOD_NAMES))
+        return [m for m in NAMES if m in present] + sorted(present - set(NAMES))
     missing = [m for m in methods if m not in present]
     if missing:
         raise ConfigError(f"methods: {missing} have no rows; rows hold {sorted(present)}")
@@ -167,7 +174,7 @@ def filter_sweep(
     handles += [Line2D([], [], color="0.3", ls=style[md], label="robot: causal filter, alarms" if md == "causal"
                        else "paper: after-the-fact filter, rising edges") for md in modes if md in style]
     _legend_beside(axes[2], handles)
-    fig.suptitle(title or f"Continuous filter sweep ({_LEVEL_TITLES.get(level, level)})")
+    fig.suptitle(title or f"Continuous filter sweep ({_level_title(level)})")
     return _save(fig, path)
 
 
@@ -190,7 +197,7 @@ def per_level_bars(
     if not sel:
         raise ConfigError(f"per_level_bars: no rows with cf_ms={cf_ms} and cf_mode={cf_mode!r}")
     if levels is None:
-        levels = [lv for lv in LEVELS if any(str(r["level"]) == lv for r in sel)]
+        levels = level_order(str(r["level"]) for r in sel)
     idx = {(r["method"], str(r["level"])): r for r in sel}
     col = _colors(methods)
     has_free = any(r["free_minutes"] for r in sel)
@@ -217,7 +224,7 @@ def per_level_bars(
             none = np.isnan(vals)
             if none.any():  # undefined (e.g. no event detected): marked, not a zero
                 ax.plot(xs[none], np.zeros(none.sum()), "x", color=col[m], ms=5, mew=1.5, clip_on=False)
-        ax.set_xticks(x, [_LEVEL_TITLES.get(lv, lv) for lv in levels])
+        ax.set_xticks(x, [_level_title(lv) for lv in levels])
         ax.set_ylabel(lab)
         if key == "DFn":
             ax.yaxis.set_major_locator(MaxNLocator(integer=True))
@@ -345,7 +352,7 @@ def dd_distributions(
     Parameters
     ----------
     dd_by_method : mapping name -> array_like, shape (n_detected,)
-        Delays of the detected events [ms] (`studies.metrics.Evaluation.dd_ms`).
+        Delays of the detected events [ms] (`vsadyn.metrics.Evaluation.dd_ms`).
     path : output PNG
     """
     names = list(dd_by_method)
@@ -389,7 +396,8 @@ def detection_by_strength(
     methods : detectors to draw (default: all, the reference rows excluded)
     """
     per = by_strength.get("methods", {}) if isinstance(by_strength, Mapping) else {}
-    names = [m for m in (methods or [m for m in METHOD_NAMES if m in per and m not in REFERENCE_METHODS]) if m in per]
+    default = [m for m in NAMES if m in per] + sorted(set(per) - set(NAMES))
+    names = [m for m in (methods or [m for m in default if KINDS_OF.get(m) != "reference"]) if m in per]
     if not names:
         raise ConfigError("detection_by_strength: expected at least one method with strength bands")
     bands = per[names[0]]
@@ -593,11 +601,11 @@ def worlds_operating_points(points: Mapping[str, Mapping[str, Mapping[str, Any]]
                             budget: float | None = None, title: str | None = None) -> Path:
     """Each detector's operating point in several worlds: missed share and false alarms per hour side by side.
 
-    ``points[world][method]`` is a `studies.report` operating point; a point whose
+    ``points[world][method]`` is a `vsadyn.metrics` operating point; a point whose
     budget is never met is drawn as a hatched bar at the top ("not reached").
     """
     worlds = list(points)
-    methods = [m for m in METHOD_NAMES if any(m in points[w] for w in worlds)]
+    methods = [m for m in NAMES if any(m in points[w] for w in worlds)]
     methods += sorted({m for w in worlds for m in points[w]} - set(methods))
     if not worlds or not methods:
         raise ConfigError("worlds_operating_points: expected at least one world and one method")

@@ -48,9 +48,9 @@ from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.dataset import load_dataset
 from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, evaluate_detector, event_peaks_by_level
 from vsadyn.sim import config_hash, generate_dataset, load_scenario, protocol_scenarios, simulate
 
-from . import report, tradeoff
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
 __all__ = ["extra_training", "extra_datasets", "learning_cell", "score", "study", "run", "render_markdown", "main"]
@@ -93,19 +93,15 @@ def extra_datasets(n_blocks: int, data_seed: int, scale: float, config: Mapping[
 def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str, np.ndarray],
           light_below: float) -> dict[str, dict[str, Any]]:
     """Per level and in total: events, DFn, detected share [%], mean DD [ms], free-motion FPn (rising edges)
-    and false alarms per hour (the robot's evaluation, `studies.metrics`),
+    and false alarms per hour (the robot's evaluation, `vsadyn.metrics`),
     and the detected share of the hits and of the light touches (peak force below ``light_below`` [N]).
 
-    ``out["tradeoff"]`` is the detector's trade-off curve without a filter (`studies.tradeoff`); `study`
+    ``out["tradeoff"]`` is the detector's trade-off curve without a filter (`vsadyn.metrics.tradeoff`); `study`
     keeps it beside the levels."""
-    fs = next(iter(test.values()))[0].fs
-    thr = tradeoff.decision_threshold(det)
-    scores = {lv: [(r, det.score(r)) for r in recs] for lv, recs in test.items()}
-    decisions = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
-    grid = report.evaluate_grid(decisions, fs, (0.0,), ("causal",))
-    out: dict[str, Any] = {"tradeoff": tradeoff.curve(scores, thr, fs, 0.0)}
+    res = evaluate_detector(det, test, cf_ms=(0.0,), modes=("causal",), cf_max_ms=0.0)
+    out: dict[str, Any] = {"tradeoff": res.curve}
     for lv in list(test) + ["total"]:
-        ev = grid[(lv, 0.0, "causal")]
+        ev = res.grid[(lv, 0.0, "causal")]
         f = np.concatenate([forces[x] for x in test]) if lv == "total" else forces[lv]
         if f.shape != ev.detected.shape:  # both come from the same labels; a mismatch is a bug
             raise RuntimeError(f"level {lv}: {f.size} event forces for {ev.detected.size} evaluated events")
@@ -145,7 +141,7 @@ def _test_data(dataset: str) -> tuple[dict[str, list[Recording]], dict[str, np.n
     """A dataset's test recordings per level and their events' peak contact forces, read once per process."""
     ds = load_dataset(dataset, verify=False)
     test = {lv: ds.select("test_collision", int(lv)) + ds.select("test_free", int(lv)) for lv in LEVELS}
-    return test, report.event_peaks_by_level(test, "contact_force")
+    return test, event_peaks_by_level(test, "contact_force")
 
 
 def learning_cell(kind: str, seed: int, blocks: int, dataset: str, extra: Sequence[str], model: str, quick: bool,
@@ -312,7 +308,7 @@ def _tradeoff_figure(res: Mapping[str, Any], path: Path) -> Path:
     for r in res["runs"]:
         name = f"seed {r['train_seed']}" if r["kind"] == "seed" else f"{r['train_minutes']:g} min"
         curves[name] = r["tradeoff"]
-    return draw(curves, path, budget=report.MAX_FA_PER_HOUR_FREE,
+    return draw(curves, path, budget=MAX_FA_PER_HOUR_FREE,
                 title=f"{res['model']}: detected share against false alarms, per training seed and length")
 
 

@@ -7,7 +7,7 @@ that can run on what the files hold, trained and tuned at stiffness level 4
 only and tested on 10 min of collisions and 15 min of free motion at each of
 the levels 4, 3 and 2 (the paper counts 516 events and 45 min of free
 motion in them), scored with the same evaluation
-(`studies.metrics`: alarms that hold 1 s, detection delay from the label
+(`vsadyn.metrics`: alarms that hold 1 s, detection delay from the label
 onset, false alarms per hour of free motion, a 0-20 ms causal filter sweep,
 the paper's after-the-fact counts beside them, the operating points).
 
@@ -52,7 +52,7 @@ Detectors
   switch's label) and ``MOB-motor`` (no motor position or torque).
   ``Always-on`` and ``Never`` are the reference rows.
 
-Without a contact signal each event's window opens `studies.metrics.PRE_ONSET_MS`
+Without a contact signal each event's window opens `vsadyn.metrics.PRE_ONSET_MS`
 (50 ms) before the label's onset, as on the other real robot (`studies.real`).
 
 ``--quick`` is a first look in minutes: the first `QUICK_TRAIN_S` of each
@@ -80,20 +80,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import (
-    AlwaysOn,
-    ArmModel,
-    ConfigError,
-    Never,
-    Recording,
-    __version__,
-    event_runs,
-)
+from vsadyn import ArmModel, ConfigError, Recording, __version__, event_runs
 from vsadyn.io.madcnn import MADCNN_FS, madcnn_protocol
+from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, PRE_ONSET_MS, SCALES, build_results, write_results
 from vsadyn.sim import DEFAULT_CONFIG, nominal_arm
 
-from . import compare, report, tradeoff
-from .metrics import PRE_ONSET_MS
+from . import compare, report
+from . import methods as registry
 
 __all__ = ["METHODS", "NOT_RUN", "QUICK_TRAIN_S", "QUICK_FREE_S", "QUICK_TEST_S", "IDENTIFY_SHARE",
            "load_splits", "identify_arm", "build_detector", "check_args", "run"]
@@ -172,58 +165,34 @@ def identify_arm(train_free: Sequence[Recording], out: Path) -> tuple[ArmModel, 
     """The rigid link model identified on the first `IDENTIFY_SHARE` of the free motion, validated on the rest.
 
     The nominal model (`vsadyn.sim.nominal_arm`) gives the kinematic structure
-    only. Saves ``out/identified_model.json``; returns (model, identification info).
+    only (`studies.methods.identify_arm` with ``rigid=True``). Saves
+    ``out/identified_model.json``; returns (model, identification info).
     """
-    from identification import identify_rigid
-
     fit, val = [], []
     for r in train_free:
         k = int(round(IDENTIFY_SHARE * r.n_samples))
         fit.append(r.slice(0, k))
         val.append(r.slice(k, r.n_samples))
-    res = identify_rigid(fit, nominal_arm(DEFAULT_CONFIG), method="wls", friction=True)
-    out.mkdir(parents=True, exist_ok=True)
-    res.model.save_json(out / "identified_model.json")
-    info = {"method": "identification.identify_rigid (wls, Coulomb + viscous joint friction)",
-            "kinematics": "the simulated arm's nominal URDF (links 0.30 m and 0.25 m): an assumption about the "
-                          "authors' arm",
-            "fit_share": IDENTIFY_SHARE, "fit": res.info, "held_out": res.validate(val)}
-    return res.model, info
+    model, info = registry.identify_arm(fit, nominal_arm(DEFAULT_CONFIG), out, rigid=True, validation=val)
+    info.update(kinematics="the simulated arm's nominal URDF (links 0.30 m and 0.25 m): an assumption about the "
+                           "authors' arm", fit_share=IDENTIFY_SHARE)
+    return model, info
+
+
+def context(model: ArmModel | None, seed: int, quick: bool, progress: bool = False) -> registry.Context:
+    """What the methods need of the authors' arm (`studies.methods.Context`): the identified rigid model, its
+    measured joint torque as it is (no stiffness rescaling), the simulated protocol's training settings."""
+    return registry.Context(model=model, seed=seed, epochs=compare.QUICK_EPOCHS if quick else None,
+                            estimator_epochs=compare.QUICK_EPOCHS if quick else registry.ESTIMATOR_EPOCHS,
+                            estimator_options={"spacing_s": 0.005}, learned_options={"channels": ("tau_J", "dq")},
+                            progress=progress)
 
 
 def build_detector(name: str, model: ArmModel | None, seed: int, quick: bool, progress: bool = False) -> Any:
     """A fresh detector for ``name`` (see `METHODS`) on the identified rigid model; ``tau_J`` read as measured."""
     if name in NOT_RUN:
         raise ConfigError(f"{name}: cannot run on the authors' recordings: {NOT_RUN[name]}")
-    if name not in METHODS:
-        raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
-    if name == "Always-on":
-        return AlwaysOn()
-    if name == "Never":
-        return Never()
-    spec = compare.SPECS[name]
-    if model is None and (spec.kind in ("model-based", "hybrid")):
-        raise ConfigError(f"{name}: needs the identified model")
-    if name in compare.ROBUST:
-        return compare.robust_detector(name, model, {}, seed,
-                                       compare.QUICK_EPOCHS if quick else compare.ESTIMATOR_EPOCHS,
-                                       spacing_s=0.005, progress=progress)
-    if spec.kind == "model-based":
-        from observers import KalmanObserverDetector, MomentumObserverDetector
-
-        if name == "MOB-const":
-            return MomentumObserverDetector(model, threshold="constant")
-        if name == "MOB-dyn":
-            return MomentumObserverDetector(model, threshold="dynamic")
-        return KalmanObserverDetector(model, threshold="dynamic")
-    from learned import HybridDetector, LearnedDetector
-
-    kw: dict[str, Any] = {"seed": seed, "progress": progress, "channels": ("tau_J", "dq")}
-    if quick:
-        kw["epochs"] = compare.QUICK_EPOCHS
-    if name == "Hybrid":
-        return HybridDetector(arm_model=model, observer_options={}, **kw)
-    return LearnedDetector(model=name, **kw)
+    return registry.build(name, context(model, seed, quick, progress), among=METHODS)
 
 
 def _summary(splits: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -251,7 +220,7 @@ def run(a: Any) -> dict[str, Any]:
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
     out = Path(a.out)
-    need_model = any(compare.SPECS[m].kind in ("model-based", "hybrid") for m in methods)
+    need_model = any(registry.method(m).kind in ("model-based", "hybrid") for m in methods)
     model, ident = identify_arm(splits["train_free"], out) if need_model else (None, None)
     test = splits["test"]
     fs = MADCNN_FS
@@ -268,7 +237,7 @@ def run(a: Any) -> dict[str, Any]:
     bar = tqdm(methods, desc="authors' recordings: methods", disable=not a.progress, unit="method")
     for name in bar:
         bar.set_postfix_str(name)
-        spec = compare.SPECS[name]
+        spec = registry.method(name)
         det = build_detector(name, model, seed, a.quick, progress=a.progress)
         res = compare.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i, a.quick,
                                        windows)
@@ -307,14 +276,14 @@ def run(a: Any) -> dict[str, Any]:
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter "
                          "reported beside causal",
     }
-    extra: dict[str, Any] = {"tradeoff": {"fa_key": "FA_per_hour_free", "budget": report.MAX_FA_PER_HOUR_FREE,
-                                          "scales": list(tradeoff.SCALES), "seed": seed, "curves": curves,
+    extra: dict[str, Any] = {"tradeoff": {"fa_key": "FA_per_hour_free", "budget": MAX_FA_PER_HOUR_FREE,
+                                          "scales": list(SCALES), "seed": seed, "curves": curves,
                                           "points": points}}
     if ident is not None:
         extra["identification"] = ident
-    results = report.build_results(config, info, rows, **extra)
+    results = build_results(config, info, rows, **extra)
     notes = ["Not run on these recordings: " + "; ".join(f"{m} ({why})" for m, why in NOT_RUN.items()) + "."]
-    report.write_results(out / "results.json", results)
+    write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=compare.MAIN_CF,
                           title="Collision detection comparison on the MAD-CNN authors' recordings", notes=notes)
     res0 = {"tradeoff": {"curves": curves, "points": points}, "evals": evals, "example": example, "traces": traces}

@@ -40,7 +40,7 @@ drives are off (`vsadyn.io.drives_off`: 23.0 s of the training part, 10.7 s
 of the evaluation part): those samples are left out of every tuning set and
 no alarm is counted there.
 
-The evaluation is the robot's (`studies.metrics`): alarms that hold 1 s, event
+The evaluation is the robot's (`vsadyn.metrics`): alarms that hold 1 s, event
 windows that open 50 ms before the label's onset (this robot logs no contact
 signal), release alarms within 300 ms after an event, false alarms per hour of
 the evaluation stream; the paper's rising-edge counts stay beside them.
@@ -66,18 +66,30 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from identification import fit_torque_map
-from observers import ResidualDetector, TorqueMapResidual, with_reference_acceleration
-from vsadyn import AlwaysOn, ConfigError, Never, Recording, TorqueMap, __version__, collision_free_segments, event_runs
+from observers import with_reference_acceleration
+from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.io import load_doosan_split
+from vsadyn.metrics import (
+    CF_MODES,
+    MAX_FA_PER_HOUR_STREAM,
+    PRE_ONSET_MS,
+    RELEASE_MS,
+    RESET_S,
+    SCALES,
+    build_results,
+    evaluate_detector,
+    operating_points,
+    write_results,
+)
 
-from . import report, tradeoff
+from . import methods as registry
+from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .metrics import PRE_ONSET_MS, RELEASE_MS, RESET_S
 
-__all__ = ["METHODS", "build_detector", "fit_map", "run", "main"]
+__all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
 
 METHODS = ("Res-const", "Res-dyn", "Adaptive", "Adaptive-state", "MAD-CNN", "MNN", "1D-CNN", "FM-Net", "Hybrid", "PI-Hybrid",
            "Always-on", "Never")
@@ -97,35 +109,31 @@ def fit_map(train: Recording) -> TorqueMap:
     return fit_torque_map(free)
 
 
+#: the learned estimator of FM-Net and PI-Hybrid on this robot: it reads the controller's model torque too
+ESTIMATOR = {"spacing_s": 0.01, "torque_signal": "tau_m", "inputs": ("q", "dq", "dq_ref", "ddq_ref", "tau_dyn")}
+#: every method that can run on this stream: `METHODS` and the ablations (no dynamic model, no ground truth)
+RUNNABLE = METHODS + tuple(m for m in registry.LEARNED_ARCHITECTURES if m not in METHODS)
+
+
+def context(torque_map: TorqueMap | None, seed: int, epochs: int | None) -> registry.Context:
+    """What the methods need of the six-joint 100 Hz stream (`studies.methods.Context`): its torque map,
+    the motor-current channels with an 11-point window at 10 ms spacing, the estimator's inputs."""
+    return registry.Context(
+        torque_map=torque_map, seed=seed, epochs=epochs,
+        estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
+        learned_options={"channels": ("tau_m", "dq"), "spacing_s": 0.01}, estimator_options=ESTIMATOR,
+        adapt=ADAPTIVE["adapt"], adaptive_threshold=ADAPTIVE["threshold"],
+        residual_options={"margin_s": FREE_MARGIN_S, "min_s": FREE_MIN_S})
+
+
 def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueMap | None) -> Any:
-    """A fresh detector for ``name`` (see `METHODS`) configured for the six-joint 100 Hz stream."""
-    if name in ("Res-const", "Res-dyn", "Adaptive", "Adaptive-state", "Hybrid", "PI-Hybrid") and torque_map is None:
-        raise ConfigError(f"{name}: needs the identified torque map")
-    if name == "Always-on":
-        return AlwaysOn()
-    if name == "Never":
-        return Never()
-    if name == "Res-const":
-        return ResidualDetector(torque_map, threshold="constant", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
-    if name == "Res-dyn":
-        return ResidualDetector(torque_map, threshold="dynamic", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
-    if name in ("Adaptive", "Adaptive-state", "FM-Net", "PI-Hybrid"):
-        from .compare import ESTIMATOR_EPOCHS, robust_detector
+    """A fresh detector for ``name`` (one of `RUNNABLE`) configured for the six-joint 100 Hz stream."""
+    return registry.build(name, context(torque_map, seed, epochs), among=RUNNABLE)
 
-        # the learned estimator reads the controller's model torque too; the 100 Hz window spans 80 ms
-        return robust_detector(name, torque_map, {}, seed, ESTIMATOR_EPOCHS if epochs is None else epochs, spacing_s=0.01,
-                               torque_signal="tau_m", inputs=("q", "dq", "dq_ref", "ddq_ref", "tau_dyn"),
-                               adapt=ADAPTIVE["adapt"], threshold=ADAPTIVE["threshold"])
-    from learned import HybridDetector, LearnedDetector
 
-    kw: dict[str, Any] = {"seed": seed, "channels": ("tau_m", "dq"), "spacing_s": 0.01}
-    if epochs is not None:
-        kw["epochs"] = epochs
-    if name == "Hybrid":
-        return HybridDetector(residual=TorqueMapResidual(torque_map), **kw)
-    if name not in report.METHOD_NAMES:
-        raise ConfigError(f"method: expected one of {list(METHODS)}, got {name!r}")
-    return LearnedDetector(model=name, **kw)
+def _needs_map(names: Sequence[str]) -> bool:
+    """Whether any of ``names`` reads the torque map (the residual, adaptive and hybrid detectors)."""
+    return any(registry.method(m).kind in ("model-based", "hybrid") for m in names)
 
 
 def _step_us(det: Any, rec: Recording, n: int = 2000) -> float | None:
@@ -153,31 +161,18 @@ def method_cell(data: str, cache: str | None, name: str, seed: int, epochs: int 
     _, train, evalr = _split(data, cache)
     tmap = None if torque_map is None else from_jsonable(torque_map)
     det = build_detector(name, seed, epochs, tmap)
-    fa_key = "FA_per_hour_collision"
     t0 = time.perf_counter()
     det.fit([train])
     train_s = time.perf_counter() - t0
-    thr = tradeoff.decision_threshold(det)
-    score = det.score(evalr)
-    dec = det.predict(evalr) if thr is None else score > thr
-    if evalr.valid is not None:  # drives off (vsadyn.io.drives_off): no motion, no alarm
-        dec = dec & evalr.valid
-        score = np.where(evalr.valid, score, 0.0)
-    # no contact signal on a real robot: each window opens PRE_ONSET_MS before the label's onset
-    grid = report.evaluate_grid({"real": [report.trace(evalr, dec, free=False)]}, evalr.fs, SWEEP_MS,
-                                report.CF_MODES, total=False, **windows)
-    rows_m = report.rows_from_grid(name, grid)
-    op = report.operating_points(rows_m, max_fp=report.MAX_FA_PER_HOUR_STREAM, fp_key=fa_key, level="real",
-                                 cf_max_ms=SWEEP_MS[-1])[0]
-    out: dict[str, Any] = {"score": score, "grid": grid, "rows": rows_m, "threshold": thr, "point": None,
-                           "curve": None}
-    if thr is None:
-        out["point"] = tradeoff.point(grid, op["cf_ms"] if op["reached"] else 0.0, fa_key, "real")
-    else:
-        out["curve"] = tradeoff.curve({"real": [(evalr, score)]}, thr, evalr.fs,
-                                      op["cf_ms"] if op["reached"] else SWEEP_MS[-1], fa_key, "real", **windows)
-    out["info"] = {"kind": report.METHOD_KINDS[name], "train_s": float(train_s), "step_us": _step_us(det, evalr)}
-    return out
+    # no contact signal on a real robot: each window opens pre_onset_ms before the label's onset; no alarm
+    # where the drives are off (Recording.valid, vsadyn.io.drives_off)
+    ev = evaluate_detector(det, {"real": [evalr]}, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True,
+                           **windows)
+    score = det.score(evalr) if ev.scores is None else ev.scores["real"][0]
+    score = np.where(np.isneginf(score), 0.0, score)  # the samples left out (drives off) drawn at 0
+    return {"score": score, "grid": ev.grid, "rows": ev.rows, "threshold": ev.threshold, "point": ev.point,
+            "curve": ev.curve, "info": {"kind": registry.method(name).kind, "train_s": float(train_s),
+                                        "step_us": _step_us(det, evalr)}}
 
 
 def build_parser() -> ArgumentParser:
@@ -204,10 +199,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     a = p.parse_args(argv)
     if a.methods:
         # the observers need a dynamic model of the robot, which this stream does not come with
-        bad = [m for m in a.methods if m not in report.METHOD_NAMES or m in ("Oracle", "MOB-const", "MOB-dyn",
-                                                                                 "MOB-motor", "KF", "KF-bias")]
+        bad = [m for m in a.methods if m not in RUNNABLE]
         if bad:
-            p.error(f"methods {bad} cannot run on the real stream; choose from {list(METHODS)} or the ablations")
+            p.error(f"methods {bad} cannot run on the real stream; choose from {list(RUNNABLE)}")
     if a.epochs is not None and a.epochs < 1:
         p.error(f"--epochs: expected a positive integer, got {a.epochs}")
     if not (a.reset_s > 0 and a.release_ms >= 0 and a.pre_onset_ms >= 0):
@@ -218,7 +212,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     split, train, evalr = _split(a.data, a.cache)  # a missing or damaged file fails before anything is written
     methods = list(a.methods or METHODS)
     # the residual detectors and the hybrid share one map, identified on the training part only
-    torque_map = fit_map(train) if {"Res-const", "Res-dyn", "Hybrid"} & set(methods) else None
+    torque_map = fit_map(train) if _needs_map(methods) else None
     rows: list[dict] = []
     info: dict[str, dict] = {}
     evals = {}
@@ -268,40 +262,46 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     extra = {}
     if torque_map is not None:
         extra["torque_map"] = torque_map.info["joints"]
-    ops = report.operating_points(rows, methods=methods, max_fp=report.MAX_FA_PER_HOUR_STREAM, fp_key=fa_key,
-                                  level="real", cf_max_ms=SWEEP_MS[-1])
-    extra["tradeoff"] = {"fa_key": fa_key, "budget": report.MAX_FA_PER_HOUR_STREAM, "scales": list(tradeoff.SCALES),
+    ops = operating_points(rows, methods=methods, max_fp=MAX_FA_PER_HOUR_STREAM, fp_key=fa_key,
+                           level="real", cf_max_ms=SWEEP_MS[-1])
+    extra["tradeoff"] = {"fa_key": fa_key, "budget": MAX_FA_PER_HOUR_STREAM, "scales": list(SCALES),
                          "curves": curves, "points": points}
-    results = report.build_results(config, info, rows, operating_points=ops, **extra)
+    results = build_results(config, info, rows, operating_points=ops, **extra)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    report.write_results(out / "results.json", results)
-    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF)
-    from . import figures
-
-    fig = out / "figures"
-    fig.mkdir(parents=True, exist_ok=True)
-    figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key=fa_key, budget=report.MAX_FA_PER_HOUR_STREAM,
-                     title="Real robot: detected share against false alarms per hour of motion")
-    figures.delay_tradeoff(curves, fig / "delay_tradeoff.png", fa_key=fa_key, budget=report.MAX_FA_PER_HOUR_STREAM,
-                           title="Real robot: mean detection delay against false alarms per hour of motion")
-    figures.filter_sweep(rows, fig / "filter_sweep.png", level="real", fp_keys=figures.FP_KEYS_STREAM,
-                         title="Real robot: continuous filter sweep (per hour of the evaluation stream)")
-    dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items() if m not in report.REFERENCE_METHODS}
-    figures.dd_distributions(dd, fig / "dd_distributions.png", title="Real robot: detection delay, no filter")
-    onsets, _ = event_runs(evalr.label)
-    onset = int(onsets[len(onsets) // 2])
-    kinds = {m: report.METHOD_KINDS[m] for m in thresholds}
-    figures.example_trace(evalr.t, evalr.label, fig / "example_trace.png",
-                          torque={f"tau_cmd[{j + 1}]": evalr.tau_m[:, j] for j in range(3)},
-                          scores={m: scores[m] for m in thresholds}, thresholds=thresholds, onset=onset,
-                          units={m: "probability" if kinds[m] in ("learned", "hybrid") else "|r| / threshold"
-                                 for m in thresholds},
-                          window_ms=(-500.0, 1500.0),
-                          title="Real robot: one collision, motor torque, detector scores and thresholds")
+    write_results(out / "results.json", results)
+    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF, figure="figures/tradeoff.png")
+    _figures(out / "figures", evalr, rows, evals, scores, thresholds, curves, points, info)
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}; wall time {wall:.0f} s")
     return results
+
+
+def _figures(fig: Path, evalr: Recording, rows: Sequence[Mapping[str, Any]], evals: Mapping[str, Any],
+             scores: Mapping[str, np.ndarray], thresholds: Mapping[str, float], curves: Mapping[str, list],
+             points: Mapping[str, dict], info: Mapping[str, Mapping[str, Any]]) -> None:
+    """The real stream's figures: trade-off curves, the filter sweep, the delays and one collision's trace."""
+    from . import figures
+
+    fa_key = "FA_per_hour_collision"
+    fig.mkdir(parents=True, exist_ok=True)
+    figures.tradeoff(curves, fig / "tradeoff.png", points=points, fa_key=fa_key, budget=MAX_FA_PER_HOUR_STREAM,
+                     title="Real robot: detected share against false alarms per hour of motion")
+    figures.delay_tradeoff(curves, fig / "delay_tradeoff.png", fa_key=fa_key, budget=MAX_FA_PER_HOUR_STREAM,
+                           title="Real robot: mean detection delay against false alarms per hour of motion")
+    figures.filter_sweep(rows, fig / "filter_sweep.png", level="real", fp_keys=figures.FP_KEYS_STREAM,
+                         title="Real robot: continuous filter sweep (per hour of the evaluation stream)")
+    dd = {m: g[("real", 0.0, "causal")].dd_ms for m, g in evals.items() if info[m]["kind"] != "reference"}
+    figures.dd_distributions(dd, fig / "dd_distributions.png", title="Real robot: detection delay, no filter")
+    onsets, _ = event_runs(evalr.label)
+    onset = int(onsets[len(onsets) // 2])
+    figures.example_trace(evalr.t, evalr.label, fig / "example_trace.png",
+                          torque={f"tau_cmd[{j + 1}]": evalr.tau_m[:, j] for j in range(3)},
+                          scores={m: scores[m] for m in thresholds}, thresholds=thresholds, onset=onset,
+                          units={m: "probability" if info[m]["kind"] in ("learned", "hybrid") else "|r| / threshold"
+                                 for m in thresholds},
+                          window_ms=(-500.0, 1500.0),
+                          title="Real robot: one collision, motor torque, detector scores and thresholds")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -14,11 +14,11 @@ what each of those effects costs each detector, one effect at a time.
    effect off, by default). The arm is identified from its level-4 free motion
    and excitation (`studies.compare.identify_arm`), and every method is built
    and fitted once, exactly as in the comparison (`studies.compare.build_detector`
-   on the splits `studies.compare.SPECS`, ``--quick`` with the comparison's
+   on the splits of the registry, `studies.methods.REGISTRY`, ``--quick`` with the comparison's
    quick settings). Each detector's **operating filter** is chosen on the
    calibration world's own test data: the shortest causal filter of the 0-20
    ms sweep with at most 10 false alarms per 45 min of free motion
-   (`studies.report.operating_points`); where no filter reaches that, the
+   (`vsadyn.metrics.operating_points`); where no filter reaches that, the
    longest (20 ms), marked ``reached: false``.
 2. **Operation worlds.** For each effect and magnitude (0, 1 and 2 times the
    effect's default magnitude unless ``--magnitudes`` says otherwise), the
@@ -35,16 +35,16 @@ what each of those effects costs each detector, one effect at a time.
    effects off, the magnitude-0 worlds are one world).
 3. **Two columns**, both at each detector's calibration operating filter, in
    the robot's evaluation (causal filter, alarms, event windows:
-   `studies.metrics`):
+   `vsadyn.metrics`):
 
    - **tuned**: the detector as calibrated, no retuning: decision ``score >
-     threshold`` (`studies.tradeoff.decision_threshold`); the reference rows
+     threshold`` (`vsadyn.Detector.decision_threshold`); the reference rows
      (Oracle, Always-on, Never) their own ``predict``. What the robot sees.
    - **retuned**: the same fitted detector (same model, same weights), its
      threshold recalibrated on the operation world's own free motion. The
      rule: the smallest factor of `RETUNE_SCALES` (0.5 to 5 in steps of 0.05)
      whose false alarms on a world's ``train_free`` recordings (level 4, at
-     the same filter) are at most `studies.report.MAX_FA_PER_HOUR_FREE` per
+     the same filter) are at most `vsadyn.metrics.MAX_FA_PER_HOUR_FREE` per
      hour is found in the operation world (``scale_operation``; the largest,
      marked ``retune_reached: false``, where none is) and in the calibration
      world (``scale_calibration``); the calibrated threshold is multiplied by
@@ -101,7 +101,7 @@ and ``figures/robustness_heatmap.png`` (magnitude 1, tuned and retuned).
                         ["retune_scale_calibration", "retune_reached_calibration"],
                         ["train_events", "train_detected", "learned"]}},
      "calibration": {"rows": [...], "operating_points": [...], "identification": {...}},
-     "rows": [{the fields of a `studies.report` row (causal, at the operating filter),
+     "rows": [{the fields of a `vsadyn.metrics` result row (causal, at the operating filter),
                "effect", "magnitude", "column": "tuned" | "retuned", ["threshold_scale", "retune_reached"]}],
      "retune": [{"method", "effect", "magnitude", "cf_ms", "threshold_scale", "retune_reached",
                  "FA_per_hour_free_train", "train_free_minutes"}],
@@ -124,12 +124,23 @@ from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.dataset import load_dataset
 from vsadyn.detector_io import from_jsonable, load_detector
 from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.metrics import (
+    MAX_FA_PER_HOUR_FREE,
+    RELEASE_MS,
+    RESET_S,
+    decide,
+    evaluate_grid,
+    jsonable,
+    operating_points,
+    rows_from_grid,
+    trace,
+)
 from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, operation_world, with_effects
 
-from . import compare, report, tradeoff
+from . import compare
+from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .compare import LEVELS, METHODS, QUICK_SCALE, SPECS, SWEEP_MS, _learned_something, build_detector, identify_arm
-from .metrics import RELEASE_MS, RESET_S
+from .compare import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, _learned_something, build_detector, identify_arm
 
 __all__ = ["ALL", "DEFAULT_MAGNITUDES", "DEFAULT_SCALE", "RETUNE_SCALES", "FORMAT", "operation_base", "calibrate",
            "calibration_cell", "retune", "evaluate_world", "evaluate_method", "world_cell", "identification_table",
@@ -236,17 +247,16 @@ def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any],
     test = {str(lv): recs for lv, recs in data["test"].items()}
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     fs = test["4"][0].fs
-    spec = SPECS[name]
+    spec = registry.method(name)
     det = build_detector(name, model, cal, prep["seed"], quick, threads=threads)
     train = [r for sp in spec.train for r in data["split"](sp)]
     t0 = time.perf_counter()
     det.fit(train)
     train_s = time.perf_counter() - t0
-    thr = tradeoff.decision_threshold(det)
-    decisions = _decide(det, thr, 1.0, test)
-    grid = report.evaluate_grid(decisions, fs, SWEEP_MS, ("causal",), **windows)
-    rows_m = report.rows_from_grid(name, grid)
-    op = report.operating_points(rows_m)[0]
+    thr, decisions, _ = decide(det, test)
+    grid = evaluate_grid(decisions, fs, SWEEP_MS, ("causal",), **windows)
+    rows_m = rows_from_grid(name, grid)
+    op = operating_points(rows_m)[0]
     cf = float(op["cf_ms"]) if op["reached"] else float(SWEEP_MS[-1])
     info: dict[str, Any] = {"kind": spec.kind, "train_s": float(train_s), "note": spec.note,
                             "train_splits": list(spec.train), "threshold": thr,
@@ -264,17 +274,9 @@ def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any],
             "rows": [dict(r, effect=None, magnitude=None, column="tuned") for r in rows_m if r["cf_ms"] == cf]}
 
 
-def _decide(det: Any, thr: float | None, factor: float,
-            recs: Mapping[str, Sequence[Recording]]) -> dict[str, list[tuple]]:
-    """Each level's traces of ``score > factor * thr`` (or the detector's own ``predict`` when ``thr`` is None)."""
-    if thr is None:
-        return {lv: [report.trace(r, det.predict(r)) for r in rs] for lv, rs in recs.items()}
-    return {lv: [report.trace(r, det.score(r) > factor * thr) for r in rs] for lv, rs in recs.items()}
-
-
 # --------------------------------------------------------------------------- retuning
 def retune(scores: Sequence[tuple[Recording, np.ndarray]], threshold: float, fs: float, cf_ms: float,
-           budget: float = report.MAX_FA_PER_HOUR_FREE, scales: Sequence[float] = RETUNE_SCALES,
+           budget: float = MAX_FA_PER_HOUR_FREE, scales: Sequence[float] = RETUNE_SCALES,
            **windows: Any) -> dict[str, Any]:
     """The smallest threshold factor whose false alarms on collision-free recordings are within ``budget``.
 
@@ -301,8 +303,8 @@ def retune(scores: Sequence[tuple[Recording, np.ndarray]], threshold: float, fs:
         raise ValueError("retune: expected at least one collision-free recording")
     last: dict[str, Any] = {}
     for s in sorted(float(x) for x in scales):
-        dec = {"4": [report.trace(r, sc > s * threshold, free=True) for r, sc in scores]}
-        ev = report.evaluate_grid(dec, fs, (float(cf_ms),), ("causal",), **windows)[("4", float(cf_ms), "causal")]
+        dec = {"free": [trace(r, sc > s * threshold, free=True) for r, sc in scores]}
+        ev = evaluate_grid(dec, fs, (float(cf_ms),), ("causal",), **windows)[("free", float(cf_ms), "causal")]
         last = {"threshold_scale": s, "retune_reached": False, "FA_per_hour_free_train": ev.FA_per_hour_free,
                 "train_free_minutes": ev.free_minutes}
         if ev.FA_per_hour_free is not None and ev.FA_per_hour_free <= budget:
@@ -341,19 +343,21 @@ def evaluate_method(det: Any, name: str, thr: float | None, cf: float, s_cal: fl
     """One calibrated detector on one operation world: its tuned and retuned rows and its retuning."""
     windows = dict(windows or {})
     fs = test["4"][0].fs
-    if thr is None:
-        grid = report.evaluate_grid(_decide(det, None, 1.0, test), fs, (cf,), ("causal",), **windows)
-        return [dict(r, column="tuned") for r in report.rows_from_grid(name, grid)], []
-    scores = {lv: [(r, det.score(r)) for r in rs] for lv, rs in test.items()}
-    tuned = {lv: [report.trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
-    grid = report.evaluate_grid(tuned, fs, (cf,), ("causal",), **windows)
-    rows = [dict(r, column="tuned") for r in report.rows_from_grid(name, grid)]
-    tune = retune([(r, det.score(r)) for r in free], thr, fs, cf, **windows)
+    thr_det, tuned, scores = decide(det, test)
+    if thr is None or scores is None:
+        grid = evaluate_grid(tuned, fs, (cf,), ("causal",), **windows)
+        return [dict(r, column="tuned") for r in rows_from_grid(name, grid)], []
+    if thr != thr_det:
+        tuned = {lv: [trace(r, sc > thr) for r, sc in pairs] for lv, pairs in scores.items()}
+    grid = evaluate_grid(tuned, fs, (cf,), ("causal",), **windows)
+    rows = [dict(r, column="tuned") for r in rows_from_grid(name, grid)]
+    _, _, free_scores = decide(det, {"free": list(free)})
+    tune = retune(free_scores["free"], thr, fs, cf, **windows)
     s = tune["threshold_scale"] / float(s_cal)  # the threshold moves as the free motion's rule moved
-    dec = {lv: [report.trace(r, sc > s * thr) for r, sc in pairs] for lv, pairs in scores.items()}
-    grid = report.evaluate_grid(dec, fs, (cf,), ("causal",), **windows)
+    dec = {lv: [trace(r, sc > s * thr) for r, sc in pairs] for lv, pairs in scores.items()}
+    grid = evaluate_grid(dec, fs, (cf,), ("causal",), **windows)
     rows += [dict(r, column="retuned", threshold_scale=s, retune_reached=tune["retune_reached"])
-             for r in report.rows_from_grid(name, grid)]
+             for r in rows_from_grid(name, grid)]
     return rows, [{"method": name, "cf_ms": cf, **tune, "threshold_scale": s,
                    "scale_operation": tune["threshold_scale"], "scale_calibration": float(s_cal)}]
 
@@ -488,7 +492,7 @@ def study(
         "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion, on the "
                            "calibration world's test data; the longest filter of the sweep where none has",
         "retune_scales": list(RETUNE_SCALES),
-        "retune_budget_FA_per_hour_free": report.MAX_FA_PER_HOUR_FREE,
+        "retune_budget_FA_per_hour_free": MAX_FA_PER_HOUR_FREE,
         "retune_data": "the operation world's train_free recordings (level 4), at the operating filter",
         "reference_rows": "no threshold: tuned rows only (no retuned rows)",
         "evaluation": {"reset_s": windows.get("reset_s", RESET_S), "release_ms": windows.get("release_ms", RELEASE_MS),
@@ -511,7 +515,7 @@ def study(
     })
 
 
-_jsonable = report.jsonable
+_jsonable = jsonable
 
 
 # --------------------------------------------------------------------------- report
@@ -557,7 +561,7 @@ def degradation(res: Mapping[str, Any], column: str = "tuned") -> list[dict[str,
     reference: false alarms per hour of free motion added, and the missed share of events [percentage points].
 
     The reference is the effect's magnitude-0 world when it was run, else the calibration world.
-    Families: model-based, learned, hybrid (the detectors shown, `SPECS` kinds).
+    Families: model-based, learned, hybrid (the detectors shown, the registry's kinds).
     """
     idx = _index(res)
     cal = {r["method"]: r for r in res["calibration"]["rows"] if r["level"] == "total"}
@@ -634,7 +638,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
            "evaluation (causal filter, alarms) at each detector's calibration operating filter, all levels pooled.",
            "", f"A cell is **FA/h · DFn**: false alarms per hour of free motion and detection failures (of "
            f"{'/'.join(str(x) for x in events) or '-'} events). The false-alarm budget is "
-           f"{report.MAX_FA_PER_HOUR_FREE:.1f} per hour (10 per 45 min).", ""]
+           f"{MAX_FA_PER_HOUR_FREE:.1f} per hour (10 per 45 min).", ""]
     out += ["## Calibration", "",
             "Each detector's operating filter (on the calibration world's own test data) and its numbers there.", ""]
     body = []
@@ -739,7 +743,7 @@ def _figure(res: Mapping[str, Any], out: Path) -> Path:
     note = None if not hidden else f"not shown (learned nothing at --quick scale): {', '.join(hidden)}"
     return robustness_heatmap(
         panels, out / "figures" / "robustness_heatmap.png", shown, labels, fa_key=FA_KEY, cap=HEAT_CAP,
-        floor=HEAT_FLOOR, budget=report.MAX_FA_PER_HOUR_FREE, note=note,
+        floor=HEAT_FLOOR, budget=MAX_FA_PER_HOUR_FREE, note=note,
         title=f"Calibrated once, run with each effect at magnitude {mag:g}\n"
               "colour: false alarms per hour of free motion; text: DFn/events (all levels)")
 

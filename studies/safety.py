@@ -54,12 +54,14 @@ from vsadyn import ConfigError, __version__
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector_io import from_jsonable, load_detector
 from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.metrics import operating_points
 from vsadyn.sim import config_hash, default_config
 from vsadyn.sim.body import CONTACTS, ISO_TS_15066, body_region
 from vsadyn.sim.impact import ImpactSimulator, safety_config, sample_impacts
 from vsadyn.sim.reactions import REACTIONS, parse_reaction
 
-from . import compare, report
+from . import compare
+from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .metrics import cf_samples, continuous_filter
 
@@ -91,19 +93,19 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     operating filter as the comparison does, and save it.
 
     The operating filter is the shortest causal filter with at most 10 false alarms per 45 min of free
-    motion on the seed's test data (`studies.report.operating_points`, every level; the longest of the
+    motion on the seed's test data (`vsadyn.metrics.operating_points`, every level; the longest of the
     sweep, ``reached: false``, where none has). Returns ``name``, the saved file's ``path`` and ``info``
     (kind, training time, the operating filter and, for a learned detector, whether it learned anything).
     """
     data = compare._seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
-    spec = compare.SPECS[name]
+    spec = registry.method(name)
     det = compare.build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
     train = [r for s in spec.train for r in data["split"](s)]
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {})
-    op = report.operating_points(res["rows"])[0]
+    op = operating_points(res["rows"])[0]
     info = {k: v for k, v in res["info"].items() if k != "step_us"}
     info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(compare.SWEEP_MS[-1]),
                  "reached": bool(op["reached"]), "FA_per_hour_free": op.get("FA_per_hour_free")})
@@ -516,10 +518,10 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
     a = p.parse_args(argv)
     check_backend_args(p, a)
     dets = a.detectors or list(QUICK_DETECTORS if a.quick else DETECTORS)
-    bad = [d for d in dets if d not in compare.METHODS or compare.SPECS[d].kind == "reference"]
+    bad = [d for d in dets if d not in compare.METHODS or registry.method(d).kind == "reference"]
     if bad:
         p.error(f"--detectors: unknown or reference methods {bad}; expected some of "
-                f"{[m for m in compare.METHODS if compare.SPECS[m].kind != 'reference']}")
+                f"{[m for m in compare.METHODS if registry.method(m).kind != 'reference']}")
     a.detectors = list(dict.fromkeys(dets))
     rx = a.reactions or list(DEFAULT_REACTIONS)
     for r in rx:

@@ -167,7 +167,7 @@ def test_scenario_overrides_and_unknown_keys(tmp_path):
     with pytest.raises(ConfigError, match="unknown config key 'actuator.rotor_inertai'"):
         merge_config(default_config(), {"actuator": {"rotor_inertai": 1}})
     p.write_text("{not json")
-    with pytest.raises(ConfigError, match="expected JSON"):
+    with pytest.raises(ConfigError, match="not a complete JSON scenario file"):
         load_scenario(p)
 
 

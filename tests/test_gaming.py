@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from studies import compare, report
-from vsadyn import AlwaysOn, Never
+from studies import compare, methods
+from vsadyn import AlwaysOn, Never, metrics
 from vsadyn.sim import default_config, generate_dataset
 
 SCALE, SEED = 0.05, 11
@@ -52,10 +52,10 @@ def setting(tmp_path_factory):
 
 
 def _op(det, test) -> dict:
-    dec = {lv: [report.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
+    dec = {lv: [metrics.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
     fs = test["4"][0].fs
-    rows = report.rows_from_grid("MOB-const", report.evaluate_grid(dec, fs, compare.SWEEP_MS, ("causal",)))
-    return report.operating_points(rows)[0]
+    rows = metrics.rows_from_grid("MOB-const", metrics.evaluate_grid(dec, fs, compare.SWEEP_MS, ("causal",)))
+    return metrics.operating_points(rows)[0]
 
 
 def _dominates(best: dict, other: dict) -> bool:
@@ -73,7 +73,7 @@ def shipped(setting):
     ops, dets = {}, {}
     for name in SHIPPED:
         det = compare.build_detector(name, model, cfg, SEED, quick=True)
-        det.fit([r for s in compare.SPECS[name].train for r in train[s]])
+        det.fit([r for s in methods.method(name).train for r in train[s]])
         dets[name] = det
         ops[name] = _op(det, test)
     best = min((n for n in ops if n != "Oracle" and ops[n]["reached"]),
@@ -85,7 +85,7 @@ def test_the_best_shipped_detector_reaches_the_operating_point(shipped, setting)
     ops, _, best = shipped
     events = ops[best]["events"]
     assert events >= 15 and ops[best]["DFn"] <= 0.2 * events
-    assert ops[best]["FA_per_hour_free"] <= report.MAX_FA_PER_HOUR_FREE
+    assert ops[best]["FA_per_hour_free"] <= metrics.MAX_FA_PER_HOUR_FREE
 
 
 @pytest.mark.parametrize("gamer", ["Always-on", "Never"] + [f"latched {n}" for n in SHIPPED]

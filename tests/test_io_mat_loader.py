@@ -21,7 +21,7 @@ import pytest
 import scipy.io
 
 from studies import compare, madcnn_data
-from studies.report import validate_results
+from vsadyn.metrics import validate_results
 from vsadyn.errors import (
     ConfigError,
     DataFileError,

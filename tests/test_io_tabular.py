@@ -459,6 +459,8 @@ def _readme_block() -> str:
 def test_readme_own_data_example_runs(tmp_path, monkeypatch, capsys):
     code = _readme_block()
     assert len([ln for ln in code.splitlines() if ln.strip()]) <= 20
+    imported = set(re.findall(r"^(?:from|import) ([\w.]+)", code, flags=re.M))
+    assert imported <= {"numpy", "vsadyn", "vsadyn.metrics", "observers", "learned"}, imported  # not the studies
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md: Use your own data", "exec"), {"__name__": "__readme__"})
     lines = capsys.readouterr().out.strip().splitlines()

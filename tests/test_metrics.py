@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vsadyn.reference import oracle_decision
-from studies.metrics import (
+from vsadyn.metrics import (
     CF_MODES,
     STRENGTH_EDGES,
     Evaluation,

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from studies.metrics import (
+from vsadyn.metrics import (
     alarm_starts,
     continuous_filter,
     evaluate,

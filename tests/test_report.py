@@ -1,4 +1,4 @@
-"""results.json schema, the evaluation grid, results.md and the figures."""
+"""The evaluation grid and results.json of `vsadyn.metrics` (any method name, any level), results.md, the figures."""
 
 from __future__ import annotations
 
@@ -9,25 +9,24 @@ import numpy as np
 import pytest
 
 from studies import figures
-from studies.metrics import evaluate
-from studies.report import (
-    METHOD_NAMES,
+from studies.methods import NAMES as METHOD_NAMES
+from studies.report import render_markdown, write_markdown
+from vsadyn.errors import ConfigError, DataFileError
+from vsadyn.metrics import (
     ROW_FIELDS,
     build_results,
+    evaluate,
     evaluate_grid,
     evaluate_method,
     event_peaks_by_level,
     load_results,
     mean_over_seeds,
     operating_points,
-    render_markdown,
     trace,
     validate_results,
     winners,
-    write_markdown,
     write_results,
 )
-from vsadyn.errors import ConfigError, DataFileError
 from vsadyn.recording import Recording
 
 FS = 1000.0
@@ -82,7 +81,8 @@ def results():
     rows += evaluate_method("MAD-CNN", _decisions(0, 5, 0.003), FS, CFS)
     rows += evaluate_method("MOB-dyn", _decisions(1, 3, 0.0005), FS, CFS)
     rows += evaluate_method("MNN", _decisions(2, 12, 0.01), FS, CFS)
-    methods = {"MAD-CNN": {"train_s": 12.5, "step_us": 80.0}, "MOB-dyn": {"train_s": 1.0, "step_us": 5.0},
+    methods = {"MAD-CNN": {"kind": "learned", "train_s": 12.5, "step_us": 80.0},
+               "MOB-dyn": {"kind": "model-based", "train_s": 1.0, "step_us": 5.0},
                "MNN": {"kind": "learned", "train_s": 3.0, "step_us": 20.0}}
     strength = {"signal": "peak |tau_ext| [N m]", "level": "total", "cf_ms": 0.0, "cf_mode": "causal",
                 "methods": {m: [{"lo": 0.0, "hi": 1.0, "events": 10, "detected": d},
@@ -116,22 +116,45 @@ def test_grid_without_total_for_a_single_level_and_bad_levels():
     lab, dec = _collision(0)
     grid = evaluate_grid({"real": [(lab, dec, False)]}, FS, [0.0], ["causal"])
     assert list(grid) == [("real", 0.0, "causal")]
-    with pytest.raises(ConfigError, match="level: expected one of"):
-        evaluate_grid({"5": [(lab, dec, False)]}, FS)
+    # any level key and any method name: a user's own
+    grid = evaluate_grid({"1": [(lab, dec, False)], "payload-2kg": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    assert [k[0] for k in grid] == ["1", "payload-2kg", "total"]
+    rows = evaluate_method("MAD-CNN-v2", {"5": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    assert [(r["method"], r["level"]) for r in rows] == [("MAD-CNN-v2", "5")]
+    for bad, msg in (({"total": [(lab, dec, False)]}, "reserved"), ({"": [(lab, dec, False)]}, "non-empty"),
+                     ({4: [(lab, dec, False)], "4": [(lab, dec, False)]}, "name the same level")):
+        with pytest.raises(ConfigError, match=msg):
+            evaluate_grid(bad, FS)
     with pytest.raises(ConfigError, match="cf_mode"):
         evaluate_grid({"4": [(lab, dec, False)]}, FS, modes=["late"])
-    with pytest.raises(ConfigError, match="method: expected one of"):
-        evaluate_method("MAD-CNN-v2", {"4": [(lab, dec, False)]}, FS)
+    with pytest.raises(ConfigError, match="method: expected a non-empty name"):
+        evaluate_method("", {"4": [(lab, dec, False)]}, FS)
 
 
 def test_trace_reads_free_from_the_split():
     n = 10
     kw = dict(t=np.arange(n) / FS, q=np.zeros((n, 2)), dq=np.zeros((n, 2)), label=np.zeros(n, np.int8))
     free = Recording(meta={"split": "test_free"}, **kw)
-    coll = Recording(meta={"split": "test_collision"}, **kw)
+    hit = dict(kw, label=np.r_[np.zeros(4, np.int8), np.ones(3, np.int8), np.zeros(3, np.int8)])
+    coll = Recording(meta={"split": "test_collision"}, **hit)
     assert trace(free, np.zeros(n, bool))[2] is True
     assert trace(coll, np.zeros(n, bool))[2] is False
     assert trace(coll, np.zeros(n, bool), free=True)[2] is True
+
+
+def test_a_recording_whose_label_is_all_zeros_is_collision_free_motion():
+    """A collision recording without an event is free motion: its alarms are free-motion false alarms (as the
+    observers count it), and its minutes are free-motion minutes."""
+    n = 6000
+    kw = dict(t=np.arange(n) / FS, q=np.zeros((n, 2)), dq=np.zeros((n, 2)), label=np.zeros(n, np.int8))
+    rec = Recording(meta={"split": "test_collision"}, **kw)
+    dec = np.zeros(n, bool)
+    dec[1000:1010] = True
+    lab, _, free, _ = trace(rec, dec)
+    assert free is True
+    row = evaluate_method("Mine", {"x": [trace(rec, dec)]}, FS, [0.0], ["causal"])[0]
+    assert row["free_minutes"] == pytest.approx(0.1) and row["FA_free"] == 1
+    assert row["FA_per_hour_free"] == pytest.approx(600.0)
 
 
 # ----------------------------------------------------------------------------- results.json
@@ -165,11 +188,13 @@ def _bad(mutate):
 BAD = [
     (_bad(lambda r: r.update(schema=1)), "schema: expected 2"),
     (_bad(lambda r: r.pop("rows")), "missing entry 'rows'"),
-    (_bad(lambda r: r["methods"].update({"SVM": {"kind": "learned", "train_s": 1, "step_us": 1}})), "SVM"),
+    (_bad(lambda r: r["methods"].update({"": {"kind": "learned", "train_s": 1, "step_us": 1}})),
+     "expected a non-empty method name"),
     (_bad(lambda r: r["methods"]["MNN"].update(kind="neural")), "kind: expected one of"),
     (_bad(lambda r: r["methods"]["MNN"].update(step_us=-1.0)), r"step_us: expected a number >= 0"),
     (_bad(lambda r: r["rows"][0].pop("DFn")), "missing field 'DFn'"),
-    (_bad(lambda r: r["rows"][0].update(level="1")), "level: expected one of"),
+    (_bad(lambda r: r["rows"][0].update(level=1)), "level: expected a non-empty level name"),
+    (_bad(lambda r: r["rows"][0].update(level="")), "level: expected a non-empty level name"),
     (_bad(lambda r: r["rows"][0].update(cf_mode="ideal")), "cf_mode: expected one of"),
     (_bad(lambda r: r["rows"][0].update(DD_mean_ms=float("nan"))), "DD_mean_ms: expected a finite number"),
     (_bad(lambda r: r["rows"][0].update(FPn_free=None)), "FPn_free: expected a number, got null"),
@@ -194,7 +219,7 @@ def test_load_results_errors(tmp_path):
     with pytest.raises(DataFileError, match="no such results file"):
         load_results(tmp_path / "none.json")
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(DataFileError, match="not a readable JSON"):
+    with pytest.raises(DataFileError, match="not a complete JSON results file"):
         load_results(tmp_path / "bad.json")
     (tmp_path / "nan.json").write_text('{"schema": 2, "config": {}, "methods": {}, "rows": [1]}')
     with pytest.raises(DataFileError, match=r"rows\[0\]: expected an object"):
@@ -227,7 +252,7 @@ def test_winners_name_the_best_and_the_margin(results):
     assert ws["DD_mean_ms"]["margin"] == pytest.approx(2.0)
     assert ws["FA_per_hour_free"]["winners"] == ["MOB-dyn"]
     assert {w["column"] for w in winners(results["rows"], "total", 15.0, "paper")} >= {"FPn_free", "FPn_collision"}
-    assert ws["DFn"]["winners"] == ["MOB-dyn", "MAD-CNN", "MNN"] and ws["DFn"]["runner_up"] is None
+    assert ws["DFn"]["winners"] == ["MAD-CNN", "MOB-dyn", "MNN"] and ws["DFn"]["runner_up"] is None  # rows' order
     # the causal filter delays everyone by cf - 1 samples
     w15 = {w["column"]: w for w in winners(results["rows"], "total", 15.0, "causal")}
     r15 = [r for r in results["rows"] if r["method"] == "MOB-dyn" and r["level"] == "total"
@@ -237,7 +262,7 @@ def test_winners_name_the_best_and_the_margin(results):
 
 def test_operating_points_of_every_method(results):
     ops = operating_points(results["rows"], max_fp=10)
-    assert [o["method"] for o in ops] == ["MOB-dyn", "MAD-CNN", "MNN"]
+    assert [o["method"] for o in ops] == ["MAD-CNN", "MOB-dyn", "MNN"]  # every method of the rows, in their order
     for o in ops:
         if o["reached"]:
             sweep = sorted((r for r in results["rows"] if r["method"] == o["method"] and r["level"] == "total"
@@ -257,7 +282,7 @@ def test_markdown_has_every_section(results, tmp_path):
                     "## Operating points (causal filter)", "## Goals", "## Winner per column",
                     "## Training time and streaming step time"):
         assert heading in md, heading
-    assert "Level 4 (highest)" in md and "| MOB-dyn | MAD-CNN | MNN |" in md.replace("Level | Metric | ", "")
+    assert "Level 4 (highest)" in md and "| MAD-CNN | MOB-dyn | MNN |" in md.replace("Level | Metric | ", "")
     assert "MOB-dyn" in md.split("## Winner per column")[1]
     p = write_markdown(tmp_path / "results.md", results)
     assert p.read_text() == md

@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from studies import compare, report
-from vsadyn import ConfigError
+from studies import compare, methods
+from vsadyn import ConfigError, metrics
 from vsadyn.sim import default_config
 
 
@@ -24,11 +24,11 @@ def quick_results(tmp_path_factory):
 def test_quick_comparison_writes_valid_results(quick_results):
     out, res = quick_results
     on_disk = json.loads((out / "results.json").read_text())
-    report.validate_results(on_disk)
+    metrics.validate_results(on_disk)
     assert on_disk == res
     assert set(on_disk["methods"]) == set(compare.METHODS)
     for name, m in on_disk["methods"].items():
-        assert m["kind"] == report.METHOD_KINDS[name]
+        assert m["kind"] == methods.KINDS_OF[name]
         assert m["train_s"] >= 0
     levels = {r["level"] for r in on_disk["rows"]}
     assert levels == {"4", "3", "2", "total"}

@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from studies import evaluate, report
+from studies import evaluate
+from vsadyn import metrics
 from vsadyn import ArmModel
 from vsadyn.sim import default_config, generate_dataset
 
@@ -34,7 +35,7 @@ def test_a_trained_checkpoint_is_evaluated_like_the_comparison(tiny, tmp_path, c
     res = evaluate.run(["--checkpoint", str(ck), "--data", str(ds.root), "--out", str(tmp_path / "ev"),
                         "--no-progress"])
     on_disk = json.loads((tmp_path / "ev" / "results.json").read_text())
-    report.validate_results(on_disk)
+    metrics.validate_results(on_disk)
     assert on_disk == res and set(res["methods"]) == {"M-CNN"}
     total = next(r for r in res["rows"] if r["level"] == "total" and r["cf_ms"] == 0.0 and r["cf_mode"] == "causal")
     events = sum(e["events"] for e in ds.files if e["split"] == "test_collision")

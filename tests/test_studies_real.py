@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from studies import real
-from studies.report import validate_results
+from vsadyn.metrics import validate_results
 
 
 def _real_path() -> Path | None:

@@ -9,8 +9,8 @@ import re
 import numpy as np
 import pytest
 
-from studies import compare, metrics, report, robustness
-from vsadyn import ArmModel
+from studies import compare, methods, robustness
+from vsadyn import ArmModel, Recording, metrics
 from vsadyn.dataset import load_dataset
 from vsadyn.sim import default_config
 
@@ -64,7 +64,7 @@ def test_writes_results_with_the_documented_keys(tiny):
     rows = res["rows"]
     groups = {}
     for r in rows:
-        assert set(report.ROW_FIELDS) | {"effect", "magnitude", "column"} <= set(r)
+        assert set(metrics.ROW_FIELDS) | {"effect", "magnitude", "column"} <= set(r)
         assert r["cf_mode"] == "causal" and r["cf_ms"] == cfg["operating_filters"][r["method"]]["cf_ms"]
         groups.setdefault((r["effect"], r["magnitude"], r["column"]), []).append(r)
     # one row per detector x world x column x level; reference rows have no retuned column
@@ -75,8 +75,8 @@ def test_writes_results_with_the_documented_keys(tiny):
         assert sorted((r["method"], r["level"]) for r in rs) == sorted((x, lv) for x in want
                                                                         for lv in ("4", "3", "2", "total"))
         # each world's rows are valid rows of the comparison's schema
-        report.validate_results({"schema": report.SCHEMA, "config": {},
-                                 "methods": {x: {"kind": report.METHOD_KINDS[x], "train_s": 0.0, "step_us": None}
+        metrics.validate_results({"schema": metrics.SCHEMA, "config": {},
+                                 "methods": {x: {"kind": methods.KINDS_OF[x], "train_s": 0.0, "step_us": None}
                                              for x in want},
                                  "rows": [_plain(r) for r in rs]})
         if c == "retuned":
@@ -109,7 +109,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
     model = ArmModel.load_json(out / "identified_model.json")
     det = compare.build_detector("MOB-const", model, default_config(), 0, True).fit(cal_ds.select("train_free"))
     cf = res["config"]["operating_filters"]["MOB-const"]["cf_ms"]
-    budget = report.MAX_FA_PER_HOUR_FREE
+    budget = metrics.MAX_FA_PER_HOUR_FREE
     for t in [t for t in res["retune"] if t["method"] == "MOB-const"]:
         ds = load_dataset(res["config"]["datasets"][f"{t['effect']} x{t['magnitude']:g}"])
         free = ds.select("train_free")
@@ -136,7 +136,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
             assert s == 1.0
         # the retuned test rows are that threshold's evaluation of the world's test data
         test = [r for lv in (4, 3, 2) for r in ds.select("test_collision", lv) + ds.select("test_free", lv)]
-        ev = metrics.evaluate_many([report.trace(r, det.score(r) > s) for r in test], test[0].fs, cf, "causal")
+        ev = metrics.evaluate_many([metrics.trace(r, det.score(r) > s) for r in test], test[0].fs, cf, "causal")
         row = next(r for r in res["rows"] if r["method"] == "MOB-const" and r["effect"] == t["effect"]
                    and r["magnitude"] == t["magnitude"] and r["column"] == "retuned" and r["level"] == "total")
         assert (row["DFn"], row["FA_free"], row["FA_collision"]) == (ev.DFn, ev.fa_free, ev.fa_collision)
@@ -148,12 +148,11 @@ def test_the_retune_picks_the_smallest_scale_within_the_budget():
     score = np.zeros(60000)
     score[[10000, 30000, 50000]] = [2.0, 1.5, 1.2]  # three spikes: the scale must clear the highest
 
-    class Rec:
-        label, contact_force, meta = None, None, {"split": "train_free"}
+    rec = Recording.from_arrays(np.zeros((score.size, 2)), fs=fs, meta={"split": "train_free"})
 
-    t = robustness.retune([(Rec(), score)], 1.0, fs, 0.0)
+    t = robustness.retune([(rec, score)], 1.0, fs, 0.0)
     assert t["retune_reached"] and t["threshold_scale"] == 2.0 and t["FA_per_hour_free_train"] == 0.0
-    t = robustness.retune([(Rec(), score * 100)], 1.0, fs, 0.0)
+    t = robustness.retune([(rec, score * 100)], 1.0, fs, 0.0)
     assert not t["retune_reached"] and t["threshold_scale"] == max(robustness.RETUNE_SCALES)
 
 

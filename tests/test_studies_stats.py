@@ -1,4 +1,4 @@
-"""Bootstrap intervals and paired differences (studies.stats) and their place in results.json and results.md."""
+"""Bootstrap intervals and paired differences (vsadyn.metrics.stats) and their place in results.json and results.md."""
 
 from __future__ import annotations
 
@@ -7,24 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from studies.report import (
-    build_results,
-    evaluate_grid,
-    load_results,
-    mean_over_seeds,
-    render_markdown,
-    rows_from_grid,
-    write_markdown,
-    write_results,
-)
-from studies.stats import (
+from studies.report import render_markdown, write_markdown
+from vsadyn.errors import ConfigError, DimensionError, NonFiniteError
+from vsadyn.metrics import build_results, evaluate_grid, load_results, mean_over_seeds, rows_from_grid, write_results
+from vsadyn.metrics.stats import (
     bootstrap_columns_ci,
     bootstrap_events_ci,
     bootstrap_mean_ci,
     paired_difference,
     paired_events_difference,
 )
-from vsadyn.errors import ConfigError, DimensionError, NonFiniteError
 
 #: repetitions of the coverage experiment, and the band its coverage must fall in
 COVERAGE_REPS = 200
@@ -207,8 +199,10 @@ def _row(method, level, cf, dfn, dd, fa, events=100):
 #: per method: DFn per seed at the 15 ms filter (the operating filter: 20 FA/h without it, 5-8 with it)
 SEED_DFN = {"MOB-dyn": [1, 2, 1], "Hybrid": [2, 1, 2], "MNN": [3, 8, 20], "KF": [30, 31, 29]}
 SEED_FA = {"MOB-dyn": [5.0, 5.0, 5.0], "Hybrid": [6.0, 4.0, 5.0], "MNN": [4.0, 8.0, 12.0], "KF": [1.0, 2.0, 3.0]}
-METHODS = {"MOB-dyn": {"train_s": 1.0, "step_us": 5.0}, "Hybrid": {"train_s": 9.0, "step_us": 50.0},
-           "MNN": {"train_s": 3.0, "step_us": 20.0}, "KF": {"train_s": 1.0, "step_us": 8.0}}
+METHODS = {"MOB-dyn": {"kind": "model-based", "train_s": 1.0, "step_us": 5.0},
+           "Hybrid": {"kind": "hybrid", "train_s": 9.0, "step_us": 50.0},
+           "MNN": {"kind": "learned", "train_s": 3.0, "step_us": 20.0},
+           "KF": {"kind": "model-based", "train_s": 1.0, "step_us": 8.0}}
 
 
 def _per_seed_rows():
@@ -286,7 +280,7 @@ def test_the_markdown_has_intervals_significance_and_the_learned_seed_spread(mul
     assert "vs MOB-dyn: not significant" in hyb
     spread = md.split("## Seed spread of the learned detectors")[1].split("## ")[0]
     names = [line.split("|")[1].strip() for line in spread.splitlines() if line.startswith("| ")][1:]
-    assert names == ["MNN", "Hybrid"]  # the learned and the hybrid, not MOB-dyn or KF
+    assert names == ["Hybrid", "MNN"]  # the hybrid and the learned (in the methods' order), not MOB-dyn or KF
     assert "| 3, 8, 20 | 3-20 |" in spread and "4.0, 8.0, 12.0" in spread
 
 

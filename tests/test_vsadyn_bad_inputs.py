@@ -76,7 +76,7 @@ CASES = [
      TimeAxisError, "expected strictly increasing time"),
     ("truncated file", _truncated, DataFileError, "truncated or corrupted"),
     ("corrupted manifest", lambda tmp: _manifest(tmp, '{"format": "vsadyn.Dataset", "fi'), DataFileError,
-     "corrupted manifest"),
+     "not a complete JSON dataset manifest"),
     ("foreign manifest", lambda tmp: _manifest(tmp, '{"format": "other"}'), DataFileError,
      "expected a vsadyn.Dataset manifest"),
     ("no manifest", lambda tmp: lambda: load_dataset(tmp / "nowhere"), DataFileError, "no dataset manifest"),

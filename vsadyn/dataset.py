@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +27,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigError, DataFileError
-from .fileio import atomic_write, atomic_write_json
+from .fileio import atomic_write, atomic_write_json, read_json
 from .recording import N_LEVELS, Recording, check_levels
 
 __all__ = ["SPLITS", "MANIFEST_FORMAT", "Dataset", "load_dataset", "read_manifest", "recording_bytes",
@@ -164,10 +163,7 @@ def read_manifest(root: Path) -> dict[str, Any]:
     mp = root / "manifest.json"
     if not mp.is_file():
         raise DataFileError(f"{mp}: no dataset manifest")
-    try:
-        m = json.loads(mp.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataFileError(f"{mp}: corrupted manifest (not JSON): {exc}") from exc
+    m = read_json(mp, "dataset manifest")
     if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT:
         raise DataFileError(f"{mp}: expected a {MANIFEST_FORMAT} manifest, got format "
                             f"{m.get('format') if isinstance(m, dict) else type(m).__name__!r}")

@@ -60,7 +60,6 @@ from __future__ import annotations
 import hashlib
 import importlib
 import inspect
-import json
 import math
 from pathlib import Path
 from typing import Any, Mapping
@@ -70,7 +69,7 @@ import pinocchio as pin
 
 from .detector import Detector, check_is_fitted
 from .errors import CheckpointError, ConfigError, DataFileError
-from .fileio import atomic_write_json
+from .fileio import atomic_write_json, read_json
 from .model import MODEL_FORMAT, TORQUE_MAP_FORMAT, ArmModel, Friction, TorqueMap
 
 __all__ = [
@@ -204,14 +203,7 @@ def read_header(path: str | Path) -> dict[str, Any]:
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{path}: cannot read detector file: {exc}") from exc
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: not a complete JSON detector file (truncated?): {exc}") from exc
+    return read_json(path, "detector file", CheckpointError)
 
 
 def load_detector(path: str | Path) -> Detector:

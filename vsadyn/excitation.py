@@ -11,13 +11,13 @@ with the joint velocity ``dq_i(t) = sum_l a_il cos(2 pi f l t) + b_il sin(2 pi f
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from .errors import ConfigError, DataFileError, DimensionError, NonFiniteError
+from .fileio import read_json
 
 __all__ = ["fourier_coefficients", "load_excitation"]
 
@@ -53,10 +53,7 @@ def load_excitation(path: str | Path) -> dict[str, Any] | None:
     p = Path(path)
     if not p.is_file():
         return None
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataFileError(f"{p}: not a readable excitation JSON file: {exc}") from exc
+    d = read_json(p, "excitation file")
 
     def check(e: Any, where: str) -> dict[str, Any]:
         if not isinstance(e, Mapping):

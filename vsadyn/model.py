@@ -28,7 +28,6 @@ thread-safe.
 from __future__ import annotations
 
 import copy
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError, DataFileError, DimensionError
-from .fileio import atomic_write_json
+from .fileio import atomic_write_json, read_json
 from .recording import check_levels
 
 __all__ = ["friction_law", "Friction", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
@@ -459,12 +458,7 @@ class ArmModel:
     def load_json(cls, path: str | Path) -> "ArmModel":
         """Load a model written by `save_json`; raises `DataFileError` for a bad file."""
         p = Path(path)
-        try:
-            d = json.loads(p.read_text())
-        except OSError as exc:
-            raise DataFileError(f"{p}: cannot read model file: {exc}") from exc
-        except json.JSONDecodeError as exc:
-            raise DataFileError(f"{p}: not a JSON model file (truncated?): {exc}") from exc
+        d = read_json(p, "model file")
         try:
             return cls.from_dict(d)
         except DataFileError as exc:

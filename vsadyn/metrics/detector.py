@@ -20,7 +20,6 @@ import numpy as np
 from ..errors import ConfigError, TimeAxisError
 from ..recording import Recording
 from .alarms import CF_MODES, PRE_ONSET_MS, RELEASE_MS, RESET_S, _check_mode
-from .evaluation import Evaluation
 from .grid import (
     MAX_FA_PER_HOUR_FREE,
     MAX_FA_PER_HOUR_STREAM,
@@ -73,6 +72,8 @@ class DetectorEvaluation:
         The level the operating point and the curve are taken at.
     windows : dict
         The evaluation's ``reset_s``, ``release_ms``, ``pre_onset_ms``.
+    scores : dict level -> list of ndarray, or None
+        Each recording's score (-inf where masked invalid), with ``keep_scores``.
     """
 
     method: str
@@ -88,6 +89,7 @@ class DetectorEvaluation:
     budget: float
     level: str
     windows: dict = field(default_factory=dict)
+    scores: dict | None = None
 
     def results(self, config: Mapping[str, Any] | None = None, info: Mapping[str, Any] | None = None,
                 **extra: Any) -> dict[str, Any]:
@@ -151,8 +153,8 @@ def recordings_by_level(recordings: Recording | Sequence[Recording] | Mapping[An
     return out
 
 
-def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_invalid: bool = True
-           ) -> tuple[float | None, dict[str, list], dict[str, list] | None]:
+def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_invalid: bool = True,
+           progress: bool = False) -> tuple[float | None, dict[str, list], dict[str, list] | None]:
     """Score once and decide: the decision threshold, the traces per level and the scores per level.
 
     With a decision threshold (`decision_threshold`), the decision is ``score >
@@ -160,7 +162,8 @@ def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_in
     scores are kept for the trade-off curve; without one, ``predict`` and no
     scores. With ``mask_invalid``, no decision is positive at a sample the
     recording marks invalid (``Recording.valid`` False: a dropped sample, the
-    drives off): a fault is never an alarm.
+    drives off): a fault is never an alarm. ``progress`` shows a bar over the
+    recordings.
 
     Returns
     -------
@@ -171,9 +174,17 @@ def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_in
     thr = decision_threshold(detector)
     traces: dict[str, list] = {}
     scores: dict[str, list] | None = None if thr is None else {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=sum(len(v) for v in recordings.values()), unit="rec",
+                   desc=f"{type(detector).__name__}: recordings")
     for lv, recs in recordings.items():
         traces[lv] = []
         for r in recs:
+            if bar is not None:
+                bar.update()
             if thr is None:
                 dec, sc = np.asarray(detector.predict(r), dtype=bool), None
             else:
@@ -189,6 +200,8 @@ def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_in
             traces[lv].append(trace(r, dec))
             if scores is not None:
                 scores.setdefault(lv, []).append((r, sc))
+    if bar is not None:
+        bar.close()
     return thr, traces, scores
 
 
@@ -208,6 +221,8 @@ def evaluate_detector(
     cf_max_ms: float | None = None,
     scales: Sequence[float] = SCALES,
     mask_invalid: bool = True,
+    keep_scores: bool = False,
+    progress: bool = False,
 ) -> DetectorEvaluation:
     """Evaluate a fitted detector on recordings: rows for every level and filter, the operating point, the curve.
 
@@ -245,6 +260,10 @@ def evaluate_detector(
         The trade-off curve's threshold scales.
     mask_invalid : bool
         No alarm at a sample the recording marks invalid (``Recording.valid``).
+    keep_scores : bool
+        Keep each recording's score in the result (``scores``), e.g. for a figure.
+    progress : bool
+        A progress bar over the recordings while they are scored.
 
     Returns
     -------
@@ -273,7 +292,7 @@ def evaluate_detector(
     kind = kind if kind in KINDS else "other"
     windows = {"reset_s": float(reset_s), "release_ms": float(release_ms), "pre_onset_ms": float(pre_onset_ms)}
 
-    thr, traces, scores = decide(detector, recs, mask_invalid)
+    thr, traces, scores = decide(detector, recs, mask_invalid, progress)
     grid = evaluate_grid(traces, fs, sweep, modes, merge_ms=merge_ms, **windows)
     rows = rows_from_grid(method, grid)
     top = TOTAL if len(recs) > 1 else next(iter(recs))
@@ -291,6 +310,7 @@ def evaluate_detector(
         pt = point(grid, cf_op, fa_key, top)
     else:
         crv = curve(scores, thr, fs, cf_op, fa_key, top, scales, **windows)
+    kept = None if not keep_scores or scores is None else {lv: [sc for _, sc in p] for lv, p in scores.items()}
     return DetectorEvaluation(method=method, kind=kind, fs=fs, grid=grid, rows=rows, operating_point=op,
                               threshold=thr, curve=crv, point=pt, fa_key=fa_key, budget=budget, level=top,
-                              windows=windows)
+                              windows=windows, scores=kept)

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from ..errors import ConfigError, DimensionError, NonFiniteError, SignalError, TimeAxisError
 from ..reference import ORACLE_K, oracle_decision
 from .alarms import (
-    CF_MODES,
     PRE_ONSET_MS,
     RELEASE_MS,
     RESET_S,
@@ -25,13 +24,12 @@ from .alarms import (
     _check_fs,
     _check_mode,
     _check_ms,
-    _check_reset,
     _merge_runs,
+    alarm_starts,
+    cf_samples,
     event_windows,
     events_from_labels,
     filtered_runs,
-    alarm_starts,
-    cf_samples,
     reset_samples,
     runs_from_decision,
 )

@@ -68,14 +68,7 @@ from .grid import (
     default_operating_points,
     level_order,
 )
-from .stats import (
-    LEVEL,
-    N_BOOT,
-    bootstrap_columns_ci,
-    bootstrap_events_ci,
-    paired_difference,
-    paired_events_difference,
-)
+from .stats import LEVEL, N_BOOT, bootstrap_columns_ci, bootstrap_events_ci, paired_difference, paired_events_difference
 
 __all__ = [
     "SCHEMA",

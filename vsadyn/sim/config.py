@@ -24,6 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from ..fileio import read_json
 from .effects import EFFECT_DEFAULTS, SESSION_DEFAULTS
 
 __all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "full_config", "load_scenario", "config_hash"]
@@ -245,12 +246,7 @@ def read_scenario_file(path: str | Path) -> dict[str, Any]:
     Raises `ConfigError` when the file is unreadable, not JSON or not an object.
     """
     p = Path(path)
-    try:
-        overrides = json.loads(p.read_text())
-    except OSError as exc:
-        raise ConfigError(f"scenario file {p}: cannot read: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"scenario file {p}: expected JSON: {exc}") from exc
+    overrides = read_json(p, "scenario file", ConfigError)
     if not isinstance(overrides, dict):
         raise ConfigError(f"scenario file {p}: expected a JSON object at top level")
     out = dict(overrides)

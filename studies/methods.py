@@ -1,0 +1,374 @@
+"""The registry of methods: each detector's name, family, factory and training data, written once.
+
+Every study (`studies.compare`, `studies.real`, `studies.madcnn_data`,
+`studies.robustness`, `studies.safety`, `studies.learning`) reads this one
+table instead of its own ``if name == ...`` chain. A method is built from a
+`Context`: what the study knows of its robot (an identified dynamic model, or
+a torque map of the robot's own model torque), what the robot reports
+(``reported_stiffness``), and how the learned detectors are trained (seed,
+epochs, channels, window spacing, threads).
+
+=================  ==============  ==========================================================================
+name               family          what it is
+=================  ==============  ==========================================================================
+MOB-const          model-based     link-side momentum observer (K_O = 50/s), constant threshold
+MOB-dyn            model-based     the same, CasADi-tuned dynamic threshold
+MOB-motor          model-based     motor-side (total momentum) observer from tau_m, dynamic threshold
+KF                 model-based     Kalman disturbance observer, dynamic threshold
+Res-const/-dyn     model-based     residual of a torque map of the robot's own model torque, constant / dynamic
+MAD-CNN ...        learned         MAD-CNN as published, its ablations, MNN, 1D-CNN
+Hybrid             hybrid          MAD-CNN with the identified observer's (or torque map's) residual as a channel
+Adaptive, ...      model-based     detectors that follow what the model misses (`observers.adaptive`)
+FM-Net             learned         a free-motion torque estimator's prediction error
+PI-Hybrid          hybrid          identified observer + learned residual correction + online compensation
+Oracle, ...        reference       the reference rows (true external torque, always on, never)
+=================  ==============  ==========================================================================
+
+`identify_arm` is the one identification of a study's arm (the DVSA arm with
+its springs, or a rigid arm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap
+
+__all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES",
+           "ESTIMATOR_INPUTS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
+           "kinds", "identify_arm"]
+
+#: what the free-motion estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
+ESTIMATOR_INPUTS = ("q", "dq", "dq_ref", "ddq_ref")
+#: the estimator's training epochs
+ESTIMATOR_EPOCHS = 15
+#: at most this many training windows of the estimator (an even stride through the free motion)
+ESTIMATOR_WINDOWS = 100_000
+#: what the online compensation follows on an arm with a dynamic model (every link's gravity columns)
+ADAPT_DYNAMIC = ("offset", "coulomb", "viscous", "spring", "gravity")
+
+
+@dataclass
+class Context:
+    """What a study passes to a method's factory: its robot and its training settings.
+
+    Attributes
+    ----------
+    model : ArmModel or None
+        The identified dynamic model (the model-based detectors, the hybrids).
+    torque_map : TorqueMap or None
+        A map of the robot's own model torque (a robot without a dynamic model of
+        its own); where given, the residual detectors and the hybrids use it.
+    observer_options : mapping
+        What the observers need of the robot, e.g. ``reported_stiffness`` (the
+        table the robot reports ``tau_J`` with); empty for a rigid robot.
+    noise_std : float, array or None
+        The oracle's joint-torque noise floor [N m].
+    seed : int
+        Training seed of the learned detectors.
+    epochs : int or None
+        The learned detectors' epochs (None: the published 30).
+    estimator_epochs : int
+        The free-motion estimator's epochs (FM-Net, PI-Hybrid).
+    learned_options : mapping
+        Further options of the learned detectors (``channels``, ``spacing_s``).
+    estimator_options : mapping
+        The estimator's ``spacing_s``, ``torque_signal`` (the torque it predicts,
+        FM-Net) and ``inputs``.
+    adapt : tuple of str
+        What the online compensation follows.
+    adaptive_threshold : str
+        The threshold of ``Adaptive``, ``KF-bias``, ``FM-Net`` and ``PI-Hybrid``.
+    residual_options : mapping
+        The torque-map residual detectors' options (the collision-free margins).
+    progress : bool
+        Training progress bars.
+    threads : int or None
+        Torch threads of the learned detectors (None: their default).
+    """
+
+    model: ArmModel | None = None
+    torque_map: TorqueMap | None = None
+    observer_options: Mapping[str, Any] = field(default_factory=dict)
+    noise_std: Any = None
+    seed: int = 0
+    epochs: int | None = None
+    estimator_epochs: int = ESTIMATOR_EPOCHS
+    learned_options: Mapping[str, Any] = field(default_factory=dict)
+    estimator_options: Mapping[str, Any] = field(default_factory=dict)
+    adapt: tuple[str, ...] = ADAPT_DYNAMIC
+    adaptive_threshold: str = "constant"
+    residual_options: Mapping[str, Any] = field(default_factory=dict)
+    progress: bool = False
+    threads: int | None = None
+
+    def with_(self, **changes: Any) -> "Context":
+        """A copy with ``changes``."""
+        return replace(self, **changes)
+
+    # -------------------------------------------------------------- what the factories read
+    def need_model(self, name: str) -> ArmModel:
+        if self.model is None:
+            raise ConfigError(f"{name}: needs the identified dynamic model of the arm")
+        return self.model
+
+    def need_map(self, name: str) -> TorqueMap:
+        if self.torque_map is None:
+            raise ConfigError(f"{name}: needs the identified torque map of the robot's model torque")
+        return self.torque_map
+
+    def source(self, name: str) -> ArmModel | TorqueMap:
+        """The residual's source: the torque map where given, else the dynamic model."""
+        if self.torque_map is not None:
+            return self.torque_map
+        return self.need_model(name)
+
+    def learned_kw(self) -> dict[str, Any]:
+        kw: dict[str, Any] = {"seed": self.seed, "progress": self.progress, "n_threads": self.threads,
+                              **dict(self.learned_options)}
+        if self.epochs is not None:
+            kw["epochs"] = self.epochs
+        return kw
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method of the registry.
+
+    Attributes
+    ----------
+    name : str
+        Its name in every table.
+    kind : str
+        Its family: ``"model-based"``, ``"learned"``, ``"hybrid"`` or ``"reference"``.
+    train : tuple of str
+        The protocol's splits it fits on (simulated data): ``"train_free"`` (collision-free
+        motion) and/or ``"train_collision"``.
+    note : str
+        What it is, in one line (the reports' method table).
+    build : callable Context -> detector
+        Its factory: a fresh, unfitted detector.
+    """
+
+    name: str
+    kind: str
+    train: tuple[str, ...]
+    note: str
+    build: Callable[[Context], Any]
+
+
+# --------------------------------------------------------------------------- factories
+def _observer(threshold: str, side: str = "link") -> Callable[[Context], Any]:
+    def build(ctx: Context) -> Any:
+        from observers import MomentumObserverDetector
+
+        opts = {} if side == "motor" else dict(ctx.observer_options)
+        return MomentumObserverDetector(ctx.need_model("momentum observer"), threshold=threshold, side=side, **opts)
+    return build
+
+
+def _kalman(ctx: Context) -> Any:
+    from observers import KalmanObserverDetector
+
+    return KalmanObserverDetector(ctx.need_model("KF"), threshold="dynamic", **dict(ctx.observer_options))
+
+
+def _residual(threshold: str) -> Callable[[Context], Any]:
+    def build(ctx: Context) -> Any:
+        from observers import ResidualDetector
+
+        return ResidualDetector(ctx.need_map("Res"), threshold=threshold, **dict(ctx.residual_options))
+    return build
+
+
+def _learned(name: str) -> Callable[[Context], Any]:
+    def build(ctx: Context) -> Any:
+        from learned import LearnedDetector
+
+        return LearnedDetector(model=name, **ctx.learned_kw())
+    return build
+
+
+def _hybrid(ctx: Context) -> Any:
+    from learned import HybridDetector
+
+    if ctx.torque_map is not None:
+        from observers import TorqueMapResidual
+
+        return HybridDetector(residual=TorqueMapResidual(ctx.torque_map), **ctx.learned_kw())
+    return HybridDetector(arm_model=ctx.need_model("Hybrid"), observer_options=dict(ctx.observer_options),
+                          **ctx.learned_kw())
+
+
+def _adaptive(threshold: str | None) -> Callable[[Context], Any]:
+    def build(ctx: Context) -> Any:
+        from observers import AdaptiveResidualDetector
+
+        return AdaptiveResidualDetector(ctx.source("Adaptive"), adapt=ctx.adapt,
+                                        threshold=ctx.adaptive_threshold if threshold is None else threshold,
+                                        **dict(ctx.observer_options))
+    return build
+
+
+def _bias_kalman(ctx: Context) -> Any:
+    from observers import BiasKalmanDetector
+
+    if ctx.torque_map is not None:
+        raise ConfigError("KF-bias: needs a dynamic model (the momentum); a torque map has none")
+    return BiasKalmanDetector(ctx.need_model("KF-bias"), threshold=ctx.adaptive_threshold,
+                              **dict(ctx.observer_options))
+
+
+def _estimator(ctx: Context) -> Any:
+    from learned import TorqueEstimator
+
+    opts = dict(ctx.estimator_options)
+    return TorqueEstimator(inputs=tuple(opts.get("inputs", ESTIMATOR_INPUTS)), n_points=8,
+                           spacing_s=float(opts.get("spacing_s", 0.005)), seed=ctx.seed, epochs=ctx.estimator_epochs,
+                           max_train_samples=ESTIMATOR_WINDOWS, progress=ctx.progress, n_threads=ctx.threads)
+
+
+def _fm_net(ctx: Context) -> Any:
+    from observers import AdaptiveResidualDetector
+
+    signal = str(dict(ctx.estimator_options).get("torque_signal", "tau_J"))
+    return AdaptiveResidualDetector(signal, correction=_estimator(ctx), adapt=(), threshold=ctx.adaptive_threshold,
+                                    kind="learned")
+
+
+def _pi_hybrid(ctx: Context) -> Any:
+    from observers import AdaptiveResidualDetector
+
+    return AdaptiveResidualDetector(ctx.source("PI-Hybrid"), correction=_estimator(ctx), adapt=ctx.adapt,
+                                    threshold=ctx.adaptive_threshold, kind="hybrid", **dict(ctx.observer_options))
+
+
+def _oracle(ctx: Context) -> Any:
+    if ctx.noise_std is None:
+        raise ConfigError("Oracle: needs the joint-torque noise floor (noise_std)")
+    return OracleDetector(ctx.noise_std)
+
+
+# --------------------------------------------------------------------------- the registry
+_FREE = ("train_free",)
+_COLL = ("train_collision",)
+#: the learned architectures of `learned.models` that run as methods of their own name
+LEARNED_ARCHITECTURES = ("MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN")
+_LEARNED_NOTES = {
+    "MAD-CNN": "as published (authors' code), causal preprocessing",
+    "M-CNN": "ablation: modular only",
+    "MD-CNN": "ablation: modular + dilation",
+    "MA-CNN": "ablation: modular + attention",
+    "AD-CNN": "ablation: joint input (no modularisation)",
+    "MNN": "Kim et al. 2021 baseline",
+    "1D-CNN": "Park et al. 2020 baseline",
+}
+
+_METHODS = [
+    Method("MOB-const", "model-based", _FREE, "link-side momentum observer (K_O = 50/s), constant threshold",
+           _observer("constant")),
+    Method("MOB-dyn", "model-based", _FREE, "link-side momentum observer, CasADi-tuned dynamic threshold",
+           _observer("dynamic")),
+    Method("MOB-motor", "model-based", _FREE, "motor-side (total momentum) observer from tau_m, dynamic threshold",
+           _observer("dynamic", side="motor")),
+    Method("KF", "model-based", _FREE, "Kalman disturbance observer, dynamic threshold", _kalman),
+    *[Method(n, "learned", _COLL, _LEARNED_NOTES[n], _learned(n)) for n in LEARNED_ARCHITECTURES],
+    Method("Hybrid", "hybrid", ("train_collision", "train_free"),
+           "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the "
+           "level-4 free motion", _hybrid),
+    Method("Res-const", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
+           "constant threshold", _residual("constant")),
+    Method("Res-dyn", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
+           "CasADi-tuned dynamic threshold", _residual("dynamic")),
+    Method("Adaptive", "model-based", _FREE, "momentum observer - online RLS of offset, friction, spring and gravity "
+           "terms (frozen around alarms), constant threshold", _adaptive(None)),
+    Method("Adaptive-state", "model-based", _FREE, "Adaptive with the state-dependent CasADi threshold (|q'|, "
+           "|q''_ref|, |tau|, friction reversal)", _adaptive("state")),
+    Method("KF-bias", "model-based", _FREE, "Kalman observer with an augmented bias state (frozen around alarms), "
+           "constant threshold", _bias_kalman),
+    Method("FM-Net", "learned", _FREE, "causal network predicting tau_J from the state history, trained on free "
+           "motion only; alarm on its prediction error", _fm_net),
+    Method("PI-Hybrid", "hybrid", _FREE, "identified momentum observer + learned residual correction (free motion "
+           "only) + online compensation, constant threshold", _pi_hybrid),
+    Method("Oracle", "reference", _FREE, "true external torque above 3 sigma of the joint-torque noise (reads "
+           "ground truth; learns nothing)", _oracle),
+    Method("Always-on", "reference", _FREE, "always positive (a trivial detector)", lambda ctx: AlwaysOn()),
+    Method("Never", "reference", _FREE, "never positive (a trivial detector)", lambda ctx: Never()),
+]
+
+#: every method by name, in the order tables list them
+REGISTRY: dict[str, Method] = {m.name: m for m in _METHODS}
+#: every method's name, in report order
+NAMES: tuple[str, ...] = tuple(REGISTRY)
+#: each method's family
+KINDS_OF: dict[str, str] = {m.name: m.kind for m in _METHODS}
+#: the detectors built to survive a world that differs from the model: adaptive model-based, free-motion learned
+ROBUST = ("Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid")
+
+
+def method(name: str, among: Sequence[str] | None = None) -> Method:
+    """The registry's entry of ``name``; `ConfigError` naming the choices for an unknown one."""
+    choices = NAMES if among is None else tuple(among)
+    if name not in REGISTRY or name not in choices:
+        raise ConfigError(f"method: expected one of {list(choices)}, got {name!r}")
+    return REGISTRY[name]
+
+
+def build(name: str, ctx: Context, among: Sequence[str] | None = None) -> Any:
+    """A fresh, unfitted detector of method ``name`` built from ``ctx`` (only among ``among`` if given)."""
+    return method(name, among).build(ctx)
+
+
+def kinds(names: Sequence[str]) -> dict[str, str]:
+    """The family of each name; a name the registry does not know is ``"other"`` (a user's own)."""
+    return {n: KINDS_OF.get(n, "other") for n in names}
+
+
+# --------------------------------------------------------------------------- identification
+def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path | None = None, *,
+                 rigid: bool = False, validation: Sequence[Recording] = (), true_model: ArmModel | None = None,
+                 noise_floor: Any = None) -> tuple[ArmModel, dict[str, Any]]:
+    """Identify a study's arm from collision-free recordings; validate it on held-out ones; save it.
+
+    Parameters
+    ----------
+    train : sequence of Recording
+        Collision-free motion (free motion and excitation).
+    nominal : ArmModel
+        The nominal model: the structure (and the initial guess) identification starts from.
+    out : path-like, optional
+        A folder: the model is saved as ``out/identified_model.json``.
+    rigid : bool
+        A rigid arm (``identification.identify_rigid``: base parameters by weighted
+        least squares with Coulomb + viscous friction) instead of the DVSA arm with
+        its springs (``identification.identify``).
+    validation : sequence of Recording
+        Held-out collision-free recordings.
+    true_model, noise_floor
+        The simulator's true arm and the torque noise floor [N m], where known (the
+        DVSA arm's validation reports the error against them).
+
+    Returns
+    -------
+    model : ArmModel
+    info : dict
+        The DVSA arm's validation (`identification.IdentificationResult.validate`), or for
+        a rigid arm the method, the fit's information and the held-out validation.
+    """
+    if rigid:
+        from identification import identify_rigid
+
+        res = identify_rigid(list(train), nominal, method="wls", friction=True)
+        info: dict[str, Any] = {"method": "identification.identify_rigid (wls, Coulomb + viscous joint friction)",
+                                "fit": res.info, "held_out": res.validate(list(validation)) if validation else None}
+    else:
+        from identification import identify
+
+        res = identify(list(train), nominal)
+        info = res.validate(list(validation), true_model=true_model, noise_floor=noise_floor)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        res.model.save_json(Path(out) / "identified_model.json")
+    return res.model, info
