@@ -8,8 +8,11 @@ of ISO/TS 15066, `vsadyn.sim.body`) are replayed at every stiffness level
 (1-4), body region (free: transient; backed by a wall: clamped), detector and
 reaction (`vsadyn.sim.reactions`). Each detector is fitted as in
 `studies.compare` (the model-based ones on the identified model) and armed at
-the true contact start; its alarm (after a causal continuous filter of
-``--cf-ms``) starts the reaction ``latency`` later. As every detector is
+the true contact start; its alarm starts the reaction ``latency`` later. The
+alarms are the comparison's (`vsadyn.metrics`: the causal continuous filter at
+the detector's operating filter or ``--cf-ms``, each alarm held ``--reset-s``),
+and the detection is the first alarm that starts at or after the contact (a
+false alarm raised before it and still held does not count). As every detector is
 causal, each impact is simulated open loop once, the detectors run on its
 recording (their batch ``predict``), and the simulation branches from the
 saved state at each alarm plus latency (`vsadyn.sim.impact`; a test checks
@@ -33,7 +36,7 @@ Run
 
     python -m studies.safety --out runs/safety [--quick] [--detectors MOB-dyn MAD-CNN ...]
         [--reactions none stop soften ...] [--regions hand chest ...] [--contacts transient clamped]
-        [--levels 1 2 3 4] [--impacts N] [--seed N] [--cf-ms 0] [--latency-ms 2] [--data DIR]
+        [--levels 1 2 3 4] [--impacts N] [--seed N] [--cf-ms 0] [--reset-s 1] [--latency-ms 2] [--data DIR]
         [--backend local|ray --workers N]
 
 Outputs in ``--out``: ``results.json`` (``rows``: one per detector x reaction
@@ -54,6 +57,7 @@ from vsadyn import ConfigError, __version__
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector_io import from_jsonable, load_detector
 from vsadyn.fileio import atomic_write_json, atomic_write_text
+from vsadyn.metrics import RESET_S
 from vsadyn.sim import config_hash, default_config
 from vsadyn.sim.body import CONTACTS, ISO_TS_15066, body_region
 from vsadyn.sim.impact import ImpactSimulator, safety_config, sample_impacts
@@ -61,7 +65,6 @@ from vsadyn.sim.reactions import REACTIONS, parse_reaction
 
 from . import compare, report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .metrics import cf_samples, continuous_filter
 
 __all__ = ["DETECTORS", "REFERENCE", "run", "main", "fit_cell", "impact_cell", "summarise", "sensitivity"]
 
@@ -86,14 +89,15 @@ SCALE = 0.25
 
 # ------------------------------------------------------------------ cells
 def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool, folder: str,
-             threads: int) -> dict[str, Any]:
+             threads: int, reset_s: float = RESET_S) -> dict[str, Any]:
     """Fit method ``name`` of `studies.compare` on its training splits of the seed ``prep`` describes, find its
     operating filter as the comparison does, and save it.
 
     The operating filter is the shortest causal filter with at most 10 false alarms per 45 min of free
-    motion on the seed's test data (`studies.report.operating_points`, every level; the longest of the
-    sweep, ``reached: false``, where none has). Returns ``name``, the saved file's ``path`` and ``info``
-    (kind, training time, the operating filter and, for a learned detector, whether it learned anything).
+    motion on the seed's test data (`studies.report.operating_points`, every level, alarms held ``reset_s``
+    seconds; the longest of the sweep, ``reached: false``, where none has). Returns ``name``, the saved file's
+    ``path`` and ``info`` (kind, training time, the operating filter and, for a learned detector, whether it
+    learned anything).
     """
     data = compare._seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
@@ -102,7 +106,7 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     train = [r for s in spec.train for r in data["split"](s)]
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
-    res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {})
+    res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)})
     op = report.operating_points(res["rows"])[0]
     info = {k: v for k, v in res["info"].items() if k != "step_us"}
     info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(compare.SWEEP_MS[-1]),
@@ -111,12 +115,6 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     path.parent.mkdir(parents=True, exist_ok=True)
     det.save(path)
     return {"name": name, "path": str(path), "info": info}
-
-
-def _first_alarm(decision: np.ndarray, start: int) -> tuple[int, bool]:
-    """The first filtered positive at or after ``start`` (-1: none) and whether one came before."""
-    after = np.flatnonzero(decision[start:])
-    return (int(after[0]) + start if after.size else -1), bool(np.any(decision[:start]))
 
 
 def _event_metrics(force: np.ndarray, peak: np.ndarray, energy: np.ndarray, fs: float, limit: float,
@@ -131,18 +129,20 @@ def _event_metrics(force: np.ndarray, peak: np.ndarray, energy: np.ndarray, fs: 
 def impact_cell(seed: int, n_impacts: int, level: int, regions: Sequence[str], contacts: Sequence[str],
                 detectors: Sequence[tuple[str, str, float]], isolation: str, reactions: Sequence[str],
                 delays_ms: Sequence[float], cfg: Mapping[str, Any], safety: Mapping[str, Any],
-                traces_for: str | None) -> dict[str, Any]:
+                traces_for: str | None, reset_s: float = RESET_S) -> dict[str, Any]:
     """Every region x contact of one stiffness level: the open loop, the detectors' alarms, the branches.
 
     ``detectors`` are (name, saved file, causal filter [ms]) triples; ``isolation`` the saved
-    observer whose residual directs the reflex. Returns per ``region/contact``
+    observer whose residual directs the reflex; a detector's alarm is the first that starts at or
+    after the contact (`vsadyn.sim.impact.ImpactSimulator.first_alarms`, alarms held ``reset_s``
+    seconds: what the detector in the loop raises). Returns per ``region/contact``
     the per-impact values of every (source, reaction), ``source`` a detector,
     `REFERENCE` or ``Oracle+<d>ms`` of the delay sweep; and, for the region key
     ``traces_for``, the force traces of impact 0 under each reaction.
     """
     setups = sample_impacts(seed, n_impacts, cfg, safety)
     dets = {name: load_detector(path) for name, path, _ in detectors}
-    n_cf = {name: cf_samples(cf, float(cfg["controller"]["rate"])) for name, _, cf in detectors}
+    cf_ms = {name: float(cf) for name, _, cf in detectors}
     iso = load_detector(isolation)
     acting = [r for r in reactions if parse_reaction(r).acts]
     out: dict[str, Any] = {}
@@ -159,12 +159,8 @@ def impact_cell(seed: int, n_impacts: int, level: int, regions: Sequence[str], c
             alarms: dict[str, np.ndarray] = {}
             pre: dict[str, np.ndarray] = {}
             for name, det in dets.items():
-                a, p = np.full(S, -1), np.zeros(S, dtype=bool)
-                for j, rec in enumerate(recs):
-                    dec = continuous_filter(det.predict(rec), n_cf[name])
-                    k, p[j] = _first_alarm(dec, int(start[j]) - nw)
-                    a[j] = -1 if k < 0 else k + nw
-                alarms[name], pre[name] = a, p
+                alarms[name], pre[name] = sim.first_alarms(ol, [det.predict(rec) for rec in recs],
+                                                           cf_ms=cf_ms[name], reset_s=reset_s)
             for d in delays_ms:
                 key = REFERENCE if d == 0 else f"{REFERENCE}+{d:g}ms"
                 alarms[key] = start + int(round(d * fs / 1000.0))
@@ -361,7 +357,8 @@ def write_markdown(path: Path, results: Mapping[str, Any]) -> None:
             + ", ".join(f"{n} {v:g} ms" + ("" if results["detectors"][n].get("reached", True) else " (budget not met)")
                         for n, v in a["cf_ms_per_detector"].items()))
     L = [f"# Safety study: the force a person feels (seed {a['seed']}{', --quick' if a['quick'] else ''})", "",
-         f"{a['impacts']} seeded impacts per level and region; detectors armed at the contact start, {filt}; "
+         f"{a['impacts']} seeded impacts per level and region; detectors armed at the contact start (the first "
+         f"alarm that starts there or later, alarms held {a.get('reset_s', RESET_S):g} s), {filt}; "
          f"actuation latency {a['latency_ms']:g} ms; simulated DVSA arm (the ideal world), ISO/TS 15066 Annex A "
          "body regions (transient: twice the quasi-static permissible force); the detectors trained on the paper's "
          f"protocol at scale {a['scale']:g}. Every number is measured by this run.", ""]
@@ -499,6 +496,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--cf-ms", type=float, default=None,
                    help="one causal continuous filter for every detector [ms] (default: each detector's operating "
                         "filter, found as in studies.compare)")
+    p.add_argument("--reset-s", type=float, default=RESET_S,
+                   help="how long an alarm holds [s] (the comparison's, for the operating filters and the alarms)")
     p.add_argument("--latency-ms", type=float, default=None,
                    help="actuation latency from the alarm to the reaction [ms] (the safety config's, 2 ms)")
     p.add_argument("--data", "--cache", dest="data", default=None,
@@ -548,6 +547,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     if a.cf_ms is not None and not (math.isfinite(a.cf_ms) and a.cf_ms >= 0):
         p.error(f"--cf-ms: expected a filter length >= 0 ms, got {a.cf_ms}")
+    if not (math.isfinite(a.reset_s) and a.reset_s > 0):
+        p.error(f"--reset-s: expected a positive reset time [s], got {a.reset_s}")
     if a.latency_ms is not None and not (math.isfinite(a.latency_ms) and a.latency_ms >= 1.0):
         p.error(f"--latency-ms: expected at least one control period (1 ms), got {a.latency_ms}")
     return a
@@ -568,7 +569,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     progress = a.progress
     fit_names = list(dict.fromkeys([*a.detectors, ISOLATION]))
     prep = compare.prepare_seed(a.seed, cfg, fit_names, scale, a.quick, out, data_root, progress=progress)
-    fitted = run_cells(fit_cell, [(prep, n, cfg, a.quick, str(out / "detectors"), opts["threads"])
+    fitted = run_cells(fit_cell, [(prep, n, cfg, a.quick, str(out / "detectors"), opts["threads"], a.reset_s)
                                   for n in fit_names], progress=progress, desc="fitting detectors", **opts)
     compare._seed_data.cache_clear()
     by_name = {f["name"]: f for f in fitted}
@@ -579,7 +580,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     for n in a.detectors:
         by_name[n]["info"]["cf_ms"] = cf[n]
     cells_in = [(a.seed, a.impacts, lv, a.regions, a.contacts, [(n, by_name[n]["path"], cf[n]) for n in a.detectors],
-                 by_name[ISOLATION]["path"], a.reactions, delays, cfg, safety, trace_key) for lv in a.levels]
+                 by_name[ISOLATION]["path"], a.reactions, delays, cfg, safety, trace_key, a.reset_s)
+                for lv in a.levels]
     res = run_cells(impact_cell, cells_in, progress=progress, desc="impacts per level", **opts)
     cells = dict(zip(a.levels, res))
     rows = summarise(cells, a.detectors, a.reactions)
@@ -592,7 +594,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "schema": 1, "study": "safety", "version": __version__,
         "arguments": {"seed": a.seed, "quick": a.quick, "impacts": a.impacts, "detectors": a.detectors,
                       "reactions": a.reactions, "regions": a.regions, "contacts": a.contacts, "levels": a.levels,
-                      "cf_ms": a.cf_ms, "cf_ms_per_detector": cf, "latency_ms": latency_ms, "delays_ms": delays, "scale": scale},
+                      "cf_ms": a.cf_ms, "cf_ms_per_detector": cf, "reset_s": a.reset_s, "latency_ms": latency_ms,
+                      "delays_ms": delays, "scale": scale},
         "config_hash": config_hash(cfg), "safety_config": safety,
         "regions": {r: dict(ISO_TS_15066[r]) for r in a.regions},
         "detectors": {n: by_name[n]["info"] for n in a.detectors},

@@ -7,7 +7,15 @@ import json
 import numpy as np
 import pytest
 
-from vsadyn import ConfigError
+from vsadyn import ConfigError, DimensionError
+from vsadyn.metrics import (
+    RESET_S,
+    alarm_starts,
+    cf_samples,
+    filtered_runs,
+    reset_samples,
+    runs_from_decision,
+)
 from vsadyn.sim import nominal_arm
 from vsadyn.sim.body import ISO_TS_15066, BodyRegion, body_region
 from vsadyn.sim.impact import ImpactSimulator, safety_config, sample_impacts
@@ -108,15 +116,24 @@ def test_reaction_none_in_the_loop_equals_the_open_loop(impacts, detector, clamp
         assert np.array_equal(getattr(inl, name), getattr(ol, name)), name  # ... and nothing changed, bit for bit
 
 
+def _evaluation_alarm(decision, fs, cf_ms, reset_s, armed_from):
+    """The first alarm of the evaluation (`vsadyn.metrics.alarm_starts`) that starts at ``armed_from`` or later."""
+    starts = alarm_starts(*filtered_runs(*runs_from_decision(decision), cf_samples(cf_ms, fs), "causal"),
+                          reset_samples(reset_s, fs))
+    after = starts[starts >= armed_from]
+    return int(after[0]) if after.size else -1
+
+
 def test_branching_from_the_saved_state_equals_the_in_loop_run(impacts, detector, clamped):
     sim, ol = clamped
     recs = sim.recordings(ol)
     alarms = []
     for j, rec in enumerate(recs):  # the detector's batch decisions on the open-loop recording
-        dec = detector.predict(rec)
-        k = np.flatnonzero(dec[ol.contact_start[j] - sim.n_w:])[0] + ol.contact_start[j]
-        alarms.append(k)
+        k = _evaluation_alarm(detector.predict(rec), sim.fs, 0.0, RESET_S, ol.contact_start[j] - sim.n_w)
+        alarms.append(k + sim.n_w)
     alarms = np.asarray(alarms)
+    got, _ = sim.first_alarms(ol, [detector.predict(rec) for rec in recs])
+    assert np.array_equal(got, alarms)
     for reaction in ("stop", "soften+stop", "zero_g"):
         inl = sim.run(reactions=reaction, streams=[detector.stream() for _ in impacts])
         assert np.array_equal(inl.alarm, alarms)
@@ -124,6 +141,51 @@ def test_branching_from_the_saved_state_equals_the_in_loop_run(impacts, detector
         for name in ("force", "force_peak", "tau_m", "q", "theta", "body_energy"):
             assert np.array_equal(getattr(br, name), getattr(inl, name)), (reaction, name)
         assert not np.array_equal(inl.tau_m, ol.tau_m)  # the reaction did act
+
+
+class _Replay:
+    """A detector stream that replays given raw decisions, one per recorded sample."""
+
+    def __init__(self, decision: np.ndarray) -> None:
+        self.decision, self.k = decision, 0
+
+    def step(self, sample) -> bool:
+        self.k += 1
+        return bool(self.decision[self.k - 1])
+
+
+def test_the_in_loop_alarm_is_the_evaluations_first_alarm_start_after_the_contact(impacts, detector, clamped):
+    """A false alarm just before the contact, still held, does not detect it: the first alarm that starts at
+    or after the contact does (the evaluation's rule), in the loop, in `first_alarms` and in the branch."""
+    sim, ol = clamped
+    cf_ms, reset_s = 3.0, 0.1
+    recs = sim.recordings(ol)
+    decisions = []
+    for j, rec in enumerate(recs):
+        dec = np.asarray(detector.predict(rec), dtype=bool).copy()
+        c = int(ol.contact_start[j]) - sim.n_w
+        dec[:c] = False
+        dec[c - 60:c - 30] = True  # a false alarm 60 ms before the contact, held 100 ms
+        dec[c + 5:c + 150] = True  # and a detector that is on from 5 ms after the contact
+        decisions.append(dec)
+    want = np.array([_evaluation_alarm(d, sim.fs, cf_ms, reset_s, int(ol.contact_start[j]) - sim.n_w) + sim.n_w
+                     for j, d in enumerate(decisions)])
+    n = cf_samples(cf_ms, sim.fs)
+    hold_end = ol.contact_start - 60 + (n - 1) + reset_samples(reset_s, sim.fs)
+    assert np.array_equal(want, hold_end)  # the first alarm after the false one's hold, not the first positive
+    got, before = sim.first_alarms(ol, decisions, cf_ms=cf_ms, reset_s=reset_s)
+    assert np.array_equal(got, want) and np.all(before)
+    inl = sim.run(reactions="stop", streams=[_Replay(d) for d in decisions], cf_ms=cf_ms, reset_s=reset_s)
+    assert np.array_equal(inl.alarm, want) and np.array_equal(inl.react_at, want + sim.latency_n)
+    br = sim.run(src=range(len(impacts)), reactions="stop", react_at=want + sim.latency_n, branch=ol)
+    for name in ("force", "force_peak", "tau_m", "q", "theta", "body_energy"):
+        assert np.array_equal(getattr(br, name), getattr(inl, name)), name
+    with pytest.raises(ConfigError, match="reset_s: expected a positive duration"):
+        sim.run(streams=[_Replay(d) for d in decisions], reset_s=0.0)
+    with pytest.raises(DimensionError, match=r"decisions: expected one per run \(3\), got 1"):
+        sim.first_alarms(ol, decisions[:1])
+    with pytest.raises(DimensionError, match=r"decisions\[0\]: expected shape"):
+        sim.first_alarms(ol, [d[:-1] for d in decisions])
 
 
 def test_no_reaction_acts_before_the_alarm_plus_latency(impacts, detector, clamped):
@@ -222,6 +284,7 @@ def test_safety_study_quick_command(tmp_path, capsys):
     (["--detectors", "Oracle"], "--detectors"),
     (["--levels", "5"], "--levels"),
     (["--latency-ms", "0.5"], "--latency-ms"),
+    (["--reset-s", "0"], "--reset-s: expected a positive reset time"),
 ])
 def test_safety_study_refuses_bad_options(argv, msg, capsys, tmp_path):
     from studies import safety

@@ -3,8 +3,10 @@
 - `config`: every assumed number of the simulated arm (`DEFAULT_CONFIG`, scenario files);
 - `arm`: the nominal and the "true" `vsadyn.ArmModel` (`nominal_arm`, `true_arm`);
 - `simulator`: the batched closed-loop integrator (`Scenario`, `simulate`, `integrate`);
+- `integrator`: the RK4 step every simulation here takes (`rk4_step`);
 - `sensors`, `controller`, `contact`, `motion`: encoders, torque report and noise; the
-  gain-scheduled PID; the operator's collisions; point-to-point and Fourier references;
+  gain-scheduled PID (`pid_torque`, one control period); the operator's collisions;
+  point-to-point and Fourier references;
 - `body`, `reactions`, `impact`: the second contact model (a link hitting an ISO/TS 15066 body
   region), the safety reactions after an alarm, and the impact simulator with the detector and
   the reaction in the loop (`ImpactSimulator`, `sample_impacts`);

@@ -48,6 +48,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import ConfigError
+from .integrator import rk4_step
 
 __all__ = ["ISO_TS_15066", "CONTACTS", "BodyRegion", "body_region", "contact_point", "contact_jacobian",
            "link_normal", "link_contact"]
@@ -132,9 +133,9 @@ class BodyRegion:
     def free_vibration(self, x0: float, v0: float, duration: float, rate: float = 20000.0,
                        bilateral: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The body's mass on its skin against a fixed surface from compression ``x0`` [m] and velocity
-        ``v0`` [m/s] (toward the surface when positive); fixed-step RK4 at ``rate`` [Hz]. ``bilateral``:
-        held in contact, ``m x'' = -k x (1 + 3/2 alpha x')``; else the contact law `force` (the mass
-        leaves the surface). Returns the times [s] and the compressions [m]."""
+        ``v0`` [m/s] (toward the surface when positive); fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`)
+        at ``rate`` [Hz]. ``bilateral``: held in contact, ``m x'' = -k x (1 + 3/2 alpha x')``; else the
+        contact law `force` (the mass leaves the surface). Returns the times [s] and the compressions [m]."""
         if not (duration > 0 and rate > 0):
             raise ConfigError(f"free_vibration: expected duration > 0 and rate > 0, got {duration}, {rate}")
         n = int(round(duration * rate))
@@ -148,8 +149,7 @@ class BodyRegion:
         xs = np.empty(n + 1)
         xs[0] = y[0]
         for i in range(n):
-            k1 = f(y); k2 = f(y + 0.5 * h * k1); k3 = f(y + 0.5 * h * k2); k4 = f(y + h * k3)
-            y = y + (h / 6.0) * (k1 + 2 * (k2 + k3) + k4)
+            y = rk4_step(f, y, h)
             xs[i + 1] = y[0]
         return np.arange(n + 1) * h, xs
 

@@ -21,12 +21,19 @@ the alarm. `ImpactSimulator.run` therefore has three uses:
 
 - ``run()``: the open loop (reaction ``none``), saving the state of every sample;
 - ``run(..., streams=...)``: the true in-loop run, a detector stream stepped on
-  every sample and its alarm (after a causal continuous filter, armed at the
-  true contact start) starting the reaction ``latency`` later;
+  every sample and the evaluation's causal filter and alarm
+  (`vsadyn.metrics.AlarmFilter`) on its decisions; armed at the true contact
+  start, the first alarm that starts there or later starts the reaction
+  ``latency`` later;
 - ``run(..., react_at=..., branch=open_loop)``: each run continued from the
   open loop's saved state at its reaction sample (bit-identical to the in-loop
   run; what the safety study uses, as a detector's alarms come from its batch
-  ``predict`` on the open-loop recording).
+  ``predict`` on the open-loop recording, `ImpactSimulator.first_alarms`).
+
+The laws are those of the closed-loop simulator, called, not copied: the
+PID's command is `vsadyn.sim.controller.pid_torque`, the reactions'
+`vsadyn.sim.reactions`, and each period is integrated by
+`vsadyn.sim.integrator.rk4_step` on the arm's and the body's states together.
 """
 
 from __future__ import annotations
@@ -39,15 +46,18 @@ import numpy as np
 
 from .. import __version__, twolink
 from ..errors import ConfigError, DimensionError
+from ..metrics import RESET_S, AlarmFilter, alarm_starts, cf_samples, filtered_runs, reset_samples, \
+    runs_from_decision
 from ..model import ArmModel
 from ..recording import N_LEVELS, Recording, Sample
 from .arm import nominal_arm, true_arm
 from .body import BodyRegion, contact_jacobian, contact_point, link_contact, link_normal
 from .config import full_config, merge_config
-from .controller import GainScheduledPID
+from .controller import GainScheduledPID, pid_torque, saturate
 from .effects import smoothstep
+from .integrator import rk4_step
 from .motion import point_to_point_reference
-from .reactions import Reaction, parse_reaction
+from .reactions import Reaction, parse_reaction, retract_torque, stop_torque, zero_g_torque
 from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
 from .simulator import PlantDynamics
 
@@ -335,8 +345,8 @@ class ImpactSimulator:
     # ----------------------------------------------------------- the loop
     def run(self, src: Sequence[int] | None = None, reactions: Sequence[str | Reaction] | str | None = None,
             react_at: Sequence[int] | None = None, directions: np.ndarray | None = None,
-            streams: Sequence[Any] | None = None, cf_samples: int = 0, branch: ImpactRun | None = None,
-            save_states: bool = False, energy: bool = False) -> ImpactRun:
+            streams: Sequence[Any] | None = None, cf_ms: float = 0.0, reset_s: float = RESET_S,
+            branch: ImpactRun | None = None, save_states: bool = False, energy: bool = False) -> ImpactRun:
         """Integrate runs of the batch's impacts (see the module docstring).
 
         Parameters
@@ -350,10 +360,19 @@ class ImpactSimulator:
         directions : ndarray, shape (B, 2), optional
             The reflex's direction per run (the external torque's estimate; normalised here).
         streams : sequence, optional
-            One detector stream per run (``step(Sample) -> bool``): its decision,
-            after a causal continuous filter of ``cf_samples`` samples and armed from
-            the first sample in contact, raises the alarm; the reaction starts
-            ``latency`` later.
+            One detector stream per run (``step(Sample) -> bool``), stepped on every
+            recorded sample (from the end of the warm-up); its raw decision goes
+            through the evaluation's causal filter and alarm (`vsadyn.metrics.AlarmFilter`).
+            The detector is armed from the first sample in contact: the first alarm
+            that *starts* there or later is the run's alarm (one raised before the
+            contact and still held does not count, as in the evaluation), and the
+            reaction starts ``latency`` later. `first_alarms` finds the same sample
+            from the recording's batch decisions.
+        cf_ms : float
+            The continuous filter's length [ms] (0: none); with ``streams``.
+        reset_s : float
+            How long an alarm holds [s] (the evaluation's `vsadyn.metrics.RESET_S` by default);
+            with ``streams``.
         branch : ImpactRun, optional
             An open-loop run of this batch with ``save_states``: each run starts from
             its saved state at its ``react_at`` sample (``src`` indexes that run's runs).
@@ -396,8 +415,7 @@ class ImpactSimulator:
         cfg, N, fs, nsub, h = self.cfg, self.N, self.fs, self.nsub, self.h
         L = self.level
         dyn = PlantDynamics(self.plant, friction=self.friction)
-        gains = self.ctrl.gains  # (2 joints, 4 levels, [kp, ki, kd, kt])
-        ji = np.arange(2)[:, None]
+        ctrl = self.ctrl
         thd_L, tff_L = (a[:, :, imp] for a in self.plans[L])
         thd_1, tff_1 = (a[:, :, imp] for a in self.plans[1])
         qr, dqr, ddqr = self.q_r[:, :, imp], self.dq_r[:, :, imp], self.ddq_r[:, :, imp]
@@ -426,12 +444,18 @@ class ImpactSimulator:
             tau_e = -f * np.einsum("xjb,xb->jb", J, normal)
             return f, tau_e, pen, s, normal
 
-        def deriv(x: np.ndarray, b: np.ndarray, tau: np.ndarray, K: np.ndarray) -> tuple:
+        stage_forces: list[np.ndarray] = []
+
+        def deriv(xb: tuple[np.ndarray, np.ndarray], tau: np.ndarray, K: np.ndarray) -> tuple:
+            """d/dt of the arm's state (4, 2, B) and the body's (4, B) under motor torque ``tau`` and
+            stiffness ``K`` (2, B); the body's force at each evaluation goes to ``stage_forces``."""
+            x, b = xb
             f, tau_e, _, _, normal = contact(x, b)
+            stage_forces.append(f)
             dx = dyn.derivative(x, tau, K, zeros, zeros, zeros, tau_e=tau_e)
             if not body or clamped:
-                return dx, np.zeros_like(b), f
-            return dx, np.concatenate([b[2:4], (f / mb) * normal]), f
+                return dx, np.zeros_like(b)
+            return dx, np.concatenate([b[2:4], (f / mb) * normal])
 
         # the initial state, as the main simulator's: on the reference, the springs pre-deflected by gravity
         q0, dq0 = qr[0], dqr[0]
@@ -472,7 +496,8 @@ class ImpactSimulator:
                 arr[:k0] = branch.readings[name][:k0][:, :, src]
         alarm = np.full(B, -1, dtype=np.int64)
         armed = np.zeros(B, dtype=bool)
-        count = np.zeros(B, dtype=np.int64)
+        # the evaluation's filter and alarm per run, stepped on every sample the detector decides
+        alarm_filters = None if streams is None else [AlarmFilter(fs, cf_ms, reset_s) for _ in range(B)]
         start = np.full(B, -1, dtype=np.int64)  # first sample in contact
         if branch is not None:
             start[:] = branch.contact_start[src]
@@ -480,7 +505,6 @@ class ImpactSimulator:
         # the reaction's state per run
         hold_q = np.zeros((2, B)); hold_th = np.zeros((2, B)); held = np.zeros(B, dtype=bool)
         work = np.zeros(B)
-        cf_n = max(1, int(cf_samples))
         is_track, is_stop = mode == "track", mode == "stop"
         is_reflex, is_zero = mode == "reflex", mode == "zero_g"
         t_rec = (np.arange(N) - self.n_w) / fs
@@ -513,7 +537,7 @@ class ImpactSimulator:
             act = (k_r >= 0) & (k >= k_r)
             soft = act & soften
             lvl = np.where(soft, 1, L)
-            g = gains[ji, np.broadcast_to(lvl - 1, (2, B))]  # (2, B, 4)
+            g = ctrl.gains_at(np.broadcast_to(lvl - 1, (2, B)))  # (2, B, 4)
             # holds start now (stop) or when the reflex ends
             start_hold = act & ((is_stop & (k == k_r)) | (is_reflex & (k == k_r + self.reflex_n)))
             if np.any(start_hold):
@@ -527,28 +551,26 @@ class ImpactSimulator:
             q_ref = qr[k].copy()
             dq_ref = np.where(track, dqr[k], 0.0)
             ddq_ref = np.where(track, ddqr[k], 0.0)
-            integral = np.where(track, np.clip(integral + (q_ref - qm) * self.ctrl.dt, -self.ctrl.integral_limit,
-                                               self.ctrl.integral_limit), integral)
-            tau = (tff + g[..., 0] * (thd - thm) + g[..., 1] * integral + g[..., 2] * (dqr[k] - vth)
-                   + g[..., 3] * (vq - vth))
-            if not np.all(track):
+            # the PID on the tracking runs' integrals (a reacting run's integral stays where it was)
+            tau, integral = pid_torque(g, thd, tff, q_ref, dqr[k], qm, vq, thm, vth, integral, ctrl.dt,
+                                       ctrl.integral_limit, ctrl.tau_max, advance=track)
+            if not np.all(track):  # the reactions' commands replace the PID's where a run reacts
                 g_q = twolink.gravity(self.p_nom, qm.T).T
-                damp = g[..., 3] * (vq - vth)
                 hold = act & held
                 if np.any(hold):
                     g_h = twolink.gravity(self.p_nom, hold_q.T).T
-                    tau = np.where(hold, g_h + g[..., 0] * (hold_th - thm) - g[..., 2] * vth + damp, tau)
+                    tau = np.where(hold, stop_torque(g, g_h, hold_th, vq, thm, vth), tau)
                     q_ref = np.where(hold, hold_q, q_ref)
                 reflexing = act & is_reflex & ~held
                 if np.any(reflexing):
-                    tau = np.where(reflexing, g_q + self.reflex_torque[:, None] * dirs - g[..., 2] * vth + damp, tau)
+                    push = self.reflex_torque[:, None] * dirs
+                    tau = np.where(reflexing, retract_torque(g, g_q, push, vq, vth), tau)
                     q_ref = np.where(reflexing, qm, q_ref)
                 zero_g = act & is_zero
                 if np.any(zero_g):
-                    tau = np.where(zero_g, g_q + damp, tau)
+                    tau = np.where(zero_g, zero_g_torque(g, g_q, vq, vth), tau)
                     q_ref = np.where(zero_g, qm, q_ref)
-            lim = self.ctrl.tau_max[:, None]
-            tau = np.clip(tau, -lim, lim)
+                tau = saturate(tau, ctrl.tau_max)
             Q[k] = x[0]; TH[k] = x[1]; DQ[k] = x[2]; TAU[k] = tau
             QM[k] = qm; THM[k] = thm; VQ[k] = vq; VTH[k] = vth
             QREF[k] = q_ref; DQREF[k] = dq_ref; DDQREF[k] = ddq_ref
@@ -563,9 +585,8 @@ class ImpactSimulator:
                                  dtheta=vth[:, j].copy(), tau_J=tJ[:, j].copy(), tau_m=tM[:, j].copy(),
                                  q_ref=q_ref[:, j].copy(), dq_ref=dq_ref[:, j].copy(),
                                  ddq_ref=ddq_ref[:, j].copy(), stiffness_level=LV[k][:, j].copy())
-                    raw = bool(streams[j].step(smp))
-                    count[j] = count[j] + 1 if raw else 0
-                    if alarm[j] < 0 and armed[j] and count[j] >= cf_n:
+                    starts = alarm_filters[j].step(bool(streams[j].step(smp)))  # stepped armed or not
+                    if starts and armed[j] and alarm[j] < 0:
                         alarm[j] = k
                         k_r[j] = k + self.latency_n
 
@@ -580,15 +601,11 @@ class ImpactSimulator:
 
             th_start = x[1].copy()
             peak = f_k.copy()
-            for i in range(nsub):
-                Ka, Kb, Kc = stiffness(i / nsub), stiffness((i + 0.5) / nsub), stiffness((i + 1.0) / nsub)
-                d1, e1, f1 = deriv(x, b, tau, Ka)
-                d2, e2, f2 = deriv(x + (0.5 * h) * d1, b + (0.5 * h) * e1, tau, Kb)
-                d3, e3, f3 = deriv(x + (0.5 * h) * d2, b + (0.5 * h) * e2, tau, Kb)
-                d4, e4, f4 = deriv(x + h * d3, b + h * e3, tau, Kc)
-                x = x + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
-                b = b + (h / 6.0) * (e1 + 2.0 * (e2 + e3) + e4)
-                peak = np.maximum.reduce([peak, f1, f2, f3, f4])
+            for i in range(nsub):  # the motor torque held, the stiffness at the step's start, middle and end
+                stage_forces.clear()
+                x, b = rk4_step(deriv, (x, b), h, ((tau, stiffness(i / nsub)), (tau, stiffness((i + 0.5) / nsub)),
+                                                   (tau, stiffness((i + 1.0) / nsub))))
+                peak = np.maximum.reduce([peak, *stage_forces])
             f_end, _, pen, _, _ = contact(x, b)
             Fpk[k] = np.maximum(peak, f_end)
             if body:
@@ -602,6 +619,54 @@ class ImpactSimulator:
                          tau_ext=TE, contact_point=SPT, tau_m=TAU,
                          q=Q, theta=TH, dq=DQ, levels=LV, alarm=alarm, react_at=k_r, contact_start=start,
                          readings=readings, energy=E, motor_work=W, states=saved)
+
+    # -------------------------------------------------------------- alarms
+    def first_alarms(self, run: ImpactRun, decisions: Sequence[np.ndarray], cf_ms: float = 0.0,
+                     reset_s: float = RESET_S) -> tuple[np.ndarray, np.ndarray]:
+        """Each run's alarm from its recording's raw decisions, the sample an in-loop run with ``streams`` finds.
+
+        The alarms are the evaluation's (`vsadyn.metrics.alarm_starts` after the causal
+        `vsadyn.metrics.filtered_runs`, what `vsadyn.metrics.AlarmFilter` streams); a run's
+        alarm is the first that starts at or after its contact start (``run.contact_start``),
+        none for a run that never touches.
+
+        Parameters
+        ----------
+        run : ImpactRun
+            The runs the recordings come from (`recordings`), e.g. the open loop.
+        decisions : sequence of ndarray of bool, each shape (N - n_warmup,)
+            One raw decision per run of ``run`` and per sample of its recording
+            (e.g. a detector's ``predict`` on it).
+        cf_ms : float
+            The continuous filter's length [ms] (0: none).
+        reset_s : float
+            How long an alarm holds [s].
+
+        Returns
+        -------
+        alarm : ndarray of int64, shape (B,)
+            The alarm's sample in the run (warm-up included; -1: none).
+        before : ndarray of bool, shape (B,)
+            Whether an alarm started before the contact (every alarm of a run that never touches).
+        """
+        B = run.src.size
+        if len(decisions) != B:
+            raise DimensionError(f"decisions: expected one per run ({B}), got {len(decisions)}")
+        n = max(1, cf_samples(cf_ms, self.fs))
+        reset = reset_samples(reset_s, self.fs)
+        n_rec = self.N - self.n_w
+        alarm = np.full(B, -1, dtype=np.int64)
+        before = np.zeros(B, dtype=bool)
+        for j, dec in enumerate(decisions):
+            if np.shape(dec) != (n_rec,):
+                raise DimensionError(f"decisions[{j}]: expected shape ({n_rec},) (one per recorded sample), "
+                                     f"got {np.shape(dec)}")
+            starts = alarm_starts(*filtered_runs(*runs_from_decision(dec), n, "causal"), reset) + self.n_w
+            c = int(run.contact_start[j])
+            after = starts[starts >= c] if c >= 0 else starts[:0]
+            alarm[j] = after[0] if after.size else -1
+            before[j] = bool(np.any(starts < c)) if c >= 0 else bool(starts.size)
+        return alarm, before
 
     # ---------------------------------------------------------- recordings
     def recordings(self, run: ImpactRun, meta: Mapping[str, Any] | None = None) -> list[Recording]:

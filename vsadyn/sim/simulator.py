@@ -11,10 +11,10 @@ spring stiffness blends smoothly (smoothstep) from the old to the new value over
 the model's ``switch_time``. The link dynamics are the closed form of
 `vsadyn.twolink` (equal to Pinocchio's), so many runs are integrated at once:
 the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
-advanced by fixed-step RK4 at ``sim.rate`` (>= 2 kHz) with the motor torque
-held over each 1 kHz control period. Sensors and controller run at 1 kHz
-(`vsadyn.sim.sensors`, `vsadyn.sim.controller`). Contact forces (`vsadyn.sim.contact`) are
-linear in time between control instants.
+advanced by fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`) at ``sim.rate``
+(>= 2 kHz) with the motor torque held over each 1 kHz control period. Sensors
+and controller run at 1 kHz (`vsadyn.sim.sensors`, `vsadyn.sim.controller`).
+Contact forces (`vsadyn.sim.contact`) are linear in time between control instants.
 
 Reproducibility: every run draws from its own ``numpy.random.SeedSequence``
 (from ``Scenario.seed``), split into independent streams for motion,
@@ -41,6 +41,7 @@ from .contact import Collision, collision_tracks, contact_torque, sample_collisi
 from .controller import GainScheduledPID
 from .effects import PlantEffects, RunEffects, dead_band, effect_scale, forward_fill, level_switch_schedule, \
     prepare_run_effects, smoothstep
+from .integrator import rk4_step
 from .motion import Reference, point_to_point_reference
 from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
 
@@ -353,16 +354,6 @@ class PlantDynamics:
         return T + V + Tm + Vs
 
 
-def _rk4(f: Callable[..., np.ndarray], x: np.ndarray, h: float, tau: np.ndarray,
-         K: tuple, F: tuple, s: np.ndarray, on2: np.ndarray) -> np.ndarray:
-    """One classical Runge-Kutta step; ``K`` and ``F`` hold the values at t, t + h/2 and t + h."""
-    k1 = f(x, tau, K[0], F[0], s, on2)
-    k2 = f(x + (0.5 * h) * k1, tau, K[1], F[1], s, on2)
-    k3 = f(x + (0.5 * h) * k2, tau, K[1], F[1], s, on2)
-    k4 = f(x + h * k3, tau, K[2], F[2], s, on2)
-    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-
-
 @dataclass
 class Trajectory:
     """Result of `integrate`: arrays of shape (N, B, 2) sampled at ``t`` (shape (N,)) [SI units]."""
@@ -426,9 +417,10 @@ def integrate(
     def f(xx, tau, KK, F, s, on2):
         return dyn.derivative(xx, tau, KK, F, s, on2, tau_e=ext)
 
+    held = (tm, K, zero, zero, zero)  # every input held over the run
     rec = [x.copy()]
     for k in range(n):
-        x = _rk4(f, x, h, tm, (K, K, K), (zero, zero, zero), zero, zero)
+        x = rk4_step(f, x, h, (held, held, held))
         if (k + 1) % out_every == 0:
             rec.append(x.copy())
     X = np.stack(rec)  # (N, 4, 2, B)
@@ -624,9 +616,10 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
             dyn.factor = dyn.step_friction(fac, K0 * dJ if load else None)
         if cable:
             dyn.link_extra = dyn.effects.link_torque(x[0])  # the cable's torque, held over the period
-        for i in range(nsub):
+        for i in range(nsub):  # the motor torque held, the stiffness and the contact force at t, t + h/2, t + h
             Ks = (K0, K0, K0) if Kp is None else (Kp[3 * i], Kp[3 * i + 1], Kp[3 * i + 2])
-            x = _rk4(f, x, h, tau, Ks, (Fp[3 * i], Fp[3 * i + 1], Fp[3 * i + 2]), sk, lk)
+            x = rk4_step(f, x, h, ((tau, Ks[0], Fp[3 * i], sk, lk), (tau, Ks[1], Fp[3 * i + 1], sk, lk),
+                                   (tau, Ks[2], Fp[3 * i + 2], sk, lk)))
     return dict(Q=Q, TH=TH, DQ=DQ, DTH=DTH, VQ=VQ, VTH=VTH, TAU=TAU, QM=QM, THM=THM)
 
 
