@@ -53,6 +53,19 @@ JSON detectors implement the file through `JsonDetectorIO`: a class states its
 ``FORMAT``, ``FORMAT_VERSION``, the learned attributes it writes
 (``_SAVED``) and rebuilds the rest in ``_rebuild`` (an observer from its
 model and the sampling rate).
+
+Older versions
+--------------
+A file is always written in the class's current version. A class whose
+layout changed by renames only reads its older files too: its
+``FORMAT_HISTORY`` maps each older version ``v`` to a `Renamed` (the names
+version ``v`` used for parameters, parameter values and learned attributes
+that version ``v + 1`` calls otherwise); `upgrade_state` applies them one
+version after the other before the state reaches the constructor, so an old
+file loads into the detector of today and scores bit for bit as it did. A
+format that was itself renamed keeps its old name in `RENAMED_FORMATS`
+(old name -> current name): `load_detector` and the class's ``load`` read a
+header with the old name as the current format, at the version it carries.
 """
 
 from __future__ import annotations
@@ -62,6 +75,7 @@ import importlib
 import inspect
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -85,7 +99,11 @@ __all__ = [
     "from_jsonable",
     "init_params",
     "file_sha256",
+    "Renamed",
+    "upgrade_state",
+    "readable_versions",
     "FORMATS",
+    "RENAMED_FORMATS",
     "PINOCCHIO_FORMAT",
     "ARM_PINOCCHIO_FORMAT",
     "TORCH_ZIP_MAGIC",
@@ -114,6 +132,98 @@ FORMATS: dict[str, tuple[str, bool]] = {
     "observers.DynamicThreshold": ("observers.thresholds:DynamicThreshold", False),
     "learned.estimator": ("learned.estimator:TorqueEstimator", False),
 }
+
+#: a format's former name -> its current name (files with the former name in their header are read as the current
+#: format, at the version they carry)
+RENAMED_FORMATS: dict[str, str] = {}
+
+
+@dataclass(frozen=True)
+class Renamed:
+    """How one version of a file format names what its next version calls otherwise (see the module docstring).
+
+    Attributes
+    ----------
+    params : mapping of str to str
+        A constructor parameter's name in this version -> its name in the next one.
+    values : mapping of str to mapping
+        A parameter (by its name in the next version) -> ``{value in this version: value in the next one}``
+        (values that are not listed are kept).
+    fitted : mapping of str to str
+        A learned attribute's name in this version -> its name in the next one.
+    """
+
+    params: Mapping[str, str] = field(default_factory=dict)
+    values: Mapping[str, Mapping[Any, Any]] = field(default_factory=dict)
+    fitted: Mapping[str, str] = field(default_factory=dict)
+
+
+def readable_versions(cls: Any) -> tuple[int, ...]:
+    """The versions of ``cls``'s format that it reads: its ``FORMAT_VERSION`` and every older one that its
+    ``FORMAT_HISTORY`` maps all the way to it, ascending."""
+    current = int(getattr(cls, "FORMAT_VERSION", 1))
+    history = getattr(cls, "FORMAT_HISTORY", {})
+    out = [current]
+    v = current - 1
+    while v in history:
+        out.append(v)
+        v -= 1
+    return tuple(sorted(out))
+
+
+def _expected_versions(cls: Any) -> str:
+    vs = readable_versions(cls)
+    current = int(getattr(cls, "FORMAT_VERSION", 1))
+    older = [v for v in vs if v != current]
+    return f"version {current}" + (f" (or {', '.join(map(str, older))}, read through its renames)" if older else "")
+
+
+def upgrade_state(cls: Any, state: Any, version: int) -> Any:
+    """A ``{"params", "fitted", ...}`` state of version ``version`` of ``cls``'s format, in its current layout.
+
+    Parameters
+    ----------
+    cls : type
+        The class that reads the state (its ``FORMAT_VERSION`` and ``FORMAT_HISTORY``).
+    state : mapping
+        The decoded state of the file (`from_jsonable`), with ``"params"`` and ``"fitted"`` entries.
+    version : int
+        The version the file's header (or the nested object) carries; one of `readable_versions`.
+
+    Returns
+    -------
+    dict
+        The state with every older name and value replaced, version after version; other entries as they were
+        (the state itself when ``version`` is the current one).
+
+    Raises
+    ------
+    CheckpointError
+        A version that ``cls`` does not read, or a state without ``"params"`` and ``"fitted"`` mappings where a
+        rename applies.
+    """
+    fmt = getattr(cls, "FORMAT", cls.__name__)
+    if version not in readable_versions(cls):
+        raise CheckpointError(f"expected {fmt} {_expected_versions(cls)}, got version {version!r}")
+    current = int(getattr(cls, "FORMAT_VERSION", 1))
+    if version == current:
+        return state
+    out = dict(state)
+    history = getattr(cls, "FORMAT_HISTORY", {})
+    for v in range(int(version), current):
+        ren = history[v]
+        try:
+            params, fitted = dict(out["params"]), dict(out["fitted"])
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"{fmt} version {v}: expected 'params' and 'fitted' entries: {exc}") from exc
+        params = {ren.params.get(k, k): p for k, p in params.items()}
+        for name, mapping in ren.values.items():
+            p = params.get(name)
+            if isinstance(p, str) and p in mapping:
+                params[name] = mapping[p]
+        out["params"] = params
+        out["fitted"] = {ren.fitted.get(k, k): a for k, a in fitted.items()}
+    return out
 
 
 # ------------------------------------------------------------------ registry
@@ -229,7 +339,7 @@ def load_detector(path: str | Path) -> Detector:
     """
     path = Path(path)
     header = read_header(path)
-    name = header["format"]
+    name = RENAMED_FORMATS.get(header["format"], header["format"])
     if name not in FORMATS:
         raise CheckpointError(f"{path}: unknown detector format {name!r}; known formats: {list(known_formats())}")
     target, is_detector = FORMATS[name]
@@ -405,9 +515,11 @@ def _decode_object(value: Mapping[str, Any], path: Path | None) -> Any:
     if fmt == ARM_PINOCCHIO_FORMAT:
         _check_version(fmt, version, 1)
         return _arm_pinocchio_from_state(from_jsonable(state, path))
+    fmt = RENAMED_FORMATS.get(fmt, fmt)
     cls = resolve_format(fmt)
-    _check_version(fmt, version, int(getattr(cls, "FORMAT_VERSION", 1)))
-    return cls._from_json_state(from_jsonable(state, path), path)
+    if version not in readable_versions(cls):  # before decoding what the state holds
+        raise CheckpointError(f"expected {fmt} {_expected_versions(cls)}, got version {version!r}")
+    return cls._from_json_state(upgrade_state(cls, from_jsonable(state, path), version), path)
 
 
 def _check_version(fmt: str, found: Any, expected: int) -> None:
@@ -439,6 +551,8 @@ class JsonDetectorIO:
     A subclass sets
 
     - ``FORMAT`` (str) and ``FORMAT_VERSION`` (int): the file's header;
+    - ``FORMAT_HISTORY`` (``{older version: Renamed}``): how its older files name its parameters, their
+      values and its learned attributes (see the module docstring; empty: only the current version is read);
     - ``_FITTED_ATTR``: the learned attribute that says the detector is fitted;
     - ``_SAVED``: the learned attributes written under ``"fitted"``;
 
@@ -449,6 +563,7 @@ class JsonDetectorIO:
 
     FORMAT: str = ""
     FORMAT_VERSION: int = 1
+    FORMAT_HISTORY: Mapping[int, Renamed] = {}
     _FITTED_ATTR: str = ""
     _SAVED: tuple[str, ...] = ()
 
@@ -499,23 +614,27 @@ class JsonDetectorIO:
     def load(cls, path: str | Path) -> Any:
         """The detector a file written by `save` holds; it scores, predicts and streams identically.
 
+        A file of an older version (or under the format's former name,
+        `RENAMED_FORMATS`) is read through ``FORMAT_HISTORY`` (`upgrade_state`).
+
         Raises `CheckpointError` for a missing or truncated file, another
-        format or version, or an invalid entry.
+        format or a version the class does not read, or an invalid entry.
         """
         path = Path(path)
         if not path.is_file():
             raise CheckpointError(f"{path}: no such detector file")
         d = _read_json(path)
-        if not isinstance(d, dict) or d.get("format") != cls.FORMAT:
-            found = d.get("format") if isinstance(d, dict) else type(d).__name__
+        found = d.get("format") if isinstance(d, dict) else type(d).__name__
+        if not isinstance(d, dict) or RENAMED_FORMATS.get(found, found) != cls.FORMAT:
             raise CheckpointError(f"{path}: expected format {cls.FORMAT!r}, got format {found!r}")
-        if d.get("version") != cls.FORMAT_VERSION:
-            raise CheckpointError(f"{path}: expected {cls.FORMAT} version {cls.FORMAT_VERSION}, "
-                                  f"got version {d.get('version')!r}")
+        version = d.get("version")
+        if version not in readable_versions(cls):
+            raise CheckpointError(f"{path}: expected {cls.FORMAT} {_expected_versions(cls)}, "
+                                  f"got version {version!r}")
         try:
             state = from_jsonable({k: v for k, v in d.items() if k not in ("format", "version", "vsadyn_version")},
                                   path)
-            return cls._from_json_state(state, path)
+            return cls._from_json_state(upgrade_state(cls, state, version), path)
         except CheckpointError as exc:
             msg = str(exc)
             raise CheckpointError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from exc
