@@ -8,8 +8,8 @@ controller logs its model torque ``tau_dyn``), the map `vsadyn.TorqueMap`::
 is identified per joint by the separable non-linear least squares of
 `identification.friction.fit_friction` (``a``, ``b`` as extra linear columns,
 Coulomb + viscous + Stribeck friction), from collision-free recordings. The
-residual detector of `observers` (`observers.ResidualDetector`) thresholds what
-the map leaves unexplained.
+detector on its residual (`observers.TorqueMapResidualDetector`) thresholds
+what the map leaves unexplained.
 """
 
 from __future__ import annotations

@@ -12,17 +12,22 @@ A library of its own on top of `vsadyn`::
 - `KalmanDisturbanceObserver`: Kalman filter on [momentum, external torque]
   with filterpy's `KalmanFilter` as the reference (`observers.kalman`).
 - `ConstantThreshold`, `DynamicThreshold`: thresholds; the dynamic one is tuned
-  by a CasADi linear programme with a false-alarm budget
-  (`observers.thresholds`; CasADi is imported only when tuning).
+  by a CasADi linear programme to a share of false-positive training samples
+  (``fp_share``; `observers.thresholds`; CasADi is imported only when tuning).
+  Every detector takes ``threshold="constant"`` or ``"dynamic"`` (`THRESHOLDS`).
+- `observers.features`: the dynamic threshold's state features
+  (``1, |q'|, |q''_ref|, |tau|``, the friction reversal), built in one place
+  for a recording and for a streaming sample.
 - `MomentumObserverDetector`, `KalmanObserverDetector`: detectors following the
   protocol of `vsadyn.detector` (fit/score/predict/stream, isolation).
 - `AdaptiveResidualDetector`, `BiasKalmanDetector`: detectors that follow what
   the identified model misses (online least squares of offset, friction and
   payload terms, or a Kalman bias state, frozen around alarms) against
-  thresholds that follow the operating state (`observers.adaptive`).
-- `ResidualDetector`, `TorqueMapResidual`: for a robot that logs its own model
-  torque (no model here): the residual of an identified `vsadyn.TorqueMap`
-  and its threshold (`observers.torque_map`).
+  thresholds that follow the operating state (`observers.adaptive`, its
+  residual sources `observers.sources`, and `observers.bias_kalman`).
+- `TorqueMapResidualDetector`, `TorqueMapResidual`: for a robot that logs its
+  own model torque (no model here): the residual of an identified
+  `vsadyn.TorqueMap` and a detector on it (`observers.torque_map`).
 
 Everything the observers need comes from the caller: the model (identified,
 nominal, or a plain ``pinocchio.Model`` of any robot), the sampling rate, and,
@@ -39,8 +44,9 @@ other learned attributes (`vsadyn.detector_io`).
 ``python -m observers.bench`` measures one streaming step.
 """
 
-from .adaptive import AdaptiveResidualDetector, AdaptiveStream, BiasKalmanDetector, BiasKalmanStream
+from .adaptive import AdaptiveResidualDetector, AdaptiveStream
 from .analysis import bandwidth, observer_summary, transfer_function
+from .bias_kalman import BiasKalmanDetector, BiasKalmanStream
 from .detectors import (
     Isolation,
     KalmanObserverDetector,
@@ -50,11 +56,12 @@ from .detectors import (
     collision_free,
 )
 from .dynamics import PinocchioDynamics, PlanarTwoLinkDynamics, as_arm_model, link_dynamics
+from .features import STATE_FEATURES, with_reference_acceleration
 from .inputs import ObserverInputs
 from .kalman import KalmanDisturbanceObserver, steady_state_gain
 from .momentum import MomentumObserver
-from .thresholds import ConstantThreshold, DynamicThreshold, tune_dynamic_threshold
-from .torque_map import ResidualDetector, ResidualStream, TorqueMapResidual, with_reference_acceleration
+from .thresholds import THRESHOLDS, ConstantThreshold, DynamicThreshold, tune_dynamic_threshold
+from .torque_map import TorqueMapResidual, TorqueMapResidualDetector, TorqueMapResidualStream
 
 __all__ = [
     "MomentumObserver",
@@ -63,6 +70,8 @@ __all__ = [
     "ConstantThreshold",
     "DynamicThreshold",
     "tune_dynamic_threshold",
+    "THRESHOLDS",
+    "STATE_FEATURES",
     "ObserverDetector",
     "MomentumObserverDetector",
     "KalmanObserverDetector",
@@ -71,8 +80,8 @@ __all__ = [
     "AdaptiveStream",
     "BiasKalmanDetector",
     "BiasKalmanStream",
-    "ResidualDetector",
-    "ResidualStream",
+    "TorqueMapResidualDetector",
+    "TorqueMapResidualStream",
     "TorqueMapResidual",
     "with_reference_acceleration",
     "Isolation",

@@ -1,4 +1,4 @@
-"""Compiled recursions of the adaptive detectors (`observers.adaptive`).
+"""Compiled recursions of the adaptive detectors (`observers.adaptive`, `observers.bias_kalman`).
 
 One kernel per detector runs the whole causal recursion of a recording; the
 streaming forms call the same kernel on one sample with the state arrays, so
@@ -8,7 +8,8 @@ the features is evaluated here, never in NumPy's vectorised loops (whose SIMD
 paths may differ from the scalar ones in the last bit).
 
 Feature codes of the threshold (``feat``): 0 constant, 1 ``|q'|``, 2
-``|q''_ref|``, 3 ``|tau|``, 4 ``exp(-|q'| / v_rev)`` (the friction reversal).
+``|q''_ref|``, 3 ``|tau|``, 4 ``exp(-|q'| / v_rev)`` (the friction reversal),
+the features of `observers.features` by their names.
 Regressor codes of the adaptation (``terms``): 0 offset, 1 ``tanh(q' / v_rev)``
 (Coulomb scale), 2 ``q'`` (viscous scale), 3 a model column ``G[:, j, c]``
 (``c`` from ``term_col``), 4 ``tau^3 / tau_scale^2`` (a hardening or softening

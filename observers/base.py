@@ -30,10 +30,30 @@ from vsadyn.recording import Recording, Sample
 
 from .inputs import ObserverInputs
 
-__all__ = ["ResidualObserver", "NOMINAL_STEP_TOL", "per_joint"]
+__all__ = ["ResidualObserver", "NOMINAL_STEP_TOL", "per_joint", "sample_signal"]
 
 #: relative tolerance for treating a time step as exactly one nominal sample
 NOMINAL_STEP_TOL = 1e-6
+#: the per-joint signals of a `vsadyn.Sample` that are its own fields (any other name is one of its ``extras``)
+_SAMPLE_JOINT_FIELDS = frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level"}
+
+
+def sample_signal(sample: Sample, name: str) -> Any:
+    """A per-joint signal of one sample by name, as `vsadyn.Recording.signal` reads it of a recording.
+
+    Parameters
+    ----------
+    sample : vsadyn.Sample
+    name : str
+        A per-joint field of the sample (``"dq"``, ``"tau_J"``, ``"dq_ref"``, ...) or the name of one of its
+        ``extras`` (a robot's own signal, e.g. ``"tau_dyn"``).
+
+    Returns
+    -------
+    array_like, shape (nj,), or None
+        The sample's value as it carries it (not copied, not checked); None where the sample lacks it.
+    """
+    return getattr(sample, name, None) if name in _SAMPLE_JOINT_FIELDS else sample.extras.get(name)
 
 
 def per_joint(name: str, value: Any, nj: int, positive: bool = True, allow_zero: bool = False) -> np.ndarray:

@@ -126,7 +126,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         build_parser().error("--steps and --repeats: expected positive integers")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-    from .adaptive import AdaptiveResidualDetector, BiasKalmanDetector
+    from .adaptive import AdaptiveResidualDetector
+    from .bias_kalman import BiasKalmanDetector
     from .detectors import KalmanObserverDetector, MomentumObserverDetector
 
     model = bench_arm()
@@ -142,7 +143,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "mob_motor_step_us": MomentumObserverDetector(model, side="motor"),
         "kf_filterpy_step_us": KalmanObserverDetector(model, implementation="filterpy", **kw),
         "adaptive_step_us": AdaptiveResidualDetector(model, adapt=ADAPT, **kw),
-        "adaptive_state_step_us": AdaptiveResidualDetector(model, adapt=ADAPT, threshold="state", **kw),
+        "adaptive_state_step_us": AdaptiveResidualDetector(model, adapt=ADAPT, threshold="dynamic", **kw),
         "kf_bias_step_us": BiasKalmanDetector(model, **kw),
     }
     out: dict = {}

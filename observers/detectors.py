@@ -20,14 +20,22 @@ Both share `ObserverDetector`:
 (False before the first good sample); `last_score` is held likewise (NaN before
 the first good sample). The next good sample clears ``fault``.
 
+**Thresholds.** ``threshold="constant"`` or ``"dynamic"`` (`observers.THRESHOLDS`,
+the words of every detector here) or a threshold object; the dynamic one reads
+the state features of `observers.features` (``1, |q'|, |q''_ref|, |tau|`` by
+default, ``tau`` being the torque the observer reads and ``q''_ref`` the
+recording's own ``ddq_ref``, ``ddq_fallback=False``).
+
 **Files.** ``save(path)`` writes a fitted detector as JSON (`vsadyn.detector_io`:
-format ``observers.MomentumObserverDetector`` or ``observers.KalmanObserverDetector``,
-version 1): the constructor's parameters (the model as its `vsadyn.ArmModel`
-description, or Pinocchio's serialisation of a plain ``pinocchio.Model``; the
-threshold's settings) and the learned attributes (``threshold_`` with its
-envelope or coefficients, ``fs_``). ``load(path)`` (or `vsadyn.load_detector`)
-rebuilds the observer from them: scores, decisions and streams are bit for bit
-those of the saved detector.
+format ``observers.MomentumObserverDetector``, version 1, or
+``observers.KalmanObserverDetector``, version 2): the constructor's parameters
+(the model as its `vsadyn.ArmModel` description, or Pinocchio's serialisation
+of a plain ``pinocchio.Model``; the threshold's settings) and the learned
+attributes (``threshold_`` with its envelope or coefficients, ``fs_``).
+``load(path)`` (or `vsadyn.load_detector`) rebuilds the observer from them:
+scores, decisions and streams are bit for bit those of the saved detector. A
+``KalmanObserverDetector`` file of version 1 is read through its
+``FORMAT_HISTORY``: its ``q_tau`` is ``q_tau_ext``.
 """
 
 from __future__ import annotations
@@ -42,10 +50,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
-from vsadyn.detector_io import JsonDetectorIO
+from vsadyn.detector_io import JsonDetectorIO, Renamed
 from vsadyn.errors import ConfigError, TrainingDataError
 from vsadyn.recording import Recording, Sample
 
+from .features import SampleFeatures, feature_matrix
 from .kalman import KalmanDisturbanceObserver
 from .momentum import MomentumObserver
 from .thresholds import ConstantThreshold, DynamicThreshold
@@ -106,7 +115,7 @@ class ObserverDetector(JsonDetectorIO, Detector):
     model : vsadyn.ArmModel or pinocchio.Model
         The model the observer trusts (nominal, identified or true).
     threshold : {"constant", "dynamic"} or a ConstantThreshold / DynamicThreshold
-        An unfitted threshold (copied at `fit`); the names use the defaults.
+        An unfitted threshold (copied at `fit`); the words (`observers.THRESHOLDS`) use the defaults.
     side : {"link", "motor"}
     friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
@@ -178,15 +187,12 @@ class ObserverDetector(JsonDetectorIO, Detector):
     # ----------------------------------------------------------- batched
     @staticmethod
     def _features(rec: Recording, th: Any, obs: Any) -> np.ndarray:
-        names = th.feature_names
-        out = np.empty((rec.n_samples, rec.n_joints, len(names)))
-        for i, name in enumerate(names):
-            if name == "1":
-                out[:, :, i] = 1.0
-            else:
-                sig = obs.inputs.torque_signal if name == "tau" else name
-                out[:, :, i] = np.abs(rec.signal(sig))
-        return out
+        """The dynamic threshold's features (`observers.features.feature_matrix`), shape (N, nj, nf).
+
+        ``q''_ref`` is the recording's own ``ddq_ref`` (a recording without one is refused, a sample without one
+        dropped), as the observers have always read it.
+        """
+        return feature_matrix(rec, th.feature_names, obs.inputs.torque_signal, ddq_fallback=False)
 
     def residual(self, recording: Recording) -> np.ndarray:
         """External torque estimate (the observer's residual), shape (N, nj) [N m]."""
@@ -255,27 +261,31 @@ class KalmanObserverDetector(ObserverDetector):
     Parameters
     ----------
     model : vsadyn.ArmModel or pinocchio.Model
-    q_tau, q_p, r_p : float or array_like, shape (nj,)
-        Noise intensities (see `KalmanDisturbanceObserver`).
+    q_tau_ext, q_p, r_p : float or array_like, shape (nj,)
+        Noise intensities: the external torque's process noise [N^2 m^2 / s], the momentum model error's
+        [N^2 m^2 s] and the measured momentum's variance [N^2 m^2 s^2] (see `KalmanDisturbanceObserver`).
     implementation : {"fast", "filterpy"}
     threshold, side, friction, reported_stiffness, closed_form
         See `ObserverDetector`.
     """
 
     FORMAT = "observers.KalmanObserverDetector"
+    FORMAT_VERSION = 2
+    #: how version 1 named the external torque's process noise
+    FORMAT_HISTORY = {1: Renamed(params={"q_tau": "q_tau_ext"})}
 
-    def __init__(self, model: Any, q_tau: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
+    def __init__(self, model: Any, q_tau_ext: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  threshold: Any = "constant", side: str = "link", friction: bool = True,
                  reported_stiffness: Any = None, closed_form: bool | None = None,
                  implementation: str = "fast") -> None:
         super().__init__(model, threshold, side, friction, reported_stiffness, closed_form)
-        self.q_tau = q_tau
+        self.q_tau_ext = q_tau_ext
         self.q_p = q_p
         self.r_p = r_p
         self.implementation = implementation
 
     def _make_observer(self, fs: float) -> KalmanDisturbanceObserver:
-        return KalmanDisturbanceObserver(self.model, q_tau=self.q_tau, q_p=self.q_p, r_p=self.r_p,
+        return KalmanDisturbanceObserver(self.model, q_tau_ext=self.q_tau_ext, q_p=self.q_p, r_p=self.r_p,
                                          implementation=self.implementation, **self._observer_kwargs(fs))
 
 
@@ -300,11 +310,9 @@ class ObserverStream(StreamingDetector):
         self.nj = nj
         self._dynamic = isinstance(th, DynamicThreshold)
         if self._dynamic:
-            names = th.feature_names
-            tau = self.observer.inputs.torque_signal
-            self._feat = [None if n == "1" else (tau if n == "tau" else n) for n in names]
+            self.features = SampleFeatures(th.feature_names, nj, det.fs_, self.observer.inputs.torque_signal,
+                                           ddq_fallback=False)
             self._coef = [list(map(float, th.coef_[j])) for j in range(nj)]
-            self._i1 = names.index("1")
         else:
             self._eps = [float(e) for e in th.eps_]
         self._two = nj == 2 and self.observer.inputs.fast
@@ -326,25 +334,16 @@ class ObserverStream(StreamingDetector):
     def _thresholds(self, s: Sample) -> list[float] | None:
         if not self._dynamic:
             return self._eps
+        cols = self.features.columns(s)
+        if cols is None:
+            return None
         nj = self.nj
         eps = [0.0] * nj
-        cols = []
-        for name in self._feat:
-            if name is None:
-                cols.append(None)
-                continue
-            v = getattr(s, name, None) if name in _SAMPLE_FIELDS else s.extras.get(name)
-            if v is None:
-                return None
-            v = v.tolist() if hasattr(v, "tolist") else list(v)
-            if len(v) != nj:
-                return None
-            cols.append(v)
         for j in range(nj):
             c = self._coef[j]
             e = 0.0
             for f, col in enumerate(cols):
-                e += c[f] * (1.0 if col is None else abs(col[j]))
+                e += c[f] * col[j]
             eps[j] = e
         if not math.isfinite(sum(eps)):
             return None
@@ -362,6 +361,8 @@ class ObserverStream(StreamingDetector):
             self.fault = True
             self.n_dropped += 1
             return self._decision
+        if self._dynamic:
+            self.features.commit()
         self.fault = False
         self._r = r
         if self._two:
@@ -380,6 +381,3 @@ class ObserverStream(StreamingDetector):
         self._score = sc
         self._decision = sc > 1.0
         return self._decision
-
-
-_SAMPLE_FIELDS = frozenset({"q", "dq", "theta", "dtheta", "tau_J", "tau_m", "q_ref", "dq_ref", "ddq_ref"})

@@ -3,13 +3,13 @@
 Per joint, with the measured momentum ``z`` and known torque ``u`` of
 `observers.inputs`::
 
-    x = [p, tau_ext]          p' = u + tau_ext + w_p,   tau_ext' = w_tau,   z = p + v
+    x = [p, tau_ext]          p' = u + tau_ext + w_p,   tau_ext' = w_tau_ext,   z = p + v
 
 discretised over ``dt`` (``u`` by the trapezoid of the last two samples, as in
 `observers.momentum`)::
 
     x_k = F x_{k-1} + G ubar_k + w,  F = [[1, dt], [0, 1]],  G = [dt, 0]^T,
-    Q = diag(q_p dt, q_tau dt),      R = r_p
+    Q = diag(q_p dt, q_tau_ext dt),  R = r_p
 
 The joints are stacked as ``x = [p_0 .. p_{nj-1}, tau_0 .. tau_{nj-1}]`` (they
 decouple, Q and R being diagonal). The filter starts at ``x_0 = [z_0, 0]`` with
@@ -50,12 +50,12 @@ __all__ = ["KalmanDisturbanceObserver", "steady_state_gain", "IMPLEMENTATIONS"]
 IMPLEMENTATIONS = ("fast", "filterpy")
 
 
-def _matrices(nj: int, dt: float, q_p: np.ndarray, q_tau: np.ndarray, r_p: np.ndarray):
+def _matrices(nj: int, dt: float, q_p: np.ndarray, q_tau_ext: np.ndarray, r_p: np.ndarray):
     I, Z = np.eye(nj), np.zeros((nj, nj))
     F = np.block([[I, dt * I], [Z, I]])
     G = np.vstack([dt * I, Z])
     H = np.hstack([I, Z])
-    Q = np.diag(np.concatenate([q_p * dt, q_tau * dt]))
+    Q = np.diag(np.concatenate([q_p * dt, q_tau_ext * dt]))
     R = np.diag(r_p)
     return F, G, H, Q, R
 
@@ -85,8 +85,8 @@ class KalmanDisturbanceObserver(ResidualObserver):
     Parameters
     ----------
     model : vsadyn.ArmModel or pinocchio.Model
-    q_tau : float or array_like, shape (nj,)
-        Intensity of the external torque's random walk [N^2 m^2 / s].
+    q_tau_ext : float or array_like, shape (nj,)
+        Intensity of the external torque's process noise ``w_tau_ext`` (its random walk) [N^2 m^2 / s].
     q_p : float or array_like, shape (nj,)
         Intensity of the momentum model error [N^2 m^2 s] (may be 0).
     r_p : float or array_like, shape (nj,)
@@ -110,7 +110,7 @@ class KalmanDisturbanceObserver(ResidualObserver):
         The reference filter (``implementation="filterpy"``).
     """
 
-    def __init__(self, model: Any, q_tau: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
+    def __init__(self, model: Any, q_tau_ext: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  side: str = "link", fs: float = 1000.0, friction: bool = True,
                  reported_stiffness: Any = None, closed_form: bool | None = None,
                  implementation: str = "fast") -> None:
@@ -121,10 +121,10 @@ class KalmanDisturbanceObserver(ResidualObserver):
         self._ready = False
         super().__init__(model, side, fs, friction, reported_stiffness, closed_form)
         nj = self.nj
-        self.q_tau = per_joint("q_tau", q_tau, nj)
+        self.q_tau_ext = per_joint("q_tau_ext", q_tau_ext, nj)
         self.q_p = per_joint("q_p", q_p, nj, allow_zero=True)
         self.r_p = per_joint("r_p", r_p, nj)
-        self.F, self.G, self.H, self.Q, self.R = _matrices(nj, self.dt, self.q_p, self.q_tau, self.r_p)
+        self.F, self.G, self.H, self.Q, self.R = _matrices(nj, self.dt, self.q_p, self.q_tau_ext, self.r_p)
         self.K, self.P_prior, self.P_post = steady_state_gain(self.F, self.H, self.Q, self.R)
         self._kp = [float(self.K[j, j]) for j in range(nj)]
         self._kt = [float(self.K[nj + j, j]) for j in range(nj)]
@@ -180,7 +180,7 @@ class KalmanDisturbanceObserver(ResidualObserver):
             self._x = np.concatenate([np.asarray(z, dtype=np.float64), np.zeros(nj)])
 
     def _gap_model(self, dt: float):
-        F, G, H, Q, R = _matrices(self.nj, dt, self.q_p, self.q_tau, self.r_p)
+        F, G, H, Q, R = _matrices(self.nj, dt, self.q_p, self.q_tau_ext, self.r_p)
         return F, G, Q
 
     def _advance(self, z: Any, u: Any, dt: float, nominal: bool) -> None:
@@ -255,5 +255,5 @@ class KalmanDisturbanceObserver(ResidualObserver):
         return tuple(self.residual_now().tolist())
 
     def __repr__(self) -> str:
-        return (f"KalmanDisturbanceObserver(side={self.side!r}, q_tau={self.q_tau.tolist()}, "
+        return (f"KalmanDisturbanceObserver(side={self.side!r}, q_tau_ext={self.q_tau_ext.tolist()}, "
                 f"r_p={self.r_p.tolist()}, implementation={self.implementation!r})")

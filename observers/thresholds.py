@@ -17,12 +17,14 @@ on any joint and the score ``max_i |r_i| / eps_i``.
   allowed above only through its slack ``s_k``. With ``w = 1 / b`` this is
   quantile regression at level ``1 - b``: at the optimum at most a fraction
   ``b`` of the samples lies strictly above the threshold (the optimality
-  condition of the constant term), so ``b`` is a **false-alarm budget**. ``b =
-  0`` drops the slack (hard envelope). The joint budget is ``budget / nj`` so
-  that the fraction of training samples with *any* joint over its threshold is
-  at most ``budget``; `DynamicThreshold.fit` checks this on all training
-  samples (the LP may see a subsample) and raises the constant term by the
-  smallest amount that restores it if needed.
+  condition of the constant term), so ``b`` is the **share of false-positive
+  samples** allowed on the training data (``fp_share``; a share of samples,
+  not the studies' false alarms per hour). ``b = 0`` drops the slack (hard
+  envelope). The joint share is ``fp_share / nj`` so that the share of
+  training samples with *any* joint over its threshold is at most
+  ``fp_share``; `DynamicThreshold.fit` checks this on all training samples
+  (the LP may see a subsample) and raises the constant term by the smallest
+  amount that restores it if needed.
 
 **Ties.** An envelope or an LP optimum puts some training samples exactly on
 the threshold; both thresholds are raised by the relative amount `TIE_MARGIN`
@@ -33,11 +35,17 @@ CasADi is imported only inside `tune_dynamic_threshold`; the solver is HiGHS
 through ``casadi.conic`` (``"highs"``), or IPOPT through ``casadi.nlpsol``
 (``"ipopt"``).
 
+The words a detector takes for its threshold are `THRESHOLDS`: ``"constant"``
+(a `ConstantThreshold`) and ``"dynamic"`` (a `DynamicThreshold`, the CasADi
+programme), the same in every detector of the package.
+
 **In a detector file** (`vsadyn.detector_io`) a threshold is the object
-``observers.ConstantThreshold`` or ``observers.DynamicThreshold`` (version 1)
-with its parameters and, once fitted, its learned attributes (``eps_``, or
-``coef_``, ``train_false_alarm_rate_`` and ``train_mean_threshold_``), bit for
-bit.
+``observers.ConstantThreshold`` (version 1) or ``observers.DynamicThreshold``
+(version 2) with its parameters and, once fitted, its learned attributes
+(``eps_``, or ``coef_``, ``train_fp_share_`` and ``train_mean_threshold_``),
+bit for bit. A ``DynamicThreshold`` of version 1 is read through its
+``FORMAT_HISTORY``: the parameter ``budget`` is ``fp_share``, the learned
+``train_false_alarm_rate_`` is ``train_fp_share_``.
 """
 
 from __future__ import annotations
@@ -48,7 +56,7 @@ from typing import Sequence
 import numpy as np
 import scipy.sparse
 
-from vsadyn.detector_io import init_params
+from vsadyn.detector_io import Renamed, init_params
 from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NotFittedError
 
 __all__ = [
@@ -56,12 +64,15 @@ __all__ = [
     "DynamicThreshold",
     "tune_dynamic_threshold",
     "DEFAULT_FEATURES",
+    "THRESHOLDS",
     "SOLVERS",
     "TIE_MARGIN",
 ]
 
 #: default features of the dynamic threshold ("tau" is the torque the observer reads)
 DEFAULT_FEATURES = ("1", "dq", "ddq_ref", "tau")
+#: what a detector's ``threshold`` option says: a constant envelope or the CasADi-tuned dynamic threshold
+THRESHOLDS = ("constant", "dynamic")
 SOLVERS = ("highs", "ipopt")
 #: relative raise of every fitted threshold, so that no training sample sits exactly on it
 TIE_MARGIN = 1e-9
@@ -177,7 +188,7 @@ class ConstantThreshold(_ThresholdIO):
 def tune_dynamic_threshold(
     r_abs: np.ndarray,
     phi: np.ndarray,
-    budget: float,
+    fp_share: float,
     solver: str = "highs",
     weights: np.ndarray | None = None,
 ) -> np.ndarray:
@@ -189,12 +200,12 @@ def tune_dynamic_threshold(
         Absolute free-motion residual [N m].
     phi : ndarray, shape (N, nf)
         Non-negative features (a column of ones for the constant term).
-    budget : float in [0, 1)
-        Fraction of samples allowed strictly above the threshold (0: none).
+    fp_share : float in [0, 1)
+        Share of the samples allowed strictly above the threshold (0: none).
     solver : {"highs", "ipopt"}
     weights : ndarray, shape (N,), optional
         Positive sample weights (how many samples each row stands for when
-        the rows are a subsample); the means and the budget are weighted.
+        the rows are a subsample); the means and the share are weighted.
 
     Returns
     -------
@@ -210,8 +221,8 @@ def tune_dynamic_threshold(
     n = r_abs.shape[0]
     if phi.ndim != 2 or phi.shape[0] != n:
         raise DimensionError(f"phi: expected shape ({n}, nf), got {phi.shape}")
-    if not (0.0 <= budget < 1.0):
-        raise ConfigError(f"budget: expected a fraction in [0, 1), got {budget!r}")
+    if not (0.0 <= fp_share < 1.0):
+        raise ConfigError(f"fp_share: expected a share of samples in [0, 1), got {fp_share!r}")
     if np.any(phi < 0) or not np.all(np.isfinite(phi)) or not np.all(np.isfinite(r_abs)):
         raise ConfigError("phi, r_abs: expected finite values and non-negative features")
     if weights is None:
@@ -232,10 +243,10 @@ def tune_dynamic_threshold(
     rs = float(max(r_abs.mean(), np.finfo(float).tiny))
     b = r_abs / rs
     na = P.shape[1]
-    slack = budget > 0
+    slack = fp_share > 0
     ns = n if slack else 0
     nx = na + ns
-    cost = np.concatenate([wts @ P / W, wts / (budget * W) if slack else np.zeros(0)])
+    cost = np.concatenate([wts @ P / W, wts / (fp_share * W) if slack else np.zeros(0)])
     A = scipy.sparse.csc_matrix(P)
     if slack:
         A = scipy.sparse.hstack([A, scipy.sparse.identity(n, format="csc")], format="csc")
@@ -265,16 +276,17 @@ class DynamicThreshold(_ThresholdIO):
 
     Parameters
     ----------
-    budget : float in [0, 1)
-        False-alarm budget: fraction of training samples allowed over the
-        threshold on any joint (see the module docstring).
+    fp_share : float in [0, 1)
+        Share of false-positive samples: the share of training samples
+        allowed over the threshold on any joint (see the module docstring).
     margin : float
-        Multiplier applied after tuning (``>= 1`` keeps the budget).
+        Multiplier applied after tuning (``>= 1`` keeps the share).
     features : sequence of str
-        Feature names: ``"1"`` (constant), ``"dq"``, ``"ddq_ref"``, ``"tau"`` (the
-        torque the observer reads) or any per-joint signal of a `Recording`;
-        each is used as an absolute value of joint ``i``'s own signal. ``"1"``
-        must be included.
+        Feature names, as `observers.features` builds them for the detectors:
+        ``"1"`` (constant), ``"dq"``, ``"ddq_ref"``, ``"tau"`` (the torque the
+        observer reads), ``"reversal"`` (where a velocity scale is known) or
+        any per-joint signal of a `Recording`, each of joint ``i``'s own
+        signal. ``"1"`` must be included.
     subsample : int
         Use every ``subsample``-th training sample in the LP.
     solver : {"highs", "ipopt"}
@@ -283,16 +295,21 @@ class DynamicThreshold(_ThresholdIO):
     ----------
     coef_ : ndarray, shape (nj, nf)
         Coefficients (in units of N m per unit of each feature), margin included.
-    train_false_alarm_rate_ : float
-        Fraction of training samples over the threshold on any joint.
+    train_fp_share_ : float
+        Share of the training samples over the threshold on any joint.
+    train_mean_threshold_ : ndarray, shape (nj,)
+        Mean threshold over the training samples [N m].
     """
 
     FORMAT = "observers.DynamicThreshold"
-    _LEARNED = ("coef_", "train_false_alarm_rate_", "train_mean_threshold_")
+    FORMAT_VERSION = 2
+    #: version 1 named ``fp_share`` ``budget`` and ``train_fp_share_`` ``train_false_alarm_rate_``
+    FORMAT_HISTORY = {1: Renamed(params={"budget": "fp_share"}, fitted={"train_false_alarm_rate_": "train_fp_share_"})}
+    _LEARNED = ("coef_", "train_fp_share_", "train_mean_threshold_")
 
-    def __init__(self, budget: float = 1e-4, margin: float = 1.0, features: Sequence[str] = DEFAULT_FEATURES,
+    def __init__(self, fp_share: float = 1e-4, margin: float = 1.0, features: Sequence[str] = DEFAULT_FEATURES,
                  subsample: int = 10, solver: str = "highs") -> None:
-        self.budget = budget
+        self.fp_share = fp_share
         self.margin = margin
         self.features = tuple(features)
         self.subsample = subsample
@@ -307,8 +324,8 @@ class DynamicThreshold(_ThresholdIO):
             raise ConfigError(f"features: expected the constant feature '1' among {list(self.features)}")
         if len(set(self.features)) != len(self.features):
             raise ConfigError(f"features: expected distinct names, got {list(self.features)}")
-        if not (0.0 <= float(self.budget) < 1.0):
-            raise ConfigError(f"budget: expected a fraction in [0, 1), got {self.budget!r}")
+        if not (0.0 <= float(self.fp_share) < 1.0):
+            raise ConfigError(f"fp_share: expected a share of samples in [0, 1), got {self.fp_share!r}")
         if not (math.isfinite(self.margin) and self.margin > 0):
             raise ConfigError(f"margin: expected a positive factor, got {self.margin!r}")
         if int(self.subsample) != self.subsample or self.subsample < 1:
@@ -329,7 +346,7 @@ class DynamicThreshold(_ThresholdIO):
                 raise DimensionError(f"features: expected shape ({np.shape(r)[0]}, {nj}, {nf}), got {f.shape}")
         Phi = np.concatenate(Fs, axis=0)
         i1 = self.features.index("1")
-        bj = float(self.budget) / nj
+        bj = float(self.fp_share) / nj
         coef = np.zeros((nj, nf))
         N = R.shape[0]
         sub = np.arange(0, N, int(self.subsample))
@@ -346,7 +363,7 @@ class DynamicThreshold(_ThresholdIO):
                 wts = np.concatenate([np.ones(top.size), np.full(rest.size, (N - top.size) / max(rest.size, 1))])
                 c = tune_dynamic_threshold(R[rows, j], Phi[rows, j, :], bj, self.solver, weights=wts)
             c = c * (self.margin * (1.0 + TIE_MARGIN))
-            # enforce the budget on every training sample (the LP may have seen a subsample)
+            # enforce the share on every training sample (the LP may have seen a subsample)
             eps = Phi[:, j, :] @ c
             excess = R[:, j] - eps
             allowed = int(math.floor(bj * R.shape[0]))
@@ -358,7 +375,7 @@ class DynamicThreshold(_ThresholdIO):
             coef[j] = c
         self.coef_ = coef
         eps_all = np.einsum("njf,jf->nj", Phi, coef)
-        self.train_false_alarm_rate_ = float(np.mean(np.any(R > eps_all, axis=1)))
+        self.train_fp_share_ = float(np.mean(np.any(R > eps_all, axis=1)))
         self.train_mean_threshold_ = eps_all.mean(axis=0)
         return self
 
@@ -378,5 +395,5 @@ class DynamicThreshold(_ThresholdIO):
 
     def __repr__(self) -> str:
         c = getattr(self, "coef_", None)
-        return (f"DynamicThreshold(budget={self.budget}, margin={self.margin}, features={list(self.features)}, "
+        return (f"DynamicThreshold(fp_share={self.fp_share}, margin={self.margin}, features={list(self.features)}, "
                 f"coef_={None if c is None else c.round(5).tolist()})")

@@ -11,17 +11,26 @@ is compared with a threshold:
 
 - `TorqueMapResidual`: the residual, with the residual-source face the hybrid
   detector expects (``residual``, ``reset``, ``step``);
-- `ResidualDetector`: the residual and a constant envelope or CasADi-tuned
-  dynamic threshold (features ``1, |q'|, |q''_ref|, |tau|``), tuned on the
-  collision-free stretches of the training recordings (`vsadyn.collision_free_segments`).
+- `TorqueMapResidualDetector`: a detector on that residual, with a constant
+  envelope or the CasADi-tuned dynamic threshold (``threshold="constant" |
+  "dynamic"``; features ``1, |q'|, |q''_ref|, |tau|`` of `observers.features`),
+  tuned on the collision-free stretches of the training recordings
+  (`vsadyn.collision_free_segments`, ``free_margin_s`` from every event and
+  at least ``free_min_s`` long).
 
-`ResidualDetector` saves and loads as JSON (`vsadyn.detector_io`, format
-``observers.ResidualDetector``, version 1: the map's `vsadyn.TorqueMap`
-description, the parameters and the fitted threshold).
+`TorqueMapResidualDetector` saves and loads as JSON (`vsadyn.detector_io`,
+format ``observers.TorqueMapResidualDetector``, version 2: the map's
+`vsadyn.TorqueMap` description, the parameters and the fitted threshold).
+A file of version 1 (written under the format name
+``observers.ResidualDetector``; `vsadyn.detector_io.RENAMED_FORMATS`) is read
+through its ``FORMAT_HISTORY``: its ``margin_s`` and ``min_s`` are
+``free_margin_s`` and ``free_min_s``.
 
 The map is instantaneous, so both are causal. ``q''_ref`` is the recording's
 ``ddq_ref`` when it has one, else the backward difference of ``dq_ref``
-(`with_reference_acceleration`, causal: zero at the first sample).
+(`observers.features.reference_acceleration`, causal: zero at the first
+sample); the threshold is tuned on the backward difference of ``dq_ref``
+(`with_reference_acceleration`).
 """
 
 from __future__ import annotations
@@ -32,29 +41,20 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted, require_signals
-from vsadyn.detector_io import JsonDetectorIO
-from vsadyn.errors import ConfigError, DimensionError, SignalError, TrainingDataError
+from vsadyn.detector_io import JsonDetectorIO, Renamed
+from vsadyn.errors import ConfigError, DimensionError, TrainingDataError
 from vsadyn.events import collision_free_segments
 from vsadyn.model import TorqueMap
-from vsadyn.recording import Recording, Sample, causal_velocity
+from vsadyn.recording import Recording, Sample
 
-from .thresholds import ConstantThreshold, DynamicThreshold
+from .base import sample_signal
+from .features import SampleFeatures, feature_matrix, with_reference_acceleration
+from .thresholds import DEFAULT_FEATURES, THRESHOLDS, ConstantThreshold, DynamicThreshold
 
-__all__ = ["TorqueMapResidual", "ResidualDetector", "ResidualStream", "with_reference_acceleration",
-           "RESIDUAL_FEATURES"]
+__all__ = ["TorqueMapResidual", "TorqueMapResidualDetector", "TorqueMapResidualStream", "RESIDUAL_FEATURES"]
 
-#: the dynamic threshold's features of a `ResidualDetector` ("tau" is the map's torque signal)
-RESIDUAL_FEATURES = ("1", "dq", "ddq_ref", "tau")
-
-
-def with_reference_acceleration(rec: Recording) -> Recording:
-    """A copy with ``ddq_ref`` = backward difference of ``dq_ref`` (causal; 0 at the first sample)."""
-    if rec.dq_ref is None:
-        raise SignalError(f"recording {rec.meta.get('name', '?')!r} has no dq_ref to differentiate")
-    out = copy.copy(rec)
-    dd = causal_velocity(rec.dq_ref, rec.fs)
-    out.ddq_ref = dd
-    return out
+#: the dynamic threshold's features of a `TorqueMapResidualDetector` ("tau" is the map's torque signal)
+RESIDUAL_FEATURES = DEFAULT_FEATURES
 
 
 class TorqueMapResidual:
@@ -94,16 +94,13 @@ class TorqueMapResidual:
         return tau - self.map.predict(ref, v)
 
     def reset(self) -> None:
+        """Forget the past (the last residual and the fault flag)."""
         self._last: np.ndarray | None = None
         self.fault = False
 
-    @staticmethod
-    def _read(sample: Sample, name: str) -> Any:
-        return getattr(sample, name, None) if name in Sample.__dataclass_fields__ else sample.extras.get(name)
-
     def step(self, sample: Sample) -> np.ndarray:
         """Residual of one sample, shape (nj,); a dropped or non-finite sample repeats the last one (NaN before any)."""
-        vals = [self._read(sample, s) for s in self.signals] if sample.valid else [None]
+        vals = [sample_signal(sample, s) for s in self.signals] if sample.valid else [None]
         r = None
         if all(v is not None and np.shape(v) == (self.nj,) for v in vals):
             tau, ref, v = (np.asarray(x, dtype=np.float64) for x in vals)
@@ -118,17 +115,18 @@ class TorqueMapResidual:
         return r
 
 
-class ResidualDetector(JsonDetectorIO, Detector):
-    """Threshold on a `TorqueMapResidual` (constant envelope or CasADi-tuned dynamic threshold).
+class TorqueMapResidualDetector(JsonDetectorIO, Detector):
+    """A detector on a torque map's residual: `TorqueMapResidual` against a constant or CasADi-tuned threshold.
 
     Parameters
     ----------
     torque_map : vsadyn.TorqueMap
         The identified map (fitted by the caller on collision-free training data).
     threshold : {"constant", "dynamic"}
-    margin_s, min_s : float
-        The collision-free stretches the threshold is tuned on keep ``margin_s``
-        [s] away from every event and last at least ``min_s`` [s].
+        The constant envelope or the dynamic threshold of the state (features `RESIDUAL_FEATURES`).
+    free_margin_s, free_min_s : float
+        The collision-free stretches the threshold is tuned on keep ``free_margin_s``
+        [s] away from every event and last at least ``free_min_s`` [s].
 
     Attributes (after `fit`)
     ------------------------
@@ -139,35 +137,36 @@ class ResidualDetector(JsonDetectorIO, Detector):
     """
 
     kind = "model-based"
-    FORMAT = "observers.ResidualDetector"
+    FORMAT = "observers.TorqueMapResidualDetector"
+    FORMAT_VERSION = 2
+    #: how version 1 (format ``observers.ResidualDetector``) named the parameters
+    FORMAT_HISTORY = {1: Renamed(params={"margin_s": "free_margin_s", "min_s": "free_min_s"})}
     _FITTED_ATTR = "residual_"
     _SAVED = ("threshold_", "n_free_samples_", "fs_")
 
-    def __init__(self, torque_map: TorqueMap, threshold: str = "dynamic", margin_s: float = 0.5,
-                 min_s: float = 2.0) -> None:
+    def __init__(self, torque_map: TorqueMap, threshold: str = "dynamic", free_margin_s: float = 0.5,
+                 free_min_s: float = 2.0) -> None:
         self.torque_map = torque_map
         self.threshold = threshold
-        self.margin_s = margin_s
-        self.min_s = min_s
+        self.free_margin_s = free_margin_s
+        self.free_min_s = free_min_s
 
     def _features(self, rec: Recording) -> np.ndarray:
-        rec = rec if rec.ddq_ref is not None else with_reference_acceleration(rec)
-        tau = rec.signal(self.torque_map.torque_signal)
-        cols = [np.ones_like(rec.q), np.abs(rec.dq), np.abs(rec.ddq_ref), np.abs(tau)]
-        return np.stack(cols, axis=2)
+        return feature_matrix(rec, RESIDUAL_FEATURES, self.torque_map.torque_signal)
 
-    def fit(self, recordings: Recording | Sequence[Recording]) -> "ResidualDetector":
+    def fit(self, recordings: Recording | Sequence[Recording]) -> "TorqueMapResidualDetector":
         """Tune the threshold on the collision-free stretches of the training recordings."""
-        if self.threshold not in ("constant", "dynamic"):
+        if self.threshold not in THRESHOLDS:
             raise ConfigError(f"threshold: expected 'constant' or 'dynamic', got {self.threshold!r}")
         residual = TorqueMapResidual(self.torque_map)
         recs = as_recording_list(recordings)
         for r in recs:
             residual._check(r)
-        free = [s for r in recs for s in collision_free_segments(r, margin_s=self.margin_s, min_s=self.min_s)]
+        free = [s for r in recs
+                for s in collision_free_segments(r, margin_s=self.free_margin_s, min_s=self.free_min_s)]
         if not free:
-            raise TrainingDataError(f"fit: no collision-free stretch of at least {self.min_s} s, {self.margin_s} s "
-                                    "away from every event, to tune the threshold on")
+            raise TrainingDataError(f"fit: no collision-free stretch of at least {self.free_min_s} s, "
+                                    f"{self.free_margin_s} s away from every event, to tune the threshold on")
         if self.threshold == "dynamic":
             free = [with_reference_acceleration(s) for s in free]
         res = [np.abs(residual.residual(s)) for s in free]
@@ -194,29 +193,35 @@ class ResidualDetector(JsonDetectorIO, Detector):
             return np.zeros(0)
         return np.max(r / self._eps(recording), axis=1)
 
-    def stream(self) -> "ResidualStream":
+    def stream(self) -> "TorqueMapResidualStream":
+        """A fresh streaming form of this fitted detector."""
         check_is_fitted(self, "residual_")
-        return ResidualStream(self)
+        return TorqueMapResidualStream(self)
 
     def _rebuild(self, state: Any, path: Any) -> None:
         self.residual_ = TorqueMapResidual(self.torque_map)
 
     def __repr__(self) -> str:
-        return f"ResidualDetector(threshold={self.threshold!r}, margin_s={self.margin_s}, min_s={self.min_s})"
+        return (f"TorqueMapResidualDetector(threshold={self.threshold!r}, free_margin_s={self.free_margin_s}, "
+                f"free_min_s={self.free_min_s})")
 
 
-class ResidualStream(StreamingDetector):
-    """Streaming form of `ResidualDetector`: a dropped or non-finite sample sets ``fault`` and repeats the last decision."""
+class TorqueMapResidualStream(StreamingDetector):
+    """Streaming form of `TorqueMapResidualDetector`: a dropped or non-finite sample sets ``fault`` and repeats the
+    last decision.
 
-    def __init__(self, det: ResidualDetector) -> None:
+    The dynamic threshold's features are those of `observers.features.SampleFeatures` (``q''_ref``: the
+    sample's ``ddq_ref``, else the difference of ``dq_ref`` since the last good sample).
+    """
+
+    def __init__(self, det: TorqueMapResidualDetector) -> None:
         self.fs = det.fs_
         self.residual = copy.deepcopy(det.residual_)
         self.residual.reset()
         th = det.threshold_
         self._coef = th.coef_ if isinstance(th, DynamicThreshold) else None
         self._eps = None if self._coef is not None else np.asarray(th.eps_, dtype=np.float64)
-        self._tau = det.torque_map.torque_signal
-        self._prev_dq_ref: np.ndarray | None = None
+        self.features = SampleFeatures(RESIDUAL_FEATURES, self.residual.nj, det.fs_, det.torque_map.torque_signal)
         self._decision = False
         self._score = float("nan")
         self.fault = False
@@ -224,32 +229,22 @@ class ResidualStream(StreamingDetector):
     def last_score(self) -> float:
         return self._score
 
-    def _reference_acceleration(self, sample: Sample) -> np.ndarray | None:
-        if sample.ddq_ref is not None:
-            return np.asarray(sample.ddq_ref, dtype=np.float64)
-        if sample.dq_ref is None:
-            return None
-        dq_ref = np.asarray(sample.dq_ref, dtype=np.float64)
-        dd = np.zeros_like(dq_ref) if self._prev_dq_ref is None else (dq_ref - self._prev_dq_ref) * self.fs
-        self._prev_dq_ref = dq_ref
-        return dd
-
     def step(self, sample: Sample) -> bool:
+        """Advance by one sample; return the raw collision decision."""
         r = np.abs(self.residual.step(sample))
         if self.residual.fault:
             self.fault = True
             return self._decision
         if self._coef is not None:
-            dd = self._reference_acceleration(sample)
-            tau = TorqueMapResidual._read(sample, self._tau)
-            if dd is None or sample.dq is None or tau is None:
+            phi = self.features.row(sample)
+            if phi is None:
                 self.fault = True
                 return self._decision
-            phi = np.stack([np.ones_like(dd), np.abs(sample.dq), np.abs(dd), np.abs(np.asarray(tau))], axis=1)
             eps = np.einsum("jf,jf->j", phi, self._coef)
             if not np.all(np.isfinite(eps)):
                 self.fault = True
                 return self._decision
+            self.features.commit()
         else:
             eps = self._eps
         self.fault = False

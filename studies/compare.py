@@ -233,7 +233,7 @@ def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: i
     if name == "Adaptive":
         return AdaptiveResidualDetector(source, adapt=adapt, threshold=threshold, **reported)
     if name == "Adaptive-state":  # the same with the state-dependent CasADi threshold
-        return AdaptiveResidualDetector(source, adapt=adapt, threshold="state", **reported)
+        return AdaptiveResidualDetector(source, adapt=adapt, threshold="dynamic", **reported)
     from learned import TorqueEstimator
 
     est = TorqueEstimator(inputs=tuple(inputs), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,

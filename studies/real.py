@@ -18,7 +18,7 @@ Detectors
   (`identification.fit_torque_map`) on the collision-free stretches of the
   training part; the residual ``tau_cmd - prediction`` is compared with a
   constant envelope threshold or the CasADi-tuned dynamic threshold
-  (`observers.ResidualDetector`; features ``1, |q'|, |q''_ref|, |tau_cmd|``;
+  (`observers.TorqueMapResidualDetector`; features ``1, |q'|, |q''_ref|, |tau_cmd|``;
   ``q''_ref`` is the backward difference of the logged desired velocity, which
   is causal).
 - ``MAD-CNN``, ``MNN``, ``1D-CNN`` (learned): trained on the whole training
@@ -66,7 +66,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from identification import fit_torque_map
-from observers import ResidualDetector, TorqueMapResidual, with_reference_acceleration
+from observers import TorqueMapResidual, TorqueMapResidualDetector, with_reference_acceleration
 from vsadyn import AlwaysOn, ConfigError, Never, Recording, TorqueMap, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
@@ -106,9 +106,11 @@ def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueM
     if name == "Never":
         return Never()
     if name == "Res-const":
-        return ResidualDetector(torque_map, threshold="constant", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
+        return TorqueMapResidualDetector(torque_map, threshold="constant", free_margin_s=FREE_MARGIN_S,
+                                         free_min_s=FREE_MIN_S)
     if name == "Res-dyn":
-        return ResidualDetector(torque_map, threshold="dynamic", margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
+        return TorqueMapResidualDetector(torque_map, threshold="dynamic", free_margin_s=FREE_MARGIN_S,
+                                         free_min_s=FREE_MIN_S)
     if name in ("Adaptive", "Adaptive-state", "FM-Net", "PI-Hybrid"):
         from .compare import ESTIMATOR_EPOCHS, robust_detector
 

@@ -18,8 +18,8 @@ from observers import (
     BiasKalmanDetector,
     KalmanObserverDetector,
     MomentumObserverDetector,
-    ResidualDetector,
     TorqueMapResidual,
+    TorqueMapResidualDetector,
 )
 from vsadyn import (
     CHECKS,
@@ -91,14 +91,14 @@ DETECTORS = {
        for name in MODEL_NAMES if name != "Hybrid"},
     "Hybrid (momentum observer)": ("arm", _arm_case(
         lambda m: HybridDetector(arm_model=m, observer_options=REPORTED, **LEARNED), ["collision", "free"])),
-    "Res-const (torque map)": ("stream", lambda d: (ResidualDetector(d["map"], threshold="constant"), [d["train"]],
-                                                    [d["test"]])),
-    "Res-dyn (torque map)": ("stream", lambda d: (ResidualDetector(d["map"], threshold="dynamic"), [d["train"]],
-                                                  [d["test"]])),
+    "Res-const (torque map)": ("stream", lambda d: (TorqueMapResidualDetector(d["map"], threshold="constant"),
+                                                    [d["train"]], [d["test"]])),
+    "Res-dyn (torque map)": ("stream", lambda d: (TorqueMapResidualDetector(d["map"], threshold="dynamic"),
+                                                  [d["train"]], [d["test"]])),
     "Adaptive (momentum observer)": ("arm", _arm_case(
         lambda m: AdaptiveResidualDetector(m, adapt=ADAPT, **REPORTED), ["free"])),
     "Adaptive-state (momentum observer)": ("arm", _arm_case(
-        lambda m: AdaptiveResidualDetector(m, adapt=ADAPT, threshold="state", **REPORTED), ["free"])),
+        lambda m: AdaptiveResidualDetector(m, adapt=ADAPT, threshold="dynamic", **REPORTED), ["free"])),
     "KF-bias": ("arm", _arm_case(lambda m: BiasKalmanDetector(m, **REPORTED), ["free"])),
     "FM-Net": ("arm", _arm_case(lambda m: AdaptiveResidualDetector(
         "tau_J", correction=_estimator(), adapt=(), kind="learned"), ["free"])),

@@ -25,10 +25,11 @@ from observers import (
     AdaptiveResidualDetector,
     BiasKalmanDetector,
     ConstantThreshold,
+    DynamicThreshold,
     KalmanObserverDetector,
     MomentumObserverDetector,
-    ResidualDetector,
     TorqueMapResidual,
+    TorqueMapResidualDetector,
 )
 from vsadyn import ArmModel, CheckpointError, ConfigError, NotFittedError, collision_free_segments, load_detector
 from vsadyn.detector_io import FORMATS, from_jsonable, read_header, resolve_format, to_jsonable
@@ -85,8 +86,8 @@ MODEL_BASED = {
     "PI-Hybrid (torque map)": ("stream", lambda d: AdaptiveResidualDetector(
         d["map"], correction=_estimator(1, ("q", "dq", "dq_ref", "tau_dyn")), kind="hybrid",
         adapt=("offset", "coulomb", "viscous"))),
-    "Res-dyn (torque map)": ("stream", lambda d: ResidualDetector(d["map"], threshold="dynamic")),
-    "Res-const (torque map)": ("stream", lambda d: ResidualDetector(d["map"], threshold="constant")),
+    "Res-dyn (torque map)": ("stream", lambda d: TorqueMapResidualDetector(d["map"], threshold="dynamic")),
+    "Res-const (torque map)": ("stream", lambda d: TorqueMapResidualDetector(d["map"], threshold="constant")),
 }
 
 
@@ -123,12 +124,102 @@ def test_model_based_detector_round_trip_bit_for_bit(name, request, tmp_path):
     det = build(d).fit(train)
     path = det.save(tmp_path / "det.json")
     head = json.loads(path.read_text())
-    assert (head["format"], head["version"]) == (det.FORMAT, 1) and read_header(path)["container"] == "json"
+    assert (head["format"], head["version"]) == (det.FORMAT, det.FORMAT_VERSION) and read_header(path)["container"] == "json"
     for back in (load_detector(path), type(det).load(path)):
         _assert_same_fit(det, back)
         np.testing.assert_array_equal(back.score(test), det.score(test))
         np.testing.assert_array_equal(back.predict(test), det.predict(test))
         _assert_same_stream(det, back, test)
+
+
+# ----------------------------------------------------------------- files of the first version
+#: what version 1 called the parameters that were renamed since, per format (spelt out here, apart from the library's
+#: own mapping): current name -> version-1 name
+V1_PARAMS = {
+    "observers.KalmanObserverDetector": {"q_tau_ext": "q_tau"},
+    "observers.TorqueMapResidualDetector": {"free_margin_s": "margin_s", "free_min_s": "min_s"},
+    "observers.AdaptiveResidualDetector": {"fp_share": "budget", "threshold_margin": "margin",
+                                           "free_margin_s": "margin_s", "free_min_s": "min_s"},
+    "observers.BiasKalmanDetector": {"q_tau_ext": "q_d", "fp_share": "budget", "threshold_margin": "margin",
+                                     "free_margin_s": "margin_s", "free_min_s": "min_s"},
+    "observers.DynamicThreshold": {"fp_share": "budget"},
+}
+#: the formats whose threshold word "dynamic" was "state" in version 1
+V1_STATE_WORD = ("observers.AdaptiveResidualDetector", "observers.BiasKalmanDetector")
+#: the formats whose name was another in version 1
+V1_FORMAT = {"observers.TorqueMapResidualDetector": "observers.ResidualDetector"}
+
+
+def _as_version_1(value):
+    """A saved file (or a part of it) rewritten into the layout of version 1."""
+    if isinstance(value, list):
+        return [_as_version_1(v) for v in value]
+    if not isinstance(value, dict):
+        return value
+    out = {k: _as_version_1(v) for k, v in value.items()}
+    if out.get("__object__") == "observers.DynamicThreshold":  # a threshold nested in a detector file
+        out["version"] = 1
+        state = out["state"]
+        state["params"] = {V1_PARAMS["observers.DynamicThreshold"].get(k, k): v for k, v in state["params"].items()}
+        state["fitted"] = {("train_false_alarm_rate_" if k == "train_fp_share_" else k): v
+                           for k, v in state["fitted"].items()}
+    fmt = out.get("format")
+    if fmt in V1_PARAMS:  # a detector file's header
+        out["version"] = 1
+        out["format"] = V1_FORMAT.get(fmt, fmt)
+        params = {V1_PARAMS[fmt].get(k, k): v for k, v in out["params"].items()}
+        if fmt in V1_STATE_WORD and params["threshold"] == "dynamic":
+            params["threshold"] = "state"
+        out["params"] = params
+    return out
+
+
+#: name -> (fixture, build(data) -> unfitted detector whose renamed parameters are not their defaults)
+RENAMED = {
+    "MOB, dynamic threshold object": ("arm", lambda d: MomentumObserverDetector(
+        d["model"], threshold=DynamicThreshold(fp_share=1e-3, margin=1.1), **REPORTED)),
+    "KF, q_tau_ext": ("arm", lambda d: KalmanObserverDetector(d["model"], q_tau_ext=1e-2, threshold="dynamic",
+                                                              **REPORTED)),
+    "Res-dyn (torque map), free stretches": ("stream", lambda d: TorqueMapResidualDetector(
+        d["map"], threshold="dynamic", free_margin_s=0.3, free_min_s=1.5)),
+    "Adaptive, dynamic threshold": ("arm", lambda d: AdaptiveResidualDetector(
+        d["model"], adapt=("offset", "coulomb"), threshold="dynamic", fp_share=1e-3, threshold_margin=1.1,
+        free_margin_s=0.3, free_min_s=1.5, **REPORTED)),
+    "KF-bias, dynamic threshold": ("arm", lambda d: BiasKalmanDetector(
+        d["model"], q_tau_ext=1e-2, threshold="dynamic", fp_share=1e-3, threshold_margin=1.1, free_margin_s=0.3,
+        free_min_s=1.5, **REPORTED)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RENAMED))
+def test_a_file_of_the_first_version_loads_and_scores_bit_for_bit(name, request, tmp_path):
+    """A file in the layout of version 1 (the older parameter names, the word "state", the format
+    observers.ResidualDetector, a version-1 threshold) loads into today's detector and scores as the new file does."""
+    fixture, build = RENAMED[name]
+    d = request.getfixturevalue(fixture)
+    train, test = _data(fixture, d)
+    if fixture == "arm":
+        train = train + [d["collision"]]  # labelled: the free stretches' margin and length matter
+    det = build(d).fit(train)
+    new = det.save(tmp_path / "new.json")
+    old = _as_version_1(json.loads(new.read_text()))
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    head = read_header(path)
+    assert head["version"] == 1 and head["format"] == V1_FORMAT.get(det.FORMAT, det.FORMAT)
+    if det.FORMAT in V1_PARAMS:
+        assert set(V1_PARAMS[det.FORMAT].values()) <= set(old["params"])
+        assert not set(V1_PARAMS[det.FORMAT]) & set(old["params"])
+    assert json.loads(new.read_text())["version"] == det.FORMAT_VERSION
+    for back in (load_detector(path), type(det).load(path)):
+        _assert_same_fit(det, back)
+        np.testing.assert_array_equal(back.score(test), det.score(test))
+        np.testing.assert_array_equal(back.predict(test), det.predict(test))
+        _assert_same_stream(det, back, test)
+    # and the loaded detector saves in today's layout again, bit for bit the new file
+    again = type(det).load(path).save(tmp_path / "again.json")
+    assert json.loads(again.read_text())["params"] == json.loads(new.read_text())["params"]
+    assert json.loads(again.read_text())["fitted"] == json.loads(new.read_text())["fitted"]
 
 
 def test_learned_correction_is_a_checkpoint_beside_the_json_file(arm, tmp_path):
@@ -283,9 +374,13 @@ BAD_FILES = [
      r"unknown detector format 'vsadyn.ArmModel'; known formats: \[.*'observers.MomentumObserverDetector'"),
     ("a newer version", lambda f, t: _edit_json(f["mob"], t / "v2.json", lambda d: d.update(version=2)),
      CheckpointError, "expected observers.MomentumObserverDetector version 1, got version 2"),
+    ("a version older than the class reads", lambda f, t: _edit_json(
+        f["kf"], t / "v0.json", lambda d: d.update(version=0)),
+     CheckpointError, r"expected observers.KalmanObserverDetector version 2 \(or 1, read through its renames\), "
+                      "got version 0"),
     ("a nested threshold of another version", lambda f, t: _edit_json(
         f["mob"], t / "th.json", lambda d: d["fitted"]["threshold_"].update(version=7)),
-     CheckpointError, "expected observers.DynamicThreshold version 1, got version 7"),
+     CheckpointError, r"expected observers.DynamicThreshold version 2 \(or 1, read through its renames\), got version 7"),
     ("a nested object of an unknown format", lambda f, t: _edit_json(
         f["mob"], t / "obj.json", lambda d: d["fitted"]["threshold_"].update(__object__="nowhere.Thing")),
      CheckpointError, "unknown format 'nowhere.Thing'"),

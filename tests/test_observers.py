@@ -216,7 +216,7 @@ def test_mob_step_on_sample_manipulator():
 
 # ------------------------------------------------------------------------- Kalman
 def test_kalman_fast_equals_filterpy(step_rec, true_model):
-    kw = dict(q_tau=0.02, q_p=1e-6, r_p=2e-6, reported_stiffness=true_model.stiffness_table)
+    kw = dict(q_tau_ext=0.02, q_p=1e-6, r_p=2e-6, reported_stiffness=true_model.stiffness_table)
     fast = KalmanDisturbanceObserver(true_model, **kw).residual(step_rec)
     ref = KalmanDisturbanceObserver(true_model, implementation="filterpy", **kw).residual(step_rec)
     np.testing.assert_allclose(fast, ref, atol=FILTERPY_TOL, rtol=0)
@@ -226,7 +226,7 @@ def test_kalman_fast_equals_filterpy(step_rec, true_model):
 
 
 def test_kalman_gain_matches_dlqe_and_filterpy_convergence(true_model):
-    kdo = KalmanDisturbanceObserver(true_model, q_tau=[0.01, 0.003], q_p=[1e-6, 0.0], r_p=[1e-6, 4e-6])
+    kdo = KalmanDisturbanceObserver(true_model, q_tau_ext=[0.01, 0.003], q_p=[1e-6, 0.0], r_p=[1e-6, 4e-6])
     L, P, _ = control.dlqe(kdo.F, np.eye(4), kdo.H, kdo.Q, kdo.R)
     # python-control's gain is the predictor form: L = F K
     np.testing.assert_allclose(np.asarray(L), kdo.F @ kdo.K, rtol=1e-8, atol=1e-12)
@@ -243,7 +243,7 @@ def test_kalman_gain_matches_dlqe_and_filterpy_convergence(true_model):
 def test_kalman_limiting_case_equals_momentum_observer(step_rec, true_model):
     """With an exact momentum measurement (r_p -> 0) the Kalman observer is the discrete MOB."""
     common = dict(reported_stiffness=true_model.stiffness_table)
-    kdo = KalmanDisturbanceObserver(true_model, q_tau=1.0, q_p=1e-4, r_p=1e-14, **common)
+    kdo = KalmanDisturbanceObserver(true_model, q_tau_ext=1.0, q_p=1e-4, r_p=1e-14, **common)
     K_O = kdo.equivalent_mob_gain()
     assert np.all(K_O > 10) and np.all(K_O < 500)
     r_kf = kdo.residual(step_rec)
@@ -253,7 +253,7 @@ def test_kalman_limiting_case_equals_momentum_observer(step_rec, true_model):
 
 @pytest.mark.parametrize("bad, exc, msg", [
     (dict(r_p=0.0), ConfigError, "r_p: expected positive"),
-    (dict(q_tau=-1.0), ConfigError, "q_tau: expected positive"),
+    (dict(q_tau_ext=-1.0), ConfigError, "q_tau_ext: expected positive"),
     (dict(q_p=[1e-6, 1e-6, 1e-6]), DimensionError, "q_p: expected a scalar or 2 values"),
     (dict(implementation="numba"), ConfigError, "implementation: expected one of"),
 ])
@@ -281,10 +281,10 @@ def test_transfer_functions_and_bandwidth():
     s = observer_summary(kdo)
     assert s["joints"][0]["dc_gain"] == pytest.approx(1.0, abs=1e-9)
     assert all(abs(p) < 1 for p in s["joints"][0]["poles"])  # stable
-    # q_tau / (r_p dt) = 50^4: a second-order filter of bandwidth near 50 rad/s
+    # q_tau_ext / (r_p dt) = 50^4: a second-order filter of bandwidth near 50 rad/s
     assert 35.0 < s["joints"][0]["bandwidth_rad_s"] < 60.0
     # a faster random walk gives a faster observer
-    assert bandwidth(KalmanDisturbanceObserver(model, q_tau=1.0)) > 2 * bandwidth(kdo)
+    assert bandwidth(KalmanDisturbanceObserver(model, q_tau_ext=1.0)) > 2 * bandwidth(kdo)
     with pytest.raises(DimensionError, match="joint: expected 0..1"):
         transfer_function(mob, 2)
 

@@ -94,9 +94,9 @@ def test_compensation_absorbs_a_drift(data):
 
 @pytest.mark.parametrize("make", [
     lambda m: adaptive(m, threshold="constant"),
-    lambda m: adaptive(m, threshold="state"),
+    lambda m: adaptive(m, threshold="dynamic"),
     lambda m: BiasKalmanDetector(m, threshold="constant", q_b=6e-5),
-], ids=["adaptive-constant", "adaptive-state", "bias-kalman"])
+], ids=["adaptive-constant", "adaptive-dynamic", "bias-kalman"])
 def test_a_held_contact_is_not_learned_away(data, make):
     """A 2 s constant external torque: detected at its onset, the alarm not cleared before it ends."""
     det = make(data["model"]).fit([data["calib"]])
@@ -185,7 +185,7 @@ def test_bad_parameters_raise(data):
 
 @pytest.mark.parametrize("make", [
     lambda m: MomentumObserverDetector(m, threshold="constant"),
-    lambda m: adaptive(m, adapt=("offset", "coulomb", "viscous", "gravity"), threshold="state"),
+    lambda m: adaptive(m, adapt=("offset", "coulomb", "viscous", "gravity"), threshold="dynamic"),
     lambda m: BiasKalmanDetector(m, threshold="constant", q_b=6e-5),
 ], ids=["mob", "adaptive", "bias-kalman"])
 def test_batch_skips_dropped_samples_as_the_stream_does(data, make):

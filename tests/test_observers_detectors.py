@@ -182,20 +182,20 @@ def test_free_residual_at_sensor_noise_level(sim, models):
     assert np.all(np.sqrt(np.mean(r**2, axis=0)) < 2.0 * filtered_noise)
 
 
-def test_dynamic_threshold_budget_and_lower_than_constant(sim, models):
+def test_dynamic_threshold_fp_share_and_lower_than_constant(sim, models):
     train = sim["train_free"]
     for m in models.values():
         for cls in (MomentumObserverDetector, KalmanObserverDetector):
-            budget = 1e-3
-            dyn = cls(m, threshold=DynamicThreshold(budget=budget), **REPORTED).fit([train])
+            fp_share = 1e-3
+            dyn = cls(m, threshold=DynamicThreshold(fp_share=fp_share), **REPORTED).fit([train])
             fa = np.mean(dyn.predict(train))
-            assert fa <= budget
-            assert dyn.threshold_.train_false_alarm_rate_ == pytest.approx(fa)
+            assert fa <= fp_share
+            assert dyn.threshold_.train_fp_share_ == pytest.approx(fa)
             const = cls(m, threshold=ConstantThreshold(), **REPORTED).fit([train])  # the default constant threshold
             assert dyn.thresholds(train).mean() < const.thresholds(train).mean()
     # against the bare envelope (margin 1) the dynamic threshold is lower when the model is off
     env = MomentumObserverDetector(models["nominal"], threshold=ConstantThreshold(margin=1.0)).fit([train])
-    dyn = MomentumObserverDetector(models["nominal"], threshold=DynamicThreshold(budget=1e-3)).fit([train])
+    dyn = MomentumObserverDetector(models["nominal"], threshold=DynamicThreshold(fp_share=1e-3)).fit([train])
     assert dyn.thresholds(train).mean() < env.thresholds(train).mean()
 
 

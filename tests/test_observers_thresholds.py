@@ -1,4 +1,4 @@
-"""Thresholds: the constant envelope and the CasADi-tuned dynamic threshold with a false-alarm budget."""
+"""Thresholds: the constant envelope and the CasADi-tuned dynamic threshold with a share of false-positive samples."""
 
 from __future__ import annotations
 
@@ -32,22 +32,22 @@ def test_constant_threshold_is_the_envelope():
     assert th2.value(n=4).shape == (4, 2)
 
 
-@pytest.mark.parametrize("budget", [0.0, 1e-3, 1e-2])
-def test_dynamic_threshold_keeps_budget_and_is_lower(budget):
+@pytest.mark.parametrize("fp_share", [0.0, 1e-3, 1e-2])
+def test_dynamic_threshold_keeps_its_fp_share_and_is_lower(fp_share):
     r, f = _heteroscedastic()
-    dyn = DynamicThreshold(budget=budget, features=("1", "dq"), subsample=3).fit([r], [f])
+    dyn = DynamicThreshold(fp_share=fp_share, features=("1", "dq"), subsample=3).fit([r], [f])
     eps = dyn.value(f)
     fa = np.mean(np.any(np.abs(r) > eps, axis=1))
-    assert fa <= budget
-    assert dyn.train_false_alarm_rate_ == pytest.approx(fa)
+    assert fa <= fp_share
+    assert dyn.train_fp_share_ == pytest.approx(fa)
     assert np.all(dyn.coef_ >= 0)
     const = ConstantThreshold(quantile=1.0, margin=1.0).fit([r])
     assert eps.mean() < const.value(n=r.shape[0]).mean()
     # the state-dependent part is used: the slope on |q'| is positive
     assert np.all(dyn.coef_[:, 1] > 0)
-    if budget > 0:
-        # quantile regression: the budget is used, not wasted (at least a third of it)
-        assert fa >= budget / 3
+    if fp_share > 0:
+        # quantile regression: the share is used, not wasted (at least a third of it)
+        assert fa >= fp_share / 3
 
 
 def test_lp_optimality_against_brute_force():
@@ -87,14 +87,15 @@ def test_ipopt_agrees_with_highs():
 
 def test_refit_is_reproducible():
     r, f = _heteroscedastic()
-    a = DynamicThreshold(budget=1e-3, features=("1", "dq")).fit([r], [f]).coef_
-    b = DynamicThreshold(budget=1e-3, features=("1", "dq")).fit([r], [f]).coef_
+    a = DynamicThreshold(fp_share=1e-3, features=("1", "dq")).fit([r], [f]).coef_
+    b = DynamicThreshold(fp_share=1e-3, features=("1", "dq")).fit([r], [f]).coef_
     np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("make, exc, msg", [
     (lambda: DynamicThreshold(features=("dq",)), ConfigError, "constant feature '1'"),
-    (lambda: DynamicThreshold(budget=1.5, features=("1", "dq")), ConfigError, r"budget: expected a fraction in \[0, 1\)"),
+    (lambda: DynamicThreshold(fp_share=1.5, features=("1", "dq")), ConfigError,
+     r"fp_share: expected a share of samples in \[0, 1\)"),
     (lambda: DynamicThreshold(subsample=0, features=("1", "dq")), ConfigError, "subsample: expected a positive integer"),
     (lambda: DynamicThreshold(solver="cplex", features=("1", "dq")), ConfigError, "solver: expected one of"),
     (lambda: DynamicThreshold(features=("1", "1")), ConfigError, "distinct names"),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from identification import fit_torque_map
-from observers import ResidualDetector, TorqueMapResidual
+from observers import TorqueMapResidual, TorqueMapResidualDetector
 from vsadyn import DimensionError, NotFittedError, Recording, SignalError, TorqueMap, collision_free_segments
 
 FS = 100.0
@@ -33,7 +33,7 @@ def test_fit_recovers_the_map(stream):
 @pytest.mark.parametrize("threshold", ["constant", "dynamic"])
 def test_detects_the_pushes(threshold, stream):
     train, test = stream(seed=1), stream(seed=2)
-    det = ResidualDetector(fitted_map(train), threshold=threshold).fit([train])
+    det = TorqueMapResidualDetector(fitted_map(train), threshold=threshold).fit([train])
     dec = det.predict(test)
     assert dec[2500:2560].any() and dec[4200:4230].any()
     assert dec[:2400].mean() < 0.01
@@ -41,7 +41,7 @@ def test_detects_the_pushes(threshold, stream):
 
 def test_before_fit_dropped_samples_and_bad_recordings(stream):
     train = stream(seed=1)
-    det = ResidualDetector(fitted_map(train))
+    det = TorqueMapResidualDetector(fitted_map(train))
     with pytest.raises(NotFittedError, match="call fit"):
         det.score(stream())
     det.fit([train])

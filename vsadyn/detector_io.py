@@ -120,9 +120,9 @@ TORCH_ZIP_MAGIC = b"PK\x03\x04"
 FORMATS: dict[str, tuple[str, bool]] = {
     "observers.MomentumObserverDetector": ("observers.detectors:MomentumObserverDetector", True),
     "observers.KalmanObserverDetector": ("observers.detectors:KalmanObserverDetector", True),
-    "observers.ResidualDetector": ("observers.torque_map:ResidualDetector", True),
+    "observers.TorqueMapResidualDetector": ("observers.torque_map:TorqueMapResidualDetector", True),
     "observers.AdaptiveResidualDetector": ("observers.adaptive:AdaptiveResidualDetector", True),
-    "observers.BiasKalmanDetector": ("observers.adaptive:BiasKalmanDetector", True),
+    "observers.BiasKalmanDetector": ("observers.bias_kalman:BiasKalmanDetector", True),
     "learned.checkpoint": ("learned.detector:load_learned_detector", True),
     "vsadyn.OracleDetector": ("vsadyn.reference:OracleDetector", True),
     "vsadyn.ConstantDetector": ("vsadyn.reference:ConstantDetector", True),
@@ -135,7 +135,9 @@ FORMATS: dict[str, tuple[str, bool]] = {
 
 #: a format's former name -> its current name (files with the former name in their header are read as the current
 #: format, at the version they carry)
-RENAMED_FORMATS: dict[str, str] = {}
+RENAMED_FORMATS: dict[str, str] = {
+    "observers.ResidualDetector": "observers.TorqueMapResidualDetector",
+}
 
 
 @dataclass(frozen=True)
