@@ -177,9 +177,9 @@ def _kalman(ctx: Context) -> Any:
 
 def _residual(threshold: str) -> Callable[[Context], Any]:
     def build(ctx: Context) -> Any:
-        from observers import ResidualDetector
+        from observers import TorqueMapResidualDetector
 
-        return ResidualDetector(ctx.need_map("Res"), threshold=threshold, **dict(ctx.residual_options))
+        return TorqueMapResidualDetector(ctx.need_map("Res"), threshold=threshold, **dict(ctx.residual_options))
     return build
 
 
@@ -285,7 +285,7 @@ _METHODS = [
     Method("Adaptive", "model-based", _FREE, "momentum observer - online RLS of offset, friction, spring and gravity "
            "terms (frozen around alarms), constant threshold", _adaptive(None)),
     Method("Adaptive-state", "model-based", _FREE, "Adaptive with the state-dependent CasADi threshold (|q'|, "
-           "|q''_ref|, |tau|, friction reversal)", _adaptive("state")),
+           "|q''_ref|, |tau|, friction reversal)", _adaptive("dynamic")),
     Method("KF-bias", "model-based", _FREE, "Kalman observer with an augmented bias state (frozen around alarms), "
            "constant threshold", _bias_kalman),
     Method("FM-Net", "learned", _FREE, "causal network predicting tau_J from the state history, trained on free "

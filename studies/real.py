@@ -18,7 +18,7 @@ Detectors
   (`identification.fit_torque_map`) on the collision-free stretches of the
   training part; the residual ``tau_cmd - prediction`` is compared with a
   constant envelope threshold or the CasADi-tuned dynamic threshold
-  (`observers.ResidualDetector`; features ``1, |q'|, |q''_ref|, |tau_cmd|``;
+  (`observers.TorqueMapResidualDetector`; features ``1, |q'|, |q''_ref|, |tau_cmd|``;
   ``q''_ref`` is the backward difference of the logged desired velocity, which
   is causal).
 - ``MAD-CNN``, ``MNN``, ``1D-CNN`` (learned): trained on the whole training
@@ -123,7 +123,7 @@ def context(torque_map: TorqueMap | None, seed: int, epochs: int | None) -> regi
         estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
         learned_options={"channels": ("tau_m", "dq"), "spacing_s": 0.01}, estimator_options=ESTIMATOR,
         adapt=ADAPTIVE["adapt"], adaptive_threshold=ADAPTIVE["threshold"],
-        residual_options={"margin_s": FREE_MARGIN_S, "min_s": FREE_MIN_S})
+        residual_options={"free_margin_s": FREE_MARGIN_S, "free_min_s": FREE_MIN_S})
 
 
 def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueMap | None) -> Any:
