@@ -59,7 +59,7 @@ def _estimator_step_us(threads: int, n: int, progress: bool = False) -> float:
     from .estimator import TorqueEstimator
 
     rec = _estimator_recording(20.0, seed=4)
-    est = TorqueEstimator(n_threads=threads, progress=progress).fit([rec], [rec.tau_J])
+    est = TorqueEstimator(threads=threads, progress=progress).fit([rec], [rec.tau_J])
     return streaming_step_us(est, rec, n)
 
 
@@ -72,7 +72,7 @@ def _free_motion_detectors_step_us(threads: int, n: int) -> dict[str, float]:
 
     model = bench_arm()
     train, rec = arm_recording(20000, seed=1), arm_recording(max(n, 400), seed=2)
-    est = dict(spacing_s=0.005, n_threads=threads, epochs=5)
+    est = dict(spacing_s=0.005, threads=threads, epochs=5)
     dets = {
         "fm_net_step_us": AdaptiveResidualDetector("tau_J", correction=TorqueEstimator(**est), adapt=(),
                                                    kind="learned"),
@@ -118,7 +118,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         source = "synthetic"
     test = synthetic_recording(20.0, seed=3, name="bench_test", n_joints=train[0].n_joints)
     threads = args.threads or default_threads()
-    det = LearnedDetector("MAD-CNN", epochs=args.epochs, n_threads=threads, progress=args.progress)
+    det = LearnedDetector("MAD-CNN", epochs=args.epochs, threads=threads, progress=args.progress)
     t0 = time.perf_counter()
     det.fit(train)
     train_s = time.perf_counter() - t0
@@ -164,7 +164,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if name == "Hybrid":
                 out["params"][name] = count_parameters(build_model(name, n_channels=3))
                 continue
-            d = LearnedDetector(name, epochs=1, n_threads=threads).fit(small)
+            d = LearnedDetector(name, epochs=1, threads=threads).fit(small)
             out["params"][name] = d.n_parameters_
             out["step_us"][name] = round(_step_us(d, test, 2000), 1)
     print(json.dumps(out))

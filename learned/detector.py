@@ -24,7 +24,9 @@ constructor's parameters), ``history``, ``n_train_windows`` and
 ``state_dict``; a `HybridDetector`'s also holds ``residual``, the description
 of its residual source (`learned.hybrid`). `vsadyn.load_detector` reads any of
 them through `load_learned_detector`; a loaded detector scores bit for bit as
-the saved one.
+the saved one. ``config`` holds the parameters by name; a checkpoint written
+before a parameter was renamed (`RENAMED_PARAMS`: ``n_threads`` is now
+``threads``) loads with the old name mapped to the new one.
 """
 
 from __future__ import annotations
@@ -51,15 +53,18 @@ from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
-from .training import read_envelope, seeded_model, torch_threads, train_model
+from .training import read_envelope, renamed_settings, seeded_model, torch_threads, train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
 
-__all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
+__all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION",
+           "RENAMED_PARAMS"]
 
 CHECKPOINT_FORMAT = "learned.checkpoint"
 CHECKPOINT_VERSION = 1
 _PARAMS = ("model", "channels", "n_points", "spacing", "spacing_s", "epochs", "batch_size", "lr", "l2", "seed",
-           "paper_faithful", "clip", "n_threads", "progress", "model_options", "threshold", "score_batch")
+           "paper_faithful", "clip", "threads", "progress", "model_options", "threshold", "score_batch")
+#: constructor parameters renamed since the first checkpoints (old name -> current name); `load` maps them
+RENAMED_PARAMS = {"n_threads": "threads"}
 
 
 class LearnedDetector(Detector):
@@ -84,7 +89,7 @@ class LearnedDetector(Detector):
         min-max); **non-causal**, no streaming form.
     clip : bool
         Clip normalised inputs to [0, 1] (default False, see `learned.windows`).
-    n_threads : int or None
+    threads : int or None
         Torch CPU threads for training and scoring (None: ``min(2, cpu_count)``).
     progress : bool
         tqdm progress bar while training.
@@ -110,7 +115,7 @@ class LearnedDetector(Detector):
     def __init__(self, model: str = "MAD-CNN", channels: Sequence[str] = ("tau_J", "dq"), n_points: int = 11,
                  spacing: int = 10, spacing_s: float | None = None, epochs: int = 30, batch_size: int = 1000,
                  lr: float = 1e-3, l2: float = 1e-3, seed: int = 0, paper_faithful: bool = False,
-                 clip: bool = False, n_threads: int | None = None, progress: bool = False,
+                 clip: bool = False, threads: int | None = None, progress: bool = False,
                  model_options: dict | None = None, threshold: float = 0.5, score_batch: int = 50_000) -> None:
         self.model = model
         self.channels = tuple(channels)
@@ -124,7 +129,7 @@ class LearnedDetector(Detector):
         self.seed = seed
         self.paper_faithful = paper_faithful
         self.clip = clip
-        self.n_threads = n_threads
+        self.threads = threads
         self.progress = progress
         self.model_options = None if model_options is None else dict(model_options)
         self.threshold = threshold
@@ -207,7 +212,7 @@ class LearnedDetector(Detector):
         opts = dict(self.model_options or {})
         net = seeded_model(lambda: build_model(self.model, nj, nc, spec.n_points, **opts), self.seed)
         self.history_ = train_model(net, X, y, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr,
-                                    l2=self.l2, seed=self.seed, n_threads=self.n_threads, progress=self.progress,
+                                    l2=self.l2, seed=self.seed, threads=self.threads, progress=self.progress,
                                     desc=self.model)
         self.window_, self.n_joints_, self.fs_ = spec, nj, float(fs)
         self.n_train_windows_ = int(X.shape[0])
@@ -246,7 +251,7 @@ class LearnedDetector(Detector):
         n = feats.shape[0]
         out = np.empty(n, dtype=np.float64)
         step = max(1, int(self.score_batch))
-        with torch_threads(self.n_threads), torch.inference_mode():
+        with torch_threads(self.threads), torch.inference_mode():
             for a in range(0, n, step):
                 b = min(n, a + step)
                 x = torch.from_numpy(make_windows(feats, self.window_, a, b))
@@ -263,7 +268,7 @@ class LearnedDetector(Detector):
         if not np.all(np.isfinite(w)):
             k = int(np.argmax(~np.isfinite(w).all(axis=(1, 2))))
             raise NonFiniteError(f"windows: expected finite values, got a non-finite value in window {k}")
-        with torch_threads(self.n_threads), torch.inference_mode():
+        with torch_threads(self.threads), torch.inference_mode():
             return self._infer.probability_batch(torch.from_numpy(w)).numpy().astype(np.float64)
 
     @property
@@ -352,7 +357,7 @@ class LearnedDetector(Detector):
                 f"{path}: checkpoint holds a {ck.get('detector')!r}, not a {cls.__name__}; load it with "
                 f"{ck.get('detector')}(...).load_checkpoint(path)"
             )
-        params = dict(ck["config"])
+        params = renamed_settings(ck.get("config"), RENAMED_PARAMS, path)
         params.update(overrides)
         det = cls(**params)
         return det.load_checkpoint(path, _ck=ck)

@@ -73,7 +73,10 @@ Checkpoints (`TorqueEstimator.save`, `TorqueEstimator.load`) are ``torch.save``
 files of plain values and tensors, written atomically and read with
 ``torch.load(weights_only=True)``; a SHA-256 of the weights and the
 normalisation (`checkpoint_digest`) reveals damaged tensor bytes, which
-``torch.load`` itself does not notice. Nested in a detector's JSON file (the
+``torch.load`` itself does not notice. The settings are stored by name (``params``); a
+file written before a parameter was renamed (`RENAMED_PARAMS`: ``inputs`` is
+now ``channels``, ``n_threads`` is ``threads``) loads with the old names
+mapped to the new ones. Nested in a detector's JSON file (the
 unfitted template of `observers.AdaptiveResidualDetector`'s ``correction``,
 `vsadyn.detector_io`), an estimator is its settings only (``get_params``); the
 fitted one travels as its checkpoint.
@@ -105,11 +108,11 @@ from vsadyn.errors import (
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, TRUTH_JOINT_FIELDS, Recording, Sample, check_joint_array
 
-from .training import _deterministic, read_envelope, seeded_model, torch_threads
+from .training import _deterministic, read_envelope, renamed_settings, seeded_model, torch_threads
 from .windows import WindowSpec
 
 __all__ = ["TorqueEstimator", "EstimatorStream", "checkpoint_digest", "ESTIMATOR_FORMAT", "ESTIMATOR_VERSION",
-           "INPUT_CLIP"]
+           "INPUT_CLIP", "RENAMED_PARAMS"]
 
 ESTIMATOR_FORMAT = "learned.estimator"
 ESTIMATOR_VERSION = 1
@@ -121,8 +124,10 @@ VAL_FRACTION = 0.1
 _PREDICT_CHUNK = 4096
 #: the special input name for the stiffness level (``Recording.stiffness_level`` as float)
 LEVEL = "level"
-_PARAMS = ("inputs", "n_points", "spacing", "spacing_s", "hidden", "epochs", "batch_size", "lr", "l2",
-           "max_train_samples", "seed", "n_threads", "progress")
+_PARAMS = ("channels", "n_points", "spacing", "spacing_s", "hidden", "epochs", "batch_size", "lr", "l2",
+           "max_train_samples", "seed", "threads", "progress")
+#: constructor parameters renamed since the first checkpoints (old name -> current name); `load` maps them
+RENAMED_PARAMS = {"inputs": "channels", "n_threads": "threads"}
 
 
 # ------------------------------------------------------------------ network
@@ -233,7 +238,7 @@ class TorqueEstimator:
 
     Parameters
     ----------
-    inputs : sequence of str
+    channels : sequence of str
         Per-joint input signals, read with ``Recording.signal(name)`` (shape
         (N, nj)) in `predict` and as the `Sample` attribute of the same name
         (or ``sample.extras[name]``) in the stream. ``"level"`` is the
@@ -257,7 +262,7 @@ class TorqueEstimator:
         of the window end indices (deterministic).
     seed : int
         Seed of the initial weights and of the mini-batch shuffling.
-    n_threads : int or None
+    threads : int or None
         Torch CPU threads for training (None: ``min(2, cpu_count)``).
     progress : bool
         tqdm progress bar over the epochs.
@@ -289,12 +294,12 @@ class TorqueEstimator:
     FORMAT = ESTIMATOR_FORMAT
     FORMAT_VERSION = ESTIMATOR_VERSION
 
-    def __init__(self, inputs: Sequence[str] = ("q", "dq", "dq_ref", "ddq_ref"), n_points: int = 8,
+    def __init__(self, channels: Sequence[str] = ("q", "dq", "dq_ref", "ddq_ref"), n_points: int = 8,
                  spacing: int = 1, spacing_s: float | None = None, hidden: Sequence[int] = (64, 64),
                  epochs: int = 20, batch_size: int = 512, lr: float = 1e-3, l2: float = 1e-5,
-                 max_train_samples: int = 200_000, seed: int = 0, n_threads: int | None = None,
+                 max_train_samples: int = 200_000, seed: int = 0, threads: int | None = None,
                  progress: bool = False) -> None:
-        self.inputs = tuple(inputs) if not isinstance(inputs, str) else (inputs,)
+        self.channels = tuple(channels) if not isinstance(channels, str) else (channels,)
         self.n_points = n_points
         self.spacing = spacing
         self.spacing_s = spacing_s
@@ -305,7 +310,7 @@ class TorqueEstimator:
         self.l2 = l2
         self.max_train_samples = max_train_samples
         self.seed = seed
-        self.n_threads = n_threads
+        self.threads = threads
         self.progress = progress
         self.net_ = None
 
@@ -313,7 +318,7 @@ class TorqueEstimator:
     def get_params(self) -> dict[str, Any]:
         """The constructor's parameters (plain python values)."""
         out = {k: getattr(self, k) for k in _PARAMS}
-        out["inputs"] = list(self.inputs)
+        out["channels"] = list(self.channels)
         out["hidden"] = [int(h) for h in self.hidden]
         return out
 
@@ -325,18 +330,18 @@ class TorqueEstimator:
     def _from_json_state(cls, state: dict[str, Any], path: Any = None) -> "TorqueEstimator":
         """An unfitted estimator with the settings of `_json_state`."""
         try:
-            return cls(**state["params"])
+            return cls(**renamed_settings(state["params"], RENAMED_PARAMS, path))
         except (KeyError, TypeError) as exc:
             raise CheckpointError(f"{path}: invalid TorqueEstimator settings: {exc}") from exc
 
     def _check_params(self) -> None:
-        if not self.inputs or not all(isinstance(c, str) for c in self.inputs):
-            raise ConfigError(f"inputs: expected a non-empty sequence of signal names, got {self.inputs!r}")
-        if len(set(self.inputs)) != len(self.inputs):
-            raise ConfigError(f"inputs: expected distinct names, got {list(self.inputs)}")
-        truth = [c for c in self.inputs if c in TRUTH_JOINT_FIELDS]
+        if not self.channels or not all(isinstance(c, str) for c in self.channels):
+            raise ConfigError(f"channels: expected a non-empty sequence of signal names, got {self.channels!r}")
+        if len(set(self.channels)) != len(self.channels):
+            raise ConfigError(f"channels: expected distinct names, got {list(self.channels)}")
+        truth = [c for c in self.channels if c in TRUTH_JOINT_FIELDS]
         if truth:
-            raise ConfigError(f"inputs: {truth} are ground truth, which a robot does not measure; expected "
+            raise ConfigError(f"channels: {truth} are ground truth, which a robot does not measure; expected "
                               f"measured signals such as {list(MEASURED_JOINT_FIELDS)}, an extra, or 'level'")
         for name in ("n_points", "epochs", "batch_size"):
             v = getattr(self, name)
@@ -365,7 +370,7 @@ class TorqueEstimator:
         """The recording's inputs, shape (N, nj, n_channels), float64, finite."""
         name = rec.meta.get("name", "?")
         cols = []
-        for c in self.inputs:
+        for c in self.channels:
             if c == LEVEL:
                 if rec.stiffness_level is None:
                     raise SignalError(f"recording {name!r} has no signal 'level' (stiffness_level), "
@@ -383,7 +388,7 @@ class TorqueEstimator:
         if bad.any():
             k, j, c = np.argwhere(bad)[0]
             raise NonFiniteError(f"recording {name!r}: expected finite inputs, got {raw[k, j, c]} in "
-                                 f"{self.inputs[c]!r} at sample {k}, joint {j}")
+                                 f"{self.channels[c]!r} at sample {k}, joint {j}")
         return raw
 
     def _features(self, raw: np.ndarray) -> np.ndarray:
@@ -494,7 +499,7 @@ class TorqueEstimator:
         opt = torch.optim.Adam(net.parameters(), lr=float(self.lr))
         hist: dict[str, list[float]] = {"train": [], "val": []}
         best, best_val, best_state = 0, math.inf, None
-        with torch_threads(self.n_threads), _deterministic():
+        with torch_threads(self.threads), _deterministic():
             bar = tqdm(range(int(self.epochs)), desc="TorqueEstimator", disable=not self.progress, leave=False)
             for epoch in bar:
                 net.train()
@@ -526,7 +531,7 @@ class TorqueEstimator:
 
     @property
     def n_channels(self) -> int:
-        return len(self.inputs)
+        return len(self.channels)
 
     @property
     def n_parameters_(self) -> int:
@@ -634,8 +639,9 @@ class TorqueEstimator:
             raise CheckpointError(f"{path}: expected tensors for the weights and the normalisation: {exc}") from exc
         if digest != ck["sha256"]:
             raise CheckpointError(f"{path}: the weights' checksum does not match (corrupted file)")
+        params = renamed_settings(ck["params"], RENAMED_PARAMS, path)
         try:
-            est = cls(**ck["params"])
+            est = cls(**params)
             est._check_params()
             nj, fs = int(ck["n_joints"]), float(ck["fs"])
             spec = WindowSpec(int(ck["window"]["n_points"]), int(ck["window"]["spacing"]))
@@ -713,12 +719,12 @@ class EstimatorStream:
     def __init__(self, est: TorqueEstimator) -> None:
         self._infer = est._infer
         self._in_mean, self._in_std = est.in_mean_, est.in_std_
-        self._inputs = est.inputs
+        self._channels = est.channels
         self._nj, self._nc = est.n_joints_, est.n_channels
         self._span = est.window_.span
         self._spacing = est.window_.spacing
         self._out_std, self._out_mean = est.out_std_, est.out_mean_
-        self._fields = tuple(name in MEASURED_JOINT_FIELDS for name in self._inputs)
+        self._fields = tuple(name in MEASURED_JOINT_FIELDS for name in self._channels)
         self._row = np.empty((self._nj, self._nc), dtype=np.float64)
         self._buf = np.empty((2 * self._span, self._nj * self._nc), dtype=np.float64)
         self.reset()
@@ -734,7 +740,7 @@ class EstimatorStream:
         if not sample.valid:
             return None
         row, nj = self._row, self._nj
-        for c, (name, is_field) in enumerate(zip(self._inputs, self._fields)):
+        for c, (name, is_field) in enumerate(zip(self._channels, self._fields)):
             if name == LEVEL:
                 v = sample.stiffness_level
             elif is_field:

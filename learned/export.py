@@ -209,7 +209,7 @@ def export_metadata(detector: LearnedDetector | TorqueEstimator) -> dict[str, An
                 "output": {"name": "probability", "dtype": "float32", "shape": ["batch"],
                            "meaning": "collision probability; decision: probability > threshold"}}
     return {**common, "architecture": "TorqueEstimator MLP", "hidden": [int(h) for h in obj.hidden],
-            "channels": list(obj.inputs),
+            "channels": list(obj.channels),
             "output": {"name": "prediction", "dtype": "float64", "shape": ["batch", int(obj.n_joints_)],
                        "meaning": "predicted target per joint, in its units"}}
 
@@ -373,8 +373,8 @@ def raw_windows(detector: LearnedDetector | TorqueEstimator, recording: Recordin
     return np.ascontiguousarray(flat[idx].transpose(0, 2, 1), dtype=np.float64)
 
 
-def onnx_session(path: str | Path, n_threads: int = 1) -> Any:
-    """An onnxruntime ``InferenceSession`` (CPU, ``n_threads`` threads) of an exported model.
+def onnx_session(path: str | Path, threads: int = 1) -> Any:
+    """An onnxruntime ``InferenceSession`` (CPU, ``threads`` threads) of an exported model.
 
     Raises `CheckpointError` for a missing file or one that is not an ONNX
     model, `ImportError` without onnxruntime.
@@ -384,7 +384,7 @@ def onnx_session(path: str | Path, n_threads: int = 1) -> Any:
     if not p.is_file():
         raise CheckpointError(f"{p}: no such ONNX file")
     opts = ort.SessionOptions()
-    opts.intra_op_num_threads = int(n_threads)
+    opts.intra_op_num_threads = int(threads)
     try:
         return ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own types for foreign or damaged files
@@ -414,7 +414,7 @@ class OnnxStream(LearnedStream):
         used as they are; the buffer holds raw rows.
     path : path-like
         The model written by `export_onnx` (a dynamic batch or a batch of one).
-    n_threads : int
+    threads : int
         onnxruntime's intra-op threads.
 
     ``step(sample) -> bool`` runs the ONNX graph on the window ending at the
@@ -432,13 +432,13 @@ class OnnxStream(LearnedStream):
 
     buffer_dtype = np.float64
 
-    def __init__(self, detector: LearnedDetector, path: str | Path, *, n_threads: int = 1) -> None:
+    def __init__(self, detector: LearnedDetector, path: str | Path, *, threads: int = 1) -> None:
         if not isinstance(detector, LearnedDetector):
             raise TypeError(f"expected a fitted learned.LearnedDetector or HybridDetector, got "
                             f"{type(detector).__name__}")
         detector._check_streamable()
         path = Path(path)
-        self.session = onnx_session(path, n_threads)
+        self.session = onnx_session(path, threads)
         meta = _onnx_metadata(self.session, path)
         mine = export_metadata(detector)
         diff = [k for k in ("detector", "architecture", "channels", "n_joints", "n_points", "spacing")

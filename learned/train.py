@@ -71,7 +71,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.with_free:
         recs += list(ds.select(split="train_free"))
     kw = dict(model=args.model, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-              n_threads=args.threads, paper_faithful=args.paper_faithful, progress=args.progress)
+              threads=args.threads, paper_faithful=args.paper_faithful, progress=args.progress)
     if args.model == "Hybrid":
         det = HybridDetector(arm_model=args.arm_model, observer_options=opts, **kw)
     else:

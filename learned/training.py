@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 import torch
@@ -24,7 +24,8 @@ from torch import nn
 from vsadyn.detector_io import read_torch_file
 from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NonFiniteError
 
-__all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "ADAM_EPS"]
+__all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "read_envelope", "renamed_settings",
+           "ADAM_EPS"]
 
 ADAM_EPS = 1e-7  # the paper's Adam epsilon (Keras default; PyTorch's is 1e-8)
 
@@ -71,7 +72,7 @@ def _l2_penalty(params: list[torch.Tensor]) -> torch.Tensor:
 
 def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | torch.Tensor, *,
                 epochs: int = 30, batch_size: int = 1000, lr: float = 1e-3, l2: float = 1e-3, seed: int = 0,
-                n_threads: int | None = None, progress: bool = False, desc: str = "train") -> list[float]:
+                threads: int | None = None, progress: bool = False, desc: str = "train") -> list[float]:
     """Train ``model`` in place on windows ``X`` with labels ``y``.
 
     Parameters
@@ -83,7 +84,7 @@ def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | 
     y : array, shape (N,), int
         0 = collision-free, 1 = collision.
     epochs, batch_size, lr, l2, seed : training settings (paper: 30, 1000, 1e-3, 1e-3).
-    n_threads : int or None
+    threads : int or None
         Torch CPU threads (None: ``min(2, os.cpu_count())``).
     progress : bool
         Show a tqdm bar over the epochs.
@@ -113,7 +114,7 @@ def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | 
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), eps=ADAM_EPS, fused=True)
     history: list[float] = []
-    with torch_threads(n_threads), _deterministic():
+    with torch_threads(threads), _deterministic():
         model.train()
         bar = tqdm(range(int(epochs)), desc=desc, disable=not progress, leave=False)
         for _ in bar:
@@ -146,3 +147,32 @@ def read_envelope(path: "str | os.PathLike", fmt: str, version: int) -> dict:
     if ck.get("version") != version:
         raise CheckpointError(f"{path}: expected {fmt} version {version}, got {ck.get('version')!r}")
     return ck
+
+
+def renamed_settings(settings: Any, renamed: Mapping[str, str], path: "str | os.PathLike") -> dict[str, Any]:
+    """A copy of saved constructor settings with every renamed parameter under its current name.
+
+    Parameters
+    ----------
+    settings : dict
+        The settings as a file stores them (a checkpoint's ``config`` or ``params``).
+    renamed : mapping of str to str
+        Old parameter name -> current name (e.g. ``{"n_threads": "threads"}``).
+    path : path-like
+        The file, for messages.
+
+    Raises
+    ------
+    CheckpointError
+        ``settings`` is not a dict, or holds a parameter under both its old and its current name.
+    """
+    if not isinstance(settings, Mapping):
+        raise CheckpointError(f"{path}: expected the saved settings as a dict, got {type(settings).__name__}")
+    out = dict(settings)
+    for old, new in renamed.items():
+        if old in out:
+            if new in out:
+                raise CheckpointError(f"{path}: the saved settings hold both {old!r} (the old name) and {new!r}; "
+                                      f"expected one of them")
+            out[new] = out.pop(old)
+    return out

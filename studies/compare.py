@@ -194,7 +194,7 @@ def build_detector(name: str, model: ArmModel, cfg: Mapping[str, Any], seed: int
         return KalmanObserverDetector(model, threshold="dynamic", **reported)
     from learned import HybridDetector, LearnedDetector
 
-    kw: dict[str, Any] = {"seed": seed, "progress": progress, "n_threads": threads}
+    kw: dict[str, Any] = {"seed": seed, "progress": progress, "threads": threads}
     if quick:
         kw["epochs"] = QUICK_EPOCHS
     if name == "Hybrid":
@@ -216,7 +216,7 @@ ADAPT_SIM = ("offset", "coulomb", "viscous", "spring", "gravity")
 
 
 def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: int, epochs: int,
-                    spacing_s: float, torque_signal: str = "tau_J", inputs: Sequence[str] = ESTIMATOR_INPUTS,
+                    spacing_s: float, torque_signal: str = "tau_J", channels: Sequence[str] = ESTIMATOR_INPUTS,
                     adapt: Sequence[str] = ADAPT_SIM, threshold: str = "constant", progress: bool = False,
                     threads: int | None = None) -> Any:
     """One of `ROBUST`, on a dynamic model (the simulated arm) or a torque map (a robot's own model torque).
@@ -236,8 +236,8 @@ def robust_detector(name: str, source: Any, reported: Mapping[str, Any], seed: i
         return AdaptiveResidualDetector(source, adapt=adapt, threshold="state", **reported)
     from learned import TorqueEstimator
 
-    est = TorqueEstimator(inputs=tuple(inputs), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,
-                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress, n_threads=threads)
+    est = TorqueEstimator(channels=tuple(channels), n_points=8, spacing_s=spacing_s, seed=seed, epochs=epochs,
+                          max_train_samples=ESTIMATOR_WINDOWS, progress=progress, threads=threads)
     if name == "FM-Net":
         return AdaptiveResidualDetector(torque_signal, correction=est, adapt=(), threshold=threshold, kind="learned")
     if name == "PI-Hybrid":

@@ -134,7 +134,7 @@ def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: b
     else:
         kw["model"] = model
         cls = LearnedDetector
-    det = cls(seed=seed, progress=progress, model_options=dict(options or {}), n_threads=threads, **kw)
+    det = cls(seed=seed, progress=progress, model_options=dict(options or {}), threads=threads, **kw)
     t0 = time.perf_counter()
     det.fit(train)
     return det, time.perf_counter() - t0

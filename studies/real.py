@@ -114,7 +114,7 @@ def build_detector(name: str, seed: int, epochs: int | None, torque_map: TorqueM
 
         # the learned estimator reads the controller's model torque too; the 100 Hz window spans 80 ms
         return robust_detector(name, torque_map, {}, seed, ESTIMATOR_EPOCHS if epochs is None else epochs, spacing_s=0.01,
-                               torque_signal="tau_m", inputs=("q", "dq", "dq_ref", "ddq_ref", "tau_dyn"),
+                               torque_signal="tau_m", channels=("q", "dq", "dq_ref", "ddq_ref", "tau_dyn"),
                                adapt=ADAPTIVE["adapt"], threshold=ADAPTIVE["threshold"])
     from learned import HybridDetector, LearnedDetector
 

@@ -47,7 +47,7 @@ def inputs(tmp_path_factory):
         def step(self, sample):
             return sample.tau_J * 0.0
 
-    hyb = HybridDetector(residual=_Residual(), epochs=1, n_threads=1).fit([synthetic_recording(2.0, seed=1)])
+    hyb = HybridDetector(residual=_Residual(), epochs=1, threads=1).fit([synthetic_recording(2.0, seed=1)])
     hybrid = hyb.save(d / "hybrid.pt")
     cut = d / "cut.pt"
     cut.write_bytes(hybrid.read_bytes()[:1000])

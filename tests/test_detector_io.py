@@ -38,13 +38,13 @@ torch.set_num_threads(1)
 
 CFG = default_config()
 REPORTED = {"reported_stiffness": CFG["actuator"]["stiffness"]}
-LEARNED = dict(epochs=1, n_threads=1, seed=0)
+LEARNED = dict(epochs=1, threads=1, seed=0)
 #: samples of a recording on which the streams of the saved and the loaded detector are compared
 STREAM_SAMPLES = 1500
 
 
-def _estimator(spacing: int = 5, inputs=("q", "dq", "dq_ref", "ddq_ref")) -> TorqueEstimator:
-    return TorqueEstimator(inputs=inputs, n_points=4, spacing=spacing, hidden=(16,), epochs=1, n_threads=1, seed=0)
+def _estimator(spacing: int = 5, channels=("q", "dq", "dq_ref", "ddq_ref")) -> TorqueEstimator:
+    return TorqueEstimator(channels=channels, n_points=4, spacing=spacing, hidden=(16,), epochs=1, threads=1, seed=0)
 
 
 @pytest.fixture(scope="module")

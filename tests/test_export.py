@@ -35,7 +35,7 @@ from vsadyn.sim import nominal_arm  # noqa: E402
 
 torch.set_num_threads(1)
 
-LEARNED = dict(epochs=1, n_threads=1, seed=0)
+LEARNED = dict(epochs=1, threads=1, seed=0)
 #: ONNX and TorchScript against the detector's own PyTorch scores (float32 networks)
 TOL = 1e-5
 #: distance of every score from a test's decision threshold (float32's spacing at 0.5 is 6e-8)
@@ -99,7 +99,7 @@ def test_onnx_fixed_batch_and_opset(fitted, tmp_path):
 
 def test_onnx_estimator_equals_predict(data, tmp_path):
     free = data["free"]
-    est = TorqueEstimator(inputs=("q", "dq"), n_points=4, spacing=5, hidden=(16, 8), epochs=1, n_threads=1)
+    est = TorqueEstimator(channels=("q", "dq"), n_points=4, spacing=5, hidden=(16, 8), epochs=1, threads=1)
     est.fit([free], [free.tau_J])
     rec = data["test"]
     windows = raw_windows(est, rec)

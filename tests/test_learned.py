@@ -54,7 +54,7 @@ def fitted(train_recs) -> dict[str, LearnedDetector]:
     for name in MODEL_NAMES:
         if name == "Hybrid":
             continue
-        out[name] = LearnedDetector(name, epochs=2, seed=0, n_threads=1).fit(train_recs)
+        out[name] = LearnedDetector(name, epochs=2, seed=0, threads=1).fit(train_recs)
     return out
 
 
@@ -287,9 +287,9 @@ def test_savgol_velocity_is_exact_for_a_cubic():
 
 
 def test_training_is_bit_reproducible(train_recs):
-    a = LearnedDetector("MAD-CNN", epochs=1, seed=5, n_threads=1).fit(train_recs)
-    b = LearnedDetector("MAD-CNN", epochs=1, seed=5, n_threads=1).fit(train_recs)
-    c = LearnedDetector("MAD-CNN", epochs=1, seed=6, n_threads=1).fit(train_recs)
+    a = LearnedDetector("MAD-CNN", epochs=1, seed=5, threads=1).fit(train_recs)
+    b = LearnedDetector("MAD-CNN", epochs=1, seed=5, threads=1).fit(train_recs)
+    c = LearnedDetector("MAD-CNN", epochs=1, seed=6, threads=1).fit(train_recs)
     for (k, v), w in zip(a.net_.state_dict().items(), b.net_.state_dict().values()):
         assert torch.equal(v, w), k
     assert not torch.equal(a.net_.out.weight, c.net_.out.weight)
@@ -302,7 +302,7 @@ def test_training_leaves_global_torch_state_alone():
     torch.manual_seed(123)
     m = seeded_model(lambda: build_model("M-CNN"), 0)
     train_model(m, np.random.default_rng(0).random((50, 4, 11), dtype=np.float32), np.zeros(50, int), epochs=1,
-                n_threads=1)
+                threads=1)
     assert torch.equal(torch.rand(3), expected)
     assert not torch.are_deterministic_algorithms_enabled()
 
@@ -315,7 +315,7 @@ def test_training_leaves_global_torch_state_alone():
 ])
 def test_train_model_bad_input(X, y, exc, msg):
     with pytest.raises(exc, match=msg):
-        train_model(build_model("M-CNN"), X, y, epochs=1, n_threads=1)
+        train_model(build_model("M-CNN"), X, y, epochs=1, threads=1)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -325,7 +325,7 @@ def test_each_model_overfits_a_tiny_labelled_set(name):
     X = rng.random((48, 2 * nc, 11), dtype=np.float32)
     y = rng.integers(0, 2, 48)
     m = seeded_model(lambda: build_model(name, n_channels=nc), 0)
-    hist = train_model(m, X, y, epochs=300, batch_size=48, lr=1e-2, l2=1e-4, seed=0, n_threads=1)
+    hist = train_model(m, X, y, epochs=300, batch_size=48, lr=1e-2, l2=1e-4, seed=0, threads=1)
     with torch.no_grad():
         acc = (m(torch.from_numpy(X)).argmax(1).numpy() == y).mean()
     assert hist[-1] < hist[0]
@@ -333,7 +333,7 @@ def test_each_model_overfits_a_tiny_labelled_set(name):
 
 
 def test_mad_cnn_learns_synthetic_collisions():
-    det = LearnedDetector("MAD-CNN", epochs=8, batch_size=200, seed=0, n_threads=1)
+    det = LearnedDetector("MAD-CNN", epochs=8, batch_size=200, seed=0, threads=1)
     det.fit([synthetic_recording(10.0, seed=21, event_rate=1.5), synthetic_recording(10.0, seed=22, event_rate=1.5)])
     rec = synthetic_recording(10.0, seed=23, event_rate=1.0)
     pred = det.predict(rec)
@@ -408,7 +408,7 @@ BAD_FIT = [
 @pytest.mark.parametrize("recs,exc,msg", BAD_FIT)
 def test_fit_bad_input(recs, exc, msg):
     with pytest.raises(exc, match=msg):
-        LearnedDetector(epochs=1, n_threads=1).fit(recs)
+        LearnedDetector(epochs=1, threads=1).fit(recs)
 
 
 @pytest.mark.parametrize("kw,exc,msg", [
@@ -422,7 +422,7 @@ def test_fit_bad_input(recs, exc, msg):
 ])
 def test_bad_settings(kw, exc, msg):
     with pytest.raises(exc, match=msg):
-        LearnedDetector(**{"n_threads": 1, **kw}).fit([synthetic_recording(1.0, seed=1)])
+        LearnedDetector(**{"threads": 1, **kw}).fit([synthetic_recording(1.0, seed=1)])
 
 
 def test_score_bad_input(fitted):
@@ -443,12 +443,12 @@ def test_score_bad_input(fitted):
     extra.extras["bad"] = np.full((extra.n_samples, 2), 0.0)
     extra.extras["bad"][10, 0] = np.inf  # set after construction, so only the detector can catch it
     with pytest.raises(NonFiniteError, match="channel 'bad' at sample 10"):
-        LearnedDetector(channels=("tau_J", "bad"), epochs=1, n_threads=1).fit([extra])
+        LearnedDetector(channels=("tau_J", "bad"), epochs=1, threads=1).fit([extra])
 
 
 def test_spacing_in_seconds_other_rate():
     r = synthetic_recording(2.0, fs=500.0, seed=3)
-    det = LearnedDetector("M-CNN", spacing_s=0.02, epochs=1, n_threads=1).fit([r])
+    det = LearnedDetector("M-CNN", spacing_s=0.02, epochs=1, threads=1).fit([r])
     assert det.window_ == WindowSpec(11, 10)
     assert det.score(r).shape == (r.n_samples,)
 
@@ -457,7 +457,7 @@ def test_spacing_in_seconds_other_rate():
 
 
 def test_paper_faithful_is_flagged_noncausal(train_recs, test_rec):
-    det = LearnedDetector("MAD-CNN", paper_faithful=True, epochs=1, n_threads=1).fit(train_recs)
+    det = LearnedDetector("MAD-CNN", paper_faithful=True, epochs=1, threads=1).fit(train_recs)
     assert det.scaler_ is None
     with pytest.raises(ConfigError, match="no streaming form"):
         det.stream()
@@ -482,6 +482,29 @@ def test_checkpoint_round_trip(fitted, test_rec, tmp_path):
     assert back.window_ == det.window_ and back.history_ == det.history_
     torch.load(path, weights_only=True)  # safe format
 
+
+def test_a_checkpoint_written_before_the_renames_loads(fitted, train_recs, test_rec, tmp_path):
+    """``n_threads`` is now ``threads``: a checkpoint whose settings carry the old name loads bit for bit."""
+    import vsadyn
+
+    hybrid = HybridDetector(residual=_LowPassResidual(), epochs=1, threads=1).fit(train_recs)
+    for det in (fitted["MAD-CNN"], hybrid):
+        ck = torch.load(det.save(tmp_path / "new.pt"), weights_only=True)
+        assert "threads" in ck["config"] and "n_threads" not in ck["config"]
+        config = dict(ck["config"])
+        config["n_threads"] = config.pop("threads")
+        old = tmp_path / "old.pt"
+        torch.save({**ck, "config": config}, old)
+        extra = {"residual": _LowPassResidual()} if det is hybrid else {}
+        back = type(det).load(old, **extra)
+        assert back.get_params() == det.get_params() and back.threads == det.threads
+        np.testing.assert_array_equal(back.score(test_rec), det.score(test_rec))
+        np.testing.assert_array_equal(back.predict(test_rec), det.predict(test_rec))
+        if not extra:
+            np.testing.assert_array_equal(vsadyn.load_detector(old).score(test_rec), det.score(test_rec))
+        torch.save({**ck, "config": {**config, "threads": 1}}, tmp_path / "both.pt")
+        with pytest.raises(CheckpointError, match="hold both 'n_threads' .the old name. and 'threads'"):
+            type(det).load(tmp_path / "both.pt", **extra)
 
 @pytest.mark.parametrize("make,msg", [
     (lambda: LearnedDetector("M-CNN"), r"architecture 'MAD-CNN', this detector is 'M-CNN'"),
@@ -548,7 +571,7 @@ class _LowPassResidual:
 
 
 def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
-    det = HybridDetector(residual=_LowPassResidual(), epochs=1, n_threads=1).fit(train_recs)
+    det = HybridDetector(residual=_LowPassResidual(), epochs=1, threads=1).fit(train_recs)
     assert det.kind == "hybrid" and det.input_channels == ("tau_J", "dq", "residual")
     assert det.n_parameters_ == PARAMS["Hybrid"]
     p = det.score(test_rec)
@@ -568,7 +591,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
 
 
 def test_hybrid_batch_only_callable_has_no_stream(train_recs):
-    det = HybridDetector(residual=lambda r: np.zeros((r.n_samples, r.n_joints)), epochs=1, n_threads=1)
+    det = HybridDetector(residual=lambda r: np.zeros((r.n_samples, r.n_joints)), epochs=1, threads=1)
     det.fit(train_recs)
     with pytest.raises(ConfigError, match="batch-only"):
         det.stream()
@@ -580,7 +603,7 @@ def test_hybrid_with_momentum_observer(train_recs, test_rec):
     pytest.importorskip("observers.momentum")
     from vsadyn.sim import nominal_arm
 
-    det = HybridDetector(arm_model=nominal_arm(), epochs=1, n_threads=1).fit(train_recs)
+    det = HybridDetector(arm_model=nominal_arm(), epochs=1, threads=1).fit(train_recs)
     k = 600
     base = det.score(test_rec)
     tau = test_rec.tau_J.copy()

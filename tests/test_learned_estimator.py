@@ -104,14 +104,14 @@ def train2() -> list[Recording]:
 @pytest.fixture(scope="module")
 def est5(train2) -> TorqueEstimator:
     """Five inputs (a field, a reference, the level, an extra), 5 points spaced 3 samples apart."""
-    return TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
-                           seed=0, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    return TorqueEstimator(channels=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                           seed=0, threads=1).fit(train2, [r.tau_J for r in train2])
 
 
 @pytest.fixture(scope="module")
 def est_default(train2) -> TorqueEstimator:
     """The default layout (q, dq, dq_ref, ddq_ref; 8 points, spacing 1; (64, 64))."""
-    return TorqueEstimator(epochs=2, seed=3, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    return TorqueEstimator(epochs=2, seed=3, threads=1).fit(train2, [r.tau_J for r in train2])
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test2() -> Recording:
 def test_learns_a_known_function_of_its_inputs():
     train = [pendulum(40.0, seed=s) for s in (1, 2, 3)]
     held_out, clean = pendulum(20.0, seed=4)
-    est = TorqueEstimator(epochs=30, batch_size=256, seed=0, n_threads=1)
+    est = TorqueEstimator(epochs=30, batch_size=256, seed=0, threads=1)
     est.fit([r for r, _ in train], [r.tau_J for r, _ in train])
     pred = est.predict(held_out)
     assert pred.shape == (held_out.n_samples, 1) and pred.dtype == np.float64
@@ -172,8 +172,8 @@ def test_stream_equals_predict_bit_for_bit(which, request, test2):
 
 
 def test_spacing_in_seconds_is_converted_at_the_training_rate(train2):
-    est = TorqueEstimator(inputs=("q", "dq"), n_points=3, spacing_s=0.0149, hidden=(8,), epochs=1,
-                          n_threads=1).fit(train2[:1], [train2[0].tau_J])
+    est = TorqueEstimator(channels=("q", "dq"), n_points=3, spacing_s=0.0149, hidden=(8,), epochs=1,
+                          threads=1).fit(train2[:1], [train2[0].tau_J])
     assert est.window_.spacing == 3  # 0.0149 s at 200 Hz = 2.98 samples
     assert np.array_equal(est.predict_stream(train2[1]), est.predict(train2[1]))
 
@@ -206,23 +206,23 @@ def test_changing_the_future_does_not_change_the_past(est5, test2):
 
 
 def test_same_seed_same_weights_other_seed_other_weights(train2, est5, test2):
-    again = TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
-                            seed=0, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    again = TorqueEstimator(channels=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                            seed=0, threads=1).fit(train2, [r.tau_J for r in train2])
     for k, v in est5.net_.state_dict().items():
         assert torch.equal(v, again.net_.state_dict()[k]), k
     assert np.array_equal(est5.predict(test2), again.predict(test2))
     assert est5.history_ == again.history_
-    other = TorqueEstimator(inputs=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
-                            seed=1, n_threads=1).fit(train2, [r.tau_J for r in train2])
+    other = TorqueEstimator(channels=INPUTS5, n_points=5, spacing=3, hidden=(32, 16), epochs=3, batch_size=256,
+                            seed=1, threads=1).fit(train2, [r.tau_J for r in train2])
     assert not torch.equal(est5.net_[0].weight, other.net_[0].weight)
     assert not np.array_equal(est5.predict(test2), other.predict(test2))
 
 
 def test_max_train_samples_takes_an_even_subset(train2):
-    est = TorqueEstimator(inputs=("q",), n_points=4, hidden=(4,), epochs=1, max_train_samples=500,
-                          n_threads=1).fit(train2, [r.tau_J for r in train2])
+    est = TorqueEstimator(channels=("q",), n_points=4, hidden=(4,), epochs=1, max_train_samples=500,
+                          threads=1).fit(train2, [r.tau_J for r in train2])
     assert est.n_train_windows_ + est.n_val_windows_ == 500 and est.n_val_windows_ == 50
-    full = TorqueEstimator(inputs=("q",), n_points=4, hidden=(4,), epochs=1, n_threads=1).fit(
+    full = TorqueEstimator(channels=("q",), n_points=4, hidden=(4,), epochs=1, threads=1).fit(
         train2, [r.tau_J for r in train2])
     assert full.n_train_windows_ + full.n_val_windows_ == (3000 - 3) + (2000 - 3)
 
@@ -244,6 +244,32 @@ def test_save_load_round_trip(est5, test2, tmp_path):
     ck = torch.load(path, weights_only=True)
     assert ck["format"] == ESTIMATOR_FORMAT and ck["version"] == 1
 
+
+def _old_names(params: dict) -> dict:
+    """Settings as a checkpoint written before the renames stores them (``inputs``, ``n_threads``)."""
+    old = dict(params)
+    old["inputs"], old["n_threads"] = old.pop("channels"), old.pop("threads")
+    return old
+
+
+def test_a_checkpoint_written_before_the_renames_loads(est5, test2, tmp_path):
+    ck = torch.load(est5.save(tmp_path / "new.pt"), weights_only=True)
+    assert "channels" in ck["params"] and "inputs" not in ck["params"]
+    old = tmp_path / "old.pt"
+    torch.save({**ck, "params": _old_names(ck["params"])}, old)  # the digest covers the tensors only
+    back = TorqueEstimator.load(old)
+    assert back.channels == est5.channels and back.threads == est5.threads
+    assert back.get_params() == est5.get_params()
+    pred = est5.predict(test2)
+    assert np.array_equal(back.predict(test2), pred)
+    assert np.array_equal(_stream_all(back, list(test2.samples())[:600]), pred[:600])
+    # an unfitted template nested in a detector's JSON file, as written before the renames
+    template = TorqueEstimator._from_json_state({"params": _old_names(est5.get_params())}, "det.json")
+    assert template.get_params() == est5.get_params()
+    both = tmp_path / "both.pt"
+    torch.save({**ck, "params": {**ck["params"], "inputs": list(est5.channels)}}, both)
+    with pytest.raises(CheckpointError, match="hold both 'inputs' .the old name. and 'channels'"):
+        TorqueEstimator.load(both)
 
 def test_bad_checkpoints_raise_checkpoint_error(est5, tmp_path):
     good = est5.save(tmp_path / "good.pt")
@@ -307,7 +333,7 @@ def _without(tmp_path, ck: dict, key: str):
 
 def test_bad_inputs_raise_specific_errors(train2, est5):
     rec = train2[0]
-    small = dict(inputs=("q", "dq"), n_points=3, hidden=(4,), epochs=1, n_threads=1)
+    small = dict(channels=("q", "dq"), n_points=3, hidden=(4,), epochs=1, threads=1)
     nan = rec.tau_J.copy()
     nan[17, 1] = np.nan
     with pytest.raises(NonFiniteError, match=r"targets\[0\]: expected finite values, got nan at sample 17, joint 1"):
@@ -327,14 +353,14 @@ def test_bad_inputs_raise_specific_errors(train2, est5):
     with pytest.raises(TrainingDataError, match="expected collision-free training data, got 1 labelled"):
         TorqueEstimator(**small).fit([hit], [rec.tau_J])
     with pytest.raises(SignalError, match="no signal 'theta'"):
-        TorqueEstimator(inputs=("q", "theta"), epochs=1).fit([rec], [rec.tau_J])
+        TorqueEstimator(channels=("q", "theta"), epochs=1).fit([rec], [rec.tau_J])
     nolevel = _replace(rec, stiffness_level=None)
     with pytest.raises(SignalError, match="no signal 'level'"):
-        TorqueEstimator(inputs=("q", "level"), epochs=1).fit([nolevel], [rec.tau_J])
+        TorqueEstimator(channels=("q", "level"), epochs=1).fit([nolevel], [rec.tau_J])
     with pytest.raises(SignalError, match="no signal 'level'"):
         est5.predict(nolevel)
     with pytest.raises(ConfigError, match="ground truth"):
-        TorqueEstimator(inputs=("q", "tau_ext"), epochs=1).fit([rec], [rec.tau_J])
+        TorqueEstimator(channels=("q", "tau_ext"), epochs=1).fit([rec], [rec.tau_J])
     with pytest.raises(ConfigError, match="hidden: expected"):
         TorqueEstimator(hidden=(0,), epochs=1).fit([rec], [rec.tau_J])
     with pytest.raises(TrainingDataError, match="at least 2 complete windows"):
