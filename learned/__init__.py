@@ -10,17 +10,27 @@ Public API
   (`learned.estimator`), whose prediction error a detector thresholds.
 - Files: ``save``/``load`` of every detector and estimator (torch checkpoints read with
   ``weights_only=True``; `vsadyn.load_detector` reads them through `load_learned_detector`).
-- `export_onnx`, `export_torchscript`: the fitted network with its normalisation as a graph
-  that takes raw windows (batch, n_joints * n_channels, n_points); `OnnxStream`: the
-  detector's stream running the ONNX graph; `raw_windows`: the graph's input from a
-  recording (`learned.export`; ONNX needs ``pip install 'vsa-collision[export]'``).
+- `export_program` (a ``torch.export`` program, ``.pt2``), `export_onnx` and the deprecated
+  `export_torchscript`: the fitted network with its normalisation as a graph that takes raw
+  windows (batch, n_joints * n_channels, n_points); `load_program` reads a ``.pt2`` back;
+  `ProgramStream`, `OnnxStream`: the detector's stream running the exported graph;
+  `raw_windows`: the graph's input from a recording (`learned.export`; ONNX needs
+  ``pip install 'vsa-collision[export]'``).
 
 Command lines: ``python -m learned.train`` and ``python -m learned.bench``.
 """
 
 from .detector import LearnedDetector, LearnedStream, load_learned_detector
 from .estimator import EstimatorStream, TorqueEstimator
-from .export import OnnxStream, export_onnx, export_torchscript, raw_windows
+from .export import (
+    OnnxStream,
+    ProgramStream,
+    export_onnx,
+    export_program,
+    export_torchscript,
+    load_program,
+    raw_windows,
+)
 from .hybrid import HybridDetector, momentum_observer
 from .models import MODEL_NAMES, build_model, count_parameters
 from .training import train_model
@@ -30,6 +40,9 @@ __all__ = [
     "LearnedDetector",
     "LearnedStream",
     "load_learned_detector",
+    "export_program",
+    "load_program",
+    "ProgramStream",
     "export_onnx",
     "export_torchscript",
     "OnnxStream",

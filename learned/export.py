@@ -1,9 +1,13 @@
-"""Export of fitted learned detectors to ONNX and TorchScript, and a sample-by-sample ONNX stream.
+"""Export of fitted learned detectors: torch.export programs, ONNX, TorchScript, and sample-by-sample streams.
 
+``export_program(detector, path)`` (a ``.pt2`` file of `torch.export`),
 ``export_onnx(detector, path)`` and ``export_torchscript(detector, path)``
 write the fitted network of a `LearnedDetector` (every architecture of
 `learned.models`, the `HybridDetector`'s network included) or of a
 `TorqueEstimator` as a graph that a controller runs without this library.
+TorchScript is deprecated by PyTorch (``torch.jit.trace``, ``save`` and
+``load`` warn so); `export_program` replaces `export_torchscript`, which stays
+while torch supports it.
 
 Input of every exported graph
 -----------------------------
@@ -13,10 +17,10 @@ the **raw** window as the detector builds it, before any normalisation
 
 - channel axis joint-major: channel ``j * n_channels + c`` is the signal
   ``input_channels[c]`` of joint ``j`` (a detector's ``input_channels``, an
-  estimator's ``inputs``), in the recording's units (N m, rad/s, ...). For a
+  estimator's ``channels``), in the recording's units (N m, rad/s, ...). For a
   `HybridDetector` the last channel of each joint is its observer's residual
-  [N m], which the controller computes outside the graph (`OnnxStream` runs
-  the detector's own residual stream);
+  [N m], which the controller computes outside the graph (`OnnxStream` and
+  `ProgramStream` run the detector's own residual stream);
 - time axis: the window points ``k - (n_points - 1) * spacing, ..., k -
   spacing, k``, oldest first (``[..., -1]`` is the current sample ``k``);
   before the first complete window the missing past is the first sample
@@ -40,22 +44,39 @@ What the graph computes
   n_joints)``, the predicted target in its units, equal to the estimator's
   ``predict`` rows (to a last-bit difference of ``tanh``).
 
-The batch dimension is dynamic (``batch=None``, named ``"batch"``) or fixed.
-The ONNX model's metadata (``metadata_props``) holds, under
-``"vsadyn.export"``, a JSON object with the exporter's format
+Files
+-----
+Every file holds, beside the graph, a JSON object with the exporter's format
 (``learned.export``, version 1) and the detector's layout: class,
 architecture, channels, joints, window points and spacing, sampling rate,
-decision threshold, input and output. A TorchScript file holds the same
-object as its extra file ``vsadyn_export.json``.
+decision threshold, input and output (`export_metadata`). The ONNX model
+keeps it in its metadata (``metadata_props``) under ``"vsadyn.export"``; a
+``.pt2`` program and a TorchScript file as their extra file
+``vsadyn_export.json``.
 
-`OnnxStream` is the detector's own streaming form (`LearnedStream`: ring
-buffer, edge padding, dropped samples, the hybrid's residual stream) with raw
-rows in its buffer and the ONNX graph, run by onnxruntime, as its network: on
-a recording without dropped samples its decisions are ``detector.predict``'s.
+- ``.pt2`` (`export_program`): ``torch.export.export`` with a dynamic batch
+  dimension (``"batch"``), written by ``torch.export.save``. `load_program`
+  reads it back with ``torch.export.load`` (``program.module()(windows)`` runs
+  it) after checking the metadata, the layout of the detector it is meant for
+  (another architecture, channels or window: `CheckpointError`) and that the
+  archive holds no pickled object (``torch.export.load`` would unpickle one;
+  this exporter writes plain tensors only).
+- ``.onnx`` (`export_onnx`): ``torch.onnx.export(..., dynamo=True)``; the batch
+  dimension is dynamic (``batch=None``, named ``"batch"``) or fixed. onnx,
+  onnxscript and onnxruntime are the optional extra ``export``
+  (``pip install 'vsa-collision[export]'``), imported only here.
+- TorchScript (`export_torchscript`, deprecated): ``torch.jit.trace``.
 
-ONNX export uses ``torch.onnx.export(..., dynamo=True)``; onnx, onnxscript
-and onnxruntime are the optional extra ``export``
-(``pip install 'vsa-collision[export]'``), imported only here.
+Streams
+-------
+`ProgramStream` and `OnnxStream` are the detector's own streaming form
+(`LearnedStream`: ring buffer, edge padding, dropped samples, the hybrid's
+residual stream) with raw rows in its buffer and the exported graph as its
+network (the program run by torch, the ONNX model by onnxruntime): on a
+recording without dropped samples their decisions are ``detector.predict``'s.
+A program's step runs the graph's ATen operators one by one in Python: about
+2 ms for MAD-CNN on one CPU thread, where onnxruntime takes about 0.2 ms and
+the detector's own stream about 0.25 ms (measured on a shared 2-core machine).
 """
 
 from __future__ import annotations
@@ -65,7 +86,9 @@ import importlib
 import io
 import json
 import warnings
-from pathlib import Path
+import zipfile
+import zlib
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -81,6 +104,10 @@ from .detector import LearnedDetector, LearnedStream
 from .estimator import INPUT_CLIP, TorqueEstimator
 
 __all__ = [
+    "export_program",
+    "load_program",
+    "program_metadata",
+    "ProgramStream",
     "export_onnx",
     "export_torchscript",
     "export_module",
@@ -98,9 +125,11 @@ __all__ = [
 
 EXPORT_FORMAT = "learned.export"
 EXPORT_VERSION = 1
-#: key of the layout description in the ONNX metadata (a TorchScript file holds it as the extra file below)
+#: key of the layout description in the ONNX metadata (a .pt2 or TorchScript file holds it as the extra file below)
 METADATA_KEY = "vsadyn.export"
-_TS_EXTRA = "vsadyn_export.json"
+_EXTRA_FILE = "vsadyn_export.json"
+#: layout entries that must agree between a file and the detector that runs it
+_LAYOUT_KEYS = ("detector", "architecture", "channels", "n_joints", "n_points", "spacing")
 #: largest difference allowed between an exported graph and the PyTorch module it came from (checked at export)
 EXPORT_TOL = 1e-5
 _INSTALL = "pip install 'vsa-collision[export]'"
@@ -316,12 +345,16 @@ def export_onnx(detector: LearnedDetector | TorqueEstimator, path: str | Path, *
 def export_torchscript(detector: LearnedDetector | TorqueEstimator, path: str | Path) -> Path:
     """Write the fitted network with its normalisation as a TorchScript file (``torch.jit.load``); returns the path.
 
+    .. deprecated:: 0.1.0
+        TorchScript is deprecated by PyTorch (``torch.jit.trace``,
+        ``torch.jit.save`` and ``torch.jit.load`` warn so); `export_program`
+        (a ``torch.export`` program, ``.pt2``) is the replacement. This
+        function stays while torch supports TorchScript.
+
     The module is traced with a dynamic batch (checked on two batch sizes
     against the PyTorch module, `EXPORT_TOL`); input and output as for
     `export_onnx`, the layout description in the extra file
-    ``vsadyn_export.json``. Recent PyTorch deprecates TorchScript
-    (``torch.jit.save`` and ``torch.jit.load`` warn so); ONNX is the form to
-    deploy.
+    ``vsadyn_export.json``.
 
     Raises
     ------
@@ -341,8 +374,52 @@ def export_torchscript(detector: LearnedDetector | TorqueEstimator, path: str | 
             x = _example(obj, b, seed=b)
             _compare(f"the traced module (batch {b})", traced(x).numpy(), module(x).numpy())
     buf = io.BytesIO()
-    torch.jit.save(traced, buf, _extra_files={_TS_EXTRA: json.dumps(export_metadata(obj))})
+    torch.jit.save(traced, buf, _extra_files={_EXTRA_FILE: json.dumps(export_metadata(obj))})
     return atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+
+
+def export_program(detector: LearnedDetector | TorqueEstimator, path: str | Path) -> Path:
+    """Write the fitted network with its normalisation as a ``torch.export`` program (``.pt2``); returns the path.
+
+    The replacement of the deprecated `export_torchscript`. The graph is
+    `export_module`'s, exported by ``torch.export.export`` with a dynamic
+    batch dimension ``"batch"`` and written by ``torch.export.save``, with
+    `export_metadata` as the extra file ``vsadyn_export.json``; input and
+    output as for `export_onnx` (module docstring). The written bytes are
+    loaded back and run on two batch sizes (1 and 5) against the PyTorch
+    module (`EXPORT_TOL`). `load_program` reads the file; `ProgramStream`
+    runs it sample by sample.
+
+    Parameters
+    ----------
+    detector : LearnedDetector, HybridDetector or TorqueEstimator
+        Fitted (not ``paper_faithful``).
+    path : path-like
+        The ``.pt2`` file, written atomically.
+
+    Raises
+    ------
+    NotFittedError, ConfigError, TypeError
+        An unfitted or ``paper_faithful`` detector, a folder as ``path``, another object.
+    CheckpointError
+        The exported program disagrees with the PyTorch module.
+    """
+    obj = _checked(detector)
+    path = _target(path)
+    module = export_module(obj)
+    example = _example(obj, 3)
+    # grad mode on: see export_onnx (the banded convolutions' cache and torch.export's fake tensors)
+    with torch.inference_mode(False), torch.enable_grad():
+        program = torch.export.export(module, (example,), dynamic_shapes={"windows": {0: torch.export.Dim("batch")}})
+    buf = io.BytesIO()
+    torch.export.save(program, buf, extra_files={_EXTRA_FILE: json.dumps(export_metadata(obj))})
+    data = buf.getvalue()
+    loaded = torch.export.load(io.BytesIO(data)).module()
+    with torch.no_grad():
+        for b in (1, 5):
+            x = _example(obj, b, seed=b)
+            _compare(f"the exported program (batch {b})", loaded(x).numpy(), module(x).numpy())
+    return atomic_write(path, lambda fh: fh.write(data))
 
 
 # ---------------------------------------------------------------------- inputs
@@ -392,15 +469,33 @@ def onnx_session(path: str | Path, threads: int = 1) -> Any:
         raise CheckpointError(f"{p}: not an ONNX model onnxruntime can load: {type(exc).__name__}: {first}") from exc
 
 
+def _checked_metadata(raw: str | bytes | None, path: Path, what: str) -> dict[str, Any]:
+    """The layout description of an exported file (`export_metadata`), its format and version checked."""
+    if raw is None:
+        raise CheckpointError(f"{path}: {what} without the layout description of learned.export")
+    try:
+        meta = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path}: {what} whose layout description is not JSON: {exc}") from exc
+    if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT or meta.get("version") != EXPORT_VERSION:
+        got = (meta.get("format"), meta.get("version")) if isinstance(meta, dict) else (type(meta).__name__, None)
+        raise CheckpointError(f"{path}: expected {EXPORT_FORMAT} version {EXPORT_VERSION} metadata, got "
+                              f"{got[0]!r} version {got[1]!r}")
+    return meta
+
+
+def _check_layout(path: Path, meta: dict[str, Any], detector: LearnedDetector | TorqueEstimator) -> None:
+    """Raise `CheckpointError` unless the file's layout is the detector's (class, architecture, channels, window)."""
+    mine = export_metadata(detector)
+    diff = [k for k in _LAYOUT_KEYS if meta.get(k) != mine[k]]
+    if diff:
+        raise CheckpointError(f"{path}: exported from another detector: "
+                              + ", ".join(f"{k} {meta.get(k)!r} (this detector: {mine[k]!r})" for k in diff))
+
+
 def _onnx_metadata(session: Any, path: Path) -> dict[str, Any]:
     raw = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
-    if raw is None:
-        raise CheckpointError(f"{path}: an ONNX model without the {METADATA_KEY!r} metadata of learned.export_onnx")
-    meta = json.loads(raw)
-    if meta.get("format") != EXPORT_FORMAT or meta.get("version") != EXPORT_VERSION:
-        raise CheckpointError(f"{path}: expected {EXPORT_FORMAT} version {EXPORT_VERSION} metadata, got "
-                              f"{meta.get('format')!r} version {meta.get('version')!r}")
-    return meta
+    return _checked_metadata(raw, path, f"an ONNX model (metadata {METADATA_KEY!r})")
 
 
 class OnnxStream(LearnedStream):
@@ -440,12 +535,7 @@ class OnnxStream(LearnedStream):
         path = Path(path)
         self.session = onnx_session(path, threads)
         meta = _onnx_metadata(self.session, path)
-        mine = export_metadata(detector)
-        diff = [k for k in ("detector", "architecture", "channels", "n_joints", "n_points", "spacing")
-                if meta.get(k) != mine[k]]
-        if diff:
-            raise CheckpointError(f"{path}: exported from another detector: "
-                                  + ", ".join(f"{k} {meta.get(k)!r} (this detector: {mine[k]!r})" for k in diff))
+        _check_layout(path, meta, detector)
         self.metadata = meta
         self._input = self.session.get_inputs()[0].name
         super().__init__(detector)
@@ -455,3 +545,173 @@ class OnnxStream(LearnedStream):
 
     def _evaluate(self, win: np.ndarray) -> float:
         return float(self.session.run(None, {self._input: np.ascontiguousarray(win[None])})[0][0])
+
+
+# -------------------------------------------------------------------- programs
+#: archive entries (under the archive's root folder) of the payload descriptions and of the example inputs
+_PT2_CONFIGS = ("data/weights/", "data/constants/")
+_PT2_SAMPLE_INPUTS = "data/sample_inputs/"
+
+
+def _pt2_checked(path: Path, z: zipfile.ZipFile) -> dict[str, Any]:
+    """The layout description of an opened ``.pt2`` archive, after checking that it holds no pickled object."""
+    names = set(z.namelist())
+    roots = {PurePosixPath(n).parent for n in names if PurePosixPath(n).name == "archive_format"}
+    if len(roots) != 1:
+        raise CheckpointError(f"{path}: not a torch.export program archive (.pt2, written by learned.export_program)")
+    root = roots.pop()
+
+    def entry(rel: str) -> bytes | None:
+        name = str(root / rel)
+        return z.read(name) if name in names else None
+
+    if entry("archive_format") != b"pt2":
+        raise CheckpointError(f"{path}: not a torch.export program archive (archive_format is not 'pt2')")
+    meta = _checked_metadata(entry(f"extra/{_EXTRA_FILE}"), path, f"a .pt2 archive (extra file {_EXTRA_FILE!r})")
+    pickled: list[str] = []
+    for name in sorted(names):
+        rel = PurePosixPath(name).relative_to(root) if PurePosixPath(name).is_relative_to(root) else None
+        if rel is None:
+            continue
+        key = str(rel)
+        if key.startswith(_PT2_CONFIGS) and key.endswith(".pt"):  # torch's legacy weight files
+            pickled.append(key)
+        elif key.startswith(_PT2_CONFIGS) and key.endswith("_config.json"):
+            constants = key.startswith("data/constants/")
+            try:
+                config = json.loads(z.read(name)).get("config", {})
+                bad = [fqn for fqn, payload in config.items() if payload.get("use_pickle")
+                       or (constants and not str(payload.get("path_name", "")).startswith("tensor_"))]
+            except (UnicodeDecodeError, json.JSONDecodeError, AttributeError) as exc:
+                raise CheckpointError(f"{path}: {key}: not a payload description of torch.export: {exc}") from exc
+            pickled += [f"{key}: {fqn}" for fqn in bad]
+        elif key.startswith(_PT2_SAMPLE_INPUTS):
+            try:
+                torch.load(io.BytesIO(z.read(name)), weights_only=True)
+            except Exception as exc:  # torch.load's answer to a pickle beyond plain tensors varies by version
+                pickled.append(f"{key} ({type(exc).__name__})")
+    if pickled:
+        raise CheckpointError(f"{path}: expected a program of plain tensors (as learned.export_program writes), got "
+                              f"pickled objects, which torch.export.load would unpickle: {pickled[:5]}")
+    return meta
+
+
+def _pt2_open(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The path and the checked layout description of a ``.pt2`` file (`_pt2_checked`)."""
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"{p}: no such .pt2 file")
+    try:
+        z = zipfile.ZipFile(p)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:  # zipfile's answers to a foreign file
+        raise CheckpointError(f"{p}: not a torch.export program archive (.pt2): {type(exc).__name__}: {exc}") from exc
+    with z:
+        try:
+            return p, _pt2_checked(p, z)
+        except CheckpointError:
+            raise
+        except (zipfile.BadZipFile, OSError, EOFError, zlib.error, ValueError) as exc:  # a damaged entry
+            raise CheckpointError(f"{p}: a damaged .pt2 archive: {type(exc).__name__}: {exc}") from exc
+
+
+def program_metadata(path: str | Path) -> dict[str, Any]:
+    """The layout description (`export_metadata`) of a ``.pt2`` file of `export_program`; the program is not loaded.
+
+    Raises `CheckpointError` for a missing or foreign file, another format or
+    version, or an archive with pickled objects (see `load_program`).
+    """
+    return _pt2_open(path)[1]
+
+
+def load_program(path: str | Path,
+                 detector: LearnedDetector | TorqueEstimator | None = None) -> "torch.export.ExportedProgram":
+    """The ``torch.export`` program of a ``.pt2`` file written by `export_program`.
+
+    ``load_program(path).module()(windows)`` runs it: ``windows`` float64,
+    shape ``(batch, n_joints * n_channels, n_points)``, raw values (module
+    docstring); the output is the probability, shape ``(batch,)`` (or the
+    estimator's prediction, shape ``(batch, n_joints)``).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.pt2`` file.
+    detector : LearnedDetector, HybridDetector or TorqueEstimator, optional
+        The fitted detector the program is meant for: its class, architecture,
+        channels, joints and window must be the file's.
+
+    Before ``torch.export.load`` deserialises anything, the archive's layout
+    description is checked, and so is that it holds plain tensors only
+    (``torch.export.load`` would unpickle any other object it finds).
+
+    Raises
+    ------
+    CheckpointError
+        A missing, damaged or foreign file, another format or version, an
+        archive with pickled objects, or a program exported from a detector
+        of another layout (the entries that differ are named).
+    """
+    return _load_program(path, detector)[0]
+
+
+def _load_program(path: str | Path, detector: Any) -> tuple["torch.export.ExportedProgram", dict[str, Any]]:
+    """`load_program` and the file's layout description."""
+    p, meta = _pt2_open(path)
+    if detector is not None:
+        _check_layout(p, meta, _checked(detector))
+    try:
+        return torch.export.load(p), meta
+    except Exception as exc:  # torch.export.load's errors for a damaged program vary by version
+        first = str(exc).strip().split("\n")[0][:160]
+        raise CheckpointError(f"{p}: not a program torch.export.load can read: {type(exc).__name__}: {first}") from exc
+
+
+class ProgramStream(LearnedStream):
+    """The streaming form of a fitted learned detector with its exported ``torch.export`` program as the network.
+
+    Parameters
+    ----------
+    detector : LearnedDetector or HybridDetector
+        The fitted detector the program was exported from: its stream's
+        buffering, dropped-sample handling and (hybrid) residual stream are
+        used as they are; the buffer holds raw rows.
+    path : path-like
+        The ``.pt2`` file written by `export_program` (read by `load_program`).
+
+    ``step(sample) -> bool`` runs the program on the window ending at the
+    sample (on torch's current number of threads); ``last_score()`` is its
+    probability. On a recording without dropped samples the decisions are
+    ``detector.predict``'s.
+
+    Attributes
+    ----------
+    program : torch.export.ExportedProgram
+    metadata : dict
+        The file's layout description (`export_metadata`).
+
+    Raises
+    ------
+    TypeError, NotFittedError, ConfigError
+        Not a fitted learned detector, or one without a streaming form.
+    CheckpointError
+        A missing or foreign file, or a program exported from a detector of
+        another layout (joints, channels, window).
+    """
+
+    buffer_dtype = np.float64
+
+    def __init__(self, detector: LearnedDetector, path: str | Path) -> None:
+        if not isinstance(detector, LearnedDetector):
+            raise TypeError(f"expected a fitted learned.LearnedDetector or HybridDetector, got "
+                            f"{type(detector).__name__}")
+        detector._check_streamable()
+        self.program, self.metadata = _load_program(path, detector)
+        self._module = self.program.module()
+        super().__init__(detector)
+
+    def _row(self, raw: np.ndarray) -> np.ndarray:
+        return np.array(raw, dtype=np.float64).reshape(-1)
+
+    def _evaluate(self, win: np.ndarray) -> float:
+        with torch.inference_mode():
+            return float(self._module(torch.from_numpy(np.ascontiguousarray(win[None])))[0])

@@ -1,37 +1,52 @@
-"""Export of the learned detectors: ONNX (onnxruntime) and TorchScript against PyTorch, the ONNX stream, bad inputs.
+"""Export of the learned detectors: torch.export programs, ONNX (onnxruntime) and TorchScript against PyTorch,
+the program and ONNX streams, bad inputs.
 
-Every test name contains ``onnx`` (``pytest -k onnx`` selects them). The
-networks are small: one epoch on a few seconds of synthetic data.
+Every test name contains ``onnx`` or ``program`` (``pytest -k "onnx or program"``
+selects them); the ONNX tests need the optional extra ``export``, the program
+tests only torch. The networks are small: one epoch on a few seconds of
+synthetic data.
 """
 
 from __future__ import annotations
 
 import copy
+import io
 import json
 import sys
+import zipfile
 
 import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("onnxruntime")
-onnx = pytest.importorskip("onnx")
-
-from learned import HybridDetector, LearnedDetector, TorqueEstimator  # noqa: E402
-from learned.export import (  # noqa: E402
+from learned import HybridDetector, LearnedDetector, TorqueEstimator
+from learned.export import (
     METADATA_KEY,
     OnnxStream,
+    ProgramStream,
+    export_metadata,
     export_module,
     export_onnx,
+    export_program,
     export_torchscript,
+    load_program,
     onnx_session,
+    program_metadata,
     raw_windows,
 )
-from learned.models import MODEL_NAMES  # noqa: E402
-from learned.synthetic import synthetic_recording  # noqa: E402
-from observers import MomentumObserverDetector  # noqa: E402
-from vsadyn import CheckpointError, ConfigError, NotFittedError, Sample  # noqa: E402
-from vsadyn.sim import nominal_arm  # noqa: E402
+from learned.models import MODEL_NAMES
+from learned.synthetic import synthetic_recording
+from observers import MomentumObserverDetector
+from vsadyn import CheckpointError, ConfigError, NotFittedError, Sample
+from vsadyn.sim import nominal_arm
+
+try:
+    import onnx
+    import onnxruntime  # noqa: F401
+except ImportError:
+    onnx = None
+#: the ONNX tests need onnx and onnxruntime (the optional extra ``export``)
+needs_onnx = pytest.mark.skipif(onnx is None, reason="needs onnx and onnxruntime: pip install 'vsa-collision[export]'")
 
 torch.set_num_threads(1)
 
@@ -61,11 +76,18 @@ def fitted(data):
 
 
 @pytest.fixture(scope="module")
+def program_files(fitted, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pt2")
+    return {n: export_program(det, tmp / f"{n}.pt2") for n, det in fitted.items()}
+
+
+@pytest.fixture(scope="module")
 def onnx_files(fitted, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("onnx")
     return {n: export_onnx(det, tmp / f"{n}.onnx") for n, det in fitted.items()}
 
 
+@needs_onnx
 @pytest.mark.parametrize("arch", ARCHITECTURES)
 def test_onnx_and_torchscript_equal_pytorch(arch, fitted, onnx_files, data, tmp_path):
     det, rec = fitted[arch], data["test"]
@@ -90,6 +112,7 @@ def test_onnx_and_torchscript_equal_pytorch(arch, fitted, onnx_files, data, tmp_
         np.testing.assert_allclose(ts(torch.from_numpy(windows)).numpy(), ref, atol=TOL, rtol=0)
 
 
+@needs_onnx
 def test_onnx_fixed_batch_and_opset(fitted, tmp_path):
     det = fitted["MNN"]
     session = onnx_session(export_onnx(det, tmp_path / "mnn.onnx", batch=4, opset=18))
@@ -97,6 +120,7 @@ def test_onnx_fixed_batch_and_opset(fitted, tmp_path):
     assert {o.domain: o.version for o in onnx.load(str(tmp_path / "mnn.onnx")).opset_import}[""] == 18
 
 
+@needs_onnx
 def test_onnx_estimator_equals_predict(data, tmp_path):
     free = data["free"]
     est = TorqueEstimator(channels=("q", "dq"), n_points=4, spacing=5, hidden=(16, 8), epochs=1, threads=1)
@@ -127,6 +151,7 @@ def _split_threshold(det, rec):
     return out
 
 
+@needs_onnx
 @pytest.mark.parametrize("arch", ["MAD-CNN", "MNN", "Hybrid"])
 def test_onnx_stream_decides_as_predict(arch, fitted, onnx_files, data):
     rec = data["test"]
@@ -139,6 +164,7 @@ def test_onnx_stream_decides_as_predict(arch, fitted, onnx_files, data):
     np.testing.assert_allclose(st.last_score(), det.score(rec)[-1], atol=TOL)
 
 
+@needs_onnx
 def test_onnx_stream_treats_a_dropped_sample_as_the_detector_does(fitted, onnx_files, data):
     det, rec = fitted["MAD-CNN"], data["test"].slice(0, 400)
     samples = list(rec.samples())
@@ -175,6 +201,7 @@ def _file(tmp, name, data):
     (lambda f, d, t: OnnxStream(export_module(f["MNN"]), t / "m.onnx"), TypeError, "got DetectorGraph"),
 ], ids=["unfitted", "unfitted, TorchScript", "paper-faithful", "not learned", "a folder", "a folder, TorchScript",
         "batch 0", "missing file", "not an ONNX file", "another architecture", "batch-only hybrid", "not a detector"])
+@needs_onnx
 def test_onnx_bad_inputs(call, exc, match, fitted, data, tmp_path):
     with pytest.raises(exc, match=match):
         call(fitted, data, tmp_path)
@@ -184,3 +211,136 @@ def test_onnx_missing_extra_names_the_install(fitted, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "onnx", None)  # import onnx now raises ImportError
     with pytest.raises(ImportError, match=r"pip install 'vsa-collision\[export\]'"):
         export_onnx(fitted["MNN"], tmp_path / "m.onnx")
+
+
+# ------------------------------------------------------------- torch.export programs
+
+
+@pytest.mark.parametrize("arch", ARCHITECTURES)
+def test_program_equals_pytorch(arch, fitted, program_files, data):
+    det, rec = fitted[arch], data["test"]
+    windows = raw_windows(det, rec)
+    ref = det.score(rec)
+    meta = program_metadata(program_files[arch])
+    assert meta == json.loads(json.dumps(export_metadata(det)))
+    assert meta["architecture"] == det.model and meta["channels"] == list(det.input_channels)
+    assert (meta["n_points"], meta["spacing"], meta["threshold"]) == (11, 10, 0.5)
+    program = load_program(program_files[arch], det)
+    assert isinstance(program, torch.export.ExportedProgram)
+    module = program.module()
+    with torch.no_grad():
+        p = module(torch.from_numpy(windows))
+        assert p.dtype == torch.float32 and tuple(p.shape) == (rec.n_samples,)
+        np.testing.assert_allclose(p.numpy(), ref, atol=TOL, rtol=0)
+        np.testing.assert_allclose(module(torch.from_numpy(windows[7:8])).numpy(), ref[7:8], atol=TOL, rtol=0)
+        # loading without a detector to check against gives the same program
+        again = load_program(program_files[arch]).module()
+        np.testing.assert_array_equal(again(torch.from_numpy(windows)).numpy(), p.numpy())
+
+
+def test_program_estimator_equals_predict(data, tmp_path):
+    free = data["free"]
+    est = TorqueEstimator(channels=("q", "dq"), n_points=4, spacing=5, hidden=(16, 8), epochs=1, threads=1)
+    est.fit([free], [free.tau_J])
+    rec = data["test"]
+    windows = raw_windows(est, rec)
+    ref = est.predict(rec)
+    path = export_program(est, tmp_path / "est.pt2")
+    assert program_metadata(path)["output"]["name"] == "prediction"
+    with torch.no_grad():
+        got = load_program(path, est).module()(torch.from_numpy(windows))
+    assert got.dtype == torch.float64 and tuple(got.shape) == ref.shape
+    np.testing.assert_allclose(got.numpy(), ref, atol=ESTIMATOR_TOL, rtol=0)
+
+
+@pytest.mark.parametrize("arch", ["MAD-CNN", "MNN", "Hybrid"])
+def test_program_stream_decides_as_predict(arch, fitted, program_files, data):
+    rec = data["test"]
+    det = _split_threshold(fitted[arch], rec)
+    st = ProgramStream(det, program_files[arch])
+    got = np.array([st.step(s) for s in rec.samples()])
+    expected = det.predict(rec)
+    assert expected.any() and not expected.all()  # the comparison sees both decisions
+    np.testing.assert_array_equal(got, expected)
+    np.testing.assert_allclose(st.last_score(), det.score(rec)[-1], atol=TOL)
+    assert st.metadata["architecture"] == det.model
+
+
+def test_program_stream_treats_a_dropped_sample_as_the_detector_does(fitted, program_files, data):
+    det, rec = fitted["MAD-CNN"], data["test"].slice(0, 400)
+    samples = list(rec.samples())
+    samples[200] = Sample(**{**vars(samples[200]), "valid": False})
+    mine, program_st = det.stream(), ProgramStream(det, program_files["MAD-CNN"])
+    for k, s in enumerate(samples):
+        assert mine.step(s) == program_st.step(s), k
+        assert mine.fault == program_st.fault, k
+        assert abs(mine.last_score() - program_st.last_score()) <= TOL, k
+
+
+def _rewritten(src, dst, change):
+    """A copy of the zip archive ``src`` at ``dst`` whose entries pass through ``change(name, bytes) -> bytes``."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            zout.writestr(info, change(info.filename, zin.read(info.filename)))
+    return dst
+
+
+def _pickled_weight(name, raw):
+    """The first weight's payload description marked as a pickle (what torch.export.load would unpickle)."""
+    if not name.endswith("_weights_config.json"):
+        return raw
+    config = json.loads(raw)
+    first = next(iter(config["config"]))
+    config["config"][first]["use_pickle"] = True
+    return json.dumps(config).encode()
+
+
+def _bare_program(det, tmp):
+    """A .pt2 of the detector's graph written by torch.export.save itself, without the layout description."""
+    module = export_module(det)
+    x = torch.from_numpy(raw_windows(det, synthetic_recording(0.2, seed=1)))
+    with torch.enable_grad():
+        program = torch.export.export(module, (x,))
+    torch.export.save(program, tmp / "bare.pt2")
+    return tmp / "bare.pt2"
+
+
+def _zip(tmp, name):
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("notes/readme.txt", "not a program")
+    return _file(tmp, name, buf.getvalue())
+
+
+@pytest.mark.parametrize("call, exc, match", [
+    (lambda f, p, d, t: export_program(LearnedDetector("MNN"), t / "m.pt2"), NotFittedError, "call fit"),
+    (lambda f, p, d, t: export_program(LearnedDetector("MNN", paper_faithful=True, **LEARNED).fit(d["train"]),
+                                       t / "m.pt2"), ConfigError, "paper_faithful=True .* no fixed normalisation"),
+    (lambda f, p, d, t: export_program(MomentumObserverDetector(nominal_arm()), t / "m.pt2"), TypeError,
+     "expected a fitted learned.LearnedDetector, HybridDetector or TorqueEstimator, got MomentumObserverDetector"),
+    (lambda f, p, d, t: export_program(f["MNN"], t), ConfigError, "is a folder"),
+    (lambda f, p, d, t: load_program(t / "missing.pt2"), CheckpointError, "no such .pt2 file"),
+    (lambda f, p, d, t: load_program(_file(t, "junk.pt2", b"not a program")), CheckpointError,
+     r"not a torch.export program archive \(.pt2\): BadZipFile"),
+    (lambda f, p, d, t: load_program(_zip(t, "other.pt2")), CheckpointError, "not a torch.export program archive"),
+    (lambda f, p, d, t: load_program(_bare_program(f["MNN"], t)), CheckpointError,
+     r"bare\.pt2: a \.pt2 archive \(extra file 'vsadyn_export\.json'\) without the layout description"),
+    (lambda f, p, d, t: load_program(_file(t, "cut.pt2", p["MNN"].read_bytes()[:5000])), CheckpointError,
+     r"cut\.pt2: not a torch.export program archive \(.pt2\)"),
+    (lambda f, p, d, t: load_program(p["1D-CNN"], f["MNN"]), CheckpointError,
+     r"exported from another detector: architecture '1D-CNN' \(this detector: 'MNN'\)"),
+    (lambda f, p, d, t: ProgramStream(f["MNN"], p["1D-CNN"]), CheckpointError,
+     r"exported from another detector: architecture '1D-CNN' \(this detector: 'MNN'\)"),
+    (lambda f, p, d, t: ProgramStream(f["MAD-CNN"], p["Hybrid"]), CheckpointError,
+     r"detector 'HybridDetector' \(this detector: 'LearnedDetector'\), architecture 'Hybrid' .*channels"),
+    (lambda f, p, d, t: load_program(_rewritten(p["MNN"], t / "pickled.pt2", _pickled_weight), f["MNN"]),
+     CheckpointError, "expected a program of plain tensors .* got pickled objects"),
+    (lambda f, p, d, t: ProgramStream(HybridDetector(residual=lambda r: np.zeros((r.n_samples, 2)), **LEARNED).fit(
+        d["train"]), t / "h.pt2"), ConfigError, "batch-only callable"),
+    (lambda f, p, d, t: ProgramStream(export_module(f["MNN"]), p["MNN"]), TypeError, "got DetectorGraph"),
+], ids=["unfitted", "paper-faithful", "not learned", "a folder", "missing file", "not an archive",
+        "another archive", "no layout description", "a truncated archive", "another architecture", "another architecture, stream",
+        "another detector class", "a pickled payload", "batch-only hybrid", "not a detector"])
+def test_program_bad_inputs(call, exc, match, fitted, program_files, data, tmp_path):
+    with pytest.raises(exc, match=match):
+        call(fitted, program_files, data, tmp_path)
