@@ -51,7 +51,16 @@ def inputs(tmp_path_factory):
     hybrid = hyb.save(d / "hybrid.pt")
     cut = d / "cut.pt"
     cut.write_bytes(hybrid.read_bytes()[:1000])
-    return {"typo": typo, "ragged": ragged, "garbage": garbage, "hybrid": hybrid, "cut": cut, "missing": d / "nothing"}
+    # a user's own labelled recording (joint angles and torques of two joints; dq derived)
+    import numpy as np
+
+    from vsadyn import Recording
+
+    t = np.arange(500) / 1000.0
+    q = np.c_[np.sin(t), np.cos(t)]
+    rec = Recording.from_arrays(q, t=t, fs=1000.0, tau_J=0.5 * q, label=(t > 0.25)).save(d / "a.npz")
+    return {"typo": typo, "ragged": ragged, "garbage": garbage, "hybrid": hybrid, "cut": cut, "missing": d / "nothing",
+            "rec": rec}
 
 
 #: (command, arguments with {name} from `inputs` and {out} the output path, regex of the one line after "error: ")
@@ -70,6 +79,14 @@ MISTAKES = [
     ("learned.train", ["--data", "{missing}", "--out", "{out}/m.pt"], r"nothing/manifest\.json: no dataset manifest"),
     ("learned.train", ["--data", "{missing}", "--out", "{out}/m.pt", "--model", "Hybrid"],
      r"--model Hybrid needs --arm-model"),
+    ("learned.train", ["--recordings", "{missing}.npz", "--out", "{out}/m.pt"],
+     r"nothing\.npz: no such recording file"),
+    ("learned.train", ["--recordings", "{missing}", "--out", "{out}/m.pt"],
+     r"nothing: expected a recording file \(\.npz, written by vsadyn\.Recording\.save\) or a table"),
+    ("learned.train", ["--recordings", "{rec}", "--channels", "tau_j", "dq", "--out", "{out}/m.pt"],
+     r"--channels: recording 'a' has no signal 'tau_j'; it has \['q', 'dq', 'tau_J'\]"),
+    ("learned.train", ["--data", "{missing}", "--out", "{out}/m.pt", "--spacing-s", "0"],
+     r"--spacing-s: expected a positive duration \[s\], got 0\.0"),
     ("learned.bench", ["--data", "{missing}"], r"nothing/manifest\.json: no dataset manifest"),
     ("studies.compare", ["--quick", "--out", "{out}", "--scenario", "{typo}"], r"unknown config key 'sensors\.tau_J_nosie'"),
     ("studies.compare", ["--quick", "--out", "{out}", "--scenario", "{ragged}"],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -657,6 +658,100 @@ def test_train_command_line(monkeypatch, tmp_path, capsys):
     assert err == ["error: --model Hybrid needs --arm-model (the identified model's JSON)"]
     assert not (tmp_path / "h.pt").exists()
 
+
+def _user_log(seconds: float, seed: int, hits=(), name: str = "log") -> Recording:
+    """A two-joint robot's own log at 1 kHz, made here (not simulated): gravity-like torque, noise, and
+    collisions that add 1.5 N m on both joints in each 250 ms slot listed in ``hits``; ``dq`` is derived."""
+    rng, t = np.random.default_rng(seed), np.arange(int(seconds * 1000)) / 1000.0
+    q = np.c_[0.6 * np.sin(t), 0.5 * np.sin(1.3 * t)]
+    hit = np.isin(np.floor(t * 4), hits)
+    tau = (np.c_[2.0 * np.cos(q[:, 0]), 0.8 * np.cos(q[:, 0] + q[:, 1])]
+           + 0.02 * rng.standard_normal(q.shape) + 1.5 * hit[:, None])
+    return Recording.from_arrays(q, t=t, fs=1000.0, tau_J=tau, label=hit, meta={"name": name})
+
+
+#: the options of every command-line training of a user's recordings below
+USER_TRAINING = ["--channels", "tau_J", "dq", "--spacing-s", "0.005", "--epochs", "1", "--threads", "1",
+                 "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def user_logs(tmp_path_factory):
+    """Two labelled logs of a user's robot as .npz files (`Recording.save`), and a third to test on."""
+    d = tmp_path_factory.mktemp("user-logs")
+    logs = [_user_log(3.0, seed=1, hits=(2, 7), name="morning"), _user_log(3.0, seed=2, hits=(4, 9), name="evening")]
+    return {"files": [r.save(d / f"{r.meta['name']}.npz") for r in logs], "logs": logs,
+            "test": _user_log(2.0, seed=3, hits=(3,), name="test")}
+
+
+def test_train_command_line_on_a_users_recordings(user_logs, tmp_path, capsys):
+    from learned import train
+
+    out = tmp_path / "mine.pt"
+    assert train.main(["--recordings", *map(str, user_logs["files"]), "--out", str(out), *USER_TRAINING]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["data"] == "recordings" and res["recordings"] == ["morning", "evening"]
+    assert (res["channels"], res["spacing"], res["n_points"], res["fs"]) == (["tau_J", "dq"], 5, 11, 1000.0)
+    det = LearnedDetector.load(out)
+    assert det.channels == ("tau_J", "dq") and det.window_ == WindowSpec(11, 5) and det.spacing_s == 0.005
+    rec = user_logs["test"]
+    p = det.predict(rec)
+    assert p.shape == (rec.n_samples,) and p.dtype == bool
+    # the command trains what the library trains on the same recordings with the same settings, bit for bit
+    ref = LearnedDetector(channels=("tau_J", "dq"), spacing_s=0.005, epochs=1, threads=1).fit(user_logs["logs"])
+    np.testing.assert_array_equal(det.score(rec), ref.score(rec))
+
+
+def test_train_command_line_on_a_users_tables(user_logs, tmp_path, capsys):
+    pytest.importorskip("pandas")
+    from learned import train
+    from vsadyn.io import write_table
+
+    cols = {"t": "time", "q": ["q1", "q2"], "tau_J": ["tau1", "tau2"], "label": "contact"}
+    tables = [write_table(r, tmp_path / f"{r.meta['name']}.csv", cols) for r in user_logs["logs"]]
+    (tmp_path / "columns.json").write_text(json.dumps(cols))
+    for columns in (json.dumps(cols), str(tmp_path / "columns.json")):  # inline, and a file
+        out = tmp_path / "tables.pt"
+        assert train.main(["--recordings", *map(str, tables), "--columns", columns, "--fs", "1000", "--out",
+                           str(out), *USER_TRAINING]) == 0
+        res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert res["recordings"] == ["morning", "evening"] and res["spacing"] == 5
+        det = LearnedDetector.load(out)
+        assert det.predict(user_logs["test"]).shape == (user_logs["test"].n_samples,)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--channels", "tau_j", "dq", "--spacing-s", "0.005"],
+     r"--channels: recording 'morning' has no signal 'tau_j'; it has \['q', 'dq', 'tau_J'\]"),
+    (["--channels", "tau_J", "tau_ext"], r"--channels: \['tau_ext'\] are ground truth"),
+    (["--channels", "tau_J", "dq", "tau_J"], r"--channels: expected distinct signal names"),
+    (["--spacing-s", "0"], r"--spacing-s: expected a positive duration \[s\], got 0\.0"),
+    (["--spacing-s", "-0.005"], r"--spacing-s: expected a positive duration \[s\], got -0\.005"),
+    (["--spacing-s", "0.0025"], r"spacing_s: expected a whole number \(>= 1\) of samples at fs=1000\.0 Hz"),
+    (["--n-points", "0"], r"--n-points: expected a positive number of window points, got 0"),
+    (["--recordings", "{missing}"], r"nothing\.npz: no such recording file"),
+    (["--recordings", "{log}", "{missing}"], r"nothing\.npz: no such recording file"),
+    (["--recordings", "{tmp}/log.txt"], r"log\.txt: expected a recording file \(\.npz"),
+    (["--with-free"], r"--with-free: only with --data"),
+    (["--columns", "{tmp}/cols.json"], r"cols\.json: no such column map"),
+    (["--columns", "{{'t': 1}}"], r"--columns: expected a JSON object .*got \"\{'t': 1\}\""),
+], ids=["unknown channel", "ground truth channel", "repeated channel", "zero spacing", "negative spacing",
+        "spacing between samples", "no window points", "missing file", "one file missing", "unknown file kind",
+        "--with-free without --data", "column map file missing", "column map not JSON"])
+def test_train_command_line_mistakes_on_a_users_recordings(args, message, user_logs, tmp_path, capsys):
+    from learned import train
+
+    out = tmp_path / "m.pt"
+    fill = {"missing": tmp_path / "nothing.npz", "log": user_logs["files"][0], "tmp": tmp_path}
+    argv = [a.format(**fill) for a in args]
+    if "--recordings" not in argv:
+        argv = ["--recordings", *map(str, user_logs["files"]), *argv]
+    argv += ["--out", str(out), "--epochs", "1", "--threads", "1", "--no-progress"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    assert re.search(message, err[0]), err[0]
+    assert not out.exists()
 
 def _level4_detection(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """MAD-CNN trained as published on the 4-minute level-4 collisions: per level-4 test event,
