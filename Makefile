@@ -7,7 +7,7 @@ OUT ?= runs/compare
 # comparison cells run at once (results never depend on it)
 WORKERS ?= 2
 
-.PHONY: compare test bench install clean
+.PHONY: compare test bench wheel-check install clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -24,6 +24,10 @@ compare: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q
+
+# the package as users install it: the wheel in a fresh venv, run from another folder (.ci/wheel-check)
+wheel-check: $(STAMP)
+	$(BIN)/python .ci/wheel-check
 
 bench: $(STAMP)
 	$(BIN)/python -m vsadyn.bench
