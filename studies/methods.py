@@ -37,11 +37,11 @@ from typing import Any, Callable, Mapping, Sequence
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap
 
 __all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES",
-           "ESTIMATOR_INPUTS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
+           "ESTIMATOR_CHANNELS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
            "kinds", "identify_arm"]
 
 #: what the free-motion estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
-ESTIMATOR_INPUTS = ("q", "dq", "dq_ref", "ddq_ref")
+ESTIMATOR_CHANNELS = ("q", "dq", "dq_ref", "ddq_ref")
 #: the estimator's training epochs
 ESTIMATOR_EPOCHS = 15
 #: at most this many training windows of the estimator (an even stride through the free motion)
@@ -76,7 +76,7 @@ class Context:
         Further options of the learned detectors (``channels``, ``spacing_s``).
     estimator_options : mapping
         The estimator's ``spacing_s``, ``torque_signal`` (the torque it predicts,
-        FM-Net) and ``inputs``.
+        FM-Net) and ``channels``.
     adapt : tuple of str
         What the online compensation follows.
     adaptive_threshold : str
@@ -126,7 +126,7 @@ class Context:
         return self.need_model(name)
 
     def learned_kw(self) -> dict[str, Any]:
-        kw: dict[str, Any] = {"seed": self.seed, "progress": self.progress, "n_threads": self.threads,
+        kw: dict[str, Any] = {"seed": self.seed, "progress": self.progress, "threads": self.threads,
                               **dict(self.learned_options)}
         if self.epochs is not None:
             kw["epochs"] = self.epochs
@@ -225,9 +225,9 @@ def _estimator(ctx: Context) -> Any:
     from learned import TorqueEstimator
 
     opts = dict(ctx.estimator_options)
-    return TorqueEstimator(inputs=tuple(opts.get("inputs", ESTIMATOR_INPUTS)), n_points=8,
+    return TorqueEstimator(channels=tuple(opts.get("channels", ESTIMATOR_CHANNELS)), n_points=8,
                            spacing_s=float(opts.get("spacing_s", 0.005)), seed=ctx.seed, epochs=ctx.estimator_epochs,
-                           max_train_samples=ESTIMATOR_WINDOWS, progress=ctx.progress, n_threads=ctx.threads)
+                           max_train_samples=ESTIMATOR_WINDOWS, progress=ctx.progress, threads=ctx.threads)
 
 
 def _fm_net(ctx: Context) -> Any:

@@ -110,7 +110,7 @@ def fit_map(train: Recording) -> TorqueMap:
 
 
 #: the learned estimator of FM-Net and PI-Hybrid on this robot: it reads the controller's model torque too
-ESTIMATOR = {"spacing_s": 0.01, "torque_signal": "tau_m", "inputs": ("q", "dq", "dq_ref", "ddq_ref", "tau_dyn")}
+ESTIMATOR = {"spacing_s": 0.01, "torque_signal": "tau_m", "channels": ("q", "dq", "dq_ref", "ddq_ref", "tau_dyn")}
 #: every method that can run on this stream: `METHODS` and the ablations (no dynamic model, no ground truth)
 RUNNABLE = METHODS + tuple(m for m in registry.LEARNED_ARCHITECTURES if m not in METHODS)
 

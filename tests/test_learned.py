@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -54,7 +55,7 @@ def fitted(train_recs) -> dict[str, LearnedDetector]:
     for name in MODEL_NAMES:
         if name == "Hybrid":
             continue
-        out[name] = LearnedDetector(name, epochs=2, seed=0, n_threads=1).fit(train_recs)
+        out[name] = LearnedDetector(name, epochs=2, seed=0, threads=1).fit(train_recs)
     return out
 
 
@@ -287,9 +288,9 @@ def test_savgol_velocity_is_exact_for_a_cubic():
 
 
 def test_training_is_bit_reproducible(train_recs):
-    a = LearnedDetector("MAD-CNN", epochs=1, seed=5, n_threads=1).fit(train_recs)
-    b = LearnedDetector("MAD-CNN", epochs=1, seed=5, n_threads=1).fit(train_recs)
-    c = LearnedDetector("MAD-CNN", epochs=1, seed=6, n_threads=1).fit(train_recs)
+    a = LearnedDetector("MAD-CNN", epochs=1, seed=5, threads=1).fit(train_recs)
+    b = LearnedDetector("MAD-CNN", epochs=1, seed=5, threads=1).fit(train_recs)
+    c = LearnedDetector("MAD-CNN", epochs=1, seed=6, threads=1).fit(train_recs)
     for (k, v), w in zip(a.net_.state_dict().items(), b.net_.state_dict().values()):
         assert torch.equal(v, w), k
     assert not torch.equal(a.net_.out.weight, c.net_.out.weight)
@@ -302,7 +303,7 @@ def test_training_leaves_global_torch_state_alone():
     torch.manual_seed(123)
     m = seeded_model(lambda: build_model("M-CNN"), 0)
     train_model(m, np.random.default_rng(0).random((50, 4, 11), dtype=np.float32), np.zeros(50, int), epochs=1,
-                n_threads=1)
+                threads=1)
     assert torch.equal(torch.rand(3), expected)
     assert not torch.are_deterministic_algorithms_enabled()
 
@@ -315,7 +316,7 @@ def test_training_leaves_global_torch_state_alone():
 ])
 def test_train_model_bad_input(X, y, exc, msg):
     with pytest.raises(exc, match=msg):
-        train_model(build_model("M-CNN"), X, y, epochs=1, n_threads=1)
+        train_model(build_model("M-CNN"), X, y, epochs=1, threads=1)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -325,7 +326,7 @@ def test_each_model_overfits_a_tiny_labelled_set(name):
     X = rng.random((48, 2 * nc, 11), dtype=np.float32)
     y = rng.integers(0, 2, 48)
     m = seeded_model(lambda: build_model(name, n_channels=nc), 0)
-    hist = train_model(m, X, y, epochs=300, batch_size=48, lr=1e-2, l2=1e-4, seed=0, n_threads=1)
+    hist = train_model(m, X, y, epochs=300, batch_size=48, lr=1e-2, l2=1e-4, seed=0, threads=1)
     with torch.no_grad():
         acc = (m(torch.from_numpy(X)).argmax(1).numpy() == y).mean()
     assert hist[-1] < hist[0]
@@ -333,7 +334,7 @@ def test_each_model_overfits_a_tiny_labelled_set(name):
 
 
 def test_mad_cnn_learns_synthetic_collisions():
-    det = LearnedDetector("MAD-CNN", epochs=8, batch_size=200, seed=0, n_threads=1)
+    det = LearnedDetector("MAD-CNN", epochs=8, batch_size=200, seed=0, threads=1)
     det.fit([synthetic_recording(10.0, seed=21, event_rate=1.5), synthetic_recording(10.0, seed=22, event_rate=1.5)])
     rec = synthetic_recording(10.0, seed=23, event_rate=1.0)
     pred = det.predict(rec)
@@ -408,7 +409,7 @@ BAD_FIT = [
 @pytest.mark.parametrize("recs,exc,msg", BAD_FIT)
 def test_fit_bad_input(recs, exc, msg):
     with pytest.raises(exc, match=msg):
-        LearnedDetector(epochs=1, n_threads=1).fit(recs)
+        LearnedDetector(epochs=1, threads=1).fit(recs)
 
 
 @pytest.mark.parametrize("kw,exc,msg", [
@@ -422,7 +423,7 @@ def test_fit_bad_input(recs, exc, msg):
 ])
 def test_bad_settings(kw, exc, msg):
     with pytest.raises(exc, match=msg):
-        LearnedDetector(**{"n_threads": 1, **kw}).fit([synthetic_recording(1.0, seed=1)])
+        LearnedDetector(**{"threads": 1, **kw}).fit([synthetic_recording(1.0, seed=1)])
 
 
 def test_score_bad_input(fitted):
@@ -443,12 +444,12 @@ def test_score_bad_input(fitted):
     extra.extras["bad"] = np.full((extra.n_samples, 2), 0.0)
     extra.extras["bad"][10, 0] = np.inf  # set after construction, so only the detector can catch it
     with pytest.raises(NonFiniteError, match="channel 'bad' at sample 10"):
-        LearnedDetector(channels=("tau_J", "bad"), epochs=1, n_threads=1).fit([extra])
+        LearnedDetector(channels=("tau_J", "bad"), epochs=1, threads=1).fit([extra])
 
 
 def test_spacing_in_seconds_other_rate():
     r = synthetic_recording(2.0, fs=500.0, seed=3)
-    det = LearnedDetector("M-CNN", spacing_s=0.02, epochs=1, n_threads=1).fit([r])
+    det = LearnedDetector("M-CNN", spacing_s=0.02, epochs=1, threads=1).fit([r])
     assert det.window_ == WindowSpec(11, 10)
     assert det.score(r).shape == (r.n_samples,)
 
@@ -457,7 +458,7 @@ def test_spacing_in_seconds_other_rate():
 
 
 def test_paper_faithful_is_flagged_noncausal(train_recs, test_rec):
-    det = LearnedDetector("MAD-CNN", paper_faithful=True, epochs=1, n_threads=1).fit(train_recs)
+    det = LearnedDetector("MAD-CNN", paper_faithful=True, epochs=1, threads=1).fit(train_recs)
     assert det.scaler_ is None
     with pytest.raises(ConfigError, match="no streaming form"):
         det.stream()
@@ -482,6 +483,29 @@ def test_checkpoint_round_trip(fitted, test_rec, tmp_path):
     assert back.window_ == det.window_ and back.history_ == det.history_
     torch.load(path, weights_only=True)  # safe format
 
+
+def test_a_checkpoint_written_before_the_renames_loads(fitted, train_recs, test_rec, tmp_path):
+    """``n_threads`` is now ``threads``: a checkpoint whose settings carry the old name loads bit for bit."""
+    import vsadyn
+
+    hybrid = HybridDetector(residual=_LowPassResidual(), epochs=1, threads=1).fit(train_recs)
+    for det in (fitted["MAD-CNN"], hybrid):
+        ck = torch.load(det.save(tmp_path / "new.pt"), weights_only=True)
+        assert "threads" in ck["config"] and "n_threads" not in ck["config"]
+        config = dict(ck["config"])
+        config["n_threads"] = config.pop("threads")
+        old = tmp_path / "old.pt"
+        torch.save({**ck, "config": config}, old)
+        extra = {"residual": _LowPassResidual()} if det is hybrid else {}
+        back = type(det).load(old, **extra)
+        assert back.get_params() == det.get_params() and back.threads == det.threads
+        np.testing.assert_array_equal(back.score(test_rec), det.score(test_rec))
+        np.testing.assert_array_equal(back.predict(test_rec), det.predict(test_rec))
+        if not extra:
+            np.testing.assert_array_equal(vsadyn.load_detector(old).score(test_rec), det.score(test_rec))
+        torch.save({**ck, "config": {**config, "threads": 1}}, tmp_path / "both.pt")
+        with pytest.raises(CheckpointError, match="hold both 'n_threads' .the old name. and 'threads'"):
+            type(det).load(tmp_path / "both.pt", **extra)
 
 @pytest.mark.parametrize("make,msg", [
     (lambda: LearnedDetector("M-CNN"), r"architecture 'MAD-CNN', this detector is 'M-CNN'"),
@@ -548,7 +572,7 @@ class _LowPassResidual:
 
 
 def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
-    det = HybridDetector(residual=_LowPassResidual(), epochs=1, n_threads=1).fit(train_recs)
+    det = HybridDetector(residual=_LowPassResidual(), epochs=1, threads=1).fit(train_recs)
     assert det.kind == "hybrid" and det.input_channels == ("tau_J", "dq", "residual")
     assert det.n_parameters_ == PARAMS["Hybrid"]
     p = det.score(test_rec)
@@ -568,7 +592,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
 
 
 def test_hybrid_batch_only_callable_has_no_stream(train_recs):
-    det = HybridDetector(residual=lambda r: np.zeros((r.n_samples, r.n_joints)), epochs=1, n_threads=1)
+    det = HybridDetector(residual=lambda r: np.zeros((r.n_samples, r.n_joints)), epochs=1, threads=1)
     det.fit(train_recs)
     with pytest.raises(ConfigError, match="batch-only"):
         det.stream()
@@ -580,7 +604,7 @@ def test_hybrid_with_momentum_observer(train_recs, test_rec):
     pytest.importorskip("observers.momentum")
     from vsadyn.sim import nominal_arm
 
-    det = HybridDetector(arm_model=nominal_arm(), epochs=1, n_threads=1).fit(train_recs)
+    det = HybridDetector(arm_model=nominal_arm(), epochs=1, threads=1).fit(train_recs)
     k = 600
     base = det.score(test_rec)
     tau = test_rec.tau_J.copy()
@@ -634,6 +658,100 @@ def test_train_command_line(monkeypatch, tmp_path, capsys):
     assert err == ["error: --model Hybrid needs --arm-model (the identified model's JSON)"]
     assert not (tmp_path / "h.pt").exists()
 
+
+def _user_log(seconds: float, seed: int, hits=(), name: str = "log") -> Recording:
+    """A two-joint robot's own log at 1 kHz, made here (not simulated): gravity-like torque, noise, and
+    collisions that add 1.5 N m on both joints in each 250 ms slot listed in ``hits``; ``dq`` is derived."""
+    rng, t = np.random.default_rng(seed), np.arange(int(seconds * 1000)) / 1000.0
+    q = np.c_[0.6 * np.sin(t), 0.5 * np.sin(1.3 * t)]
+    hit = np.isin(np.floor(t * 4), hits)
+    tau = (np.c_[2.0 * np.cos(q[:, 0]), 0.8 * np.cos(q[:, 0] + q[:, 1])]
+           + 0.02 * rng.standard_normal(q.shape) + 1.5 * hit[:, None])
+    return Recording.from_arrays(q, t=t, fs=1000.0, tau_J=tau, label=hit, meta={"name": name})
+
+
+#: the options of every command-line training of a user's recordings below
+USER_TRAINING = ["--channels", "tau_J", "dq", "--spacing-s", "0.005", "--epochs", "1", "--threads", "1",
+                 "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def user_logs(tmp_path_factory):
+    """Two labelled logs of a user's robot as .npz files (`Recording.save`), and a third to test on."""
+    d = tmp_path_factory.mktemp("user-logs")
+    logs = [_user_log(3.0, seed=1, hits=(2, 7), name="morning"), _user_log(3.0, seed=2, hits=(4, 9), name="evening")]
+    return {"files": [r.save(d / f"{r.meta['name']}.npz") for r in logs], "logs": logs,
+            "test": _user_log(2.0, seed=3, hits=(3,), name="test")}
+
+
+def test_train_command_line_on_a_users_recordings(user_logs, tmp_path, capsys):
+    from learned import train
+
+    out = tmp_path / "mine.pt"
+    assert train.main(["--recordings", *map(str, user_logs["files"]), "--out", str(out), *USER_TRAINING]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["data"] == "recordings" and res["recordings"] == ["morning", "evening"]
+    assert (res["channels"], res["spacing"], res["n_points"], res["fs"]) == (["tau_J", "dq"], 5, 11, 1000.0)
+    det = LearnedDetector.load(out)
+    assert det.channels == ("tau_J", "dq") and det.window_ == WindowSpec(11, 5) and det.spacing_s == 0.005
+    rec = user_logs["test"]
+    p = det.predict(rec)
+    assert p.shape == (rec.n_samples,) and p.dtype == bool
+    # the command trains what the library trains on the same recordings with the same settings, bit for bit
+    ref = LearnedDetector(channels=("tau_J", "dq"), spacing_s=0.005, epochs=1, threads=1).fit(user_logs["logs"])
+    np.testing.assert_array_equal(det.score(rec), ref.score(rec))
+
+
+def test_train_command_line_on_a_users_tables(user_logs, tmp_path, capsys):
+    pytest.importorskip("pandas")
+    from learned import train
+    from vsadyn.io import write_table
+
+    cols = {"t": "time", "q": ["q1", "q2"], "tau_J": ["tau1", "tau2"], "label": "contact"}
+    tables = [write_table(r, tmp_path / f"{r.meta['name']}.csv", cols) for r in user_logs["logs"]]
+    (tmp_path / "columns.json").write_text(json.dumps(cols))
+    for columns in (json.dumps(cols), str(tmp_path / "columns.json")):  # inline, and a file
+        out = tmp_path / "tables.pt"
+        assert train.main(["--recordings", *map(str, tables), "--columns", columns, "--fs", "1000", "--out",
+                           str(out), *USER_TRAINING]) == 0
+        res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert res["recordings"] == ["morning", "evening"] and res["spacing"] == 5
+        det = LearnedDetector.load(out)
+        assert det.predict(user_logs["test"]).shape == (user_logs["test"].n_samples,)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--channels", "tau_j", "dq", "--spacing-s", "0.005"],
+     r"--channels: recording 'morning' has no signal 'tau_j'; it has \['q', 'dq', 'tau_J'\]"),
+    (["--channels", "tau_J", "tau_ext"], r"--channels: \['tau_ext'\] are ground truth"),
+    (["--channels", "tau_J", "dq", "tau_J"], r"--channels: expected distinct signal names"),
+    (["--spacing-s", "0"], r"--spacing-s: expected a positive duration \[s\], got 0\.0"),
+    (["--spacing-s", "-0.005"], r"--spacing-s: expected a positive duration \[s\], got -0\.005"),
+    (["--spacing-s", "0.0025"], r"spacing_s: expected a whole number \(>= 1\) of samples at fs=1000\.0 Hz"),
+    (["--n-points", "0"], r"--n-points: expected a positive number of window points, got 0"),
+    (["--recordings", "{missing}"], r"nothing\.npz: no such recording file"),
+    (["--recordings", "{log}", "{missing}"], r"nothing\.npz: no such recording file"),
+    (["--recordings", "{tmp}/log.txt"], r"log\.txt: expected a recording file \(\.npz"),
+    (["--with-free"], r"--with-free: only with --data"),
+    (["--columns", "{tmp}/cols.json"], r"cols\.json: no such column map"),
+    (["--columns", "{{'t': 1}}"], r"--columns: expected a JSON object .*got \"\{'t': 1\}\""),
+], ids=["unknown channel", "ground truth channel", "repeated channel", "zero spacing", "negative spacing",
+        "spacing between samples", "no window points", "missing file", "one file missing", "unknown file kind",
+        "--with-free without --data", "column map file missing", "column map not JSON"])
+def test_train_command_line_mistakes_on_a_users_recordings(args, message, user_logs, tmp_path, capsys):
+    from learned import train
+
+    out = tmp_path / "m.pt"
+    fill = {"missing": tmp_path / "nothing.npz", "log": user_logs["files"][0], "tmp": tmp_path}
+    argv = [a.format(**fill) for a in args]
+    if "--recordings" not in argv:
+        argv = ["--recordings", *map(str, user_logs["files"]), *argv]
+    argv += ["--out", str(out), "--epochs", "1", "--threads", "1", "--no-progress"]
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    assert re.search(message, err[0]), err[0]
+    assert not out.exists()
 
 def _level4_detection(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """MAD-CNN trained as published on the 4-minute level-4 collisions: per level-4 test event,
