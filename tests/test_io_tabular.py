@@ -143,6 +143,21 @@ def test_from_arrays_time_from_fs_from_t_or_both():
         Recording.from_arrays(q)
 
 
+def test_a_rate_in_whole_hz_survives_times_written_with_a_few_decimals(tmp_path, pd):
+    """A 1 kHz log whose times were printed to 6 decimals reads as exactly 1000 Hz (not 999.9999999999991),
+    so a detector fitted on it accepts recordings at 1000.0 Hz; a rate that is not whole is kept as it is."""
+    from vsadyn.io import read_table
+
+    q = np.zeros((3000, 2))
+    t = np.round(np.arange(3000) * 1e-3, 6)
+    assert 1.0 / float(np.median(np.diff(t))) != 1000.0
+    assert Recording.from_arrays(q, t=t).fs == 1000.0
+    pd.DataFrame({"time": [f"{x:.6f}" for x in t], "q1": q[:, 0], "q2": q[:, 1]}).to_csv(tmp_path / "log.csv",
+                                                                                          index=False)
+    assert read_table(tmp_path / "log.csv", {"t": "time", "q": ["q1", "q2"]}).fs == 1000.0
+    assert Recording.from_arrays(q, t=np.arange(3000) / 333.5).fs == pytest.approx(333.5, rel=1e-12)
+
+
 def test_from_arrays_level_forms():
     q = _arrays()["q"]
     one = Recording.from_arrays(q, fs=FS, stiffness_level=3).stiffness_level

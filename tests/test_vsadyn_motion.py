@@ -122,7 +122,7 @@ def test_load_excitation(tmp_path):
     with pytest.raises(DataFileError, match="shape"):
         load_excitation(p)
     p.write_text('{"base_freq": ')
-    with pytest.raises(DataFileError, match="not a readable"):
+    with pytest.raises(DataFileError, match="not a complete JSON excitation file"):
         load_excitation(p)
 
 

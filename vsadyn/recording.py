@@ -45,6 +45,7 @@ __all__ = [
     "check_levels",
     "ANGLE_UNITS",
     "FS_RTOL",
+    "FS_SNAP",
     "STEP_TOL",
     "velocity_alpha",
     "causal_velocity",
@@ -65,6 +66,9 @@ ANGLE_UNITS = ("rad", "deg")
 _ANGULAR_FIELDS = ("q", "dq", "theta", "dtheta", "q_ref", "dq_ref", "ddq_ref")
 #: `Recording.from_arrays`: a given ``fs`` and the rate of the given time stamps agree within this share
 FS_RTOL = 1e-3
+#: `Recording.from_arrays`: a rate inferred from ``t`` this close (relative) to a whole number of Hz is that number
+#: (times written to a file with a few decimals give 999.9999999999991 Hz for a 1 kHz log)
+FS_SNAP = 1e-9
 #: `Recording.from_arrays`: each time step lies within this share of the nominal step ``1 / fs`` (default)
 STEP_TOL = 0.5
 
@@ -274,6 +278,9 @@ def _time_axis(t: Any, fs: Any, n: int, tol: float) -> tuple[np.ndarray, float]:
     step = float(np.median(d))
     if rate is None:
         rate = 1.0 / step
+        whole = float(round(rate))
+        if whole > 0 and abs(rate - whole) <= FS_SNAP * whole:  # a rate in whole Hz read through rounded times
+            rate = whole
     elif abs(step * rate - 1.0) > FS_RTOL:
         raise TimeAxisError(f"fs={rate:g} Hz and t disagree: t's median step is {step:g} s ({1.0 / step:g} Hz); "
                             f"expected them to agree within {FS_RTOL:g} (relative)")
