@@ -126,26 +126,29 @@ MAIN_CF = (0.0, 15.0)
 
 
 def simulated_context(model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
-                      progress: bool = False, threads: int | None = None) -> registry.Context:
+                      progress: bool = False, threads: int | None = None,
+                      epochs: int | None = None) -> registry.Context:
     """What the methods need of the simulated arm (`studies.registry.Context`), from its config ``cfg``.
 
     The joint-torque noise (the oracle) and the data-sheet stiffness table the
     robot reports tau_J with (the link-side observers rescale by the identified
     table over it) come from ``cfg``; ``quick`` trains the learned detectors for
-    `QUICK_EPOCHS` epochs. ``threads``: the learned detectors' torch threads
+    `QUICK_EPOCHS` epochs, ``epochs`` (when given) for that many, the free-motion
+    estimator included. ``threads``: the learned detectors' torch threads
     (None: their default).
     """
+    if epochs is None and quick:
+        epochs = QUICK_EPOCHS
     return registry.Context(model=model, observer_options={"reported_stiffness": cfg["actuator"]["stiffness"]},
                            noise_std=cfg["sensors"]["tau_J_noise"], seed=seed,
-                           epochs=QUICK_EPOCHS if quick else None,
-                           estimator_epochs=QUICK_EPOCHS if quick else registry.ESTIMATOR_EPOCHS,
+                           epochs=epochs, estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
                            estimator_options={"spacing_s": 0.005}, progress=progress, threads=threads)
 
 
 def build_detector(name: str, model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
-                   progress: bool = False, threads: int | None = None) -> Any:
+                   progress: bool = False, threads: int | None = None, epochs: int | None = None) -> Any:
     """A fresh, unfitted detector for method ``name`` (one of `METHODS`) on the simulated arm."""
-    return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads), among=METHODS)
+    return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads, epochs), among=METHODS)
 
 
 def _step_us(det: Any, rec: Recording, n: int) -> float:
@@ -244,7 +247,7 @@ def _seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
 
 
 def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
-                windows: Mapping[str, float], threads: int) -> dict[str, Any]:
+                windows: Mapping[str, float], threads: int, epochs: int | None = None) -> dict[str, Any]:
     """One cell of the comparison: method ``name`` on the seed that ``prep`` (`prepare_seed`) describes.
 
     Builds the detector (learned ones with ``threads`` torch threads), fits it
@@ -257,8 +260,9 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     spec = registry.method(name)
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
-    det = build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
-    res = fit_and_evaluate(name, det, [r for s in spec.train for r in data["split"](s)], test, ex_i, quick, windows)
+    det = build_detector(name, model, cfg, prep["seed"], quick, threads=threads, epochs=epochs)
+    res = fit_and_evaluate(name, det, [r for s in spec.train for r in data["split"](s)], test, ex_i,
+                           quick or epochs is not None, windows)
     res["strength"] = _strength(res["grid"], data["peaks"])
     res["example_index"] = ex_i
     return res
@@ -266,10 +270,11 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
 
 def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool,
              out: Path, data_root: Path, progress: bool = True, windows: Mapping[str, float] | None = None,
-             operation: Mapping[str, Any] | None = None, backend: Mapping[str, Any] | None = None
-             ) -> list[dict[str, Any]]:
+             operation: Mapping[str, Any] | None = None, backend: Mapping[str, Any] | None = None,
+             epochs: int | None = None) -> list[dict[str, Any]]:
     """The comparison's grid, seeds x methods: data and identification per seed here, then every
     (seed, method) cell where ``backend`` says (`studies.cells.run_cells` options; default: here, one by one).
+    ``epochs``: the learned detectors' training epochs (None: the published 30, or `QUICK_EPOCHS` with ``quick``).
 
     Returns one dict per seed: ``rows``, ``methods`` (per-method info), ``evals``, ``identification``,
     ``example`` (the level-4 test recording the traces show), ``traces``, ``strength``, ``data_s``,
@@ -279,7 +284,7 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     preps = [prepare_seed(s, cfg, methods, scale, quick, out, data_root, progress=progress, operation=operation)
              for s in seeds]
-    cells = [(prep, name, dict(cfg), quick, windows, opts["threads"]) for prep in preps for name in methods]
+    cells = [(prep, name, dict(cfg), quick, windows, opts["threads"], epochs) for prep in preps for name in methods]
     results = run_cells(method_cell, cells, progress=progress, desc="comparison cells", **opts)
     _seed_data.cache_clear()
     per_seed = []
@@ -460,6 +465,9 @@ def build_parser() -> ArgumentParser:
                         f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
                         "are marked, not reported")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"the learned detectors' training epochs (the published 30, {QUICK_EPOCHS} with --quick, if "
+                        "not given); fewer than published mark a learned row that learned nothing, as --quick does")
     w = p.add_mutually_exclusive_group()
     w.add_argument("--scenario", default=None,
                    help="a scenario file: overrides of the simulated world, or a calibration and an operation world")
@@ -505,6 +513,8 @@ def parse_args(argv: Sequence[str] | None = None):
     check_backend_args(p, a)
     if a.seeds is not None and any(s < 0 for s in a.seeds) or a.seed is not None and a.seed < 0:
         p.error("--seed/--seeds: expected non-negative integers")
+    if a.epochs is not None and a.epochs < 1:
+        p.error(f"--epochs: expected a positive number of epochs, got {a.epochs}")
     if a.data_mat is not None:
         from .madcnn_data import check_args
 
@@ -572,7 +582,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
     t0 = time.perf_counter()
     per_seed = run_grid(seeds, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
                         windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation,
-                        backend=backend_options(a))
+                        backend=backend_options(a), epochs=a.epochs)
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -593,6 +603,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
         "seeds": seeds,
         "scale": scale,
         "quick": bool(a.quick),
+        "epochs": a.epochs,
         "scenario": scenario if label is None else label,
         "config_hash": config_hash(cfg),
         "operation_config_hash": config_hash(operation),

@@ -52,6 +52,7 @@ from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, evaluate_detector, event_peaks_
 from vsadyn.sim import config_hash, generate_dataset, load_scenario, protocol_scenarios, simulate
 
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .markdown import fmt
 
 __all__ = ["extra_training", "extra_datasets", "learning_cell", "score", "study", "run", "render_markdown", "main"]
 
@@ -242,10 +243,6 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
     return res
 
 
-def _f(v: Any, nd: int = 1) -> str:
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
 def _mean_sd(vals: Sequence[float | None]) -> str:
     v = np.array([x for x in vals if x is not None], dtype=np.float64)
     if v.size == 0:
@@ -273,9 +270,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
     def row(name: str, r: Mapping[str, Any]) -> list[str]:
         lv = r["levels"]
         t = lv["total"]
-        return [name, str(r["train_events"])] + [_f(lv[x]["detected_pct"]) for x in LEVELS] + [
-            f"{t['DFn']}/{t['events']}", _f(t["hits_pct"]), _f(t["light_pct"]), _f(t["DD_mean_ms"]),
-            _f(t.get("FA_per_hour_free"), 0), _f(r["train_s"], 0)]
+        return [name, str(r["train_events"])] + [fmt(lv[x]["detected_pct"]) for x in LEVELS] + [
+            f"{t['DFn']}/{t['events']}", fmt(t["hits_pct"]), fmt(t["light_pct"]), fmt(t["DD_mean_ms"]),
+            fmt(t.get("FA_per_hour_free"), 0), fmt(r["train_s"], 0)]
 
     seeds = [r for r in res["runs"] if r["kind"] == "seed"]
     if seeds:

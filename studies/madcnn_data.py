@@ -179,20 +179,25 @@ def identify_arm(train_free: Sequence[Recording], out: Path) -> tuple[ArmModel, 
     return model, info
 
 
-def context(model: ArmModel | None, seed: int, quick: bool, progress: bool = False) -> registry.Context:
+def context(model: ArmModel | None, seed: int, quick: bool, progress: bool = False,
+            epochs: int | None = None) -> registry.Context:
     """What the methods need of the authors' arm (`studies.methods.Context`): the identified rigid model, its
-    measured joint torque as it is (no stiffness rescaling), the simulated protocol's training settings."""
-    return registry.Context(model=model, seed=seed, epochs=compare.QUICK_EPOCHS if quick else None,
-                            estimator_epochs=compare.QUICK_EPOCHS if quick else registry.ESTIMATOR_EPOCHS,
+    measured joint torque as it is (no stiffness rescaling), the simulated protocol's training settings
+    (``epochs`` when given, else `studies.compare.QUICK_EPOCHS` with ``quick``, else the published 30)."""
+    if epochs is None and quick:
+        epochs = compare.QUICK_EPOCHS
+    return registry.Context(model=model, seed=seed, epochs=epochs,
+                            estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
                             estimator_options={"spacing_s": 0.005}, learned_options={"channels": ("tau_J", "dq")},
                             progress=progress)
 
 
-def build_detector(name: str, model: ArmModel | None, seed: int, quick: bool, progress: bool = False) -> Any:
+def build_detector(name: str, model: ArmModel | None, seed: int, quick: bool, progress: bool = False,
+                   epochs: int | None = None) -> Any:
     """A fresh detector for ``name`` (see `METHODS`) on the identified rigid model; ``tau_J`` read as measured."""
     if name in NOT_RUN:
         raise ConfigError(f"{name}: cannot run on the authors' recordings: {NOT_RUN[name]}")
-    return registry.build(name, context(model, seed, quick, progress), among=METHODS)
+    return registry.build(name, context(model, seed, quick, progress, epochs), among=METHODS)
 
 
 def _summary(splits: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -238,9 +243,9 @@ def run(a: Any) -> dict[str, Any]:
     for name in bar:
         bar.set_postfix_str(name)
         spec = registry.method(name)
-        det = build_detector(name, model, seed, a.quick, progress=a.progress)
-        res = compare.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i, a.quick,
-                                       windows)
+        det = build_detector(name, model, seed, a.quick, progress=a.progress, epochs=a.epochs)
+        res = compare.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i,
+                                       a.quick or a.epochs is not None, windows)
         info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
         rows += res["rows"]
         if res["curve"] is None:

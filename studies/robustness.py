@@ -141,6 +141,7 @@ from . import compare
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .compare import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, _learned_something, build_detector, identify_arm
+from .markdown import fmt, table
 
 __all__ = ["ALL", "DEFAULT_MAGNITUDES", "DEFAULT_SCALE", "RETUNE_SCALES", "FORMAT", "operation_base", "calibrate",
            "calibration_cell", "retune", "evaluate_world", "evaluate_method", "world_cell", "identification_table",
@@ -529,19 +530,10 @@ def _index(res: Mapping[str, Any], level: str = "total") -> dict[tuple, Mapping[
             for r in res["rows"] if r["level"] == level}
 
 
-def _f(v: Any, nd: int = 1) -> str:
-    return "-" if v is None else f"{float(v):.{nd}f}"
-
-
 def _cell(r: Mapping[str, Any] | None) -> str:
     if r is None:
         return "-"
-    return f"{_f(r.get(FA_KEY), 0)} · {int(r['DFn'])}"
-
-
-def _table(header: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
-    return (["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-            + ["| " + " | ".join(b) + " |" for b in body] + [""])
+    return f"{fmt(r.get(FA_KEY), 0)} · {int(r['DFn'])}"
 
 
 def _world_columns(res: Mapping[str, Any], with_zero: bool = False) -> list[tuple[str, float]]:
@@ -647,9 +639,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         r = cal.get(m)
         rs = info.get("retune_scale_calibration")
         cf = f"{info['operating_filter_ms']:g}" + ("" if info["reached"] else " (not reached)")
-        body.append([m, info["kind"], cf, _cell(r), _f(r and r.get("DD_mean_ms")),
+        body.append([m, info["kind"], cf, _cell(r), fmt(r and r.get("DD_mean_ms")),
                      "-" if rs is None else f"x{rs:g}" + ("" if info["retune_reached_calibration"] else "*")])
-    out += _table(["Method", "Kind", "filter (ms)", "FA/h · DFn", "DD mean (ms)", "retuning rule here"], body)
+    out += table(["Method", "Kind", "filter (ms)", "FA/h · DFn", "DD mean (ms)", "retuning rule here"], body)
     out += ["'Retuning rule here': the factor the retuning rule picks on the calibration world's own "
             "train_free recordings; a retuned threshold is the calibrated one times the operation world's factor "
             "over this one (so with no change of world, retuned = tuned).", ""]
@@ -676,12 +668,12 @@ def render_markdown(res: Mapping[str, Any]) -> str:
                     c += f" (x{r['threshold_scale']:g}{'' if r['retune_reached'] else '*'})"
                 cells.append(c)
             body.append([m, _cell(cal.get(m)) if column == "tuned" else "-"] + cells)
-        out += _table(["Method", "calibration"] + [_world_name(e, mg) for e, mg in cols], body)
+        out += table(["Method", "calibration"] + [_world_name(e, mg) for e, mg in cols], body)
         if 0.0 in [float(x) for x in cfg["magnitudes"]]:
             zero = [e for e in cfg["effects"] if e != ALL]
             if zero:
                 out += [f"Magnitude 0 (each effect off; the operation session of the calibration world), {column}:", ""]
-                out += _table(["Method"] + zero, [[m] + [_cell(idx.get((m, e, 0.0, column))) for e in zero]
+                out += table(["Method"] + zero, [[m] + [_cell(idx.get((m, e, 0.0, column))) for e in zero]
                                                   for m in meths])
         deg = degradation(res, column)
         if any(d["families"] for d in deg):
@@ -702,7 +694,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
             body.append([r["effect"] or "calibration"] + [f"{v:.2f}" for v in r["rmse_over_noise"]]
                         + [f"{v:.3f}" for v in r["rmse"]] + [ratio])
         nj = len(ident[0]["rmse_over_noise"])
-        out += _table(["Effect"] + [f"joint {j + 1} RMSE / noise" for j in range(nj)]
+        out += table(["Effect"] + [f"joint {j + 1} RMSE / noise" for j in range(nj)]
                       + [f"joint {j + 1} RMSE (N m)" for j in range(nj)] + ["worst / calibration"], body)
         top = next((r for r in ident if r["effect"] is not None), None)
         if top is not None:
@@ -716,7 +708,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
                 "These learned detectors detect fewer than half of their own training collisions, so their numbers "
                 "say nothing about them (their rows stay in results.json; `learned: false` in methods). Run without "
                 "--quick for results.", ""]
-        out += _table(["Method", "own training collisions detected"],
+        out += table(["Method", "own training collisions detected"],
                       [[m, f"{res['methods'][m].get('train_detected')}/{res['methods'][m].get('train_events')}"]
                        for m in hidden])
     out.append(f"Wall time {cfg['wall_s']:.0f} s.")

@@ -66,6 +66,7 @@ from vsadyn.sim.reactions import REACTIONS, parse_reaction
 from . import compare
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .markdown import fmt
 
 __all__ = ["DETECTORS", "REFERENCE", "run", "main", "fit_cell", "impact_cell", "summarise", "sensitivity"]
 
@@ -305,14 +306,6 @@ def below_limit(rows: Sequence[Mapping[str, Any]], detectors: Sequence[str], rea
 
 
 # ---------------------------------------------------------------- report
-def _fmt(v: Any, nd: int = 1) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.{nd}f}"
-    return str(v)
-
-
 def _verdicts(rows: Sequence[Mapping[str, Any]], sens: Sequence[Mapping[str, Any]], reactions: Sequence[str]
               ) -> list[str]:
     """What a millisecond costs and whether a stiffness switch beats a stop, from the measured numbers."""
@@ -377,8 +370,8 @@ def write_markdown(path: Path, results: Mapping[str, Any]) -> None:
     for b in below:
         if b["detector"] in unlearned:
             continue
-        L.append(f"| {b['detector']} | {b['level']} | {100 * b['detected_share']:.0f} % | {_fmt(b['DD_mean_ms'])} | "
-                 f"{_fmt(None if b['below_none'] is None else 100 * b['below_none'], 0)} % | {b['best_reaction']} | "
+        L.append(f"| {b['detector']} | {b['level']} | {100 * b['detected_share']:.0f} % | {fmt(b['DD_mean_ms'])} | "
+                 f"{fmt(None if b['below_none'] is None else 100 * b['below_none'], 0)} % | {b['best_reaction']} | "
                  f"{100 * b['below_best']:.0f} % | {b['peak_best_N']:.1f} |")
     L += ["", "## Sensitivity d(peak force)/d(DD) [N per ms], the oracle's alarm delayed", "",
           f"Least-squares slope of the mean peak force over the delays 0-{SLOPE_MAX_MS:g} ms.", "",
@@ -387,7 +380,7 @@ def write_markdown(path: Path, results: Mapping[str, Any]) -> None:
     for rx in dict.fromkeys(s["reaction"] for s in sens):
         for contact in dict.fromkeys(s["contact"] for s in sens):
             L.append(f"| {rx} | {contact} | " + " | ".join(
-                _fmt(s["slope_N_per_ms"], 2) for s in sens if s["reaction"] == rx and s["contact"] == contact) + " |")
+                fmt(s["slope_N_per_ms"], 2) for s in sens if s["reaction"] == rx and s["contact"] == contact) + " |")
     L += ["", "## Every row", "",
           "| detector | reaction | level | region | contact | limit [N] | detected | DD [ms] | peak mean [N] | "
           "peak max [N] | peak at [ms] | FTI [N s] | energy [mJ] | above [ms] | exceeded | pre-contact alarm |",
@@ -396,7 +389,7 @@ def write_markdown(path: Path, results: Mapping[str, Any]) -> None:
         if r["detector"] in unlearned:
             continue
         L.append(f"| {r['detector']} | {r['reaction']} | {r['level']} | {r['region']} | {r['contact']} | "
-                 f"{r['permissible_N']:.0f} | {100 * r['detected_share']:.0f} % | {_fmt(r['DD_mean_ms'])} | "
+                 f"{r['permissible_N']:.0f} | {100 * r['detected_share']:.0f} % | {fmt(r['DD_mean_ms'])} | "
                  f"{r['peak_force_N']:.1f} | {r['peak_force_max_N']:.1f} | {r['peak_time_median_ms']:.0f} | "
                  f"{r['fti_Ns']:.2f} | "
                  f"{1000 * r['energy_J']:.0f} | {r['time_above_ms']:.0f} | {100 * r['exceeded_share']:.0f} % | "

@@ -1,6 +1,8 @@
-"""Shared test data that did not come from the simulator."""
+"""Shared test data: a synthetic stream that did not come from the simulator, and one folder of simulated datasets."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -33,3 +35,17 @@ def doosan_like_stream(n: int = 6000, nj: int = 6, seed: int = 0, events=((2500,
 def doosan_like():
     """`doosan_like_stream`, the generator (call it with the size, joints, seed and events wanted)."""
     return doosan_like_stream
+
+
+@pytest.fixture(scope="session")
+def sim_data(tmp_path_factory):
+    """One folder of simulated datasets for the whole test run, shared by the xdist workers.
+
+    Studies cache their datasets in folders named by content (`vsadyn.sim.generate_dataset`), and a process
+    that asks for a folder another is writing waits for it (`vsadyn.fileio.folder_lock`): the tests that run
+    a study on the same quick data simulate it once. A test that looks at the folder's content uses its own.
+    """
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "sim-data"
+    root.mkdir(parents=True, exist_ok=True)
+    return root

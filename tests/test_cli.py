@@ -93,6 +93,7 @@ MISTAKES = [
      r"config key 'actuator\.stiffness': expected a table of numbers"),
     ("studies.compare", ["--quick", "--out", "{out}", "--methods", "MAD-CNNN"], r"unknown methods \['MAD-CNNN'\]"),
     ("studies.compare", ["--quick", "--out", "{out}", "--reset-s", "0"], r"--reset-s, --release-ms: expected a positive"),
+    ("studies.compare", ["--quick", "--out", "{out}", "--epochs", "0"], r"--epochs: expected a positive number of epochs"),
     ("studies.real", ["--data", "{missing}", "--out", "{out}", "--release-ms", "-5"],
      r"--reset-s, --release-ms, --pre-onset-ms: expected"),
     ("studies.learning", ["--quick", "--out", "{out}", "--scenario", "{ragged}"],

@@ -248,13 +248,13 @@ def test_switching_to_level_1_during_contact_is_stable(impacts):
     assert err[sim.n_w:].max() < 0.1
 
 
-def test_safety_study_quick_command(tmp_path, capsys):
+def test_safety_study_quick_command(tmp_path, capsys, sim_data):
     from studies import safety
 
     out = tmp_path / "s"
     res = safety.run(["--quick", "--out", str(out), "--impacts", "2", "--levels", "4", "1", "--regions", "hand",
                       "--contacts", "clamped", "--detectors", "MOB-dyn", "--reactions", "stop", "soften",
-                      "--no-progress", "--data", str(tmp_path / "data")])
+                      "--no-progress", "--data", str(sim_data)])
     js = json.loads((out / "results.json").read_text())
     assert js["rows"] == json.loads(json.dumps(res["rows"]))
     need = {"detector", "reaction", "level", "region", "peak_force_N", "exceeded_share"}
@@ -274,7 +274,7 @@ def test_safety_study_quick_command(tmp_path, capsys):
     # cells (a fit per detector, the impacts per level): two local processes give the same rows
     two = safety.run(["--quick", "--out", str(tmp_path / "two"), "--impacts", "2", "--levels", "4", "1",
                       "--regions", "hand", "--contacts", "clamped", "--detectors", "MOB-dyn", "--reactions", "stop",
-                      "soften", "--no-progress", "--data", str(tmp_path / "data"), "--workers", "2"])
+                      "soften", "--no-progress", "--data", str(sim_data), "--workers", "2"])
     assert two["rows"] == res["rows"] and two["sensitivity"] == res["sensitivity"]
 
 

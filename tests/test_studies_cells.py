@@ -79,14 +79,16 @@ def test_compare_backend_options_errors(argv, msg):
 
 
 # ---------------------------------------------------------------------------- the comparison's grid
-GRID = ["--quick", "--seeds", "0", "1", "2", "--methods", "MOB-const", "MAD-CNN", "Always-on", "--no-progress"]
+#: a small grid that still trains a network in every cell of a learned method (threads and denormals matter there)
+GRID = ["--quick", "--epochs", "3", "--seeds", "0", "1", "--methods", "MOB-const", "MAD-CNN", "Always-on",
+        "--no-progress"]
 
 
 @pytest.fixture(scope="module")
-def grid_runs(tmp_path_factory):
-    """The same three-seed grid with one local worker, two local workers and a local Ray with 2 CPUs."""
+def grid_runs(tmp_path_factory, sim_data):
+    """The same two-seed grid with one local worker, two local workers and a local Ray with 2 CPUs."""
     base = tmp_path_factory.mktemp("grid")
-    data = base / "data"
+    data = sim_data
     runs = {"local-1": ["--workers", "1"], "local-2": ["--workers", "2"]}
     try:
         import ray  # noqa: F401
@@ -102,7 +104,7 @@ def grid_runs(tmp_path_factory):
 
 def test_grid_rows_are_bit_identical_with_one_and_two_local_workers(grid_runs):
     a, b = grid_runs["local-1"], grid_runs["local-2"]
-    assert a["config"]["seeds"] == [0, 1, 2]
+    assert a["config"]["seeds"] == [0, 1]
     assert a["rows"] and a["rows"] == b["rows"]
     assert a["operating_points"] == b["operating_points"]
 
@@ -114,8 +116,8 @@ def test_grid_rows_are_bit_identical_on_ray(grid_runs):
 
 
 def test_grid_seeds_differ(grid_runs):
-    """Three seeds are three experiments: the learned row's spread across them is not zero."""
-    rows = [r for r in grid_runs["local-1"]["rows"] if r["method"] == "MAD-CNN" and r.get("n_seeds") == 3]
+    """Two seeds are two experiments: the learned row's spread across them is not zero."""
+    rows = [r for r in grid_runs["local-1"]["rows"] if r["method"] == "MAD-CNN" and r.get("n_seeds") == 2]
     assert rows
     assert any(np.isfinite(r.get("DFn_std", np.nan)) and r["DFn_std"] > 0 for r in rows)
 

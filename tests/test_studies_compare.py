@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,10 +15,9 @@ from vsadyn.sim import default_config
 
 
 @pytest.fixture(scope="module")
-def quick_results(tmp_path_factory):
+def quick_results(tmp_path_factory, sim_data):
     out = tmp_path_factory.mktemp("compare")
-    data = tmp_path_factory.mktemp("data")
-    res = compare.run(["--quick", "--out", str(out), "--data", str(data), "--no-progress"])
+    res = compare.run(["--quick", "--out", str(out), "--data", str(sim_data), "--no-progress"])
     return out, res
 
 
@@ -125,34 +125,34 @@ def test_unknown_method_is_refused(capsys, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_the_reset_time_is_the_always_on_detectors_price(tmp_path):
+def test_the_reset_time_is_the_always_on_detectors_price(tmp_path, sim_data):
     res = compare.run(["--quick", "--methods", "Always-on", "--reset-s", "0.5", "--out", str(tmp_path / "o"),
-                       "--data", str(tmp_path / "d"), "--no-progress"])
+                       "--data", str(sim_data), "--no-progress"])
     row = next(r for r in res["rows"] if r["method"] == "Always-on" and r["level"] == "total"
                and r["cf_ms"] == 0.0 and r["cf_mode"] == "causal")
     assert row["FA_per_hour_free"] == pytest.approx(7200.0, rel=0.05)  # two alarms per second of free motion
     assert res["config"]["evaluation"]["reset_s"] == 0.5
 
 
-def test_several_seeds_give_mean_and_spread(tmp_path):
+def test_several_seeds_give_mean_and_spread(tmp_path, sim_data):
     res = compare.run(["--quick", "--seeds", "0", "1", "--methods", "MOB-const", "Oracle", "--out", str(tmp_path / "o"),
-                        "--data", str(tmp_path / "d"), "--no-progress"])
+                        "--data", str(sim_data), "--no-progress"])
     assert res["config"]["seeds"] == [0, 1]
     row = next(r for r in res["rows"] if r["method"] == "Oracle" and r["level"] == "total"
                and r["cf_ms"] == 0.0 and r["cf_mode"] == "causal")
     assert row["n_seeds"] == 2
     assert row["events_std"] >= 0.0
     # the two seeds simulate different data, so the event counts differ
-    per_seed = [json.loads((p / "manifest.json").read_text()) for p in sorted((tmp_path / "d").iterdir())]
-    assert len(per_seed) == 2
+    per_seed = [json.loads((Path(p) / "manifest.json").read_text()) for p in res["config"]["datasets"]]
+    assert len(per_seed) == 2 and [m["seed"] for m in per_seed] == [0, 1]
     assert [f["sha256"] for f in per_seed[0]["files"]] != [f["sha256"] for f in per_seed[1]["files"]]
 
 
-def test_scenario_file_changes_the_simulated_robot(tmp_path):
+def test_scenario_file_changes_the_simulated_robot(tmp_path, sim_data):
     """A scenario with heavier rotors: the pipeline simulates that robot and identifies its rotor inertia."""
     scen = tmp_path / "heavy_rotors.json"
     scen.write_text(json.dumps({"plant_deviation": {"rotor_inertia": [0.30, 0.25]}}))
-    args = ["--quick", "--methods", "MOB-const", "Oracle", "--data", str(tmp_path / "d"), "--no-progress"]
+    args = ["--quick", "--methods", "MOB-const", "Oracle", "--data", str(sim_data), "--no-progress"]
     base = compare.run(args + ["--out", str(tmp_path / "a")])
     heavy = compare.run(args + ["--out", str(tmp_path / "b"), "--scenario", str(scen)])
     assert heavy["config"]["config_hash"] != base["config"]["config_hash"]
@@ -169,10 +169,10 @@ def test_scenario_file_changes_the_simulated_robot(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_worlds_side_by_side(tmp_path, quick_results):
+def test_worlds_side_by_side(tmp_path, quick_results, sim_data):
     """--worlds runs the comparison per world; the ideal world's rows are those of the plain run."""
     out0, res0 = quick_results
-    args = ["--quick", "--methods", "MOB-const", "Oracle", "Never", "--data", str(tmp_path / "d"), "--no-progress",
+    args = ["--quick", "--methods", "MOB-const", "Oracle", "Never", "--data", str(sim_data), "--no-progress",
             "--worlds", "ideal", "offset_drift", "--out", str(tmp_path / "w")]
     res = compare.run(args)
     assert set(res["worlds"]) == {"ideal", "offset_drift"}

@@ -71,6 +71,28 @@ def test_second_call_reuses_and_same_seed_is_bit_identical(ds, tmp_path):
         assert hashlib.sha256((ds.root / e["file"]).read_bytes()).hexdigest() == e["sha256"]
 
 
+def test_two_processes_asking_for_one_folder_take_turns(ds, tmp_path):
+    """A second writer of the same dataset waits for the first and reuses its files (no file is written twice)."""
+    import threading
+
+    from vsadyn.fileio import folder_lock
+
+    root = tmp_path / "shared"
+    order: list[str] = []
+    with folder_lock(root):  # a first process holds the folder ...
+        worker = threading.Thread(target=lambda: order.append(
+            generate_dataset("paper", root, seed=3, scale=SCALE, config=CONFIG, n_workers=1).manifest["name"]))
+        worker.start()
+        worker.join(timeout=0.5)
+        assert worker.is_alive() and not (root / "manifest.json").exists()  # ... and the second waits
+        shutil.copytree(ds.root, root, dirs_exist_ok=True)  # the first finishes (the same content)
+        written = {p.name: p.stat().st_mtime_ns for p in root.iterdir()}
+        order.append("first")
+    worker.join(timeout=120)
+    assert order == ["first", ds.manifest["name"]]
+    assert {p.name: p.stat().st_mtime_ns for p in root.iterdir()} == written  # reused, nothing rewritten
+
+
 def test_different_seed_differs():
     a = protocol_scenarios("paper", seed=0, scale=SCALE)
     b = protocol_scenarios("paper", seed=1, scale=SCALE)

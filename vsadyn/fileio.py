@@ -7,15 +7,16 @@ the file and what it was expected to be (`read_json`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from .errors import DataFileError
 
-__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "read_json"]
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "read_json", "folder_lock"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> Path:
@@ -87,3 +88,26 @@ def read_json(path: str | os.PathLike, what: str = "JSON file", error: type[Exce
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise error(f"{p}: not a complete JSON {what} (truncated or corrupted?): {exc}") from exc
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (another process asking for it waits), where the system has one.
+
+    The lock is a file ``.<name>.lock`` beside the folder (the folder's own content is untouched), locked with
+    ``fcntl.flock`` on POSIX systems; elsewhere the block runs unlocked (the writes stay atomic, so two
+    writers of the same content only do the work twice).
+    """
+    p = Path(folder)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    with open(p.parent / f".{p.name}.lock", "a+b") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

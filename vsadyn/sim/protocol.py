@@ -51,6 +51,7 @@ import numpy as np
 from .. import __version__
 from ..dataset import SPLITS, Dataset, file_ok, read_manifest, write_dataset, write_recording
 from ..errors import ConfigError, DataFileError
+from ..fileio import folder_lock
 from ..recording import Recording
 from ..twolink import TwoLinkParams
 from .arm import nominal_arm, true_arm
@@ -213,6 +214,9 @@ def generate_dataset(
         tqdm progress bars.
     force : bool
         Regenerate even if an identical dataset is present.
+
+    Processes that ask for the same folder at once take turns (`vsadyn.fileio.folder_lock`): the first
+    simulates, the others reuse its files.
     operation : mapping, optional
         The operation world (a configuration, e.g. `vsadyn.sim.operation_world`):
         the test splits are simulated in it, every other split in ``config``.
@@ -228,6 +232,14 @@ def generate_dataset(
         raise ConfigError(f"splits {list(splits or [])}: no recordings to simulate")
     root = Path(out)
     key = _dataset_key(protocol, seed, scale, cfg, op, splits)
+    with folder_lock(root):  # another process making the same folder finishes first; then its files are reused
+        return _generate(protocol, root, key, seed, scale, cfg, op, scenarios, splits, n_workers, progress, force)
+
+
+def _generate(protocol: str, root: Path, key: str, seed: int, scale: float, cfg: Mapping[str, Any],
+              op: Mapping[str, Any] | None, scenarios: list, splits: Sequence[str] | None, n_workers: int | None,
+              progress: bool, force: bool) -> Dataset:
+    """`generate_dataset`'s work, under the folder's lock."""
     previous: dict[str, dict[str, Any]] = {}
     if not force and (root / "manifest.json").is_file():
         try:
