@@ -19,7 +19,7 @@ import pytest
 COMMANDS = (
     "vsadyn.generate", "vsadyn.bench", "identification.fit", "observers.bench", "learned.train", "learned.bench",
     "studies.compare", "studies.learning", "studies.real", "studies.evaluate", "studies.excitation",
-    "studies.robustness", "studies.safety",
+    "studies.robustness", "studies.safety", "studies.realism",
 )
 
 
@@ -101,6 +101,12 @@ MISTAKES = [
     ("studies.real", ["--data", "{missing}", "--out", "{out}"], r"nothing: no such file; expected the Doosan stream"),
     ("studies.real", ["--data", "{missing}", "--out", "{out}", "--methods", "KF-bias"],
      r"methods \['KF-bias'\] cannot run on the real stream"),
+    ("studies.realism", ["--data", "{missing}", "--out", "{out}"], r"nothing: no such file; expected the Doosan stream"),
+    ("studies.realism", ["--data", "{missing}", "--out", "{out}", "--scenario", "{ragged}"],
+     r"config key 'actuator\.stiffness': expected a table of numbers"),
+    ("studies.realism", ["--data", "{missing}", "--out", "{out}", "--scenario", "realistc"],
+     r"world 'realistc': expected a scenario file or one of"),
+    ("studies.realism", ["--data", "{missing}", "--out", "{out}", "--margin-s", "-1"], r"--margin-s, --min-s: expected"),
     ("studies.evaluate", ["--checkpoint", "{garbage}", "--data", "{missing}", "--out", "{out}"],
      r"garbage\.pt: not a readable checkpoint \(truncated, corrupted or unsafe\)"),
     ("studies.evaluate", ["--checkpoint", "{cut}", "--data", "{missing}", "--out", "{out}"],
