@@ -6,7 +6,8 @@
   (`vsadyn.dataset`);
 - event runs and collision-free segments, one implementation (`vsadyn.events`);
 - `ArmModel` (Pinocchio link model + actuators), `Friction` and the one friction
-  law `friction_law`, `TorqueMap` (`vsadyn.model`); the planar two-link closed
+  law `friction_law`, `TorqueMap` (`vsadyn.model`); the payload description
+  `Payload` a cobot's user declares (`vsadyn.payload`); the planar two-link closed
   form and the paper's joint space (`vsadyn.twolink`);
 - the detector protocol (`Detector`, `StreamingDetector`), its conformance suite
   `check_detector`, and the reference detectors (`OracleDetector`, `AlwaysOn`, `Never`);
@@ -42,6 +43,7 @@ from .errors import (
 )
 from .events import collision_free_segments, count_runs, event_runs, runs
 from .model import ArmModel, Friction, TorqueMap, friction_law
+from .payload import Payload, payload_runs
 from .recording import N_LEVELS, Recording, Sample, check_levels
 from .reference import AlwaysOn, Never, OracleDetector
 
@@ -61,6 +63,8 @@ __all__ = [
     "Friction",
     "TorqueMap",
     "friction_law",
+    "Payload",
+    "payload_runs",
     "Detector",
     "StreamingDetector",
     "check_is_fitted",

@@ -287,6 +287,10 @@ def _perturbed_after(rec: Recording, k: int) -> Recording:
     for key, v in out.extras.items():
         if v.dtype.kind == "f":
             v[k:] = v[src] * 1.5 + 0.1
+    for name in ("payload_mass", "payload_com"):  # the declared payload is measured too (masses stay >= 0)
+        v = getattr(out, name)
+        if v is not None:
+            v[k:] = v[src] * 1.5 + 0.1
     if out.label is not None:
         out.label[k:] = 1 - out.label[k:]
     return out

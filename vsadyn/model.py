@@ -38,6 +38,7 @@ import pinocchio as pin
 
 from .errors import ConfigError, DataFileError, DimensionError
 from .fileio import atomic_write_json, read_json
+from .payload import Payload
 from .recording import check_levels
 
 __all__ = ["friction_law", "Friction", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
@@ -348,6 +349,45 @@ class ArmModel:
         for j in range(self.n_joints):
             out.pin_model.inertias[j + 1] = pin.Inertia.FromDynamicParameters(pi[10 * j : 10 * j + 10])
         out._data = out.pin_model.createData()
+        return out
+
+    def with_payload(self, payload: Payload) -> "ArmModel":
+        """The model with a point-mass payload added to the body of the link that carries it.
+
+        The point mass ``m`` at ``c`` (the link's frame) adds to that link's
+        inertia Pinocchio's ``Inertia(m, c, 0)``: mass ``m``, first moment ``m c``
+        and, about the joint, ``m (|c|^2 1 - c c^T)``. Gravity, the mass matrix
+        and the Coriolis terms of every algorithm then include it (in the
+        vertical plane of a planar arm the gravity torque of the carrying joint
+        grows by ``m |g|`` times the payload's horizontal lever arm).
+
+        Parameters
+        ----------
+        payload : vsadyn.Payload
+            ``link`` counts the bodies of Pinocchio's joints 1..njoints-1 from 0
+            (``-1``: the last).
+
+        Returns
+        -------
+        ArmModel
+            A new model (``name`` + ``"+payload"``); a massless payload leaves
+            the inertias unchanged.
+
+        Raises
+        ------
+        TypeError
+            ``payload`` is not a `vsadyn.Payload`.
+        ConfigError
+            Its link is not one of this model's.
+        """
+        if not isinstance(payload, Payload):
+            raise TypeError(f"payload: expected a vsadyn.Payload, got {type(payload).__name__}")
+        jid = payload.joint_index(int(self.pin_model.njoints) - 1) + 1
+        out = self.replace(name=self.name if payload.mass == 0 else f"{self.name}+payload")
+        if payload.mass > 0:
+            out.pin_model.inertias[jid] = out.pin_model.inertias[jid] + pin.Inertia(
+                payload.mass, np.asarray(payload.com, dtype=np.float64), np.zeros((3, 3)))
+            out._data = out.pin_model.createData()
         return out
 
     # ------------------------------------------------------------ dynamics

@@ -39,6 +39,7 @@ __all__ = [
     "Sample",
     "MEASURED_JOINT_FIELDS",
     "TRUTH_JOINT_FIELDS",
+    "PAYLOAD_FIELDS",
     "FORMAT_VERSION",
     "N_LEVELS",
     "check_joint_array",
@@ -59,6 +60,8 @@ MEASURED_JOINT_FIELDS = ("q", "dq", "theta", "dtheta", "tau_J", "tau_m", "q_ref"
 TRUTH_JOINT_FIELDS = ("tau_ext", "q_true", "dq_true")
 #: ground-truth per-sample signals, shape (N,)
 _TRUTH_SAMPLE_FIELDS = ("contact_link", "contact_force", "contact_point")
+#: the payload on the last link, per sample: (mass (N,) [kg], centre of mass (N, 3) [m]); declared, then true
+PAYLOAD_FIELDS = (("payload_mass", "payload_com"), ("payload_mass_true", "payload_com_true"))
 
 #: units `Recording.from_arrays` accepts for the angular signals (q, dq, theta, dtheta, q_ref, dq_ref, ddq_ref)
 ANGLE_UNITS = ("rad", "deg")
@@ -318,7 +321,9 @@ class Sample:
     (float), per-joint rows of shape (nj,) (``None`` where the robot lacks the
     sensor) and ``stiffness_level`` (int8, shape (nj,)). ``valid`` is False for
     a dropped sample (a detector must treat it explicitly, e.g. raise its fault
-    flag and hold its state).
+    flag and hold its state). ``payload_mass`` [kg] (float) and ``payload_com``
+    [m] (shape (3,), the last link's frame) are the payload the robot declares
+    at this sample (``None`` where the recording carries none).
     """
 
     t: float
@@ -335,6 +340,8 @@ class Sample:
     extras: dict = field(default_factory=dict)
     valid: bool = True
     tau_ext: np.ndarray | None = None
+    payload_mass: float | None = None
+    payload_com: np.ndarray | None = None
 
 
 @dataclass
@@ -358,6 +365,11 @@ class Recording:
     tau_ext, q_true, dq_true : true external joint torque and true link state.
     valid : bool, shape (N,), optional: False for a dropped sample, whose measured values repeat the
         last received ones (``None``: every sample arrived). `sample` passes it on as ``Sample.valid``.
+    payload_mass, payload_com : shape (N,) [kg] and (N, 3) [m], optional: the payload the robot declares
+        (what a cobot logs of its configured load), on the last link, its centre of mass in that link's
+        frame; piecewise constant, changing at the logged grasp and release events (`vsadyn.payload`).
+        Measured (a detector may read it); both or neither.
+    payload_mass_true, payload_com_true : the same for the true payload (ground truth, for analysis).
     extras : other named arrays of shape (N,) or (N, nj) (e.g. a robot's own model torque).
     meta : JSON-serialisable description (seed, scenario, parameters, version).
     fs : sampling rate [Hz].
@@ -382,6 +394,10 @@ class Recording:
     q_true: np.ndarray | None = None
     dq_true: np.ndarray | None = None
     valid: np.ndarray | None = None
+    payload_mass: np.ndarray | None = None
+    payload_com: np.ndarray | None = None
+    payload_mass_true: np.ndarray | None = None
+    payload_com_true: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     fs: float = 1000.0
@@ -464,6 +480,8 @@ class Recording:
             if not np.all((ok == 0) | (ok == 1)):
                 raise SignalError("valid: expected booleans (1 for a received sample, 0 for a dropped one)")
             self.valid = ok.astype(bool)
+        for mass_name, com_name in PAYLOAD_FIELDS:
+            self._check_payload(mass_name, com_name, n)
         for name in _TRUTH_SAMPLE_FIELDS:
             v = getattr(self, name)
             if v is None:
@@ -481,6 +499,33 @@ class Recording:
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise NonFiniteError(f"extras[{name!r}]: expected finite values")
             self.extras[name] = arr
+
+    def _check_payload(self, mass_name: str, com_name: str, n: int) -> None:
+        """Validate one payload pair (both or neither; shapes (N,), (N, 3); finite; mass >= 0)."""
+        m, c = getattr(self, mass_name), getattr(self, com_name)
+        if m is None and c is None:
+            return
+        if m is None or c is None:
+            have, miss = (mass_name, com_name) if c is None else (com_name, mass_name)
+            raise SignalError(f"{miss}: expected with {have} (a payload is its mass and its centre of mass), "
+                              "got only one of the two")
+        m = _numbers(mass_name, m)
+        if m.shape != (n,):
+            raise DimensionError(f"{mass_name}: expected shape ({n},), got {m.shape}")
+        c = _numbers(com_name, c)
+        if c.shape != (n, 3):
+            raise DimensionError(f"{com_name}: expected shape ({n}, 3), got {c.shape}")
+        for name, a in ((mass_name, m), (com_name, c)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                k = int(np.argwhere(bad)[0][0])
+                raise NonFiniteError(f"{name}: expected finite values, got {a.reshape(n, -1)[k].tolist()} at "
+                                     f"sample {k}")
+        if np.any(m < 0):
+            k = int(np.argmax(m < 0))
+            raise SignalError(f"{mass_name}: expected masses >= 0 [kg], got {float(m[k])!r} at sample {k}")
+        setattr(self, mass_name, m)
+        setattr(self, com_name, c)
 
     # ---------------------------------------------------------- construction
     @classmethod
@@ -502,6 +547,8 @@ class Recording:
         label: Any = None,
         valid: Any = None,
         tau_ext: Any = None,
+        payload_mass: Any = None,
+        payload_com: Any = None,
         extras: dict | None = None,
         meta: dict | None = None,
         units: str = "rad",
@@ -549,6 +596,11 @@ class Recording:
             False for a dropped sample (its values repeat the last received ones).
         tau_ext : array_like, shape (N, nj) or (N,), optional
             True external joint torque [N m] (ground truth, when known).
+        payload_mass : float or array_like, shape (N,), optional
+            The payload the robot declares [kg] (one for the whole log, or per sample).
+        payload_com : array_like, shape (3,) or (N, 3), optional
+            Its centre of mass [m] in the last link's frame (required with
+            ``payload_mass``; a mass without it raises `SignalError`).
         extras : dict of str -> array_like of shape (N,) or (N, nj), optional
             Other named signals, stored as given (no unit conversion).
         meta : dict, optional
@@ -632,6 +684,17 @@ class Recording:
                 sig[name] = sig[name] * scale
         ok = None if valid is None else _binary("valid", valid, n,
                                                 "booleans (1 for a received sample, 0 for a dropped one)")
+        pay: dict[str, Any] = {}
+        if payload_mass is not None or payload_com is not None:
+            if payload_mass is None or payload_com is None:
+                raise SignalError("payload_mass and payload_com: expected both (a payload is its mass and its "
+                                  "centre of mass), got only one")
+            pm, pc = _numbers("payload_mass", payload_mass), _numbers("payload_com", payload_com)
+            if pm.ndim == 0:
+                pm = np.full(n, float(pm))
+            if pc.shape == (3,):
+                pc = np.broadcast_to(pc, (n, 3)).copy()
+            pay = {"payload_mass": pm, "payload_com": pc}
         if dq is None:
             check_joint_array("q", sig["q"], n, nj)  # the velocity of a NaN would hide where it came from
             sig["dq"] = causal_velocity(sig["q"], fs_, velocity_cutoff, valid=ok)
@@ -647,6 +710,7 @@ class Recording:
             extras=dict(extras or {}),
             meta=meta_,
             fs=fs_,
+            **pay,
             **sig,
         )
 
@@ -674,7 +738,10 @@ class Recording:
         ex = {key: val[k] for key, val in self.extras.items()}
         te = self.tau_ext[k] if truth and self.tau_ext is not None else None
         ok = True if self.valid is None else bool(self.valid[k])
-        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, valid=ok, **kw)
+        pm = None if self.payload_mass is None else float(self.payload_mass[k])
+        pc = None if self.payload_com is None else self.payload_com[k]
+        return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, valid=ok, payload_mass=pm,
+                      payload_com=pc, **kw)
 
     def samples(self, truth: bool = False) -> Iterator[Sample]:
         """Iterate over the measured samples in time order (as a robot streams them); see `sample`."""
