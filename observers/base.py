@@ -35,7 +35,8 @@ __all__ = ["ResidualObserver", "NOMINAL_STEP_TOL", "per_joint", "sample_signal"]
 #: relative tolerance for treating a time step as exactly one nominal sample
 NOMINAL_STEP_TOL = 1e-6
 #: the per-joint signals of a `vsadyn.Sample` that are its own fields (any other name is one of its ``extras``)
-_SAMPLE_JOINT_FIELDS = frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level"}
+_SAMPLE_JOINT_FIELDS = frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level",
+                                                                 "payload_mass", "payload_com"}
 
 
 def sample_signal(sample: Sample, name: str) -> Any:

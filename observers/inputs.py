@@ -29,6 +29,13 @@ level and reads the recording's ``stiffness_level``. Without it, ``tau_J`` is
 used as it is: the library never assumes a robot's table, so a plain
 ``pinocchio.Model`` (or any model without a stiffness table) means "tau_J is
 the joint torque".
+
+**Declared payload.** A recording (or sample) that carries the payload its
+robot declares (``payload_mass``, ``payload_com``: `vsadyn.payload`) is read
+with the model carrying that payload on its last link
+(`vsadyn.ArmModel.with_payload`): ``M``, ``C`` and ``g`` above include it, and
+change at the logged grasp and release events. A recording without a
+declaration, or a declared mass of 0, uses the model as it is.
 """
 
 from __future__ import annotations
@@ -41,9 +48,10 @@ import numpy as np
 from vsadyn.detector import require_signals
 from vsadyn.errors import ConfigError, DimensionError, StiffnessLevelError
 from vsadyn.model import friction_law
+from vsadyn.payload import Payload, payload_runs
 from vsadyn.recording import Recording, Sample, check_levels
 
-from .dynamics import as_arm_model, link_dynamics
+from .dynamics import LinkDynamics, as_arm_model, link_dynamics
 
 __all__ = ["ObserverInputs", "SIDES"]
 
@@ -73,6 +81,9 @@ class ObserverInputs:
         must have a stiffness table of the same shape). None: no rescaling.
     closed_form : bool or None
         Passed to `observers.dynamics.link_dynamics`.
+    declared_payload : bool
+        Read the payload a recording declares (see the module docstring); False
+        ignores it (the model as it is, whatever the robot declares).
     """
 
     def __init__(
@@ -82,6 +93,7 @@ class ObserverInputs:
         friction: bool = True,
         reported_stiffness: Any = None,
         closed_form: bool | None = None,
+        declared_payload: bool = True,
     ) -> None:
         if side not in SIDES:
             raise ConfigError(f"side: expected one of {SIDES}, got {side!r}")
@@ -90,6 +102,9 @@ class ObserverInputs:
         self.friction = bool(friction)
         self.dyn = link_dynamics(self.model, closed_form)
         self.nj = self.dyn.nj
+        self.declared_payload = bool(declared_payload)
+        self._with_payload: dict[Payload, LinkDynamics] = {}  # the dynamics of each payload seen
+        self._last_payload: tuple | None = None  # (mass, com) of the last streamed sample and its dynamics
         nj = self.nj
         self.rescale = reported_stiffness is not None and side == "link"
         if reported_stiffness is not None:
@@ -119,6 +134,35 @@ class ObserverInputs:
         else:
             self.needed = ("q", "dq", "dtheta", "tau_m")
 
+    def dynamics_for(self, payload: Payload | None) -> LinkDynamics:
+        """The link dynamics of the model carrying ``payload`` (the model's own for None or a massless one)."""
+        if payload is None or payload.mass == 0.0:
+            return self.dyn
+        d = self._with_payload.get(payload)
+        if d is None:
+            d = link_dynamics(self.model.with_payload(payload), self.dyn.closed_form)
+            self._with_payload[payload] = d
+        return d
+
+    def _sample_dynamics(self, s: Sample) -> LinkDynamics | None:
+        """The dynamics for a sample's declared payload; None for an unusable declaration (a dropped sample)."""
+        m = s.payload_mass
+        if m is None or not self.declared_payload:
+            return self.dyn
+        c = s.payload_com
+        if c is None:
+            return None
+        key = (m, tuple(np.asarray(c, dtype=np.float64).tolist()))
+        last = self._last_payload
+        if last is not None and last[0] == key:
+            return last[1]
+        try:
+            d = self.dynamics_for(Payload(m, key[1]))
+        except (ConfigError, DimensionError, TypeError, ValueError):
+            return None
+        self._last_payload = (key, d)
+        return d
+
     @property
     def torque_signal(self) -> str:
         """Name of the measured torque this side reads (``"tau_J"`` or ``"tau_m"``)."""
@@ -133,7 +177,13 @@ class ObserverInputs:
             raise DimensionError(f"q: expected shape (N, {self.nj}), got {rec.q.shape}")
         require_signals(rec, self.needed, f"the {self.side}-side observer")
         q, dq = rec.q, rec.dq
-        z, beta = self.dyn.momentum_batch(q, dq)
+        runs = payload_runs(rec) if self.declared_payload else None
+        if runs is None or all(p.mass == 0.0 for _, _, p in runs):
+            z, beta = self.dyn.momentum_batch(q, dq)
+        else:  # one model per stretch of one declared payload
+            z, beta = np.empty_like(q), np.empty_like(q)
+            for a, b, p in runs:
+                z[a:b], beta[a:b] = self.dynamics_for(p).momentum_batch(q[a:b], dq[a:b])
         u = beta
         if self.friction:
             u = u - self.model.link_friction.torque(dq)
@@ -164,11 +214,16 @@ class ObserverInputs:
         """``(z, u)`` at one sample, or None for a dropped sample.
 
         A sample is dropped when ``s.valid`` is False, a signal this side
-        needs is missing (None), a value is non-finite, or a stiffness level
-        is outside the table. For the two-link closed form ``z`` and ``u`` are
-        tuples of floats, else arrays of shape (nj,).
+        needs is missing (None), a value is non-finite, a stiffness level
+        is outside the table, or its declared payload is unusable (a mass
+        without a centre of mass, a negative or non-finite value). For the
+        two-link closed form ``z`` and ``u`` are tuples of floats, else arrays
+        of shape (nj,).
         """
         if not s.valid:
+            return None
+        dyn = self._sample_dynamics(s)
+        if dyn is None:
             return None
         if self.side == "link":
             q, dq, tau = s.q, s.dq, s.tau_J
@@ -181,10 +236,11 @@ class ObserverInputs:
             return None
         if self.fast:
             return self._step2(q.tolist(), dq.tolist(), tau.tolist(), None if dth is None else dth.tolist(),
-                               s.stiffness_level)
-        return self._step_generic(q, dq, tau, dth, s.stiffness_level)
+                               s.stiffness_level, dyn)
+        return self._step_generic(q, dq, tau, dth, s.stiffness_level, dyn)
 
-    def _step2(self, q, dq, tau, dth, lv) -> tuple[Any, Any] | None:
+    def _step2(self, q, dq, tau, dth, lv, dyn=None) -> tuple[Any, Any] | None:
+        dyn = self.dyn if dyn is None else dyn
         if len(q) != 2 or len(dq) != 2 or len(tau) != 2:
             return None
         chk = q[0] + q[1] + dq[0] + dq[1] + tau[0] + tau[1]
@@ -203,7 +259,7 @@ class ObserverInputs:
                 return None
             t0 *= self._ratio_rows[0][l0 - 1]
             t1 *= self._ratio_rows[1][l1 - 1]
-        (z0, z1), (b0, b1) = self.dyn.momentum_step(q, dq)
+        (z0, z1), (b0, b1) = dyn.momentum_step(q, dq)
         u0, u1 = b0 + t0, b1 + t1
         if self.friction:
             u0 -= _fric_scalar(dq[0], *self._lf[0])
@@ -216,7 +272,8 @@ class ObserverInputs:
                 u1 -= _fric_scalar(dth[1], *self._mf[1])
         return (z0, z1), (u0, u1)
 
-    def _step_generic(self, q, dq, tau, dth, lv) -> tuple[np.ndarray, np.ndarray] | None:
+    def _step_generic(self, q, dq, tau, dth, lv, dyn=None) -> tuple[np.ndarray, np.ndarray] | None:
+        dyn = self.dyn if dyn is None else dyn
         arrs = [np.asarray(a, dtype=np.float64) for a in (q, dq, tau) + (() if dth is None else (dth,))]
         if any(a.shape != (self.nj,) for a in arrs) or not all(np.all(np.isfinite(a)) for a in arrs):
             return None
@@ -231,7 +288,7 @@ class ObserverInputs:
             if lv0.shape != (self.nj,):
                 return None
             tau = tau * self.tau_J_scale[np.arange(self.nj), lv0]
-        z, beta = self.dyn.momentum_step(q, dq)
+        z, beta = dyn.momentum_step(q, dq)
         u = beta + tau
         if self.friction:
             u = u - self.model.link_friction.torque(dq)
