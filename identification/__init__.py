@@ -26,6 +26,8 @@ Modules:
   non-linear least squares; rotor inertia and spring stiffness from the motor side.
 - `identification.torque_map`: the per-joint torque map (`vsadyn.TorqueMap`) of a
   robot that logs its own model torque (`fit_torque_map`).
+- `identification.payload`: the payload (`vsadyn.Payload`) from a short static
+  routine, each pose approached from both sides (`identify_payload`).
 - `identification.identify`: the whole procedure and its validation.
 - `identification.rigid`: base parameters and joint friction of a rigid arm
   with joint-torque sensing, any URDF (`identify_rigid`).
@@ -35,8 +37,10 @@ Modules:
 """
 
 from .friction import FrictionFit, StiffnessFit, fit_friction, fit_motor_side, fit_stiffness
-from .identify import IdentificationResult, estimate_noise_floor, identify, parameter_errors, parameter_table
+from .identify import (IdentificationResult, estimate_noise_floor, identify, level_stretches, parameter_errors,
+                       parameter_table)
 from .lsq import LSQResult, irls, ols, wls
+from .payload import PayloadFit, StaticPoses, fit_payload, identify_payload, static_poses
 from .metrics import r2, rmse, symmetric_relative_error
 from .rigid import RigidIdentification, identify_rigid
 from .regressor import BaseParameters, base_parameters, friction_regressor, joint_torque_regressor, stacked_regressor
@@ -46,6 +50,7 @@ from .torque_map import fit_torque_map
 __all__ = [
     "identify",
     "IdentificationResult",
+    "level_stretches",
     "parameter_table",
     "parameter_errors",
     "estimate_noise_floor",
@@ -61,6 +66,11 @@ __all__ = [
     "fit_motor_side",
     "fit_stiffness",
     "fit_torque_map",
+    "identify_payload",
+    "fit_payload",
+    "PayloadFit",
+    "StaticPoses",
+    "static_poses",
     "LSQResult",
     "ols",
     "wls",

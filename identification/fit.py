@@ -35,7 +35,7 @@ from vsadyn.dataset import Dataset, load_dataset
 from vsadyn.errors import DataFileError
 from vsadyn.model import ArmModel
 
-from .identify import estimate_noise_floor, identify, parameter_table
+from .identify import estimate_noise_floor, identify, level_stretches, parameter_table
 
 __all__ = ["main", "format_table", "run", "fit_and_validate", "print_summary", "dataset_models"]
 
@@ -150,6 +150,8 @@ def run_dataset(data: str | Path, out: str | Path | None = None, method: str = "
         raise DataFileError(f"{data}: no train_free or excitation recordings at level 4")
     if not val:
         raise DataFileError(f"{data}: no excitation_val recording at level 4 to validate on")
+    # the stretches at level 4 (a world that switches levels during motion logs it)
+    train, val = level_stretches(train), level_stretches(val)
     res, summary = fit_and_validate(train, val, nominal, true, cfg, method, torque)
     summary["data"] = str(data)
     if out is not None:

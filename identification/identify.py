@@ -57,7 +57,7 @@ from .regressor import BaseParameters, base_parameters, friction_regressor, stac
 from .signals import FilterSpec, ProcessedSignals, process_recording
 
 __all__ = ["identify", "IdentificationResult", "estimate_noise_floor", "process_recordings", "link_design",
-           "parameter_table", "parameter_errors"]
+           "parameter_table", "parameter_errors", "level_stretches"]
 
 _METHODS = {"ols", "wls", "irls"}
 _TORQUES = {"identified", "reported"}
@@ -80,6 +80,53 @@ def _check_recording(rec: Recording, level: int | None, nj: int, need: Sequence[
         raise TrainingDataError(
             f"recording {name!r}: expected collision-free motion, got {rec.n_events} collision events"
         )
+
+
+def level_stretches(recordings: Recording | Sequence[Recording], level: int = 4, margin_s: float = 0.5,
+                    min_s: float = 2.0) -> list[Recording]:
+    """The stretches of recordings at one stiffness level: what `identify` takes of logs with level switches.
+
+    A robot that switches its stiffness during a task logs it in
+    ``stiffness_level``; `identify` needs one level on every sample. Each
+    recording is cut at its switches: a stretch of ``level`` on every joint
+    starts ``margin_s`` after the switch into it (the spring's engagement and
+    its play) and ends at the next switch; stretches shorter than ``min_s``
+    are left out. A recording at ``level`` throughout is returned as it is
+    (the same object), one without any ``level`` sample too (so that
+    `identify` names its levels).
+
+    Parameters
+    ----------
+    recordings : Recording or sequence of Recording
+    level : int
+        The stiffness level (1..4).
+    margin_s, min_s : float
+        [s], see above.
+
+    Returns
+    -------
+    list of Recording
+        In order; the cut ones are `Recording.slice` copies (``meta["slice"]`` says where).
+    """
+    if not (np.isfinite(margin_s) and margin_s >= 0 and np.isfinite(min_s) and min_s > 0):
+        raise ConfigError(f"margin_s, min_s: expected >= 0 and > 0 [s], got {margin_s!r}, {min_s!r}")
+    out: list[Recording] = []
+    for rec in as_recording_list(recordings):
+        lv = rec.stiffness_level
+        if lv is None:
+            out.append(rec)
+            continue
+        at = np.all(lv == level, axis=1)
+        if at.all() or not at.any():
+            out.append(rec)
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], at.astype(np.int8), [0]])))
+        margin, shortest = int(round(margin_s * rec.fs)), int(round(min_s * rec.fs))
+        for a, b in zip(edges[::2], edges[1::2]):
+            a = a + (margin if a > 0 else 0)
+            if b - a >= shortest:
+                out.append(rec.slice(int(a), int(b)))
+    return out
 
 
 def process_recordings(recordings: Sequence[Recording], spec: FilterSpec) -> ProcessedSignals:

@@ -63,7 +63,11 @@ class Context:
         its own); where given, the residual detectors and the hybrids use it.
     observer_options : mapping
         What the observers need of the robot, e.g. ``reported_stiffness`` (the
-        table the robot reports ``tau_J`` with); empty for a rigid robot.
+        table the robot reports ``tau_J`` with); empty for a rigid robot. The
+        payload the robot declares needs no option: every observer built on
+        ``model`` reads it from each recording (``payload_mass``,
+        ``payload_com``; `observers.inputs`), so the operation session's
+        declared payloads reach the model-based detectors and the hybrids.
     noise_std : float, array or None
         The oracle's joint-torque noise floor [N m].
     seed : int
@@ -364,10 +368,12 @@ def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path 
         info: dict[str, Any] = {"method": "identification.identify_rigid (wls, Coulomb + viscous joint friction)",
                                 "fit": res.info, "held_out": res.validate(list(validation)) if validation else None}
     else:
-        from identification import identify
+        from identification import identify, level_stretches
 
-        res = identify(list(train), nominal)
-        info = res.validate(list(validation), true_model=true_model, noise_floor=noise_floor)
+        # the stretches at the identified level (a world that switches levels during motion logs it)
+        res = identify(level_stretches(list(train)), nominal)
+        info = res.validate(level_stretches(list(validation)) if validation else [], true_model=true_model,
+                            noise_floor=noise_floor)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         res.model.save_json(Path(out) / "identified_model.json")
