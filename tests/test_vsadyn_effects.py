@@ -8,13 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from identification import level_stretches
+from vsadyn import Payload
 from vsadyn import twolink as tl
 from vsadyn.errors import ConfigError
 from vsadyn.sim import (EFFECTS, Reference, Scenario, default_config, generate_dataset, load_worlds, merge_config,
-                        nominal_arm, operation_world, simulate, true_arm, with_effects, with_payload)
+                        nominal_arm, operation_world, simulate, true_arm, with_effects)
 from vsadyn.sim.effects import (EFFECT_DEFAULTS, PlantEffects, coloured_noise, dead_band, level_switch_schedule,
-                                offset_drift, prepare_run_effects)
-from vsadyn.sim.simulator import PlantDynamics
+                                offset_drift, payload_schedule, prepare_run_effects, rest_runs, thermal_state)
+from vsadyn.sim.simulator import PlantDynamics, stiffness_track
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "studies" / "scenarios"
 Q0 = np.array([0.6, 0.2])  # a pose where both joints carry gravity
@@ -80,6 +82,34 @@ def test_shipped_scenarios_load_and_switch_what_they_say():
     assert ideal_cal == ideal_op == default_config()
 
 
+#: the harsh scenarios: each is the realistic world with one of its former harsh choices (effect, key, value)
+HARSH = {"undeclared_payload": ("payload", "declared", False),
+         "nonrealtime_timing": ("sample_timing", "jitter", 2.0e-5),
+         "frequent_switches": ("engagement_play", "play", [0.004, 0.004])}
+
+
+def test_realistic_world_is_operated_as_a_cobot_and_the_harsh_choices_are_named_scenarios():
+    cal, op = load_worlds(SCENARIOS / "realistic.json")
+    for w in (cal, op):
+        e = w["effects"]
+        assert e["payload"]["declared"] and 0.05 <= e["payload"]["mass_error"][0] <= e["payload"]["mass_error"][1] <= 0.10
+        assert 0.01 <= e["payload"]["com_error"][0] <= e["payload"]["com_error"][1] <= 0.02
+        assert e["payload"]["interval"][0] >= 15.0  # at most a few grasps and releases per minute
+        assert 2.0e-6 <= e["sample_timing"]["jitter"] <= 5.0e-6
+        assert 30.0 <= e["engagement_play"]["interval"][0] <= e["engagement_play"]["interval"][1] <= 120.0
+        assert e["engagement_play"]["calibration"] and 2 * max(e["engagement_play"]["play"]) <= 1.0e-3
+    for name, (effect, key, value) in HARSH.items():
+        h_cal, h_op = load_worlds(SCENARIOS / f"{name}.json")
+        assert h_op["effects"][effect][key] == value != op["effects"][effect][key]
+        # everything else is the realistic world's
+        for a, b in ((h_cal, cal), (h_op, op)):
+            a = json.loads(json.dumps(a))
+            a["effects"][effect] = b["effects"][effect]
+            assert a == b, name
+    f_cal, f_op = load_worlds(SCENARIOS / "frequent_switches.json")
+    assert not f_op["effects"]["engagement_play"]["calibration"] and f_op["effects"]["engagement_play"]["interval"] == [4.0, 12.0]
+
+
 def test_load_worlds_refuses_bad_files(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"operation": {"effects": {"nope": {"scale": 1}}}}))
@@ -98,12 +128,13 @@ def test_operation_world_only_simulates_the_test_splits(tmp_path):
     assert {e["split"] for e in ds.files} == {"train_free", "test_free"}
     for rec in ds.select("train_free"):
         assert rec.meta["session"] == "calibration" and "world" not in rec.meta
+    residuals = []
     for rec in ds.select("test_free"):
         assert rec.meta["session"] == "operation"
         assert rec.meta["world"]["effects"] == {"offset_drift": 1.0}
-    # the operation session's clock is past the drift time: the full offset on every test recording
-    od = EFFECT_DEFAULTS["offset_drift"]
-    assert op["session"]["start"] >= od["time"]
+        residuals.append(rec.meta["world"]["zero_residual"])
+    # the operation session was zeroed once, at its start: every test recording has the same residual offset
+    assert residuals and all(r == residuals[0] for r in residuals)
 
 
 # ------------------------------------------------------------ spring effects
@@ -127,12 +158,30 @@ def test_spring_hysteresis_loop_has_the_set_area():
     assert abs(np.trapezoid(d, tau[0])) < 1e-9  # an elastic spring has no loop
 
 
-def test_spring_nonlinearity_stiffens_as_set():
+def test_spring_nonlinearity_is_the_harmonic_drive_in_series():
     e = EFFECT_DEFAULTS["spring_nonlinearity"]
+    assert 0.02 <= e["hardening"] <= 0.06
     fx = PlantEffects.from_config(with_effects(default_config(), {"spring_nonlinearity": 1.0}))
-    d = np.full((2, 1), float(e["deflection"]))
-    tau = fx.spring(d, np.zeros((4, 2, 1)), np.full((2, 1), 300.0))
-    np.testing.assert_allclose(tau, 300.0 * d * (1.0 + e["hardening"]))
+    table = np.asarray(default_config()["actuator"]["stiffness"])
+    T = np.asarray(e["torque"])
+    for level in range(4):
+        K = table[:, level][:, None]
+        for load, share in ((1e6, 1.0), (1.0, 0.5)):  # far beyond T: all of it; at T: half of it
+            d = load * T[:, None] / K
+            tau = fx.spring(d, np.zeros((4, 2, 1)), K)
+            stiffening = tau / (K * d) - 1.0
+            # the stiffest level stiffens by h, a softer one in proportion to its stiffness (a series pair)
+            np.testing.assert_allclose(stiffening[:, 0], share * e["hardening"] * table[:, level] / table[:, -1],
+                                       rtol=1e-9)
+    # independently: the compliance of a spring K in series with a drive K_hd(tau) = 1 / (1/K1 - c(tau)) at the
+    # stiffest level's large load, to first order in K / K_hd
+    K = table[0, -1]
+    k1 = K / e["hardening"]  # the drive whose K1-to-K3 change gives h
+    d = 10 * T[0] / K
+    tau = fx.spring(np.full((2, 1), d), np.zeros((4, 2, 1)), np.full((2, 1), K))[0, 0]
+    u2 = (K * d / T[0]) ** 2
+    series = 1.0 / (1.0 / K - u2 / (1 + u2) / k1)
+    np.testing.assert_allclose(tau / d, series, rtol=3 * e["hardening"] ** 2)
 
 
 def test_lost_motion_is_a_dead_band_of_the_set_width():
@@ -153,23 +202,70 @@ def test_lost_motion_is_a_dead_band_of_the_set_width():
     np.testing.assert_allclose(shift, load * k_nom * w / 2, atol=2 * k_nom.max() * count)  # two encoder counts
 
 
-def test_engagement_play_switches_levels_in_operation_only():
+def test_engagement_play_switches_levels_in_both_sessions():
     cfg = merge_config(with_effects(default_config(), {"engagement_play": 1.0}),
-                       {"effects": {"engagement_play": {"interval": 2.0}}})  # a switch every 2 s on average
-    rec_cal = _run(cfg, _hold(20.0), duration=20.0, levels=(3, 3))
-    assert np.all(rec_cal.stiffness_level == 3)  # calibration keeps the paper's constant level
-    rec_op = _run(operation_world(cfg), _hold(20.0), duration=20.0, levels=(3, 3))
-    switches = rec_op.meta["world"]["level_switches"]
-    assert switches and set(np.unique(rec_op.stiffness_level)) > {3}
+                       {"effects": {"engagement_play": {"interval": [2.0, 4.0]}}})  # a switch every 2-4 s
+    for world in (cfg, operation_world(cfg)):  # calibration switches levels as operation does
+        rec = _run(world, _hold(12.0), duration=12.0, levels=(3, 3))
+        assert rec.meta["world"]["level_switches"] and set(np.unique(rec.stiffness_level)) > {3}
+    # identification takes the calibration's stretches at its level, a margin after each switch back
+    parts = level_stretches(rec, 3, margin_s=0.5, min_s=1.0)
+    back = [int(round(t * 1e3)) for t, p in rec.meta["world"]["level_switches"] if p == [3, 3]]
+    assert parts and all(np.all(p.stiffness_level == 3) for p in parts)
+    starts = [p.meta["slice"][0] for p in parts if p.meta["slice"][0] > 0]
+    assert starts and all(any(abs(s - b - 500) <= 1 for b in back) for s in starts)
+    only_op = merge_config(cfg, {"effects": {"engagement_play": {"calibration": False}}})
+    rec_cal = _run(only_op, _hold(12.0), duration=12.0, levels=(3, 3))
+    assert np.all(rec_cal.stiffness_level == 3)  # the harsh scenario's calibration keeps the paper's constant level
     ep = EFFECT_DEFAULTS["engagement_play"]
+    assert 2 * max(ep["play"]) <= 1.0e-3  # at most 1 mrad of play in all
     t = np.arange(-500, 30000) / 1e3
     fx = prepare_run_effects(operation_world(cfg), np.random.SeedSequence(1), t, 0.0, [10.0], 0.25)
     k = np.searchsorted(t, 10.0)
     np.testing.assert_allclose(fx.dead_band[k], ep["play"])  # the full play at the engagement ...
     assert np.all(fx.dead_band[np.searchsorted(t, 10.0 + ep["play_time"]) + 1] == 0.0)  # ... closed after play_time
-    rng = np.random.default_rng(0)
-    sched = level_switch_schedule(rng, 4, 600.0, 8.0, (1.0, 3.0))
-    assert all(p in ((3, 3), (4, 4)) for _, p in sched) and 40 < len(sched) < 140
+    # the schedule: a switch away once per 30-120 s (uniform), each held 1-3 s and undone
+    sched = level_switch_schedule(np.random.default_rng(0), 4, 36000.0, ep["interval"], ep["hold"])
+    away = np.array([t for t, p in sched[1:] if p == (3, 3)])
+    back = np.array([t for t, p in sched[1:] if p == (4, 4)])
+    assert all(p in ((3, 3), (4, 4)) for _, p in sched) and away.size == back.size
+    gaps = np.diff(away)
+    assert gaps.min() >= 30.0 - 1e-3 and gaps.max() <= 120.0 + 1e-3
+    np.testing.assert_allclose(gaps.mean(), 75.0, rtol=0.05)
+    held = back - away
+    assert held.min() >= 1.0 - 1e-3 and held.max() <= 3.0 + 1e-3
+
+
+def test_the_reported_torque_follows_the_engaging_spring_through_a_switch():
+    """At a level switch the torque report carries the spring's blended stiffness: no spike.
+
+    Without contact and with the plant's springs at the data sheet's stiffness, the joint torque the spring
+    transmits is what moves the link: ``M(q) q'' + C q' + g + tau_f,link`` of the true link state. The old
+    report (the new level's stiffness at once) spiked by several N m at the switch; the report now stays
+    within a few noise sigma of that torque.
+    """
+    nominal = nominal_arm()
+    plant = true_arm().replace(stiffness_table=nominal.stiffness_table)  # a stiffness error is no spike
+    cfg = _quiet(default_config())
+    sched = [(0.0, (4, 4)), (1.0, (3, 3)), (2.0, (4, 4))]
+    sc = Scenario("switch", 3.0, 5, levels=sched, reference=_hold(3.0), collisions=[], noise=False)
+    rec = simulate([sc], plant=plant, nominal=nominal, config=cfg, n_workers=1)[0]
+    fs = rec.fs
+    q, dq = rec.q_true, rec.dq_true
+    ddq = np.gradient(dq, 1.0 / fs, axis=0)
+    link = np.array([plant.rnea(q[k], dq[k], ddq[k]) for k in range(rec.n_samples)]) + plant.link_friction.torque(dq)
+    sigma = np.asarray(default_config()["sensors"]["tau_J_noise"])
+    count = 2 * np.pi / default_config()["sensors"]["link_encoder_counts"]
+    for t_s in (1.0, 2.0):
+        win = slice(int((t_s - 0.05) * fs), int((t_s + 0.1) * fs))
+        err = np.abs(rec.tau_J[win] - link[win]).max(axis=0)
+        assert np.all(err < 3 * sigma + 2 * nominal.stiffness_table[:, -1] * count), (t_s, err)
+        # what the report did when it took the new level's stiffness at once
+        old = nominal.stiffness(rec.stiffness_level[win]) * (rec.theta[win] - rec.q[win])
+        assert np.abs(old - link[win]).max(axis=0)[0] > 1.0
+    # the report's stiffness is the data sheet's, blended as the spring's
+    _, k_rep = stiffness_track(sched, nominal.stiffness_table, rec.t, nominal.switch_time)
+    np.testing.assert_allclose(rec.tau_J, k_rep * (rec.theta - rec.q), atol=1e-12)
 
 
 # ------------------------------------------------------------ friction effects
@@ -239,18 +335,42 @@ def test_encoder_periodic_error():
     assert np.max(np.abs(rec.q - rec.q_true - expect)) < count
 
 
-def test_offset_drift_reaches_the_set_size_at_the_set_time():
+def test_offsets_are_rezeroed_at_the_session_start_and_drift_on_the_thermal_clock():
     e = EFFECT_DEFAULTS["offset_drift"]
-    cfg = with_effects(default_config(), {"offset_drift": 1.0})
-    T = float(e["time"])
-    starts = (0.0, T / 2, T, 2 * T)
-    recs = [_run(cfg, _hold(1.0), duration=1.0, session_time=s) for s in starts]
+    T = float(EFFECT_DEFAULTS["thermal_friction"]["time_constant"])
     base = _run(default_config(), _hold(1.0), duration=1.0)
-    for rec, start in zip(recs, starts):
-        frac = min((start + rec.t[-1]) / T, 1.0)  # the session clock at the last sample
-        np.testing.assert_allclose((rec.tau_J - base.tau_J)[-1], frac * np.asarray(e["tau_J"]), atol=1e-12)
-        np.testing.assert_allclose((rec.tau_m - base.tau_m)[-1], frac * np.asarray(e["tau_m"]), atol=1e-12)
-    np.testing.assert_allclose(offset_drift([1.0], np.array([0.0, T / 4, 3 * T]), T)[:, 0], [0.0, 0.25, 1.0])
+    for start in (0.0, 3600.0):  # a cold session and a warm one, each zeroed at its own start
+        cfg = merge_config(with_effects(default_config(), {"offset_drift": 1.0}), {"session": {"start": start}})
+        for later in (0.0, T / 2, 2 * T):
+            sc = Scenario("o", 1.0, 5, reference=_hold(1.0), collisions=[], noise=False, session_time=later,
+                          session_seed=(7, 0))
+            rec = simulate([sc], config=_quiet(cfg), n_workers=1)[0]
+            res = np.asarray([rec.meta["world"]["zero_residual"][k] for k in ("tau_J", "tau_m")])
+            w = thermal_state(start + later + rec.t[-1], T) - thermal_state(start, T)
+            np.testing.assert_allclose((rec.tau_J - base.tau_J)[-1], res[0] + w * np.asarray(e["tau_J"]), atol=1e-12)
+            np.testing.assert_allclose((rec.tau_m - base.tau_m)[-1], res[1] + w * np.asarray(e["tau_m"]), atol=1e-12)
+            if later == 0.0:  # right after the zeroing only what the zeroing left: about 0.02 N m
+                assert np.all(np.abs((rec.tau_J - base.tau_J)[0]) < 4 * e["zero_residual"])
+    # one session, one zeroing: the same residual for every run of the session, another for another session
+    t = np.arange(10) / 1e3
+    cfg = with_effects(default_config(), {"offset_drift": 1.0})
+    fx = [prepare_run_effects(cfg, np.random.SeedSequence(r), t, 0.0, [], 0.25, session_seed=np.random.SeedSequence(s))
+          for r, s in ((1, 5), (2, 5), (1, 6))]
+    assert np.array_equal(fx[0].zero_residual, fx[1].zero_residual)
+    assert not np.array_equal(fx[0].zero_residual, fx[2].zero_residual)
+    big = np.concatenate([prepare_run_effects(cfg, np.random.SeedSequence(1), t, 0.0, [], 0.25,
+                                              session_seed=np.random.SeedSequence(s)).zero_residual.ravel()
+                          for s in range(400)])
+    np.testing.assert_allclose(big.std(), e["zero_residual"], rtol=0.1)
+    # the offsets and the friction follow one thermal state
+    both = with_effects(default_config(), {"offset_drift": 1.0, "thermal_friction": 1.0})
+    ts = np.array([0.0, 300.0, 900.0, 5000.0])
+    fx = prepare_run_effects(both, np.random.SeedSequence(1), ts, 0.0, [], 0.25)
+    w_friction = (1.0 - fx.friction_factor[:, 0]) / EFFECT_DEFAULTS["thermal_friction"]["drop"]
+    w_offset = (fx.offsets[0][:, 0] - fx.zero_residual[0, 0]) / e["tau_J"][0]
+    np.testing.assert_allclose(w_offset, w_friction, atol=1e-12)
+    np.testing.assert_allclose(offset_drift([1.0], np.array([0.0, T, 3 * T]), T)[:, 0],
+                               [0.0, 1 - np.exp(-1), 1 - np.exp(-3)])
 
 
 def test_coloured_noise_has_the_set_std_and_correlation_time():
@@ -290,7 +410,7 @@ def test_sample_timing_jitters_and_drops_and_the_fault_flag_is_raised():
 def test_payload_changes_gravity_by_m_g_l():
     plant = true_arm()
     m, s = 1.2, 0.2
-    loaded = with_payload(plant, m, s)
+    loaded = plant.with_payload(Payload(m, (s, 0.0, 0.0)))
     q = np.random.default_rng(0).uniform(-2, 2, (50, 2))
     p0, p1 = tl.TwoLinkParams.from_model(plant), tl.TwoLinkParams.from_model(loaded)
     dg = tl.gravity(p1, q) - tl.gravity(p0, q)
@@ -299,13 +419,16 @@ def test_payload_changes_gravity_by_m_g_l():
     q12 = q[:, 0] + q[:, 1]
     np.testing.assert_allclose(dg[:, 1], m * g * s * np.cos(q12), atol=1e-12)
     np.testing.assert_allclose(dg[:, 0], m * g * (l1 * np.cos(q[:, 0]) + s * np.cos(q12)), atol=1e-12)
-    # and the simulated arm at rest reports the extra torque
-    cfg = with_effects(default_config(), {"payload": 1.0})
+    # and the simulated arm at rest, holding an undeclared payload, reports the extra torque
+    cfg = merge_config(with_effects(default_config(), {"payload": 1.0}), {"effects": {"payload": {"declared": False}}})
     rec = _run(cfg, _hold(3.0))
     base = _run(default_config(), _hold(3.0))
-    pl = rec.meta["world"]["payload"]
+    (ev,) = rec.meta["world"]["payload_events"]  # one mass from the start, declared as none
+    assert ev["event"] == "start" and ev["declared"]["mass"] == 0.0 and np.all(rec.payload_mass == 0.0)
+    mass, d = ev["true"]["mass"], ev["true"]["com"][0]
+    assert np.all(rec.payload_mass_true == mass) and np.all(rec.payload_com_true[:, 0] == d)
     qe = rec.q_true[-1]
-    extra = pl["mass"] * g * pl["distance"] * np.cos(qe.sum())
+    extra = mass * g * d * np.cos(qe.sum())
     k_ratio = nominal_arm().stiffness(np.array([4, 4]))[1] / true_arm().stiffness(np.array([4, 4]))[1]
     count = 2 * np.pi / default_config()["sensors"]["link_encoder_counts"]
     k2 = nominal_arm().stiffness(np.array([4, 4]))[1]
@@ -313,14 +436,76 @@ def test_payload_changes_gravity_by_m_g_l():
     assert abs(extra) > 20 * k2 * count  # a payload well above the encoders' resolution
 
 
-def test_cable_torque_at_rest():
+def test_declared_payloads_change_only_at_grasps_and_releases_at_rest():
+    cfg = with_effects(default_config(), {"payload": 1.0})
+    pl = EFFECT_DEFAULTS["payload"]
+    fs = 1000.0
+    t = np.arange(-500, 600_001) / fs
+    rest = (np.arange(t.size) % 4000) >= 3700  # the reference rests 0.3 s every 4 s
+    errs, gaps, n_events = [], [], 0
+    for seed in range(20):
+        sched = payload_schedule(np.random.default_rng(seed), cfg, t, 600.0, 0.25, rest)
+        times = np.asarray(sched.times[1:])
+        n_events += times.size
+        gaps += np.diff(times).tolist()
+        k = np.searchsorted(t, times)
+        assert np.all(rest[k]) and np.all(times < 600.0 - 0.5)  # at the motion's rests, in the recording
+        runs = rest_runs(rest, 20)
+        mids = {t[(a + b - 1) // 2] for a, b in runs}
+        assert set(times.tolist()) <= mids  # in the middle of a rest
+        for kind, true, decl in zip(sched.kinds, sched.true, sched.declared):
+            if kind == "release" or true.mass == 0.0:
+                assert decl == Payload(0.0) and true == Payload(0.0)
+                continue
+            assert 0.0 <= true.mass <= pl["mass"][1] and 0.5 * 0.25 <= true.com[0] <= 0.25
+            errs.append((abs(decl.mass / true.mass - 1.0), np.linalg.norm(np.subtract(decl.com, true.com))))
+        assert all(a != b for a, b in zip(sched.kinds[1:], sched.kinds[2:]))  # grasp and release alternate
+        m, c, mt, ct = sched.arrays(t)
+        changes = np.flatnonzero((m[1:] != m[:-1]) | (mt[1:] != mt[:-1])) + 1
+        assert set(changes.tolist()) <= set(k.tolist())  # piecewise constant between the logged events
+    errs = np.array(errs)
+    assert errs[:, 0].min() >= 0.05 - 1e-12 and errs[:, 0].max() <= 0.10 + 1e-12
+    assert errs[:, 1].min() >= 0.01 - 1e-12 and errs[:, 1].max() <= 0.02 + 1e-12
+    # about one event per 20-60 s: at most a few per minute (an event waits for the next rest, up to 4 s)
+    assert min(gaps) >= 20.0 - 1e-9 and 36.0 < np.mean(gaps) < 48.0
+    assert n_events > 200
+
+
+def test_a_simulated_recording_carries_its_declared_and_true_payload():
+    cfg = merge_config(operation_world(with_effects(default_config(), {"payload": 1.0})),
+                       {"effects": {"payload": {"interval": [2.0, 3.0], "held": 1.0}}})
+    sc = Scenario("p", 8.0, 11, collisions=[], noise=False)
+    rec = simulate([sc], config=_quiet(cfg), n_workers=1)[0]
+    ev = rec.meta["world"]["payload_events"]
+    assert len(ev) >= 3 and ev[1]["event"] == "release"
+    for e0, e1 in zip(ev, ev[1:] + [None]):
+        a = 0 if e0["t"] is None else int(np.searchsorted(rec.t, e0["t"]))
+        b = rec.n_samples if e1 is None else int(np.searchsorted(rec.t, e1["t"]))
+        assert np.all(rec.payload_mass[a:b] == e0["declared"]["mass"])
+        assert np.all(rec.payload_com[a:b] == e0["declared"]["com"])
+        assert np.all(rec.payload_mass_true[a:b] == e0["true"]["mass"])
+        assert np.all(rec.payload_com_true[a:b] == e0["true"]["com"])
+        if e0["t"] is not None:
+            assert np.all(rec.dq_ref[a] == 0.0) and np.all(rec.dq_ref[a - 1] == 0.0)  # grasped and released at rest
+
+
+def test_cable_torque_at_rest_and_its_hysteresis():
     e = EFFECT_DEFAULTS["cable_torque"]
     rec = _run(with_effects(default_config(), {"cable_torque": 1.0}), _hold(3.0))
     base = _run(default_config(), _hold(3.0))
     r = rec.q_true[-1] - np.asarray(e["rest"])
     cable = -(np.asarray(e["stiffness"]) * r + np.asarray(e["amplitude"]) * np.sin(2 * r))
     k_ratio = nominal_arm().stiffness(np.array([4, 4])) / true_arm().stiffness(np.array([4, 4]))
-    # link statics: the spring carries gravity minus the cable's torque
+    # link statics: the spring carries gravity minus the cable's torque (at rest its hysteresis holds nothing)
     count = 2 * np.pi / default_config()["sensors"]["link_encoder_counts"]
     k_nom = nominal_arm().stiffness(np.array([4, 4]))
     np.testing.assert_allclose(rec.tau_J[-1] - base.tau_J[-1], -cable * k_ratio, atol=2 * k_nom.max() * count)
+    # over joint 2's whole range, moving either way: at most 0.2 N m, about 20 % of it hysteretic
+    fx = PlantEffects.from_config(with_effects(default_config(), {"cable_torque": 1.0}))
+    q = np.linspace(-np.pi, np.pi, 2001)
+    Q = np.stack([np.full_like(q, 1.5708), q])
+    up, down = fx.link_torque(Q, np.full_like(Q, 1.0)), fx.link_torque(Q, np.full_like(Q, -1.0))
+    peak = max(np.abs(up[1]).max(), np.abs(down[1]).max())
+    assert peak <= 0.2 + 1e-9
+    np.testing.assert_allclose(0.5 * (down[1] - up[1]), e["friction"][1], rtol=1e-6)  # the loop's half-height
+    np.testing.assert_allclose(e["friction"][1] / peak, 0.2, atol=0.03)

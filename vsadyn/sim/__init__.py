@@ -14,13 +14,14 @@
   calibration and an operation world;
 - `effects`: the unmodelled effects (`EFFECTS`, `with_effects`) and the two sessions of a world
   (`load_worlds`, `operation_world`);
+- `routines`: the static payload routine (`payload_routine`), each pose approached from both sides;
 - ``python -m vsadyn.generate`` and ``python -m vsadyn.bench``: the commands.
 
 The libraries (`observers`, `identification`, `learned`) never import this
 package: what they need of the simulated arm, the caller passes.
 """
 
-from .arm import builtin_urdf_path, nominal_arm, true_arm, with_payload
+from .arm import builtin_urdf_path, nominal_arm, true_arm
 from .config import DEFAULT_CONFIG, config_hash, default_config, full_config, load_scenario, merge_config
 from .body import ISO_TS_15066, BodyRegion, body_region
 from .contact import Collision
@@ -30,6 +31,7 @@ from .protocol import PROTOCOLS, generate_dataset, protocol_scenarios
 from .impact import ImpactSimulator, sample_impacts, safety_config
 from .reactions import REACTIONS, parse_reaction
 from .simulator import Scenario, integrate, simulate
+from .routines import PAYLOAD_POSES, payload_routine, static_routine_reference
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -41,7 +43,6 @@ __all__ = [
     "builtin_urdf_path",
     "nominal_arm",
     "true_arm",
-    "with_payload",
     "EFFECTS",
     "with_effects",
     "operation_world",
@@ -63,4 +64,7 @@ __all__ = [
     "PROTOCOLS",
     "generate_dataset",
     "protocol_scenarios",
+    "PAYLOAD_POSES",
+    "payload_routine",
+    "static_routine_reference",
 ]

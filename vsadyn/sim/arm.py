@@ -12,7 +12,6 @@ Both are assumptions of this simulator (`vsadyn.sim.config`); the libraries
 
 from __future__ import annotations
 
-import dataclasses
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
@@ -23,7 +22,7 @@ import pinocchio as pin
 from ..model import ArmModel, Friction
 from .config import full_config
 
-__all__ = ["builtin_urdf_path", "nominal_arm", "true_arm", "with_payload"]
+__all__ = ["builtin_urdf_path", "nominal_arm", "true_arm"]
 
 
 def builtin_urdf_path(name: str = "dvsa_2link.urdf") -> Path:
@@ -80,20 +79,3 @@ def true_arm(config: Mapping[str, Any] | None = None) -> ArmModel:
         urdf=nom.urdf,
         switch_time=nom.switch_time,
     )
-
-
-def with_payload(model: ArmModel, mass: float, distance: float) -> ArmModel:
-    """A copy of ``model`` carrying a point mass ``mass`` [kg] on link 2, ``distance`` [m] from joint 2 along it.
-
-    The payload changes the link-2 inertia (mass, centre of mass, rotational
-    inertia about the joint) and hence ``M(q)``, ``C`` and ``g(q)``: the gravity
-    torque of joint 2 grows by ``mass * |g| * distance * cos(q1 + q2)`` in the
-    vertical plane of the shipped arm.
-    """
-    if not (np.isfinite(mass) and mass >= 0 and np.isfinite(distance)):
-        raise ValueError(f"payload: expected a mass >= 0 and a finite distance, got {mass!r}, {distance!r}")
-    pm = model.pin_model.copy()
-    jid = pm.njoints - 1
-    pm.inertias[jid] = pm.inertias[jid] + pin.Inertia(float(mass), np.array([float(distance), 0.0, 0.0]),
-                                                       np.zeros((3, 3)))
-    return dataclasses.replace(model, pin_model=pm, name=f"{model.name}+payload")

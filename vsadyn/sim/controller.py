@@ -151,7 +151,8 @@ class GainScheduledPID:
         self.fs = float(fs)
         self.dt = 1.0 / self.fs
 
-    def plan(self, q_ref: np.ndarray, ddq_ref: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def plan(self, q_ref: np.ndarray, ddq_ref: np.ndarray, levels: np.ndarray,
+             params: twolink.TwoLinkParams | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Motor target ``theta_d`` and feed-forward torque for a whole run.
 
         Parameters
@@ -160,17 +161,21 @@ class GainScheduledPID:
             Reference position [rad] and acceleration [rad/s^2].
         levels : ndarray, shape (N, 2)
             Commanded stiffness level (1..4).
+        params : vsadyn.twolink.TwoLinkParams, optional
+            The link model of ``g_nom`` and ``M_nom`` (default: the controller's
+            nominal model; e.g. that model with the payload the robot declares).
 
         Returns
         -------
         theta_d, tau_ff : ndarray, shape (N, 2)
         """
-        g = twolink.gravity(self.params, q_ref)
+        params = self.params if params is None else params
+        g = twolink.gravity(params, q_ref)
         K = self.K_table[np.arange(2)[None, :], levels.astype(np.int64) - 1]
         theta_d = q_ref + g / K
         tau_ff = g.copy()
         if self.feedforward:
-            M = twolink.mass_matrix(self.params, q_ref)
+            M = twolink.mass_matrix(params, q_ref)
             tau_ff += np.einsum("nij,nj->ni", M, ddq_ref) + self.B * ddq_ref
         return theta_d, tau_ff
 

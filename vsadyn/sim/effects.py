@@ -11,32 +11,45 @@ assumption, with the published measurement it is taken from in the comments of
 =====================  =========================================================================================
 effect                 what it does (link-referred; per joint unless stated)
 =====================  =========================================================================================
-spring_nonlinearity    progressive spring: ``tau = K d (1 + h (d / d_ref)^2)`` (``h`` = ``hardening``)
+spring_nonlinearity    the spring in series with a harmonic drive that stiffens with load:
+                       ``tau = K d (1 + h (K / K_max) u^2 / (1 + u^2))``, ``u = K d / T``: the stiffest level
+                       (``K_max``) stiffens by up to ``h`` (``hardening``), a softer one in proportion to its ``K``
 spring_hysteresis      a Coulomb-like internal friction of the spring: ``+ H tanh(d' / v_h)`` (loop area 4 H A)
-engagement_play        in the operation session, level switches during motion (about every ``interval`` s, to an
-                       adjacent level for ``hold`` s) and a play of half-width ``play`` that closes smoothly over
-                       ``play_time`` after each engagement (a dead band in the spring deflection)
+engagement_play        level switches during motion (about once per ``interval`` s, uniform, to an adjacent level
+                       for ``hold`` s, then back), in the operation session and, with ``calibration``, in the
+                       calibration session too; a play of half-width ``play`` closes smoothly over ``play_time``
+                       after each engagement (a dead band in the spring deflection)
 lost_motion            a constant dead band of full width ``width`` between the motor and the spring
 load_friction          motor Coulomb friction grows with the transmitted torque: ``fc + mu |tau_J|``
 position_friction      motor friction times ``1 + a sin(n q + phi)`` (``n`` periods per link revolution)
-thermal_friction       motor friction times ``1 - drop (1 - exp(-t_s / T))``, ``t_s`` the session clock (cold start)
+thermal_friction       motor friction times ``1 - drop w(t_s)``, ``w = 1 - exp(-t_s / T)`` the joints' thermal
+                       state on the session clock ``t_s`` (cold start at 0; `thermal_state`)
 gear_ripple            motor-side torque ``A sin(k N theta + phi)``: harmonic ``k`` of the wave generator (ratio N)
 encoder_error          the link encoder reads ``q + e sin(n q + phi)`` (eccentricity, ``n`` per revolution)
-offset_drift           the joint-torque and current readings drift by ``size min(t_s / time, 1)``
+offset_drift           the joint-torque and current readings, re-zeroed at the session's start (a zeroing that
+                       leaves ``N(0, zero_residual)`` per joint and signal), drift with the same thermal state as
+                       the friction: ``residual + size (w(t_s) - w(start))``
 coloured_noise         first-order (AR(1)) noise of std ``tau_J``/``tau_m`` and correlation time ``correlation_time``
-cable_torque           a cable/hose torque on the link ``-(k (q - r) + a sin(2 (q - r)))``
+cable_torque           a cable/hose torque on the link ``-(k (q - r) + a sin(2 (q - r)) + H tanh(q' / v_h))``, its
+                       last term the cable's hysteresis (internal friction)
 sample_timing          each sample taken ``e ~ N(0, jitter)`` late (its time stamp says so), and dropped with
                        probability ``drop_rate`` (the recording's ``valid`` is 0 and its values are the last good ones)
-payload                an unknown point mass, drawn per recording in ``mass`` [kg], at a fraction ``point`` of link 2
+payload                point masses on link 2 at a fraction ``point`` of its length, ``mass`` [kg] each. Declared
+                       (``declared``): objects are grasped and released at logged events (one about every
+                       ``interval`` s, at the next rest of the motion), each declared with an error drawn per
+                       object (mass ``mass_error``, centre of mass ``com_error``); the recording carries the
+                       declaration and the truth per sample. Undeclared: one mass per recording, from its start,
+                       declared as none
 =====================  =========================================================================================
 
 Sessions. ``session.start`` is the session clock [s] at the first recording of
 a world (each later recording starts where the earlier ones ended);
-``session.operation`` marks the operation session (only there do level
-switches happen). `operation_world` turns a calibration world into its
-operation session: warm (``session.start = session.warm_start``), offsets
-drifted, switches on. A scenario file may describe the two sessions
-separately (`load_worlds`): ``{... common overrides ..., "calibration": {...},
+``session.operation`` marks the operation session. `operation_world` turns a
+calibration world into its operation session: warm (``session.start =
+session.warm_start``), offsets re-zeroed at its start, switches on. A session's
+own draws (what its zeroing leaves) come from ``Scenario.session_seed``, shared
+by its recordings. A scenario file may describe the two sessions separately
+(`load_worlds`): ``{... common overrides ..., "calibration": {...},
 "operation": {...}}``; identification, training and threshold tuning see only
 the calibration world, the test splits only the operation world.
 """
@@ -53,34 +66,45 @@ import numpy as np
 from scipy.signal import lfilter
 
 from ..errors import ConfigError
+from ..payload import Payload
 
 __all__ = ["EFFECT_DEFAULTS", "SESSION_DEFAULTS", "EFFECTS", "effect_scale", "with_effects", "operation_world",
-           "load_worlds", "PlantEffects", "RunEffects", "prepare_run_effects", "dead_band",
-           "level_switch_schedule", "coloured_noise", "offset_drift", "forward_fill", "smoothstep"]
+           "load_worlds", "PlantEffects", "RunEffects", "PayloadSchedule", "prepare_run_effects", "dead_band",
+           "level_switch_schedule", "payload_schedule", "coloured_noise", "thermal_state", "offset_drift",
+           "forward_fill", "smoothstep", "rest_runs"]
 
 #: the effects, their default magnitudes and the sources of those numbers (all assumptions for this arm)
 EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
-    # Harmonic-drive and series-spring stiffness rises with load: the Harmonic Drive catalogues give a
-    # three-segment torsional stiffness with K3/K1 of about 1.5-2.5, and Tuttle & Seering (1996, "A nonlinear
-    # model of a harmonic drive gear transmission", IEEE T-RA 12(3)) measured the softening-to-hardening curve.
-    # Assumption: 20 % stiffer at 0.05 rad (the deflection of the stiffest level at about 30 N m).
-    "spring_nonlinearity": {"scale": 0.0, "hardening": 0.20, "deflection": 0.05},
+    # The spring acts through a harmonic drive in series, whose torsional stiffness rises with load: the
+    # Harmonic Drive CSF/CSG catalogues give three segments K1 < K2 < K3 (K3/K1 about 1.5-2.5, of the order of
+    # 1e4 N m/rad for the sizes of these joints, the change between their T1 and T2), and Tuttle & Seering
+    # (1996, "A nonlinear model of a harmonic drive gear transmission", IEEE T-RA 12(3)) measured the curve.
+    # In series, 1/K_eff = 1/K + 1/K_hd(tau): the pair stiffens by K (1/K1 - 1/K3), at most a few per cent for
+    # the stiffest spring (600 N m/rad) and in proportion to K at the softer levels (the springs themselves are
+    # linear). Assumption: h = 4 % at the stiffest level (the 2-6 % that K1-K3 of 1-2e4 N m/rad give), half of
+    # it reached at T = 12 / 8 N m (between the catalogues' T1 and T2 for these torques).
+    "spring_nonlinearity": {"scale": 0.0, "hardening": 0.04, "torque": [12.0, 8.0]},
     # Hysteresis of elastic joints: Taghirad & Belanger (1998, "Modeling and parameter identification of
     # harmonic drive systems", ASME JDSMC 120) and Ruderman & Bertram (2011, IFAC WC, "Modeling and
     # observation of hysteresis lost motion in elastic robot joints") report loops of a few per cent of the
     # rated torque. Assumption: 0.25 / 0.15 N m (about 1 % of the 25-40 N m range), v_h in rad/s.
     "spring_hysteresis": {"scale": 0.0, "torque": [0.25, 0.15], "rate": 0.01},
     # A discrete VSA engages a new spring through a locking mechanism; no published figure for this arm.
-    # Assumption: 4 mrad of play closing over 0.1 s, a switch every 8 s on average held 1-3 s.
-    "engagement_play": {"scale": 0.0, "play": [0.004, 0.004], "play_time": 0.10, "interval": 8.0,
-                        "hold": [1.0, 3.0]},
+    # Assumption: a play of at most 1 mrad in all (half-width 0.5 mrad, of the order of a harmonic drive's
+    # lost motion, <= 1 arcmin = 0.29 mrad in the catalogues) closing over 0.1 s; a switch once per 30-120 s
+    # (uniform), held 1-3 s, in the calibration session as in operation (a task that needs another stiffness
+    # does so in either; the switch times are logged in ``stiffness_level``).
+    "engagement_play": {"scale": 0.0, "play": [0.0005, 0.0005], "play_time": 0.10, "interval": [30.0, 120.0],
+                        "hold": [1.0, 3.0], "calibration": True},
     # Lost motion of harmonic drives: <= 1 arcmin (2.9e-4 rad) in the Harmonic Drive CSG/CSD catalogues;
     # Ruderman & Bertram (2011) measured lost motion of the same order. Assumption: 2 arcmin full width.
     "lost_motion": {"scale": 0.0, "width": [0.0006, 0.0006]},
     # Load-dependent friction: Bittencourt & Gunnarsson (2012, "Static friction in a robot joint - modeling
     # and identification of load and temperature effects", ASME JDSMC 134) and Hamon, Gautier & Garrec
-    # (2010, IROS) find the Coulomb level growing by a few per cent of the load torque. Assumption: 2 %.
-    "load_friction": {"scale": 0.0, "coefficient": [0.02, 0.02]},
+    # (2010, IROS) find the Coulomb level growing with the load torque; a harmonic drive's efficiency of
+    # 73-78 % at rated load (Harmonic Drive catalogues' efficiency curves) puts the load-dependent share of
+    # its losses at several per cent of the transmitted torque. Assumption: 5 %.
+    "load_friction": {"scale": 0.0, "coefficient": [0.05, 0.05]},
     # Position-dependent friction of a gear train (e.g. the output-angle dependence of harmonic-drive
     # friction in Tuttle & Seering 1996). Assumption: +-15 %, two periods per link revolution.
     "position_friction": {"scale": 0.0, "amplitude": [0.15, 0.15], "periods": [2.0, 2.0], "phase": [0.3, 1.1]},
@@ -97,20 +121,39 @@ EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
     # (encoder makers' installation notes). Assumption: 1e-4 rad (21 arcsec), once per revolution.
     "encoder_error": {"scale": 0.0, "amplitude": [1.0e-4, 1.0e-4], "periods": [1.0, 1.0], "phase": [0.4, 1.9]},
     # Zero drift of strain-gauge joint-torque sensors and of current sensing with temperature (a known
-    # problem of torque-controlled arms, e.g. the DLR/KUKA LWR). Assumption: 0.10 / 0.08 N m on tau_J and
-    # 0.15 / 0.10 N m on the current's torque over 30 min, then constant.
-    "offset_drift": {"scale": 0.0, "tau_J": [0.10, -0.08], "tau_m": [0.15, -0.10], "time": 1800.0},
+    # problem of torque-controlled arms, e.g. the DLR/KUKA LWR), which is why cobots zero their torque
+    # sensors at start-up after a standstill (e.g. Franka's and KUKA's start-up routines). Assumption: the
+    # offsets follow the joints' thermal state (the clock of thermal_friction, one time constant), drifting
+    # by 0.10 / 0.08 N m on tau_J and 0.15 / 0.10 N m on the current's torque from cold to warm; they are
+    # re-zeroed at each session's start after a 2 s standstill, which leaves about 0.02 N m (issue statement:
+    # the zeroing's repeatability), drawn per session.
+    "offset_drift": {"scale": 0.0, "tau_J": [0.10, -0.08], "tau_m": [0.15, -0.10], "zero_residual": 0.02},
     # Coloured measurement noise (electrical pick-up, filtering in the drives). Assumption: AR(1) noise of
     # 0.03 / 0.025 N m on tau_J and 0.05 / 0.03 N m on tau_m, correlation time 20 ms, beside the white noise.
     "coloured_noise": {"scale": 0.0, "tau_J": [0.03, 0.025], "tau_m": [0.05, 0.03], "correlation_time": 0.02},
-    # Cable or hose dress: a position-dependent torque on the links. Assumption (no published figure for
-    # this arm): 0.6 / 0.25 N m/rad about the rest pose, plus a 0.15 / 0.05 N m two-period term.
-    "cable_torque": {"scale": 0.0, "stiffness": [0.6, 0.25], "rest": [1.5708, 0.0], "amplitude": [0.15, 0.05]},
-    # Real-time loop jitter of tens of us (e.g. Cereia, Bertolotti & Scanzio 2011, "Performance of a real-time
-    # EtherCAT master under Linux", IEEE T-II 7(4)). Assumption: 20 us std, one dropped sample per 10 s.
-    "sample_timing": {"scale": 0.0, "jitter": 2.0e-5, "drop_rate": 1.0e-4},
-    # An unknown payload in the operation session (0-1.5 kg, issue statement), at 50-100 % of link 2.
-    "payload": {"scale": 0.0, "mass": [0.0, 1.5], "point": [0.5, 1.0]},
+    # Cable or hose dress: a position-dependent torque on the links, with some hysteresis (the cables'
+    # internal friction). No published figure for this arm. Assumption: joint 2 carries at most 0.2 N m over
+    # its range (0.05 N m/rad about the rest pose, a 0.03 N m two-period term, 0.04 N m of it hysteretic:
+    # about 20 %); joint 1, which carries the whole dress, about 0.9 N m (0.5 N m/rad, 0.12 N m, 0.18 N m
+    # hysteretic). The hysteresis is Coulomb-like, smoothed over ``rate`` [rad/s].
+    "cable_torque": {"scale": 0.0, "stiffness": [0.5, 0.05], "rest": [1.5708, 0.0], "amplitude": [0.12, 0.03],
+                     "friction": [0.18, 0.04], "rate": 0.01},
+    # Sampling of an EtherCAT drive network with distributed clocks: the slaves latch their inputs on a
+    # clock synchronised to well under 1 us (EtherCAT Technology Group, distributed-clocks documentation),
+    # and a real-time master keeps its cycle within a few us (Cereia, Bertolotti & Scanzio 2011,
+    # "Performance of a real-time EtherCAT master under Linux", IEEE T-II 7(4), report tens of us only for
+    # a master without real-time scheduling). Assumption: 3 us std (of the 2-5 us such loops show), one
+    # dropped sample per 10 s.
+    "sample_timing": {"scale": 0.0, "jitter": 3.0e-6, "drop_rate": 1.0e-4},
+    # Payloads of 0-1.5 kg (issue statement) at 50-100 % of link 2. A cobot is operated with its payload
+    # declared: Franka, Universal Robots, KUKA and Doosan require the mass and centre of mass, and document that
+    # a wrong one causes protective stops. Assumptions: a declaration error drawn per object, 5-10 % of the
+    # mass (sign random) and 1-2 cm of the centre of mass (direction random in the arm's plane); objects
+    # grasped and released at logged events about once per 20-60 s (uniform), at the next rest of the motion,
+    # each recording starting with an object held with probability ``held``. ``declared`` false: one mass per
+    # recording from its start, declared as none (the harsh scenario).
+    "payload": {"scale": 0.0, "mass": [0.0, 1.5], "point": [0.5, 1.0], "declared": True,
+                "mass_error": [0.05, 0.10], "com_error": [0.01, 0.02], "interval": [20.0, 60.0], "held": 0.5},
 }
 EFFECTS: tuple[str, ...] = tuple(EFFECT_DEFAULTS)
 
@@ -171,7 +214,8 @@ def load_worlds(path: str | Path | None = None) -> tuple[dict[str, Any], dict[st
 class PlantEffects:
     """The effects that act inside the plant's dynamics, as arrays of shape (2, 1) (joint, run); None when off."""
 
-    hardening: np.ndarray | None = None  # h / d_ref^2
+    hardening: np.ndarray | None = None  # h / K_max
+    hardening_inv_torque: np.ndarray | None = None  # 1 / T
     hysteresis: np.ndarray | None = None  # H
     hysteresis_rate: Any = 0.01
     load_mu: np.ndarray | None = None
@@ -181,6 +225,8 @@ class PlantEffects:
     cable_k: np.ndarray | None = None
     cable_a: np.ndarray | None = None
     cable_rest: np.ndarray | None = None
+    cable_h: np.ndarray | None = None  # the cable's hysteresis (Coulomb-like) [N m]
+    cable_rate: Any = 0.01
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> "PlantEffects | None":
@@ -189,8 +235,13 @@ class PlantEffects:
         out = cls()
         s = effect_scale(cfg, "spring_nonlinearity")
         if s > 0:
-            out.hardening = col(s * float(e["spring_nonlinearity"]["hardening"])
-                                / float(e["spring_nonlinearity"]["deflection"]) ** 2 * np.ones(2))
+            sn = e["spring_nonlinearity"]
+            k_max = np.max(np.asarray(cfg["actuator"]["stiffness"], dtype=np.float64), axis=1)
+            T = np.asarray(sn["torque"], dtype=np.float64)
+            if np.any(T <= 0):
+                raise ConfigError(f"effects.spring_nonlinearity.torque: expected > 0 [N m], got {T.tolist()}")
+            out.hardening = col(s * float(sn["hardening"]) / k_max)
+            out.hardening_inv_torque = col(1.0 / T)
         s = effect_scale(cfg, "spring_hysteresis")
         if s > 0:
             out.hysteresis = col(s * np.asarray(e["spring_hysteresis"]["torque"]))
@@ -211,12 +262,17 @@ class PlantEffects:
             c = e["cable_torque"]
             out.cable_k, out.cable_a, out.cable_rest = col(s * np.asarray(c["stiffness"])), \
                 col(s * np.asarray(c["amplitude"])), col(c["rest"])
+            out.cable_h = col(s * np.asarray(c["friction"]))
+            out.cable_rate = float(c["rate"])
+            if out.cable_rate <= 0:
+                raise ConfigError("effects.cable_torque.rate: expected > 0")
         return None if all(getattr(out, k) is None for k in ("hardening", "hysteresis", "load_mu", "ripple_amp",
                                                              "cable_k")) else out
 
-    _FIELDS = ("hardening", "hysteresis", "load_mu", "ripple_amp", "ripple_k", "ripple_phase", "cable_k", "cable_a",
-               "cable_rest")
-    _OFF = {"hysteresis_rate": 1.0}  # what a run without the effect gets (its amplitude is zero)
+    _FIELDS = ("hardening", "hardening_inv_torque", "hysteresis", "load_mu", "ripple_amp", "ripple_k",
+               "ripple_phase", "cable_k", "cable_a", "cable_rest", "cable_h")
+    #: each smoothing rate and the amplitude it belongs to; a run without the effect gets rate 1 (amplitude 0)
+    _RATES = {"hysteresis_rate": "hysteresis", "cable_rate": "cable_h"}
 
     @classmethod
     def stack(cls, per_run: "list[PlantEffects | None]") -> "PlantEffects | None":
@@ -229,25 +285,34 @@ class PlantEffects:
             return None
         if len(per_run) == 1:
             return per_run[0]
+        runs = [p or cls() for p in per_run]
         out = cls()
-        for k in cls._FIELDS + ("hysteresis_rate",):
-            cols = [None if p is None else getattr(p, k) for p in per_run]
-            if k != "hysteresis_rate" and all(c is None for c in cols):
+        for k in cls._FIELDS:
+            cols = [getattr(p, k) for p in runs]
+            if all(c is None for c in cols):
                 continue
-            if k == "hysteresis_rate" and out.hysteresis is None:
+            setattr(out, k, np.concatenate([np.zeros((2, 1)) if c is None else
+                                            np.broadcast_to(np.asarray(c, dtype=np.float64), (2, 1))
+                                            for c in cols], axis=1))
+        for rate, amp in cls._RATES.items():
+            if getattr(out, amp) is None:
                 continue
-            fill = cls._OFF.get(k, 0.0)
-            cols = [np.full((2, 1), fill) if c is None or (k == "hysteresis_rate" and p.hysteresis is None)
-                    else np.broadcast_to(np.asarray(c, dtype=np.float64), (2, 1)) for c, p in
-                    zip(cols, [p or cls() for p in per_run])]
-            setattr(out, k, np.concatenate(cols, axis=1))
+            setattr(out, rate, np.concatenate([np.full((2, 1), 1.0 if getattr(p, amp) is None else
+                                                       float(getattr(p, rate))) for p in runs], axis=1))
         return out
 
     def spring(self, d: np.ndarray, x: np.ndarray, K: np.ndarray) -> np.ndarray:
-        """Spring torque for deflection ``d`` (after any dead band), state ``x`` (4, 2, B), stiffness ``K``."""
+        """Spring torque for deflection ``d`` (after any dead band), state ``x`` (4, 2, B), stiffness ``K``.
+
+        ``K`` (2, B) [N m/rad] is the spring's no-load stiffness at this instant
+        (the level's, blended through a switch); the harmonic drive in series
+        stiffens it by ``h (K / K_max) u^2 / (1 + u^2)``, ``u = K d / T``.
+        """
         tau = K * d
         if self.hardening is not None:
-            tau = tau * (1.0 + self.hardening * (d * d))
+            u = tau * self.hardening_inv_torque
+            u2 = u * u
+            tau = tau * (1.0 + self.hardening * K * u2 / (1.0 + u2))
         if self.hysteresis is not None:
             tau = tau + self.hysteresis * np.tanh((x[3] - x[2]) / self.hysteresis_rate)
         return tau
@@ -258,12 +323,12 @@ class PlantEffects:
             return None
         return self.ripple_amp * np.sin(self.ripple_k * theta + self.ripple_phase)
 
-    def link_torque(self, q: np.ndarray) -> np.ndarray | None:
-        """Cable torque on the links [N m] (None when off)."""
+    def link_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray | None:
+        """Cable torque on the links [N m] at link angle ``q`` and velocity ``dq`` (2, B) (None when off)."""
         if self.cable_k is None:
             return None
         r = q - self.cable_rest
-        return -(self.cable_k * r + self.cable_a * np.sin(2.0 * r))
+        return -(self.cable_k * r + self.cable_a * np.sin(2.0 * r) + self.cable_h * np.tanh(dq / self.cable_rate))
 
 
 def dead_band(d: np.ndarray, half_width: np.ndarray) -> np.ndarray:
@@ -272,6 +337,46 @@ def dead_band(d: np.ndarray, half_width: np.ndarray) -> np.ndarray:
 
 
 # -------------------------------------------------------------- run effects
+@dataclass
+class PayloadSchedule:
+    """The payloads of one run: the true and the declared one from each event on, in time order.
+
+    Attributes
+    ----------
+    times : list of float
+        Event times on the run's grid [s] (recording time); the first is ``-inf``
+        (the state the run starts in).
+    kinds : list of str
+        ``"start"``, then ``"grasp"`` or ``"release"`` per event.
+    true, declared : list of vsadyn.Payload
+        The payload on link 2 from each event on, and the one the robot declares.
+    """
+
+    times: list
+    kinds: list
+    true: list
+    declared: list
+
+    def index(self, t: np.ndarray) -> np.ndarray:
+        """Which entry holds at each time of ``t`` (int, shape of ``t``)."""
+        return np.searchsorted(np.asarray(self.times[1:], dtype=np.float64), np.asarray(t), side="right")
+
+    def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mass, com, mass_true, com_true)`` at the times ``t`` (N,): shapes (N,), (N, 3), (N,), (N, 3)."""
+        i = self.index(t)
+        m = np.array([p.mass for p in self.declared])[i]
+        c = np.array([p.com for p in self.declared]).reshape(-1, 3)[i]
+        mt = np.array([p.mass for p in self.true])[i]
+        ct = np.array([p.com for p in self.true]).reshape(-1, 3)[i]
+        return m, c, mt, ct
+
+    def describe(self) -> list[dict[str, Any]]:
+        """The events as JSON: time, kind, and the true and declared mass [kg] and centre of mass [m]."""
+        return [{"t": None if not math.isfinite(t) else round(float(t), 6), "event": k,
+                 "true": {"mass": p.mass, "com": list(p.com)}, "declared": {"mass": d.mass, "com": list(d.com)}}
+                for t, k, p, d in zip(self.times, self.kinds, self.true, self.declared)]
+
+
 @dataclass
 class RunEffects:
     """Per-run, per-sample arrays of one run (length N + 1 of its grid), None when off."""
@@ -283,8 +388,9 @@ class RunEffects:
     encoder: tuple | None = None  # (amplitude, periods, phase), each (2,)
     offsets: tuple | None = None  # (tau_J (N+1, 2), tau_m (N+1, 2))
     coloured: tuple | None = None  # (tau_J (N+1, 2), tau_m (N+1, 2))
-    payload: tuple | None = None  # (mass [kg], distance from joint 2 [m])
+    payload: PayloadSchedule | None = None  # the true and declared payloads and their events
     position: tuple | None = None  # position-dependent friction (amplitude, periods, phase), each (2,)
+    zero_residual: np.ndarray | None = None  # (2 signals, 2 joints): what the session's zeroing left [N m]
 
     @property
     def any_dynamic(self) -> bool:
@@ -293,26 +399,123 @@ class RunEffects:
     def describe(self) -> dict[str, Any]:
         d: dict[str, Any] = {}
         if self.payload is not None:
-            d["payload"] = {"mass": float(self.payload[0]), "distance": float(self.payload[1])}
+            d["payload_events"] = self.payload.describe()
+        if self.zero_residual is not None:
+            d["zero_residual"] = {"tau_J": self.zero_residual[0].tolist(), "tau_m": self.zero_residual[1].tolist()}
         if self.dropped is not None:
             d["dropped_samples"] = int(self.dropped.sum())
         return d
 
 
-def level_switch_schedule(rng: np.random.Generator, level: int, duration: float, interval: float,
+def level_switch_schedule(rng: np.random.Generator, level: int, duration: float, interval: Sequence[float],
                           hold: Sequence[float], n_levels: int = 4) -> list[tuple[float, tuple[int, int]]]:
-    """Switches from ``level`` to an adjacent level (held ``hold`` s) about every ``interval`` s, and back."""
+    """Switches from ``level`` to an adjacent level, held ``hold`` s, then back, once per ``interval`` s.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    level : int
+        The run's level (1..n_levels).
+    duration : float
+        The run's length [s]; no switch ends later than 0.5 s before it.
+    interval : (float, float)
+        The time from one switch away to the next is uniform in this range [s];
+        the first falls at a uniform phase of such an interval.
+    hold : (float, float)
+        How long the adjacent level is held, uniform [s].
+
+    Returns
+    -------
+    list of (t, (l1, l2))
+        The schedule of `vsadyn.sim.Scenario` (first entry at t = 0).
+    """
+    lo, hi = float(interval[0]), float(interval[1])
+    if not 0 < lo <= hi:
+        raise ConfigError(f"engagement_play.interval: expected 0 < low <= high [s], got {list(interval)}")
     sched: list[tuple[float, tuple[int, int]]] = [(0.0, (level, level))]
-    t = 0.0
     adj = [lv for lv in (level - 1, level + 1) if 1 <= lv <= n_levels]
+    t = float(rng.uniform()) * float(rng.uniform(lo, hi))
     while True:
-        t += float(rng.exponential(interval))
         h = float(rng.uniform(hold[0], hold[1]))
         if t + h >= duration - 0.5:
             return sched
         new = int(adj[int(rng.integers(len(adj)))])
-        sched += [(round(t, 3), (new, new)), (round(t + h, 3), (level, level))]
-        t += h
+        if t > 0.0:
+            sched += [(round(t, 3), (new, new)), (round(t + h, 3), (level, level))]
+        t += float(rng.uniform(lo, hi))
+
+
+def rest_runs(rest: np.ndarray, min_len: int) -> list[tuple[int, int]]:
+    """The maximal runs ``start:stop`` of True in ``rest`` (bool (N,)) at least ``min_len`` samples long."""
+    r = np.concatenate([[False], np.asarray(rest, dtype=bool), [False]])
+    edges = np.flatnonzero(r[1:] != r[:-1])
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_len]
+
+
+def payload_schedule(rng: np.random.Generator, cfg: Mapping[str, Any], t: np.ndarray, duration: float, l2: float,
+                     rest: np.ndarray | None = None) -> PayloadSchedule:
+    """The payloads of one run on its grid ``t`` [s] (section ``effects.payload``, see the module docstring).
+
+    Declared: an object held from the start with probability ``held``; then a
+    release or a grasp about once per ``interval`` s (uniform, the first at a
+    uniform phase), each moved to the middle of the next rest of the motion
+    (``rest``, bool (N,), True where the reference stands still; 20 ms at
+    least) and none later than 0.5 s before the end. Each grasped object:
+    mass uniform in ``mass`` x scale, centre of mass at a uniform fraction
+    ``point`` of ``l2`` [m] along link 2; its declaration off by a share
+    uniform in ``mass_error`` (random sign) and by a distance uniform in
+    ``com_error`` [m] in a uniform direction of the arm's plane. A release
+    declares and carries nothing. Undeclared: one object from the start, declared
+    as none (the draws of the undeclared payload as they always were).
+    """
+    pl = cfg["effects"]["payload"]
+    s = effect_scale(cfg, "payload")
+    none = Payload(0.0)
+
+    def draw() -> tuple[Payload, Payload]:
+        mass = s * float(rng.uniform(pl["mass"][0], pl["mass"][1]))
+        d = float(rng.uniform(pl["point"][0], pl["point"][1])) * l2
+        true = Payload(mass, (d, 0.0, 0.0))
+        if not pl["declared"]:
+            return true, none
+        err = float(rng.uniform(pl["mass_error"][0], pl["mass_error"][1])) * (1.0 if rng.uniform() < 0.5 else -1.0)
+        dc = float(rng.uniform(pl["com_error"][0], pl["com_error"][1]))
+        phi = float(rng.uniform(0.0, 2.0 * np.pi))
+        return true, Payload(mass * (1.0 + err), (d + dc * math.cos(phi), dc * math.sin(phi), 0.0))
+
+    if not pl["declared"]:
+        true, decl = draw()
+        return PayloadSchedule([-math.inf], ["start"], [true], [decl])
+    held = float(pl["held"])
+    if not 0.0 <= held <= 1.0:
+        raise ConfigError(f"effects.payload.held: expected a probability in [0, 1], got {held}")
+    lo, hi = float(pl["interval"][0]), float(pl["interval"][1])
+    if not 0 < lo <= hi:
+        raise ConfigError(f"effects.payload.interval: expected 0 < low <= high [s], got {pl['interval']}")
+    holding = bool(rng.uniform() < held)
+    true, decl = draw() if holding else (none, none)
+    out = PayloadSchedule([-math.inf], ["start"], [true], [decl])
+    runs = [] if rest is None else rest_runs(rest, 20)
+    mids = np.array([t[(a + b - 1) // 2] for a, b in runs])
+    te = float(rng.uniform()) * float(rng.uniform(lo, hi))
+    last = 0.0
+    while te < duration - 0.5:
+        at = te
+        if mids.size:
+            later = mids[mids >= te]
+            at = float(later[0]) if later.size else te
+        if at >= duration - 0.5:
+            break
+        if at > last:  # two events never share a rest
+            holding = not holding
+            true, decl = draw() if holding else (none, none)
+            out.times.append(at)
+            out.kinds.append("grasp" if holding else "release")
+            out.true.append(true)
+            out.declared.append(decl)
+            last = at
+        te = max(te, at) + float(rng.uniform(lo, hi))
+    return out
 
 
 def coloured_noise(rng: np.random.Generator, n: int, std: Any, tc: float, fs: float) -> np.ndarray:
@@ -325,10 +528,36 @@ def coloured_noise(rng: np.random.Generator, n: int, std: Any, tc: float, fs: fl
     return x * std
 
 
-def offset_drift(size: Any, t_session: np.ndarray, time: float) -> np.ndarray:
-    """The offset ``size min(t_s / time, 1)`` at session times ``t_session``, shape (N, len(size))."""
-    frac = np.clip(np.asarray(t_session, dtype=np.float64) / float(time), 0.0, 1.0)
-    return frac[:, None] * np.asarray(size, dtype=np.float64)[None, :]
+def thermal_state(t_session: Any, time_constant: float) -> np.ndarray:
+    """The joints' thermal state ``w = 1 - exp(-t_s / T)`` (0 cold, 1 warm) at session times ``t_session`` [s].
+
+    The one clock of the temperature effects: the motor friction
+    (``thermal_friction``) and the sensor offsets (``offset_drift``) both follow
+    it, with ``T`` = ``effects.thermal_friction.time_constant``; times before
+    the cold start count as 0.
+    """
+    T = float(time_constant)
+    if not T > 0:
+        raise ConfigError(f"effects.thermal_friction.time_constant: expected > 0 [s], got {T}")
+    return 1.0 - np.exp(-np.maximum(np.asarray(t_session, dtype=np.float64), 0.0) / T)
+
+
+def offset_drift(size: Any, t_session: np.ndarray, time_constant: float, zeroed_at: float = 0.0) -> np.ndarray:
+    """The offset's drift ``size (w(t_s) - w(zeroed_at))`` since a zeroing, shape (N, len(size)).
+
+    Parameters
+    ----------
+    size : array_like, shape (nj,)
+        The drift from a cold (w = 0) to a warm (w = 1) joint [N m].
+    t_session : ndarray, shape (N,)
+        Session clock [s].
+    time_constant : float
+        ``T`` of `thermal_state` [s].
+    zeroed_at : float
+        When the sensors were zeroed on the same clock [s] (the session's start).
+    """
+    w = thermal_state(t_session, time_constant) - thermal_state(float(zeroed_at), time_constant)
+    return np.asarray(w)[:, None] * np.asarray(size, dtype=np.float64)[None, :]
 
 
 def forward_fill(a: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -345,8 +574,31 @@ def smoothstep(s: np.ndarray) -> np.ndarray:
 
 
 def prepare_run_effects(cfg: Mapping[str, Any], rng_seed: np.random.SeedSequence, t: np.ndarray,
-                        session_time: float, switch_times: Sequence[float], l2: float) -> RunEffects:
-    """The per-sample effects of one run on its grid ``t`` (recording time, warm-up negative)."""
+                        session_time: float, switch_times: Sequence[float], l2: float,
+                        rest: np.ndarray | None = None,
+                        session_seed: np.random.SeedSequence | None = None) -> RunEffects:
+    """The per-sample effects of one run on its grid ``t`` (recording time, warm-up negative).
+
+    Parameters
+    ----------
+    cfg : mapping
+        The run's world (a full configuration).
+    rng_seed : numpy.random.SeedSequence
+        The run's own stream of effect draws.
+    t : ndarray, shape (N + 1,)
+        The run's grid [s].
+    session_time : float
+        The session clock at ``t = 0`` [s] (``session.start`` plus the run's place in its session).
+    switch_times : sequence of float
+        The run's level switches [s] (where the engagement play opens).
+    l2 : float
+        Length of link 2 [m] (where payloads sit).
+    rest : ndarray of bool, shape (N + 1,), optional
+        Where the motion's reference stands still (grasps and releases wait for it).
+    session_seed : numpy.random.SeedSequence, optional
+        The session's stream (what its zeroing leaves, the same for every run of the
+        session); the run's own stream where not given.
+    """
     e = cfg["effects"]
     fs = float(cfg["controller"]["rate"])
     n = t.size
@@ -359,11 +611,11 @@ def prepare_run_effects(cfg: Mapping[str, Any], rng_seed: np.random.SeedSequence
     if s > 0:
         out.position = (s * np.asarray(e["position_friction"]["amplitude"]),
                          np.asarray(e["position_friction"]["periods"]), np.asarray(e["position_friction"]["phase"]))
+    T_th = float(e["thermal_friction"]["time_constant"])
     s = effect_scale(cfg, "thermal_friction")
     if s > 0:
         th = e["thermal_friction"]
-        fac = fac * np.clip(1.0 - s * float(th["drop"]) * (1.0 - np.exp(-np.maximum(ts, 0.0)
-                                                                        / float(th["time_constant"]))), 0.05, None)[:, None]
+        fac = fac * np.clip(1.0 - s * float(th["drop"]) * thermal_state(ts, T_th), 0.05, None)[:, None]
         on = True
     if on:
         out.friction_factor = fac
@@ -399,7 +651,12 @@ def prepare_run_effects(cfg: Mapping[str, Any], rng_seed: np.random.SeedSequence
     s = effect_scale(cfg, "offset_drift")
     if s > 0:
         od = e["offset_drift"]
-        out.offsets = (s * offset_drift(od["tau_J"], ts, od["time"]), s * offset_drift(od["tau_m"], ts, od["time"]))
+        start = float(cfg["session"]["start"])  # the session's zeroing
+        sess = rng_seed.spawn(1)[0] if session_seed is None else session_seed
+        res = float(od["zero_residual"]) * np.random.default_rng(sess).standard_normal((2, 2))
+        out.zero_residual = s * res
+        out.offsets = (s * (res[0][None, :] + offset_drift(od["tau_J"], ts, T_th, start)),
+                       s * (res[1][None, :] + offset_drift(od["tau_m"], ts, T_th, start)))
     s = effect_scale(cfg, "coloured_noise")
     if s > 0:
         cn = e["coloured_noise"]
@@ -408,7 +665,5 @@ def prepare_run_effects(cfg: Mapping[str, Any], rng_seed: np.random.SeedSequence
                         s * coloured_noise(r_noise, n, cn["tau_m"], tc, fs))
     s = effect_scale(cfg, "payload")
     if s > 0:
-        pl = e["payload"]
-        mass = s * float(r_load.uniform(pl["mass"][0], pl["mass"][1]))
-        out.payload = (mass, float(r_load.uniform(pl["point"][0], pl["point"][1])) * l2)
+        out.payload = payload_schedule(r_load, cfg, t, float(t[-1]), l2, rest)
     return out

@@ -29,7 +29,9 @@ Calibration and operation (`vsadyn.sim.effects`): given an ``operation``
 configuration, the test splits are simulated in that world and every other
 split in ``config`` (the calibration world), so identification, training and
 tuning never see the operation world. Each world's recordings follow one
-another on its session clock (``Scenario.session_time``), in file order.
+another on its session clock (``Scenario.session_time``), in file order, and
+share the session's own draws (``Scenario.session_seed``, e.g. what the
+offsets' zeroing at the session's start leaves).
 
 Every recording draws from ``SeedSequence((seed, split index, level, k))``, so a
 file does not depend on which other files are generated with it, nor on the
@@ -63,6 +65,8 @@ __all__ = ["PROTOCOLS", "TEST_SPLITS", "generate_dataset", "protocol_scenarios"]
 
 #: the splits simulated in the operation world when one is given
 TEST_SPLITS = ("test_collision", "test_free")
+#: the sessions of a protocol; each draws its own (``Scenario.session_seed``: the dataset seed and its index here)
+SESSIONS = ("calibration", "operation")
 
 #: split -> list of (level, [(duration [s], collision links or None for collision-free), ...], kind)
 PROTOCOLS: dict[str, list[tuple[str, int, list[tuple[float, tuple | None]], str]]] = {
@@ -150,7 +154,7 @@ def protocol_scenarios(
                     name=name, duration=d_chunk, seed=sseed, levels=(level, level), reference=ref,
                     collisions="random" if links is not None else [],
                     collision_links=tuple(links) if links is not None else (0, 1), meta=meta,
-                    session_time=clock[session],
+                    session_time=clock[session], session_seed=(int(seed), SESSIONS.index(session)),
                 )
                 clock[session] += d_chunk
                 if splits is None or split in splits:

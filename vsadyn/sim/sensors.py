@@ -10,9 +10,14 @@ else models a sensor.
 
       v_k = v_{k-1} + alpha ((x_k - x_{k-1}) fs - v_{k-1}),   alpha = 1 - exp(-2 pi f_c / fs)
 
-- Joint torque as the robot reports it: ``tau_J = K_nominal(level) (theta_meas - q_meas)``
+- Joint torque as the robot reports it: ``tau_J = K_nominal(t) (theta_meas - q_meas)``
   plus white noise of std ``tau_J_noise`` (so a spring-stiffness error of the
-  plant appears as a torque error, as on the real robot).
+  plant appears as a torque error, as on the real robot). ``K_nominal(t)`` is
+  the data sheet's stiffness of the current level and, through a level switch,
+  the same smooth blend from the old to the new level's value over the switch
+  time as the spring's own stiffness (`vsadyn.sim.simulator.stiffness_track`):
+  the sensor reports the torque the engaging spring carries, never the new
+  level's stiffness times a deflection the old spring still holds.
 - Motor torque from current: the commanded torque plus white noise of std ``tau_m_noise``.
 """
 
@@ -85,9 +90,11 @@ def velocity_estimate(x: np.ndarray, fs: float, cutoff: float, v0: Any = 0.0) ->
 def reported_joint_torque(theta: np.ndarray, q: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
     """The joint torque a DVSA reports, ``K_reported (theta_meas - q_meas)`` [N m], before noise.
 
-    ``stiffness`` is the data-sheet stiffness of the current level per sample
-    and joint (shape of ``theta``): the robot does not know its springs' true
-    stiffness, so a stiffness error of the plant shows up as a torque error.
+    ``stiffness`` is the data-sheet stiffness per sample and joint (shape of
+    ``theta``) [N m/rad]: the current level's, blended through a level switch as
+    the spring's engagement blends it (see the module docstring). The robot
+    does not know its springs' true stiffness, so a stiffness error of the
+    plant shows up as a torque error.
     """
     return stiffness * (theta - q)
 

@@ -8,7 +8,11 @@ Plant (link-referred, per joint)::
 
 ``K(t)`` follows the scenario's stiffness schedule: after a level change the
 spring stiffness blends smoothly (smoothstep) from the old to the new value over
-the model's ``switch_time``. The link dynamics are the closed form of
+the model's ``switch_time``; the robot's torque report follows the same blend
+of its data-sheet stiffness (`vsadyn.sim.sensors.reported_joint_torque`). A
+payload (`vsadyn.sim.effects`) is part of link 2 from its grasp to its release:
+the link constants change at those events, and the controller's gravity and
+inertia feed-forward takes the declared payload from the same events. The link dynamics are the closed form of
 `vsadyn.twolink` (equal to Pinocchio's), so many runs are integrated at once:
 the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
 advanced by fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`) at ``sim.rate``
@@ -34,13 +38,14 @@ import numpy as np
 from .. import __version__, twolink
 from ..errors import ConfigError, DimensionError, StiffnessLevelError
 from ..model import ArmModel, Friction, friction_law
+from ..payload import Payload
 from ..recording import N_LEVELS, Recording, check_levels
 from .arm import nominal_arm, true_arm
 from .config import config_hash, full_config
 from .contact import Collision, collision_tracks, contact_torque, sample_collisions
 from .controller import GainScheduledPID
-from .effects import PlantEffects, RunEffects, dead_band, effect_scale, forward_fill, level_switch_schedule, \
-    prepare_run_effects, smoothstep
+from .effects import PayloadSchedule, PlantEffects, RunEffects, dead_band, effect_scale, forward_fill, \
+    level_switch_schedule, prepare_run_effects, smoothstep
 from .integrator import rk4_step
 from .motion import Reference, point_to_point_reference
 from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
@@ -82,6 +87,15 @@ class Scenario:
     session_time : float
         When the run starts in its session [s], counted from the session's ``session.start``
         (the clock that drives the temperature and offset drifts of `vsadyn.sim.effects`).
+    session_seed : int or sequence of int, optional
+        Entropy of the session's own draws (what the offsets' zeroing at the session's start
+        leaves), shared by every run of one session; None: the run's own seed (a run alone is
+        a session).
+    payload : vsadyn.Payload, optional
+        A true payload on link 2 (``link`` -1 or 1) for the whole run, in place of the world's
+        ``payload`` effect (e.g. `vsadyn.sim.payload_routine`).
+    declared_payload : vsadyn.Payload, optional
+        What the robot declares with ``payload`` (default: none).
     """
 
     name: str
@@ -94,8 +108,18 @@ class Scenario:
     noise: bool = True
     meta: dict = field(default_factory=dict)
     session_time: float = 0.0
+    session_seed: Any = None
+    payload: Payload | None = None
+    declared_payload: Payload | None = None
 
     def __post_init__(self) -> None:
+        for name in ("payload", "declared_payload"):
+            p = getattr(self, name)
+            if p is not None and (not isinstance(p, Payload) or p.link not in (-1, 1)):
+                raise ConfigError(f"scenario {self.name!r} {name}: expected a vsadyn.Payload on link 2 (link -1 or "
+                                  f"1), got {p!r}")
+        if self.declared_payload is not None and self.payload is None:
+            raise ConfigError(f"scenario {self.name!r}: declared_payload needs the true payload (payload)")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ConfigError(f"scenario {self.name!r}: duration expected > 0 s, got {self.duration!r}")
         lv = self.levels
@@ -137,6 +161,14 @@ class Scenario:
         ent = [int(v) for v in s] if isinstance(s, (tuple, list)) else int(s)
         return np.random.SeedSequence(ent)
 
+    def session_seed_sequence(self) -> np.random.SeedSequence | None:
+        """The session's ``SeedSequence`` (None without ``session_seed``)."""
+        s = self.session_seed
+        if s is None:
+            return None
+        ent = [int(v) for v in s] if isinstance(s, (tuple, list)) else int(s)
+        return np.random.SeedSequence(ent)
+
     def describe(self) -> dict[str, Any]:
         """JSON-serialisable summary (for ``meta``)."""
         return {
@@ -149,6 +181,8 @@ class Scenario:
             "collision_links": list(self.collision_links),
             "noise": bool(self.noise),
             "session_time": float(self.session_time),
+            **({} if self.payload is None else {"payload": self.payload.to_dict()}),
+            **({} if self.declared_payload is None else {"declared_payload": self.declared_payload.to_dict()}),
         }
 
 
@@ -218,15 +252,8 @@ class PlantDynamics:
     def __init__(self, plant: ArmModel, friction: bool = True, hold: Sequence[bool] | None = None,
                  effects: PlantEffects | None = None, links: Sequence[ArmModel] | None = None) -> None:
         self.p = twolink.TwoLinkParams.from_model(plant)
-        consts = self.link_constants(plant)
-        if links is not None:
-            per = [self.link_constants(m) for m in links]
-            consts = {k: (per[0][k] if all(c[k] == per[0][k] for c in per) else np.array([c[k] for c in per]))
-                      for k in self._LINK_CONSTANTS}
-        for k in self._LINK_CONSTANTS:
-            setattr(self, k, consts[k])
-        # which of the terms that vanish for the shipped arm are present (checked once, not per call)
-        self._beta, self._g1s, self._g2s, self._ay = (bool(np.any(consts[k])) for k in ("beta", "G1s", "G2s", "ay"))
+        self._constants_cache: dict[int, tuple[ArmModel, dict[str, float]]] = {}
+        self.set_links([plant] if links is None else links)
         self.effects = effects
         self.band: np.ndarray | None = None
         self.factor: np.ndarray | None = None
@@ -243,6 +270,26 @@ class PlantDynamics:
         self.hold = None if hold is None else np.asarray(hold, dtype=bool)
         if self.hold is not None and self.hold.shape != (4,):
             raise DimensionError(f"hold: expected 4 flags (link1, link2, motor1, motor2), got {self.hold.shape}")
+
+    def set_links(self, links: Sequence[ArmModel]) -> None:
+        """Set the rigid-body constants from one link model per run (one model: every run's).
+
+        A constant that is the same for every run stays a scalar; the runs of a
+        batch may change their links between control periods (a payload grasped
+        or released).
+        """
+        per = []
+        for m in links:
+            hit = self._constants_cache.get(id(m))
+            if hit is None or hit[0] is not m:  # the model is kept with its constants, so its id stays its own
+                hit = self._constants_cache[id(m)] = (m, self.link_constants(m))
+            per.append(hit[1])
+        consts = {k: (per[0][k] if all(c[k] == per[0][k] for c in per) else np.array([c[k] for c in per]))
+                  for k in self._LINK_CONSTANTS}
+        for k in self._LINK_CONSTANTS:
+            setattr(self, k, consts[k])
+        # which of the terms that vanish for the shipped arm are present (checked once, not per call)
+        self._beta, self._g1s, self._g2s, self._ay = (bool(np.any(consts[k])) for k in ("beta", "G1s", "G2s", "ay"))
 
     def step_friction(self, factor: np.ndarray | float, tau_J: np.ndarray | None) -> tuple:
         """The (Coulomb, viscous, Stribeck) coefficients of one control period, each (2 sides, 2, B).
@@ -449,17 +496,30 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
     else:
         q_r, dq_r, ddq_r = sc.reference.sample(t)
     schedule = sc.schedule
-    if (effect_scale(cfg, "engagement_play") > 0 and cfg["session"]["operation"] and len(schedule) == 1
-            and schedule[0][1][0] == schedule[0][1][1]):  # the operation session switches levels during motion
-        ep = cfg["effects"]["engagement_play"]
+    ep = cfg["effects"]["engagement_play"]
+    if (effect_scale(cfg, "engagement_play") > 0 and (cfg["session"]["operation"] or ep["calibration"])
+            and len(schedule) == 1 and schedule[0][1][0] == schedule[0][1][1]):  # switches during motion
         schedule = level_switch_schedule(np.random.default_rng(s_switch), schedule[0][1][0], sc.duration,
-                                         float(ep["interval"]), ep["hold"], N_LEVELS)
+                                         ep["interval"], ep["hold"], N_LEVELS)
     levels, K = stiffness_track(schedule, plant.stiffness_table, t, float(plant.switch_time))
-    fx = prepare_run_effects(cfg, s_run, t, float(cfg["session"]["start"]) + float(sc.session_time), [ts for ts, _ in schedule[1:]], l2)
+    # what the robot's torque report multiplies the deflection with: its data sheet's stiffness, blended
+    # through a switch as the spring engages (`vsadyn.sim.sensors.reported_joint_torque`)
+    _, K_rep = stiffness_track(schedule, nominal.stiffness_table, t, float(nominal.switch_time))
+    rest = np.all(dq_r == 0.0, axis=1) & np.all(ddq_r == 0.0, axis=1)
+    fx = prepare_run_effects(cfg, s_run, t, float(cfg["session"]["start"]) + float(sc.session_time),
+                             [ts for ts, _ in schedule[1:]], l2, rest=rest, session_seed=sc.session_seed_sequence())
+    if sc.payload is not None:  # the scenario's own payload, in place of the world's
+        fx.payload = PayloadSchedule([-np.inf], ["start"], [sc.payload], [sc.declared_payload or Payload(0.0)])
+    segments = [(0, plant)]  # (first grid sample, link model) of each stretch of one payload
+    plan_models: list[tuple[int, int, ArmModel]] = []  # the stretches the controller plans with a declared payload
     if fx.payload is not None:
-        from .arm import with_payload
-
-        plant = with_payload(plant, *fx.payload)
+        idx = fx.payload.index(t)
+        starts = [0] + (np.flatnonzero(idx[1:] != idx[:-1]) + 1).tolist()
+        stops = starts[1:] + [t.size]
+        segments = [(a, plant.with_payload(fx.payload.true[idx[a]])) for a in starts]
+        plan_models = [(a, b, nominal.with_payload(fx.payload.declared[idx[a]])) for a, b in zip(starts, stops)
+                       if fx.payload.declared[idx[a]].mass > 0]
+        plant = segments[0][1]
     if not cfg["sim"]["contacts"]:
         cols: list[Collision] = []
     elif isinstance(sc.collisions, str):
@@ -469,12 +529,16 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
         cols = list(sc.collisions)
     tracks = collision_tracks(cols, t)
     theta_d, tau_ff = ctrl.plan(q_r, ddq_r, levels)
+    for a, b, m in plan_models:  # the controller compensates the payload the robot declares
+        theta_d[a:b], tau_ff[a:b] = ctrl.plan(q_r[a:b], ddq_r[a:b], levels[a:b],
+                                              params=twolink.TwoLinkParams.from_model(m))
     p_true = twolink.TwoLinkParams.from_model(plant)
     q0, dq0 = q_r[0], dq_r[0]
     th0 = q0 + twolink.gravity(p_true, q0) / K[0]
     return dict(scenario=sc, n_w=n_w, n=n, N=N, t=t, q_r=q_r, dq_r=dq_r, ddq_r=ddq_r, levels=levels, K=K,
                 collisions=cols, tracks=tracks, theta_d=theta_d, tau_ff=tau_ff,
-                x0=np.stack([q0, th0, dq0, dq0]), noise_seed=s_noise, effects=fx, plant=plant, schedule=schedule)
+                x0=np.stack([q0, th0, dq0, dq0]), noise_seed=s_noise, effects=fx, plant=plant, schedule=schedule,
+                K_rep=K_rep, segments=segments)
 
 
 def _stack(preps: list[dict], key: str, N: int, pad: str) -> np.ndarray:
@@ -521,6 +585,16 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     dyn = PlantDynamics(plant, friction=bool(cfg["sim"]["friction"]),
                         effects=PlantEffects.stack([PlantEffects.from_config(p.get("cfg", cfg)) for p in preps]),
                         links=links)
+    # the control periods at which some run's links change (a payload grasped or released) and its new links
+    link_changes: dict[int, list[ArmModel]] = {}
+    if links is not None:
+        cur = list(links)
+        for k in sorted({a for p in preps for a, _ in p["segments"][1:]}):
+            for j, p in enumerate(preps):
+                for a, m in p["segments"][1:]:
+                    if a == k:
+                        cur[j] = m
+            link_changes[k] = list(cur)
 
     def per_run(attr: str, fill: float) -> np.ndarray | None:  # a per-run effect array stacked to (N + 1, ..., B)
         if all(getattr(fx, attr) is None for fx in fxs):
@@ -615,7 +689,9 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
             dJ = x[1] - x[0] if band is None else dead_band(x[1] - x[0], band[k])
             dyn.factor = dyn.step_friction(fac, K0 * dJ if load else None)
         if cable:
-            dyn.link_extra = dyn.effects.link_torque(x[0])  # the cable's torque, held over the period
+            dyn.link_extra = dyn.effects.link_torque(x[0], x[2])  # the cable's torque, held over the period
+        if k in link_changes:
+            dyn.set_links(link_changes[k])
         for i in range(nsub):  # the motor torque held, the stiffness and the contact force at t, t + h/2, t + h
             Ks = (K0, K0, K0) if Kp is None else (Kp[3 * i], Kp[3 * i + 1], Kp[3 * i + 2])
             x = rk4_step(f, x, h, ((tau, Ks[0], Fp[3 * i], sk, lk), (tau, Ks[1], Fp[3 * i + 1], sk, lk),
@@ -634,7 +710,7 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     q_true = take("Q")
     q_m, th_m = take("QM").copy(), take("THM").copy()  # the readings the controller saw
     levels = prep["levels"][a:b]
-    tau_J = reported_joint_torque(th_m, q_m, nominal.stiffness(levels))
+    tau_J = reported_joint_torque(th_m, q_m, prep["K_rep"][a:b])
     tau_m = take("TAU").copy()
     if sc.noise:
         rng = np.random.default_rng(prep["noise_seed"])  # one stream: the joint torque's noise, then the current's
@@ -680,9 +756,15 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     active = {k: v["scale"] for k, v in cfg["effects"].items() if float(v["scale"]) > 0}
     if active or cfg["session"]["operation"]:
         meta["world"] = {"effects": active, "session": dict(cfg["session"]), **fx.describe()}
+        if sc.session_seed is not None:
+            meta["world"]["session_seed"] = _json_seed(sc.session_seed)
         if len(prep["schedule"]) > 1:
             meta["world"]["level_switches"] = [[t, list(p)] for t, p in prep["schedule"][1:]]
     meta.update(sc.meta)
+    pay = {}
+    if fx.payload is not None:  # what the robot declares, and the truth, per sample
+        m, c, mt, ct = fx.payload.arrays(prep["t"][a:b])
+        pay = dict(payload_mass=m, payload_com=c, payload_mass_true=mt, payload_com_true=ct)
     return Recording(
         t=t_rec,
         valid=valid,
@@ -705,7 +787,13 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
         dq_true=take("DQ").copy(),
         meta=meta,
         fs=fs,
+        **pay,
     )
+
+
+def _json_seed(seed: Any) -> Any:
+    """A seed as JSON (an int, or a list of ints)."""
+    return [int(v) for v in seed] if isinstance(seed, (tuple, list)) else int(seed)
 
 
 def _batch_job(payload: dict) -> list:
