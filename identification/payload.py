@@ -14,7 +14,13 @@ and first moment ``phi = (m, m c_x, m c_y, m c_z)``::
 ``Y_p`` are the four columns of Pinocchio's joint torque regressor at rest
 (``q' = q'' = 0``) that belong to the payload's link: the mass and first
 moment of that link's body. Least squares over the poses gives ``phi``, and
-``c = (m c) / m``. A component no pose excites (``m c_z`` of a planar arm
+``c = (m c) / m``.
+
+**Tare.** Given the same routine run without the payload (``tare``), its
+torques at the same poses take the place of the model's ``g(q)``: whatever
+the model misses and the payload does not change (a cable's pull, sensor
+offsets, the model's own gravity error) then cancels, and the model is needed
+only for its kinematics (``Y_p``). A component no pose excites (``m c_z`` of a planar arm
 moving in its own plane: gravity never acts along the joint axes) is not
 identifiable: it is set to 0 and named in `PayloadFit.unidentified`.
 
@@ -245,6 +251,7 @@ def fit_payload(
     average_s: float = 1.0,
     v_tol: float = 1e-3,
     pose_tol: float = 0.01,
+    tare: Recording | Sequence[Recording] | None = None,
 ) -> PayloadFit:
     """Fit the payload on ``link`` from the static routine's recordings (see the module docstring).
 
@@ -258,6 +265,10 @@ def fit_payload(
         The link that carries the payload (0-based; -1 the last).
     torque, reported_stiffness, settle_s, average_s, v_tol, pose_tol
         See `static_poses`.
+    tare : Recording or sequence of Recording, optional
+        The same routine without the payload: its torque at each pose replaces
+        the model's gravity (see the module docstring). Every pose of the
+        loaded run must be among the tare's (within ``pose_tol``).
 
     Returns
     -------
@@ -267,6 +278,8 @@ def fit_payload(
     ------
     RankDeficientError
         The poses do not excite the payload's mass and first moment (too few, or too alike).
+    TrainingDataError
+        A pose of the loaded run that the tare does not have.
     """
     arm = ArmModel.from_pinocchio(model)
     poses = static_poses(recordings, arm, torque=torque, reported_stiffness=reported_stiffness, settle_s=settle_s,
@@ -277,11 +290,23 @@ def fit_payload(
     j = Payload(0.0, link=link).joint_index(int(arm.pin_model.njoints) - 1)
     data = arm.create_data()
     zero = np.zeros(arm.nv)
+    empty = None
+    if tare is not None:
+        empty = static_poses(tare, arm, torque=torque, reported_stiffness=reported_stiffness, settle_s=settle_s,
+                             average_s=average_s, v_tol=v_tol, pose_tol=pose_tol)
     rows, ys = [], []
     for q, tau in zip(poses.q, poses.tau):
         Y = pin.computeJointTorqueRegressor(arm.pin_model, data, q, zero, zero)
         rows.append(Y[:, 10 * j: 10 * j + 4])
-        ys.append(tau - arm.gravity(q))
+        if empty is None:
+            ys.append(tau - arm.gravity(q))
+            continue
+        d = np.max(np.abs(empty.q - q), axis=1)
+        i = int(np.argmin(d))
+        if d[i] >= pose_tol:
+            raise TrainingDataError(f"fit_payload: the tare has no pose within pose_tol = {pose_tol:g} rad of "
+                                    f"{q.round(4).tolist()}; expected the same routine without the payload")
+        ys.append(tau - empty.tau[i])
     W = np.concatenate(rows)
     y = np.concatenate(ys)
     norms = np.linalg.norm(W, axis=0)
@@ -300,7 +325,7 @@ def fit_payload(
                       unidentified=tuple(n for n, k in zip(PAYLOAD_COMPONENTS, keep) if not k),
                       residual_rms=np.sqrt(np.mean(r * r, axis=0)), poses=poses,
                       info={"condition_number": float(res.condition_number), "n_equations": int(W.shape[0]),
-                            "torque": torque})
+                            "torque": torque, "tare": tare is not None})
 
 
 def identify_payload(
@@ -319,7 +344,7 @@ def identify_payload(
         The arm without payload.
     **options
         ``link``, ``torque``, ``reported_stiffness``, ``settle_s``, ``average_s``,
-        ``v_tol``, ``pose_tol`` (`fit_payload`).
+        ``v_tol``, ``pose_tol``, ``tare`` (`fit_payload`).
 
     Returns
     -------

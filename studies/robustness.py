@@ -24,7 +24,7 @@ what each of those effects costs each detector, one effect at a time.
    effect's default magnitude unless ``--magnitudes`` says otherwise), the
    world ``operation_world(with_effects(calibration, {effect: magnitude}))``
    (`vsadyn.sim`: the operation session of that world: warm, its clock well
-   past the calibration, offsets drifted, level switches on), and one world
+   past the calibration, offsets re-zeroed at its start, level switches on), and one world
    with every effect at once (``"all"``, always at magnitude 1). A scenario's
    ``"operation"`` part replaces the calibration world as the start of every
    operation world. Each world simulates the test splits (collisions and free

@@ -23,7 +23,7 @@ from observers import (AdaptiveResidualDetector, BiasKalmanDetector, KalmanObser
                        MomentumObserverDetector, ObserverInputs)
 from vsadyn import ArmModel, Payload, Recording, check_detector, payload_runs
 from vsadyn.checks import SKIPPED_NO_SAVE
-from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, SignalError
+from vsadyn.errors import ConfigError, DataFileError, DimensionError, NonFiniteError, SignalError, TrainingDataError
 from vsadyn.sim import (Scenario, default_config, merge_config, nominal_arm, operation_world, payload_routine,
                         simulate, true_arm, with_effects)
 
@@ -264,22 +264,37 @@ def test_the_observer_detectors_pass_the_conformance_suite_on_declared_payloads(
 def test_identify_payload_recovers_the_simulators_true_payload():
     true = Payload(0.8, (0.19, 0.012, 0.0))
     poses = np.array([[1.2, -1.3], [1.57, 1.0], [2.0, -1.5], [2.0, 0.3]])
-    sc = payload_routine(true, poses=poses, seed=4, move_s=0.6, hold_s=1.6)
-    rec = simulate([sc], config=merge_config(default_config(), {"sim": {"n_batches": 1, "n_workers": 1}}),
-                   n_workers=1)[0]
+    ideal = merge_config(default_config(), {"sim": {"n_batches": 1, "n_workers": 1}})
+    cable = with_effects(ideal, {"cable_torque": 1.0})  # a static torque the arm's model does not have
+    kw = dict(poses=poses, move_s=0.6, hold_s=1.6)
+    rec, rec_c, tare_c = simulate([payload_routine(true, seed=4, **kw), payload_routine(true, seed=5, **kw),
+                                   payload_routine(Payload(0.0), seed=6, name="tare", **kw)],
+                                  config=ideal, run_configs=[ideal, cable, cable], n_workers=1)
     assert np.all(rec.payload_mass == 0.0) and np.all(rec.payload_mass_true == 0.8)  # nothing declared meanwhile
     nominal = nominal_arm()
-    fit = fit_payload(rec, true_arm(), reported_stiffness=nominal.stiffness_table)
+    plant = true_arm()
+    opts = {"reported_stiffness": nominal.stiffness_table}
+    fit = fit_payload(rec, plant, **opts)
     assert fit.poses.n_poses == 4 and np.all(fit.poses.n_windows == 2)  # every pose reached from both sides
     assert fit.unidentified == ("m c_z",)  # gravity never acts along a planar arm's joint axes
-    p = identify_payload(rec, true_arm(), reported_stiffness=nominal.stiffness_table)
+
+    def errors(p: Payload) -> tuple[float, float]:
+        return abs(p.mass - true.mass) / true.mass, float(np.linalg.norm(np.subtract(p.com, true.com)))
+
+    p = identify_payload(rec, plant, **opts)
     assert p == fit.payload and p.link == -1
-    mass_err = abs(p.mass - true.mass) / true.mass
-    com_err = float(np.linalg.norm(np.subtract(p.com, true.com)))
+    mass_err, com_err = errors(p)
     assert mass_err < GOAL_MASS / 5 and com_err < GOAL_COM / 5, (mass_err, com_err)
-    # the model the routine subtracts matters: the nominal CAD model's own gravity error enters the estimate
-    rough = identify_payload(rec, nominal, reported_stiffness=nominal.stiffness_table)
-    assert np.linalg.norm(np.subtract(rough.com, true.com)) > com_err
+    # a cable's pull that the model lacks enters the estimate (its stiffness about the rest pose mimics a mass
+    # on joint 1's lever) ...
+    m_c, c_c = errors(identify_payload(rec_c, plant, **opts))
+    assert m_c > GOAL_MASS
+    # ... and a tare, the same routine without the payload, cancels its pull (what is left is its hysteresis,
+    # which damps the arm's settling at a rate that the payload changes)
+    m_t, c_t = errors(identify_payload(rec_c, plant, tare=tare_c, **opts))
+    assert m_t < GOAL_MASS / 2 and m_t < m_c / 10 and c_t < c_c / 3, (m_t, c_t, m_c, c_c)
+    with pytest.raises(TrainingDataError, match="tare has no pose"):
+        fit_payload(rec, plant, tare=tare_c.slice(0, 8000), **opts)
 
 
 def test_identify_payload_on_a_plain_pinocchio_arm():

@@ -12,7 +12,9 @@ the model's ``switch_time``; the robot's torque report follows the same blend
 of its data-sheet stiffness (`vsadyn.sim.sensors.reported_joint_torque`). A
 payload (`vsadyn.sim.effects`) is part of link 2 from its grasp to its release:
 the link constants change at those events, and the controller's gravity and
-inertia feed-forward takes the declared payload from the same events. The link dynamics are the closed form of
+inertia feed-forward takes the declared payload from the same events.
+
+The link dynamics are the closed form of
 `vsadyn.twolink` (equal to Pinocchio's), so many runs are integrated at once:
 the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
 advanced by fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`) at ``sim.rate``
