@@ -2,10 +2,14 @@
 
 Public API
 ----------
-- `LearnedDetector`, `HybridDetector`: detectors per the `vsadyn.detector` protocol.
+- `LearnedDetector`, `HybridDetector`: detectors per the `vsadyn.detector` protocol; their
+  ``score`` and ``stream`` run the incremental network of `learned.incremental`
+  (`build_incremental`, `IncrementalNetwork`: each layer's columns computed once and kept in
+  ring buffers; the stream equals ``score`` bit for bit).
 - `build_model`, `MODEL_NAMES`: the architecture registry (`learned.models`).
 - `WindowSpec`, `make_windows`, `MinMaxScaler`: causal windows and normalisation (`learned.windows`).
-- `train_model`: training as published (`learned.training`).
+- `train_model`: training as published (`learned.training`; ``threads=None`` chooses
+  `learned.training.default_threads`).
 - `TorqueEstimator`, `EstimatorStream`: a causal torque estimator trained on collision-free data
   (`learned.estimator`), whose prediction error a detector thresholds.
 - Files: ``save``/``load`` of every detector and estimator (torch checkpoints read with
@@ -32,6 +36,7 @@ from .export import (
     raw_windows,
 )
 from .hybrid import HybridDetector, momentum_observer
+from .incremental import IncrementalNetwork, build_incremental
 from .models import MODEL_NAMES, build_model, count_parameters
 from .training import train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows
@@ -51,6 +56,8 @@ __all__ = [
     "EstimatorStream",
     "HybridDetector",
     "momentum_observer",
+    "IncrementalNetwork",
+    "build_incremental",
     "MODEL_NAMES",
     "build_model",
     "count_parameters",

@@ -7,11 +7,18 @@
   one training example, labelled by ``label[k]``) and trains as published.
 - ``score(recording)``: collision probability per sample, shape (N,).
 - ``predict(recording)``: ``score > 0.5``.
-- ``stream()``: a `LearnedStream` whose ``step(sample)`` keeps a ring buffer of
-  the last ``span`` normalised samples and evaluates one window per sample.
+- ``stream()``: a `LearnedStream` whose ``step(sample)`` advances the network
+  incrementally (`learned.incremental`): each layer's columns are computed
+  once, at the first sample whose window holds them, and kept in ring
+  buffers, so a step costs about one new column per layer instead of the
+  whole window.
 
-Decisions at samples k < span - 1 use edge padding with the first sample (see
-`learned.windows`), identically in ``predict`` and ``step``.
+``score`` runs the same compiled step over the recording's rows, so the
+stream's probabilities equal ``score``'s bit for bit and its decisions
+``predict``'s. Decisions at samples k < span - 1 use edge padding with the
+first sample (see `learned.windows`), identically in ``predict`` and ``step``.
+``score_windows`` (ready-made windows) evaluates the network on each window in
+float32 (`learned.inference`); it agrees with ``score`` to float32 rounding.
 
 Checkpoints (`save`, `load`, `load_checkpoint`) hold the weights, the
 normalisation, the window, the channels and the detector's settings; they are
@@ -51,6 +58,7 @@ from vsadyn.errors import (
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
+from .incremental import build_incremental
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
 from .training import read_envelope, renamed_settings, seeded_model, torch_threads, train_model
@@ -90,7 +98,8 @@ class LearnedDetector(Detector):
     clip : bool
         Clip normalised inputs to [0, 1] (default False, see `learned.windows`).
     threads : int or None
-        Torch CPU threads for training and scoring (None: ``min(2, cpu_count)``).
+        Torch CPU threads for training and for `score_windows` (None:
+        `learned.training.default_threads`: half of the usable CPUs, 1 to 4).
     progress : bool
         tqdm progress bar while training.
     model_options : dict or None
@@ -98,7 +107,7 @@ class LearnedDetector(Detector):
     threshold : float
         Decision threshold on the probability (0.5).
     score_batch : int
-        Windows per chunk when scoring a long recording (memory bound).
+        Windows per chunk in `score_windows` (memory bound).
 
     Attributes (after fit)
     ----------------------
@@ -206,9 +215,15 @@ class LearnedDetector(Detector):
         raws = [self._checked_raw(r, spec) for r in recs]
         self.scaler_ = None if self.paper_faithful else MinMaxScaler(self.clip).fit(raws)
         first = spec.span - 1
-        X = np.concatenate([make_windows(self._normalised(r, a), spec, start=first) for r, a in zip(recs, raws)])
-        y = np.concatenate([r.label[first:] for r in recs]).astype(np.int64)
         nc = len(self.input_channels)
+        # every complete window, built once into one contiguous array (the training set)
+        X = np.empty((sum(a.shape[0] - first for a in raws), nj * nc, spec.n_points), dtype=np.float32)
+        at = 0
+        for r, a in zip(recs, raws):
+            m = a.shape[0] - first
+            make_windows(self._normalised(r, a), spec, start=first, out=X[at:at + m])
+            at += m
+        y = np.concatenate([r.label[first:] for r in recs]).astype(np.int64)
         opts = dict(self.model_options or {})
         net = seeded_model(lambda: build_model(self.model, nj, nc, spec.n_points, **opts), self.seed)
         self.history_ = train_model(net, X, y, epochs=self.epochs, batch_size=self.batch_size, lr=self.lr,
@@ -223,8 +238,15 @@ class LearnedDetector(Detector):
         """Hook for subclasses (the hybrid tunes its residual here)."""
 
     def _set_net(self, net: torch.nn.Module) -> None:
+        """Keep the trained module (eval mode) and its two inference forms (needs ``window_`` and ``scaler_``)."""
         self.net_ = net.eval()
         self._infer = make_inference(self.net_)
+        sc = self.scaler_
+        nj, nc = self.n_joints_, len(self.input_channels)
+        lo = np.zeros((nj, nc)) if sc is None else sc.lo_
+        scale = np.ones((nj, nc)) if sc is None else sc.scale_
+        self._incremental = build_incremental(self.net_, self.window_.spacing, lo, scale,
+                                              clip=bool(sc is not None and sc.clip))
 
     @property
     def n_parameters_(self) -> int:
@@ -248,15 +270,8 @@ class LearnedDetector(Detector):
         return self._score_windows(feats)
 
     def _score_windows(self, feats: np.ndarray) -> np.ndarray:
-        n = feats.shape[0]
-        out = np.empty(n, dtype=np.float64)
-        step = max(1, int(self.score_batch))
-        with torch_threads(self.threads), torch.inference_mode():
-            for a in range(0, n, step):
-                b = min(n, a + step)
-                x = torch.from_numpy(make_windows(feats, self.window_, a, b))
-                out[a:b] = self._infer.probability_batch(x).numpy()
-        return out
+        """Probabilities of every sample of normalised features (N, nj, nc): the stream's compiled step."""
+        return self._incremental.probability_batch(feats)
 
     def score_windows(self, windows: np.ndarray) -> np.ndarray:
         """Collision probability of ready-made normalised windows, shape (B, nj*nc, T) -> (B,)."""
@@ -268,8 +283,12 @@ class LearnedDetector(Detector):
         if not np.all(np.isfinite(w)):
             k = int(np.argmax(~np.isfinite(w).all(axis=(1, 2))))
             raise NonFiniteError(f"windows: expected finite values, got a non-finite value in window {k}")
+        out = np.empty(w.shape[0], dtype=np.float64)
+        step = max(1, int(self.score_batch))
         with torch_threads(self.threads), torch.inference_mode():
-            return self._infer.probability_batch(torch.from_numpy(w)).numpy().astype(np.float64)
+            for a in range(0, w.shape[0], step):
+                out[a:a + step] = self._infer.probability_batch(torch.from_numpy(w[a:a + step])).numpy()
+        return out
 
     @property
     def decision_threshold(self) -> float:
@@ -282,7 +301,7 @@ class LearnedDetector(Detector):
 
     # -------------------------------------------------------------- stream
     def stream(self) -> "LearnedStream":
-        """A fresh streaming form (ring buffer + one-window evaluation)."""
+        """A fresh streaming form (the incremental network of `learned.incremental`)."""
         self._check_streamable()
         return LearnedStream(self)
 
@@ -295,10 +314,12 @@ class LearnedDetector(Detector):
                 "the future; it has no streaming form (use paper_faithful=False)"
             )
 
-    def _sample_features(self, sample: Sample, state: Any) -> np.ndarray | None:
-        """Raw features of one sample, shape (nj, n_input_channels), or None if the sample lacks one."""
+    def _sample_features(self, sample: Sample, state: Any) -> tuple[np.ndarray, ...] | None:
+        """Raw features of one sample: one float64 array of shape (nj,) per input channel, or None if the
+        sample lacks one (or holds one of another shape)."""
         if not sample.valid:
             return None
+        shape = (self.n_joints_,)
         cols = []
         for name in self.channels:
             v = getattr(sample, name, None) if name in MEASURED_JOINT_FIELDS else None
@@ -306,8 +327,11 @@ class LearnedDetector(Detector):
                 v = sample.extras.get(name)
             if v is None:
                 return None
-            cols.append(np.asarray(v, dtype=np.float64))
-        return np.stack(cols, axis=1)
+            a = _joint_values(v, shape)
+            if a is None:
+                return None
+            cols.append(a)
+        return tuple(cols)
 
     def _stream_state(self) -> Any:
         """Per-stream state for `_sample_features` (the hybrid's residual stream)."""
@@ -424,38 +448,45 @@ def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector
     raise CheckpointError(f"{path}: checkpoint holds a {name!r}; expected a LearnedDetector or a HybridDetector")
 
 
+def _joint_values(v: Any, shape: tuple[int]) -> np.ndarray | None:
+    """``v`` as a float64 array of ``shape`` (itself when it already is one); None if it has another shape."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape:
+        return v
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    return a if a.shape == shape else None
+
+
 class LearnedStream(StreamingDetector):
-    """Streaming form of a fitted `LearnedDetector`.
+    """Streaming form of a fitted `LearnedDetector`: the incremental network, one sample at a time.
 
-    Keeps the last ``span`` normalised samples in a ring buffer; ``step``
-    evaluates the window ending at the new sample (numpy, BatchNorm folded, for
-    the MAD-CNN family; torch otherwise). Before ``span`` samples have been
-    seen, the missing past is the first sample (as in ``predict``).
+    ``step`` reads the sample's raw features, normalises them and advances the
+    compiled network of `learned.incremental` by one sample: each layer's new
+    columns are computed once and kept in per-class ring buffers of ``span``
+    samples (the dilations, the window spacing and the pooling phases
+    included), so a step costs about one column per layer. The probabilities
+    equal ``score``'s bit for bit (the same compiled step). The first valid
+    sample stands for the whole missing past (edge padding, as in ``predict``).
 
-    A dropped (``valid=False``) or non-finite sample is not written to the
-    buffer; ``step`` returns the previous decision and ``fault`` is True until
+    A dropped (``valid=False``) or non-finite sample does not advance the
+    network; ``step`` returns the previous decision and ``fault`` is True until
     ``span`` valid samples have followed (the window then holds no gap again).
 
-    Subclasses change what the buffer holds (`_row`, `buffer_dtype`) and how a
-    window is evaluated (`_evaluate`); `learned.export.OnnxStream` keeps raw
-    rows and runs an exported network.
+    Subclasses evaluate another form of the same network on the window
+    (`learned.export.OnnxStream` and ``ProgramStream``) by overriding
+    `_probability`.
     """
-
-    #: dtype of the ring buffer's rows
-    buffer_dtype: Any = np.float32
 
     def __init__(self, det: LearnedDetector) -> None:
         self.det = det
         self.spec = det.window_
         self.span = self.spec.span
-        nch = det.n_joints_ * len(det.input_channels)
-        self.buf = np.zeros((self.span, nch), dtype=self.buffer_dtype)
-        self.head = -1  # index of the newest row
-        self.started = False
-        self.offsets = self.spec.offsets
-        self.infer = det._infer
         self.state = det._stream_state()
-        self._lo, self._scale, self._clip = det.scaler_.lo_, det.scaler_.scale_, det.scaler_.clip
+        self._net = det._incremental
+        self._net_state = self._net.new_state()
+        self._threshold = float(det.threshold)
         self.fault = False
         self._clean = 0
         self.decision = False
@@ -464,35 +495,22 @@ class LearnedStream(StreamingDetector):
     def last_score(self) -> float:
         return self.p
 
-    def _row(self, raw: np.ndarray) -> np.ndarray:
-        """The buffer row of one sample's raw features (nj, nc): normalised, joint-major, float32."""
-        row = (raw - self._lo) / self._scale
-        if self._clip:
-            np.clip(row, 0.0, 1.0, out=row)
-        return row.reshape(-1).astype(np.float32)
-
-    def _evaluate(self, win: np.ndarray) -> float:
-        """Collision probability of one window of buffer rows, shape (nj*nc, n_points)."""
-        return self.infer.probability_one(win.astype(np.float64))
+    def _probability(self, cols: tuple[np.ndarray, ...]) -> float | None:
+        """Advance by one sample's raw features (one (nj,) array per channel); its probability, or None
+        (nothing advanced) if one of them is not finite."""
+        p = self._net.step(self._net_state, cols)
+        return None if p < 0.0 else p
 
     def step(self, sample: Sample) -> bool:
-        det = self.det
-        raw = det._sample_features(sample, self.state)
-        if raw is None or not np.all(np.isfinite(raw)):
+        cols = self.det._sample_features(sample, self.state)
+        p = None if cols is None else self._probability(cols)
+        if p is None:
             self.fault, self._clean = True, 0
             return self.decision
-        row = self._row(raw)
-        self.head = (self.head + 1) % self.span
-        if not self.started:
-            self.buf[:] = row
-            self.started = True
-        else:
-            self.buf[self.head] = row
         if self.fault:
             self._clean += 1
             if self._clean >= self.span:
                 self.fault = False
-        win = self.buf[(self.head + self.offsets) % self.span].T  # (channels, points)
-        self.p = self._evaluate(win)
-        self.decision = self.p > det.threshold
+        self.p = p
+        self.decision = p > self._threshold
         return self.decision

@@ -70,13 +70,19 @@ keeps it in its metadata (``metadata_props``) under ``"vsadyn.export"``; a
 Streams
 -------
 `ProgramStream` and `OnnxStream` are the detector's own streaming form
-(`LearnedStream`: ring buffer, edge padding, dropped samples, the hybrid's
-residual stream) with raw rows in its buffer and the exported graph as its
-network (the program run by torch, the ONNX model by onnxruntime): on a
-recording without dropped samples their decisions are ``detector.predict``'s.
-A program's step runs the graph's ATen operators one by one in Python: about
-2 ms for MAD-CNN on one CPU thread, where onnxruntime takes about 0.2 ms and
-the detector's own stream about 0.25 ms (measured on a shared 2-core machine).
+(`LearnedStream`: edge padding, dropped samples and ``fault``, the hybrid's
+residual stream) with the exported graph as its network (the program run by
+torch, the ONNX model by onnxruntime): on a recording without dropped samples
+their decisions are ``detector.predict``'s (to float32 rounding of the
+probability). They do **not** reuse the past as the detector's own stream does
+(`learned.incremental`): they keep the last ``span`` raw rows in a ring and run
+the graph on the whole window at every sample, because the exported file *is*
+the whole-window network, the artifact a controller runs without this library;
+reusing columns would need another graph, with every layer's ring buffers as
+inputs and outputs, which is not the file being checked. A program's step runs
+the graph's ATen operators one by one in Python: about 2 ms for MAD-CNN on one
+CPU thread, where onnxruntime takes about 0.2 ms and the detector's own stream
+about 0.01 ms (measured on a shared 2-core machine).
 """
 
 from __future__ import annotations
@@ -498,6 +504,34 @@ def _onnx_metadata(session: Any, path: Path) -> dict[str, Any]:
     return _checked_metadata(raw, path, f"an ONNX model (metadata {METADATA_KEY!r})")
 
 
+class _RawWindow:
+    """The last ``span`` raw rows of a stream, and the window of ``n_points`` of them ending at the newest.
+
+    The first row fills the whole ring (edge padding, as the detector's ``predict``).
+    """
+
+    def __init__(self, det: LearnedDetector) -> None:
+        spec = det.window_
+        self.span = spec.span
+        self.offsets = spec.offsets
+        self.buf = np.zeros((self.span, det.n_joints_ * len(det.input_channels)))
+        self.head = -1  # index of the newest row; -1 before the first
+
+    def push(self, cols: tuple[np.ndarray, ...]) -> np.ndarray | None:
+        """Add one sample's raw features (one (nj,) array per channel); the window (channels, points),
+        float64, or None (nothing added) if a value is not finite."""
+        row = np.stack(cols, axis=1).reshape(-1)  # joint-major, as the graph's channels
+        if not np.all(np.isfinite(row)):
+            return None
+        if self.head < 0:
+            self.buf[:] = row
+            self.head = 0
+        else:
+            self.head = (self.head + 1) % self.span
+            self.buf[self.head] = row
+        return np.ascontiguousarray(self.buf[(self.head + self.offsets) % self.span].T)
+
+
 class OnnxStream(LearnedStream):
     """The streaming form of a fitted learned detector with its exported ONNX network as the network.
 
@@ -513,8 +547,9 @@ class OnnxStream(LearnedStream):
         onnxruntime's intra-op threads.
 
     ``step(sample) -> bool`` runs the ONNX graph on the window ending at the
-    sample; ``last_score()`` is its probability. On a recording without
-    dropped samples the decisions are ``detector.predict``'s.
+    sample (the whole window at every sample, see the module docstring);
+    ``last_score()`` is its probability. On a recording without dropped
+    samples the decisions are ``detector.predict``'s.
 
     Raises
     ------
@@ -524,8 +559,6 @@ class OnnxStream(LearnedStream):
         A missing or foreign file, or a model exported from a detector of
         another layout (joints, channels, window).
     """
-
-    buffer_dtype = np.float64
 
     def __init__(self, detector: LearnedDetector, path: str | Path, *, threads: int = 1) -> None:
         if not isinstance(detector, LearnedDetector):
@@ -539,12 +572,13 @@ class OnnxStream(LearnedStream):
         self.metadata = meta
         self._input = self.session.get_inputs()[0].name
         super().__init__(detector)
+        self._window = _RawWindow(detector)
 
-    def _row(self, raw: np.ndarray) -> np.ndarray:
-        return np.array(raw, dtype=np.float64).reshape(-1)
-
-    def _evaluate(self, win: np.ndarray) -> float:
-        return float(self.session.run(None, {self._input: np.ascontiguousarray(win[None])})[0][0])
+    def _probability(self, cols: tuple[np.ndarray, ...]) -> float | None:
+        win = self._window.push(cols)
+        if win is None:
+            return None
+        return float(self.session.run(None, {self._input: win[None]})[0][0])
 
 
 # -------------------------------------------------------------------- programs
@@ -679,7 +713,8 @@ class ProgramStream(LearnedStream):
         The ``.pt2`` file written by `export_program` (read by `load_program`).
 
     ``step(sample) -> bool`` runs the program on the window ending at the
-    sample (on torch's current number of threads); ``last_score()`` is its
+    sample (the whole window at every sample, see the module docstring; on
+    torch's current number of threads); ``last_score()`` is its
     probability. On a recording without dropped samples the decisions are
     ``detector.predict``'s.
 
@@ -698,8 +733,6 @@ class ProgramStream(LearnedStream):
         another layout (joints, channels, window).
     """
 
-    buffer_dtype = np.float64
-
     def __init__(self, detector: LearnedDetector, path: str | Path) -> None:
         if not isinstance(detector, LearnedDetector):
             raise TypeError(f"expected a fitted learned.LearnedDetector or HybridDetector, got "
@@ -708,10 +741,11 @@ class ProgramStream(LearnedStream):
         self.program, self.metadata = _load_program(path, detector)
         self._module = self.program.module()
         super().__init__(detector)
+        self._window = _RawWindow(detector)
 
-    def _row(self, raw: np.ndarray) -> np.ndarray:
-        return np.array(raw, dtype=np.float64).reshape(-1)
-
-    def _evaluate(self, win: np.ndarray) -> float:
+    def _probability(self, cols: tuple[np.ndarray, ...]) -> float | None:
+        win = self._window.push(cols)
+        if win is None:
+            return None
         with torch.inference_mode():
-            return float(self._module(torch.from_numpy(np.ascontiguousarray(win[None])))[0])
+            return float(self._module(torch.from_numpy(win[None]))[0])

@@ -153,12 +153,15 @@ class HybridDetector(LearnedDetector):
         obs.reset()
         return obs
 
-    def _sample_features(self, sample: Sample, state: Any) -> np.ndarray | None:
-        r = np.asarray(state.step(sample), dtype=np.float64)  # the observer handles dropped samples itself
+    def _sample_features(self, sample: Sample, state: Any) -> tuple[np.ndarray, ...] | None:
+        r = state.step(sample)  # the observer handles dropped samples itself
         base = super()._sample_features(sample, state)
         if base is None:
             return None
-        return np.concatenate([base, r[:, None]], axis=1)
+        r = np.asarray(r, dtype=np.float64)
+        if r.shape != (self.n_joints_,):
+            raise DimensionError(f"residual: expected shape ({self.n_joints_},) from the stream, got {r.shape}")
+        return base + (r,)
 
     # --------------------------------------------------------- checkpoints
     def residual_description(self) -> dict[str, Any] | None:

@@ -1,18 +1,18 @@
-"""Eval-mode inference: BatchNorm folded into the convolutions, in torch (batches) and numpy (one window).
+"""Eval-mode inference on ready-made windows: BatchNorm folded into the convolutions, in torch (float32).
 
 `FrozenModularCNN` takes a trained `ModularCNN` (MAD-CNN and its ablations,
-the hybrid) in eval mode and precomputes, per branch, the banded convolution
-matrices with BatchNorm's running statistics folded in, and, for attention on
-one token, the product of the value and output projections. It then evaluates
-the same network
+the hybrid) in eval mode and precomputes, per branch, the convolution
+matrices with BatchNorm's running statistics folded in (banded, or the
+centre tap's matrix for a pointwise convolution, as `learned.models`
+applies them) and, for attention on one token, the product of the value and
+output projections. `probability_batch` evaluates the same network on a batch
+of windows with torch float32; it equals the module's own eval-mode forward to
+about 1e-6 (tested to 1e-5). `TorchInference` wraps any other module (MNN,
+1D-CNN) with the same method.
 
-- on a batch with torch float32 (`probability_batch`, used by ``score``), and
-- on one window with numpy float64 (`probability_one`, used by the streaming
-  step; a few microseconds per matrix product instead of torch's per-call
-  overhead).
-
-Both equal the module's own eval-mode forward to about 1e-6 (tested to 1e-5).
-`TorchInference` wraps any other module (MNN, 1D-CNN) with the same two methods.
+A detector's ``score`` and stream do not evaluate windows one by one: they
+run the incremental network of `learned.incremental`; this form serves
+``LearnedDetector.score_windows`` (windows given by the caller).
 """
 
 from __future__ import annotations
@@ -20,26 +20,23 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy.special import erf
 from torch import nn
 
-from .models import Branch, ModularCNN
+from .models import BandedConv1d, Branch, ModularCNN
 
 __all__ = ["FrozenModularCNN", "TorchInference", "make_inference"]
 
-_SQRT1_2 = 1.0 / np.sqrt(2.0)
 
-
-def _gelu_np(x: np.ndarray) -> np.ndarray:
-    return 0.5 * x * (1.0 + erf(x * _SQRT1_2))
-
-
-def _fold_conv_bn(conv, bn) -> tuple[torch.Tensor, torch.Tensor]:
-    w, b = conv.banded_weight()
+def _fold_conv_bn(conv: BandedConv1d, bn: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """The matrix and bias of ``bn(conv(x))`` in eval mode: (in * t_in, out * t_out) banded, or (in, out) for
+    a pointwise convolution (with bias (out * t_out,) or (out,))."""
     s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    shift = bn.bias - bn.running_mean * s
+    if conv.pointwise_tap is not None:
+        return conv.weight[:, :, conv.pointwise_tap].t() * s, conv.bias * s + shift
+    w, b = conv.banded_weight()
     s_rep = conv.per_column(s)
-    shift = conv.per_column(bn.bias - bn.running_mean * s)
-    return w * s_rep, b * s_rep + shift
+    return w * s_rep, b * s_rep + conv.per_column(shift)
 
 
 class _FrozenBranch:
@@ -50,30 +47,22 @@ class _FrozenBranch:
             self.t = [(w1.detach().float().contiguous(), b1.detach().float().contiguous()),
                       (w2.detach().float().contiguous(), b2.detach().float().contiguous()),
                       (br.fc.weight.t().detach().float().contiguous(), br.fc.bias.detach().float().contiguous())]
-        self.n = [(w.double().numpy(), b.double().numpy()) for w, b in self.t]
-        self.c = (br.conv1.out_channels, br.conv2.out_channels)
-        self.tl = (br.conv1.t_out, br.conv2.t_out)
+        self.convs = (br.conv1, br.conv2)
 
-    # the convolutions' columns are time-major (see `Branch`): pool over axis 1 of (batch, time, channels),
-    # then read the last map in (channels, time) order as ``fc`` does
     def torch(self, x: torch.Tensor) -> torch.Tensor:
+        """Features (batch, n_out) of windows ``x`` (batch, in, T); each map as `Branch` lays it out."""
         h = x
-        for (w, b), c, t in zip(self.t[:2], self.c, self.tl):
-            h = F.gelu(torch.addmm(b, h.reshape(h.shape[0], -1), w)).view(h.shape[0], t, c)
-            m = t // 2
-            h = torch.maximum(h[:, 0:2 * m:2], h[:, 1:2 * m:2])  # no gradient here: the pairs' maximum
+        for (w, b), conv in zip(self.t[:2], self.convs):
+            n = h.shape[0]
+            if conv.pointwise_tap is not None:
+                rows = h.transpose(1, 2).reshape(n * conv.t_in, conv.in_channels)
+                h = F.gelu(torch.addmm(b, rows, w))
+            else:
+                h = F.gelu(torch.addmm(b, h.reshape(n, -1), w))
+            # (batch, time, channels) -> the pooled map (batch, channels, time // 2)
+            h = F.max_pool1d(h.view(n, conv.t_out, conv.out_channels).transpose(1, 2), 2)
         w, b = self.t[2]
-        return F.gelu(torch.addmm(b, h.transpose(1, 2).reshape(h.shape[0], -1), w))
-
-    def numpy(self, x: np.ndarray) -> np.ndarray:
-        h = x
-        for (w, b), c, t in zip(self.n[:2], self.c, self.tl):
-            h = _gelu_np(h.reshape(h.shape[0], -1) @ w + b)
-            m = t // 2
-            h = h.reshape(h.shape[0], t, c)
-            h = np.maximum(h[:, 0:2 * m:2], h[:, 1:2 * m:2])
-        w, b = self.n[2]
-        return _gelu_np(h.transpose(0, 2, 1).reshape(h.shape[0], -1) @ w + b)
+        return F.gelu(torch.addmm(b, h.flatten(1), w))
 
 
 class FrozenModularCNN:
@@ -97,13 +86,12 @@ class FrozenModularCNN:
                 e = att.embed_dim
                 self.att_t = [(att.in_proj_weight[i * e:(i + 1) * e].t().detach().float().contiguous(),
                                att.in_proj_bias[i * e:(i + 1) * e].detach().float().contiguous()) for i in range(3)]
-                self.att_t.append((att.out_proj.weight.t().detach().float().contiguous(), att.out_proj.bias.detach().float().contiguous()))
-                self.att_n = [(w.double().numpy(), b.double().numpy()) for w, b in self.att_t]
+                self.att_t.append((att.out_proj.weight.t().detach().float().contiguous(),
+                                   att.out_proj.bias.detach().float().contiguous()))
             if net.extra is not None:
                 lin.append((net.extra.weight.t(), net.extra.bias))
             lin.append((net.out.weight.t(), net.out.bias))
             self.lin_t = [(w.detach().float().contiguous(), b.detach().float().contiguous()) for w, b in lin]
-        self.lin_n = [(w.double().numpy(), b.double().numpy()) for w, b in self.lin_t]
         self.has_att = self.mode is not None
 
     # ---------------------------------------------------------------- torch
@@ -141,53 +129,16 @@ class FrozenModularCNN:
         """Collision probability, shape (B,), float32."""
         return torch.softmax(self.logits_batch(x), dim=1)[:, 1]
 
-    # ---------------------------------------------------------------- numpy
-    def probability_one(self, x: np.ndarray) -> float:
-        """Collision probability of one window ``x`` of shape (nj*nc, T)."""
-        if not self.modular:
-            f = self.branches[0].numpy(x.reshape(1, -1))[0]
-        elif self.shared:
-            f = self.branches[0].numpy(x.reshape(self.nj, -1)).reshape(-1)
-        else:
-            c = self.nc
-            f = np.concatenate([br.numpy(x[j * c:(j + 1) * c].reshape(1, -1))[0]
-                                for j, br in enumerate(self.branches)])
-        f = _gelu_np(f)
-        lin = self.lin_n
-        if self.mode == "token":
-            w, b = lin[0]
-            f = _gelu_np(f @ w + b)
-            lin = lin[1:]
-        elif self.mode == "joints":
-            tok = f.reshape(self.nj, self.nf)
-            (wq, bq), (wk, bk), (wv, bv), (wo, bo) = self.att_n
-            q, k, v = tok @ wq + bq, tok @ wk + bk, tok @ wv + bv
-            s = q @ k.T / np.sqrt(self.nf)
-            s = np.exp(s - s.max(axis=1, keepdims=True))
-            a = (s / s.sum(axis=1, keepdims=True)) @ v
-            f = _gelu_np((a @ wo + bo).reshape(-1))
-        for i, (w, b) in enumerate(lin):
-            f = f @ w + b
-            if i < len(lin) - 1:
-                f = _gelu_np(f)
-        z = f - f.max()
-        e = np.exp(z)
-        return float(e[1] / e.sum())
-
 
 class TorchInference:
-    """The same two methods for any module, by its own eval-mode forward."""
+    """The same method for any module, by its own eval-mode forward."""
 
     def __init__(self, net: nn.Module) -> None:
         self.net = net.eval()
 
     def probability_batch(self, x: torch.Tensor) -> torch.Tensor:
+        """Collision probability, shape (B,), float32, of windows ``x`` (B, channels, T)."""
         return torch.softmax(self.net(x), dim=1)[:, 1]
-
-    def probability_one(self, x: np.ndarray) -> float:
-        with torch.inference_mode():
-            t = torch.from_numpy(np.asarray(x, dtype=np.float32)).unsqueeze(0)
-            return float(torch.softmax(self.net(t), dim=1)[0, 1])
 
 
 def make_inference(net: nn.Module) -> FrozenModularCNN | TorchInference:

@@ -48,11 +48,17 @@ Convolutions hold their parameters as ordinary ``nn.Conv1d`` modules (same
 ``state_dict`` keys and shapes) but, because the windows are only a few points
 long, apply them as the equivalent banded (Toeplitz) matrix in one GEMM, which
 is several times faster on a CPU than the convolution kernel and equal to
-``F.conv1d`` up to float rounding (tested). Inside a branch the activations
-are kept time-major, (batch, time, channels), so that BatchNorm runs on a
-contiguous (batch * time, channels) matrix, whose CPU kernel is several times
-faster than on (batch, channels, time); the statistics and the result are the
-same (tested against ``nn.Conv1d`` + ``nn.BatchNorm1d`` + ``F.max_pool1d``).
+``F.conv1d`` up to float rounding (tested). A convolution whose only tap that
+ever meets the window is the centre one (MAD-CNN's second convolution:
+dilation 8 on 5 points, padding 8) is a pointwise (1 x 1) convolution: it is
+applied as one (batch * time, in) x (in, out) product, a fifth of the banded
+product's work. Inside a branch the convolutions' outputs are time-major,
+(batch, time, channels), so that BatchNorm runs on a contiguous (batch * time,
+channels) matrix, whose CPU kernel is several times faster than on (batch,
+channels, time); each max-pool reads that map transposed and returns (batch,
+channels, time), the layout the next convolution and the flatten read. The
+statistics and the result are the same (tested against ``nn.Conv1d`` +
+``nn.BatchNorm1d`` + ``F.max_pool1d``).
 """
 
 from __future__ import annotations
@@ -134,6 +140,11 @@ class BandedConv1d(nn.Conv1d):
             idx = idx.permute(0, 1, 3, 2)
         self.register_buffer("band_index", idx.reshape(in_channels * t_in, out_channels * t_out).contiguous(),
                              persistent=False)
+        # the one tap that meets the window at every output, aligned with it (a pointwise convolution), or None
+        valid = [[j for j in range(kernel_size) if 0 <= o + j * dilation - padding < t_in] for o in range(t_out)]
+        centre = [j for j in range(kernel_size) if j * dilation == padding]
+        self.pointwise_tap = (centre[0] if t_out == t_in and centre and all(v == centre for v in valid)
+                              else None)
 
     def per_column(self, v: torch.Tensor) -> torch.Tensor:
         """A per-output-channel vector ``v`` (out_channels,) spread over the matrix's columns (out*t_out,)."""
@@ -160,20 +171,32 @@ class BandedConv1d(nn.Conv1d):
         shape_in = (self.in_channels, self.t_in) if self.in_layout == "ct" else (self.t_in, self.in_channels)
         if x.ndim != 3 or tuple(x.shape[1:]) != shape_in:
             raise DimensionError(f"x: expected shape (batch, {shape_in[0]}, {shape_in[1]}), got {tuple(x.shape)}")
+        if self.pointwise_tap is not None:
+            return self._pointwise(x)
         w, b = self.banded_weight()
         shape_out = (self.out_channels, self.t_out) if self.out_layout == "ct" else (self.t_out, self.out_channels)
         return torch.addmm(b, x.reshape(x.shape[0], -1), w).view(x.shape[0], *shape_out)
 
+    def _pointwise(self, x: torch.Tensor) -> torch.Tensor:
+        """The convolution when only the centre tap meets the window: one (batch * time, in) x (in, out) product."""
+        n = x.shape[0]
+        rows = (x.transpose(1, 2) if self.in_layout == "ct" else x).reshape(n * self.t_in, self.in_channels)
+        y = torch.addmm(self.bias, rows, self.weight[:, :, self.pointwise_tap].t()).view(n, self.t_out,
+                                                                                        self.out_channels)
+        return y if self.out_layout == "tc" else y.transpose(1, 2)
+
 
 def max_pool2(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """``MaxPool1d(2)`` (stride 2, trailing odd point dropped) along ``dim``, as a maximum over reshaped pairs.
+    """``MaxPool1d(2)`` (stride 2, trailing odd point dropped) along ``dim`` of a 2-D or 3-D tensor.
 
-    Same values and gradients as `F.max_pool1d(x, 2)` along the last axis;
-    cheaper forward and backward on a CPU for short time axes.
+    `F.max_pool1d(x, 2)` on the view with ``dim`` last (no copy), moved back:
+    the values and gradients of ``F.max_pool1d`` (on a tie, the first of the
+    pair gets the gradient).
     """
+    if x.ndim not in (2, 3):
+        raise DimensionError(f"x: expected a 2-D or 3-D tensor, got shape {tuple(x.shape)}")
     dim = dim % x.ndim
-    m = x.shape[dim] // 2
-    return x.narrow(dim, 0, 2 * m).unflatten(dim, (m, 2)).max(dim=dim + 1).values
+    return F.max_pool1d(x.movedim(dim, -1), 2).movedim(-1, dim)
 
 
 class Branch(nn.Module):
@@ -183,9 +206,9 @@ class Branch(nn.Module):
     ``dilations=(4, 8)`` for the dilated models, ``(1, 1)`` for M-CNN / MA-CNN;
     padding equals the dilation, so each convolution keeps the length. The
     convolutions' outputs are time-major (batch, time, channels) so that each
-    BatchNorm sees a (batch * time, channels) matrix; the last pooled map is put
-    back to (channels, time) order before the flatten, so ``fc`` reads its input
-    as after ``nn.Conv1d``.
+    BatchNorm sees a (batch * time, channels) matrix; each max-pool reads the
+    map transposed (a view) and returns it in (channels, time) order, which
+    ``conv2`` reads and which ``fc`` reads flattened, as after ``nn.Conv1d``.
     """
 
     def __init__(self, in_channels: int, n_points: int, n_out: int = 32, dilations: tuple[int, int] = (4, 8),
@@ -196,7 +219,7 @@ class Branch(nn.Module):
         self.conv1 = BandedConv1d(in_channels, w1, 3, dilation=d1, padding=d1, t_in=n_points, out_layout="tc")
         self.bn1 = nn.BatchNorm1d(w1)
         t1 = self.conv1.t_out // 2
-        self.conv2 = BandedConv1d(w1, w2, 3, dilation=d2, padding=d2, t_in=t1, in_layout="tc", out_layout="tc")
+        self.conv2 = BandedConv1d(w1, w2, 3, dilation=d2, padding=d2, t_in=t1, out_layout="tc")
         self.bn2 = nn.BatchNorm1d(w2)
         t2 = self.conv2.t_out // 2
         if t2 < 1:
@@ -205,9 +228,9 @@ class Branch(nn.Module):
         self.act = nn.GELU()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = max_pool2(self.act(self._bn(self.bn1, self.conv1(x))), dim=1)
-        h = max_pool2(self.act(self._bn(self.bn2, self.conv2(h))), dim=1)
-        return self.act(self.fc(h.transpose(1, 2).flatten(1)))
+        h = F.max_pool1d(self.act(self._bn(self.bn1, self.conv1(x))).transpose(1, 2), 2)  # (batch, 16, t1)
+        h = F.max_pool1d(self.act(self._bn(self.bn2, self.conv2(h))).transpose(1, 2), 2)  # (batch, 32, t2)
+        return self.act(self.fc(h.flatten(1)))
 
     @staticmethod
     def _bn(bn: nn.BatchNorm1d, h: torch.Tensor) -> torch.Tensor:
@@ -354,7 +377,7 @@ class CNN1D(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         _check_input(x, self.n_joints * self.n_channels, self.n_points)
-        x = max_pool2(F.relu(self.conv2(F.relu(self.conv1(x)))))
+        x = F.max_pool1d(F.relu(self.conv2(F.relu(self.conv1(x)))), 2)
         return self.out(F.relu(self.fc(x.flatten(1))))
 
 

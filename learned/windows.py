@@ -93,7 +93,8 @@ class WindowSpec:
         return np.arange(-(self.n_points - 1), 1) * self.spacing
 
 
-def make_windows(features: np.ndarray, spec: WindowSpec, start: int = 0, stop: int | None = None) -> np.ndarray:
+def make_windows(features: np.ndarray, spec: WindowSpec, start: int = 0, stop: int | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
     """Causal windows of normalised features.
 
     Parameters
@@ -103,6 +104,9 @@ def make_windows(features: np.ndarray, spec: WindowSpec, start: int = 0, stop: i
     spec : WindowSpec
     start, stop : int
         Return the windows of samples ``start:stop`` only (for chunked scoring).
+    out : ndarray, optional
+        Where to write the windows (float32, the shape below), e.g. a slice of a
+        larger training array; returned.
 
     Returns
     -------
@@ -126,7 +130,13 @@ def make_windows(features: np.ndarray, spec: WindowSpec, start: int = 0, stop: i
     else:
         src = flat[lo:stop]
     view = np.lib.stride_tricks.sliding_window_view(src, spec.span, axis=0)  # (stop-start, C, span)
-    return np.ascontiguousarray(view[:, :, ::spec.spacing])
+    if out is None:
+        return np.ascontiguousarray(view[:, :, ::spec.spacing])
+    shape = (stop - start, flat.shape[1], spec.n_points)
+    if out.shape != shape or out.dtype != np.float32:
+        raise DimensionError(f"out: expected a float32 array of shape {shape}, got {out.dtype} {out.shape}")
+    out[...] = view[:, :, ::spec.spacing]
+    return out
 
 
 def savgol_velocity(q: np.ndarray, fs: float, length: int = SAVGOL_LENGTH, order: int = SAVGOL_ORDER) -> np.ndarray:

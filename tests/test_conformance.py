@@ -130,9 +130,7 @@ def test_every_architecture_is_covered():
 def test_detector_conforms(name, request):
     fixture, build = DETECTORS[name]
     det, train, test = build(request.getfixturevalue(fixture))
-    # the learned streams evaluate one window per sample: their stream check runs on a prefix
-    prefix = 1500 if det.kind in ("learned", "hybrid") else None
-    report = check_detector(det, train, test, stream_samples=prefix)
+    report = check_detector(det, train, test)  # every stream on the whole test recordings
     assert report == _all_passed(det)
     if det.kind != "reference":  # only the reference rows (ground truth or nothing) have no file format
         assert report["save_load"] == "passed"

@@ -234,8 +234,6 @@ def test_frozen_inference_equals_module(opts):
     fr = make_inference(m)
     assert isinstance(fr, FrozenModularCNN)
     torch.testing.assert_close(fr.probability_batch(x), ref, atol=INFER_TOL, rtol=0)
-    one = np.array([fr.probability_one(x[i].double().numpy()) for i in range(10)])
-    np.testing.assert_allclose(one, ref[:10].numpy(), atol=INFER_TOL)
 
 
 # ------------------------------------------------------------------ windows
@@ -265,6 +263,12 @@ def test_make_windows_against_a_loop():
             np.testing.assert_array_equal(w[k, :, i], src.astype(np.float32))
     np.testing.assert_array_equal(make_windows(f, spec, 100, 180), w[100:180])
     np.testing.assert_array_equal(make_windows(f, spec, 0, 3), w[:3])
+    big = np.full((400, 6, 5), -1.0, dtype=np.float32)
+    assert make_windows(f, spec, 20, 300, out=big[50:330]) is not None
+    np.testing.assert_array_equal(big[50:330], w[20:300])
+    assert (big[:50] == -1).all() and (big[330:] == -1).all()
+    with pytest.raises(DimensionError, match=r"out: expected a float32 array of shape \(280, 6, 5\)"):
+        make_windows(f, spec, 20, 300, out=np.zeros((280, 6, 5)))
 
 
 def test_minmax_scaler():
@@ -369,9 +373,8 @@ def test_stream_scores_equal_batch_scores(fitted, test_rec, name):
     for x in test_rec.samples():
         steps.append(s.step(x))
         ps.append(s.last_score())
-    np.testing.assert_allclose(ps, p, atol=INFER_TOL)
-    safe = np.abs(p - 0.5) > INFER_TOL
-    np.testing.assert_array_equal(np.array(steps)[safe], det.predict(test_rec)[safe])
+    assert np.array_equal(np.array(ps), p)  # the same compiled step: bit for bit
+    np.testing.assert_array_equal(np.array(steps), det.predict(test_rec))
     assert not s.fault
 
 
@@ -581,7 +584,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
     for x in test_rec.samples():
         s.step(x)
         ps.append(s.last_score())
-    np.testing.assert_allclose(ps, p, atol=INFER_TOL)
+    assert np.array_equal(np.array(ps), p)  # the residual source's stream equals its batch here
     path = det.save(tmp_path / "hy.pt")
     with pytest.raises(ConfigError, match="arm_model"):
         HybridDetector.load(path)
