@@ -108,7 +108,7 @@ from vsadyn.errors import (
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, TRUTH_JOINT_FIELDS, Recording, Sample, check_joint_array
 
-from .training import _deterministic, read_envelope, renamed_settings, seeded_model, torch_threads
+from .training import _deterministic, flushed_denormals, read_envelope, renamed_settings, seeded_model, torch_threads
 from .windows import WindowSpec
 
 __all__ = ["TorqueEstimator", "EstimatorStream", "checkpoint_digest", "ESTIMATOR_FORMAT", "ESTIMATOR_VERSION",
@@ -263,7 +263,7 @@ class TorqueEstimator:
     seed : int
         Seed of the initial weights and of the mini-batch shuffling.
     threads : int or None
-        Torch CPU threads for training (None: ``min(2, cpu_count)``).
+        Torch CPU threads for training (None: `learned.training.default_threads`).
     progress : bool
         tqdm progress bar over the epochs.
 
@@ -491,7 +491,7 @@ class TorqueEstimator:
         """Adam on MSE + L2, keeping the best validation epoch; returns the history and that epoch."""
         from tqdm.auto import tqdm
 
-        Xt, Yt = torch.from_numpy(X), torch.from_numpy(Y)
+        Xt, Yt = torch.from_numpy(np.ascontiguousarray(X)), torch.from_numpy(np.ascontiguousarray(Y))
         Xvt, Yvt = torch.from_numpy(Xv), torch.from_numpy(Yv)
         n, bs = Xt.shape[0], int(self.batch_size)
         gen = torch.Generator().manual_seed(int(self.seed))
@@ -499,20 +499,25 @@ class TorqueEstimator:
         opt = torch.optim.Adam(net.parameters(), lr=float(self.lr))
         hist: dict[str, list[float]] = {"train": [], "val": []}
         best, best_val, best_state = 0, math.inf, None
-        with torch_threads(self.threads), _deterministic():
+        starts = range(0, n, bs)
+        sizes = [min(bs, n - a) for a in starts]
+        with torch_threads(self.threads), _deterministic(), flushed_denormals():
+            mses = torch.empty(len(sizes))
             bar = tqdm(range(int(self.epochs)), desc="TorqueEstimator", disable=not self.progress, leave=False)
             for epoch in bar:
                 net.train()
                 perm = torch.randperm(n, generator=gen)
-                total = 0.0
-                for i in range(0, n, bs):
-                    idx = perm[i:i + bs]
-                    mse = F.mse_loss(net(Xt[idx]), Yt[idx])
+                Xe, Ye = Xt.index_select(0, perm), Yt.index_select(0, perm)  # this epoch's order, contiguous
+                for b, a in enumerate(starts):
+                    mse = F.mse_loss(net(Xe[a:a + bs]), Ye[a:a + bs])
                     loss = mse + self.l2 * sum((w * w).sum() for w in weights) if self.l2 else mse
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     opt.step()
-                    total += float(mse.detach()) * idx.numel()
+                    mses[b] = mse.detach()
+                total = 0.0
+                for v, size in zip(mses.tolist(), sizes):
+                    total += v * size
                 net.eval()
                 with torch.inference_mode():
                     val = float(F.mse_loss(net(Xvt), Yvt))

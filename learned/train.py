@@ -147,7 +147,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--batch-size", type=int, default=1000, help="mini-batch size")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     p.add_argument("--seed", type=int, default=0, help="training seed")
-    p.add_argument("--threads", type=int, default=None, help="torch threads (min(2, cpu count) if not given)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default_threads if not given)")
     p.add_argument("--paper-faithful", action="store_true", help="authors' non-causal preprocessing")
     p.add_argument("--arm-model", default=None, help="identified ArmModel JSON (Hybrid)")
     p.add_argument("--reported-stiffness", default=None,

@@ -2,11 +2,29 @@
 
 The loss is ``cross_entropy(logits, y) + l2 * sum_p ||p||_2`` over all the
 model's parameters (the sum of the parameters' L2 norms, not their squares, as
-in the authors' code). Mini-batches are drawn from a permutation made by a
-seeded `torch.Generator` each epoch; the model's initial weights come from the
-same seed (`seeded_model`). Training runs with
-``torch.use_deterministic_algorithms(True)`` and a fixed number of CPU threads,
-both restored afterwards, so the same seed gives bit-identical weights.
+in the authors' code). Each epoch draws a permutation of the windows from a
+seeded `torch.Generator`; the windows (one contiguous tensor, built once by the
+caller) are gathered in that order into one contiguous copy per epoch, and the
+mini-batches are consecutive slices of it (views: no per-batch indexing, and
+the loss of each batch is kept as a tensor and read once per epoch). The
+batches are the same windows in the same order as indexing the permutation
+batch by batch. The model's initial weights come from the same seed
+(`seeded_model`). Training runs with ``torch.use_deterministic_algorithms(True)``,
+(without torch's filling of new tensors' memory, which no operator here
+reads), a fixed number of CPU threads and denormal floats flushed to zero
+(``torch.set_flush_denormal(True)``: no slow path when activations or
+gradients decay), all restored afterwards, so the same seed and thread count
+give bit-identical weights on the same machine.
+
+Threads
+-------
+``threads=None`` means `default_threads`: half of the CPUs this process may
+run on, at least 1 and at most 4. The networks are small (a batch of 1000
+windows is a few MFLOP per layer), so more threads gain little, while threads
+that share cores (hyper-threads, other processes) make torch's OpenMP threads
+wait for one another: on a shared 2-core machine, one thread trained MAD-CNN
+many times faster than two. A different thread count rounds some reductions
+differently, so the thread count is part of what makes a fit reproducible.
 """
 
 from __future__ import annotations
@@ -24,15 +42,28 @@ from torch import nn
 from vsadyn.detector_io import read_torch_file
 from vsadyn.errors import CheckpointError, ConfigError, DimensionError, NonFiniteError
 
-__all__ = ["default_threads", "torch_threads", "seeded_model", "train_model", "read_envelope", "renamed_settings",
-           "ADAM_EPS"]
+__all__ = ["default_threads", "torch_threads", "flushed_denormals", "seeded_model", "train_model", "read_envelope",
+           "renamed_settings", "ADAM_EPS", "MAX_DEFAULT_THREADS"]
 
 ADAM_EPS = 1e-7  # the paper's Adam epsilon (Keras default; PyTorch's is 1e-8)
+#: the most threads `default_threads` chooses
+MAX_DEFAULT_THREADS = 4
+
+
+def _usable_cpus() -> int:
+    """CPUs this process may run on (its affinity where the platform has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def default_threads() -> int:
-    """CPU threads for torch: ``min(2, os.cpu_count())``."""
-    return max(1, min(2, os.cpu_count() or 1))
+    """CPU threads for torch when ``threads`` is None: half of the usable CPUs, in [1, `MAX_DEFAULT_THREADS`].
+
+    See the module docstring: 1 on a 2-CPU machine, 2 on 4, 4 on 8 or more.
+    """
+    return max(1, min(MAX_DEFAULT_THREADS, _usable_cpus() // 2))
 
 
 @contextlib.contextmanager
@@ -46,13 +77,41 @@ def torch_threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
+def _denormals_flushed() -> bool:
+    """Whether torch's floating-point mode flushes denormals now (a float64 denormal times one gives zero)."""
+    return (torch.tensor([1e-310], dtype=torch.float64) * 1.0).item() == 0.0
+
+
 @contextlib.contextmanager
-def _deterministic() -> Iterator[None]:
-    old = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(True)
+def flushed_denormals() -> Iterator[None]:
+    """Run the block with denormal floats flushed to zero (``torch.set_flush_denormal(True)``), then restore
+    the mode found on entry."""
+    was = _denormals_flushed()
+    torch.set_flush_denormal(True)
     try:
         yield
     finally:
+        torch.set_flush_denormal(was)
+
+
+@contextlib.contextmanager
+def _deterministic() -> Iterator[None]:
+    """Deterministic algorithms on, without filling every new tensor's memory with NaN first.
+
+    With deterministic algorithms, torch by default also fills the memory of every ``torch.empty`` (the
+    outputs of most operators) so that reading it uninitialised is reproducible; no operator of these
+    networks reads it, and the filling was the costliest single operator of a training step. Both settings
+    are restored afterwards.
+    """
+    import torch.utils.deterministic as det
+
+    old, old_fill = torch.are_deterministic_algorithms_enabled(), det.fill_uninitialized_memory
+    torch.use_deterministic_algorithms(True)
+    det.fill_uninitialized_memory = False
+    try:
+        yield
+    finally:
+        det.fill_uninitialized_memory = old_fill
         torch.use_deterministic_algorithms(old)
 
 
@@ -85,7 +144,7 @@ def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | 
         0 = collision-free, 1 = collision.
     epochs, batch_size, lr, l2, seed : training settings (paper: 30, 1000, 1e-3, 1e-3).
     threads : int or None
-        Torch CPU threads (None: ``min(2, os.cpu_count())``).
+        Torch CPU threads (None: `default_threads`).
     progress : bool
         Show a tqdm bar over the epochs.
 
@@ -109,25 +168,30 @@ def train_model(model: nn.Module, X: np.ndarray | torch.Tensor, y: np.ndarray | 
         raise ConfigError(f"lr: expected a positive learning rate, got {lr!r}")
     from tqdm.auto import tqdm
 
-    n = Xt.shape[0]
+    n, bs = Xt.shape[0], int(batch_size)
+    Xt = Xt.contiguous()
     gen = torch.Generator().manual_seed(int(seed))
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), eps=ADAM_EPS, fused=True)
+    starts = range(0, n, bs)
+    sizes = [min(bs, n - a) for a in starts]
     history: list[float] = []
-    with torch_threads(threads), _deterministic():
+    with torch_threads(threads), _deterministic(), flushed_denormals():
         model.train()
+        losses = torch.empty(len(sizes))
         bar = tqdm(range(int(epochs)), desc=desc, disable=not progress, leave=False)
         for _ in bar:
             perm = torch.randperm(n, generator=gen)
-            total = 0.0
-            for i in range(0, n, int(batch_size)):
-                idx = perm[i:i + int(batch_size)]
-                logits = model(Xt[idx])
-                loss = F.cross_entropy(logits, yt[idx]) + l2 * _l2_penalty(params)
+            Xe, ye = Xt.index_select(0, perm), yt.index_select(0, perm)  # this epoch's order, contiguous
+            for b, a in enumerate(starts):
+                loss = F.cross_entropy(model(Xe[a:a + bs]), ye[a:a + bs]) + l2 * _l2_penalty(params)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
-                total += float(loss.detach()) * idx.numel()
+                losses[b] = loss.detach()
+            total = 0.0
+            for v, size in zip(losses.tolist(), sizes):
+                total += v * size
             history.append(total / n)
             bar.set_postfix(loss=f"{history[-1]:.4f}")
         model.eval()

@@ -16,7 +16,7 @@ from learned import HybridDetector, LearnedDetector, MinMaxScaler, WindowSpec, b
 from learned.inference import FrozenModularCNN, make_inference
 from learned.models import MODEL_NAMES, BandedConv1d, count_parameters, max_pool2
 from learned.synthetic import synthetic_recording
-from learned.training import seeded_model, train_model
+from learned.training import seeded_model, torch_threads, train_model
 from learned.windows import savgol_velocity
 from vsadyn import (
     CheckpointError,
@@ -301,6 +301,68 @@ def test_training_is_bit_reproducible(train_recs):
     assert a.history_ == b.history_
 
 
+def _train_reference(model, X, y, epochs, batch_size, lr, l2, seed):
+    """The published loop written plainly: each batch indexes the epoch's permutation (as the first version did)."""
+    from learned.training import ADAM_EPS, _deterministic, _l2_penalty, flushed_denormals
+
+    Xt, yt = torch.from_numpy(X), torch.from_numpy(y)
+    gen = torch.Generator().manual_seed(seed)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), eps=ADAM_EPS, fused=True)
+    with _deterministic(), flushed_denormals():
+        model.train()
+        for _ in range(epochs):
+            perm = torch.randperm(len(Xt), generator=gen)
+            for i in range(0, len(Xt), batch_size):
+                idx = perm[i:i + batch_size]
+                loss = F.cross_entropy(model(Xt[idx]), yt[idx]) + l2 * _l2_penalty(params)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+        model.eval()
+
+
+def test_training_batches_are_the_permutations_batches():
+    """Slicing the epoch's permuted copy trains on the same batches as indexing the permutation: the same weights."""
+    rng = np.random.default_rng(3)
+    X = rng.random((530, 4, 11), dtype=np.float32)
+    y = rng.integers(0, 2, 530)
+    a = seeded_model(lambda: build_model("MAD-CNN"), 4)
+    b = seeded_model(lambda: build_model("MAD-CNN"), 4)
+    train_model(a, X, y, epochs=2, batch_size=100, seed=9, threads=1)
+    with torch_threads(1):
+        _train_reference(b, X, y, 2, 100, 1e-3, 1e-3, 9)
+    for (k, v), w in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(v, w), k
+
+
+def test_training_restores_denormals_and_memory_filling():
+    import torch.utils.deterministic as det
+    from learned.training import _deterministic, flushed_denormals
+
+    tiny = torch.tensor([1e-310], dtype=torch.float64)
+    with flushed_denormals():
+        assert (tiny * 1.0).item() == 0.0
+        with flushed_denormals():  # nested: still flushed after the inner block
+            pass
+        assert (tiny * 1.0).item() == 0.0
+    assert (tiny * 1.0).item() == 1e-310
+    fill = det.fill_uninitialized_memory
+    with _deterministic():
+        assert torch.are_deterministic_algorithms_enabled() and det.fill_uninitialized_memory is False
+    assert det.fill_uninitialized_memory == fill and not torch.are_deterministic_algorithms_enabled()
+
+
+def test_default_threads_is_half_the_usable_cpus(monkeypatch):
+    from learned import training
+
+    for cpus, expected in ((1, 1), (2, 1), (3, 1), (4, 2), (8, 4), (64, training.MAX_DEFAULT_THREADS)):
+        monkeypatch.setattr(training, "_usable_cpus", lambda cpus=cpus: cpus)
+        assert training.default_threads() == expected
+        with training.torch_threads(None):
+            assert torch.get_num_threads() == expected
+
+
 def test_training_leaves_global_torch_state_alone():
     torch.manual_seed(123)
     expected = torch.rand(3)
@@ -310,6 +372,7 @@ def test_training_leaves_global_torch_state_alone():
                 threads=1)
     assert torch.equal(torch.rand(3), expected)
     assert not torch.are_deterministic_algorithms_enabled()
+    assert (torch.tensor([1e-310], dtype=torch.float64) * 1.0).item() == 1e-310  # denormals kept again
 
 
 @pytest.mark.parametrize("X,y,exc,msg", [
