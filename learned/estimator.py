@@ -31,35 +31,41 @@ hidden layers, ``nj`` outputs (one network for all joints, so that couplings
 are learned). Adam on the mean squared error of the normalised targets plus
 ``l2 * sum ||W||^2`` over the weight matrices (not the biases), mini-batches
 from a permutation drawn each epoch by a `torch.Generator` seeded with
-``seed``; the initial weights come from the same seed (`seeded_model`).
-Training runs with deterministic algorithms and a fixed thread count
-(`torch_threads`), so the same seed gives bit-identical weights on the same
-machine. The last 10 % of the training windows (in recording order) are held
-out for validation; the weights of the epoch with the lowest validation loss
-are kept. ``fit`` refuses a recording with a labelled collision (``label ==
-1``): train on its collision-free stretches (`vsadyn.collision_free_segments`).
+``seed`` (consecutive slices of the windows gathered in that order, as in
+`learned.training`); the initial weights come from the same seed
+(`seeded_model`). Training runs with deterministic algorithms, a fixed thread
+count (`torch_threads`) and denormals flushed to zero, so the same seed and
+thread count give bit-identical weights on the same machine. The last 10 % of
+the training windows (in recording order) are held out for validation; the
+weights of the epoch with the lowest validation loss are kept. ``fit`` refuses
+a recording with a labelled collision (``label == 1``): train on its
+collision-free stretches (`vsadyn.collision_free_segments`).
 
 Exact inference
 ---------------
-After fitting, the weights are copied to float64 numpy arrays and inference
-runs in numpy, for ``predict`` (in chunks of rows, with BLAS) and for the
-stream (one row). To make the stream's output equal ``predict``'s rows bit for
-bit, every affine layer is evaluated in **exact** fixed-point arithmetic
-carried by float64: per layer, the inputs are rounded to a grid ``gx`` and the
-weights to a grid ``gw`` (powers of two), the bias to the grid ``gx * gw``,
-with the grids chosen so that the sum of the absolute values of all products
-and the bias is at most ``2**52`` grid units. Then every product, every
-partial sum and every fused multiply-add that any BLAS kernel may form is an
-integer multiple of ``gx * gw`` below ``2**53`` of them, hence exactly
-representable: ``x @ W + b`` is the exact value whatever the summation order,
-blocking, threading or batch size. The elementwise steps (normalisation,
-clipping, rounding to a grid by ``rint`` and power-of-two scaling, tanh and
-de-normalisation) are the same numpy ufuncs applied to each element in both
-paths. For the default layout the grids are ``2**-20`` training standard
-deviations for the inputs, ``2**-23`` for the tanh activations and ``2**-19``
-(first layer) to ``2**-22`` (other layers) of a layer's largest weight; the
-numpy inference then follows the trained network (evaluated in float64) to a
-few 1e-6 of the targets' standard deviation.
+After fitting, the weights are copied to float64 numpy arrays. ``predict``
+runs the affine layers in numpy (in chunks of rows, with BLAS); the stream
+runs one row in a single compiled call (numba, `_mlp_step`). To make the
+stream's output equal ``predict``'s rows bit for bit, every affine layer is
+evaluated in **exact** fixed-point arithmetic carried by float64: per layer,
+the inputs are rounded to a grid ``gx`` and the weights to a grid ``gw``
+(powers of two), the bias to the grid ``gx * gw``, with the grids chosen so
+that the sum of the absolute values of all products and the bias is at most
+``2**52`` grid units. Then every product, every partial sum and every fused
+multiply-add that any BLAS kernel may form is an integer multiple of ``gx *
+gw`` below ``2**53`` of them, hence exactly representable: ``x @ W + b`` is
+the exact value whatever the summation order, blocking, threading or batch
+size. The elementwise steps are the same operations on each element in both
+paths: normalisation, clipping, rounding to a grid by ``rint`` and
+power-of-two scaling, and de-normalisation are correctly rounded (or exact)
+whichever code performs them, and ``tanh`` is evaluated by one compiled
+function in both (`_tanh_on_grid` in ``predict``, the same expression in the
+stream), never by NumPy's vectorised ``tanh``, whose SIMD path may differ from
+the scalar one in the last bit. For the default layout the grids are
+``2**-20`` training standard deviations for the inputs, ``2**-23`` for the
+tanh activations and ``2**-19`` (first layer) to ``2**-22`` (other layers) of
+a layer's largest weight; the numpy inference then follows the trained network
+(evaluated in float64) to a few 1e-6 of the targets' standard deviation.
 
 Dropped samples
 ---------------
@@ -87,12 +93,14 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import operator
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from numba import njit
 from torch import nn
 
 from vsadyn.detector import as_recording_list, check_is_fitted
@@ -205,10 +213,107 @@ class _ExactMLP:
         for i, layer in enumerate(self.layers):
             s = h @ layer.w + layer.b  # exact (fixed point)
             if i < last:
-                h = self.layers[i + 1].quantize(np.tanh(s))
+                nxt = self.layers[i + 1]
+                h = np.empty_like(s)
+                _tanh_on_grid(s, nxt.x_scale, nxt.x_unit, h)
             else:
                 h = s
         return h
+
+    def packed(self, in_mean: np.ndarray, in_std: np.ndarray, out_mean: np.ndarray, out_std: np.ndarray,
+               spec: WindowSpec) -> tuple[np.ndarray, np.ndarray]:
+        """The constants of `_mlp_step`: float64 values and an int64 layout (see `_mlp_step`)."""
+        nj, nc = in_mean.shape
+        chunks: list[np.ndarray] = []
+        size = 0
+
+        def put(a: Any) -> int:
+            nonlocal size
+            a = np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1))
+            chunks.append(a)
+            size += a.size
+            return size - a.size
+
+        head = [nj, nc, spec.span, spec.spacing, spec.n_points, len(self.layers),
+                put(in_mean), put(in_std), put(out_mean), put(out_std)]
+        for layer in self.layers:
+            head += [layer.w.shape[0], layer.w.shape[1], put(layer.w), put(layer.b),
+                     put([layer.x_scale, layer.x_unit])]
+        return np.concatenate(chunks), np.array(head, dtype=np.int64)
+
+
+@njit(cache=True)
+def _tanh_on_grid(s, scale, unit, out):
+    """``out = rint(tanh(s) * scale) * unit`` elementwise (2-D), the one tanh of batch and stream."""
+    for i in range(s.shape[0]):
+        for j in range(s.shape[1]):
+            out[i, j] = np.rint(math.tanh(s[i, j]) * scale) * unit
+
+
+@njit(cache=True)
+def _mlp_step(wts, lay, st, cols):
+    """One `EstimatorStream` step: the raw inputs ``cols`` (n_channels arrays of nj values) in; False (nothing
+    changed) when a value is not finite.
+
+    The same elementwise operations as `TorqueEstimator.predict` (normalisation, clipping to
+    ``+-INPUT_CLIP``, rounding to the first grid, `_tanh_on_grid`'s tanh and rounding, de-normalisation);
+    the affine layers are exact, so their order of summation does not matter. The state ``st`` is
+    ``[newest ring row, started, prediction (nj), ring (span x nj nc) of prepared rows]``. ``lay``:
+    ``[nj, nc, span, spacing, n_points, n_layers, mean, std, out_mean, out_std]`` then ``[n_in, n_out, w,
+    b, grid]`` per layer (offsets into ``wts``).
+    """
+    nj, nc, span, sp, T, nl = lay[0], lay[1], lay[2], lay[3], lay[4], lay[5]
+    mean, std, omean, ostd = lay[6], lay[7], lay[8], lay[9]
+    n = nj * nc
+    g0 = lay[14]
+    scale0, unit0 = wts[g0], wts[g0 + 1]
+    row = np.empty(n)
+    for c in range(nc):
+        col = cols[c]
+        for j in range(nj):
+            v = col[j]
+            if not math.isfinite(v):
+                return False
+            i = j * nc + c
+            z = (v - wts[mean + i]) / wts[std + i]
+            z = min(max(z, -INPUT_CLIP), INPUT_CLIP)
+            row[i] = np.rint(z * scale0) * unit0
+    ring = st[2 + nj:].reshape((span, n))
+    if st[1] == 0.0:
+        for r in range(span):
+            for i in range(n):
+                ring[r, i] = row[i]
+        pos = 0
+        st[1] = 1.0
+    else:
+        pos = (int(st[0]) + 1) % span
+        for i in range(n):
+            ring[pos, i] = row[i]
+    st[0] = pos
+    h = np.empty(T * n)
+    for t in range(T):
+        r = (pos - (T - 1 - t) * sp) % span
+        for i in range(n):
+            h[t * n + i] = ring[r, i]
+    for q in range(nl):
+        base = 10 + 5 * q
+        n_in, n_out, w, b = lay[base], lay[base + 1], lay[base + 2], lay[base + 3]
+        W = wts[w:w + n_in * n_out].reshape((n_in, n_out))
+        acc = wts[b:b + n_out].copy()
+        for i in range(n_in):
+            x = h[i]
+            for o in range(n_out):
+                acc[o] += W[i, o] * x
+        if q < nl - 1:
+            g = lay[base + 9]
+            scale, unit = wts[g], wts[g + 1]
+            h = np.empty(n_out)
+            for o in range(n_out):
+                h[o] = np.rint(math.tanh(acc[o]) * scale) * unit
+        else:
+            for o in range(n_out):
+                st[2 + o] = acc[o] * wts[ostd + o] + wts[omean + o]
+    return True
 
 
 _DIGEST_KEYS = ("in_mean", "in_std", "out_mean", "out_std")
@@ -698,12 +803,13 @@ class TorqueEstimator:
 class EstimatorStream:
     """Streaming form of a fitted `TorqueEstimator`: one `Sample` in, one prediction out.
 
-    Keeps the last ``span`` normalised input rows in a ring buffer (each row
-    written twice, so that the window is one strided slice) and evaluates the
-    window ending at the new sample with the same exact numpy inference as
-    `TorqueEstimator.predict`: on a recording without dropped samples, ``step``
-    returns ``predict``'s rows bit for bit. The first good sample fills the
-    whole buffer (edge padding, as in ``predict``).
+    Keeps the last ``span`` prepared input rows in a ring buffer and evaluates
+    the window ending at the new sample in one compiled call (`_mlp_step`:
+    normalisation, the ring, the exact fixed-point layers, tanh and the
+    de-normalisation), with the same elementwise operations as
+    `TorqueEstimator.predict` and exact affine layers: on a recording without
+    dropped samples, ``step`` returns ``predict``'s rows bit for bit. The first
+    good sample fills the whole buffer (edge padding, as in ``predict``).
 
     A sample with ``valid == False``, a missing input, an input of the wrong
     shape or a non-finite value does not enter the buffer: ``fault`` becomes
@@ -722,67 +828,60 @@ class EstimatorStream:
     """
 
     def __init__(self, est: TorqueEstimator) -> None:
-        self._infer = est._infer
-        self._in_mean, self._in_std = est.in_mean_, est.in_std_
         self._channels = est.channels
         self._nj, self._nc = est.n_joints_, est.n_channels
         self._span = est.window_.span
-        self._spacing = est.window_.spacing
-        self._out_std, self._out_mean = est.out_std_, est.out_mean_
-        self._fields = tuple(name in MEASURED_JOINT_FIELDS for name in self._channels)
-        self._row = np.empty((self._nj, self._nc), dtype=np.float64)
-        self._buf = np.empty((2 * self._span, self._nj * self._nc), dtype=np.float64)
+        self._wts, self._lay = est._infer.packed(est.in_mean_, est.in_std_, est.out_mean_, est.out_std_, est.window_)
+        fields = all(name in MEASURED_JOINT_FIELDS for name in self._channels)
+        # every input a Sample field: one C-level call reads them all
+        self._fields = operator.attrgetter(*self._channels) if fields and len(self._channels) > 1 else None
+        self._getters = tuple(_getter(name) for name in self._channels)
+        self._shape = (self._nj,)
+        self._st = np.zeros(2 + self._nj + self._span * self._nj * self._nc)
         self.reset()
 
     def reset(self) -> None:
         """Forget the past: the next good sample starts a new padded window."""
-        self._pos = -1
+        self._st[:2] = 0.0
         self.fault = False
         self.prediction: tuple[float, ...] | None = None
 
-    def _read(self, sample: Sample) -> np.ndarray | None:
-        """The sample's raw inputs, shape (nj, n_channels), or None if one is missing, misshapen or non-finite."""
+    def _read(self, sample: Sample) -> tuple[np.ndarray, ...] | None:
+        """The sample's raw inputs, one float64 array of shape (nj,) per channel, or None if one is missing or
+        misshapen (non-finite values are caught by the compiled step)."""
         if not sample.valid:
             return None
-        row, nj = self._row, self._nj
-        for c, (name, is_field) in enumerate(zip(self._channels, self._fields)):
-            if name == LEVEL:
-                v = sample.stiffness_level
-            elif is_field:
-                v = getattr(sample, name)
-            else:
-                v = sample.extras.get(name)
+        shape = self._shape
+        values = self._fields(sample) if self._fields is not None else [get(sample) for get in self._getters]
+        cols = []
+        for v in values:
             if v is None:
                 return None
-            try:
-                a = np.asarray(v, dtype=np.float64)
-            except (TypeError, ValueError):
-                return None
-            if a.shape != (nj,):
-                return None
-            row[:, c] = a
-        if not np.isfinite(row).all():
-            return None
-        return row
+            if type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != shape:
+                try:
+                    v = np.asarray(v, dtype=np.float64)
+                except (TypeError, ValueError):
+                    return None
+                if v.shape != shape:
+                    return None
+            cols.append(v)
+        return tuple(cols)
 
     def step(self, sample: Sample) -> tuple[float, ...] | None:
         """Advance by one sample; the prediction for it (nj floats), see the class docstring for faults."""
-        raw = self._read(sample)
-        if raw is None:
+        cols = self._read(sample)
+        if cols is None or not _mlp_step(self._wts, self._lay, self._st, cols):
             self.fault = True
             return self.prediction
-        row = self._infer.prepare_inputs((raw - self._in_mean) / self._in_std).reshape(-1)  # as `_features`
-        span, buf = self._span, self._buf
-        if self._pos < 0:
-            buf[:] = row
-            self._pos = 0
-        else:
-            self._pos = (self._pos + 1) % span
-            buf[self._pos] = row
-            buf[self._pos + span] = row
-        p = self._pos
-        x = buf[p + 1:p + 1 + span:self._spacing].reshape(1, -1)
-        y = self._infer.forward(x)[0] * self._out_std + self._out_mean
         self.fault = False
-        self.prediction = tuple(y.tolist())
+        self.prediction = tuple(self._st[2:2 + self._nj].tolist())
         return self.prediction
+
+
+def _getter(name: str) -> Any:
+    """``sample -> value`` of the input ``name`` (a `Sample` field, ``"level"`` or an extra)."""
+    if name == LEVEL:
+        return lambda s: s.stiffness_level
+    if name in MEASURED_JOINT_FIELDS:
+        return lambda s: getattr(s, name)
+    return lambda s: s.extras.get(name)

@@ -90,6 +90,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from vsadyn.detector import StreamingDetector, as_recording_list, require_signals
 from vsadyn.detector_io import Renamed, file_sha256, resolve_format
@@ -137,7 +138,7 @@ class _GravityColumns:
 
     def one(self, q: np.ndarray) -> np.ndarray:
         Y = pin.computeJointTorqueRegressor(self.model, self.data, q, self.zero, self.zero)
-        return np.array(Y[:, self.cols])
+        return Y.take(self.cols, axis=1)  # a copy; several times cheaper than Y[:, cols] on a small matrix
 
     def batch(self, q: np.ndarray) -> np.ndarray:
         out = np.empty((q.shape[0], self.nv, self.width))
@@ -196,12 +197,13 @@ class _ColumnStep:
         self.fs = fs
         self.prev_qdq: tuple | None = None
         self._pending: tuple | None = None
+        self._zeros = np.zeros((1, nj, 1))
 
     def read(self, s: Sample, dq: np.ndarray, features: SampleFeatures) -> np.ndarray | None:
         """The columns at this sample (zeros of width 1 without model terms); None where ``q`` is unusable."""
         if self.payload is None:
             self._pending = None
-            return np.zeros((1, self.nj, 1))
+            return self._zeros
         qv = features.value(s, "q")
         if qv is None:
             return None
@@ -212,7 +214,7 @@ class _ColumnStep:
             if not dt > 0:
                 return None
             G = self.payload.step(self.prev_qdq, q, dq, dt)[None]
-            qdq = (q, dq, s.t)
+            qdq = (q, np.array(dq, dtype=np.float64), s.t)  # a copy: the caller may reuse its array
         else:
             G = self.payload.one(q)[None]
         self._pending = qdq
@@ -578,24 +580,79 @@ class AdaptiveResidualDetector(_RecursionDetector):
                 f"adapt={list(self.adapt)}, threshold={self.threshold!r})")
 
 
+@njit(cache=True)
+def _stream_kernel(x, G, fc, ic, theta, P, psif, counters, score, e):
+    """`_kernels.adaptive_run` on one sample, its constants packed (a stream's one compiled call per step).
+
+    ``x`` (5, nj): the residual, ``q'``, ``q''_ref``, the torque and the correction's prediction (row 4,
+    subtracted from the residual when ``ic[6]``, as ``r - correction.predict`` in the batch). ``fc``:
+    ``[lam, coef (nj x nf), v_rev, tau_scale, a_f, p0 (nj x p)]``; ``ic``: ``[nf, p, hold_n, max_freeze_n,
+    warm_n, adapt, correction, feat (nf), terms (p), term_col (p)]`` (`AdaptiveStream._packed`).
+    """
+    nj = x.shape[1]
+    nf, p = ic[0], ic[1]
+    o = 1
+    coef = fc[o:o + nj * nf].reshape((nj, nf))
+    o += nj * nf
+    v_rev = fc[o:o + nj]
+    tau_scale = fc[o + nj:o + 2 * nj]
+    a_f = fc[o + 2 * nj:o + 3 * nj]
+    o += 3 * nj
+    p0 = fc[o:o + nj * p].reshape((nj, p))
+    feat = ic[7:7 + nf]
+    terms = ic[7 + nf:7 + nf + p]
+    term_col = ic[7 + nf + p:7 + nf + 2 * p]
+    r = np.empty((1, nj))
+    for j in range(nj):
+        r[0, j] = x[0, j] - x[4, j] if ic[6] != 0 else x[0, j]
+    _kernels.adaptive_run(r, x[1:2], x[2:3], x[3:4], G, feat, coef, v_rev, tau_scale, terms, term_col, a_f, fc[0],
+                          p0, ic[2], ic[3], ic[4], theta, P, psif, counters, ic[5] != 0, score, e)
+
+
 class AdaptiveStream(StreamingDetector):
-    """Streaming form of `AdaptiveResidualDetector` (the same kernel on one sample at a time)."""
+    """Streaming form of `AdaptiveResidualDetector` (the same kernel on one sample at a time).
+
+    A step reads the sample's state signals, the model columns, the residual
+    and the correction's prediction into one (5, nj) array and makes one
+    compiled call (`_stream_kernel`, with the detector's constants packed once
+    per stream), which runs `_kernels.adaptive_run` on that sample.
+    """
 
     def __init__(self, det: AdaptiveResidualDetector) -> None:
         self.det = det
+        nj = det.source_.nj
         self.src = det.source_.stream()
         self.corr = det.correction_.stream() if det.correction_ is not None else None
         self.state = det._state()
-        self.features = SampleFeatures(det.threshold_features, det.source_.nj, det.fs_, det.source_.torque_signal,
+        self.features = SampleFeatures(det.threshold_features, nj, det.fs_, det.source_.torque_signal,
                                        need_dq=True, need_tau=det._needs_tau())
-        self.columns = _ColumnStep(det._payload, det.source_.nj, det.fs_)
-        self._codes = np.array([_kernels.TERM_CODES[t] for t in det.terms_], dtype=np.int64)
+        self.columns = _ColumnStep(det._payload, nj, det.fs_)
+        self._fc, self._ic = self._packed(det)
+        self._x = np.zeros((5, nj))
         self._score = np.empty(1)
-        self._e = np.empty((1, det.source_.nj))
+        self._e = np.empty((1, nj))
         self._decision = False
         self._last = float("nan")
         self.fault = False
         self.n_dropped = 0
+
+    def _packed(self, d: AdaptiveResidualDetector) -> tuple[np.ndarray, np.ndarray]:
+        """The constants of `_stream_kernel`: floats ``fc`` and integers ``ic``."""
+        nj, p = d.theta0_.shape
+        feat = np.asarray(d._feat, dtype=np.int64).reshape(-1)
+        codes = np.array([_kernels.TERM_CODES[t] for t in d.terms_], dtype=np.int64)
+        fc = np.concatenate([[float(d._lam)], np.asarray(d._coef, dtype=np.float64).reshape(-1),
+                             np.asarray(d.v_rev_, dtype=np.float64).reshape(-1),
+                             np.asarray(d.tau_scale_, dtype=np.float64).reshape(-1),
+                             np.asarray(d.source_.a_f, dtype=np.float64).reshape(-1),
+                             np.asarray(d.p0_, dtype=np.float64).reshape(-1)])
+        ic = np.concatenate([[feat.size, p, int(d._hold_n), int(d._max_freeze_n), int(d._warm_n), int(p > 0),
+                              int(self.corr is not None)], feat, codes,
+                             np.asarray(d._term_col, dtype=np.int64).reshape(-1)]).astype(np.int64)
+        if np.asarray(d._coef).shape != (nj, feat.size):
+            raise DimensionError(f"threshold coefficients: expected shape ({nj}, {feat.size}), got "
+                                 f"{np.asarray(d._coef).shape}")
+        return fc, ic
 
     def last_score(self) -> float:
         return self._last
@@ -609,27 +666,25 @@ class AdaptiveStream(StreamingDetector):
         """Advance by one sample; return the raw collision decision (the previous one for a dropped sample)."""
         if not sample.valid:
             return self._drop()
-        state = self.features.read(sample)
-        if state is None:
+        sig = self.features._signals(sample)  # dq, ddq, tau as lists (SampleFeatures.read without the arrays)
+        if sig is None:
             return self._drop()
-        dq, ddq, tau, _ = state
-        G = self.columns.read(sample, dq, self.features)
+        x = self._x
+        x[1], x[2], x[3] = sig[0], sig[1], sig[2]
+        G = self.columns.read(sample, x[1], self.features)
         if G is None:
             return self._drop()
         r = self.src.step(sample)
         if r is None:
             return self._drop()
-        r = np.asarray(r, dtype=np.float64)
+        x[0] = r
         if self.corr is not None:
             c = self.corr.step(sample)
             if c is None or getattr(self.corr, "fault", False):
                 return self._drop()
-            r = r - np.asarray(c, dtype=np.float64)
-        d = self.det
+            x[4] = c
         theta, P, psif, counters = self.state
-        _kernels.adaptive_run(r[None], dq[None], ddq[None], tau[None], G, d._feat, d._coef, d.v_rev_, d.tau_scale_, self._codes, d._term_col,
-                              d.source_.a_f, d._lam, d.p0_, d._hold_n, d._max_freeze_n, d._warm_n, theta, P,
-                              psif, counters, len(d.terms_) > 0, self._score, self._e)
+        _stream_kernel(x, G, self._fc, self._ic, theta, P, psif, counters, self._score, self._e)
         self.features.commit()
         self.columns.commit()
         self.fault = False
