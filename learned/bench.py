@@ -7,10 +7,16 @@ Usage::
 Training uses the paper's settings (Adam 1e-3, batch 1000, 30 epochs) on
 ``--minutes`` of level-4 collision data at 1 kHz: the dataset's
 ``train_collision`` split when ``--data`` is given, otherwise synthetic
-recordings of the same size (`learned.synthetic`); the JSON says which.
-``madcnn_step_us`` is the mean time of one ``stream().step`` on one torch
-thread; ``madcnn_windows_per_s`` is batch scoring of ready-made windows with
-the training thread count. ``--all`` adds parameter counts and step times of
+recordings of the same size (`learned.synthetic`); the JSON says which, and
+``threads`` the torch threads (``--threads``, else
+`learned.training.default_threads`). ``madcnn_step_us`` is the mean time of
+one ``stream().step`` (the incremental network, `learned.incremental`) on one
+torch thread; ``mob_step_us`` that of `observers.MomentumObserverDetector` on
+`observers.bench`'s arm in the same run, and ``madcnn_step_vs_mob`` their
+ratio. ``madcnn_score_samples_per_s`` is ``score`` of a recording (the same
+compiled step over its rows); ``madcnn_windows_per_s`` is batch scoring of
+ready-made windows (``score_windows``' float32 form) with the training
+thread count. ``--all`` adds parameter counts and step times of
 every architecture. ``estimator_step_us`` is the mean time of one
 `learned.estimator.EstimatorStream` step of a `TorqueEstimator` (default
 settings, 2 joints) fitted on its own 20 s collision-free synthetic recording.
@@ -63,6 +69,15 @@ def _estimator_step_us(threads: int, n: int, progress: bool = False) -> float:
     return streaming_step_us(est, rec, n)
 
 
+def _mob_step_us(n: int) -> float:
+    """Step time [us] of the momentum observer detector on `observers.bench`'s arm (the reference of the field)."""
+    from observers import MomentumObserverDetector
+    from observers.bench import BENCH_REPORTED, bench_arm, synthetic_recording as arm_recording
+
+    det = MomentumObserverDetector(bench_arm(), reported_stiffness=BENCH_REPORTED).fit([arm_recording(4000, seed=1)])
+    return _step_us(det, arm_recording(max(n, 400), seed=2), n)
+
+
 def _free_motion_detectors_step_us(threads: int, n: int) -> dict[str, float]:
     """Step times [us] of FM-Net and PI-Hybrid on `observers.bench`'s two-link arm (collision-free data)."""
     from observers import AdaptiveResidualDetector
@@ -87,7 +102,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", default=None, help="dataset folder (synthetic data if not given)")
     p.add_argument("--minutes", type=float, default=4.0, help="training data when synthetic [min]")
     p.add_argument("--epochs", type=int, default=30, help="training epochs")
-    p.add_argument("--threads", type=int, default=None, help="torch threads (min(2, cpu count) if not given)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default_threads if not given)")
     p.add_argument("--steps", type=int, default=5000, help="streaming steps to time")
     p.add_argument("--all", action="store_true", help="every architecture's parameters and step time")
     add_progress(p)
@@ -138,6 +153,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     det.score(test)
     score_wps = test.n_samples / (time.perf_counter() - t0)
+    mob_us = _mob_step_us(args.steps)
     est_step_us = _estimator_step_us(threads, args.steps, args.progress)
     fm_steps = _free_motion_detectors_step_us(threads, args.steps)
 
@@ -147,6 +163,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "madcnn_train_windows": det.n_train_windows_,
         "madcnn_epochs": args.epochs,
         "madcnn_step_us": round(step_us, 1),
+        "mob_step_us": round(mob_us, 1),
+        "madcnn_step_vs_mob": round(step_us / mob_us, 2),
         "madcnn_windows_per_s": round(wps),
         "madcnn_score_samples_per_s": round(score_wps),
         "estimator_step_us": round(est_step_us, 1),
