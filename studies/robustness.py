@@ -119,7 +119,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-from vsadyn import Recording, __version__
+from vsadyn import ConfigError, Recording, __version__
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.dataset import load_dataset
 from vsadyn.detector_io import from_jsonable, load_detector
@@ -145,12 +145,17 @@ from .markdown import fmt, table
 
 __all__ = ["ALL", "DEFAULT_MAGNITUDES", "DEFAULT_SCALE", "RETUNE_SCALES", "FORMAT", "operation_base", "calibrate",
            "calibration_cell", "retune", "evaluate_world", "evaluate_method", "world_cell", "identification_table",
-           "study", "degradation", "render_markdown", "run", "main"]
+           "study", "degradation", "render_markdown", "run", "main", "SCENARIO_PREFIX", "AS_CALIBRATED",
+           "scenario_key", "world_name"]
 
 FORMAT = "studies.robustness"
 #: the world with every effect at once (at magnitude `ALL_MAGNITUDE`)
 ALL = "all"
 ALL_MAGNITUDE = 1.0
+#: the effect key of a named scenario's operation world (``--scenarios``): ``"scenario:<name>"``, magnitude 1
+SCENARIO_PREFIX = "scenario:"
+#: the name of the reference among the scenario worlds: the operation world of ``--scenario`` as it is
+AS_CALIBRATED = "as calibrated"
 DEFAULT_MAGNITUDES = (0.0, 1.0, 2.0)
 #: the protocol's durations times this by default (a full run well under an hour on 2 cores)
 DEFAULT_SCALE = 0.25
@@ -171,8 +176,17 @@ FAMILIES = ("model-based", "learned", "hybrid")
 
 
 # --------------------------------------------------------------------------- worlds and data
-def _world_name(effect: str, magnitude: float) -> str:
+def world_name(effect: str, magnitude: float) -> str:
+    """A world's name in the tables and in ``config["datasets"]``: ``"<effect> x<magnitude>"``, or a named
+    scenario's name (``--scenarios``)."""
+    if effect.startswith(SCENARIO_PREFIX):
+        return effect[len(SCENARIO_PREFIX):]
     return f"{effect} x{magnitude:g}"
+
+
+def scenario_key(name: str) -> str:
+    """The effect key of a named scenario's world in the rows (``"scenario:<name>"``, magnitude 1)."""
+    return SCENARIO_PREFIX + name
 
 
 def operation_base(operation: Mapping[str, Any]) -> dict[str, Any]:
@@ -425,8 +439,13 @@ def study(
     progress: bool = True,
     windows: Mapping[str, float] | None = None,
     backend: Mapping[str, Any] | None = None,
+    scenarios: Sequence[tuple[str, Mapping[str, Any]]] = (),
 ) -> dict[str, Any]:
     """Calibrate, run every operation world and the identification table; the results (not yet written).
+
+    ``scenarios``: named operation worlds ``(name, world)`` run beside the effects (e.g. the harsh scenarios
+    of ``studies/scenarios``), each as it is (magnitude 1, rows under ``scenario_key(name)``); when any is
+    given, the operation world of ``operation`` itself runs too, as `AS_CALIBRATED`, their reference.
 
     The calibration is one cell per method and the operation worlds one cell per (world, method)
     (`studies.cells`, where ``backend`` says); the datasets are simulated here first.
@@ -441,11 +460,17 @@ def study(
     if ALL in effects:
         worlds.append((ALL, ALL_MAGNITUDE))
     base = operation_base(operation)
+    named = {scenario_key(AS_CALIBRATED): base} if scenarios else {}
+    for name, world in scenarios:
+        if name == AS_CALIBRATED or not name:
+            raise ConfigError(f"scenario name {name!r}: expected a name other than {AS_CALIBRATED!r}")
+        named[scenario_key(name)] = operation_base(world)
+    worlds += [(k, 1.0) for k in named]
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     keys: dict[str, str] = {}  # config hash -> dataset (identical worlds are simulated and scored once)
     world_key: dict[tuple[str, float], str] = {}
     for e, m in tqdm(worlds, desc="operation worlds: data", disable=not progress, unit="world"):
-        op = _operation(base, e, m)
+        op = named[e] if e in named else _operation(base, e, m)
         key = config_hash(op)
         if key not in keys:
             keys[key] = str(_dataset(data_root, "operation", seed, scale, op, progress, config=op, operation=op,
@@ -466,7 +491,7 @@ def study(
     tunes: list[dict] = []
     for e, m in worlds:
         ev = done[world_key[(e, m)]]
-        datasets[_world_name(e, m)] = ev["dataset"]
+        datasets[world_name(e, m)] = ev["dataset"]
         rows += [dict(r, effect=e, magnitude=m) for r in ev["rows"]]
         tunes += [dict(t, effect=e, magnitude=m) for t in ev["retune"]]
     ident = None
@@ -483,6 +508,8 @@ def study(
         "effects": list(effects),
         "magnitudes": [float(m) for m in magnitudes],
         "all_magnitude": ALL_MAGNITUDE,
+        "scenarios": [k[len(SCENARIO_PREFIX):] for k in named],
+        "scenario_hashes": {k[len(SCENARIO_PREFIX):]: config_hash(w) for k, w in named.items()},
         "calibration_config_hash": config_hash(cal),
         "operation_config_hash": config_hash(base),
         "library_version": __version__,
@@ -541,7 +568,7 @@ def _world_columns(res: Mapping[str, Any], with_zero: bool = False) -> list[tupl
     cols = [(e, float(m)) for e in cfg["effects"] if e != ALL for m in cfg["magnitudes"] if with_zero or m != 0]
     if ALL in cfg["effects"]:
         cols.append((ALL, float(cfg["all_magnitude"])))
-    return cols
+    return cols + [(scenario_key(n), 1.0) for n in cfg.get("scenarios", [])]
 
 
 def _missed(r: Mapping[str, Any]) -> float | None:
@@ -552,7 +579,8 @@ def degradation(res: Mapping[str, Any], column: str = "tuned") -> list[dict[str,
     """Per effect (its largest magnitude; ``"all"`` at its own), each family's median change over its
     reference: false alarms per hour of free motion added, and the missed share of events [percentage points].
 
-    The reference is the effect's magnitude-0 world when it was run, else the calibration world.
+    The reference is the effect's magnitude-0 world when it was run, else the calibration world; a named
+    scenario's (``--scenarios``) is the operation world as calibrated (`AS_CALIBRATED`).
     Families: model-based, learned, hybrid (the detectors shown, the registry's kinds).
     """
     idx = _index(res)
@@ -564,15 +592,19 @@ def degradation(res: Mapping[str, Any], column: str = "tuned") -> list[dict[str,
     targets = [(e, max(nonzero)) for e in cfg["effects"] if e != ALL and nonzero]
     if ALL in cfg["effects"]:
         targets.append((ALL, float(cfg["all_magnitude"])))
+    ref = scenario_key(AS_CALIBRATED)
+    targets += [(scenario_key(n), 1.0) for n in cfg.get("scenarios", []) if n != AS_CALIBRATED]
     for e, m in targets:
-        has_zero = 0.0 in [float(x) for x in cfg["magnitudes"]] and e != ALL
+        named = e.startswith(SCENARIO_PREFIX)
+        has_zero = 0.0 in [float(x) for x in cfg["magnitudes"]] and e != ALL and not named
         fam: dict[str, dict[str, list[float]]] = {}
         for name in shown:
             kind = res["methods"][name]["kind"]
             if kind not in FAMILIES:
                 continue
             r = idx.get((name, e, m, column))
-            base = idx.get((name, e, 0.0, column)) if has_zero else cal.get(name)
+            base = (idx.get((name, ref, 1.0, column)) if named else
+                    idx.get((name, e, 0.0, column)) if has_zero else cal.get(name))
             if r is None or base is None:
                 continue
             d = fam.setdefault(kind, {"fa": [], "miss": []})
@@ -583,8 +615,8 @@ def degradation(res: Mapping[str, Any], column: str = "tuned") -> list[dict[str,
         summary = {k: {"FA_added_per_hour": float(np.median(v["fa"])) if v["fa"] else None,
                        "missed_added_pp": float(np.median(v["miss"])) if v["miss"] else None,
                        "n": max(len(v["fa"]), len(v["miss"]))} for k, v in fam.items()}
-        out.append({"effect": e, "magnitude": m, "column": column,
-                    "against": "magnitude 0" if has_zero else "calibration world", "families": summary})
+        against = AS_CALIBRATED if named else "magnitude 0" if has_zero else "calibration world"
+        out.append({"effect": e, "magnitude": m, "column": column, "against": against, "families": summary})
     return out
 
 
@@ -609,7 +641,7 @@ def _degradation_lines(deg: Sequence[Mapping[str, Any]]) -> list[str]:
     for d in deg:
         s = d["families"]
         if s:
-            lines.append(f"- {_world_name(d['effect'], d['magnitude'])} (against {d['against']}): "
+            lines.append(f"- {world_name(d['effect'], d['magnitude'])} (against {d['against']}): "
                          + _degradation_part(s, "FA_added_per_hour", "most false alarms added", "FA/h") + "; "
                          + _degradation_part(s, "missed_added_pp", "most detections lost", "pp of the events") + ".")
     return lines + ([""] if lines else [])
@@ -668,9 +700,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
                     c += f" (x{r['threshold_scale']:g}{'' if r['retune_reached'] else '*'})"
                 cells.append(c)
             body.append([m, _cell(cal.get(m)) if column == "tuned" else "-"] + cells)
-        out += table(["Method", "calibration"] + [_world_name(e, mg) for e, mg in cols], body)
+        out += table(["Method", "calibration"] + [world_name(e, mg) for e, mg in cols], body)
         if 0.0 in [float(x) for x in cfg["magnitudes"]]:
-            zero = [e for e in cfg["effects"] if e != ALL]
+            zero = [e for e in cfg["effects"] if e != ALL and not e.startswith(SCENARIO_PREFIX)]
             if zero:
                 out += [f"Magnitude 0 (each effect off; the operation session of the calibration world), {column}:", ""]
                 out += table(["Method"] + zero, [[m] + [_cell(idx.get((m, e, 0.0, column))) for e in zero]
@@ -727,7 +759,7 @@ def _figure(res: Mapping[str, Any], out: Path) -> Path:
     shown = _shown(res)
     hidden = [m for m in cfg["methods"] if m not in shown]
     idx = _index(res)
-    labels = [_world_name(e, m) for e, m in cols]
+    labels = [world_name(e, m) for e, m in cols]
     panels = {}
     for column in COLUMNS:
         panels[PANEL_TITLES[column]] = {m: {lab: idx.get((m, e, mg, column)) for lab, (e, mg) in zip(labels, cols)}
@@ -759,6 +791,10 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
     p.add_argument("--scenario", default=None,
                    help="JSON worlds file: overrides common to both worlds, and 'calibration' / 'operation' parts")
+    p.add_argument("--scenarios", nargs="+", default=[],
+                   help="named operation worlds run as they are beside the effects (shipped scenario names, e.g. "
+                        "the harsh undeclared_payload nonrealtime_timing frequent_switches, or files), each against "
+                        f"the operation world of --scenario ('{AS_CALIBRATED}')")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
     p.add_argument("--no-identification", dest="identification", action="store_false",
                    help="skip the identification table (identification on: %(default)s)")
@@ -791,12 +827,14 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     methods = [m for m in METHODS if a.methods is None or m in a.methods]
     effects = list(EFFECTS) + [ALL] if a.effects is None else list(dict.fromkeys(a.effects))
     magnitudes = sorted({float(m) for m in a.magnitudes})
-    cal, operation = load_worlds(a.scenario)  # a bad scenario fails here, before anything is written
+    cal, operation = load_worlds(None if a.scenario is None else compare.world_file(a.scenario))  # fails here
+    scenarios = [(Path(n).stem, load_worlds(compare.world_file(n))[1]) for n in dict.fromkeys(a.scenarios)]
     out = Path(a.out)
     data_root = out / "data" if a.data is None else Path(a.data)
     res = study(cal, operation, methods, effects, magnitudes, a.seed, scale, a.quick, out, data_root,
                 identification=a.identification, progress=a.progress,
-                windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a))
+                windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a),
+                scenarios=scenarios)
     res["config"]["scenario"] = a.scenario
     atomic_write_json(out / "results.json", res)
     atomic_write_text(out / "results.md", render_markdown(res))

@@ -24,8 +24,12 @@ def tiny_args(tmp_path_factory):
     # one batch in this process: the same recordings (batches and workers change no number), no worker start-up
     serial = tmp_path_factory.mktemp("scenario") / "serial.json"
     serial.write_text(json.dumps({"sim": {"n_batches": 1, "n_workers": 1}}))
+    # a named scenario that is the gear_ripple x1 world written as a file: simulated once, its rows those of x1
+    named = serial.parent / "ripple.json"
+    named.write_text(json.dumps({"sim": {"n_batches": 1, "n_workers": 1}, "effects": {"gear_ripple": {"scale": 1.0}}}))
     return ["--quick", "--effects", "gear_ripple", "--magnitudes", "0", "1", "--methods", *METHODS,
-            "--data", str(data), "--scenario", str(serial), "--no-progress", "--no-identification"]
+            "--data", str(data), "--scenario", str(serial), "--scenarios", str(named), "--no-progress",
+            "--no-identification"]
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +72,10 @@ def test_writes_results_with_the_documented_keys(tiny):
         assert r["cf_mode"] == "causal" and r["cf_ms"] == cfg["operating_filters"][r["method"]]["cf_ms"]
         groups.setdefault((r["effect"], r["magnitude"], r["column"]), []).append(r)
     # one row per detector x world x column x level; reference rows have no retuned column
-    assert set(groups) == {("gear_ripple", m, c) for m in (0.0, 1.0) for c in ("tuned", "retuned")}
+    named = {robustness.scenario_key(n) for n in ("ripple", robustness.AS_CALIBRATED)}
+    assert cfg["scenarios"] == [robustness.AS_CALIBRATED, "ripple"]
+    assert set(groups) == ({("gear_ripple", m, c) for m in (0.0, 1.0) for c in ("tuned", "retuned")}
+                           | {(k, 1.0, c) for k in named for c in ("tuned", "retuned")})
     for (e, m, c), rs in groups.items():
         want = set(METHODS) if c == "tuned" else {"MOB-const"}
         assert {r["method"] for r in rs} == want
@@ -102,6 +109,27 @@ def test_magnitude_zero_is_the_calibration_world(tiny):
         assert _plain(r) == cal[(r["method"], r["level"])], (r["method"], r["level"])
 
 
+def test_a_named_scenario_is_its_world_against_the_world_as_calibrated(tiny):
+    """The named scenario (the gear_ripple x1 world as a file) gives x1's rows, and the world as calibrated
+    (the operation world of --scenario, no effect added) x0's; its degradation is measured against the latter."""
+    out, res = tiny
+
+    def rows(effect, magnitude):
+        return sorted((json.dumps(_plain(r), sort_keys=True) for r in res["rows"]
+                       if r["effect"] == effect and r["magnitude"] == magnitude), key=str)
+
+    assert rows(robustness.scenario_key("ripple"), 1.0) == rows("gear_ripple", 1.0)
+    assert rows(robustness.scenario_key(robustness.AS_CALIBRATED), 1.0) == rows("gear_ripple", 0.0)
+    assert res["config"]["datasets"]["ripple"] == res["config"]["datasets"]["gear_ripple x1"]
+    deg = {d["effect"]: d for d in robustness.degradation(res)}
+    d = deg[robustness.scenario_key("ripple")]
+    assert d["against"] == robustness.AS_CALIBRATED
+    assert d["families"] == deg["gear_ripple"]["families"]  # the same worlds on both sides
+    md = (out / "results.md").read_text()
+    assert re.search(r"\| gear_ripple x1 \| as calibrated \| ripple \|", md), md
+    assert f"ripple (against {robustness.AS_CALIBRATED})" in md
+
+
 def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tiny):
     """Recomputed from the files: the detector refitted, scored on the world's train_free, evaluated by metrics."""
     out, res = tiny
@@ -111,7 +139,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
     cf = res["config"]["operating_filters"]["MOB-const"]["cf_ms"]
     budget = metrics.MAX_FA_PER_HOUR_FREE
     for t in [t for t in res["retune"] if t["method"] == "MOB-const"]:
-        ds = load_dataset(res["config"]["datasets"][f"{t['effect']} x{t['magnitude']:g}"])
+        ds = load_dataset(res["config"]["datasets"][robustness.world_name(t["effect"], t["magnitude"])])
         free = ds.select("train_free")
         assert free and all(r.meta["split"] == "train_free" for r in free)
         scores = [det.score(r) for r in free]
@@ -180,6 +208,7 @@ def test_a_learned_detector_that_learned_nothing_is_marked_not_shown(tiny, tmp_p
     (["--magnitudes", "nan"], r"--magnitudes: expected finite numbers >= 0"),
     (["--methods", "MOB-cnst"], r"unknown methods \['MOB-cnst'\]"),
     (["--scale", "0"], r"--scale: expected a positive factor"),
+    (["--scenarios", "no_such_world"], r"world 'no_such_world': expected a scenario file or one of \["),
 ])
 def test_a_mistake_prints_one_line_exits_2_and_writes_nothing(args, message, tmp_path, capsys):
     out = tmp_path / "o"
