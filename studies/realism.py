@@ -10,8 +10,9 @@ how many of the statistics of the simulated arm fall within a factor 1.5 of
 the range the Doosan's six joints span. A world a real cobot would recognise
 has them all within. The ideal world (``--scenario ideal``: the plant has the
 identified model's structure) shows the pipeline's own floor on the simulated
-arm: a rigid model torque at the reference acceleration leaves the link's
-oscillation on its springs in the residual, which a stiff cobot's has little of.
+arm. With ``--acceleration reference`` a rigid model torque at the
+controller's reference acceleration leaves the link's oscillation on its
+springs in the residual, which a stiff cobot's has little of (its 1-10 Hz band).
 
 The pipeline (the same code on both robots, at 100 Hz)
 ------------------------------------------------------
@@ -29,17 +30,23 @@ The pipeline (the same code on both robots, at 100 Hz)
      at levels 4, 3 and 2) are the stream. The robot's **model torque**
      ``tau_dyn`` is what a controller logs: the identified model's
      inverse-dynamics motor torque along the recorded state, `model_torque`,
-     ``M(q) q''_ref + C(q, q') q' + g(q) + B q''_ref`` (measured ``q``, the
-     causal velocity estimate ``q'``, the controller's reference acceleration;
-     no friction and no springs: the map below identifies the friction, and a
-     rigid model's torque is what the springs transmit in steady state). The
-     Doosan's ``tau_dyn`` is built the same way, as far as its log tells: it
-     is smooth (its first difference's spread is 0.5-4 % of its own on joints
-     1-5) and, on those joints, its changes follow the desired acceleration's
-     (correlation 0.12-0.50 in magnitude) more than the measured one's
-     (0.00-0.35). ``--acceleration measured`` takes the recorded link and
-     motor velocities' causal differences over one 100 Hz period instead (the
-     link's oscillation on its springs is then in the model torque). The
+     ``M(q) a_q + C(q, q') q' + g(q) + B a_theta`` with the payload the
+     recordings declare (as the Doosan's ``tau_dyn`` includes its configured
+     payload), no friction and no springs (the map below identifies the
+     friction, and a rigid model's torque is what the springs transmit in
+     steady state). By default (``--acceleration measured``) the
+     accelerations are the recorded link and motor velocities' causal
+     differences over one 100 Hz period: the link's oscillation on its series
+     springs, which a stiff cobot does not have, is then in the model torque,
+     as the elastic model of a variable-stiffness arm's controller has it.
+     ``--acceleration reference`` takes the controller's reference
+     acceleration ``q''_ref`` for both, as the Doosan's log suggests its own
+     controller does (its ``tau_dyn`` is smooth: its first difference's spread
+     is 0.5-4 % of its own on joints 1-5, and on those joints its changes
+     follow the desired acceleration's, correlation 0.12-0.50 in magnitude,
+     more than the measured one's, 0.00-0.35); on a stiff robot the two
+     agree, on the simulated arm's springs the link's oscillation about the
+     reference is then left in the residual (its 1-10 Hz band). The
      torque is the **motor-current channel** ``tau_m`` (the Doosan has no
      joint torque sensor). Every signal is brought from 1 kHz to 100 Hz by
      `decimate`: by default the causal mean of each block of 10 samples, time
@@ -128,7 +135,7 @@ Run
 ::
 
     python -m studies.realism --data PATH/TO/doosan-6dof --out runs/realism [--quick] [--scenario FILE]
-        [--seed N] [--scale F] [--decimation mean|pick] [--acceleration reference|measured]
+        [--seed N] [--scale F] [--decimation mean|pick] [--acceleration measured|reference]
         [--sim-data DIR] [--cache DIR] [--workers 2]
 
 ``--quick`` simulates the protocol at the comparison's quick scale (0.04:
@@ -158,7 +165,8 @@ from scipy.fft import dct, idct
 
 from identification import fit_torque_map
 from observers import TorqueMapResidual, with_reference_acceleration
-from vsadyn import ArmModel, ConfigError, DimensionError, Recording, SignalError, __version__, collision_free_segments
+from vsadyn import (ArmModel, ConfigError, DimensionError, Recording, SignalError, __version__, collision_free_segments,
+                    payload_runs)
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.dataset import load_dataset
 from vsadyn.detector_io import from_jsonable
@@ -250,7 +258,8 @@ def backward_difference(v: np.ndarray, fs: float, window: int) -> np.ndarray:
 ACCELERATIONS = ("reference", "measured")
 
 
-def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference", window: int = 1) -> np.ndarray:
+def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference", window: int = 1,
+                 declared_payload: bool = True) -> np.ndarray:
     """A model's inverse-dynamics motor torque along a recording's state, what a controller logs as its model torque.
 
     ``tau_dyn = M(q) a_q + C(q, q') q' + g(q) + B a_theta``: the link dynamics
@@ -273,6 +282,11 @@ def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference
     acceleration : {"reference", "measured"}
     window : int
         The derivative's span in samples (``"measured"``).
+    declared_payload : bool
+        Include the payload the recording declares (`vsadyn.payload_runs`),
+        per stretch of one declaration, as a robot's controller includes its
+        configured payload in its model torque (the Doosan's ``tau_dyn``); a
+        recording without a declaration is the model as it is.
 
     Returns
     -------
@@ -299,11 +313,14 @@ def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference
     else:
         ddq = backward_difference(rec.dq, rec.fs, window)
         ddtheta = ddq if rec.dtheta is None else backward_difference(rec.dtheta, rec.fs, window)
-    pm, data = model.pin_model, model.create_data()
     q, dq, ddq = (np.ascontiguousarray(a, dtype=np.float64) for a in (rec.q, rec.dq, ddq))
     out = np.empty_like(q)
-    for k in range(q.shape[0]):
-        out[k] = pin.rnea(pm, data, q[k], dq[k], ddq[k])
+    runs = payload_runs(rec) if declared_payload else None
+    for a, b, payload in runs or [(0, q.shape[0], None)]:
+        m = model if payload is None or payload.mass == 0.0 else model.with_payload(payload)
+        pm, data = m.pin_model, m.create_data()
+        for k in range(a, b):
+            out[k] = pin.rnea(pm, data, q[k], dq[k], ddq[k])
     return out + model.rotor_inertia * ddtheta
 
 
@@ -975,9 +992,11 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="the simulation's seed")
     p.add_argument("--decimation", choices=DECIMATIONS, default="mean",
                    help="1 kHz to 100 Hz: the causal mean of each 10-sample block, or every 10th sample")
-    p.add_argument("--acceleration", choices=ACCELERATIONS, default="reference",
-                   help="the simulated model torque's accelerations: the controller's reference (as the Doosan's "
-                        "tau_dyn), or the recorded velocities' causal difference over one 100 Hz period")
+    p.add_argument("--acceleration", choices=ACCELERATIONS, default="measured",
+                   help="the simulated model torque's accelerations: the recorded link and motor velocities' causal "
+                        "difference over one 100 Hz period (the springs' oscillation in the model torque), or the "
+                        "controller's reference (as the Doosan's tau_dyn; on the springs its oscillation stays in "
+                        "the residual)")
     p.add_argument("--margin-s", type=float, default=MARGIN_S,
                    help="collision-free motion keeps this far from every event [s]")
     p.add_argument("--min-s", type=float, default=MIN_S, help="shortest collision-free stretch kept [s]")

@@ -209,6 +209,28 @@ def test_the_measured_model_torque_differentiates_the_recorded_velocities():
     np.testing.assert_allclose(got, ref, atol=1e-10)
 
 
+def test_the_model_torque_carries_the_declared_payload_per_stretch():
+    """At rest, a declared point mass m at c on link 2 adds m g times its lever arms (the planar arm's closed
+    form, gravity along -y) where it is declared, and nothing before; ``declared_payload=False`` ignores it."""
+    from vsadyn.sim import nominal_arm
+
+    model = nominal_arm()
+    n, m, c, g, l1 = 40, 1.2, (0.2, 0.01, 0.0), 9.81, 0.30
+    q = np.tile([0.4, -0.7], (n, 1))
+    zeros = np.zeros_like(q)
+    mass = np.r_[np.zeros(n // 2), np.full(n - n // 2, m)]
+    com = np.tile(c, (n, 1))
+    rec = Recording(t=np.arange(n) / 1000.0, q=q, dq=zeros, tau_m=q, ddq_ref=zeros, fs=1000.0, payload_mass=mass,
+                    payload_com=com)
+    got = realism.model_torque(model, rec)
+    bare = realism.model_torque(model, rec, declared_payload=False)
+    np.testing.assert_array_equal(got[: n // 2], bare[: n // 2])
+    q12 = q[0, 0] + q[0, 1]
+    lever2 = c[0] * np.cos(q12) - c[1] * np.sin(q12)
+    want = [m * g * (l1 * np.cos(q[0, 0]) + lever2), m * g * lever2]
+    np.testing.assert_allclose(got[n // 2:] - bare[n // 2:], np.tile(want, (n - n // 2, 1)), atol=1e-9)
+
+
 def test_split_streams_cuts_each_stream_at_30_percent_of_its_time(doosan_like):
     recs = [doosan_like(n=1000, nj=2, seed=s, events=((700, 760),)) for s in range(3)]
     fit, ev = realism.split_streams([recs, recs[:1]], 0.3)
