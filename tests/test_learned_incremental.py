@@ -5,9 +5,10 @@ branches, attention over the joints, the extra layer) is compiled from a module
 with non-trivial BatchNorm statistics and checked against an independent
 computation, the module itself in float64 on windows built by
 `learned.windows`; the stream is checked against the batch form bit for bit on
-recordings long enough to wrap every ring several times, at window geometries
-whose edge columns and pooling pairs differ (odd and even point counts,
-spacings 1 to 10, dilations larger than the pooled map).
+recordings long enough to wrap every ring several times and to cross the batch
+form's chunks, at window geometries whose edge columns and pooling pairs differ
+(odd and even point counts, spacings 1 to 10, dilations larger than the pooled
+map).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pytest
 import torch
 
 from learned import LearnedDetector, WindowSpec
-from learned.incremental import IncrementalNetwork, build_incremental
+from learned.incremental import _CHUNK, IncrementalNetwork, build_incremental
 from learned.models import MODEL_NAMES, build_model
 from learned.synthetic import synthetic_recording
 from learned.training import seeded_model
@@ -69,7 +70,7 @@ def test_batch_equals_the_module_and_stream_equals_batch(name, opts, n_points, s
     m = _net(name, opts, n_points, nc)
     spec = WindowSpec(n_points, spacing)
     rng = np.random.default_rng(1)
-    n = 4 * spec.span + 37  # every ring wraps several times
+    n = max(4 * spec.span, 2 * _CHUNK) + 37  # every ring wraps several times; the batch crosses chunks
     feats = rng.random((n, 2, nc)) * 2.0 - 0.5
     feats[40:40 + 2 * spec.span] = feats[40]  # a constant stretch: pooled pairs tie
     lo, scale = rng.random((2, nc)), rng.random((2, nc)) + 0.5
