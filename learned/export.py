@@ -79,10 +79,12 @@ probability). They do **not** reuse the past as the detector's own stream does
 the graph on the whole window at every sample, because the exported file *is*
 the whole-window network, the artifact a controller runs without this library;
 reusing columns would need another graph, with every layer's ring buffers as
-inputs and outputs, which is not the file being checked. A program's step runs
-the graph's ATen operators one by one in Python: about 2 ms for MAD-CNN on one
-CPU thread, where onnxruntime takes about 0.2 ms and the detector's own stream
-about 0.01 ms (measured on a shared 2-core machine).
+inputs and outputs, which is not the file being checked (and whose state a
+controller would have to carry between calls). The price: a program's step runs
+the graph's ATen operators one by one in Python, about 90 times the detector's
+own stream for MAD-CNN on one CPU thread, and onnxruntime's step about 8 times
+(3.9 ms, 0.33-0.35 ms and 43-49 us, measured side by side on a shared 2-core
+machine under load).
 """
 
 from __future__ import annotations
@@ -110,23 +112,23 @@ from .detector import LearnedDetector, LearnedStream
 from .estimator import INPUT_CLIP, TorqueEstimator
 
 __all__ = [
-    "export_program",
-    "load_program",
-    "program_metadata",
-    "ProgramStream",
-    "export_onnx",
-    "export_torchscript",
-    "export_module",
-    "export_metadata",
-    "DetectorGraph",
-    "EstimatorGraph",
-    "raw_windows",
-    "onnx_session",
-    "OnnxStream",
     "EXPORT_FORMAT",
+    "EXPORT_TOL",
     "EXPORT_VERSION",
     "METADATA_KEY",
-    "EXPORT_TOL",
+    "DetectorGraph",
+    "EstimatorGraph",
+    "OnnxStream",
+    "ProgramStream",
+    "export_metadata",
+    "export_module",
+    "export_onnx",
+    "export_program",
+    "export_torchscript",
+    "load_program",
+    "onnx_session",
+    "program_metadata",
+    "raw_windows",
 ]
 
 EXPORT_FORMAT = "learned.export"
@@ -622,7 +624,7 @@ def _pt2_checked(path: Path, z: zipfile.ZipFile) -> dict[str, Any]:
         elif key.startswith(_PT2_SAMPLE_INPUTS):
             try:
                 torch.load(io.BytesIO(z.read(name)), weights_only=True)
-            except Exception as exc:  # torch.load's answer to a pickle beyond plain tensors varies by version
+            except Exception as exc:  # noqa: BLE001 (torch.load's answer to a pickle beyond plain tensors varies)
                 pickled.append(f"{key} ({type(exc).__name__})")
     if pickled:
         raise CheckpointError(f"{path}: expected a program of plain tensors (as learned.export_program writes), got "
@@ -658,7 +660,7 @@ def program_metadata(path: str | Path) -> dict[str, Any]:
 
 
 def load_program(path: str | Path,
-                 detector: LearnedDetector | TorqueEstimator | None = None) -> "torch.export.ExportedProgram":
+                 detector: LearnedDetector | TorqueEstimator | None = None) -> torch.export.ExportedProgram:
     """The ``torch.export`` program of a ``.pt2`` file written by `export_program`.
 
     ``load_program(path).module()(windows)`` runs it: ``windows`` float64,
@@ -688,7 +690,7 @@ def load_program(path: str | Path,
     return _load_program(path, detector)[0]
 
 
-def _load_program(path: str | Path, detector: Any) -> tuple["torch.export.ExportedProgram", dict[str, Any]]:
+def _load_program(path: str | Path, detector: Any) -> tuple[torch.export.ExportedProgram, dict[str, Any]]:
     """`load_program` and the file's layout description."""
     p, meta = _pt2_open(path)
     if detector is not None:
