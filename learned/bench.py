@@ -7,17 +7,21 @@ Usage::
 Training uses the paper's settings (Adam 1e-3, batch 1000, 30 epochs) on
 ``--minutes`` of level-4 collision data at 1 kHz: the dataset's
 ``train_collision`` split when ``--data`` is given, otherwise synthetic
-recordings of the same size (`learned.synthetic`); the JSON says which, and
-``threads`` the torch threads (``--threads``, else
-`learned.training.default_threads`). ``madcnn_step_us`` is the mean time of
-one ``stream().step`` (the incremental network, `learned.incremental`) on one
-torch thread; ``mob_step_us`` that of `observers.MomentumObserverDetector` on
-`observers.bench`'s arm in the same run, and ``madcnn_step_vs_mob`` their
-ratio. ``madcnn_score_samples_per_s`` is ``score`` of a recording (the same
-compiled step over its rows); ``madcnn_windows_per_s`` is batch scoring of
-ready-made windows (``score_windows``' float32 form) with the training
-thread count. ``--all`` adds parameter counts and step times of
-every architecture. ``estimator_step_us`` is the mean time of one
+recordings of the same size (`learned.synthetic`; the defaults are the paper's
+240 k windows); the JSON says which, and ``threads`` the torch threads
+(``--threads``, else `learned.training.default_threads`). ``madcnn_train_s``
+is the training's wall time, ``madcnn_train_cpu_s`` the CPU time of the
+process's threads over it (on a machine shared with other jobs the wall time
+grows with their load, the CPU time much less). ``madcnn_step_us`` is the mean
+time of one ``stream().step`` (the incremental network, `learned.incremental`)
+on one torch thread; ``mob_step_us`` that of
+`observers.MomentumObserverDetector` on `observers.bench`'s arm in the same
+run, and ``madcnn_step_vs_mob`` their ratio. ``madcnn_score_samples_per_s`` is
+``score`` of a recording (the incremental network's compiled batch form);
+``madcnn_windows_per_s`` is batch scoring of ready-made windows
+(``score_windows``' float32 form) with the training thread count. ``--all``
+adds parameter counts and step times of every architecture.
+``estimator_step_us`` is the mean time of one
 `learned.estimator.EstimatorStream` step of a `TorqueEstimator` (default
 settings, 2 joints) fitted on its own 20 s collision-free synthetic recording.
 ``fm_net_step_us`` and ``pi_hybrid_step_us`` time the whole detectors built on
@@ -32,7 +36,8 @@ import json
 import os
 import platform
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -72,7 +77,8 @@ def _estimator_step_us(threads: int, n: int, progress: bool = False) -> float:
 def _mob_step_us(n: int) -> float:
     """Step time [us] of the momentum observer detector on `observers.bench`'s arm (the reference of the field)."""
     from observers import MomentumObserverDetector
-    from observers.bench import BENCH_REPORTED, bench_arm, synthetic_recording as arm_recording
+    from observers.bench import BENCH_REPORTED, bench_arm
+    from observers.bench import synthetic_recording as arm_recording
 
     det = MomentumObserverDetector(bench_arm(), reported_stiffness=BENCH_REPORTED).fit([arm_recording(4000, seed=1)])
     return _step_us(det, arm_recording(max(n, 400), seed=2), n)
@@ -81,13 +87,14 @@ def _mob_step_us(n: int) -> float:
 def _free_motion_detectors_step_us(threads: int, n: int) -> dict[str, float]:
     """Step times [us] of FM-Net and PI-Hybrid on `observers.bench`'s two-link arm (collision-free data)."""
     from observers import AdaptiveResidualDetector
-    from observers.bench import ADAPT, BENCH_REPORTED, bench_arm, synthetic_recording as arm_recording
+    from observers.bench import ADAPT, BENCH_REPORTED, bench_arm
+    from observers.bench import synthetic_recording as arm_recording
 
     from .estimator import TorqueEstimator
 
     model = bench_arm()
     train, rec = arm_recording(20000, seed=1), arm_recording(max(n, 400), seed=2)
-    est = dict(spacing_s=0.005, threads=threads, epochs=5)
+    est = {"spacing_s": 0.005, "threads": threads, "epochs": 5}
     dets = {
         "fm_net_step_us": AdaptiveResidualDetector("tau_J", correction=TorqueEstimator(**est), adapt=(),
                                                    kind="learned"),
@@ -134,9 +141,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     test = synthetic_recording(20.0, seed=3, name="bench_test", n_joints=train[0].n_joints)
     threads = args.threads or default_threads()
     det = LearnedDetector("MAD-CNN", epochs=args.epochs, threads=threads, progress=args.progress)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     det.fit(train)
-    train_s = time.perf_counter() - t0
+    train_s, train_cpu_s = time.perf_counter() - t0, time.process_time() - c0
 
     step_us = _step_us(det, test, args.steps)
     feats = det.scaler_.transform(det._raw(test))
@@ -160,6 +167,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out = {
         "madcnn_params": det.n_parameters_,
         "madcnn_train_s": round(train_s, 2),
+        "madcnn_train_cpu_s": round(train_cpu_s, 2),
         "madcnn_train_windows": det.n_train_windows_,
         "madcnn_epochs": args.epochs,
         "madcnn_step_us": round(step_us, 1),

@@ -694,8 +694,8 @@ def test_bench_command_line(capsys):
 
     assert bench.main(["--minutes", "0.05", "--epochs", "1", "--steps", "200", "--threads", "1"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in ("madcnn_params", "madcnn_train_s", "madcnn_step_us", "madcnn_windows_per_s", "mob_step_us",
-                "madcnn_score_samples_per_s", "fm_net_step_us", "pi_hybrid_step_us"):
+    for key in ("madcnn_params", "madcnn_train_s", "madcnn_train_cpu_s", "madcnn_step_us", "madcnn_windows_per_s",
+                "mob_step_us", "madcnn_score_samples_per_s", "fm_net_step_us", "pi_hybrid_step_us"):
         assert key in res and math.isfinite(res[key]) and res[key] > 0
     assert res["madcnn_step_vs_mob"] == pytest.approx(res["madcnn_step_us"] / res["mob_step_us"], rel=0.05)
     assert res["madcnn_params"] == PARAMS["MAD-CNN"] and res["data"] == "synthetic"
