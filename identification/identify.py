@@ -30,6 +30,16 @@ The procedure, as a lab would run it on the robot:
    comes from step 2, and the other levels are the nominal ones scaled by the
    same ratio identified / nominal (noted in ``model.info``).
 
+**Opt-in blocks** (`identification.blocks`, ``blocks=...``): a
+position-dependent torque per joint (``"position"``, Fourier in ``q`` up to
+``harmonics``), per-level stiffness with a cubic term at every level the
+recordings hold (``"spring"``), a deflection-side hysteresis and lost motion
+(``"hysteresis"``) and the payload's known torque (``"payload"``: the
+recordings' declaration or a given `vsadyn.Payload`). The identified terms go
+to the model's ``joint_terms`` (`vsadyn.JointTerms`); a block the data cannot
+excite is reported in ``report["blocks"]`` and not fitted. Without blocks the
+procedure is the one above, number for number.
+
 `IdentificationResult.validate` predicts the reported joint torque on held-out
 recordings and compares it with the measurement (RMSE per joint, absolute and
 relative to the joint-torque noise floor, R^2), and, given the true plant
@@ -47,8 +57,11 @@ import scipy.signal
 from vsadyn.detector import as_recording_list, require_signals
 from vsadyn.recording import check_levels
 from vsadyn.errors import ConfigError, DimensionError, RankDeficientError, StiffnessLevelError, TrainingDataError
-from vsadyn.model import ArmModel, Friction
+from vsadyn.model import ArmModel, Friction, JointTerms
+from vsadyn.payload import Payload
 from vsadyn.recording import Recording
+
+from . import blocks as _blocks
 
 from .friction import FrictionFit, fit_motor_side, fit_stiffness
 from .lsq import LSQResult, irls, ols, wls
@@ -60,6 +73,8 @@ __all__ = ["identify", "IdentificationResult", "estimate_noise_floor", "process_
            "parameter_table", "parameter_errors", "level_stretches"]
 
 _METHODS = {"ols", "wls", "irls"}
+#: the spring block alternates the motor side's fit and the level's cubic fit this many times
+SPRING_ITERATIONS = 3
 _TORQUES = {"identified", "reported"}
 
 
@@ -190,41 +205,62 @@ class IdentificationResult:
     level: int = 4
     torque: str = "identified"
 
-    def predict_joint_torque(self, sig: ProcessedSignals, reported: bool = True) -> np.ndarray:
+    def predict_joint_torque(self, sig: ProcessedSignals, reported: bool = True,
+                             payload_torque: np.ndarray | None = None) -> np.ndarray:
         """Joint torque predicted by the identified link model, shape (N, nj) [N m].
 
         ``reported=True`` converts the spring torque to what the robot reports,
         ``tau_J = K_nominal (theta - q)``, i.e. multiplies by ``K_nominal / K_id``
         (a link model fitted with ``torque="reported"`` already predicts the
-        reported torque and is not converted).
+        reported torque and is not converted). With identified spring terms
+        (``model.joint_terms``: cubic, hysteresis, lost motion) the spring torque
+        beyond ``K_id d`` is evaluated at the measured deflection and its rate and
+        taken off first, as an observer does. ``payload_torque`` (N, nj) [N m]
+        is added to the link model's (a declared payload, `blocks.payload_torque`).
         """
         m = self.model
         tau = np.array([m.rnea(q, v, a) for q, v, a in zip(sig.q, sig.dq, sig.ddq)])
         tau = tau + m.link_friction.torque(sig.dq)
+        jt = m.joint_terms
+        if jt is not None:
+            tau = tau + jt.position_torque(sig.q)
+        if payload_torque is not None:
+            tau = tau + payload_torque
         if reported and self.torque == "identified":
             lv = self.level if sig.level is None else sig.level
             lv = np.broadcast_to(lv, tau.shape)
-            tau = tau * self.nominal.stiffness(lv) / m.stiffness(lv)
+            K = m.stiffness(lv)
+            if jt is not None and jt.spring_terms:
+                tau = tau - jt.spring_extra(sig.deflection, K, lv, sig.dtheta - sig.dq)
+            tau = tau * self.nominal.stiffness(lv) / K
         return tau
 
     def predict_motor_torque(self, sig: ProcessedSignals) -> np.ndarray:
         """Motor torque predicted by the identified motor side, shape (N, nj) [N m]."""
         m = self.model
         lv = np.broadcast_to(self.level if sig.level is None else sig.level, sig.q.shape)
-        return m.rotor_inertia * sig.ddtheta + m.stiffness(lv) * sig.deflection + m.motor_friction.torque(sig.dtheta)
+        K = m.stiffness(lv)
+        spring = K * sig.deflection
+        if m.joint_terms is not None and m.joint_terms.spring_terms:
+            spring = spring + m.joint_terms.spring_extra(sig.deflection, K, lv, sig.dtheta - sig.dq)
+        return m.rotor_inertia * sig.ddtheta + spring + m.motor_friction.torque(sig.dtheta)
 
     def validate(
         self,
         recordings: Sequence[Recording] | Recording,
         true_model: ArmModel | None = None,
         noise_floor: Any = None,
+        level: int | None = None,
     ) -> dict:
         """Prediction quality on (held-out) recordings, and parameter errors against a known truth.
+
+        A recording that declares a payload is predicted with it (the declared
+        payload's torque added, as every model-based detector does).
 
         Parameters
         ----------
         recordings : Recording or list of Recording
-            Collision-free recordings at the identified level.
+            Collision-free recordings at the identified level (or at ``level``).
         true_model : ArmModel, optional
             The true plant (simulation only): adds ``parameter_errors``.
         noise_floor : array_like, shape (nj,), optional
@@ -238,15 +274,21 @@ class IdentificationResult:
             raw (unfiltered) reported torque at the kept samples; ``tau_m``: the same
             for the motor torque; ``noise_floor`` and its ``noise_floor_source``;
             ``parameter_errors`` (symmetric relative errors) when ``true_model`` is given.
+        level : int, optional
+            The recordings' stiffness level (default: the identified one).
         """
         recs = as_recording_list(recordings)
         nj = self.model.n_joints
+        level = self.level if level is None else int(check_levels(level, self.model.n_levels, "level"))
         meas_J, pred_J, meas_m, pred_m = [], [], [], []
         for rec in recs:
-            _check_recording(rec, self.level, nj, ("theta", "tau_J", "tau_m"))
+            _check_recording(rec, level, nj, ("theta", "tau_J", "tau_m"))
             sig = process_recording(rec, self.filter_spec)
             meas_J.append(rec.tau_J[sig.index])
-            pred_J.append(self.predict_joint_torque(sig, reported=True))
+            pt = None
+            if rec.payload_mass is not None and np.any(rec.payload_mass > 0):
+                pt = _blocks.payload_torque(self.nominal, rec, sig.index, sig.q, sig.dq, sig.ddq, "declared")
+            pred_J.append(self.predict_joint_torque(sig, reported=True, payload_torque=pt))
             meas_m.append(rec.tau_m[sig.index])
             pred_m.append(self.predict_motor_torque(sig))
         mJ, pJ = np.concatenate(meas_J), np.concatenate(pred_J)
@@ -262,6 +304,7 @@ class IdentificationResult:
         e_J = rmse(mJ, pJ)
         out = {
             "n_samples": int(mJ.shape[0]),
+            "level": int(level),
             "recordings": [r.meta.get("name", "?") for r in recs],
             "noise_floor": floor.tolist(),
             "noise_floor_source": source,
@@ -363,6 +406,13 @@ def identify(
     base: BaseParameters | None = None,
     v_exclude: float = 0.05,
     other_levels: Mapping[int, Sequence[Recording]] | None = None,
+    blocks: Sequence[str] | None = None,
+    payload: Payload | None = None,
+    harmonics: int = 2,
+    hysteresis_rate: float = 0.01,
+    lost_motion_scale: float = 1e-4,
+    min_share: float = _blocks.MIN_SHARE,
+    max_condition: float = _blocks.MAX_CONDITION,
 ) -> IdentificationResult:
     """Identify link dynamics, friction, rotor inertia and spring stiffness from collision-free recordings.
 
@@ -403,6 +453,19 @@ def identify(
         (`fit_stiffness` of ``tau_m - B theta'' - tau_f,motor(theta')`` against
         ``theta - q``). Levels without data keep the nominal table scaled by the
         identified/nominal ratio at ``level``; ``model.info`` says which is which.
+    blocks : sequence of str, optional
+        Opt-in regressor blocks (`identification.blocks.BLOCKS`): ``"position"``,
+        ``"spring"`` (applies to ``level`` and every level of ``other_levels``),
+        ``"hysteresis"``, ``"payload"``. None or empty: none.
+    payload : vsadyn.Payload, optional
+        With the ``"payload"`` block: the payload every recording carries (e.g.
+        `identify_payload`'s); None: each recording's declaration.
+    harmonics : int
+        Highest harmonic of the ``"position"`` block.
+    hysteresis_rate, lost_motion_scale : float
+        The ``"hysteresis"`` block's smoothing rate ``v_h`` [rad/s] and deflection ``d_w`` [rad].
+    min_share, max_condition : float
+        A block column is fitted only where the excitation reveals it (`identification.blocks.excitation_report`).
 
     Returns
     -------
@@ -428,58 +491,52 @@ def identify(
     if isinstance(level, bool) or not isinstance(level, (int, np.integer)):
         raise StiffnessLevelError(f"level: expected an integer 1..{nominal.n_levels}, got {level!r}")
     level = int(check_levels(level, nominal.n_levels, "level"))
+    use = _blocks.check_blocks(blocks)
+    if payload is not None and not isinstance(payload, Payload):
+        raise TypeError(f"payload: expected a vsadyn.Payload, got {type(payload).__name__}")
+    if payload is not None and "payload" not in use:
+        raise ConfigError("payload: given, but the 'payload' block is not among blocks")
+    if "position" in use:
+        _blocks.position_columns(np.zeros((1, nominal.n_joints)), harmonics)  # checks harmonics
+    for key, v in (("hysteresis_rate", hysteresis_rate), ("lost_motion_scale", lost_motion_scale)):
+        if not (np.isfinite(v) and v > 0):
+            raise ConfigError(f"{key}: expected > 0, got {v!r}")
     spec = FilterSpec() if filter_spec is None else filter_spec
     recs = as_recording_list(recordings)
     nj = nominal.n_joints
     for r in recs:
         _check_recording(r, level, nj, ("theta", "tau_m") + (("tau_J",) if torque == "reported" else ()))
-    sig = process_recordings(recs, spec)
+    parts = [process_recording(r, spec) for r in recs]
+    sig = ProcessedSignals.concatenate(parts)
     bp = base_parameters(nominal) if base is None else base
 
     # ---- motor side: B, K_level, motor friction, per joint
     if not (np.isfinite(v_exclude) and v_exclude >= 0):
         raise ConfigError(f"v_exclude: expected a velocity >= 0 [rad/s], got {v_exclude!r}")
-    fits = []
-    for j in range(nj):
-        m = np.abs(sig.dtheta[:, j]) >= v_exclude
-        if np.count_nonzero(m) < 50:
-            raise RankDeficientError(
-                f"motor side: rank deficient, joint {j} moves faster than {v_exclude:g} rad/s in only "
-                f"{int(np.count_nonzero(m))} of {sig.n_samples} samples; the recordings do not excite it"
-            )
-        fits.append(
-            fit_motor_side(sig.ddtheta[m, j], sig.deflection[m, j], sig.dtheta[m, j], sig.tau_m[m, j],
-                           float(nominal.motor_friction.v_smooth[j]), stribeck=stribeck)
-        )
+
+    def motor_fits(extra: np.ndarray | None) -> list:
+        out = []
+        for j in range(nj):
+            m = np.abs(sig.dtheta[:, j]) >= v_exclude
+            if np.count_nonzero(m) < 50:
+                raise RankDeficientError(
+                    f"motor side: rank deficient, joint {j} moves faster than {v_exclude:g} rad/s in only "
+                    f"{int(np.count_nonzero(m))} of {sig.n_samples} samples; the recordings do not excite it"
+                )
+            tm = sig.tau_m[m, j] if extra is None else sig.tau_m[m, j] - extra[m, j]
+            out.append(fit_motor_side(sig.ddtheta[m, j], sig.deflection[m, j], sig.dtheta[m, j], tm,
+                                      float(nominal.motor_friction.v_smooth[j]), stribeck=stribeck))
+        return out
+
+    fits = motor_fits(None)
     K_id = np.array([f.params["K"] for f in fits])
     B_id = np.array([f.params["B"] for f in fits])
-
-    # ---- link side
-    D = link_design(nominal, bp, sig)  # (N, nj, p)
-    y = K_id * sig.deflection if torque == "identified" else sig.tau_J
-    keep = (np.abs(sig.dq) >= v_exclude).reshape(-1)
-    W = D.reshape(-1, D.shape[2])[keep]
-    yv = y.reshape(-1)[keep]
-    groups = np.tile(np.arange(nj), sig.n_samples)[keep]
-    names = bp.names + [f"link_{k}{j + 1}" for j in range(nj) for k in ("coulomb", "viscous")]
-    if method == "ols":
-        fit = ols(W, yv, names)
-    elif method == "wls":
-        fit = wls(W, yv, groups, names)
-    else:
-        fit = irls(W, yv, groups, names)
-    beta = fit.x[: bp.n_base]
-    phi = fit.x[bp.n_base :].reshape(nj, 2)
-    pi_full = bp.full_parameters(beta, nominal.inertial_parameters())
-    link_friction = Friction(
-        coulomb=phi[:, 0].copy(), viscous=phi[:, 1].copy(), stribeck=np.zeros(nj),
-        v_stribeck=nominal.link_friction.v_stribeck.copy(), v_smooth=nominal.link_friction.v_smooth.copy(),
-    )
-    motor_friction = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
     ratio = K_id / nominal.stiffness_table[:, level - 1]
     table = nominal.stiffness_table * ratio[:, None]
+    cubic = np.zeros_like(table)
     measured = {int(level): K_id.tolist()}
-    mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    spring_report: dict[str, Any] = {}
+    level_sigs = {level: sig}
     for lv, lrecs in sorted((other_levels or {}).items()):
         if not (isinstance(lv, (int, np.integer)) and 1 <= lv <= table.shape[1]) or lv == level:
             raise StiffnessLevelError(
@@ -488,18 +545,147 @@ def identify(
         lrecs = as_recording_list(lrecs)
         for r in lrecs:
             _check_recording(r, int(lv), nj, ("theta", "tau_m"))
-        ls = process_recordings(lrecs, spec)
-        spring = ls.tau_m - B_id * ls.ddtheta - mf_id.torque(ls.dtheta)
+        level_sigs[int(lv)] = process_recordings(lrecs, spec)
+
+    def spring_level(ls: ProcessedSignals, mf: Friction, lv: int) -> None:
+        # K_l (and K3_l with the spring block) of one level, B and motor friction held fixed
+        spring = ls.tau_m - B_id * ls.ddtheta - mf.torque(ls.dtheta)
         for j in range(nj):
             m = np.abs(ls.dtheta[:, j]) >= v_exclude
-            table[j, lv - 1] = fit_stiffness(spring[m, j], ls.deflection[m, j]).K
+            if "spring" not in use:
+                table[j, lv - 1] = fit_stiffness(spring[m, j], ls.deflection[m, j]).K
+                continue
+            d = ls.deflection[m, j]
+            cols = [_blocks.spring_columns(d)]
+            nuis = []
+            if "hysteresis" in use:  # the spring's hysteresis and lost motion act on the motor side too
+                Kd = np.full(d.shape, table[j, lv - 1])
+                h = _blocks.hysteresis_columns(d[:, None], (ls.dtheta - ls.dq)[m, j][:, None], Kd[:, None],
+                                               hysteresis_rate, lost_motion_scale)[:, 0, :]
+                nuis = [f"hyst{j + 1}", f"lost{j + 1}"]
+                cols.append(h)
+            Wm = np.concatenate(cols, axis=1)
+            cnames = [f"K{lv}_{j + 1}", f"K3_{lv}_{j + 1}"] + nuis
+            rep_ = _blocks.excitation_report(Wm, {"spring": np.array([1])}, cnames, min_share, max_condition)["spring"]
+            keep = [0] + ([1] if rep_["excited"] else []) + list(range(2, Wm.shape[1]))
+            res = ols(Wm[:, keep], spring[m, j], [cnames[i] for i in keep])
+            table[j, lv - 1] = res.x[0]
+            cubic[j, lv - 1] = res.x[1] if rep_["excited"] else 0.0
+            rep_.pop("drop")
+            spring_report[f"level{lv}_joint{j + 1}"] = {
+                **rep_, "K": float(res.x[0]), "K3": float(cubic[j, lv - 1]),
+                "K3_std": float(res.std[1]) if rep_["excited"] else None, "n_samples": int(np.count_nonzero(m))}
         measured[int(lv)] = table[:, lv - 1].tolist()
+
+    mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    if "spring" in use:
+        spring_level(sig, mf_id, level)
+        for _ in range(SPRING_ITERATIONS):  # the motor side again, with the cubic term known
+            fits = motor_fits(cubic[:, level - 1] * sig.deflection**3)
+            B_id = np.array([f.params["B"] for f in fits])
+            mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+            spring_level(sig, mf_id, level)
+        K_id = table[:, level - 1].copy()
+        ratio = K_id / nominal.stiffness_table[:, level - 1]
+        unmeasured = [k for k in range(table.shape[1]) if k + 1 not in level_sigs]
+        table[:, unmeasured] = nominal.stiffness_table[:, unmeasured] * ratio[:, None]
+    for lv in sorted(level_sigs):
+        if lv != level:
+            spring_level(level_sigs[lv], mf_id, lv)
+
+    # ---- link side
+    D = link_design(nominal, bp, sig)  # (N, nj, p)
+    names = bp.names + [f"link_{k}{j + 1}" for j in range(nj) for k in ("coulomb", "viscous")]
+    block_cols: dict[str, np.ndarray] = {}
+    lv_s = np.broadcast_to(level if sig.level is None else sig.level, sig.q.shape)
+    K_s = np.take_along_axis(table[None].repeat(1, 0).repeat(sig.n_samples, 0), (lv_s - 1)[..., None].astype(np.int64),
+                             axis=2)[..., 0]
+    extra_d: list[np.ndarray] = []
+    if "position" in use:
+        P = _blocks.position_columns(sig.q, harmonics)
+        block_cols["position"] = np.arange(P.shape[2]) + D.shape[2] + sum(e.shape[2] for e in extra_d)
+        extra_d.append(P)
+        names += _blocks.position_names(nj, harmonics)
+    if "hysteresis" in use:
+        H = _blocks.hysteresis_columns(sig.deflection, sig.dtheta - sig.dq, K_s, hysteresis_rate, lost_motion_scale)
+        block_cols["hysteresis"] = np.arange(H.shape[2]) + D.shape[2] + sum(e.shape[2] for e in extra_d)
+        extra_d.append(H)
+        names += _blocks.hysteresis_names(nj)
+    if extra_d:
+        D = np.concatenate([D] + extra_d, axis=2)
+    if torque == "identified" and "spring" not in use:
+        y = K_id * sig.deflection
+    elif torque == "identified":
+        y = K_s * sig.deflection
+        if "spring" in use:
+            y = y + np.take_along_axis(cubic[None].repeat(sig.n_samples, 0), (lv_s - 1)[..., None].astype(np.int64),
+                                       axis=2)[..., 0] * sig.deflection**3
+    else:
+        y = sig.tau_J
+    payload_note = None
+    if "payload" in use:
+        pt = np.concatenate([_blocks.payload_torque(nominal, r, p.index, p.q, p.dq, p.ddq,
+                                                    "declared" if payload is None else payload)
+                             for r, p in zip(recs, parts)])
+        y = y - pt
+        payload_note = {"source": "declared" if payload is None else "given", "max_torque": np.abs(pt).max(0).tolist()}
+    keep = (np.abs(sig.dq) >= v_exclude).reshape(-1)
+    W = D.reshape(-1, D.shape[2])[keep]
+    yv = y.reshape(-1)[keep]
+    groups = np.tile(np.arange(nj), sig.n_samples)[keep]
+    excitation = _blocks.excitation_report(W, block_cols, names, min_share, max_condition) if block_cols else {}
+    drop = sorted(i for b in excitation.values() for i in b.pop("drop"))
+    fitted = np.setdiff1d(np.arange(W.shape[1]), drop)
+    Wf, names_f = W[:, fitted], [names[i] for i in fitted]
+    if method == "ols":
+        fit = ols(Wf, yv, names_f)
+    elif method == "wls":
+        fit = wls(Wf, yv, groups, names_f)
+    else:
+        fit = irls(Wf, yv, groups, names_f)
+    x_all = np.zeros(W.shape[1])
+    x_all[fitted] = fit.x
+    std_all = np.full(W.shape[1], np.nan)
+    std_all[fitted] = fit.std
+    n_rigid = bp.n_base + 2 * nj
+    beta = x_all[: bp.n_base]
+    phi = x_all[bp.n_base : n_rigid].reshape(nj, 2)
+    pi_full = bp.full_parameters(beta, nominal.inertial_parameters())
+    link_friction = Friction(
+        coulomb=phi[:, 0].copy(), viscous=phi[:, 1].copy(), stribeck=np.zeros(nj),
+        v_stribeck=nominal.link_friction.v_stribeck.copy(), v_smooth=nominal.link_friction.v_smooth.copy(),
+    )
+    motor_friction = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    terms = None
+    block_values: dict[str, Any] = {}
+    if use:
+        kw: dict[str, Any] = {}
+        for b, cols in block_cols.items():
+            block_values[b] = {names[c]: {"value": float(x_all[c]), "std": float(std_all[c])} for c in cols}
+            excitation[b]["values"] = block_values[b]
+        if "position" in block_cols:
+            kw["position"] = x_all[block_cols["position"]].reshape(nj, -1)
+        if "hysteresis" in block_cols:
+            hv = x_all[block_cols["hysteresis"]].reshape(nj, 2)
+            kw.update(hysteresis=hv[:, 0].copy(), lost_motion=hv[:, 1].copy(), hysteresis_rate=hysteresis_rate,
+                      lost_motion_scale=lost_motion_scale)
+        if "spring" in use:
+            kw["cubic"] = cubic.copy()
+        terms = JointTerms(nj, **kw) if kw else None
     model = nominal.with_inertial_parameters(pi_full, name="identified").replace(
         rotor_inertia=B_id, stiffness_table=table, motor_friction=motor_friction, link_friction=link_friction,
-        info={},
+        info={}, joint_terms=terms,
     )
-    result = IdentificationResult(model=model, report={}, base=bp, link_fit=fit, motor_fits=fits, nominal=nominal,
-                                  filter_spec=spec, level=int(level), torque=torque)
+    link_fit = fit
+    if drop:  # the full vector, a dropped column's value 0 and its spread infinite
+        cov = np.zeros((W.shape[1], W.shape[1]))
+        cov[np.ix_(fitted, fitted)] = fit.cov
+        rs = np.full(W.shape[1], np.inf)
+        rs[fitted] = fit.rel_std
+        link_fit = LSQResult(x_all, cov, std_all, rs, fit.residual, fit.sigma2, fit.weights, fit.condition_number,
+                             fit.n_iter)
+    result = IdentificationResult(model=model, report={}, base=bp, link_fit=link_fit, motor_fits=fits,
+                                  nominal=nominal, filter_spec=spec, level=int(level), torque=torque)
     report = {
         "method": method,
         "torque": torque,
@@ -522,6 +708,10 @@ def identify(
         "stiffness_measured": {str(k): v for k, v in measured.items()},
         "parameters": parameter_table(result),
     }
+    if use:
+        report["blocks"] = {"used": list(use), "excitation": excitation,
+                            **({"spring": spring_report} if "spring" in use else {}),
+                            **({"payload": payload_note} if payload_note is not None else {})}
     result.report = report
     model.info = {"identification": report}
     return result

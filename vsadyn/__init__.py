@@ -42,7 +42,7 @@ from .errors import (
     VsadynError,
 )
 from .events import collision_free_segments, count_runs, event_runs, runs
-from .model import ArmModel, Friction, TorqueMap, friction_law
+from .model import ArmModel, Friction, JointTerms, TorqueMap, friction_law
 from .payload import Payload, payload_runs
 from .recording import N_LEVELS, Recording, Sample, check_levels
 from .reference import AlwaysOn, Never, OracleDetector
@@ -61,6 +61,7 @@ __all__ = [
     "collision_free_segments",
     "ArmModel",
     "Friction",
+    "JointTerms",
     "TorqueMap",
     "friction_law",
     "Payload",

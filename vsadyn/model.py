@@ -13,6 +13,12 @@ series-elastic joints::
 
     tau_J = K_l (theta - q)
 
+Identified joint terms (`JointTerms`, optional, ``joint_terms``): a
+position-dependent torque on each link, a cubic spring term per level, a
+deflection-side hysteresis and a lost motion; the transmitted spring torque is
+then ``K_l d + K3_l d^3 + H tanh(d' / v_h) - K_l w tanh(d / d_w)`` and the link
+side gains ``tau_pos(q)`` beside ``g(q)`` (see `JointTerms`).
+
 A rigid-joint robot has no stiffness table (``stiffness_table=None``) and, if
 its motor side is unknown, zero rotor inertia and zero motor friction.
 
@@ -41,7 +47,7 @@ from .fileio import atomic_write_json, read_json
 from .payload import Payload
 from .recording import check_levels
 
-__all__ = ["friction_law", "Friction", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
+__all__ = ["friction_law", "Friction", "JointTerms", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
 
 MODEL_FORMAT = "vsadyn.ArmModel"
 TORQUE_MAP_FORMAT = "vsadyn.TorqueMap"
@@ -155,6 +161,151 @@ class Friction:
         return Friction(**d)
 
 
+def _opt_array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray | None:
+    if v is None:
+        return None
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != shape:
+        raise DimensionError(f"{name}: expected shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name}: expected finite values")
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class JointTerms:
+    """Joint torques beyond rigid links, linear springs and the friction law (what identification blocks add).
+
+    With deflection ``d = theta - q`` [rad], its rate ``d'`` [rad/s] and the
+    level's stiffness ``K_l``, the spring transmits::
+
+        tau_J = K_l d + K3_l d^3 + H tanh(d' / v_h) - K_l w tanh(d / d_w)
+
+    (a cubic hardening or softening, a Coulomb-like deflection hysteresis and a
+    lost motion of half-width ``w`` seen through a linear spring), and a
+    position-dependent torque (a cable's pull, a residual gravity) acts on each
+    link like gravity::
+
+        M q'' + C q' + g(q) + tau_pos(q) + tau_f = tau_J + tau_ext
+        tau_pos,j(q) = c_j0 + sum_k (a_jk cos(k q_j) + b_jk sin(k q_j))
+
+    Every term is optional (None: absent, the model's own equations).
+
+    Parameters
+    ----------
+    position : ndarray, shape (nj, 1 + 2 n_harm), optional
+        ``[c0, a1, b1, a2, b2, ...]`` per joint [N m].
+    cubic : ndarray, shape (nj, n_levels), optional
+        ``K3_l`` per joint and level [N m/rad^3].
+    hysteresis : ndarray, shape (nj,), optional
+        ``H`` [N m].
+    hysteresis_rate : float
+        ``v_h`` [rad/s].
+    lost_motion : ndarray, shape (nj,), optional
+        ``w`` [rad].
+    lost_motion_scale : float
+        ``d_w`` [rad].
+    """
+
+    n_joints: int
+    position: np.ndarray | None = None
+    cubic: np.ndarray | None = None
+    hysteresis: np.ndarray | None = None
+    hysteresis_rate: float = 0.01
+    lost_motion: np.ndarray | None = None
+    lost_motion_scale: float = 1e-4
+
+    def __post_init__(self) -> None:
+        n = int(self.n_joints)
+        if n < 1:
+            raise DimensionError(f"n_joints: expected >= 1, got {self.n_joints!r}")
+        pos = None if self.position is None else np.asarray(self.position, dtype=np.float64)
+        if pos is not None and (pos.ndim != 2 or pos.shape[0] != n or pos.shape[1] % 2 != 1):
+            raise DimensionError(f"position: expected shape ({n}, 1 + 2 n_harm), got {pos.shape}")
+        object.__setattr__(self, "position", _opt_array("position", pos, None if pos is None else pos.shape))
+        cub = None if self.cubic is None else np.asarray(self.cubic, dtype=np.float64)
+        if cub is not None and (cub.ndim != 2 or cub.shape[0] != n):
+            raise DimensionError(f"cubic: expected shape ({n}, n_levels), got {cub.shape}")
+        object.__setattr__(self, "cubic", _opt_array("cubic", cub, None if cub is None else cub.shape))
+        object.__setattr__(self, "hysteresis", _opt_array("hysteresis", self.hysteresis, (n,)))
+        object.__setattr__(self, "lost_motion", _opt_array("lost_motion", self.lost_motion, (n,)))
+        for key in ("hysteresis_rate", "lost_motion_scale"):
+            v = float(getattr(self, key))
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{key}: expected > 0, got {getattr(self, key)!r}")
+            object.__setattr__(self, key, v)
+        object.__setattr__(self, "n_joints", n)
+
+    @property
+    def needs_rate(self) -> bool:
+        """True when the spring torque reads the deflection rate (a hysteresis)."""
+        return self.hysteresis is not None
+
+    @property
+    def spring_terms(self) -> bool:
+        """True when the spring torque is not ``K_l d`` alone."""
+        return self.cubic is not None or self.hysteresis is not None or self.lost_motion is not None
+
+    def position_torque(self, q: np.ndarray) -> np.ndarray:
+        """``tau_pos(q)`` [N m], shape of ``q`` (..., nj); zeros without a position term."""
+        q = np.asarray(q, dtype=np.float64)
+        out = np.zeros(q.shape)
+        if self.position is None:
+            return out
+        c = self.position
+        out = out + c[:, 0]
+        for k in range(1, (c.shape[1] - 1) // 2 + 1):
+            out = out + c[:, 2 * k - 1] * np.cos(k * q) + c[:, 2 * k] * np.sin(k * q)
+        return out
+
+    def spring_extra(self, d: np.ndarray, K: np.ndarray, level: np.ndarray | None = None,
+                     dd: np.ndarray | None = None) -> np.ndarray:
+        """The spring torque beyond ``K_l d`` [N m], shape of ``d`` (..., nj).
+
+        Parameters
+        ----------
+        d : ndarray, shape (..., nj)
+            Deflection [rad].
+        K : ndarray, shape (..., nj)
+            The level's stiffness [N m/rad].
+        level : ndarray of int, shape (..., nj), optional
+            Levels 1..n_levels (needed with a cubic term).
+        dd : ndarray, shape (..., nj), optional
+            Deflection rate [rad/s] (needed with a hysteresis).
+        """
+        d = np.asarray(d, dtype=np.float64)
+        out = np.zeros(d.shape)
+        if self.cubic is not None:
+            if level is None:
+                raise ConfigError("JointTerms.spring_extra: the cubic term needs the stiffness level")
+            lv0 = np.broadcast_to(np.asarray(level), d.shape).astype(np.int64) - 1
+            k3 = np.broadcast_to(self.cubic, d.shape[:-1] + self.cubic.shape)
+            out = out + np.take_along_axis(k3, lv0[..., None], axis=-1)[..., 0] * d**3
+        if self.hysteresis is not None:
+            if dd is None:
+                raise ConfigError("JointTerms.spring_extra: the hysteresis needs the deflection rate")
+            out = out + self.hysteresis * np.tanh(np.asarray(dd, dtype=np.float64) / self.hysteresis_rate)
+        if self.lost_motion is not None:
+            out = out - np.asarray(K, dtype=np.float64) * self.lost_motion * np.tanh(d / self.lost_motion_scale)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        lst = lambda a: None if a is None else a.tolist()
+        return {"position": lst(self.position), "cubic": lst(self.cubic), "hysteresis": lst(self.hysteresis),
+                "hysteresis_rate": self.hysteresis_rate, "lost_motion": lst(self.lost_motion),
+                "lost_motion_scale": self.lost_motion_scale}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], n: int) -> "JointTerms":
+        if not isinstance(d, Mapping):
+            raise DataFileError(f"joint_terms: expected an object, got {type(d).__name__}")
+        unknown = set(d) - {"position", "cubic", "hysteresis", "hysteresis_rate", "lost_motion", "lost_motion_scale"}
+        if unknown:
+            raise DataFileError(f"joint_terms: unknown entries {sorted(unknown)}")
+        return cls(n, d.get("position"), d.get("cubic"), d.get("hysteresis"), d.get("hysteresis_rate", 0.01),
+                   d.get("lost_motion"), d.get("lost_motion_scale", 1e-4))
+
+
 @dataclass
 class ArmModel:
     """The robot model: Pinocchio link dynamics plus actuators (series springs, rotors) and friction.
@@ -181,6 +332,8 @@ class ArmModel:
         Duration of the spring engagement transient when a level changes [s].
     info : dict
         Free-form provenance (e.g. identification metrics), saved with the model.
+    joint_terms : JointTerms, optional
+        Identified joint terms beyond the equations above (None: none).
     """
 
     pin_model: Any
@@ -192,6 +345,7 @@ class ArmModel:
     urdf: str = ""
     switch_time: float = 0.02
     info: dict = field(default_factory=dict)
+    joint_terms: JointTerms | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.pin_model, pin.Model):
@@ -213,6 +367,16 @@ class ArmModel:
                 raise TypeError(f"{side}: expected a vsadyn.Friction, got {type(fr).__name__}")
             elif fr.n_joints != n:
                 raise DimensionError(f"{side}: expected parameters for {n} joints, got {fr.n_joints}")
+        jt = self.joint_terms
+        if jt is not None:
+            if not isinstance(jt, JointTerms):
+                raise TypeError(f"joint_terms: expected a vsadyn.JointTerms, got {type(jt).__name__}")
+            if jt.n_joints != n:
+                raise DimensionError(f"joint_terms: expected terms for {n} joints, got {jt.n_joints}")
+            if jt.cubic is not None and (self.stiffness_table is None or jt.cubic.shape != self.stiffness_table.shape):
+                raise DimensionError("joint_terms.cubic: expected the stiffness table's shape "
+                                     f"{None if self.stiffness_table is None else self.stiffness_table.shape}, "
+                                     f"got {jt.cubic.shape}")
         self._data = self.pin_model.createData()
 
     # ---------------------------------------------------------------- sizes
@@ -322,6 +486,7 @@ class ArmModel:
             urdf=self.urdf,
             switch_time=self.switch_time,
             info=copy.deepcopy(self.info),
+            joint_terms=self.joint_terms,
         )
         unknown = set(changes) - set(kw)
         if unknown:
@@ -455,6 +620,7 @@ class ArmModel:
             "motor_friction": self.motor_friction.to_dict(),
             "link_friction": self.link_friction.to_dict(),
             "switch_time": self.switch_time,
+            **({} if self.joint_terms is None else {"joint_terms": self.joint_terms.to_dict()}),
             "info": self.info,
         }
 
@@ -481,6 +647,7 @@ class ArmModel:
                 urdf=d["urdf"],
                 switch_time=float(d.get("switch_time", 0.02)),
                 info=dict(d.get("info", {})),
+                joint_terms=None if d.get("joint_terms") is None else JointTerms.from_dict(d["joint_terms"], n),
             )
             return arm.with_inertial_parameters(np.asarray(d["inertial_parameters"]))
         except KeyError as exc:
