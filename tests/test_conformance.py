@@ -24,6 +24,7 @@ from observers import (
 from vsadyn import (
     CHECKS,
     AlwaysOn,
+    SwitchGuard,
     Never,
     ConformanceError,
     Detector,
@@ -57,7 +58,10 @@ def arm():
                      Scenario("test", 5.0, seed=203)], n_workers=1)
     free, coll, test = recs
     assert coll.n_events >= 1
-    return {"free": free, "collision": coll, "test": test, "model": nominal_arm()}
+    # the same motion with logged level switches (4 -> 3 -> 4), for the switch guard
+    sw = simulate([Scenario("test-switch", 5.0, seed=203, levels=[(0.0, (4, 4)), (1.5, (3, 4)), (3.0, (4, 4))])],
+                  n_workers=1)[0]
+    return {"free": free, "collision": coll, "test": test, "switch": sw, "model": nominal_arm()}
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +108,12 @@ DETECTORS = {
         "tau_J", correction=_estimator(), adapt=(), kind="learned"), ["free"])),
     "PI-Hybrid": ("arm", _arm_case(lambda m: AdaptiveResidualDetector(
         m, correction=_estimator(), adapt=ADAPT, kind="hybrid", **REPORTED), ["free"])),
+    "SwitchGuard (MOB link, raise)": ("arm", lambda d: (
+        SwitchGuard(MomentumObserverDetector(d["model"], **REPORTED), window_s=0.15, factor=3.0), [d["free"]],
+        [d["switch"], d["collision"]])),
+    "SwitchGuard (MAD-CNN, blank)": ("arm", lambda d: (
+        SwitchGuard(LearnedDetector("MAD-CNN", **LEARNED), window_s=0.1), [d["collision"]],
+        [d["switch"], d["collision"]])),
     "Adaptive (torque map)": ("stream", lambda d: (AdaptiveResidualDetector(d["map"]), [d["train"]], [d["test"]])),
     "PI-Hybrid (torque map)": ("stream", lambda d: (
         AdaptiveResidualDetector(d["map"], correction=_estimator(1, ("q", "dq", "dq_ref", "tau_dyn")), kind="hybrid",

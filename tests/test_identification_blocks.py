@@ -288,7 +288,8 @@ def test_hysteresis_block_leaves_a_fit_without_the_effect_alone(true, nominal, b
     on = _identify(recs, nominal, base=bp, blocks=["hysteresis"])
     _unchanged(off, on, bp.n_base + 4, recording(true, nominal, TRAJ_VAL, seed=5))
     jt = on.model.joint_terms
-    assert np.all(np.abs(jt.hysteresis) <= HYST_TOL * HYST / 5) and np.all(np.abs(jt.lost_motion) <= HYST_TOL * LOST / 5)
+    assert np.all(np.abs(jt.hysteresis) <= HYST_TOL * HYST / 5)
+    assert np.all(np.abs(jt.lost_motion) <= HYST_TOL * LOST / 5)
 
 
 # --------------------------------------------------------------------------- (d) payload

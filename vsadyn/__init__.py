@@ -41,6 +41,7 @@ from .errors import (
     TrainingDataError,
     VsadynError,
 )
+from .guard import SwitchGuard
 from .events import collision_free_segments, count_runs, event_runs, runs
 from .model import ArmModel, Friction, JointTerms, TorqueMap, friction_law
 from .payload import Payload, payload_runs
@@ -72,6 +73,7 @@ __all__ = [
     "load_detector",
     "register_format",
     "check_detector",
+    "SwitchGuard",
     "CHECKS",
     "OracleDetector",
     "AlwaysOn",

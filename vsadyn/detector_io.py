@@ -127,6 +127,7 @@ FORMATS: dict[str, tuple[str, bool]] = {
     "vsadyn.ConstantDetector": ("vsadyn.reference:ConstantDetector", True),
     "vsadyn.AlwaysOn": ("vsadyn.reference:AlwaysOn", True),
     "vsadyn.Never": ("vsadyn.reference:Never", True),
+    "vsadyn.SwitchGuard": ("vsadyn.guard:SwitchGuard", True),
     "observers.ConstantThreshold": ("observers.thresholds:ConstantThreshold", False),
     "observers.DynamicThreshold": ("observers.thresholds:DynamicThreshold", False),
     "learned.estimator": ("learned.estimator:TorqueEstimator", False),
