@@ -30,6 +30,14 @@ used as it is: the library never assumes a robot's table, so a plain
 ``pinocchio.Model`` (or any model without a stiffness table) means "tau_J is
 the joint torque".
 
+**Identified joint terms** (`vsadyn.JointTerms`, ``model.joint_terms``). A
+position-dependent torque ``tau_pos(q)`` is taken off ``u`` beside ``g(q)``
+(both sides); on the link side the spring's torque beyond ``K_model d``
+(a cubic term, a deflection hysteresis, a lost motion) is added, with the
+deflection read from the report, ``d = tau_J / K_reported(level)`` (the
+model's own table without ``reported_stiffness``), and its rate ``theta' -
+q'`` where a hysteresis needs it. A model without terms is read as before.
+
 **Declared payload.** A recording (or sample) that carries the payload its
 robot declares (``payload_mass``, ``payload_com``: `vsadyn.payload`) is read
 with the model carrying that payload on its last link
@@ -125,12 +133,21 @@ class ObserverInputs:
         self.n_levels = 0 if ratio is None else int(ratio.shape[1])
         self._levels = range(1, self.n_levels + 1)
         self._ratio_rows = None if ratio is None else [list(map(float, ratio[j])) for j in range(nj)]
+        self.terms = self.model.joint_terms
+        self._spring = self.terms is not None and self.terms.spring_terms and side == "link"
+        if self._spring:
+            if self.model.stiffness_table is None:
+                raise ConfigError(f"model {self.model.name!r}: spring terms without a stiffness table")
+            self._K_rep = (np.asarray(reported_stiffness, dtype=np.float64) if reported_stiffness is not None
+                           else self.model.stiffness_table)
         self._lf = self.model.link_friction.joint_params()
         self._mf = self.model.motor_friction.joint_params()
         self._B = [float(b) for b in self.model.rotor_inertia]
         self.fast = self.dyn.closed_form
         if side == "link":
-            self.needed = ("q", "dq", "tau_J") + (("stiffness_level",) if self.rescale else ())
+            self.needed = ("q", "dq", "tau_J") + (("stiffness_level",) if self.rescale or self._spring else ())
+            if self._spring and self.terms.needs_rate:
+                self.needed = self.needed + ("dtheta",)
         else:
             self.needed = ("q", "dq", "dtheta", "tau_m")
 
@@ -197,7 +214,24 @@ class ObserverInputs:
             u = u + rec.tau_m
             if self.friction:
                 u = u - self.model.motor_friction.torque(rec.dtheta)
+        if self.terms is not None:
+            u = u + self._terms(q, rec.tau_J if self._spring else None,
+                                None if not self._spring else rec.stiffness_level,
+                                rec.dtheta - dq if self._spring and self.terms.needs_rate else None)
         return z, u
+
+    def _terms(self, q, tau_J, level, dd) -> np.ndarray:
+        """The joint terms' part of ``u``: ``-tau_pos(q)`` plus, on the link side, the spring's extra torque."""
+        out = -self.terms.position_torque(q)
+        if self._spring:
+            lv = np.asarray(level).astype(np.int64)
+            if np.any(lv < 1) or np.any(lv > self._K_rep.shape[1]):
+                raise StiffnessLevelError(f"stiffness_level: expected integer levels 1..{self._K_rep.shape[1]}")
+            idx = lv - 1
+            cols = np.arange(self.nj)
+            d = np.asarray(tau_J, dtype=np.float64) / self._K_rep[cols, idx]
+            out = out + self.terms.spring_extra(d, self.model.stiffness_table[cols, idx], lv, dd)
+        return out
 
     def _scale_batch(self, lv0: np.ndarray) -> np.ndarray:
         """Per-sample rescaling factors, shape (N, nj), from 0-based levels."""
@@ -235,9 +269,37 @@ class ObserverInputs:
         if q is None or dq is None or tau is None:
             return None
         if self.fast:
-            return self._step2(q.tolist(), dq.tolist(), tau.tolist(), None if dth is None else dth.tolist(),
-                               s.stiffness_level, dyn)
-        return self._step_generic(q, dq, tau, dth, s.stiffness_level, dyn)
+            zu = self._step2(q.tolist(), dq.tolist(), tau.tolist(), None if dth is None else dth.tolist(),
+                             s.stiffness_level, dyn)
+        else:
+            zu = self._step_generic(q, dq, tau, dth, s.stiffness_level, dyn)
+        if zu is None or self.terms is None:
+            return zu
+        return self._step_terms(s, zu)
+
+    def _step_terms(self, s: Sample, zu: tuple) -> tuple | None:
+        """``(z, u)`` of one sample with the joint terms added (None where what they read is missing)."""
+        z, u = zu
+        lv = dd = tau = None
+        if self._spring:
+            lv, tau = s.stiffness_level, s.tau_J
+            if lv is None:
+                return None
+            if self.terms.needs_rate:
+                if s.dtheta is None:
+                    return None
+                dd = (np.asarray(s.dtheta, dtype=np.float64) - np.asarray(s.dq, dtype=np.float64))[None]
+                if not np.all(np.isfinite(dd)):
+                    return None
+            lv = np.asarray(lv)[None]
+        try:
+            extra = self._terms(np.asarray(s.q, dtype=np.float64)[None], None if tau is None else
+                                np.asarray(tau, dtype=np.float64)[None], lv, dd)[0]
+        except StiffnessLevelError:
+            return None
+        if self.fast:
+            return z, (u[0] + float(extra[0]), u[1] + float(extra[1]))
+        return z, u + extra
 
     def _step2(self, q, dq, tau, dth, lv, dyn=None) -> tuple[Any, Any] | None:
         dyn = self.dyn if dyn is None else dyn

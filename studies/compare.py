@@ -158,10 +158,16 @@ def _step_us(det: Any, rec: Recording, n: int) -> float:
 
 def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
     """The simulated arm identified from ``split("train_free") + split("excitation")`` and validated on
-    ``split("excitation_val")`` (`studies.methods.identify_arm`), saved as ``out/identified_model.json``."""
+    ``split("excitation_val")`` (`studies.methods.identify_arm`, with `world_blocks`), saved as
+    ``out/identified_model.json``."""
     return registry.identify_arm(split("train_free") + split("excitation"), nominal_arm(cfg), out,
                                 validation=split("excitation_val"), true_model=true_arm(cfg),
-                                noise_floor=cfg["sensors"]["tau_J_noise"])
+                                noise_floor=cfg["sensors"]["tau_J_noise"], blocks=world_blocks(cfg))
+
+
+def world_blocks(cfg: Mapping[str, Any]) -> tuple[str, ...]:
+    """The identification blocks of a world: `studies.methods.REALISTIC_BLOCKS` where an effect is on, else none."""
+    return registry.REALISTIC_BLOCKS if _effects_on(cfg) else ()
 
 
 def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],

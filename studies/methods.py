@@ -25,7 +25,9 @@ Oracle, ...        reference       the reference rows (true external torque, alw
 =================  ==============  ==========================================================================
 
 `identify_arm` is the one identification of a study's arm (the DVSA arm with
-its springs, or a rigid arm).
+its springs, or a rigid arm); in a world with unmodelled effects it fits the
+identification blocks (`REALISTIC_BLOCKS`, `identification.blocks`) and the
+springs of every level its free motion holds (`other_level_stretches`).
 """
 
 from __future__ import annotations
@@ -34,11 +36,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+import numpy as np
+
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap
 
 __all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES",
            "ESTIMATOR_CHANNELS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
-           "kinds", "identify_arm"]
+           "kinds", "identify_arm", "REALISTIC_BLOCKS", "other_level_stretches"]
 
 #: what the free-motion estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
 ESTIMATOR_CHANNELS = ("q", "dq", "dq_ref", "ddq_ref")
@@ -46,6 +50,8 @@ ESTIMATOR_CHANNELS = ("q", "dq", "dq_ref", "ddq_ref")
 ESTIMATOR_EPOCHS = 15
 #: at most this many training windows of the estimator (an even stride through the free motion)
 ESTIMATOR_WINDOWS = 100_000
+#: the identification blocks of a world with unmodelled effects (`identification.blocks`; none in the ideal world)
+REALISTIC_BLOCKS = ("position", "spring", "hysteresis", "payload")
 #: what the online compensation follows on an arm with a dynamic model (every link's gravity columns)
 ADAPT_DYNAMIC = ("offset", "coulomb", "viscous", "spring", "gravity")
 
@@ -331,9 +337,28 @@ def kinds(names: Sequence[str]) -> dict[str, str]:
 
 
 # --------------------------------------------------------------------------- identification
+def other_level_stretches(recordings: Sequence[Recording], level: int = 4,
+                          n_levels: int = 4) -> dict[int, list[Recording]]:
+    """The stretches of ``recordings`` at each level other than ``level`` (`identification.level_stretches`).
+
+    Only stretches at that level on every sample are kept; levels without one are left out.
+    """
+    from identification import level_stretches
+
+    out: dict[int, list[Recording]] = {}
+    for lv in range(1, n_levels + 1):
+        if lv == level:
+            continue
+        got = [r for r in level_stretches(list(recordings), level=lv)
+               if r.stiffness_level is not None and np.all(r.stiffness_level == lv)]
+        if got:
+            out[lv] = got
+    return out
+
+
 def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path | None = None, *,
                  rigid: bool = False, validation: Sequence[Recording] = (), true_model: ArmModel | None = None,
-                 noise_floor: Any = None) -> tuple[ArmModel, dict[str, Any]]:
+                 noise_floor: Any = None, blocks: Sequence[str] = ()) -> tuple[ArmModel, dict[str, Any]]:
     """Identify a study's arm from collision-free recordings; validate it on held-out ones; save it.
 
     Parameters
@@ -353,6 +378,10 @@ def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path 
     true_model, noise_floor
         The simulator's true arm and the torque noise floor [N m], where known (the
         DVSA arm's validation reports the error against them).
+    blocks : sequence of str
+        The DVSA arm's identification blocks (`identification.blocks.BLOCKS`); with
+        ``"spring"`` the springs of every other level the free motion holds are fitted
+        too (`other_level_stretches`). Empty (the ideal world): the plain procedure.
 
     Returns
     -------
@@ -371,7 +400,8 @@ def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path 
         from identification import identify, level_stretches
 
         # the stretches at the identified level (a world that switches levels during motion logs it)
-        res = identify(level_stretches(list(train)), nominal)
+        others = other_level_stretches(train, 4, nominal.n_levels) if "spring" in blocks else None
+        res = identify(level_stretches(list(train)), nominal, blocks=tuple(blocks), other_levels=others or None)
         info = res.validate(level_stretches(list(validation)) if validation else [], true_model=true_model,
                             noise_floor=noise_floor)
     if out is not None:

@@ -339,3 +339,44 @@ def test_no_blocks_is_the_plain_procedure_number_for_number(true, nominal, bp):
 def test_bad_block_options(true, nominal, bp, kw, exc, match):
     with pytest.raises(exc, match=match):
         identify([recording(true, nominal, seed=0)], nominal, base=bp, **kw)
+
+
+# --------------------------------------------------------------------------- the terms reach the observers
+def test_observer_reads_the_models_joint_terms(true, nominal):
+    """With the plant's own terms, the momentum observer's residual of a recording with every effect is noise."""
+    from observers import MomentumObserver
+
+    jt = JointTerms(2, position=POSITION, cubic=np.tile(K3[4][:, None], (1, 4)), hysteresis=HYST)
+    rec = recording(true, nominal, TRAJ_VAL, position=POSITION, cubic=K3[4], hysteresis=HYST, seed=11)
+    rep = {"reported_stiffness": nominal.stiffness_table}
+    plain = MomentumObserver(true, **rep).residual(rec)
+    obs = MomentumObserver(true.replace(joint_terms=jt), **rep)
+    r = obs.residual(rec)
+    k = int(0.5 * FS)  # after the observer's start
+    assert np.all(np.abs(r[k:]).max(axis=0) < 0.25 * np.abs(plain[k:]).max(axis=0))
+    obs.reset()
+    r_stream = np.array([obs.step(x) for x in rec.samples()])
+    np.testing.assert_allclose(r_stream, r, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- the registry
+def test_registry_uses_the_blocks_only_where_the_world_has_effects(true, nominal, bp):
+    from studies.compare import world_blocks
+    from studies.methods import REALISTIC_BLOCKS, identify_arm, other_level_stretches
+    from vsadyn.sim import default_config, load_worlds
+
+    assert world_blocks(default_config()) == ()  # the ideal world: the plain procedure
+    assert world_blocks(load_worlds("studies/scenarios/realistic.json")[0]) == REALISTIC_BLOCKS
+    recs = [recording(true, nominal, seed=0)]
+    m0, _ = identify_arm(recs, nominal, validation=recs)
+    plain = identify(recs, nominal)
+    np.testing.assert_array_equal(m0.inertial_parameters(), plain.model.inertial_parameters())
+    assert m0.joint_terms is None
+    # a recording with a logged switch to level 3 for 3 s: its level-3 stretch, after the engagement margin
+    r = recording(true, nominal, seed=0)
+    lv = r.stiffness_level.copy()
+    lv[10000:13000] = 3
+    sw = Recording(**{**{k: getattr(r, k) for k in ("t", "q", "dq", "theta", "dtheta", "tau_J", "tau_m", "label")},
+                      "stiffness_level": lv, "fs": FS, "meta": {"name": "switch"}})
+    got = other_level_stretches([sw])
+    assert list(got) == [3] and got[3][0].n_samples == 3000 - int(0.5 * FS)
