@@ -302,13 +302,20 @@ class IdentificationResult:
             floor = np.broadcast_to(np.asarray(noise_floor, dtype=np.float64), (nj,)).copy()
             source = "given"
         e_J = rmse(mJ, pJ)
+        # each recording's own mean error taken off: what is left once a drifting offset of the reported torque
+        # (which no model of the arm holds) is set aside
+        ends = np.cumsum([0] + [len(m) for m in meas_J])
+        err = mJ - pJ
+        centred = np.concatenate([err[a:b] - err[a:b].mean(axis=0) for a, b in zip(ends[:-1], ends[1:])])
+        e_c = np.sqrt(np.mean(centred**2, axis=0))
         out = {
             "n_samples": int(mJ.shape[0]),
             "level": int(level),
             "recordings": [r.meta.get("name", "?") for r in recs],
             "noise_floor": floor.tolist(),
             "noise_floor_source": source,
-            "tau_J": {"rmse": e_J.tolist(), "rmse_over_noise": (e_J / floor).tolist(), "r2": r2(mJ, pJ).tolist()},
+            "tau_J": {"rmse": e_J.tolist(), "rmse_over_noise": (e_J / floor).tolist(), "r2": r2(mJ, pJ).tolist(),
+                      "mean_error": err.mean(axis=0).tolist(), "rmse_centred_over_noise": (e_c / floor).tolist()},
             "tau_m": {"rmse": rmse(mm, pm).tolist(), "r2": r2(mm, pm).tolist()},
         }
         if true_model is not None:
@@ -568,13 +575,15 @@ def identify(
             cnames = [f"K{lv}_{j + 1}", f"K3_{lv}_{j + 1}"] + nuis
             rep_ = _blocks.excitation_report(Wm, {"spring": np.array([1])}, cnames, min_share, max_condition)["spring"]
             keep = [0] + ([1] if rep_["excited"] else []) + list(range(2, Wm.shape[1]))
-            res = ols(Wm[:, keep], spring[m, j], [cnames[i] for i in keep])
-            table[j, lv - 1] = res.x[0]
-            cubic[j, lv - 1] = res.x[1] if rep_["excited"] else 0.0
+            sc = np.linalg.norm(Wm[:, keep], axis=0)  # unit columns: d^3 is orders of magnitude below d
+            res = ols(Wm[:, keep] / sc, spring[m, j], [cnames[i] for i in keep])
+            x, xs = res.x / sc, res.std / sc
+            table[j, lv - 1] = x[0]
+            cubic[j, lv - 1] = x[1] if rep_["excited"] else 0.0
             rep_.pop("drop")
             spring_report[f"level{lv}_joint{j + 1}"] = {
-                **rep_, "K": float(res.x[0]), "K3": float(cubic[j, lv - 1]),
-                "K3_std": float(res.std[1]) if rep_["excited"] else None, "n_samples": int(np.count_nonzero(m))}
+                **rep_, "K": float(x[0]), "K3": float(cubic[j, lv - 1]),
+                "K3_std": float(xs[1]) if rep_["excited"] else None, "n_samples": int(np.count_nonzero(m))}
         measured[int(lv)] = table[:, lv - 1].tolist()
 
     mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
@@ -661,7 +670,9 @@ def identify(
     if use:
         kw: dict[str, Any] = {}
         for b, cols in block_cols.items():
-            block_values[b] = {names[c]: {"value": float(x_all[c]), "std": float(std_all[c])} for c in cols}
+            block_values[b] = {names[c]: {"value": float(x_all[c]),
+                                          "std": float(std_all[c]) if np.isfinite(std_all[c]) else None}
+                               for c in cols}
             excitation[b]["values"] = block_values[b]
         if "position" in block_cols:
             kw["position"] = x_all[block_cols["position"]].reshape(nj, -1)
