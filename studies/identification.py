@@ -25,6 +25,12 @@ joint-torque RMSE per joint over the sensor's white-noise floor (the world's
 excitation report (condition number, the share of each column's variance the
 rest leaves, what was not fitted) is in the JSON.
 
+Beside it, what a detector sees: the link-side momentum observer's residual
+(`observers.MomentumObserver`, K_O = 50/s, reading the reported torque with the
+robot's table) on the same held-out free motion, per level, its standard
+deviation about its mean and the 99.9 % quantile of its distance from the mean
+[N m] (``observer`` in the JSON and the second table).
+
 Writes ``identification.md`` and ``identification.json`` to ``--out``.
 """
 
@@ -56,6 +62,8 @@ __all__ = ["run", "main", "configurations", "split_halves", "GOAL"]
 GOAL = 1.5
 #: the levels the protocol tests
 LEVELS = (4, 3, 2)
+#: the observer's residual is read from this long after each recording's start [s]
+OBSERVER_START_S = 0.5
 #: ``--quick``'s scale of the protocol's durations
 QUICK_SCALE = 0.2
 
@@ -128,6 +136,19 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 row[f"L{lv} {which}"] = v["tau_J"]["rmse_over_noise"]
                 row[f"L{lv} {which} centred"] = v["tau_J"]["rmse_centred_over_noise"]
                 row[f"L{lv} {which} mean error"] = v["tau_J"]["mean_error"]
+        from observers import MomentumObserver
+
+        obs = {}
+        for lv, sets in held.items():
+            recs = sets["test_free"]
+            if not recs:
+                continue
+            k0 = int(OBSERVER_START_S * recs[0].fs)
+            r = np.concatenate([MomentumObserver(res.model, reported_stiffness=cal["actuator"]["stiffness"])
+                                .residual(x)[k0:] for x in recs])
+            dev = np.abs(r - r.mean(axis=0))
+            obs[f"L{lv}"] = {"std": r.std(axis=0).tolist(), "q99.9": np.quantile(dev, 0.999, axis=0).tolist()}
+        row["observer"] = obs
         row["seconds"] = round(time.perf_counter() - t1, 1)
         rows.append(row)
         reports[name] = {"blocks": res.report.get("blocks"), "stiffness_measured": res.report["stiffness_measured"],
@@ -169,6 +190,14 @@ def markdown(results: dict[str, Any]) -> str:
     lines += table(["configuration"] + cols, body)
     lines += ["Within the goal with every block: " + ", ".join(f"{c}: {'yes' if v else 'no'}"
                                                             for c, v in results["within_goal"].items()), ""]
+    lv_keys = list(results["rows"][0].get("observer", {}))
+    if lv_keys:
+        lines += ["## The momentum observer's residual on the held-out free motion [N m]", "",
+                  "Standard deviation about its mean and 99.9 % quantile of the distance from it, joint 1 / joint 2.",
+                  ""]
+        body = [[r["config"]] + [" / ".join(fmt(x, 3) for x in r["observer"][k][w]) for k in lv_keys
+                                 for w in ("std", "q99.9")] for r in results["rows"]]
+        lines += table(["configuration"] + [f"{k} {w}" for k in lv_keys for w in ("std", "q99.9")], body)
     rep = results["reports"].get("all", {}).get("blocks") or {}
     exc = rep.get("excitation", {})
     if exc:

@@ -50,5 +50,9 @@ def test_the_study_runs_end_to_end_at_small_scale(sim_data, tmp_path):
     assert set(exc) == {"position", "hysteresis"}
     assert all(0.0 <= s <= 1.0 + 1e-9 for e in exc.values() for s in e["share"])
     md = (out / "identification.md").read_text()
-    assert md.count("\n| all") == len(BLOCKS) + 1 and "| none |" in md
+    assert md.count("\n| all") == 2 * (len(BLOCKS) + 1) and md.count("| none |") == 2  # RMSE and observer tables
     assert res["noise_floor"] == on_disk["noise_floor"]
+    for r in on_disk["rows"]:
+        assert set(r["observer"]) == {"L4", "L3", "L2"}
+        assert all(0 < s < q for s, q in zip(r["observer"]["L4"]["std"], r["observer"]["L4"]["q99.9"]))
+    assert "## The momentum observer's residual" in md
