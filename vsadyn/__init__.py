@@ -41,8 +41,9 @@ from .errors import (
     TrainingDataError,
     VsadynError,
 )
+from .guard import SwitchGuard
 from .events import collision_free_segments, count_runs, event_runs, runs
-from .model import ArmModel, Friction, TorqueMap, friction_law
+from .model import ArmModel, Friction, JointTerms, TorqueMap, friction_law
 from .payload import Payload, payload_runs
 from .recording import N_LEVELS, Recording, Sample, check_levels
 from .reference import AlwaysOn, Never, OracleDetector
@@ -61,6 +62,7 @@ __all__ = [
     "collision_free_segments",
     "ArmModel",
     "Friction",
+    "JointTerms",
     "TorqueMap",
     "friction_law",
     "Payload",
@@ -71,6 +73,7 @@ __all__ = [
     "load_detector",
     "register_format",
     "check_detector",
+    "SwitchGuard",
     "CHECKS",
     "OracleDetector",
     "AlwaysOn",
