@@ -93,7 +93,7 @@ HEADROOM = 0.97  # share of v_max and a_max the optimiser uses on its grid, so t
 class FourierTrajectory:
     """A periodic finite-Fourier-series joint trajectory.
 
-    Attributes
+    Parameters
     ----------
     base_freq : float
         Fundamental frequency ``f`` [Hz] (period ``1 / f``).
@@ -634,6 +634,11 @@ def load_excitation(path: str | Path) -> tuple[FourierTrajectory, FourierTraject
     The file is parsed and checked by `vsadyn.excitation.load_excitation`, the one
     reader of the format. Returns the identification trajectory, the held-out
     validation trajectory and the file's entries (trajectory and provenance).
+
+    Parameters
+    ----------
+    path : str or Path
+        An excitation JSON file.
     """
     p = Path(path)
     d = read_excitation(p)

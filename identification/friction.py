@@ -42,7 +42,7 @@ __all__ = ["FrictionFit", "fit_friction", "fit_motor_side", "StiffnessFit", "fit
 class FrictionFit:
     """Result of a (motor-side) friction fit of one joint.
 
-    Attributes
+    Parameters
     ----------
     params : dict
         ``fc`` [N m], ``fv`` [N m s/rad], ``fs`` [N m], ``vs`` [rad/s], plus any
@@ -57,6 +57,8 @@ class FrictionFit:
         Root-mean-square residual [N m].
     stribeck : bool
         False when the Stribeck term was left out (``fs = 0``).
+    info : dict
+        Further diagnostics of the fit.
     """
 
     params: dict
@@ -255,7 +257,7 @@ def fit_motor_side(
 class StiffnessFit:
     """Spring stiffness from torque against deflection.
 
-    Attributes
+    Parameters
     ----------
     K : float
         Stiffness [N m/rad] (slope through the origin).

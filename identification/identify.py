@@ -148,6 +148,21 @@ def estimate_noise_floor(rec: Recording, signal: str = "tau_J", cutoff: float = 
     noise above the cut-off; its variance is divided by the share of white
     noise that the complementary filter ``1 - |H|^2`` passes. Motion content
     above the cut-off biases the estimate upwards.
+
+    Parameters
+    ----------
+    rec : Recording
+        Collision-free motion.
+    signal : str
+        The signal (`Recording.signal`), e.g. ``"tau_J"``.
+    cutoff : float
+        Low-pass cut-off [Hz].
+    order : int
+        Butterworth order of one pass.
+
+    Returns
+    -------
+    ndarray, shape (nj,)
     """
     x = rec.signal(signal)
     fs = rec.fs
@@ -164,7 +179,7 @@ def estimate_noise_floor(rec: Recording, signal: str = "tau_J", cutoff: float = 
 class IdentificationResult:
     """What `identify` found.
 
-    Attributes
+    Parameters
     ----------
     model : ArmModel
         The identified model (name ``"identified"``), metrics in ``model.info``.
@@ -178,6 +193,12 @@ class IdentificationResult:
         Motor-side fit of each joint.
     nominal : ArmModel
         The model identification started from.
+    filter_spec : FilterSpec
+        The offline processing used.
+    level : int
+        The stiffness level of the recordings (1..4).
+    torque : {"identified", "reported"}
+        Left-hand side of the link regression (`identify`).
     """
 
     model: ArmModel
@@ -284,7 +305,18 @@ def _friction_from_fits(fits: Sequence[FrictionFit], v_smooth: np.ndarray) -> Fr
 
 
 def parameter_table(result: IdentificationResult, true_model: ArmModel | None = None) -> list[dict]:
-    """One row per identified parameter: name, unit, identified, nominal, true (if known), rel. std [%]."""
+    """One row per identified parameter: name, unit, identified, nominal, true (if known), rel. std [%].
+
+    Parameters
+    ----------
+    result : IdentificationResult
+    true_model : ArmModel, optional
+        The true plant (a simulation's), for the ``true`` column.
+
+    Returns
+    -------
+    list of dict
+    """
     m, nom, bp = result.model, result.nominal, result.base
     nj = m.n_joints
     lvl = result.level
@@ -329,7 +361,19 @@ def parameter_table(result: IdentificationResult, true_model: ArmModel | None = 
 
 
 def parameter_errors(result: IdentificationResult, true_model: ArmModel) -> dict:
-    """Symmetric relative error of each identified parameter against the true plant (and the nominal's)."""
+    """Symmetric relative error of each identified parameter against the true plant (and the nominal's).
+
+    Parameters
+    ----------
+    result : IdentificationResult
+    true_model : ArmModel
+        The true plant.
+
+    Returns
+    -------
+    dict
+        Per parameter the identified and the nominal error (`symmetric_relative_error`), and their medians.
+    """
     rows = parameter_table(result, true_model)
     out = {}
     for r in rows:

@@ -29,7 +29,7 @@ MAX_CONDITION = 1e10
 class LSQResult:
     """Result of a linear least-squares fit.
 
-    Attributes
+    Parameters
     ----------
     x : ndarray, shape (p,)
         Estimate.

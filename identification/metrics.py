@@ -18,13 +18,31 @@ def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rmse(measured, predicted) -> np.ndarray:
-    """Root-mean-square error along axis 0: shape (nj,) for (N, nj) inputs, a scalar for (N,)."""
+    """Root-mean-square error along axis 0: shape (nj,) for (N, nj) inputs, a scalar for (N,).
+
+    Parameters
+    ----------
+    measured, predicted : array_like, shape (N, nj) or (N,)
+
+    Returns
+    -------
+    ndarray, shape (nj,), or float
+    """
     a, b = _pair(measured, predicted)
     return np.sqrt(np.mean((a - b) ** 2, axis=0))
 
 
 def r2(measured, predicted) -> np.ndarray:
-    """Coefficient of determination ``1 - SS_res / SS_tot`` along axis 0 (per joint)."""
+    """Coefficient of determination ``1 - SS_res / SS_tot`` along axis 0 (per joint).
+
+    Parameters
+    ----------
+    measured, predicted : array_like, shape (N, nj) or (N,)
+
+    Returns
+    -------
+    ndarray, shape (nj,), or float
+    """
     a, b = _pair(measured, predicted)
     ss_res = np.sum((a - b) ** 2, axis=0)
     ss_tot = np.sum((a - np.mean(a, axis=0)) ** 2, axis=0)
@@ -36,6 +54,21 @@ def symmetric_relative_error(estimate, truth) -> np.ndarray:
 
     Symmetric in its arguments and bounded, unlike ``|e - t| / |t|``, so a
     parameter whose true value is near zero does not dominate a summary.
+
+    Parameters
+    ----------
+    estimate, truth : array_like
+        Same shape.
+
+    Returns
+    -------
+    ndarray
+
+    Examples
+    --------
+    >>> from identification import symmetric_relative_error
+    >>> symmetric_relative_error([1.1, 0.0], [1.0, 0.0]).round(4).tolist()
+    [0.0952, 0.0]
     """
     e, t = _pair(estimate, truth)
     den = np.abs(e) + np.abs(t)

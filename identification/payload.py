@@ -56,7 +56,7 @@ UNEXCITED = 1e-9
 class StaticPoses:
     """The rest windows of a static routine, averaged per pose.
 
-    Attributes
+    Parameters
     ----------
     q : ndarray, shape (P, nj)
         Mean link angle of each pose [rad].
@@ -83,7 +83,7 @@ class StaticPoses:
 class PayloadFit:
     """Result of `fit_payload`.
 
-    Attributes
+    Parameters
     ----------
     payload : vsadyn.Payload
     phi : ndarray, shape (4,)

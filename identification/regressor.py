@@ -126,7 +126,7 @@ def friction_regressor(v: np.ndarray, v_smooth: np.ndarray) -> np.ndarray:
 class BaseParameters:
     """The base-parameter reduction of a regressor.
 
-    Attributes
+    Parameters
     ----------
     independent : ndarray of int, shape (nb,)
         Indices of the standard parameters kept as base columns (``b``).

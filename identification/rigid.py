@@ -81,7 +81,7 @@ VS_BOUNDS = (0.005, 1.0)
 class RigidIdentification:
     """What `identify_rigid` found.
 
-    Attributes
+    Parameters
     ----------
     model : ArmModel
         The identified model, named ``"identified"``: link inertias whose base

@@ -38,7 +38,7 @@ __all__ = ["FilterSpec", "lowpass", "differentiate", "ProcessedSignals", "proces
 class FilterSpec:
     """How recordings are filtered and differentiated offline.
 
-    Attributes
+    Parameters
     ----------
     cutoff : float
         Low-pass cut-off frequency [Hz] (-3 dB of one pass of the Butterworth filter).
@@ -165,6 +165,18 @@ def process_recording(rec, spec: FilterSpec = FilterSpec()) -> ProcessedSignals:
     ``theta`` (the recording's causal ``dq``/``dtheta`` estimates lag and are
     not used). Torques are kept raw unless ``spec.filter_torque``, in which
     case they get the same (zero-delay) filter.
+
+    Parameters
+    ----------
+    rec : Recording
+        Collision-free motion with ``q`` (and ``theta``, ``tau_J``, ``tau_m`` where present).
+    spec : FilterSpec
+        The filtering.
+
+    Returns
+    -------
+    ProcessedSignals
+        Time, positions, velocities, accelerations, torques and the spring's deflection, decimated.
 
     Raises
     ------

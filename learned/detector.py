@@ -109,8 +109,8 @@ class LearnedDetector(Detector):
     score_batch : int
         Windows per chunk in `score_windows` (memory bound).
 
-    Attributes (after fit)
-    ----------------------
+    Attributes
+    ----------
     net_ : the trained module (eval mode); ``scaler_`` : MinMaxScaler (None if
     paper_faithful); ``window_`` : WindowSpec; ``n_joints_``, ``fs_`` ;
     ``history_`` : loss per epoch; ``n_train_windows_``.
@@ -436,6 +436,17 @@ def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector
 
     The loader `vsadyn.load_detector` uses for this format; ``overrides`` go to
     the class's ``load``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A checkpoint written by ``save``.
+    **overrides
+        Passed to the class's ``load``.
+
+    Returns
+    -------
+    LearnedDetector or HybridDetector
     """
     ck = LearnedDetector.read_checkpoint(path)
     name = ck.get("detector")
@@ -477,6 +488,11 @@ class LearnedStream(StreamingDetector):
     Subclasses evaluate another form of the same network on the window
     (`learned.export.OnnxStream` and ``ProgramStream``) by overriding
     `_probability`.
+
+    Parameters
+    ----------
+    det : LearnedDetector
+        A fitted detector.
     """
 
     def __init__(self, det: LearnedDetector) -> None:

@@ -372,8 +372,8 @@ class TorqueEstimator:
     progress : bool
         tqdm progress bar over the epochs.
 
-    Attributes (after fit)
-    ----------------------
+    Attributes
+    ----------
     net_ : torch.nn.Sequential
         The trained network (float32, eval mode; inference uses its float64 copy).
     window_ : WindowSpec
@@ -815,6 +815,11 @@ class EstimatorStream:
     shape or a non-finite value does not enter the buffer: ``fault`` becomes
     True and ``step`` returns the previous prediction (None before the first
     good sample). The next good sample clears ``fault``.
+
+    Parameters
+    ----------
+    est : TorqueEstimator
+        A fitted estimator.
 
     Attributes
     ----------

@@ -362,6 +362,13 @@ def export_torchscript(detector: LearnedDetector | TorqueEstimator, path: str | 
     `export_onnx`, the layout description in the extra file
     ``vsadyn_export.json``.
 
+    Parameters
+    ----------
+    detector : LearnedDetector or TorqueEstimator
+        A fitted detector or estimator.
+    path : str or Path
+        The file to write.
+
     Raises
     ------
     NotFittedError, ConfigError, TypeError
@@ -432,6 +439,14 @@ def export_program(detector: LearnedDetector | TorqueEstimator, path: str | Path
 def raw_windows(detector: LearnedDetector | TorqueEstimator, recording: Recording, start: int = 0,
                 stop: int | None = None) -> np.ndarray:
     """The exported graph's input for the samples ``start:stop`` of ``recording`` (module docstring).
+
+    Parameters
+    ----------
+    detector : LearnedDetector or TorqueEstimator
+        A fitted detector or estimator (its channels, window and spacing).
+    recording : Recording
+    start, stop : int
+        The samples (default: all).
 
     Returns
     -------

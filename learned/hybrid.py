@@ -69,6 +69,19 @@ def momentum_observer(arm_model: Any, fs: float = 1000.0, **options: Any) -> Any
 
     ``arm_model`` is a `vsadyn.ArmModel` (the identified model) or the path of
     its JSON file (`vsadyn.ArmModel.load_json`).
+
+    Parameters
+    ----------
+    arm_model : ArmModel or str or Path
+        The identified model, or its JSON file.
+    fs : float
+        Sampling rate [Hz].
+    **options
+        Further arguments of `observers.MomentumObserver` (e.g. ``gains``).
+
+    Returns
+    -------
+    observers.MomentumObserver
     """
     try:
         from observers import MomentumObserver

@@ -597,6 +597,17 @@ def _check_sequential(net: MNN) -> None:
 class IncrementalNetwork:
     """A fitted network compiled for incremental evaluation (module docstring); build it with `build_incremental`.
 
+    Parameters
+    ----------
+    wts : ndarray
+        The network's weights, flat.
+    plan : ndarray
+        The compiled program of operations over ``wts``.
+    span : int
+        Samples of one window.
+    counts : dict
+        Sizes of the compiled network (below).
+
     Attributes
     ----------
     span : int

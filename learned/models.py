@@ -408,6 +408,29 @@ def build_model(name: str, n_joints: int = 2, n_channels: int = 2, n_points: int
     ``attention="joints"``, ``extra_fc=True`` for the MAD-CNN family); an option
     that fixes the architecture's identity (``modular``, ``dilation`` and, for
     the ablations without attention, ``attention``) cannot be overridden.
+
+    Parameters
+    ----------
+    name : str
+        One of `MODEL_NAMES`.
+    n_joints : int
+        Joints of the input.
+    n_channels : int
+        Signals per joint.
+    n_points : int
+        Points of a window.
+    **options
+        Options of the architecture's class.
+
+    Returns
+    -------
+    torch.nn.Module
+
+    Examples
+    --------
+    >>> from learned import build_model, count_parameters
+    >>> count_parameters(build_model("MAD-CNN", n_joints=2, n_channels=2, n_points=11))
+    20626
     """
     if name not in MODEL_SPECS:
         raise ConfigError(f"model: expected one of {list(MODEL_NAMES)}, got {name!r}")
@@ -424,5 +447,14 @@ def build_model(name: str, n_joints: int = 2, n_channels: int = 2, n_points: int
 
 
 def count_parameters(model: nn.Module) -> int:
-    """Number of trainable parameters."""
+    """Number of trainable parameters.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+
+    Returns
+    -------
+    int
+    """
     return int(sum(p.numel() for p in model.parameters() if p.requires_grad))

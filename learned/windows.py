@@ -172,7 +172,15 @@ def raw_features(recording: Recording, channels: Sequence[str], paper_faithful: 
 class MinMaxScaler:
     """Min-max scaling per (joint, channel) to [0, 1].
 
-    Attributes (after `fit`): ``lo_``, ``hi_`` : ndarray, shape (n_joints, n_channels).
+    Parameters
+    ----------
+    clip : bool
+        Clip the transformed values to [0, 1] (values outside the training range otherwise pass).
+
+    Attributes
+    ----------
+    lo_, hi_ : ndarray, shape (n_joints, n_channels)
+        The training data's minimum and maximum (after `fit`).
     """
 
     def __init__(self, clip: bool = False) -> None:

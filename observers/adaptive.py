@@ -275,8 +275,8 @@ class AdaptiveResidualDetector(_RecursionDetector):
     kind : str
         ``"model-based"``, ``"learned"`` or ``"hybrid"`` (what the study reports).
 
-    Attributes (after `fit`)
-    ------------------------
+    Attributes
+    ----------
     theta0_ : ndarray, shape (nj, p)
         Compensation parameters fitted on the calibration data (every recording starts there).
     threshold_ : ConstantThreshold or DynamicThreshold
@@ -616,6 +616,11 @@ class AdaptiveStream(StreamingDetector):
     and the correction's prediction into one (5, nj) array and makes one
     compiled call (`_stream_kernel`, with the detector's constants packed once
     per stream), which runs `_kernels.adaptive_run` on that sample.
+
+    Parameters
+    ----------
+    det : AdaptiveResidualDetector
+        A fitted detector.
     """
 
     def __init__(self, det: AdaptiveResidualDetector) -> None:

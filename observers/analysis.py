@@ -36,7 +36,18 @@ def _joint(obs: Any, joint: int) -> int:
 
 
 def transfer_function(obs: MomentumObserver | KalmanDisturbanceObserver, joint: int = 0) -> control.TransferFunction:
-    """Discrete transfer function (sample time ``1 / fs``) from ``tau_ext`` to the estimate of ``joint``."""
+    """Discrete transfer function (sample time ``1 / fs``) from ``tau_ext`` to the estimate of ``joint``.
+
+    Parameters
+    ----------
+    obs : MomentumObserver or KalmanDisturbanceObserver
+    joint : int
+        The joint (0-based).
+
+    Returns
+    -------
+    control.TransferFunction
+    """
     j = _joint(obs, joint)
     dt = obs.dt
     if isinstance(obs, MomentumObserver):
@@ -63,6 +74,19 @@ def bandwidth(obs: MomentumObserver | KalmanDisturbanceObserver, joint: int = 0,
     (``control.bandwidth`` of python-control 0.10 evaluates a discrete system
     at ``z = j w`` instead, so it is not used for these discrete systems.)
     Returns ``inf`` if the gain never drops that far below Nyquist.
+
+    Parameters
+    ----------
+    obs : MomentumObserver or KalmanDisturbanceObserver
+    joint : int
+        The joint (0-based).
+    dbdrop : float
+        The drop [dB] (negative).
+
+    Returns
+    -------
+    float
+        [rad/s].
     """
     G = transfer_function(obs, joint)
     dt = float(G.dt)
@@ -84,7 +108,16 @@ def bandwidth(obs: MomentumObserver | KalmanDisturbanceObserver, joint: int = 0,
 
 
 def observer_summary(obs: MomentumObserver | KalmanDisturbanceObserver) -> dict[str, Any]:
-    """Per joint: bandwidth [rad/s and Hz], DC gain and poles, for the docs."""
+    """Per joint: bandwidth [rad/s and Hz], DC gain and poles, for the docs.
+
+    Parameters
+    ----------
+    obs : MomentumObserver or KalmanDisturbanceObserver
+
+    Returns
+    -------
+    dict
+    """
     out: dict[str, Any] = {"observer": type(obs).__name__, "side": obs.side, "joints": []}
     for j in range(obs.nj):
         G = transfer_function(obs, j)

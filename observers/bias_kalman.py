@@ -100,8 +100,8 @@ class BiasKalmanDetector(_RecursionDetector):
     free_margin_s, free_min_s
         As for `observers.AdaptiveResidualDetector`.
 
-    Attributes (after `fit`)
-    ------------------------
+    Attributes
+    ----------
     b0_ : ndarray, shape (nj,)
         Bias at the end of the calibration data (every recording starts there).
     K_free_, K_frozen_ : ndarray, shape (nj, 3)
@@ -235,7 +235,13 @@ class BiasKalmanDetector(_RecursionDetector):
 
 
 class BiasKalmanStream(StreamingDetector):
-    """Streaming form of `BiasKalmanDetector`; a gap is predicted over its whole length with the same gains."""
+    """Streaming form of `BiasKalmanDetector`; a gap is predicted over its whole length with the same gains.
+
+    Parameters
+    ----------
+    det : BiasKalmanDetector
+        A fitted detector.
+    """
 
     def __init__(self, det: BiasKalmanDetector) -> None:
         self.det = det

@@ -67,6 +67,14 @@ def collision_free(recordings: Sequence[Recording]) -> list[Recording]:
     """The recordings whose label is all zero; all of them if none carries a label.
 
     Raises `TrainingDataError` when labels exist but no recording is collision-free.
+
+    Parameters
+    ----------
+    recordings : sequence of Recording
+
+    Returns
+    -------
+    list of Recording
     """
     recs = list(recordings)
     labelled = [r for r in recs if r.label is not None]
@@ -85,7 +93,7 @@ def collision_free(recordings: Sequence[Recording]) -> list[Recording]:
 class Isolation:
     """Result of `ObserverDetector.isolate`.
 
-    Attributes
+    Parameters
     ----------
     link : ndarray of int8, shape (N,)
         Link hit (0-based), the most distal joint over its threshold; -1 for none.
@@ -120,7 +128,7 @@ class ObserverDetector(JsonDetectorIO, Detector):
     friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
 
-    Attributes (after `fit`)
+    Attributes
     ----------
     observer_ : MomentumObserver or KalmanDisturbanceObserver
     threshold_ : ConstantThreshold or DynamicThreshold
@@ -291,6 +299,11 @@ class KalmanObserverDetector(ObserverDetector):
 
 class ObserverStream(StreamingDetector):
     """One-sample-at-a-time form of a fitted `ObserverDetector` (see the module docstring).
+
+    Parameters
+    ----------
+    det : ObserverDetector
+        A fitted detector.
 
     Attributes
     ----------

@@ -107,6 +107,11 @@ class PinocchioDynamics(LinkDynamics):
     """Momentum and beta terms of any Pinocchio model with ``nq == nv`` (revolute/prismatic chains).
 
     Each sample costs three Pinocchio calls (CRBA, Coriolis matrix, gravity).
+
+    Parameters
+    ----------
+    pin_model : pinocchio.Model
+        The robot's model (its ``gravity`` as the robot's).
     """
 
     closed_form = False
@@ -156,6 +161,19 @@ class PlanarTwoLinkDynamics(LinkDynamics):
 
     Use `PlanarTwoLinkDynamics.from_model`, which returns None when the model is
     not such an arm. Tested equal to Pinocchio to 1e-10.
+
+    Parameters
+    ----------
+    J1, J2 : float
+        Inertias of the links about their joint axes [kg m^2].
+    m2L2 : float
+        ``m2 |L|^2`` [kg m^2].
+    a, b : float
+        The coefficients of ``f(q2)`` [kg m^2].
+    alpha1, beta1 : float
+        Gravity coefficients of ``w1`` [N m].
+    alpha2, beta2 : float
+        Gravity coefficients of ``h2`` [N m].
     """
 
     closed_form = True

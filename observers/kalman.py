@@ -63,6 +63,17 @@ def _matrices(nj: int, dt: float, q_p: np.ndarray, q_tau_ext: np.ndarray, r_p: n
 def steady_state_gain(F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stationary Kalman filter of ``x_k = F x_{k-1} + w``, ``z = H x + v``.
 
+    Parameters
+    ----------
+    F : ndarray, shape (nx, nx)
+        State transition.
+    H : ndarray, shape (nz, nx)
+        Measurement matrix.
+    Q : ndarray, shape (nx, nx)
+        Process noise covariance.
+    R : ndarray, shape (nz, nz)
+        Measurement noise covariance.
+
     Returns
     -------
     K : ndarray, shape (nx, nz)

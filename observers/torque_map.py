@@ -128,8 +128,8 @@ class TorqueMapResidualDetector(JsonDetectorIO, Detector):
         The collision-free stretches the threshold is tuned on keep ``free_margin_s``
         [s] away from every event and last at least ``free_min_s`` [s].
 
-    Attributes (after `fit`)
-    ------------------------
+    Attributes
+    ----------
     residual_ : TorqueMapResidual
     threshold_ : ConstantThreshold or DynamicThreshold
     n_free_samples_ : int
@@ -212,6 +212,11 @@ class TorqueMapResidualStream(StreamingDetector):
 
     The dynamic threshold's features are those of `observers.features.SampleFeatures` (``q''_ref``: the
     sample's ``ddq_ref``, else the difference of ``dq_ref`` since the last good sample).
+
+    Parameters
+    ----------
+    det : TorqueMapResidualDetector
+        A fitted detector.
     """
 
     def __init__(self, det: TorqueMapResidualDetector) -> None:

@@ -90,6 +90,13 @@ class Dataset:
     """A generated (or loaded) dataset: a folder of recordings and its manifest.
 
     Recordings are read from disk on each `select` (the caller keeps what it needs).
+
+    Parameters
+    ----------
+    root : Path
+        The dataset's folder.
+    manifest : dict
+        Its manifest (``manifest.json``: the recordings' splits, levels, files and checksums).
     """
 
     root: Path
@@ -190,6 +197,17 @@ def load_dataset(root: str | Path, verify: bool = True) -> Dataset:
 
     Raises `DataFileError` naming the manifest or the file that is missing,
     truncated or corrupted.
+
+    Parameters
+    ----------
+    root : str or Path
+        The dataset's folder (holding ``manifest.json``).
+    verify : bool
+        Check every file's sha256 against the manifest.
+
+    Returns
+    -------
+    Dataset
     """
     root = Path(root)
     m = read_manifest(root)

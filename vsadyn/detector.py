@@ -98,7 +98,20 @@ class Detector(abc.ABC):
 
 
 def check_is_fitted(obj: object, attribute: str) -> None:
-    """Raise `NotFittedError` unless ``obj`` has the learned attribute ``attribute``."""
+    """Raise `NotFittedError` unless ``obj`` has the learned attribute ``attribute``.
+
+    Parameters
+    ----------
+    obj : object
+        A detector (or any estimator).
+    attribute : str
+        The learned attribute ``fit`` sets (ending in ``_``, e.g. ``"threshold_"``).
+
+    Raises
+    ------
+    NotFittedError
+        ``obj`` has no ``attribute``: ``fit`` was not called.
+    """
     if getattr(obj, attribute, None) is None:
         raise NotFittedError(
             f"this {type(obj).__name__} is not fitted yet; call fit(train_recordings) before using it"

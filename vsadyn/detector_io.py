@@ -324,6 +324,16 @@ def load_detector(path: str | Path) -> Detector:
     Reads the file's header (`read_header`), looks its format up in the
     registry (`FORMATS`) and calls the registered loader.
 
+    Parameters
+    ----------
+    path : str or Path
+        A detector file (``.json`` of `observers`, a checkpoint of `learned`).
+
+    Returns
+    -------
+    Detector
+        The fitted detector, of the class the file names.
+
     Raises
     ------
     CheckpointError

@@ -41,12 +41,45 @@ def runs(x: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def event_runs(label: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Onsets and (exclusive) ends of the collision events of a label, shape (E,) each (see `runs`)."""
+    """Onsets and (exclusive) ends of the collision events of a label, shape (E,) each (see `runs`).
+
+    Parameters
+    ----------
+    label : array_like of 0/1 or bool, shape (N,)
+        A collision label (or any decision).
+
+    Returns
+    -------
+    onsets, ends : ndarray of int, shape (E,)
+        First sample of each event and the sample after its last one.
+
+    Examples
+    --------
+    >>> from vsadyn import event_runs
+    >>> [a.tolist() for a in event_runs([0, 1, 1, 0, 0, 1])]
+    [[1, 5], [3, 6]]
+    """
     return runs(label)
 
 
 def count_runs(x: Any) -> int:
-    """Number of runs of non-zero samples (the number of events of a label)."""
+    """Number of runs of non-zero samples (the number of events of a label).
+
+    Parameters
+    ----------
+    x : array_like, shape (N,)
+        A label or a decision.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> from vsadyn import count_runs
+    >>> count_runs([0, 1, 1, 0, 1])
+    2
+    """
     a = np.asarray(x)
     if a.ndim != 1:
         raise DimensionError(f"count_runs: expected a 1-D signal of shape (N,), got {a.shape}")

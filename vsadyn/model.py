@@ -92,6 +92,19 @@ class Friction:
     All attributes have shape (nj,): ``coulomb`` fc [N m], ``viscous`` fv
     [N m s/rad], ``stribeck`` fs (extra static friction) [N m], ``v_stribeck`` vs
     [rad/s], ``v_smooth`` [rad/s].
+
+    Parameters
+    ----------
+    coulomb : ndarray, shape (nj,)
+        Coulomb friction ``fc`` [N m].
+    viscous : ndarray, shape (nj,)
+        Viscous friction ``fv`` [N m s/rad].
+    stribeck : ndarray, shape (nj,)
+        Extra static (Stribeck) friction ``fs`` [N m].
+    v_stribeck : ndarray, shape (nj,)
+        Stribeck velocity ``vs`` [rad/s].
+    v_smooth : ndarray, shape (nj,)
+        Smoothing velocity of the ``tanh`` [rad/s].
     """
 
     coulomb: np.ndarray
@@ -525,7 +538,7 @@ class TorqueMap:
     instantaneous, hence causal. `identification.fit_torque_map` fits it;
     `observers.TorqueMapResidual` turns it into a residual.
 
-    Attributes
+    Parameters
     ----------
     gain, offset : ndarray, shape (nj,)
         Dimensionless gain on ``ref`` and offset [units of the torque signal].

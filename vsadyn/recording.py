@@ -98,6 +98,26 @@ def check_levels(levels: Any, n_levels: int = N_LEVELS, name: str = "stiffness_l
 
     The one check of a stiffness level: recordings, models, scenarios and
     observers all call it.
+
+    Parameters
+    ----------
+    levels : array_like of int
+        Stiffness levels, any shape.
+    n_levels : int
+        The largest valid level.
+    name : str
+        What the levels are, for the error message.
+
+    Returns
+    -------
+    ndarray of int8
+        ``levels``, same shape.
+
+    Examples
+    --------
+    >>> from vsadyn import check_levels
+    >>> check_levels([[4, 4], [1, 2]]).tolist()
+    [[4, 4], [1, 2]]
     """
     try:
         arr = np.asarray(levels)
@@ -331,6 +351,26 @@ class Sample:
     flag and hold its state). ``payload_mass`` [kg] (float) and ``payload_com``
     [m] (shape (3,), the last link's frame) are the payload the robot declares
     at this sample (``None`` where the recording carries none).
+
+    Parameters
+    ----------
+    t : float
+        Time stamp [s].
+    q, dq, theta, dtheta, tau_J, tau_m, q_ref, dq_ref, ddq_ref : ndarray, shape (nj,), optional
+        The measured per-joint rows of `Recording` at this sample [rad, rad/s, N m] (``None`` where the robot
+        lacks the sensor).
+    stiffness_level : ndarray of int8, shape (nj,), optional
+        Stiffness level of each joint, 1..4.
+    extras : dict of str to ndarray
+        The recording's other named signals at this sample.
+    valid : bool
+        False for a dropped sample.
+    tau_ext : ndarray, shape (nj,), optional
+        True external joint torque [N m] (ground truth; the oracle reads it, a detector does not).
+    payload_mass : float, optional
+        Declared payload mass [kg].
+    payload_com : ndarray, shape (3,), optional
+        Declared payload centre of mass in the last link's frame [m].
     """
 
     t: float
@@ -355,31 +395,57 @@ class Sample:
 class Recording:
     """One continuous run sampled at ``fs`` [Hz].
 
-    Parameters (all arrays; per-joint ones have shape (N, nj))
+    Every array is indexed ``[sample]`` (shape (N,)) or ``[sample, joint]`` (shape (N, nj)).
+
+    Parameters
     ----------
-    t : shape (N,)
+    t : ndarray, shape (N,)
         Time [s], strictly increasing.
-    q, dq : measured link angle [rad] and causal velocity estimate [rad/s].
-    theta, dtheta : motor angle and velocity referred to the link side (``None`` if absent).
-    tau_J : joint torque as the robot reports it [N m] (``None`` if no torque sensing).
-    tau_m : motor torque from current [N m].
-    q_ref, dq_ref, ddq_ref : the controller's reference (``None`` if unknown).
-    stiffness_level : int8, shape (N, nj), 1..4.
-    label : int8, shape (N,), 1 while the collision tool's switch is closed.
-    contact_link : int8, shape (N,), link in contact (0-based), -1 for none.
-    contact_force : shape (N,), contact force magnitude [N] (0 when none).
-    contact_point : shape (N,), distance of the contact from the link's joint [m] (0 when none).
-    tau_ext, q_true, dq_true : true external joint torque and true link state.
-    valid : bool, shape (N,), optional: False for a dropped sample, whose measured values repeat the
-        last received ones (``None``: every sample arrived). `sample` passes it on as ``Sample.valid``.
-    payload_mass, payload_com : shape (N,) [kg] and (N, 3) [m], optional: the payload the robot declares
-        (what a cobot logs of its configured load), on the last link, its centre of mass in that link's
-        frame; piecewise constant, changing at the logged grasp and release events (`vsadyn.payload`).
-        Measured (a detector may read it); both or neither.
-    payload_mass_true, payload_com_true : the same for the true payload (ground truth, for analysis).
-    extras : other named arrays of shape (N,) or (N, nj) (e.g. a robot's own model torque).
-    meta : JSON-serialisable description (seed, scenario, parameters, version).
-    fs : sampling rate [Hz].
+    q, dq : ndarray, shape (N, nj)
+        Measured link angle [rad] and causal velocity estimate [rad/s].
+    theta, dtheta : ndarray, shape (N, nj), optional
+        Motor angle [rad] and velocity [rad/s] referred to the link side (``None`` if absent).
+    tau_J : ndarray, shape (N, nj), optional
+        Joint torque as the robot reports it [N m] (``None`` if no torque sensing).
+    tau_m : ndarray, shape (N, nj), optional
+        Motor torque from current [N m].
+    q_ref, dq_ref, ddq_ref : ndarray, shape (N, nj), optional
+        The controller's reference [rad, rad/s, rad/s^2] (``None`` if unknown).
+    stiffness_level : ndarray of int8, shape (N, nj), optional
+        Stiffness level, 1..4.
+    label : ndarray of int8, shape (N,), optional
+        1 while the collision tool's switch is closed.
+    contact_link : ndarray of int8, shape (N,), optional
+        Link in contact (0-based), -1 for none.
+    contact_force : ndarray, shape (N,), optional
+        Contact force magnitude [N] (0 when none).
+    contact_point : ndarray, shape (N,), optional
+        Distance of the contact from the link's joint [m] (0 when none).
+    tau_ext, q_true, dq_true : ndarray, shape (N, nj), optional
+        True external joint torque [N m] and true link state [rad, rad/s].
+    valid : ndarray of bool, shape (N,), optional
+        False for a dropped sample, whose measured values repeat the last received ones (``None``: every
+        sample arrived). `sample` passes it on as ``Sample.valid``.
+    payload_mass, payload_com : ndarray, shapes (N,) [kg] and (N, 3) [m], optional
+        The payload the robot declares (what a cobot logs of its configured load), on the last link, its
+        centre of mass in that link's frame; piecewise constant, changing at the logged grasp and release
+        events (`vsadyn.payload`). Measured (a detector may read it); both or neither.
+    payload_mass_true, payload_com_true : ndarray, optional
+        The same for the true payload (ground truth, for analysis).
+    extras : dict of str to ndarray
+        Other named arrays of shape (N,) or (N, nj) (e.g. a robot's own model torque).
+    meta : dict
+        JSON-serialisable description (seed, scenario, parameters, version).
+    fs : float
+        Sampling rate [Hz].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vsadyn import Recording
+    >>> rec = Recording.from_arrays(np.zeros((1000, 2)), fs=1000.0)
+    >>> rec.n_samples, rec.duration
+    (1000, 1.0)
     """
 
     t: np.ndarray

@@ -84,8 +84,8 @@ class OracleDetector(JsonDetectorIO, Detector):
     k : float
         Threshold in noise standard deviations (`ORACLE_K`).
 
-    Attributes (after `fit`)
-    ------------------------
+    Attributes
+    ----------
     noise_std_ : ndarray, shape (nj,)
     n_joints_ : int
 

@@ -243,6 +243,19 @@ def drives_off(tau: np.ndarray, fs: float, min_s: float = DRIVES_OFF_MIN_S) -> n
 
     A motor current of exactly zero on all joints at once does not happen in
     motion (the arm holds itself against gravity): the drives are off.
+
+    Parameters
+    ----------
+    tau : ndarray, shape (N, nj)
+        The logged motor torques (or currents).
+    fs : float
+        Sampling rate [Hz].
+    min_s : float
+        The shortest stretch of exact zeros counted [s].
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
     """
     zero = np.all(tau == 0.0, axis=1)
     out = np.zeros(zero.shape[0], dtype=bool)
@@ -258,7 +271,7 @@ def drives_off(tau: np.ndarray, fs: float, min_s: float = DRIVES_OFF_MIN_S) -> n
 class DoosanSplit:
     """The README's split of the Doosan stream.
 
-    Attributes
+    Parameters
     ----------
     train : Recording
         Rows ``[0, train_stop)``: tune and train only on this part.
@@ -331,5 +344,19 @@ def load_doosan_split(
     train_fraction: float = TRAIN_FRACTION,
     cache_dir: str | os.PathLike | None = None,
 ) -> DoosanSplit:
-    """`load_doosan` then `split_doosan`."""
+    """`load_doosan` then `split_doosan`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The stream (``test_stream.csv.gz``) or the folder holding it.
+    train_fraction : float
+        Share of the rows before the nominal split.
+    cache_dir : str or os.PathLike, optional
+        Where `load_doosan` caches the parsed stream.
+
+    Returns
+    -------
+    DoosanSplit
+    """
     return split_doosan(load_doosan(path, cache_dir=cache_dir), train_fraction)

@@ -414,7 +414,7 @@ def load_madcnn_file(
 class MadcnnData:
     """The authors' folder matched to the protocol (`madcnn_protocol`); recordings load on `select`.
 
-    Attributes
+    Parameters
     ----------
     root : Path
         The folder the files were found in.

@@ -213,6 +213,15 @@ def default_columns(recording: Recording) -> dict[str, Any]:
     """The column mapping `write_table` uses without ``columns``: every field the recording has.
 
     ``{"t": "t", "q": ["q[0]", "q[1]"], ..., "label": "label", "extras": {"tau_dyn": ["extras.tau_dyn[0]", ...]}}``.
+
+    Parameters
+    ----------
+    recording : Recording
+
+    Returns
+    -------
+    dict
+        The mapping of `write_table` and `read_table`.
     """
     nj = recording.n_joints
     out: dict[str, Any] = {"t": "t"}

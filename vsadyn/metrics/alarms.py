@@ -129,6 +129,23 @@ def cf_samples(cf_ms: float, fs: float) -> int:
 
     ``ceil(cf_ms * fs / 1000)`` (with a 1e-9 tolerance against rounding
     noise), so 15 ms at 1 kHz is 15 samples and 15 ms at 100 Hz is 2.
+
+    Parameters
+    ----------
+    cf_ms : float
+        The filter's length [ms] (>= 0).
+    fs : float
+        Sampling rate [Hz].
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> from vsadyn.metrics import cf_samples
+    >>> cf_samples(15.0, 1000.0), cf_samples(15.0, 100.0)
+    (15, 2)
     """
     cf = _check_ms("cf_ms", cf_ms)
     f = _check_fs(fs)
@@ -378,5 +395,17 @@ def _check_reset(reset_s: Any) -> float:
 
 
 def reset_samples(reset_s: float, fs: float) -> int:
-    """An alarm's hold in samples: ``round(reset_s * fs)``, at least one."""
+    """An alarm's hold in samples: ``round(reset_s * fs)``, at least one.
+
+    Parameters
+    ----------
+    reset_s : float
+        How long an alarm holds [s].
+    fs : float
+        Sampling rate [Hz].
+
+    Returns
+    -------
+    int
+    """
     return max(1, int(round(_check_reset(reset_s) * _check_fs(fs))))

@@ -43,7 +43,7 @@ SWEEP_MS = tuple(float(c) for c in range(0, 21))
 class DetectorEvaluation:
     """One detector's evaluation (`evaluate_detector`): its grid, rows, operating point and trade-off.
 
-    Attributes
+    Parameters
     ----------
     method : str
         The detector's name in the rows.
@@ -130,6 +130,17 @@ def recordings_by_level(recordings: Recording | Sequence[Recording] | Mapping[An
 
     Raises `ConfigError` for an empty level or a level key `vsadyn.metrics.check_level` refuses, and
     `TypeError` for anything but recordings.
+
+    Parameters
+    ----------
+    recordings : Recording, sequence of Recording, or mapping level -> sequence of Recording
+        What `evaluate_detector` was given.
+    level : str
+        The level key of a plain list or recording.
+
+    Returns
+    -------
+    dict of str to list of Recording
     """
     if isinstance(recordings, Recording):
         recordings = [recordings]
@@ -164,6 +175,17 @@ def decide(detector: Any, recordings: Mapping[str, Sequence[Recording]], mask_in
     recording marks invalid (``Recording.valid`` False: a dropped sample, the
     drives off): a fault is never an alarm. ``progress`` shows a bar over the
     recordings.
+
+    Parameters
+    ----------
+    detector : object
+        A fitted detector (``predict``, and ``score`` with a ``decision_threshold``).
+    recordings : mapping level -> sequence of Recording
+        The recordings to decide on (`recordings_by_level`).
+    mask_invalid : bool
+        No positive decision at a sample marked invalid.
+    progress : bool
+        Show a progress bar over the recordings.
 
     Returns
     -------

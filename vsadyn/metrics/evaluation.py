@@ -66,7 +66,7 @@ def _stat(a: np.ndarray, fn) -> float | None:
 class Evaluation:
     """Counts and delays of one detector on one or several recordings.
 
-    Attributes
+    Parameters
     ----------
     events : int
         Collision events (in collision recordings).
@@ -285,6 +285,15 @@ def evaluate_sweep(
     The raw decision's runs, the events and their windows are found once, so a
     0-20 ms sweep costs little more than one evaluation.
 
+    Parameters
+    ----------
+    label, decision, fs, free, merge_ms, contact, reset_s, release_ms, pre_onset_ms
+        As in `evaluate`.
+    cf_ms_list : sequence of float
+        Continuous filter lengths [ms].
+    modes : sequence of {"causal", "paper"}
+        Filter modes.
+
     Returns
     -------
     dict (cf_ms, mode) -> Evaluation
@@ -445,6 +454,26 @@ def evaluate_many(
     """`evaluate` each ``(label, decision, free[, contact])`` tuple and pool the results (`Evaluation.merge`).
 
     ``windows`` are `evaluate`'s ``reset_s``, ``release_ms``, ``pre_onset_ms``.
+
+    Parameters
+    ----------
+    traces : iterable of tuple
+        One ``(label, decision, free[, contact])`` tuple per recording (see `evaluate`).
+    fs : float
+        Sampling rate [Hz].
+    cf_ms : float
+        Continuous filter length [ms].
+    cf_mode : {"causal", "paper"}
+        Filter mode.
+    merge_ms : float
+        The paper's false-positive merging gap [ms].
+    **windows
+        ``reset_s`` [s], ``release_ms`` [ms], ``pre_onset_ms`` [ms] (`evaluate`).
+
+    Returns
+    -------
+    Evaluation
+        The pooled counts and delays.
     """
     evs = [evaluate(*unpack_trace(tr)[:2], fs, cf_ms, cf_mode, free=unpack_trace(tr)[2], merge_ms=merge_ms,
                     contact=unpack_trace(tr)[3], **windows) for tr in traces]
@@ -455,14 +484,43 @@ def evaluate_many(
 
 
 def unpack_trace(trace: Sequence[Any]) -> tuple[Any, Any, bool, Any]:
-    """``(label, decision, free, contact)`` from a 3- or 4-tuple (contact None when absent)."""
+    """``(label, decision, free, contact)`` from a 3- or 4-tuple (contact None when absent).
+
+    Parameters
+    ----------
+    trace : sequence
+        ``(label, decision, free)`` or ``(label, decision, free, contact)``.
+
+    Returns
+    -------
+    label, decision, free, contact
+    """
     if len(trace) not in (3, 4):
         raise DimensionError(f"trace: expected (label, decision, free[, contact]), got {len(trace)} items")
     return (trace[0], trace[1], bool(trace[2]), trace[3] if len(trace) == 4 else None)
 
 
 def fp_per_hour(count: int, seconds: float) -> float | None:
-    """False positives per hour of motion; None when ``seconds`` is 0."""
+    """False positives per hour of motion; None when ``seconds`` is 0.
+
+    Parameters
+    ----------
+    count : int
+        False positives (or alarms).
+    seconds : float
+        Duration of motion they were counted in [s].
+
+    Returns
+    -------
+    float or None
+        ``count / (seconds / 3600)``.
+
+    Examples
+    --------
+    >>> from vsadyn.metrics import fp_per_hour
+    >>> fp_per_hour(10, 2700.0)
+    13.333333333333334
+    """
     if seconds < 0 or not math.isfinite(seconds):
         raise TimeAxisError(f"seconds: expected a duration >= 0, got {seconds!r}")
     return None if seconds == 0 else float(count) * 3600.0 / float(seconds)
@@ -589,6 +647,13 @@ def dd_vs_oracle(method: Evaluation, oracle: Evaluation) -> dict[str, float | No
 
     Both evaluations must cover the same events in the same order (the same
     recordings, merged in the same order).
+
+    Parameters
+    ----------
+    method : Evaluation
+        The detector's evaluation.
+    oracle : Evaluation
+        The oracle's, on the same events.
 
     Returns
     -------

@@ -85,6 +85,23 @@ def check_level(level: Any, where: str = "level") -> str:
     """A level key as a string: any non-empty name but the reserved `TOTAL` (the pool of all levels).
 
     Integers are allowed and become their decimal string (``4`` is ``"4"``).
+
+    Parameters
+    ----------
+    level : str or int
+        A level key.
+    where : str
+        What it is, for the error message.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> from vsadyn.metrics import check_level
+    >>> check_level(4), check_level("payload-2kg")
+    ('4', 'payload-2kg')
     """
     if isinstance(level, bool) or not isinstance(level, (str, int, np.integer)):
         raise ConfigError(f"{where}: expected a level name (a string such as '4', 'real' or 'payload-2kg'), "
@@ -98,7 +115,17 @@ def check_level(level: Any, where: str = "level") -> str:
 
 
 def level_order(levels: Iterable[Any]) -> list[str]:
-    """The distinct level keys in the order first seen, `TOTAL` last."""
+    """The distinct level keys in the order first seen, `TOTAL` last.
+
+    Parameters
+    ----------
+    levels : iterable of str or int
+        Level keys, repeated as they come (e.g. the rows' ``level`` fields).
+
+    Returns
+    -------
+    list of str
+    """
     seen: dict[str, None] = {}
     for lv in levels:
         seen.setdefault(str(lv), None)
@@ -112,6 +139,14 @@ def is_free(recording: Recording) -> bool:
 
     A recording without a label, or whose label is all zeros, holds no collision
     event: every alarm in it is a false alarm of free motion.
+
+    Parameters
+    ----------
+    recording : Recording
+
+    Returns
+    -------
+    bool
     """
     split = str(recording.meta.get("split", ""))
     return split.endswith("free") or recording.label is None or not np.any(recording.label)
@@ -304,6 +339,25 @@ def evaluate_method(
     ``rows_from_grid(name, evaluate_grid(...))``; see `evaluate_grid` for the
     parameters (``windows``: ``reset_s``, ``release_ms``, ``pre_onset_ms``).
 
+    Parameters
+    ----------
+    name : str
+        The detector's name in the rows.
+    decisions_by_level : mapping level -> sequence of (label, decision, free[, contact])
+        One tuple per recording (`evaluate_grid`).
+    fs : float
+        Sampling rate [Hz].
+    cf_ms_list : sequence of float
+        Continuous filter lengths [ms].
+    modes : sequence of str
+        Filter modes (``"causal"``, ``"paper"``).
+    total : bool or None
+        Add the pooled ``"total"`` level (default: with more than one level).
+    merge_ms : float
+        The paper's false-positive merging gap [ms].
+    **windows
+        ``reset_s`` [s], ``release_ms`` [ms], ``pre_onset_ms`` [ms].
+
     Returns
     -------
     list of dict
@@ -458,6 +512,21 @@ def operating_points(
     The default budget is 10 false alarms per 45 minutes of free motion
     (`MAX_FA_PER_HOUR_FREE` per hour); a real stream uses ``FA_per_hour_collision``
     and `MAX_FA_PER_HOUR_STREAM`.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Result rows (`rows_from_grid`) of one or several methods' filter sweeps.
+    methods : iterable of str, optional
+        The methods (default: all, in the order first seen).
+    max_fp : float
+        Largest acceptable value of ``fp_key`` [per hour].
+    fp_key : str
+        Row field compared with ``max_fp`` (`operating_point`).
+    level : str
+        Which level's rows.
+    cf_max_ms : float
+        The longest filter considered [ms].
 
     Returns
     -------

@@ -98,7 +98,17 @@ _ROW_KEYS = set(ROW_FIELDS) | set(OPTIONAL_ROW_FIELDS) | {f + x for f in NUMERIC
 
 
 def index_rows(rows: Sequence[Mapping[str, Any]]) -> dict[tuple, Mapping[str, Any]]:
-    """Rows by ``(method, level, cf_ms, cf_mode)``."""
+    """Rows by ``(method, level, cf_ms, cf_mode)``.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Result rows.
+
+    Returns
+    -------
+    dict of tuple to mapping
+    """
     return {(r["method"], str(r["level"]), float(r["cf_ms"]), r["cf_mode"]): r for r in rows}
 
 
@@ -326,7 +336,25 @@ def _seed_spread(idx: Mapping[tuple, Mapping[str, Any]], present: Sequence[str],
 
 # --------------------------------------------------------------------------- results.json
 def jsonable(obj: Any) -> Any:
-    """Numpy scalars and arrays to plain JSON types; NaN to None."""
+    """Numpy scalars and arrays to plain JSON types; NaN to None.
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists, tuples, numpy scalars and arrays.
+
+    Returns
+    -------
+    object
+        The same structure of plain ``dict``, ``list``, ``float``, ``int``, ``str``, ``bool`` and ``None``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from vsadyn.metrics import jsonable
+    >>> jsonable({"x": np.float32(0.5), "y": np.array([1.0, np.nan])})
+    {'x': 0.5, 'y': [1.0, None]}
+    """
     if isinstance(obj, Mapping):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -431,6 +459,18 @@ def validate_results(obj: Any, allowed_methods: Sequence[str] | None = None) -> 
     """Check a results object against the schema; raise `DataFileError` naming the first problem.
 
     Returns ``obj`` unchanged when valid.
+
+    Parameters
+    ----------
+    obj : object
+        A parsed ``results.json``.
+    allowed_methods : sequence of str, optional
+        If given, the only method names allowed in the rows.
+
+    Returns
+    -------
+    dict
+        ``obj``.
     """
     if not isinstance(obj, Mapping):
         raise DataFileError(f"results: expected a JSON object, got {type(obj).__name__}")
@@ -602,7 +642,20 @@ def _validate_strength(bs: Any, methods: Mapping[str, Any]) -> None:
 
 
 def write_results(path: str | Path, results: Mapping[str, Any]) -> Path:
-    """Validate and write ``results.json`` atomically (NaN refused)."""
+    """Validate and write ``results.json`` atomically (NaN refused).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write (``results.json``).
+    results : mapping
+        A results object (`build_results`).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     validate_results(results)
     return atomic_write_json(path, results)
 

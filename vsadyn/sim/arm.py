@@ -26,12 +26,32 @@ __all__ = ["builtin_urdf_path", "nominal_arm", "true_arm"]
 
 
 def builtin_urdf_path(name: str = "dvsa_2link.urdf") -> Path:
-    """Path of a URDF shipped with the simulator (package data of `vsadyn.sim`)."""
+    """Path of a URDF shipped with the simulator (package data of `vsadyn.sim`).
+
+    Parameters
+    ----------
+    name : str
+        The file's name in ``vsadyn/sim/data``.
+
+    Returns
+    -------
+    Path
+    """
     return Path(str(resources.files("vsadyn.sim") / "data" / name))
 
 
 def nominal_arm(config: Mapping[str, Any] | None = None) -> ArmModel:
-    """The nominal CAD model: the URDF and data-sheet values as a user would have them."""
+    """The nominal CAD model: the URDF and data-sheet values as a user would have them.
+
+    Parameters
+    ----------
+    config : mapping, optional
+        Overrides of the default configuration.
+
+    Returns
+    -------
+    ArmModel
+    """
     cfg = full_config(config)
     act = cfg["actuator"]
     model = ArmModel.from_urdf(
@@ -48,7 +68,17 @@ def nominal_arm(config: Mapping[str, Any] | None = None) -> ArmModel:
 
 
 def true_arm(config: Mapping[str, Any] | None = None) -> ArmModel:
-    """The simulated "true" plant: the nominal model perturbed by ``config["plant_deviation"]``."""
+    """The simulated "true" plant: the nominal model perturbed by ``config["plant_deviation"]``.
+
+    Parameters
+    ----------
+    config : mapping, optional
+        Overrides of the default configuration.
+
+    Returns
+    -------
+    ArmModel
+    """
     cfg = full_config(config)
     nom = nominal_arm(cfg)
     dev = cfg["plant_deviation"]

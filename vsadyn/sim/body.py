@@ -76,7 +76,7 @@ CONTACTS = ("transient", "clamped")
 class BodyRegion:
     """One body region in one kind of contact.
 
-    Attributes
+    Parameters
     ----------
     name : str
     mass : float
@@ -164,6 +164,21 @@ def body_region(name: str, contact: str = "transient", alpha: float = 0.2,
     """The `BodyRegion` ``name`` of ``table`` (default `ISO_TS_15066`) in a ``contact``.
 
     ``alpha`` (Hunt-Crossley damping [s/m]) is an assumption of this library (ISO/TS 15066 gives none).
+
+    Parameters
+    ----------
+    name : str
+        A region of ``table`` (e.g. ``"hand"``, ``"chest"``).
+    contact : {"transient", "clamped"}
+        Free body (twice the quasi-static limit permitted) or backed by a wall.
+    alpha : float
+        Hunt-Crossley damping factor [s/m].
+    table : mapping, optional
+        Regions by name, each with ``mass`` [kg], ``stiffness`` [N/m] and the quasi-static force [N].
+
+    Returns
+    -------
+    BodyRegion
     """
     tab = ISO_TS_15066 if table is None else table
     if name not in tab:

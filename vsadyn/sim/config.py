@@ -200,6 +200,25 @@ def merge_config(base: Mapping[str, Any], overrides: Mapping[str, Any], _path: s
 
     Unknown keys, and values of another kind or shape than the base's, raise
     `ConfigError` naming the key.
+
+    Parameters
+    ----------
+    base : mapping
+        A full configuration.
+    overrides : mapping
+        Entries to change, nested as in ``base``.
+    _path : str
+        The key prefix in error messages (internal).
+
+    Returns
+    -------
+    dict
+
+    Examples
+    --------
+    >>> from vsadyn.sim import default_config, merge_config
+    >>> merge_config(default_config(), {"sim": {"n_workers": 1}})["sim"]["n_workers"]
+    1
     """
     if not isinstance(overrides, Mapping):
         raise ConfigError(f"config{' ' + _path.rstrip('.') if _path else ''}: expected a mapping, "
@@ -220,7 +239,17 @@ def merge_config(base: Mapping[str, Any], overrides: Mapping[str, Any], _path: s
 
 
 def full_config(config: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The default configuration with ``config`` (a full or partial configuration) merged in."""
+    """The default configuration with ``config`` (a full or partial configuration) merged in.
+
+    Parameters
+    ----------
+    config : mapping, optional
+        Overrides of the default configuration (`vsadyn.sim.config`); unknown keys raise `ConfigError`.
+
+    Returns
+    -------
+    dict
+    """
     return default_config() if config is None else merge_config(default_config(), config)
 
 
@@ -228,6 +257,17 @@ def load_scenario(path: str | Path | None = None, base: Mapping[str, Any] | None
     """The default configuration with the overrides of a JSON scenario file applied.
 
     Raises `ConfigError` when the file is unreadable, not JSON, or names unknown keys.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A JSON scenario file (None: no overrides).
+    base : mapping, optional
+        The configuration to apply them to (default: `default_config`).
+
+    Returns
+    -------
+    dict
     """
     cfg = default_config() if base is None else copy.deepcopy(dict(base))
     if path is None:
@@ -258,6 +298,16 @@ def read_scenario_file(path: str | Path) -> dict[str, Any]:
 
 
 def config_hash(cfg: Mapping[str, Any]) -> str:
-    """A stable sha256 (hex, 16 chars) of a configuration, for caching generated data."""
+    """A stable sha256 (hex, 16 chars) of a configuration, for caching generated data.
+
+    Parameters
+    ----------
+    cfg : mapping
+        A configuration.
+
+    Returns
+    -------
+    str
+    """
     blob = json.dumps(cfg, sort_keys=True, separators=(",", ":")).encode("utf-8")
     return hashlib.sha256(blob).hexdigest()[:16]

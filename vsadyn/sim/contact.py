@@ -34,7 +34,7 @@ __all__ = ["Collision", "sample_collisions", "force_profile", "contact_torque", 
 class Collision:
     """One contact event.
 
-    Attributes
+    Parameters
     ----------
     onset : float
         Start of contact [s] (recording time).

@@ -171,7 +171,25 @@ def effect_scale(cfg: Mapping[str, Any], name: str) -> float:
 
 
 def with_effects(cfg: Mapping[str, Any], magnitudes: Mapping[str, float]) -> dict[str, Any]:
-    """A copy of ``cfg`` with ``effects[name].scale = magnitude`` for each entry ("all": every effect)."""
+    """A copy of ``cfg`` with ``effects[name].scale = magnitude`` for each entry ("all": every effect).
+
+    Parameters
+    ----------
+    cfg : mapping
+        A configuration.
+    magnitudes : mapping of str to float
+        Effect name (one of `EFFECTS`, or ``"all"``) to its scale (0 off, 1 its default magnitude).
+
+    Returns
+    -------
+    dict
+
+    Examples
+    --------
+    >>> from vsadyn.sim import default_config, with_effects
+    >>> with_effects(default_config(), {"gear_ripple": 2.0})["effects"]["gear_ripple"]["scale"]
+    2.0
+    """
     out = copy.deepcopy(dict(cfg))
     for name, m in magnitudes.items():
         names = EFFECTS if name == "all" else (name,)
@@ -185,7 +203,17 @@ def with_effects(cfg: Mapping[str, Any], magnitudes: Mapping[str, float]) -> dic
 
 
 def operation_world(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The operation session of a world: warm (the clock at ``session.warm_start``) and ``operation`` set."""
+    """The operation session of a world: warm (the clock at ``session.warm_start``) and ``operation`` set.
+
+    Parameters
+    ----------
+    cfg : mapping
+        The calibration world's configuration.
+
+    Returns
+    -------
+    dict
+    """
     out = copy.deepcopy(dict(cfg))
     out["session"] = dict(out["session"], operation=True, start=float(out["session"]["warm_start"]))
     return out
@@ -197,6 +225,16 @@ def load_worlds(path: str | Path | None = None) -> tuple[dict[str, Any], dict[st
     The file's top-level entries other than ``"calibration"`` and ``"operation"``
     override both worlds; those two, the one session each. A file without them
     describes one world used for both sessions (the paper's protocol).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A scenario file.
+
+    Returns
+    -------
+    calibration, operation : dict
+        The two worlds' configurations.
     """
     from .config import default_config, merge_config, read_scenario_file
 

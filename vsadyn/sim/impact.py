@@ -87,7 +87,17 @@ SAFETY_DEFAULTS: dict[str, Any] = {
 
 
 def safety_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """`SAFETY_DEFAULTS` with ``overrides`` merged in (unknown keys raise `ConfigError`)."""
+    """`SAFETY_DEFAULTS` with ``overrides`` merged in (unknown keys raise `ConfigError`).
+
+    Parameters
+    ----------
+    overrides : mapping, optional
+        Entries to change.
+
+    Returns
+    -------
+    dict
+    """
     base = copy.deepcopy(SAFETY_DEFAULTS)
     out = base if overrides is None else merge_config(base, overrides)
     imp, rea = out["impact"], out["reaction"]
@@ -149,6 +159,21 @@ def sample_impacts(seed: int, n: int, config: Mapping[str, Any] | None = None,
     link, point and contact instant (uniform over the instants where the
     point's normal speed is at least ``min_speed`` and the point has stayed
     behind the surface over the approach), and its sensor noise.
+
+    Parameters
+    ----------
+    seed : int
+        Entropy of the impacts.
+    n : int
+        How many.
+    config : mapping, optional
+        Overrides of the simulator's configuration.
+    safety : mapping, optional
+        Overrides of the safety study's configuration (`safety_config`).
+
+    Returns
+    -------
+    list of ImpactSetup
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ConfigError(f"impacts: expected a positive number, got {n!r}")

@@ -100,6 +100,25 @@ def protocol_scenarios(
     With ``operation`` the test splits form a session of their own (their
     ``meta["session"]`` is ``"operation"``, the others' ``"calibration"``);
     ``splits`` keeps only the named splits (their session clocks unchanged).
+
+    Parameters
+    ----------
+    protocol : str
+        One of `PROTOCOLS`.
+    seed : int
+        Entropy of every scenario.
+    scale : float
+        Factor on every duration of the protocol.
+    config : mapping, optional
+        Overrides of the default configuration.
+    operation : bool
+        The test splits form the operation session.
+    splits : sequence of str, optional
+        Keep only these splits.
+
+    Returns
+    -------
+    list of Scenario
     """
     if protocol not in PROTOCOLS:
         raise ConfigError(f"protocol: expected one of {sorted(PROTOCOLS)}, got {protocol!r}")

@@ -67,7 +67,17 @@ class Reaction:
 
 
 def parse_reaction(name: str | Reaction) -> Reaction:
-    """The `Reaction` of a name such as ``"stop"`` or ``"soften+stop"`` (see `REACTIONS`)."""
+    """The `Reaction` of a name such as ``"stop"`` or ``"soften+stop"`` (see `REACTIONS`).
+
+    Parameters
+    ----------
+    name : str or Reaction
+        A name of `REACTIONS` (or a `Reaction`, returned as it is).
+
+    Returns
+    -------
+    Reaction
+    """
     if isinstance(name, Reaction):
         return name
     if not isinstance(name, str) or not name:
