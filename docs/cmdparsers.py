@@ -1,0 +1,37 @@
+"""Every command's parser for sphinx-argparse, its help strings escaped for reStructuredText (``*.json``)."""
+
+from __future__ import annotations
+
+import importlib
+from argparse import ArgumentParser
+
+COMMANDS = ["vsadyn.sim.generate", "vsadyn.sim.bench", "identification.fit", "observers.bench", "learned.train",
+            "learned.bench", "studies.compare", "studies.evaluate", "studies.robustness", "studies.safety",
+            "studies.learning", "studies.real", "studies.realism", "studies.excitation", "examples.panda"]
+
+
+def parser(module: str) -> ArgumentParser:
+    """``module.build_parser()`` with ``*`` escaped in every option's help.
+
+    Parameters
+    ----------
+    module : str
+        The command's module, e.g. ``"studies.compare"``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    p = importlib.import_module(module).build_parser()
+    for action in p._actions:
+        if action.help:
+            action.help = action.help.replace("*", r"\*")
+    return p
+
+
+def _command(module: str):
+    return lambda: parser(module)
+
+
+for _module in COMMANDS:
+    globals()[_module.replace(".", "_")] = _command(_module)
