@@ -2,7 +2,7 @@
 
 A user's mistake prints one line ``error: ...`` on stderr and exits 2, and
 nothing is half-written under ``--out``; ``--debug`` shows the traceback;
-``--help`` shows the defaults. The README's table of mistakes is this table.
+``--help`` shows the defaults. The guide's table of mistakes (docs/guide/install.md) is this table.
 """
 
 from __future__ import annotations

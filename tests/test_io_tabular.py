@@ -1,7 +1,8 @@
-"""A user's own data: `Recording.from_arrays`, the tabular reader and writer, and the README's example."""
+"""A user's own data: `Recording.from_arrays`, the tabular reader and writer, the guide's and the README's examples."""
 
 from __future__ import annotations
 
+import ast
 import gzip
 import re
 import subprocess
@@ -461,26 +462,40 @@ def test_import_vsadyn_and_vsadyn_io_stay_light():
     assert out.stdout.strip() == "[]"
 
 
-# ----------------------------------------------------------------------------- the README
-def _readme_block() -> str:
-    text = (ROOT / "README.md").read_text()
-    m = re.search(r"^## Use your own data\n(.*?)(?=^##+ )", text, flags=re.S | re.M)
-    assert m, "README.md: no section '## Use your own data'"
-    blocks = re.findall(r"^```python\n(.*?)^```", m.group(1), flags=re.S | re.M)
-    assert len(blocks) == 1, f"expected one python block under 'Use your own data', got {len(blocks)}"
-    return blocks[0]
+# ----------------------------------------------------------------------------- the README and the guide
+def _python_blocks(path: Path, heading: str) -> list[str]:
+    """The ``python`` code blocks of the section ``heading`` of a Markdown file (up to the next heading)."""
+    text = path.read_text()
+    m = re.search(rf"^#+ {re.escape(heading)}\n(.*?)(?=^#+ |\Z)", text, flags=re.S | re.M)
+    assert m, f"{path.name}: no section {heading!r}"
+    return re.findall(r"^```python\n(.*?)^```", m.group(1), flags=re.S | re.M)
 
 
-def test_readme_own_data_example_runs(tmp_path, monkeypatch, capsys):
-    code = _readme_block()
-    assert len([ln for ln in code.splitlines() if ln.strip()]) <= 20
+def _run_block(code: str, where: str, tmp_path, monkeypatch, capsys) -> list[str]:
     imported = set(re.findall(r"^(?:from|import) ([\w.]+)", code, flags=re.M))
     assert imported <= {"numpy", "vsadyn", "vsadyn.metrics", "observers", "learned"}, imported  # not the studies
     monkeypatch.chdir(tmp_path)
-    exec(compile(code, "README.md: Use your own data", "exec"), {"__name__": "__readme__"})
-    lines = capsys.readouterr().out.strip().splitlines()
+    exec(compile(code, where, "exec"), {"__name__": "__example__"})
+    return capsys.readouterr().out.strip().splitlines()
+
+
+def test_guide_own_data_example_runs(tmp_path, monkeypatch, capsys):
+    blocks = _python_blocks(ROOT / "docs" / "guide" / "own-robot.md", "Your own robot and data")
+    assert len(blocks) == 1, f"expected one python block under 'Your own robot and data', got {len(blocks)}"
+    assert len([ln for ln in blocks[0].splitlines() if ln.strip()]) <= 20
+    lines = _run_block(blocks[0], "docs/guide/own-robot.md", tmp_path, monkeypatch, capsys)
     assert lines[0].split("\t") == ["cf_ms", "events", "DFn", "DD_mean_ms", "FA_per_hour_free"]
     rows = [ln.split("\t") for ln in lines[1:]]
     assert [r[0] for r in rows] == ["0.0", "10.0"]
     assert all(r[1] == "20" for r in rows)  # the example's 20 collisions
     assert int(rows[1][2]) < 10  # with a 10 ms filter it detects most of them
+
+
+def test_readme_first_example_runs(tmp_path, monkeypatch, capsys):
+    blocks = _python_blocks(ROOT / "README.md", "A first example")
+    assert len(blocks) == 1, f"expected one python block under 'A first example', got {len(blocks)}"
+    assert len([ln for ln in blocks[0].splitlines() if ln.strip()]) <= 14
+    lines = _run_block(blocks[0], "README.md: A first example", tmp_path, monkeypatch, capsys)
+    point = ast.literal_eval(lines[-1])
+    assert point["events"] == 20  # a collision every 3 s in the second minute
+    assert point["DFn"] < 5 and point["FA_per_hour"] < 10.0  # within the budget, most collisions detected
