@@ -49,4 +49,5 @@ bench: $(STAMP)
 	$(BIN)/python -m learned.bench
 
 clean:
-	rm -rf runs .pytest_cache docs/_build docs/api/generated docs/auto_examples
+	rm -rf runs .pytest_cache docs/_build docs/api/generated docs/auto_examples docs/sg_execution_times.rst \
+		docs/notebooks/*.ipynb $(filter-out docs/api/index.rst,$(wildcard docs/api/*.rst))
