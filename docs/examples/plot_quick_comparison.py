@@ -4,7 +4,7 @@ A quick comparison
 
 ``python -m studies.compare`` fits every detector on the paper's protocol and scores it with one evaluation
 (`vsadyn.metrics`). Here it runs at a very small scale (``--quick --scale 0.02``: the test data at 2 % of the
-protocol's durations, about ten collisions per level) on four detectors; its numbers say little, but the
+protocol's durations, about ten collisions per level) on three detectors; its numbers say little, but the
 outputs are those of the full study: ``results.md``, ``results.json`` and the figures. ``make compare`` runs it
 at paper scale.
 """
@@ -25,7 +25,7 @@ out = Path(tempfile.mkdtemp(prefix="vsa-compare-"))
 world = out / "one_process.json"  # a scenario file: the simulator integrates in this process (no workers)
 world.write_text(json.dumps({"sim": {"n_workers": 1}}))
 with contextlib.redirect_stdout(io.StringIO()):  # the command prints its whole report
-    compare.run(["--quick", "--scale", "0.02", "--methods", "MOB-dyn", "KF", "Adaptive", "Oracle",
+    compare.run(["--quick", "--scale", "0.02", "--methods", "MOB-dyn", "Adaptive", "Oracle",
                  "--scenario", str(world), "--out", str(out), "--no-progress"])
 report = (out / "results.md").read_text()
 section = report.split("\n## Operating points")[1].split("\n## ")[0]

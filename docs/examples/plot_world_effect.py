@@ -23,7 +23,7 @@ worlds = {"ideal": base, "cable x1": with_effects(base, {"cable_torque": 1.0}),
           "cable x2": with_effects(base, {"cable_torque": 2.0})}
 
 
-def free_run(cfg, seed, duration=8.0):
+def free_run(cfg, seed, duration=5.0):
     """A collision-free run of random point-to-point motion at level 4."""
     sc = Scenario(f"free-{seed}", duration, seed, levels=(4, 4), collisions=[])
     return simulate([sc], config=cfg, n_workers=1)[0]
