@@ -4,6 +4,7 @@
 - `arm`: the nominal and the "true" `vsadyn.ArmModel` (`nominal_arm`, `true_arm`);
 - `simulator`: the batched closed-loop integrator (`Scenario`, `simulate`, `integrate`);
 - `integrator`: the RK4 step every simulation here takes (`rk4_step`);
+- `compiled`: the compiled plant (right-hand side, RK4, sensors and PID of a batch of recordings);
 - `sensors`, `controller`, `contact`, `motion`: encoders, torque report and noise; the
   gain-scheduled PID (`pid_torque`, one control period); the operator's collisions;
   point-to-point and Fourier references;

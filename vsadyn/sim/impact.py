@@ -33,7 +33,9 @@ the alarm. `ImpactSimulator.run` therefore has three uses:
 The laws are those of the closed-loop simulator, called, not copied: the
 PID's command is `vsadyn.sim.controller.pid_torque`, the reactions'
 `vsadyn.sim.reactions`, and each period is integrated by
-`vsadyn.sim.integrator.rk4_step` on the arm's and the body's states together.
+`vsadyn.sim.integrator.rk4_step` on the arm's and the body's states together,
+the arm's right-hand side being the compiled plant's (`vsadyn.sim.compiled.plant_rhs`
+through `PlantDynamics.derivative`, as in the closed-loop simulator).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """One step of the classical fourth-order Runge-Kutta method: the integrator of every simulation here.
 
-The closed-loop simulator (`vsadyn.sim.simulator`), its open-loop physics
+The closed-loop simulator (`vsadyn.sim.simulator`; its compiled loop,
+`vsadyn.sim.compiled`, repeats this step's expressions), its open-loop physics
 checks (`vsadyn.sim.simulator.integrate`), the impact simulator
 (`vsadyn.sim.impact`) and the body's free vibration (`vsadyn.sim.body`) all
 advance their states with `rk4_step`. What varies within a step (a spring's

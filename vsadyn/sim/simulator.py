@@ -20,6 +20,9 @@ the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
 advanced by fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`) at ``sim.rate``
 (>= 2 kHz) with the motor torque held over each 1 kHz control period. Sensors
 and controller run at 1 kHz (`vsadyn.sim.sensors`, `vsadyn.sim.controller`).
+The loop runs compiled (`vsadyn.sim.compiled`: the same laws, one batch of
+recordings per call); ``simulate(..., reference=True)`` runs the NumPy loop
+instead, the reference the compiled plant is tested against.
 Contact forces (`vsadyn.sim.contact`) are linear in time between control instants.
 
 Reproducibility: every run draws from its own ``numpy.random.SeedSequence``
@@ -41,7 +44,8 @@ from .. import __version__, twolink
 from ..errors import ConfigError, DimensionError, StiffnessLevelError
 from ..model import ArmModel, Friction, friction_law
 from ..payload import Payload
-from ..recording import N_LEVELS, Recording, check_levels
+from ..recording import N_LEVELS, Recording, check_levels, velocity_alpha
+from . import compiled
 from .arm import nominal_arm, true_arm
 from .config import config_hash, full_config
 from .contact import Collision, collision_tracks, contact_torque, sample_collisions
@@ -292,6 +296,7 @@ class PlantDynamics:
             setattr(self, k, consts[k])
         # which of the terms that vanish for the shipped arm are present (checked once, not per call)
         self._beta, self._g1s, self._g2s, self._ay = (bool(np.any(consts[k])) for k in ("beta", "G1s", "G2s", "ay"))
+        self._packed: tuple | None = None  # the compiled plant's rows of these constants (`derivative`)
 
     def step_friction(self, factor: np.ndarray | float, tau_J: np.ndarray | None) -> tuple:
         """The (Coulomb, viscous, Stribeck) coefficients of one control period, each (2 sides, 2, B).
@@ -317,15 +322,52 @@ class PlantDynamics:
 
     def derivative(
         self, x: np.ndarray, tau_m: np.ndarray, K: np.ndarray, F: np.ndarray, s: np.ndarray, on2: np.ndarray,
-        tau_e: np.ndarray | None = None,
+        tau_e: np.ndarray | None = None, reference: bool = False,
     ) -> np.ndarray:
         """dx/dt for state ``x`` (4, 2, B), motor torque ``tau_m`` (2, B), stiffness ``K`` (2, B).
 
         The contact force ``F`` (signed by its direction, shape (B,)) acts at
         distance ``s`` (B,) from the joint of link 2 where ``on2`` is 1, else of
         link 1 (`vsadyn.sim.contact.contact_torque`). ``tau_e`` (2, B), optional, is a
-        further generalised external torque on the links [N m].
+        further generalised external torque on the links [N m]. Evaluated by the
+        compiled plant (`vsadyn.sim.compiled.plant_rhs`); ``reference=True`` evaluates
+        the same expressions with NumPy (the compiled plant's reference in the tests).
         """
+        if reference:
+            return self._derivative_numpy(x, tau_m, K, F, s, on2, tau_e)
+        x = np.asarray(x, dtype=np.float64)
+        B = x.shape[-1]
+        if self._packed is None or self._packed[0] != B or self._packed[4] is not self.effects:
+            self._packed = (B, self._link_rows(B), plant_constants(self, B), effect_constants(self.effects, B),
+                            self.effects)
+        _, lc, pp, fe, _ = self._packed
+        held = np.empty((B, compiled.N_HELD))
+        held[:, compiled._TAU:compiled._TAU + 2] = np.broadcast_to(tau_m, (2, B)).T
+        if self.factor is not None:
+            for at, c in zip((compiled._FCM, compiled._FVM, compiled._FSM), self.factor):
+                held[:, at:at + 2] = np.broadcast_to(c[1], (2, B)).T
+        else:
+            for at, c in zip((compiled._FCM, compiled._FVM, compiled._FSM), (self.fc, self.fv, self.fs)):
+                held[:, at:at + 2] = c[1, :, 0]
+        held[:, compiled._BAND:compiled._BAND + 2] = 0.0 if self.band is None else np.broadcast_to(self.band, (2, B)).T
+        held[:, compiled._CAB:compiled._CAB + 2] = 0.0 if self.link_extra is None else \
+            np.broadcast_to(self.link_extra, (2, B)).T
+        flags = rhs_flags(self, band=self.band is not None, cable=self.link_extra is not None,
+                          external=tau_e is not None)
+        vec = lambda a, shape: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), shape))
+        out = np.empty((8, B))
+        compiled.plant_rhs(np.ascontiguousarray(x.reshape(8, B)), lc, pp, fe, held, vec(K, (2, B)), vec(F, (B,)),
+                           vec(s, (B,)), vec(on2, (B,)), vec(0.0 if tau_e is None else tau_e, (2, B)), flags, out)
+        return out.reshape(4, 2, B)
+
+    def _link_rows(self, B: int) -> np.ndarray:
+        """The current link constants as rows of `compiled` (B, `compiled.N_LINK`)."""
+        return np.ascontiguousarray(np.stack([np.broadcast_to(np.asarray(getattr(self, k), dtype=np.float64), (B,))
+                                              for k in self._LINK_CONSTANTS], axis=1))
+
+    def _derivative_numpy(self, x: np.ndarray, tau_m: np.ndarray, K: np.ndarray, F: np.ndarray, s: np.ndarray,
+                          on2: np.ndarray, tau_e: np.ndarray | None = None) -> np.ndarray:
+        """`derivative` in NumPy: the reference of the compiled plant (and the NumPy loop's right-hand side)."""
         q, th = x[0], x[1]
         cq, sq = np.cos(q), np.sin(q)
         c1, c2, s1, s2 = cq[0], cq[1], sq[0], sq[1]
@@ -557,8 +599,14 @@ def _stack(preps: list[dict], key: str, N: int, pad: str) -> np.ndarray:
 
 
 def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: Mapping[str, Any],
-               progress: bool = False, position: int = 0) -> dict[str, np.ndarray]:
-    """Integrate a batch of prepared runs in closed loop; arrays of shape (N, 2, B)."""
+               progress: bool = False, position: int = 0, reference: bool = False) -> dict[str, np.ndarray]:
+    """Integrate a batch of prepared runs in closed loop; arrays of shape (N, 2, B).
+
+    The compiled plant (`vsadyn.sim.compiled.closed_loop`) integrates the batch; ``reference=True`` runs
+    the NumPy loop of the same laws instead (one control period of the whole batch at a time: the
+    reference the compiled plant is tested against, `vsadyn.sim.compiled.RECORDING_RTOL`). A run's
+    samples after its own end (a batch's runs may differ in length) are left unset by the compiled plant.
+    """
     fs = float(cfg["controller"]["rate"])
     rate = float(cfg["sim"]["rate"])
     nsub = int(round(rate / fs))
@@ -629,6 +677,10 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     res_th = encoder_resolution(sens["motor_encoder_counts"])
     cutoff = float(sens["velocity_cutoff"])
     x = np.stack([p["x0"] for p in preps], axis=-1)  # (4, 2, B)
+    if not reference:
+        return _run_compiled(preps, ctrl, cfg, dyn, x, N, nsub, rate, qr, dqr, thd, tff, Kt, lvi, Fs, S, L1,
+                             {"fric": fric, "band": band, "jit": jit, "dropped": dropped, "enc": enc, "pos": pos,
+                              "load": load, "cable": cable}, progress, position)
 
     def measure(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """The encoders' readings at sample k: taken late by the jitter, the link one with its periodic error."""
@@ -650,7 +702,7 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     Q = np.empty((N, 2, B)); TH = np.empty_like(Q); DQ = np.empty_like(Q); DTH = np.empty_like(Q)
     VQ = np.empty_like(Q); VTH = np.empty_like(Q); TAU = np.empty_like(Q)
     QM = np.empty_like(Q); THM = np.empty_like(Q)
-    f = dyn.derivative
+    f = dyn._derivative_numpy
     gap = np.ones(B)  # samples since the last one received (a dropped sample is not seen by the controller)
     steps = range(N)
     if progress:
@@ -699,6 +751,103 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
             x = rk4_step(f, x, h, ((tau, Ks[0], Fp[3 * i], sk, lk), (tau, Ks[1], Fp[3 * i + 1], sk, lk),
                                    (tau, Ks[2], Fp[3 * i + 2], sk, lk)))
     return dict(Q=Q, TH=TH, DQ=DQ, DTH=DTH, VQ=VQ, VTH=VTH, TAU=TAU, QM=QM, THM=THM)
+
+
+def _run_compiled(preps: list[dict], ctrl: GainScheduledPID, cfg: Mapping[str, Any], dyn: PlantDynamics,
+                  x: np.ndarray, N: int, nsub: int, rate: float, qr: np.ndarray, dqr: np.ndarray, thd: np.ndarray,
+                  tff: np.ndarray, Kt: np.ndarray, lvi: np.ndarray, Fs: np.ndarray, S: np.ndarray, L1: np.ndarray,
+                  fx: dict[str, Any], progress: bool, position: int) -> dict[str, np.ndarray]:
+    """`_run_batch` on the compiled plant: the batch's arrays packed for `compiled.closed_loop`."""
+    B = len(preps)
+    fs = float(cfg["controller"]["rate"])
+    sens = cfg["sensors"]
+    c = np.ascontiguousarray
+    n_seg = max(len(p["segments"]) for p in preps)
+    lc_seg = np.zeros((B, n_seg, compiled.N_LINK))
+    seg_k = np.full((B, n_seg), N + 1, dtype=np.int64)
+    for j, p in enumerate(preps):
+        for i, (a, m) in enumerate(p["segments"]):
+            consts = PlantDynamics.link_constants(m)
+            lc_seg[j, i] = [consts[k] for k in PlantDynamics._LINK_CONSTANTS]
+            seg_k[j, i] = a
+    pp = plant_constants(dyn, B)
+    fe = effect_constants(dyn.effects, B)
+    fz = lambda shape: np.zeros(shape)
+    one = lambda a, shape, fill: np.full(shape, fill) if a is None else c(a, dtype=np.float64)
+    trip = lambda t: fz((3, 2, B)) if t is None else c(np.stack([np.broadcast_to(a, (2, B)) for a in t]))
+    eff = dyn.effects
+    cab = fz((5, 2, B))
+    if fx["cable"]:
+        cab = c(np.stack([np.broadcast_to(np.asarray(a, dtype=np.float64), (2, B)) for a in
+                          (eff.cable_k, eff.cable_a, eff.cable_rest, eff.cable_h, eff.cable_rate)]))
+    load_mu = c(np.broadcast_to(eff.load_mu, (2, B))) if fx["load"] else fz((2, B))
+    flags = rhs_flags(dyn, band=fx["band"] is not None, cable=fx["cable"])
+    flags = np.concatenate([flags, [fx["fric"] is not None or fx["pos"] is not None or fx["load"],
+                                    fx["jit"] is not None, fx["enc"] is not None, fx["dropped"] is not None,
+                                    fx["pos"] is not None, fx["load"]]])
+    fr = np.array([[i / nsub, (i + 0.5) / nsub, (i + 1) / nsub] for i in range(nsub)]).reshape(-1)
+    out = {key: np.empty((N, 2, B)) for key in ("Q", "TH", "DQ", "DTH", "VQ", "VTH", "TAU", "QM", "THM")}
+    args = (c(x.reshape(8, B)), lc_seg, seg_k, pp, fe, flags, np.array([p["N"] for p in preps], dtype=np.int64),
+            nsub, 1.0 / rate, fr, fs, velocity_alpha(float(sens["velocity_cutoff"]), fs),
+            encoder_resolution(sens["link_encoder_counts"]), encoder_resolution(sens["motor_encoder_counts"]),
+            c(thd), c(tff), c(qr), c(dqr), c(lvi, dtype=np.int64), c(ctrl.gains), ctrl.dt, ctrl.integral_limit,
+            c(ctrl.tau_max), c(Kt), c(Fs), c(S), c(L1), c(dyn.fc[1, :, 0]), c(dyn.fv[1, :, 0]), c(dyn.fs[1, :, 0]),
+            one(fx["fric"], (N + 1, 2, B), 1.0), one(fx["band"], (N + 1, 2, B), 0.0),
+            one(fx["jit"], (N + 1, B), 0.0),
+            np.zeros((N + 1, B), dtype=bool) if fx["dropped"] is None else c(fx["dropped"], dtype=bool),
+            trip(fx["enc"]), trip(fx["pos"]), load_mu, cab) + tuple(out[k] for k in out)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        if mp.current_process().name != "MainProcess":
+            import threading
+
+            tqdm.set_lock(threading.RLock())  # no inter-process lock (it would leak a semaphore)
+        bar = tqdm(total=B, desc=f"batch {position}", position=position, leave=False, mininterval=1.0)
+    for j in range(B):  # one run per call: the progress bar advances per run
+        compiled.closed_loop(j, j + 1, *args)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return out
+
+
+def plant_constants(dyn: PlantDynamics, B: int) -> np.ndarray:
+    """The plant's constants of `compiled` for ``B`` runs, shape (B, `compiled.N_PLANT`)."""
+    pp = np.zeros((B, compiled.N_PLANT))
+    pp[:, compiled._BINV:compiled._BINV + 2] = dyn.Binv[:, 0]
+    pp[:, compiled._FCL:compiled._FCL + 2] = dyn.fc[0, :, 0]
+    pp[:, compiled._FVL:compiled._FVL + 2] = dyn.fv[0, :, 0]
+    pp[:, compiled._FSL:compiled._FSL + 2] = dyn.fs[0, :, 0]
+    pp[:, compiled._IVS:compiled._IVS + 4] = (1.0 / dyn.vs[:, :, 0]).reshape(4)  # as `friction_law` divides
+    pp[:, compiled._IVSM:compiled._IVSM + 4] = (1.0 / dyn.vsm[:, :, 0]).reshape(4)
+    return pp
+
+
+def effect_constants(eff: PlantEffects | None, B: int) -> np.ndarray:
+    """The plant effects of `compiled` for ``B`` runs, shape (B, `compiled.N_EFFECT`) (zero where off)."""
+    fe = np.zeros((B, compiled.N_EFFECT))
+    if eff is None:
+        return fe
+    for at, name in ((compiled._HARD, "hardening"), (compiled._HINV, "hardening_inv_torque"),
+                     (compiled._HYST, "hysteresis"), (compiled._HRATE, "hysteresis_rate"),
+                     (compiled._RAMP, "ripple_amp"), (compiled._RK, "ripple_k"), (compiled._RPH, "ripple_phase")):
+        v = getattr(eff, name)
+        if v is not None and (name != "hysteresis_rate" or eff.hysteresis is not None):
+            fe[:, at:at + 2] = np.broadcast_to(np.asarray(v, dtype=np.float64), (2, B)).T
+    return fe
+
+
+def rhs_flags(dyn: PlantDynamics, band: bool, cable: bool, external: bool = False) -> np.ndarray:
+    """The switches of `compiled._rhs` for ``dyn``: friction, dead band, hardening, hysteresis, ripple, cable,
+    external torque, and the four holds."""
+    eff = dyn.effects
+    hold = np.zeros(4, dtype=bool) if dyn.hold is None else dyn.hold
+    return np.array([dyn.friction, band, eff is not None and eff.hardening is not None,
+                     eff is not None and eff.hysteresis is not None, eff is not None and eff.ripple_amp is not None,
+                     cable, external, *hold], dtype=bool)
 
 
 def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, cfg: Mapping[str, Any],
@@ -810,7 +959,8 @@ def _batch_job(payload: dict) -> list:
         prep = _prepare(sc, plant, nominal, ctrl, cfg if w is None else w)
         prep["cfg"] = cfg if w is None else w
         preps.append(prep)
-    out = _run_batch(preps, plant, ctrl, cfg, progress=payload["progress"], position=payload["index"])
+    out = _run_batch(preps, plant, ctrl, cfg, progress=payload["progress"], position=payload["index"],
+                     reference=payload.get("reference", False))
     sink = payload["sink"]
     res = []
     hashes: dict[int, str] = {}
@@ -834,6 +984,7 @@ def simulate(
     nominal: ArmModel | None = None,
     sink: Callable[[Recording], Any] | None = None,
     run_configs: Sequence[Mapping[str, Any]] | None = None,
+    reference: bool = False,
 ) -> list:
     """Simulate scenarios in closed loop and return one `Recording` per scenario (in order).
 
@@ -861,6 +1012,9 @@ def simulate(
         world of `vsadyn.sim.effects`), differing from ``config`` only in the
         sections `RUN_SECTIONS`; runs of several worlds then share batches (and
         each run's numbers are those it has alone).
+    reference : bool
+        Integrate with the NumPy loop instead of the compiled plant (`vsadyn.sim.compiled`): slower, the
+        reference the compiled plant is tested against (equal within `vsadyn.sim.compiled.RECORDING_RTOL`).
     """
     cfg = full_config(config)
     scenarios = list(scenarios)
@@ -893,7 +1047,7 @@ def simulate(
     payloads = [
         dict(scenarios=[scenarios[i] for i in g], plant=plant.to_dict(), nominal=nominal.to_dict(), config=cfg,
              config_hash=chash, progress=progress, index=b, sink=sink,
-             run_configs=None if worlds is None else [worlds[i] for i in g])
+             run_configs=None if worlds is None else [worlds[i] for i in g], reference=bool(reference))
         for b, g in enumerate(groups)
     ]
     nw = int(cfg["sim"]["n_workers"] if n_workers is None else n_workers)
