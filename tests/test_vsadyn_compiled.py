@@ -8,7 +8,7 @@ import pytest
 from vsadyn.sim import compiled, default_config, true_arm
 from vsadyn.sim.contact import Collision
 from vsadyn.sim.effects import EFFECTS, PlantEffects, with_effects
-from vsadyn.sim.simulator import PlantDynamics, Scenario, simulate
+from vsadyn.sim.simulator import PlantDynamics, Scenario, integrate, simulate
 
 #: every effect at scale 1, with events frequent enough for a few seconds: level switches (engagement
 #: play), grasps and releases of declared payloads, dropped samples; the operation session (warm, offsets)
@@ -94,3 +94,21 @@ def test_batched_right_hand_side_equals_the_numpy_one():
     want = dyn.derivative(x, tau, K, F, s, on2, tau_e=te, reference=True)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     assert np.all(np.abs(want[3]) > 0)
+
+
+@pytest.mark.parametrize("hold", [None, (False, False, True, True), (True, False, False, False)])
+def test_open_loop_integration_equals_the_numpy_steps(hold):
+    """`integrate` (compiled, `compiled.open_loop`) against `rk4_step` on the NumPy right-hand side."""
+    rng = np.random.default_rng(5)
+    x0 = np.zeros((3, 8))
+    x0[:, :2] = rng.uniform(-1.0, 1.0, size=(3, 2))
+    x0[:, 4:6] = x0[:, :2] + 0.01
+    x0[:, 2:4] = rng.normal(size=(3, 2))
+    kw = {"tau_m": rng.normal(size=(3, 2)), "tau_ext": rng.normal(size=(3, 2)), "levels": (2, 3), "hold": hold,
+          "out_every": 3}
+    got = integrate(true_arm(), x0, 0.2, **kw)
+    want = integrate(true_arm(), x0, 0.2, reference=True, **kw)
+    for key in ("q", "theta", "dq", "dtheta", "energy"):
+        np.testing.assert_allclose(getattr(got, key), getattr(want, key), rtol=compiled.RECORDING_RTOL,
+                                   atol=compiled.RECORDING_ATOL, err_msg=key)
+    assert got.q.shape == (400 // 3 + 1, 3, 2) and np.ptp(got.q[:, :, 1]) > 1e-3  # it moved

@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["N_EFFECT", "N_LINK", "N_PLANT", "RECORDING_ATOL", "RECORDING_RTOL", "closed_loop", "plant_rhs"]
+__all__ = ["N_EFFECT", "N_LINK", "N_PLANT", "RECORDING_ATOL", "RECORDING_RTOL", "closed_loop", "open_loop", "plant_rhs"]
 
 #: relative tolerance within which a compiled recording equals the NumPy loop's (one ulp of tanh per
 #: evaluation, grown by the friction's steep smoothing at zero velocity over a few seconds)
@@ -371,3 +371,41 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
                     _rhs(xs, lc, ppb, feb, u, Kc0, Kc1, Fc, sk, lk, 0.0, 0.0, flags, kk, st)
                 for j in range(8):
                     x[j] = x[j] + sixth * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
+
+
+@njit(cache=True)
+def open_loop(x0, lc, pp, fe, held, K, te, flags, n, h, out_every, X):
+    """The open-loop plant under inputs held over the whole run (`vsadyn.sim.simulator.integrate`).
+
+    ``x0`` (8, B) initial states; ``lc, pp, fe, held`` as `plant_rhs`; ``K`` (2, B) stiffness, ``te`` (2, B)
+    external torque on the links (no contact force); ``n`` RK4 steps of ``h`` [s]; ``X`` (n // out_every + 1,
+    8, B) receives the state at the start and after every ``out_every``-th step.
+    """
+    B = x0.shape[1]
+    x = np.empty(8)
+    xs = np.empty(8)
+    kk = np.empty((4, 8))
+    half = 0.5 * h
+    sixth = h / 6.0
+    for b in range(B):
+        for j in range(8):
+            x[j] = x0[j, b]
+            X[0, j, b] = x[j]
+        ub = held[b]
+        for k in range(n):
+            for st in range(4):
+                if st == 0:
+                    for j in range(8):
+                        xs[j] = x[j]
+                elif st == 3:
+                    for j in range(8):
+                        xs[j] = x[j] + h * kk[2, j]
+                else:
+                    for j in range(8):
+                        xs[j] = x[j] + half * kk[st - 1, j]
+                _rhs(xs, lc[b], pp[b], fe[b], ub, K[0, b], K[1, b], 0.0, 0.0, 0.0, te[0, b], te[1, b], flags, kk, st)
+            for j in range(8):
+                x[j] = x[j] + sixth * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
+            if (k + 1) % out_every == 0:
+                for j in range(8):
+                    X[(k + 1) // out_every, j, b] = x[j]

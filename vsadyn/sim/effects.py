@@ -63,7 +63,6 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ..errors import ConfigError
 from ..payload import Payload
@@ -520,6 +519,8 @@ def payload_schedule(rng: np.random.Generator, cfg: Mapping[str, Any], t: np.nda
 
 def coloured_noise(rng: np.random.Generator, n: int, std: Any, tc: float, fs: float) -> np.ndarray:
     """Stationary AR(1) noise, shape (n, len(std)), of standard deviation ``std`` and correlation time ``tc``."""
+    from scipy.signal import lfilter  # imported here: scipy.signal takes seconds to import, and few runs need it
+
     std = np.asarray(std, dtype=np.float64)
     a = math.exp(-1.0 / (tc * fs)) if tc > 0 else 0.0
     w = rng.standard_normal((n, std.size))

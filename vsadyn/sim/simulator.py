@@ -468,6 +468,7 @@ def integrate(
     friction: bool = True,
     hold: Sequence[bool] | None = None,
     out_every: int = 1,
+    reference: bool = False,
 ) -> Trajectory:
     """Integrate the open-loop plant with constant motor and external torques (for physics checks).
 
@@ -489,6 +490,9 @@ def integrate(
         See `PlantDynamics`.
     out_every : int
         Keep every ``out_every``-th step.
+    reference : bool
+        Step with the NumPy right-hand side and `rk4_step` instead of the compiled plant
+        (`vsadyn.sim.compiled.open_loop`); the reference of the tests.
     """
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 2 or x0.shape[1] != 8:
@@ -504,17 +508,28 @@ def integrate(
     h = 1.0 / rate
     zero = np.zeros(B)
     ext = te if np.any(te) else None
+    if reference:  # the NumPy right-hand side and `rk4_step`, one step of the batch at a time
 
-    def f(xx, tau, KK, F, s, on2):
-        return dyn.derivative(xx, tau, KK, F, s, on2, tau_e=ext)
+        def f(xx, tau, KK, F, s, on2):
+            return dyn.derivative(xx, tau, KK, F, s, on2, tau_e=ext, reference=True)
 
-    held = (tm, K, zero, zero, zero)  # every input held over the run
-    rec = [x.copy()]
-    for k in range(n):
-        x = rk4_step(f, x, h, (held, held, held))
-        if (k + 1) % out_every == 0:
-            rec.append(x.copy())
-    X = np.stack(rec)  # (N, 4, 2, B)
+        held = (tm, K, zero, zero, zero)  # every input held over the run
+        rec = [x.copy()]
+        for k in range(n):
+            x = rk4_step(f, x, h, (held, held, held))
+            if (k + 1) % out_every == 0:
+                rec.append(x.copy())
+        X = np.stack(rec)  # (N, 4, 2, B)
+    else:
+        u = np.zeros((B, compiled.N_HELD))
+        u[:, compiled._TAU:compiled._TAU + 2] = tm.T
+        for at, c in zip((compiled._FCM, compiled._FVM, compiled._FSM), (dyn.fc, dyn.fv, dyn.fs)):
+            u[:, at:at + 2] = c[1, :, 0]
+        Xc = np.empty((n // out_every + 1, 8, B))
+        compiled.open_loop(np.ascontiguousarray(x.reshape(8, B)), dyn._link_rows(B), plant_constants(dyn, B),
+                           effect_constants(None, B), u, np.ascontiguousarray(K), np.ascontiguousarray(te),
+                           rhs_flags(dyn, band=False, cable=False, external=ext is not None), n, h, int(out_every), Xc)
+        X = Xc.reshape(-1, 4, 2, B)
     t = np.arange(X.shape[0]) * h * out_every
     E = np.stack([dyn.energy(xx, K) for xx in X])
     tr = lambda a: np.moveaxis(a, -1, 1)  # (N, 2, B) -> (N, B, 2)
