@@ -23,7 +23,11 @@ on about a quarter of its arguments; the steep smoothing of the friction law at
 zero velocity amplifies those differences in the true states to about 1e-8
 over a few seconds, while the encoders' quantised readings, and with them every
 measured signal, stay equal in the tests. `RECORDING_RTOL` and `RECORDING_ATOL`
-state the agreement that is tested.
+state the agreement that is tested. Over longer recordings the true angle
+eventually meets a half-count boundary where the two disagree: from there on
+a reading may differ by an encoder count (and the controller's command by
+that count's gain), and the two recordings go on as two equally valid
+realisations of the same run, their true states about one count apart.
 Every random number is drawn beforehand, in NumPy, from the run's seeds
 (`vsadyn.sim.effects.prepare_run_effects`), so a seed gives the recording it
 gave before. The functions are compiled once and cached on disk
