@@ -48,6 +48,7 @@ reported side by side in ``OUT/worlds.md``, ``OUT/worlds.json`` and
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -79,13 +80,22 @@ from vsadyn.metrics import (
     trace,
     write_results,
 )
-from vsadyn.sim import config_hash, generate_dataset, load_worlds, nominal_arm, protocol_scenarios, simulate, true_arm
+from vsadyn.sim import (
+    config_hash,
+    generate_dataset,
+    load_worlds,
+    nominal_arm,
+    protocol_scenarios,
+    simulate,
+    switch_label,
+    true_arm,
+)
 
 from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
-__all__ = ["METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "relabelled", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -151,8 +161,11 @@ def build_detector(name: str, model: ArmModel | None, cfg: Mapping[str, Any], se
     return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads, epochs), among=METHODS)
 
 
-def _step_us(det: Any, rec: Recording, n: int) -> float:
-    """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``."""
+def _step_us(det: Any, rec: Recording, n: int) -> float | None:
+    """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``; None for a detector without a
+    streaming form (a learned detector with the authors' acausal preprocessing, ``paper_faithful=True``)."""
+    if getattr(det, "paper_faithful", False):
+        return None
     return streaming_step_us(det, rec, n)
 
 
@@ -192,13 +205,14 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
 
 
 def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
-                 data_root: Path, progress: bool = True, operation: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                 data_root: Path, progress: bool = True, operation: Mapping[str, Any] | None = None,
+                 train_scale: float = QUICK_TRAIN_SCALE) -> dict[str, Any]:
     """Generate (or reuse) the data of one seed and identify the arm: what every method cell of that seed reads.
 
     The datasets are folders under ``data_root`` named by the seed, the scale
     and the worlds' content hash (`vsadyn.sim.generate_dataset` reuses an
     identical one); with ``quick`` the learned detectors' training collisions
-    are a dataset of their own at `QUICK_TRAIN_SCALE`. ``cfg`` is the
+    are a dataset of their own at ``train_scale`` (`QUICK_TRAIN_SCALE`). ``cfg`` is the
     calibration world; the test splits are simulated in ``operation`` when it
     is given and differs. Returns plain values: the folders, the identified
     model as an exact JSON-able description (`vsadyn.detector_io.to_jsonable`),
@@ -212,8 +226,8 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
     quick_root = None
     if quick and any("train_collision" in registry.method(m).train for m in methods):
         quick_root = str(generate_dataset(
-            protocol="paper", out=data_root / f"paper-seed{seed}-scale{QUICK_TRAIN_SCALE:g}-{config_hash(cfg)}-train",
-            seed=seed, scale=QUICK_TRAIN_SCALE, config=cfg, progress=progress, splits=["train_collision"]).root)
+            protocol="paper", out=data_root / f"paper-seed{seed}-scale{train_scale:g}-{config_hash(cfg)}-train",
+            seed=seed, scale=train_scale, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
     need_model = any(registry.method(m).kind in ("model-based", "hybrid") for m in methods)
     model, ident = identify_arm(ds.select, cfg, out) if need_model else (None, None)
@@ -246,24 +260,56 @@ def _seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
     return {"split": split, "test": test, "peaks": peaks}
 
 
+def relabelled(rec: Recording, switch_threshold: float) -> Recording:
+    """``rec`` with its label redefined as a limit switch closing at ``switch_threshold`` [N] of the recorded
+    contact force (`vsadyn.sim.switch_label`, the simulator's own law); a recording without a contact force is
+    returned as it is."""
+    if rec.contact_force is None:
+        return rec
+    return dataclasses.replace(rec, label=switch_label(rec.contact_force, switch_threshold))
+
+
 def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
-                windows: Mapping[str, float], threads: int, epochs: int | None = None) -> dict[str, Any]:
+                windows: Mapping[str, float], threads: int, epochs: int | None = None, *,
+                train_seed: int | None = None, learned_options: Mapping[str, Any] | None = None,
+                extra_train: Sequence[str] = (), label_force: float | None = None) -> dict[str, Any]:
     """One cell of the comparison: method ``name`` on the seed that ``prep`` (`prepare_seed`) describes.
 
     Builds the detector (learned ones with ``threads`` torch threads), fits it
     on its training splits, evaluates it at every level (`fit_and_evaluate`)
     and adds its detection by collision strength. Depends on its arguments
     only; runs in any process (`studies.cells`).
+
+    The keyword options vary one thing of the cell (`studies.paper` uses them):
+    ``train_seed`` trains with another seed than the data's (default
+    ``prep["seed"]``); ``learned_options`` go to the learned detectors
+    (`studies.methods.Context.learned_options`, e.g. ``lr`` or
+    ``paper_faithful``); ``extra_train`` are dataset folders whose
+    ``train_collision`` recordings are added to the training data (a longer
+    training, `studies.learning.extra_datasets`); ``label_force`` [N] redefines
+    every label, training and test, as the limit switch closing at that contact
+    force (`relabelled`).
     """
     data = _seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     spec = registry.method(name)
     test = data["test"]
+    peaks = data["peaks"]
+    train = [r for s in spec.train for r in data["split"](s)]
+    for folder in extra_train:
+        train += load_dataset(folder, verify=False).select("train_collision")
+    if label_force is not None:
+        test = {lv: [relabelled(r, label_force) for r in recs] for lv, recs in test.items()}
+        train = [relabelled(r, label_force) for r in train]
+        peaks = event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
-    det = build_detector(name, model, cfg, prep["seed"], quick, threads=threads, epochs=epochs)
-    res = fit_and_evaluate(name, det, [r for s in spec.train for r in data["split"](s)], test, ex_i,
-                           quick or epochs is not None, windows)
-    res["strength"] = _strength(res["grid"], data["peaks"])
+    ctx = simulated_context(model, cfg, prep["seed"] if train_seed is None else int(train_seed), quick,
+                            threads=threads, epochs=epochs)
+    if learned_options:
+        ctx = ctx.with_(learned_options={**dict(ctx.learned_options), **dict(learned_options)})
+    det = registry.build(name, ctx, among=METHODS)
+    res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows)
+    res["strength"] = _strength(res["grid"], peaks)
     res["example_index"] = ex_i
     return res
 

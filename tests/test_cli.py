@@ -19,7 +19,7 @@ import pytest
 COMMANDS = (
     "vsadyn.generate", "vsadyn.bench", "identification.fit", "observers.bench", "learned.train", "learned.bench",
     "studies.compare", "studies.learning", "studies.real", "studies.evaluate", "studies.excitation",
-    "studies.robustness", "studies.safety",
+    "studies.robustness", "studies.safety", "studies.paper",
 )
 
 

@@ -23,7 +23,7 @@ package: what they need of the simulated arm, the caller passes.
 from .arm import builtin_urdf_path, nominal_arm, true_arm, with_payload
 from .config import DEFAULT_CONFIG, config_hash, default_config, full_config, load_scenario, merge_config
 from .body import ISO_TS_15066, BodyRegion, body_region
-from .contact import Collision
+from .contact import Collision, switch_label
 from .effects import EFFECTS, load_worlds, operation_world, with_effects
 from .motion import Reference, fourier_reference
 from .protocol import PROTOCOLS, generate_dataset, protocol_scenarios
@@ -47,6 +47,7 @@ __all__ = [
     "operation_world",
     "load_worlds",
     "Collision",
+    "switch_label",
     "ISO_TS_15066",
     "BodyRegion",
     "body_region",

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["Collision", "sample_collisions", "force_profile", "contact_torque", "collision_tracks"]
+__all__ = ["Collision", "sample_collisions", "force_profile", "contact_torque", "collision_tracks", "switch_label"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,26 @@ class Collision:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def switch_label(force: Any, switch_threshold: float) -> np.ndarray:
+    """The collision tool's limit switch: 1 while the contact force exceeds ``switch_threshold`` [N] (the label).
+
+    Parameters
+    ----------
+    force : array_like, shape (N,)
+        Contact force magnitude [N] (0 when there is no contact).
+    switch_threshold : float
+        The switch's closing force [N] (``collision.switch_threshold``), non-negative.
+
+    Returns
+    -------
+    ndarray of int8, shape (N,)
+    """
+    thr = float(switch_threshold)
+    if not (np.isfinite(thr) and thr >= 0.0):
+        raise ConfigError(f"switch_threshold: expected a non-negative force [N], got {switch_threshold!r}")
+    return (np.asarray(force, dtype=np.float64) > thr).astype(np.int8)
 
 
 def force_profile(c: Collision, t: np.ndarray) -> np.ndarray:

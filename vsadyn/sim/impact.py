@@ -53,6 +53,7 @@ from ..recording import N_LEVELS, Recording, Sample
 from .arm import nominal_arm, true_arm
 from .body import BodyRegion, contact_jacobian, contact_point, link_contact, link_normal
 from .config import full_config, merge_config
+from .contact import switch_label
 from .controller import GainScheduledPID, pid_torque, saturate
 from .effects import smoothstep
 from .integrator import rk4_step
@@ -700,7 +701,7 @@ class ImpactSimulator:
                 dtheta=run.readings["dtheta"][a:, :, j].copy(), tau_J=tau_J, tau_m=tau_m,
                 q_ref=run.readings["q_ref"][a:, :, j].copy(), dq_ref=run.readings["dq_ref"][a:, :, j].copy(),
                 ddq_ref=run.readings["ddq_ref"][a:, :, j].copy(), stiffness_level=lv,
-                label=(force > thr).astype(np.int8), contact_link=link, contact_force=force.copy(),
+                label=switch_label(force, thr), contact_link=link, contact_force=force.copy(),
                 contact_point=run.contact_point[a:, j].copy(), tau_ext=tau_ext,
                 q_true=run.q[a:, :, j].copy(), dq_true=run.dq[a:, :, j].copy(), meta=m, fs=self.fs))
         return out

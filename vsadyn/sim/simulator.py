@@ -37,7 +37,7 @@ from ..model import ArmModel, Friction, friction_law
 from ..recording import N_LEVELS, Recording, check_levels
 from .arm import nominal_arm, true_arm
 from .config import config_hash, full_config
-from .contact import Collision, collision_tracks, contact_torque, sample_collisions
+from .contact import Collision, collision_tracks, contact_torque, sample_collisions, switch_label
 from .controller import GainScheduledPID
 from .effects import PlantEffects, RunEffects, dead_band, effect_scale, forward_fill, level_switch_schedule, \
     prepare_run_effects, smoothstep
@@ -656,7 +656,7 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     tr = {k: v[a:b] for k, v in prep["tracks"].items()}
     p = twolink.TwoLinkParams.from_model(prep["plant"])
     tau_ext = contact_torque(q_true, tr["signed"], tr["point"], tr["link"], p.a)
-    label = (tr["force"] > float(cfg["collision"]["switch_threshold"])).astype(np.int8)
+    label = switch_label(tr["force"], cfg["collision"]["switch_threshold"])
     cols = [c.to_dict() for c in prep["collisions"]]
     desc = sc.describe()
     constant = len(sc.schedule) == 1 and len(set(sc.schedule[0][1])) == 1
