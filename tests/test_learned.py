@@ -16,7 +16,7 @@ from learned import HybridDetector, LearnedDetector, MinMaxScaler, WindowSpec, b
 from learned.inference import FrozenModularCNN, make_inference
 from learned.models import MODEL_NAMES, BandedConv1d, count_parameters, max_pool2
 from learned.synthetic import synthetic_recording
-from learned.training import seeded_model, train_model
+from learned.training import seeded_model, torch_threads, train_model
 from learned.windows import savgol_velocity
 from vsadyn import (
     CheckpointError,
@@ -234,8 +234,6 @@ def test_frozen_inference_equals_module(opts):
     fr = make_inference(m)
     assert isinstance(fr, FrozenModularCNN)
     torch.testing.assert_close(fr.probability_batch(x), ref, atol=INFER_TOL, rtol=0)
-    one = np.array([fr.probability_one(x[i].double().numpy()) for i in range(10)])
-    np.testing.assert_allclose(one, ref[:10].numpy(), atol=INFER_TOL)
 
 
 # ------------------------------------------------------------------ windows
@@ -265,6 +263,12 @@ def test_make_windows_against_a_loop():
             np.testing.assert_array_equal(w[k, :, i], src.astype(np.float32))
     np.testing.assert_array_equal(make_windows(f, spec, 100, 180), w[100:180])
     np.testing.assert_array_equal(make_windows(f, spec, 0, 3), w[:3])
+    big = np.full((400, 6, 5), -1.0, dtype=np.float32)
+    assert make_windows(f, spec, 20, 300, out=big[50:330]) is not None
+    np.testing.assert_array_equal(big[50:330], w[20:300])
+    assert (big[:50] == -1).all() and (big[330:] == -1).all()
+    with pytest.raises(DimensionError, match=r"out: expected a float32 array of shape \(280, 6, 5\)"):
+        make_windows(f, spec, 20, 300, out=np.zeros((280, 6, 5)))
 
 
 def test_minmax_scaler():
@@ -297,6 +301,68 @@ def test_training_is_bit_reproducible(train_recs):
     assert a.history_ == b.history_
 
 
+def _train_reference(model, X, y, epochs, batch_size, lr, l2, seed):
+    """The published loop written plainly: each batch indexes the epoch's permutation (as the first version did)."""
+    from learned.training import ADAM_EPS, _deterministic, _l2_penalty, flushed_denormals
+
+    Xt, yt = torch.from_numpy(X), torch.from_numpy(y)
+    gen = torch.Generator().manual_seed(seed)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr, betas=(0.9, 0.999), eps=ADAM_EPS, fused=True)
+    with _deterministic(), flushed_denormals():
+        model.train()
+        for _ in range(epochs):
+            perm = torch.randperm(len(Xt), generator=gen)
+            for i in range(0, len(Xt), batch_size):
+                idx = perm[i:i + batch_size]
+                loss = F.cross_entropy(model(Xt[idx]), yt[idx]) + l2 * _l2_penalty(params)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+        model.eval()
+
+
+def test_training_batches_are_the_permutations_batches():
+    """Slicing the epoch's permuted copy trains on the same batches as indexing the permutation: the same weights."""
+    rng = np.random.default_rng(3)
+    X = rng.random((530, 4, 11), dtype=np.float32)
+    y = rng.integers(0, 2, 530)
+    a = seeded_model(lambda: build_model("MAD-CNN"), 4)
+    b = seeded_model(lambda: build_model("MAD-CNN"), 4)
+    train_model(a, X, y, epochs=2, batch_size=100, seed=9, threads=1)
+    with torch_threads(1):
+        _train_reference(b, X, y, 2, 100, 1e-3, 1e-3, 9)
+    for (k, v), w in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(v, w), k
+
+
+def test_training_restores_denormals_and_memory_filling():
+    import torch.utils.deterministic as det
+    from learned.training import _deterministic, flushed_denormals
+
+    tiny = torch.tensor([1e-310], dtype=torch.float64)
+    with flushed_denormals():
+        assert (tiny * 1.0).item() == 0.0
+        with flushed_denormals():  # nested: still flushed after the inner block
+            pass
+        assert (tiny * 1.0).item() == 0.0
+    assert (tiny * 1.0).item() == 1e-310
+    fill = det.fill_uninitialized_memory
+    with _deterministic():
+        assert torch.are_deterministic_algorithms_enabled() and det.fill_uninitialized_memory is False
+    assert det.fill_uninitialized_memory == fill and not torch.are_deterministic_algorithms_enabled()
+
+
+def test_default_threads_is_half_the_usable_cpus(monkeypatch):
+    from learned import training
+
+    for cpus, expected in ((1, 1), (2, 1), (3, 1), (4, 2), (8, 4), (64, training.MAX_DEFAULT_THREADS)):
+        monkeypatch.setattr(training, "_usable_cpus", lambda cpus=cpus: cpus)
+        assert training.default_threads() == expected
+        with training.torch_threads(None):
+            assert torch.get_num_threads() == expected
+
+
 def test_training_leaves_global_torch_state_alone():
     torch.manual_seed(123)
     expected = torch.rand(3)
@@ -306,6 +372,7 @@ def test_training_leaves_global_torch_state_alone():
                 threads=1)
     assert torch.equal(torch.rand(3), expected)
     assert not torch.are_deterministic_algorithms_enabled()
+    assert (torch.tensor([1e-310], dtype=torch.float64) * 1.0).item() == 1e-310  # denormals kept again
 
 
 @pytest.mark.parametrize("X,y,exc,msg", [
@@ -369,9 +436,8 @@ def test_stream_scores_equal_batch_scores(fitted, test_rec, name):
     for x in test_rec.samples():
         steps.append(s.step(x))
         ps.append(s.last_score())
-    np.testing.assert_allclose(ps, p, atol=INFER_TOL)
-    safe = np.abs(p - 0.5) > INFER_TOL
-    np.testing.assert_array_equal(np.array(steps)[safe], det.predict(test_rec)[safe])
+    assert np.array_equal(np.array(ps), p)  # the same compiled step: bit for bit
+    np.testing.assert_array_equal(np.array(steps), det.predict(test_rec))
     assert not s.fault
 
 
@@ -581,7 +647,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
     for x in test_rec.samples():
         s.step(x)
         ps.append(s.last_score())
-    np.testing.assert_allclose(ps, p, atol=INFER_TOL)
+    assert np.array_equal(np.array(ps), p)  # the residual source's stream equals its batch here
     path = det.save(tmp_path / "hy.pt")
     with pytest.raises(ConfigError, match="arm_model"):
         HybridDetector.load(path)
@@ -628,8 +694,10 @@ def test_bench_command_line(capsys):
 
     assert bench.main(["--minutes", "0.05", "--epochs", "1", "--steps", "200", "--threads", "1"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in ("madcnn_params", "madcnn_train_s", "madcnn_step_us", "madcnn_windows_per_s"):
+    for key in ("madcnn_params", "madcnn_train_s", "madcnn_step_us", "madcnn_windows_per_s", "mob_step_us",
+                "madcnn_score_samples_per_s", "fm_net_step_us", "pi_hybrid_step_us"):
         assert key in res and math.isfinite(res[key]) and res[key] > 0
+    assert res["madcnn_step_vs_mob"] == pytest.approx(res["madcnn_step_us"] / res["mob_step_us"], rel=0.05)
     assert res["madcnn_params"] == PARAMS["MAD-CNN"] and res["data"] == "synthetic"
 
 
