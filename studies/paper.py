@@ -58,8 +58,16 @@ training seeds, 3 data seeds, both worlds, both modes; hours on 2 cores), or
 ``python -m studies.paper --out runs/paper-quick --quick`` (a first look)::
 
     python -m studies.paper --out DIR [--quick] [--seeds 0 1 2 3 4] [--data-seeds 0 1 2] [--scale F]
-        [--epochs N] [--methods MAD-CNN ...] [--minutes 8 16] [--explain failed|all|none]
-        [--explain-replicates 3] [--data DIR] [--workers N | --backend ray [--address A]]
+        [--epochs N] [--methods MAD-CNN ...] [--minutes 8 16] [--worlds firm_hits default] [--no-search]
+        [--explain failed|all|none] [--explain-replicates 3] [--data DIR] [--workers N | --backend ray [--address A]]
+
+A subset for a machine that cannot run it all: fewer ``--methods``, one
+world (``--worlds firm_hits``), no learning curve (``--minutes`` with no
+value), no search (``--no-search``); each claim it cannot read is ``not
+testable here`` with what was left out. At the paper's scale with fewer seeds
+than a verdict needs, the rule's outcome is shown as provisional. Before the
+explanations run, an interim ``results.md`` and ``results.json`` (``interim``
+true) hold the claims table, so a run stopped there keeps it.
 
 Outputs in ``--out``: ``results.md`` (opens with the claims table),
 ``results.json`` (one object per claim, world and mode: ``claim``, ``paper``,
@@ -302,6 +310,8 @@ Key = tuple  # (world, data seed, training seed, method, variant)
 
 def _read_variant(read: Read, variant: str, longest: float) -> str | None:
     """The cells' variant a read takes under ``variant`` (None: no such cells)."""
+    if read.minutes == "longest" and longest == PAPER_MINUTES:
+        return None  # no learning curve in this run: nothing longer than the paper's 4 min to read
     minutes = longest if read.minutes == "longest" else float(read.minutes)
     if minutes != PAPER_MINUTES:
         return f"minutes={minutes:g}" if variant == "base" else None
@@ -385,13 +395,15 @@ def claim_instances(cells: Mapping[Key, Any], reps: Sequence[tuple[int, int]], m
     the verdict (the outcome in a full run, else ``needs a full run`` for every testable claim)."""
     out = []
     for c in claims:
-        missing = [m for m in c.methods if m not in methods]
+        missing = [f"{m} (--methods)" for m in c.methods if m not in methods]
+        if longest == PAPER_MINUTES and any(r.minutes == "longest" for r in c.reads):
+            missing.append("the learning curve (--minutes)")
         for w in worlds:
             for mode in MODES:
                 iv = _interval(c, cells, w, mode, reps, "base", longest)
                 outcome, gap, detail = judge(c, iv["ours"], iv["ci_low"], iv["ci_high"])
                 if missing and c.untestable is None:
-                    outcome, gap, detail = "not testable here", None, f"not run here: {', '.join(missing)} (--methods)"
+                    outcome, gap, detail = "not testable here", None, f"not run here: {', '.join(missing)}"
                     verdict = outcome
                 elif c.untestable is not None or decisive:
                     verdict = outcome
@@ -403,7 +415,7 @@ def claim_instances(cells: Mapping[Key, Any], reps: Sequence[tuple[int, int]], m
                             "paper_text": c.paper_text, "unit": c.unit, "world": w, "mode": mode, **iv,
                             "verdict": verdict, "gap": gap if verdict in ("reproduced", "not reproduced") else None,
                             "detail": detail, "rule": c.rule, "better": c.better, "source": c.source,
-                            "_outcome": outcome})
+                            "_outcome": outcome, "_gap": gap})
     return out
 
 
@@ -508,6 +520,10 @@ def explain_instances(instances: Sequence[dict[str, Any]], cells: Mapping[Key, A
             if fac.kind == "spread":
                 effects.append(_spread(c, cells, inst, explain_reps[0][0], seed_seeds, longest))
                 continue
+            if f == "recipe" and any(choice.get(m, {}).get("not_run") for m in c.methods):
+                effects.append({"factor": f, "note": "not measured: the search was not run (--no-search)",
+                                "effect": None, "closes_gap": None})
+                continue
             if f == "recipe" and not any(choice.get(m, {}).get("changed") for m in c.methods):
                 effects.append({"factor": f, "note": "the search kept the published recipe for "
                                 + ", ".join(c.methods), "effect": 0.0, "closes_gap": inst["_outcome"] == "reproduced"})
@@ -551,7 +567,7 @@ def _positive_share(dataset: str) -> float | None:
 
 def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: float, quick: bool,
           epochs: int | None, methods: Sequence[str], minutes: Sequence[float], explain: str,
-          train_scale: float | None = None,
+          train_scale: float | None = None, worlds: Sequence[str] | None = None, search: bool = True,
           explain_replicates: int, data_root: Path, windows: Mapping[str, float],
           backend: Mapping[str, Any] | None = None, progress: bool = True,
           command: str | None = None) -> dict[str, Any]:
@@ -581,6 +597,10 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         for a verdict: by its own numbers), every testable one, or none.
     explain_replicates : int
         How many replicates (the first ones) the explanations run on.
+    worlds : sequence of str, optional
+        Some of `WORLDS` (all of them), `EXPLAIN_WORLD` among them (the explanations and the search run there).
+    search : bool
+        Run the recipe search (False: the published recipe for every method, the recipe factor not measured).
     data_root : Path
         The datasets' cache (content-named folders, shared with `studies.compare` and `studies.learning`).
     windows : mapping
@@ -601,7 +621,11 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     reps = replicates(seeds, data_seeds)
     decisive, why_not = full_run(quick, scale, epochs, seeds, data_seeds)
-    worlds = list(WORLDS)
+    paper_scale = not quick and scale == 1.0 and epochs is None
+    if worlds is not None and (EXPLAIN_WORLD not in worlds or any(w not in WORLDS for w in worlds)):
+        raise ConfigError(f"worlds: expected some of {list(WORLDS)} with {EXPLAIN_WORLD!r} among them (the "
+                          f"explanations and the search run there), got {list(worlds)}")
+    worlds = [w for w in WORLDS if worlds is None or w in worlds]
     cfgs = {w: load_worlds(compare.world_file(WORLDS[w])) for w in worlds}
     if train_scale is not None and not quick:
         raise ConfigError("train_scale: only with quick (otherwise the training data have the protocol's scale)")
@@ -629,10 +653,10 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         return blocks[(w, d)]
 
     fcfg = cfgs[EXPLAIN_WORLD][0]
-    val_ds = generate_dataset(protocol="paper", seed=VALIDATION_SEED + d0, scale=train_scale, config=fcfg,
-                              splits=["train_collision", "train_free"], progress=progress,
-                              out=data_root / f"paper-seed{VALIDATION_SEED + d0}-scale{train_scale:g}-"
-                                              f"{config_hash(fcfg)}-validation")
+    val_ds = None if not search else generate_dataset(
+        protocol="paper", seed=VALIDATION_SEED + d0, scale=train_scale, config=fcfg,
+        splits=["train_collision", "train_free"], progress=progress,
+        out=data_root / f"paper-seed{VALIDATION_SEED + d0}-scale{train_scale:g}-{config_hash(fcfg)}-validation")
     t_data = time.perf_counter() - t_start
 
     def options(w: str, d: int, m: str, variant: str, choice: Mapping[str, Any] | None = None
@@ -669,15 +693,17 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
     if "MAD-CNN" in methods:
         keys += [(w, d, t, "MAD-CNN", f"minutes={float(mm):g}") for w in worlds for d, t in reps for mm in minutes]
     jobs = claim_jobs(keys)
-    grid = _search_grid(eff_epochs)
-    search_jobs = [("search", preps[(EXPLAIN_WORLD, d0)], str(val_ds.root), m, dict(fcfg), quick, dict(windows),
-                    opts["threads"], ep, int(explain_reps[0][1]), lr) for m in methods for lr, ep in grid]
+    grid = _search_grid(eff_epochs) if search else []
+    search_jobs = [] if val_ds is None else [
+        ("search", preps[(EXPLAIN_WORLD, d0)], str(val_ds.root), m, dict(fcfg), quick, dict(windows), opts["threads"],
+         ep, int(explain_reps[0][1]), lr) for m in methods for lr, ep in grid]
     results = run_cells(paper_cell, [j for _, j in jobs] + search_jobs, progress=progress,
                         desc="paper: grid, learning curve, search", **opts)
     for (k, _), r in zip(jobs, results[:len(jobs)]):
         cells[k] = r
-    search = results[len(jobs):]
-    choice = {m: _choose([p for p in search if p["method"] == m], (1e-3, eff_epochs)) for m in methods}
+    points = results[len(jobs):]
+    choice = {m: _choose([p for p in points if p["method"] == m], (1e-3, eff_epochs)) if search else
+              {"lr": 1e-3, "epochs": eff_epochs, "score": None, "changed": False, "not_run": True} for m in methods}
 
     # ---- the claims, then the experiments that explain the gaps
     instances = claim_instances(cells, reps, methods, worlds, decisive, why_not, longest)
@@ -697,68 +723,81 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
                     continue
                 keys += [(EXPLAIN_WORLD, d, t, m, v) for d, t in explain_reps]
     jobs = claim_jobs(keys, choice)
+
+    def finish(explained: Sequence[Mapping[str, Any]], interim: bool) -> dict[str, Any]:
+        """Build the results, write results.json, results.md and the figures; an interim set before the
+        explanations run (a run stopped there keeps its claims table)."""
+        wall = time.perf_counter() - t_start
+        claims_out = []
+        for i in instances:
+            o = {k: v for k, v in i.items() if not k.startswith("_")}
+            if decisive:
+                o["rule_outcome"] = i["_outcome"]
+            elif paper_scale and i["verdict"] == "needs a full run":
+                # a run at the paper's scale with fewer seeds: what the rule says of its numbers, marked as such
+                o["provisional_outcome"], o["provisional_gap"] = i["_outcome"], i["_gap"]
+            claims_out.append(o)
+        rows = []
+        for (w, d, t, m, v), c in sorted(cells.items(), key=lambda kv: tuple(str(x) for x in kv[0])):
+            for (lv, cf, mode), r in c["index"].items():
+                if cf in _ROW_CF or (m == "MAD-CNN" and v == "base"):
+                    rows.append({"world": w, "data_seed": d, "train_seed": t, "variant": v, **r})
+        cell_info = [{"world": w, "data_seed": d, "train_seed": t, "method": m, "variant": v, **c["info"]}
+                     for (w, d, t, m, v), c in sorted(cells.items(), key=lambda kv: tuple(str(x) for x in kv[0]))]
+        res = {
+            "format": FORMAT, "version": 1,
+            "config": {
+                "command": command, "library_version": __version__, "quick": bool(quick), "scale": scale,
+                "train_scale": train_scale, "epochs": eff_epochs, "epochs_given": epochs,
+                "seeds": [int(x) for x in seeds],
+                "data_seeds": [int(d) for d in data_seeds], "replicates": [list(r) for r in reps],
+                "methods": list(methods), "worlds": {w: f"studies/scenarios/{WORLDS[w]}.json" for w in worlds},
+                "modes": list(MODES), "learning_curve_minutes": [PAPER_MINUTES] + [float(m) for m in minutes],
+                "explain": explain, "explain_world": EXPLAIN_WORLD,
+                "explain_replicates": [list(r) for r in explain_reps],
+                "seed_factor": {"data_seed": d0, "training_seeds": seed_seeds}, "label_force_N": LABEL_FORCE_N,
+                "default_switch_N": float(cfgs[EXPLAIN_WORLD][0]["collision"]["switch_threshold"]),
+                "full_run": decisive, "why_not_full": why_not or None, "interim": interim, "backend": opts,
+                "evaluation": dict(windows),
+                "wall_s": round(wall, 1), "data_s": round(t_data, 1), "cells": len(cells) + len(points),
+                "datasets": {f"{w}/{d}": p["dataset"] for (w, d), p in preps.items()},
+                "validation_dataset": None if val_ds is None else str(val_ds.root), "search_run": val_ds is not None,
+                "interval": "95 % percentile bootstrap of the mean over replicates (over the events with one "
+                            "replicate)",
+            },
+            "verdicts": list(VERDICTS),
+            "claims": claims_out,
+            "explained": [{"id": i["id"], "world": i["world"], "mode": i["mode"], "moved_most_by": i["moved_most_by"],
+                           "closed_by": i["closed_by"]} for i in explained],
+            "factors": [{"name": f.name, "title": f.title, "varied": f.varied, "kind": f.kind} for f in FACTORS],
+            "recipe_check": recipe_check(_positive_share(preps[(EXPLAIN_WORLD, d0)]["quick_train"]
+                                                         or preps[(EXPLAIN_WORLD, d0)]["dataset"])),
+            "search": {"grid": [{"lr": lr, "epochs": ep} for lr, ep in grid], "published": {"lr": 1e-3,
+                                                                                            "epochs": eff_epochs},
+                       "world": EXPLAIN_WORLD, "replicate": list(explain_reps[0]),
+                       "validation": f"data seed {VALIDATION_SEED + d0}: train_collision and train_free splits "
+                                     "(level 4)",
+                       "score": "validation DFn + FPn (the paper's counts, no filter)", "points": points,
+                       "choice": choice},
+            "learning_curve": _curve(cells, reps, worlds, [PAPER_MINUTES] + [float(m) for m in minutes]),
+            "cells": cell_info,
+            "rows": rows,
+        }
+        res = jsonable(res)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "figures").mkdir(exist_ok=True)
+        res["figures"] = _figures(out / "figures", res)
+        atomic_write_json(out / "results.json", res)
+        atomic_write_text(out / "results.md", render_markdown(res))
+        return res
+
     if jobs:
+        finish([], True)
         for (k, _), r in zip(jobs, run_cells(paper_cell, [j for _, j in jobs], progress=progress,
                                              desc="paper: explanations", **opts)):
             cells[k] = r
     explained = explain_instances(instances, cells, reps, explain_reps, seed_seeds, choice, worlds, explain, longest)
-    wall = time.perf_counter() - t_start
-
-    # ---- results
-    claims_out = []
-    for i in instances:
-        o = {k: v for k, v in i.items() if not k.startswith("_")}
-        if decisive:
-            o["rule_outcome"] = i["_outcome"]
-        claims_out.append(o)
-    rows = []
-    for (w, d, t, m, v), c in sorted(cells.items(), key=lambda kv: tuple(str(x) for x in kv[0])):
-        for (lv, cf, mode), r in c["index"].items():
-            if cf in _ROW_CF or (m == "MAD-CNN" and v == "base"):
-                rows.append({"world": w, "data_seed": d, "train_seed": t, "variant": v, **r})
-    cell_info = [{"world": w, "data_seed": d, "train_seed": t, "method": m, "variant": v, **c["info"]}
-                 for (w, d, t, m, v), c in sorted(cells.items(), key=lambda kv: tuple(str(x) for x in kv[0]))]
-    res = {
-        "format": FORMAT, "version": 1,
-        "config": {
-            "command": command, "library_version": __version__, "quick": bool(quick), "scale": scale,
-            "train_scale": train_scale, "epochs": eff_epochs, "epochs_given": epochs, "seeds": [int(s) for s in seeds],
-            "data_seeds": [int(d) for d in data_seeds], "replicates": [list(r) for r in reps],
-            "methods": list(methods), "worlds": {w: f"studies/scenarios/{WORLDS[w]}.json" for w in worlds},
-            "modes": list(MODES), "learning_curve_minutes": [PAPER_MINUTES] + [float(m) for m in minutes],
-            "explain": explain, "explain_world": EXPLAIN_WORLD, "explain_replicates": [list(r) for r in explain_reps],
-            "seed_factor": {"data_seed": d0, "training_seeds": seed_seeds}, "label_force_N": LABEL_FORCE_N,
-            "default_switch_N": float(cfgs[EXPLAIN_WORLD][0]["collision"]["switch_threshold"]),
-            "full_run": decisive, "why_not_full": why_not or None, "backend": opts, "evaluation": dict(windows),
-            "wall_s": round(wall, 1), "data_s": round(t_data, 1), "cells": len(cells) + len(search),
-            "datasets": {f"{w}/{d}": p["dataset"] for (w, d), p in preps.items()},
-            "validation_dataset": str(val_ds.root),
-            "interval": "95 % percentile bootstrap of the mean over replicates (over the events with one replicate)",
-        },
-        "verdicts": list(VERDICTS),
-        "claims": claims_out,
-        "explained": [{"id": i["id"], "world": i["world"], "mode": i["mode"], "moved_most_by": i["moved_most_by"],
-                       "closed_by": i["closed_by"]} for i in explained],
-        "factors": [{"name": f.name, "title": f.title, "varied": f.varied, "kind": f.kind} for f in FACTORS],
-        "recipe_check": recipe_check(_positive_share(preps[(EXPLAIN_WORLD, d0)]["quick_train"]
-                                                     or preps[(EXPLAIN_WORLD, d0)]["dataset"])),
-        "search": {"grid": [{"lr": lr, "epochs": ep} for lr, ep in grid], "published": {"lr": 1e-3,
-                                                                                        "epochs": eff_epochs},
-                   "world": EXPLAIN_WORLD, "replicate": list(explain_reps[0]),
-                   "validation": f"data seed {VALIDATION_SEED + d0}: train_collision and train_free splits (level 4)",
-                   "score": "validation DFn + FPn (the paper's counts, no filter)", "points": search,
-                   "choice": choice},
-        "learning_curve": _curve(cells, reps, worlds, [PAPER_MINUTES] + [float(m) for m in minutes]),
-        "cells": cell_info,
-        "rows": rows,
-    }
-    res = jsonable(res)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "figures").mkdir(exist_ok=True)
-    res["figures"] = _figures(out / "figures", res)
-    atomic_write_json(out / "results.json", res)
-    atomic_write_text(out / "results.md", render_markdown(res))
-    return res
+    return finish(explained, False)
 
 
 def _curve(cells: Mapping[Key, Any], reps: Sequence[tuple[int, int]], worlds: Sequence[str],
@@ -797,6 +836,10 @@ def _cell(i: Mapping[str, Any]) -> str:
         return f"{s} **not reproduced**" + ("" if g is None else f" (gap {g:+.1f})")
     if i["verdict"] == "reproduced":
         return f"{s} reproduced"
+    if i.get("provisional_outcome") in ("reproduced", "not reproduced"):
+        g = i.get("provisional_gap")
+        gap = "" if g is None or i["provisional_outcome"] == "reproduced" else f", gap {g:+.1f}"
+        return f"{s} needs a full run (provisional: {i['provisional_outcome']}{gap})"
     return f"{s} {i['verdict']}" if i["ours"] is not None else i["verdict"]
 
 
@@ -825,10 +868,15 @@ def render_markdown(res: Mapping[str, Any]) -> str:
              "Ours: mean [95 % interval]; counts on the paper's scale (failures per its events, false positives per "
              "its minutes of free motion). Verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items()) + ".", ""]
     lines += table(head, body)
+    if cfg.get("interim"):
+        lines += ["**Interim**: written before the experiments that explain the gaps ran; the run goes on and "
+                  "replaces this file when they are done.", ""]
     if not cfg["full_run"]:
         lines += [f"**No verdict in this run**: {cfg['why_not_full']}. A full run (scale 1, the published epochs, at "
                   f"least {MIN_TRAIN_SEEDS} training seeds and {MIN_DATA_SEEDS} data seeds) decides; here every "
-                  "testable claim is marked `needs a full run`.", ""]
+                  "testable claim is marked `needs a full run`"
+                  + ("; at the paper's scale, the rule's outcome on this run's numbers is shown as provisional."
+                     if any("provisional_outcome" in i for i in res["claims"]) else "."), ""]
     lines += ["## How this was run", "",
               f"- command: `{cfg['command']}`" if cfg.get("command") else "- command: (called from Python)",
               f"- wall time {cfg['wall_s']:.0f} s ({cfg['data_s']:.0f} s of it data), {cfg['cells']} cells on "
@@ -932,8 +980,11 @@ def _search_md(res: Mapping[str, Any]) -> list[str]:
                      str(p["score"]), mark])
     lines += table(["method", "lr", "epochs", "validation DFn", "validation FPn", "score", ""], body)
     changed = [m for m, c in s["choice"].items() if c["changed"]]
-    lines += [("The search changed the recipe of " + ", ".join(changed) + "." if changed
-               else "The search kept the published recipe for every method."), ""]
+    if not s["points"]:
+        lines += ["The search was not run (--no-search): every method trained with the published recipe.", ""]
+    else:
+        lines += [("The search changed the recipe of " + ", ".join(changed) + "." if changed
+                   else "The search kept the published recipe for every method."), ""]
     tried = [(i, e) for i in res["claims"] if i["mode"] == "paper" for e in i.get("explanations", [])
              if e["factor"] == "recipe" and e.get("variant") is not None]
     if tried:
@@ -1137,9 +1188,15 @@ def build_parser() -> ArgumentParser:
                    help="the learned detectors' epochs (the published 30, or the quick mode's); the search tries "
                         "these and twice these")
     p.add_argument("--methods", nargs="+", default=None, help=f"some of {' '.join(METHODS)} (all of them)")
-    p.add_argument("--minutes", type=float, nargs="+", default=None,
+    p.add_argument("--minutes", type=float, nargs="*", default=None,
                    help="the learning curve's training lengths beyond 4 min, multiples of 4 "
-                        f"({' '.join(f'{m:g}' for m in CURVE_MINUTES)})")
+                        f"({' '.join(f'{m:g}' for m in CURVE_MINUTES)}); none given: no learning curve (its claim is "
+                        "then not testable here)")
+    p.add_argument("--worlds", nargs="+", choices=tuple(WORLDS), default=None,
+                   help=f"the worlds ({' '.join(WORLDS)}); {EXPLAIN_WORLD} among them")
+    p.add_argument("--no-search", dest="search", action="store_false",
+                   help="skip the recipe search: the published recipe for every method (the search runs without "
+                        "this flag: %(default)s)")
     p.add_argument("--explain", choices=("failed", "all", "none"), default="failed",
                    help="the claims whose explaining experiments run: those not reproduced, every testable one, none")
     p.add_argument("--explain-replicates", type=int, default=EXPLAIN_REPLICATES,
@@ -1180,9 +1237,12 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
         k = m / PAPER_MINUTES
         if not (math.isfinite(k) and k >= 2 and abs(k - round(k)) < 1e-9):
             p.error(f"--minutes: expected multiples of {PAPER_MINUTES:g} above it (the paper's 4 min), got {m:g}")
+    if a.worlds is not None and EXPLAIN_WORLD not in a.worlds:
+        p.error(f"--worlds: expected {EXPLAIN_WORLD} among them (the explanations and the search run there), "
+                f"got {a.worlds}")
     if a.explain_replicates < 1:
         p.error(f"--explain-replicates: expected a positive number, got {a.explain_replicates}")
-    blocks = int(round(max(a.minutes) / PAPER_MINUTES)) - 1
+    blocks = int(round(max([PAPER_MINUTES] + a.minutes) / PAPER_MINUTES)) - 1
     if max(a.data_seeds) + blocks >= VALIDATION_SEED:
         p.error(f"--data-seeds: expected seeds below {VALIDATION_SEED - blocks} (the learning curve's extra training "
                 f"data take the next {blocks} and the validation split {VALIDATION_SEED} + the data seed)")
@@ -1200,7 +1260,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = list(sys.argv[1:] if argv is None else argv)
     res = study(out, seeds=a.seeds, data_seeds=a.data_seeds, scale=scale, quick=a.quick, epochs=a.epochs,
                 methods=a.methods, minutes=a.minutes, explain=a.explain, explain_replicates=a.explain_replicates,
-                train_scale=a.train_scale,
+                train_scale=a.train_scale, worlds=a.worlds, search=a.search,
                 data_root=out / "data" if a.data is None else Path(a.data),
                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a),
                 progress=a.progress, command="python -m studies.paper " + " ".join(args))

@@ -158,6 +158,31 @@ def test_a_claim_of_a_method_not_run_is_not_testable():
         paper.paper_cell("train")
 
 
+def test_without_a_learning_curve_the_data_claim_is_not_testable():
+    reps = [(0, 0), (1, 1)]
+    claim = C.claim_by_id("data:DFn_gain_of_more_data")
+    cells = _cells({"base": [3, 5]}, reps)
+    # the 4 min cells alone: reading them as the "longest" would compare a run with itself (a gain of 0)
+    inst = paper.claim_instances(cells, reps, ["MAD-CNN"], ["firm_hits"], True, "", 4.0, claims=[claim])
+    assert all(i["verdict"] == "not testable here" and "--minutes" in i["detail"] for i in inst)
+    assert all(i["ours"] is None for i in inst)
+    # with a curve point at 16 min the claim is measured: 4 min minus 16 min, per replicate
+    cells.update(_cells({"minutes=16": [1, 1]}, reps))
+    got = paper.claim_instances(cells, reps, ["MAD-CNN"], ["firm_hits"], True, "", 16.0, claims=[claim])
+    assert got[0]["ours"] == pytest.approx((2 + 4) / 2 * 516 / 100)
+    assert paper.parse_args(["--minutes"]).minutes == []
+
+
+def test_a_cell_shows_a_provisional_outcome_only_as_such():
+    base = {"ours": 40.0, "ci_low": 30.0, "ci_high": 50.0, "verdict": "needs a full run", "gap": None}
+    assert paper._cell(base) == "40.0 [30.0, 50.0] needs a full run"
+    prov = {**base, "provisional_outcome": "not reproduced", "provisional_gap": 40.0}
+    assert paper._cell(prov) == "40.0 [30.0, 50.0] needs a full run (provisional: not reproduced, gap +40.0)"
+    assert "gap" not in paper._cell({**prov, "provisional_outcome": "reproduced"})
+    done = {**base, "verdict": "not reproduced", "gap": 40.0}
+    assert paper._cell(done) == "40.0 [30.0, 50.0] **not reproduced** (gap +40.0)"
+
+
 def test_replicates_pair_every_training_seed_with_a_data_seed():
     assert paper.replicates([0, 1, 2, 3, 4], [0, 1, 2]) == [(0, 0), (1, 1), (2, 2), (0, 3), (1, 4)]
     assert paper.replicates([7], [0, 1]) == [(0, 7), (1, 7)]
@@ -293,6 +318,27 @@ def test_quick_writes_its_figures(quick):
         assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_subset_without_search_curve_or_second_world(quick, tmp_path, sim_data):
+    """The smallest declared subset: one world, no learning curve, no search; what it did not run is said."""
+    out = tmp_path / "subset"
+    argv = [a for a in QUICK if a not in ("--minutes", "8")]
+    argv[argv.index("--explain") + 1] = "none"
+    res = paper.run(argv + ["--minutes", "--no-search", "--worlds", "firm_hits", "--out", str(out),
+                            "--data", str(sim_data)])
+    assert {c["world"] for c in res["claims"]} == {"firm_hits"}
+    assert len(res["claims"]) == len(C.CLAIMS) * len(paper.MODES)
+    assert res["search"]["points"] == [] and res["config"]["validation_dataset"] is None
+    assert all(ch["not_run"] and not ch["changed"] for ch in res["search"]["choice"].values())
+    data = [c for c in res["claims"] if c["id"] == "data:DFn_gain_of_more_data"]
+    assert all(c["verdict"] == "not testable here" and "--minutes" in c["detail"] for c in data)
+    assert {cell["variant"] for cell in res["cells"]} == {"base"}
+    # the same cells as the quick run's: MAD-CNN's failures in the firm-hits world are the same numbers
+    same = {(c["mode"]): c["ours"] for c in quick[1]["claims"]
+            if c["id"] == "ablation:MAD-CNN:DFn:total" and c["world"] == "firm_hits"}
+    assert {c["mode"]: c["ours"] for c in res["claims"] if c["id"] == "ablation:MAD-CNN:DFn:total"} == same
+    assert "The search was not run (--no-search)" in (out / "results.md").read_text()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--methods", "MAD-CNNN"], "error: unknown methods ['MAD-CNNN']; expected some of"),
     (["--minutes", "6"], "error: --minutes: expected multiples of 4 above it"),
@@ -300,6 +346,7 @@ def test_quick_writes_its_figures(quick):
     (["--epochs", "0"], "error: --epochs: expected a positive number of epochs, got 0"),
     (["--explain-replicates", "0"], "error: --explain-replicates: expected a positive number"),
     (["--train-scale", "0.1"], "error: --train-scale: only with --quick"),
+    (["--worlds", "default"], "error: --worlds: expected firm_hits among them"),
 ])
 def test_command_mistakes_are_one_line_and_write_nothing(argv, message, tmp_path, capsys):
     out = tmp_path / "out"
