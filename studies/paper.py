@@ -693,8 +693,8 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
     if "MAD-CNN" in methods:
         keys += [(w, d, t, "MAD-CNN", f"minutes={float(mm):g}") for w in worlds for d, t in reps for mm in minutes]
     jobs = claim_jobs(keys)
-    grid = _search_grid(eff_epochs) if search else []
-    search_jobs = [] if val_ds is None else [
+    grid = _search_grid(eff_epochs)  # declared in every run; run only with ``search``
+    search_jobs = [] if not search else [
         ("search", preps[(EXPLAIN_WORLD, d0)], str(val_ds.root), m, dict(fcfg), quick, dict(windows), opts["threads"],
          ep, int(explain_reps[0][1]), lr) for m in methods for lr, ep in grid]
     results = run_cells(paper_cell, [j for _, j in jobs] + search_jobs, progress=progress,
@@ -939,6 +939,8 @@ def _explanations_md(res: Mapping[str, Any]) -> list[str]:
     shown = [i for i in res["claims"] if "explanations" in i]
     lines = ["## What explains the gaps", ""]
     if not shown:
+        if cfg.get("interim"):
+            return lines + ["The experiments that explain the gaps are running (an interim file).", ""]
         return lines + ["No claim was explained in this run (--explain " + cfg["explain"] + ").", ""]
     if not cfg["full_run"]:
         lines += ["This run is too small for verdicts: the explanations below ran for the claims that its own "

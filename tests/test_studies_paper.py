@@ -241,6 +241,7 @@ def test_quick_writes_one_object_per_claim_world_and_mode(quick):
 def test_quick_gives_no_verdict_only_its_shape(quick):
     _, res = quick
     assert res["config"]["full_run"] is False and "--quick" in res["config"]["why_not_full"]
+    assert res["config"]["interim"] is False  # the final results replaced the interim ones
     assert res["verdicts"] == list(C.VERDICTS)
     run = set(res["config"]["methods"])
     for c in res["claims"]:
@@ -328,6 +329,7 @@ def test_a_subset_without_search_curve_or_second_world(quick, tmp_path, sim_data
     assert {c["world"] for c in res["claims"]} == {"firm_hits"}
     assert len(res["claims"]) == len(C.CLAIMS) * len(paper.MODES)
     assert res["search"]["points"] == [] and res["config"]["validation_dataset"] is None
+    assert len(res["search"]["grid"]) == 6 and res["config"]["search_run"] is False  # declared, not run
     assert all(ch["not_run"] and not ch["changed"] for ch in res["search"]["choice"].values())
     data = [c for c in res["claims"] if c["id"] == "data:DFn_gain_of_more_data"]
     assert all(c["verdict"] == "not testable here" and "--minutes" in c["detail"] for c in data)
