@@ -20,7 +20,9 @@ moment of that link's body. Least squares over the poses gives ``phi``, and
 torques at the same poses take the place of the model's ``g(q)``: whatever
 the model misses and the payload does not change (a cable's pull, sensor
 offsets, the model's own gravity error) then cancels, and the model is needed
-only for its kinematics (``Y_p``). A component no pose excites (``m c_z`` of a planar arm
+only for its kinematics (``Y_p``) and for the small step between the two
+rests: the loaded link sags on its springs (about ``tau / K``), so the tare's
+torque is carried to the loaded rest by ``g(q) - g(q_tare)``. A component no pose excites (``m c_z`` of a planar arm
 moving in its own plane: gravity never acts along the joint axes) is not
 identifiable: it is set to 0 and named in `PayloadFit.unidentified`.
 
@@ -267,8 +269,10 @@ def fit_payload(
         See `static_poses`.
     tare : Recording or sequence of Recording, optional
         The same routine without the payload: its torque at each pose replaces
-        the model's gravity (see the module docstring). Every pose of the
-        loaded run must be among the tare's (within ``pose_tol``).
+        the model's gravity (see the module docstring), carried to the loaded
+        run's rest by the model's gravity difference between the two rests
+        (the loaded link sags on its springs). Every pose of the loaded run
+        must be among the tare's (within ``pose_tol``).
 
     Returns
     -------
@@ -306,7 +310,9 @@ def fit_payload(
         if d[i] >= pose_tol:
             raise TrainingDataError(f"fit_payload: the tare has no pose within pose_tol = {pose_tol:g} rad of "
                                     f"{q.round(4).tolist()}; expected the same routine without the payload")
-        ys.append(tau - empty.tau[i])
+        # the tare's torque, carried to the loaded rest by the model's gravity: the link sags on its springs
+        # under the payload, so the two rests differ by about tau / K
+        ys.append(tau - empty.tau[i] - (arm.gravity(q) - arm.gravity(empty.q[i])))
     W = np.concatenate(rows)
     y = np.concatenate(ys)
     norms = np.linalg.norm(W, axis=0)

@@ -57,7 +57,7 @@ from . import compare
 from .markdown import fmt, table
 
 __all__ = ["FORMAT", "GOAL_MASS", "GOAL_COM_M", "VARIANTS", "draw_payloads", "study", "render_markdown", "run",
-           "main"]
+           "main", "POSE_TOL"]
 
 FORMAT = "studies.payload"
 #: the goal: the mass within 5 % and the centre of mass within 1 cm
@@ -70,6 +70,9 @@ VARIANTS = (("tau_J, tare", "nominal", "tau_J", True), ("tau_J, no tare", "nomin
             ("plant model, tau_J, tare (reference)", "plant", "tau_J", True))
 #: link 2's length [m] (the payload's lever), the paper's arm
 LINK2_M = 0.25
+#: how far a loaded pose may lie from its tare pose [rad]: the link sags on its springs under the payload
+#: (about tau / K: 0.01-0.02 rad for 1.5 kg at the stiffest level), so the two runs' rests differ by that much
+POSE_TOL = 0.05
 #: the realistic world's payloads: along link 2 at this share of its length, and this far across it [m]
 POINT = (0.5, 1.0)
 ACROSS_M = 0.02
@@ -89,10 +92,11 @@ def draw_payloads(n: int, seed: int, mass: tuple[float, float]) -> list[Payload]
 
 
 def study(world: dict[str, Any], payloads: Sequence[Payload], seed: int, progress: bool = True,
-          workers: int = 1, move_s: float = 1.0, hold_s: float = 2.0) -> dict[str, Any]:
+          workers: int = 1, move_s: float = 1.0, hold_s: float = 2.0, pose_tol: float = POSE_TOL) -> dict[str, Any]:
     """Simulate the routine for each payload and a tare in ``world``, identify every payload per variant.
 
-    ``move_s`` and ``hold_s``: each move's and each rest's length [s] (`vsadyn.sim.payload_routine`).
+    ``move_s`` and ``hold_s``: each move's and each rest's length [s] (`vsadyn.sim.payload_routine`);
+    ``pose_tol`` [rad]: how far a loaded rest may lie from the tare's (`identification.fit_payload`).
     """
     models = {"nominal": nominal_arm(), "plant": true_arm()}
     cfg = merge_config(world, {"sim": {"n_batches": 1, "n_workers": 1}})
@@ -104,7 +108,7 @@ def study(world: dict[str, Any], payloads: Sequence[Payload], seed: int, progres
     for i, (p, rec) in enumerate(zip(payloads, recs)):
         for name, which, torque, use_tare in VARIANTS:
             model = models[which]
-            fit = fit_payload(rec, model, torque=torque, tare=tare if use_tare else None,
+            fit = fit_payload(rec, model, torque=torque, tare=tare if use_tare else None, pose_tol=pose_tol,
                               reported_stiffness=model.stiffness_table if torque == "tau_J" else None)
             e = fit.payload
             rows.append({"payload": i, "variant": name, "mass": p.mass, "com": list(p.com), "mass_est": e.mass,
@@ -186,6 +190,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--move-s", type=float, default=1.0, help="each move of the routine [s]")
     p.add_argument("--hold-s", type=float, default=2.0,
                    help="each rest of the routine [s] (0.5 s settle, then 1 s averaged)")
+    p.add_argument("--pose-tol", type=float, default=POSE_TOL,
+                   help="how far a loaded rest may lie from the tare's [rad] (the link sags on its springs)")
     p.add_argument("--workers", type=int, default=1, help="simulation processes")
     add_progress(p)
     return p
@@ -203,17 +209,20 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if not (a.move_s > 0 and a.hold_s >= 1.5):
         p.error(f"--move-s > 0 and --hold-s >= 1.5 expected (0.5 s settle, 1 s averaged), got {a.move_s} and "
                 f"{a.hold_s}")
+    if not a.pose_tol > 0:
+        p.error(f"--pose-tol: expected a positive angle [rad], got {a.pose_tol}")
     if a.seed < 0 or a.workers < 1:
         p.error(f"--seed >= 0 and --workers >= 1 expected, got {a.seed} and {a.workers}")
     _, operation = load_worlds(compare.world_file(a.scenario))  # a bad scenario fails here, before anything
     world = operation if operation["session"]["operation"] else operation_world(operation)
     t0 = time.perf_counter()
-    res = study(world, draw_payloads(n, a.seed, tuple(a.mass)), a.seed, a.progress, a.workers, a.move_s, a.hold_s)
+    res = study(world, draw_payloads(n, a.seed, tuple(a.mass)), a.seed, a.progress, a.workers, a.move_s, a.hold_s,
+                a.pose_tol)
     if not res["rows"]:
         raise ConfigError("expected at least one payload row")
     res = jsonable({"format": FORMAT, "version": 1,
                     "config": {"scenario": a.scenario, "payloads": n, "mass": list(a.mass), "seed": a.seed,
-                               "move_s": a.move_s, "hold_s": a.hold_s,
+                               "move_s": a.move_s, "hold_s": a.hold_s, "pose_tol": a.pose_tol,
                                "goal": {"mass": GOAL_MASS, "com_m": GOAL_COM_M},
                                "models": {"nominal": "vsadyn.sim.nominal_arm()", "plant": "vsadyn.sim.true_arm()"},
                                "library_version": __version__, "wall_s": round(time.perf_counter() - t0, 1)},

@@ -319,3 +319,34 @@ def test_identify_payload_on_a_plain_pinocchio_arm():
     with pytest.raises(Exception, match="rest"):
         static_poses([Recording(t=np.arange(100) / 1e3, q=np.zeros((100, 6)), dq=np.ones((100, 6)),
                                 tau_J=np.zeros((100, 6)))])
+
+
+def test_the_tare_is_carried_to_the_sagged_rest_by_the_models_gravity():
+    """The loaded link sags on its springs, so the tare's rests lie a little off the loaded ones: the tare's
+    torque plus the model's gravity step between the two rests recovers the payload exactly, where the tare's
+    torque alone would not; an unmodelled constant torque (a cable's pull) still cancels."""
+    arm = ArmModel.from_pinocchio(pin.buildSampleModelManipulator())
+    true = Payload(1.1, (0.02, 0.03, -0.05))
+    loaded = arm.with_payload(true)
+    pull = np.linspace(0.2, -0.3, arm.nv)  # what the model lacks, the same in both runs
+    rng = np.random.default_rng(3)
+    n = 1000
+
+    def hold(q, tau):
+        return Recording(t=np.arange(n) / 1e3, q=np.tile(q, (n, 1)), dq=np.zeros((n, arm.nv)),
+                         tau_J=np.tile(tau, (n, 1)))
+
+    poses = rng.uniform(-1.5, 1.5, (8, arm.nq))
+    sag = 0.004 * rng.standard_normal(poses.shape)  # the loaded rests, a few mrad off the tare's
+    recs = [hold(q + s, loaded.gravity(q + s) + pull) for q, s in zip(poses, sag)]
+    tare = [hold(q, arm.gravity(q) + pull) for q in poses]
+    fit = fit_payload(recs, arm.pin_model, settle_s=0.0, average_s=1.0, tare=tare)
+    assert fit.unidentified == ()
+    assert abs(fit.payload.mass - true.mass) < 1e-9 * true.mass
+    np.testing.assert_allclose(fit.payload.com, true.com, atol=1e-9)
+    # the tare's own torque at its own rest would leave the gravity step in the fit
+    W = [pin.computeJointTorqueRegressor(arm.pin_model, arm.create_data(), q + s, np.zeros(arm.nv),
+                                         np.zeros(arm.nv))[:, -10:-6] for q, s in zip(poses, sag)]
+    y = [loaded.gravity(q + s) - arm.gravity(q) for q, s in zip(poses, sag)]
+    phi = np.linalg.lstsq(np.concatenate(W), np.concatenate(y), rcond=None)[0]
+    assert abs(phi[0] - true.mass) > 1e3 * abs(fit.payload.mass - true.mass)
