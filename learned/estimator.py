@@ -852,8 +852,8 @@ class EstimatorStream:
         self.prediction: tuple[float, ...] | None = None
 
     def _read(self, sample: Sample) -> tuple[np.ndarray, ...] | None:
-        """The sample's raw inputs, one float64 array of shape (nj,) per channel, or None if one is missing or
-        misshapen (non-finite values are caught by the compiled step)."""
+        """The sample's raw inputs, one C-contiguous float64 array of shape (nj,) per channel, or None if one is
+        missing or misshapen (non-finite values are caught by the compiled step)."""
         if not sample.valid:
             return None
         shape = self._shape
@@ -862,9 +862,10 @@ class EstimatorStream:
         for v in values:
             if v is None:
                 return None
-            if type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != shape:
-                try:
-                    v = np.asarray(v, dtype=np.float64)
+            if (type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != shape
+                    or not v.flags.c_contiguous):
+                try:  # one array type for every channel (C-contiguous): the compiled step indexes the tuple
+                    v = np.ascontiguousarray(v, dtype=np.float64)
                 except (TypeError, ValueError):
                     return None
                 if v.shape != shape:

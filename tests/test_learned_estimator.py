@@ -185,6 +185,18 @@ def test_stream_step_returns_nj_floats(est5, test2):
     assert isinstance(y, tuple) and len(y) == 2 and all(type(v) is float for v in y)
 
 
+def test_stream_takes_channels_that_are_views_of_any_layout(est5, test2):
+    """A robot's sample may hand a channel as a strided view (a column of a wider log, a Fortran-ordered
+    array): the stream reads it as the contiguous copy, the same prediction bit for bit."""
+    a, b = est5.stream(), est5.stream()
+    wide = np.asfortranarray(np.c_[test2.q, test2.dq, test2.q])  # q and dq as non-contiguous row views
+    for k in range(0, 600, 7):
+        x = test2.sample(k)
+        v = dataclasses.replace(x, q=wide[k, 0:2], dq=wide[k, 2:4])
+        assert not v.q.flags.c_contiguous or not v.dq.flags.c_contiguous
+        assert a.step(x) == b.step(v) and not b.fault
+
+
 # ---------------------------------------------------------------- causality
 
 
