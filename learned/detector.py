@@ -460,11 +460,12 @@ def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector
 
 
 def _joint_values(v: Any, shape: tuple[int]) -> np.ndarray | None:
-    """``v`` as a float64 array of ``shape`` (itself when it already is one); None if it has another shape."""
-    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape:
+    """``v`` as a C-contiguous float64 array of ``shape`` (itself when it already is one); None if it has another
+    shape. One array type for every channel: the compiled stream step indexes their tuple."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape and v.flags.c_contiguous:
         return v
     try:
-        a = np.asarray(v, dtype=np.float64)
+        a = np.ascontiguousarray(v, dtype=np.float64)
     except (TypeError, ValueError):
         return None
     return a if a.shape == shape else None

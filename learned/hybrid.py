@@ -171,7 +171,7 @@ class HybridDetector(LearnedDetector):
         base = super()._sample_features(sample, state)
         if base is None:
             return None
-        r = np.asarray(r, dtype=np.float64)
+        r = np.ascontiguousarray(r, dtype=np.float64)
         if r.shape != (self.n_joints_,):
             raise DimensionError(f"residual: expected shape ({self.n_joints_},) from the stream, got {r.shape}")
         return base + (r,)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -439,6 +440,22 @@ def test_stream_scores_equal_batch_scores(fitted, test_rec, name):
     assert np.array_equal(np.array(ps), p)  # the same compiled step: bit for bit
     np.testing.assert_array_equal(np.array(steps), det.predict(test_rec))
     assert not s.fault
+
+
+def test_stream_takes_channels_that_are_views_of_any_layout(fitted, test_rec):
+    """A sample's channels as strided views (columns of a wider, Fortran-ordered log): the same probabilities
+    as the contiguous samples, bit for bit."""
+    det = fitted["MAD-CNN"]
+    a, b = det.stream(), det.stream()
+    wide = np.asfortranarray(np.concatenate([test_rec.tau_J, test_rec.dq, test_rec.q], axis=1))
+    nj = test_rec.n_joints
+    for k in range(300):
+        x = test_rec.sample(k)
+        v = dataclasses.replace(x, tau_J=wide[k, :nj], dq=wide[k, nj:2 * nj])
+        assert not v.tau_J.flags.c_contiguous
+        a.step(x)
+        b.step(v)
+        assert a.last_score() == b.last_score() and not b.fault
 
 
 def test_stream_dropped_sample(fitted, test_rec):
