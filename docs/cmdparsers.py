@@ -7,7 +7,8 @@ from argparse import ArgumentParser
 
 COMMANDS = ["vsadyn.sim.generate", "vsadyn.sim.bench", "identification.fit", "observers.bench", "learned.train",
             "learned.bench", "studies.compare", "studies.evaluate", "studies.robustness", "studies.safety",
-            "studies.learning", "studies.real", "studies.realism", "studies.excitation", "examples.panda"]
+            "studies.learning", "studies.paper", "studies.real", "studies.realism", "studies.identification",
+            "studies.payload", "studies.excitation", "examples.panda"]
 
 
 def parser(module: str) -> ArgumentParser:
