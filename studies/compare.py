@@ -66,6 +66,7 @@ from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.metrics import (
     CF_MODES,
     MAX_FA_PER_HOUR_FREE,
+    PRE_ONSET_MS,
     RELEASE_MS,
     RESET_S,
     SCALES,
@@ -538,11 +539,22 @@ def build_parser() -> ArgumentParser:
     return p
 
 
-def add_evaluation_options(p: ArgumentParser) -> None:
-    """The evaluation's windows on the command line (``--reset-s``, ``--release-ms``), shared by the studies."""
+def add_evaluation_options(p: ArgumentParser, pre_onset: bool = False) -> None:
+    """The evaluation's windows on the command line (``--reset-s``, ``--release-ms``), shared by the studies.
+
+    Parameters
+    ----------
+    p : ArgumentParser
+        The command's parser.
+    pre_onset : bool
+        Also ``--pre-onset-ms`` (the window before the label onset, for streams with no contact signal).
+    """
     p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
     p.add_argument("--release-ms", type=float, default=RELEASE_MS,
                    help="alarms this long after an event's end are release alarms, not false alarms [ms]")
+    if pre_onset:
+        p.add_argument("--pre-onset-ms", type=float, default=PRE_ONSET_MS,
+                       help="the event window opens this long before the label onset (no contact signal) [ms]")
 
 
 def check_common_args(p: ArgumentParser, a: Any) -> None:

@@ -75,9 +75,6 @@ from vsadyn.io import load_doosan_split
 from vsadyn.metrics import (
     CF_MODES,
     MAX_FA_PER_HOUR_STREAM,
-    PRE_ONSET_MS,
-    RELEASE_MS,
-    RESET_S,
     SCALES,
     build_results,
     evaluate_detector,
@@ -86,6 +83,7 @@ from vsadyn.metrics import (
 )
 
 from . import methods as registry
+from .compare import add_evaluation_options
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
@@ -183,11 +181,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: the published 30)")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)} (ablations allowed too)")
     p.add_argument("--cache", default=None, help="folder for a binary cache of the parsed CSV (outside the repository)")
-    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
-    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
-                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
-    p.add_argument("--pre-onset-ms", type=float, default=PRE_ONSET_MS,
-                   help="the event window opens this long before the label onset (no contact signal) [ms]")
+    add_evaluation_options(p, pre_onset=True)
     add_backend_options(p)
     add_progress(p)
     return p

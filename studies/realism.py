@@ -1004,11 +1004,7 @@ def build_parser() -> ArgumentParser:
                    help="where generated datasets are cached, by content hash (OUT/data if not given)")
     p.add_argument("--cache", default=None,
                    help="folder for a binary cache of the parsed Doosan CSV (outside the repository)")
-    p.add_argument("--reset-s", type=float, default=RESET_S, help="how long an alarm holds [s]")
-    p.add_argument("--release-ms", type=float, default=RELEASE_MS,
-                   help="alarms this long after an event's end are release alarms, not false alarms [ms]")
-    p.add_argument("--pre-onset-ms", type=float, default=PRE_ONSET_MS,
-                   help="the event window opens this long before the label onset [ms]")
+    compare.add_evaluation_options(p, pre_onset=True)
     add_backend_options(p)
     add_progress(p)
     return p
