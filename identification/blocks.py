@@ -38,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from vsadyn.errors import ConfigError, DimensionError
-from vsadyn.model import ArmModel
+from vsadyn.model import ArmModel, position_basis
 from vsadyn.payload import Payload, payload_runs
 from vsadyn.recording import Recording
 
@@ -78,6 +78,9 @@ def position_names(nj: int, harmonics: int) -> list[str]:
 def position_columns(q: np.ndarray, harmonics: int = 2) -> np.ndarray:
     """The position block, shape (N, nj, nj (1 + 2 harmonics)): joint j's Fourier columns on row j.
 
+    The columns are `vsadyn.model.position_basis` (the law's one home), laid
+    out block-diagonally so that joint j's coefficients act on joint j only.
+
     Parameters
     ----------
     q : ndarray, shape (N, nj)
@@ -88,16 +91,11 @@ def position_columns(q: np.ndarray, harmonics: int = 2) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     if q.ndim != 2:
         raise DimensionError(f"q: expected shape (N, nj), got {q.shape}")
-    if isinstance(harmonics, bool) or not isinstance(harmonics, (int, np.integer)) or harmonics < 0:
-        raise ConfigError(f"harmonics: expected an integer >= 0, got {harmonics!r}")
-    n, nj = q.shape
-    w = 1 + 2 * int(harmonics)
+    basis = position_basis(q, harmonics)
+    n, nj, w = basis.shape
     out = np.zeros((n, nj, nj * w))
     for j in range(nj):
-        out[:, j, j * w] = 1.0
-        for k in range(1, int(harmonics) + 1):
-            out[:, j, j * w + 2 * k - 1] = np.cos(k * q[:, j])
-            out[:, j, j * w + 2 * k] = np.sin(k * q[:, j])
+        out[:, j, j * w:(j + 1) * w] = basis[:, j]
     return out
 
 

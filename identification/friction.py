@@ -35,7 +35,7 @@ from vsadyn.model import friction_law
 
 from .lsq import check_excitation, ols
 
-__all__ = ["FrictionFit", "fit_friction", "fit_motor_side", "StiffnessFit", "fit_stiffness"]
+__all__ = ["FrictionFit", "StiffnessFit", "fit_friction", "fit_motor_side", "fit_stiffness", "friction_columns"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,30 @@ def _columns(v, extra, vs, v_smooth, stribeck):
     if stribeck:
         cols.append((np.exp(-((v / vs) ** 2)) * th)[:, None])
     return np.hstack(cols)
+
+
+def friction_columns(v: np.ndarray, vs: float, v_smooth: float, stribeck: bool = True,
+                     extra: np.ndarray | None = None) -> np.ndarray:
+    """The linear design of `fit_friction` at a Stribeck velocity ``vs``, shape (N, e + 2 + stribeck).
+
+    ``[extra, tanh(v / v_smooth), v, exp(-(v / vs)^2) tanh(v / v_smooth)]``: the
+    columns of ``extra`` first, then those of ``fc``, ``fv`` and ``fs``.
+
+    Parameters
+    ----------
+    v : ndarray, shape (N,)
+        Velocity [rad/s].
+    vs, v_smooth : float
+        Stribeck and smoothing velocities [rad/s].
+    stribeck : bool
+        With the Stribeck column.
+    extra : ndarray, shape (N, e), optional
+        Further linear columns.
+    """
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    if extra is not None:
+        extra = np.asarray(extra, dtype=np.float64).reshape(v.size, -1)
+    return _columns(v, extra, float(vs), float(v_smooth), bool(stribeck))
 
 
 def fit_friction(

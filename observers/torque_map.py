@@ -5,9 +5,9 @@ joint torque sensor (the Doosan stream of `vsadyn.io`) can still be monitored
 by a model-based residual: the torque map identified on collision-free data
 (`identification.fit_torque_map`) predicts the measured motor torque, and
 
-    r_j = tau_m,j - (a_j tau_dyn,j + b_j + tau_f,j(q'_j))
+    r_j = tau_m,j - (a_j tau_dyn,j + b_j + tau_f,j(q'_j) [+ tau_pos,j(q_j)])
 
-is compared with a threshold:
+(the position term where the map has one, `vsadyn.TorqueMap`) is compared with a threshold:
 
 - `TorqueMapResidual`: the residual, with the residual-source face the hybrid
   detector expects (``residual``, ``reset``, ``step``);
@@ -76,7 +76,8 @@ class TorqueMapResidual:
             raise TypeError(f"torque_map: expected a vsadyn.TorqueMap, got {type(torque_map).__name__}")
         self.map = torque_map
         self.nj = torque_map.n_joints
-        self.signals = (torque_map.torque_signal, torque_map.reference_signal, torque_map.velocity_signal)
+        # torque, reference, velocity and, with a position term, the angle (`vsadyn.TorqueMap.signals`)
+        self.signals = torque_map.signals
         self.reset()
 
     def _check(self, rec: Recording) -> None:
@@ -90,8 +91,8 @@ class TorqueMapResidual:
     def residual(self, rec: Recording) -> np.ndarray:
         """Residual at every sample, shape (N, nj) [units of the torque signal]."""
         self._check(rec)
-        tau, ref, v = (rec.signal(s) for s in self.signals)
-        return tau - self.map.predict(ref, v)
+        tau, ref, v, *angle = (rec.signal(s) for s in self.signals)
+        return tau - self.map.predict(ref, v, *angle)
 
     def reset(self) -> None:
         """Forget the past (the last residual and the fault flag)."""
@@ -103,8 +104,8 @@ class TorqueMapResidual:
         vals = [sample_signal(sample, s) for s in self.signals] if sample.valid else [None]
         r = None
         if all(v is not None and np.shape(v) == (self.nj,) for v in vals):
-            tau, ref, v = (np.asarray(x, dtype=np.float64) for x in vals)
-            r = tau - self.map.predict(ref, v)
+            tau, ref, v, *angle = (np.asarray(x, dtype=np.float64) for x in vals)
+            r = tau - self.map.predict(ref, v, *angle)
             if not np.all(np.isfinite(r)):
                 r = None
         if r is None:

@@ -35,9 +35,10 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -47,7 +48,17 @@ from .fileio import atomic_write_json, read_json
 from .payload import Payload
 from .recording import check_levels
 
-__all__ = ["friction_law", "Friction", "JointTerms", "ArmModel", "TorqueMap", "MODEL_FORMAT", "TORQUE_MAP_FORMAT"]
+__all__ = [
+    "MODEL_FORMAT",
+    "TORQUE_MAP_FORMAT",
+    "ArmModel",
+    "Friction",
+    "JointTerms",
+    "TorqueMap",
+    "friction_law",
+    "position_basis",
+    "position_torque",
+]
 
 MODEL_FORMAT = "vsadyn.ArmModel"
 TORQUE_MAP_FORMAT = "vsadyn.TorqueMap"
@@ -174,6 +185,54 @@ class Friction:
         return Friction(**d)
 
 
+def position_basis(q: np.ndarray, harmonics: int = 2) -> np.ndarray:
+    """The position-dependent torque's Fourier basis per joint, shape (..., nj, 1 + 2 harmonics).
+
+    ``[1, cos q_j, sin q_j, ..., cos(n q_j), sin(n q_j)]`` on row ``j`` (``n`` =
+    ``harmonics``): the one home of the law ``tau_pos,j(q_j) = c_j0 + sum_k
+    (a_jk cos(k q_j) + b_jk sin(k q_j))`` (`position_torque`, `JointTerms`,
+    `TorqueMap` and the ``"position"`` regressor block of `identification.blocks`).
+
+    Parameters
+    ----------
+    q : ndarray, shape (..., nj)
+        Link angle [rad].
+    harmonics : int
+        Highest harmonic (>= 0; 0 is a constant torque per joint).
+    """
+    if isinstance(harmonics, bool) or not isinstance(harmonics, (int, np.integer)) or harmonics < 0:
+        raise ConfigError(f"harmonics: expected an integer >= 0, got {harmonics!r}")
+    q = np.asarray(q, dtype=np.float64)
+    out = np.empty(q.shape + (1 + 2 * int(harmonics),))
+    out[..., 0] = 1.0
+    for k in range(1, int(harmonics) + 1):
+        out[..., 2 * k - 1] = np.cos(k * q)
+        out[..., 2 * k] = np.sin(k * q)
+    return out
+
+
+def position_torque(coefficients: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``tau_pos(q)`` [N m], shape of ``q`` (..., nj), from ``[c0, a1, b1, a2, b2, ...]`` per joint.
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (nj, 1 + 2 n_harm)
+        Per joint, the coefficients of `position_basis` [N m].
+    q : ndarray, shape (..., nj)
+        Link angle [rad].
+    """
+    c = np.asarray(coefficients, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] % 2 != 1 or q.ndim < 1 or q.shape[-1] != c.shape[0]:
+        raise DimensionError(f"coefficients, q: expected shapes (nj, 1 + 2 n_harm) and (..., nj), got {c.shape} "
+                             f"and {q.shape}")
+    basis = position_basis(q, (c.shape[1] - 1) // 2)
+    out = c[:, 0] * basis[..., 0]
+    for i in range(1, c.shape[1]):
+        out = out + c[:, i] * basis[..., i]
+    return out
+
+
 def _opt_array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray | None:
     if v is None:
         return None
@@ -260,16 +319,11 @@ class JointTerms:
         return self.cubic is not None or self.hysteresis is not None or self.lost_motion is not None
 
     def position_torque(self, q: np.ndarray) -> np.ndarray:
-        """``tau_pos(q)`` [N m], shape of ``q`` (..., nj); zeros without a position term."""
+        """``tau_pos(q)`` [N m], shape of ``q`` (..., nj); zeros without a position term (`position_torque`)."""
         q = np.asarray(q, dtype=np.float64)
-        out = np.zeros(q.shape)
         if self.position is None:
-            return out
-        c = self.position
-        out = out + c[:, 0]
-        for k in range(1, (c.shape[1] - 1) // 2 + 1):
-            out = out + c[:, 2 * k - 1] * np.cos(k * q) + c[:, 2 * k] * np.sin(k * q)
-        return out
+            return np.zeros(q.shape)
+        return position_torque(self.position, q)
 
     def spring_extra(self, d: np.ndarray, K: np.ndarray, level: np.ndarray | None = None,
                      dd: np.ndarray | None = None) -> np.ndarray:
@@ -698,12 +752,16 @@ class TorqueMap:
     For a robot without a dynamic model of its own in this library (only the
     torque its controller logs, e.g. a commercial arm's ``tau_dyn``)::
 
-        tau_hat_j = gain_j * ref_j + offset_j + tau_f,j(v_j)
+        tau_hat_j = gain_j * ref_j + offset_j + tau_f,j(v_j) [+ tau_pos,j(q_j)]
 
     with ``ref`` the logged model torque (signal ``reference_signal``), ``v`` the
-    velocity (``velocity_signal``) and ``tau_f`` the `friction_law`. The map is
-    instantaneous, hence causal. `identification.fit_torque_map` fits it;
-    `observers.TorqueMapResidual` turns it into a residual.
+    velocity (``velocity_signal``), ``tau_f`` the `friction_law` and, where the
+    map has one (``position`` not None), a position-dependent torque in the
+    joint's own angle ``q`` (signal ``position_signal``), the Fourier series of
+    `position_basis` (a cable's pull, a gravity the controller's model gets
+    wrong). The map reads sample k only, hence is causal.
+    `identification.fit_torque_map` fits it; `observers.TorqueMapResidual`
+    turns it into a residual.
 
     Parameters
     ----------
@@ -714,6 +772,11 @@ class TorqueMap:
         Names of the signals (`Recording.signal`) the map reads.
     info : dict
         Provenance (fit statistics).
+    position : ndarray, shape (nj, 1 + 2 n_harm), optional
+        ``[c0, a1, b1, a2, b2, ...]`` per joint [units of the torque signal];
+        None (the default): no position term, the map reads no angle.
+    position_signal : str
+        The angle the position term reads [rad] (``"q"``).
     """
 
     gain: np.ndarray
@@ -723,6 +786,8 @@ class TorqueMap:
     reference_signal: str = "tau_dyn"
     velocity_signal: str = "dq"
     info: dict = field(default_factory=dict, compare=False)
+    position: np.ndarray | None = None
+    position_signal: str = "q"
 
     def __post_init__(self) -> None:
         if not isinstance(self.friction, Friction):
@@ -730,32 +795,63 @@ class TorqueMap:
         n = self.friction.n_joints
         object.__setattr__(self, "gain", _vec("gain", self.gain, n))
         object.__setattr__(self, "offset", _vec("offset", self.offset, n))
+        if self.position is not None:
+            pos = np.asarray(self.position, dtype=np.float64)
+            if pos.ndim != 2 or pos.shape[0] != n or pos.shape[1] % 2 != 1:
+                raise DimensionError(f"position: expected shape ({n}, 1 + 2 n_harm), got {pos.shape}")
+            object.__setattr__(self, "position", _opt_array("position", pos, pos.shape))
 
     @property
     def n_joints(self) -> int:
         return self.friction.n_joints
 
-    def predict(self, reference: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """Predicted torque, shape (..., nj), from the reference torque and velocity (shape (..., nj))."""
+    @property
+    def signals(self) -> tuple[str, ...]:
+        """The signals the map reads: torque, reference, velocity and, with a position term, the angle."""
+        base = (self.torque_signal, self.reference_signal, self.velocity_signal)
+        return base if self.position is None else base + (self.position_signal,)
+
+    def predict(self, reference: np.ndarray, velocity: np.ndarray, angle: np.ndarray | None = None) -> np.ndarray:
+        """Predicted torque, shape (..., nj), from the reference torque and velocity (shape (..., nj)).
+
+        Parameters
+        ----------
+        reference, velocity : ndarray, shape (..., nj)
+            The reference torque and the velocity [rad/s].
+        angle : ndarray, shape (..., nj), optional
+            The angle [rad] the position term reads (required with one, ignored without).
+        """
         ref = np.asarray(reference, dtype=np.float64)
         v = np.asarray(velocity, dtype=np.float64)
-        return self.gain * ref + self.offset + self.friction.torque(v)
+        out = self.gain * ref + self.offset + self.friction.torque(v)
+        if self.position is None:
+            return out
+        if angle is None:
+            raise ConfigError(f"TorqueMap.predict: the map's position term needs the angle "
+                              f"({self.position_signal!r}), got None")
+        return out + position_torque(self.position, angle)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"format": TORQUE_MAP_FORMAT, "version": 1, "gain": self.gain.tolist(), "offset": self.offset.tolist(),
-                "friction": self.friction.to_dict(), "torque_signal": self.torque_signal,
-                "reference_signal": self.reference_signal, "velocity_signal": self.velocity_signal,
-                "info": self.info}
+        d = {"format": TORQUE_MAP_FORMAT, "version": 1, "gain": self.gain.tolist(), "offset": self.offset.tolist(),
+             "friction": self.friction.to_dict(), "torque_signal": self.torque_signal,
+             "reference_signal": self.reference_signal, "velocity_signal": self.velocity_signal,
+             "info": self.info}
+        if self.position is not None:  # version 2: the position term (a map without one stays version 1)
+            d.update(version=2, position=self.position.tolist(), position_signal=self.position_signal)
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TorqueMap":
-        if not isinstance(d, Mapping) or d.get("format") != TORQUE_MAP_FORMAT or d.get("version") != 1:
-            raise DataFileError(f"expected a {TORQUE_MAP_FORMAT} version 1 description")
+        if not isinstance(d, Mapping) or d.get("format") != TORQUE_MAP_FORMAT or d.get("version") not in (1, 2):
+            raise DataFileError(f"expected a {TORQUE_MAP_FORMAT} version 1 or 2 description")
         try:
             n = len(d["gain"])
+            extra = {}
+            if d["version"] == 2:
+                extra = {"position": d["position"], "position_signal": d["position_signal"]}
             return cls(gain=d["gain"], offset=d["offset"], friction=Friction.from_dict(d["friction"], n),
                        torque_signal=d["torque_signal"], reference_signal=d["reference_signal"],
-                       velocity_signal=d["velocity_signal"], info=dict(d.get("info", {})))
+                       velocity_signal=d["velocity_signal"], info=dict(d.get("info", {})), **extra)
         except (KeyError, TypeError, ValueError) as exc:
             raise DataFileError(f"torque map description is invalid: {exc}") from exc
 
