@@ -109,7 +109,9 @@ Modules
 - `vsadyn.metrics.tradeoff`: trade-off curves;
 - `vsadyn.metrics.stats`: bootstrap intervals and paired differences over seeds or events;
 - `vsadyn.metrics.results`: ``results.json``, its schema, validation and statistics;
-- `vsadyn.metrics.detector`: `evaluate_detector`, the common case in one call.
+- `vsadyn.metrics.detector`: `evaluate_detector`, the common case in one call;
+- `vsadyn.metrics.hindsight`: the hindsight bound per event (an acausal, smoothed residual against its
+  free-motion quantile), a floor for the delays where the label's onset is not the contact's.
 
 Everything is vectorised over runs, not samples: one evaluation of a 4.5
 M-sample test set takes milliseconds once the raw decision's runs are known.
@@ -173,6 +175,15 @@ from .grid import (
     trace,
     winners,
 )
+from .hindsight import (
+    BOUND_QUANTILE,
+    BOUND_SMOOTH,
+    BOUND_WITHIN_MS,
+    centred_mean,
+    dd_against_bound,
+    hindsight_bound,
+    hindsight_threshold,
+)
 from .results import (
     KINDS,
     SCHEMA,
@@ -218,6 +229,9 @@ __all__ = [
     # intervals
     "LEVEL", "N_BOOT", "bootstrap_mean_ci", "bootstrap_columns_ci", "bootstrap_events_ci", "paired_difference",
     "paired_events_difference",
+    # the hindsight bound
+    "BOUND_QUANTILE", "BOUND_SMOOTH", "BOUND_WITHIN_MS", "centred_mean", "hindsight_threshold", "hindsight_bound",
+    "dd_against_bound",
     # the results file
     "SCHEMA", "KINDS", "STAT_FIELDS", "results_statistics", "jsonable", "build_results", "validate_results",
     "write_results", "load_results", "index_rows",
