@@ -40,6 +40,23 @@ drives are off (`vsadyn.io.drives_off`: 23.0 s of the training part, 10.7 s
 of the evaluation part): those samples are left out of every tuning set and
 no alarm is counted there.
 
+Opt-in identification blocks of the map (``--blocks position``, off by
+default so that every number of a plain run stays as it was): a Fourier series
+in each joint's own angle up to ``--harmonics`` (`identification.fit_torque_map`;
+the other blocks are laws of a series spring, which this robot does not have).
+``results.md`` gives the map's RMSE per joint on the collision-free stretches of
+the training part and, held out, of the evaluation part, with and without the
+blocks.
+
+The hindsight bound (`vsadyn.metrics.hindsight`, **acausal, a bound and not a
+detector**): the ``Res`` residual smoothed by a centred moving average of
+``--bound-smooth`` samples; its threshold per joint is the 99.99 % quantile of
+its magnitude on the training part's collision-free stretches; an event's bound
+is the first sample of its window where any joint exceeds it. Each detector's
+DD at its operating point is set beside it: the median of ``DD - bound`` over
+its detected events, the share of them within 20 ms of the bound, and the
+events that never exceed it (``results.json``: ``hindsight``).
+
 The evaluation is the robot's (`vsadyn.metrics`): alarms that hold 1 s, event
 windows that open 50 ms before the label's onset (this robot logs no contact
 signal), release alarms within 300 ms after an event, false alarms per hour of
@@ -50,7 +67,7 @@ point is the shortest filter with at most 10 false alarms per hour.
 
 Run
 ---
-``python -m studies.real --data PATH --out DIR [--seed N] [--epochs E] [--methods ...]``
+``python -m studies.real --data PATH --out DIR [--seed N] [--epochs E] [--methods ...] [--blocks position]``
 where ``PATH`` is the dataset folder (or the ``.csv.gz`` file). Writes
 ``results.json`` (schema of `studies.compare`, level ``"real"``), ``results.md``
 and figures.
@@ -66,26 +83,33 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from identification import fit_torque_map
-from observers import with_reference_acceleration
+from identification.torque_map import TORQUE_MAP_BLOCKS
+from observers import TorqueMapResidual, with_reference_acceleration
 from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.io import load_doosan_split
 from vsadyn.metrics import (
+    BOUND_QUANTILE,
+    BOUND_SMOOTH,
+    BOUND_WITHIN_MS,
     CF_MODES,
     MAX_FA_PER_HOUR_STREAM,
     SCALES,
     build_results,
+    dd_against_bound,
     evaluate_detector,
+    hindsight_bound,
+    hindsight_threshold,
     operating_points,
     write_results,
 )
 
 from . import methods as registry
-from .compare import add_evaluation_options
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .compare import add_evaluation_options
 
 __all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
 
@@ -99,12 +123,49 @@ FREE_MARGIN_S, FREE_MIN_S = 0.5, 2.0
 ADAPTIVE = {"adapt": ("offset", "coulomb", "viscous"), "threshold": "constant"}
 
 
-def fit_map(train: Recording) -> TorqueMap:
-    """The torque map identified on the collision-free stretches of the training part."""
-    free = collision_free_segments(train, margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
+def _free(rec: Recording, what: str) -> list[Recording]:
+    free = collision_free_segments(rec, margin_s=FREE_MARGIN_S, min_s=FREE_MIN_S)
     if not free:
-        raise ConfigError("the training part has no collision-free stretch to identify the torque map on")
-    return fit_torque_map(free)
+        raise ConfigError(f"the {what} part has no collision-free stretch")
+    return free
+
+
+def fit_map(train: Recording, blocks: Sequence[str] = (), harmonics: int = 2) -> TorqueMap:
+    """The torque map identified on the collision-free stretches of the training part (with the opt-in
+    ``blocks`` of `identification.fit_torque_map`; none: the plain map)."""
+    free = _free(train, "training")
+    return fit_torque_map(free, blocks=tuple(blocks) or None, harmonics=harmonics) if blocks else fit_torque_map(free)
+
+
+def map_rmse(torque_map: TorqueMap, train: Recording, evalr: Recording) -> dict[str, list[float]]:
+    """The map's RMSE per joint [units of tau_cmd] on the collision-free stretches of the training part (where it
+    was fitted) and of the evaluation part (held out)."""
+    res = TorqueMapResidual(torque_map)
+    out = {}
+    for key, rec, what in (("train", train, "training"), ("held_out", evalr, "evaluation")):
+        r = np.concatenate([res.residual(f) for f in _free(rec, what)])
+        out[key] = np.sqrt(np.mean(r**2, axis=0)).tolist()
+    return out
+
+
+def hindsight(torque_map: TorqueMap, train: Recording, evalr: Recording, pre_onset_ms: float,
+              smooth: int = BOUND_SMOOTH, quantile: float = BOUND_QUANTILE) -> dict[str, Any]:
+    """The hindsight bound of every evaluation event on the ``Res`` residual of ``torque_map`` (acausal; see
+    `vsadyn.metrics.hindsight`): the threshold from the training part's collision-free stretches, the bounds
+    [ms from the label onset, None: never exceeded]."""
+    res = TorqueMapResidual(torque_map)
+    thr = hindsight_threshold([res.residual(f) for f in _free(train, "training")], smooth, quantile)
+    r = res.residual(evalr)
+    valid = np.ones(evalr.n_samples, bool) if evalr.valid is None else np.asarray(evalr.valid, dtype=bool)
+    r = np.where(valid[:, None] & np.isfinite(r), r, 0.0)  # left-out samples (drives off) count as zero residual
+    bound = hindsight_bound(r, evalr.label, evalr.fs, thr, smooth, pre_onset_ms=pre_onset_ms, valid=valid)
+    return {"acausal": True, "residual": "Res (tau_cmd minus the torque map's prediction), per joint",
+            "smoothing": f"centred moving average of {smooth} samples ({smooth * 1000.0 / evalr.fs:g} ms)",
+            "smooth_samples": int(smooth), "quantile": float(quantile), "threshold": thr.tolist(),
+            "free_motion": "collision-free stretches of the training part", "within_ms": BOUND_WITHIN_MS,
+            "bound_ms": [None if not np.isfinite(b) else float(b) for b in bound],
+            "events": int(bound.size), "no_bound": int(np.count_nonzero(~np.isfinite(bound))),
+            "bound_median_ms": float(np.nanmedian(bound)) if np.isfinite(bound).any() else None}
 
 
 #: the learned estimator of FM-Net and PI-Hybrid on this robot: it reads the controller's model torque too
@@ -181,6 +242,11 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default: the published 30)")
     p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)} (ablations allowed too)")
     p.add_argument("--cache", default=None, help="folder for a binary cache of the parsed CSV (outside the repository)")
+    p.add_argument("--blocks", nargs="+", default=[], choices=TORQUE_MAP_BLOCKS,
+                   help="opt-in identification blocks of the torque map (default: none, the plain map)")
+    p.add_argument("--harmonics", type=int, default=2, help="highest harmonic of the position block")
+    p.add_argument("--bound-smooth", type=int, default=BOUND_SMOOTH,
+                   help="samples of the hindsight bound's centred (acausal) moving average, odd")
     add_evaluation_options(p, pre_onset=True)
     add_backend_options(p)
     add_progress(p)
@@ -200,13 +266,18 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         p.error(f"--epochs: expected a positive integer, got {a.epochs}")
     if not (a.reset_s > 0 and a.release_ms >= 0 and a.pre_onset_ms >= 0):
         p.error("--reset-s, --release-ms, --pre-onset-ms: expected a positive reset and tolerances >= 0")
+    if a.harmonics < 0:
+        p.error(f"--harmonics: expected an integer >= 0, got {a.harmonics}")
+    if a.bound_smooth < 1 or a.bound_smooth % 2 != 1:
+        p.error(f"--bound-smooth: expected an odd number of samples >= 1, got {a.bound_smooth}")
     windows = {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": a.pre_onset_ms}
     check_backend_args(p, a)
     t_start = time.perf_counter()
     split, train, evalr = _split(a.data, a.cache)  # a missing or damaged file fails before anything is written
     methods = list(a.methods or METHODS)
     # the residual detectors and the hybrid share one map, identified on the training part only
-    torque_map = fit_map(train) if _needs_map(methods) else None
+    blocks = tuple(b for b in TORQUE_MAP_BLOCKS if b in a.blocks)
+    torque_map = fit_map(train, blocks, a.harmonics) if _needs_map(methods) else None
     rows: list[dict] = []
     info: dict[str, dict] = {}
     evals = {}
@@ -246,6 +317,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "seed": a.seed,
         "epochs": a.epochs if a.epochs is not None else 30,
         "cf_ms_sweep": list(SWEEP_MS),
+        "torque_map_blocks": list(blocks),
+        "torque_map_harmonics": a.harmonics if blocks else None,
         "library_version": __version__,
         "wall_s": round(wall, 1),
         "fp_definition": "the paper's FPn: rising edges of the filtered decision starting outside every event",
@@ -254,21 +327,89 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                        "operating_point": "shortest causal filter with at most 10 false alarms per hour of motion"},
     }
     extra = {}
-    if torque_map is not None:
-        extra["torque_map"] = torque_map.info["joints"]
     ops = operating_points(rows, methods=methods, max_fp=MAX_FA_PER_HOUR_STREAM, fp_key=fa_key,
                            level="real", cf_max_ms=SWEEP_MS[-1])
+    notes: list[str] = []
+    if torque_map is not None:
+        extra["torque_map"] = torque_map.info["joints"]
+        plain = torque_map if not blocks else fit_map(train)
+        rmse = {"plain": map_rmse(plain, train, evalr)}
+        if blocks:
+            rmse["blocks"] = map_rmse(torque_map, train, evalr)
+            extra["torque_map_blocks"] = torque_map.info.get("blocks", {})
+        extra["map_rmse"] = rmse
+        hb = hindsight(torque_map, train, evalr, a.pre_onset_ms, a.bound_smooth)
+        hb["methods"] = _against_bound(ops, evals, hb["bound_ms"])
+        extra["hindsight"] = hb
+        notes = [_rmse_markdown(rmse, blocks), _hindsight_markdown(hb)]
     extra["tradeoff"] = {"fa_key": fa_key, "budget": MAX_FA_PER_HOUR_STREAM, "scales": list(SCALES),
                          "curves": curves, "points": points}
     results = build_results(config, info, rows, operating_points=ops, **extra)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     write_results(out / "results.json", results)
-    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF, figure="figures/tradeoff.png")
+    report.write_markdown(out / "results.md", results, main_cf=MAIN_CF, figure="figures/tradeoff.png", notes=notes)
     _figures(out / "figures", evalr, rows, evals, scores, thresholds, curves, points, info)
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}; wall time {wall:.0f} s")
     return results
+
+
+def _against_bound(ops: Sequence[Mapping[str, Any]], evals: Mapping[str, Any],
+                   bound_ms: Sequence[float | None]) -> dict[str, dict[str, Any]]:
+    """Each method's delays at its operating point beside the hindsight bounds (`vsadyn.metrics.dd_against_bound`);
+    a method whose operating point is not reached has none."""
+    b = np.array([np.nan if x is None else x for x in bound_ms], dtype=np.float64)
+    out = {}
+    for op in ops:
+        name = op["method"]
+        if not op["reached"]:
+            out[name] = {"reached": False}
+            continue
+        ev = evals[name][("real", float(op["cf_ms"]), "causal")]
+        out[name] = {"reached": True, "cf_ms": float(op["cf_ms"]), "DFn": int(ev.DFn),
+                     **dd_against_bound(ev.dd_all_ms, b, BOUND_WITHIN_MS)}
+    return out
+
+
+def _rmse_markdown(rmse: Mapping[str, Mapping[str, Sequence[float]]], blocks: Sequence[str]) -> str:
+    """The map's RMSE per joint, with and without the blocks, as a Markdown section."""
+    cols = [("plain", "no blocks")] + ([("blocks", "blocks: " + ", ".join(blocks))] if "blocks" in rmse else [])
+    head = "| Joint | " + " | ".join(f"{lab}, train | {lab}, held out" for _, lab in cols) + " |"
+    lines = ["## The torque map's RMSE per joint", "",
+             ("RMSE of `tau_cmd` minus the map's prediction (units of `tau_cmd`) on the collision-free stretches "
+              "of the training part (where the map is fitted) and of the evaluation part (held out)."), "", head,
+             "|---|" + "---|" * (2 * len(cols))]
+    nj = len(rmse["plain"]["train"])
+    for j in range(nj):
+        cells = [f"{rmse[k]['train'][j]:.4g} | {rmse[k]['held_out'][j]:.4g}" for k, _ in cols]
+        lines.append(f"| {j + 1} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _hindsight_markdown(hb: Mapping[str, Any]) -> str:
+    """The hindsight bound and each detector's DD beside it, as a Markdown section."""
+    def fmt(v: float | None) -> str:
+        return "-" if v is None else f"{v:.0f}"
+
+    lines = ["## Hindsight bound (acausal: a bound, not a detector)", "",
+             (f"Per event, the first sample of its window where the `Res` residual, smoothed by a "
+              f"{hb['smoothing']} (acausal), exceeds on any joint its {100 * hb['quantile']:g} % quantile on the "
+              f"{hb['free_motion']}, in ms from the label onset. {hb['no_bound']} of {hb['events']} events never "
+              f"exceed it; the median bound of the others is {fmt(hb['bound_median_ms'])} ms. Each detector at its "
+              f"operating point: the median of DD minus the bound over its detected events that have one, and the "
+              f"share of them detected within {hb['within_ms']:g} ms of it."), "",
+             ("| Method | CF (ms) | DFn | detected with a bound | median DD - bound (ms) | within 20 ms of the bound "
+              "| earlier than the bound | detected without a bound |"), "|---|---|---|---|---|---|---|---|"]
+    for name, m in hb["methods"].items():
+        if not m["reached"]:
+            lines.append(f"| {name} | not reached | - | - | - | - | - | - |")
+            continue
+        share = "-" if m["share_within"] is None else f"{100 * m['share_within']:.0f} %"
+        lines.append(f"| {name} | {m['cf_ms']:g} | {m['DFn']}/{m['events']} | {m['detected_with_bound']} | "
+                     f"{fmt(m['median_dd_minus_bound_ms'])} | {share} | {m['before_bound']} | "
+                     f"{m['detected_no_bound']} |")
+    return "\n".join(lines)
 
 
 def _figures(fig: Path, evalr: Recording, rows: Sequence[Mapping[str, Any]], evals: Mapping[str, Any],

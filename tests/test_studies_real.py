@@ -40,3 +40,39 @@ def test_real_study_runs_on_the_recording(tmp_path):
     two = real.run(["--data", str(_real_path()), "--out", str(tmp_path / "two"), "--methods", "Res-dyn", "MAD-CNN",
                     "Adaptive", "PI-Hybrid", "--epochs", "1", "--no-progress", "--workers", "2"])
     assert two["rows"] == res["rows"]
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(_real_path() is None, reason="the real Doosan recording (shared/datasets/doosan-6dof) is not present")
+def test_real_study_with_the_position_block_and_the_hindsight_bound(tmp_path):
+    res = real.run(["--data", str(_real_path()), "--out", str(tmp_path), "--methods", "Res-const", "Never",
+                    "--blocks", "position", "--no-progress"])
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    validate_results(on_disk)
+    assert on_disk["config"]["torque_map_blocks"] == ["position"] and on_disk["config"]["torque_map_harmonics"] == 2
+    assert [r["joint"] for r in on_disk["torque_map_blocks"]["position"]] == [1, 2, 3, 4, 5, 6]
+    rmse = on_disk["map_rmse"]
+    assert set(rmse) == {"plain", "blocks"} and all(len(rmse[k]["held_out"]) == 6 for k in rmse)
+    # the block's columns can only lower the fitted part's least-squares residual
+    assert all(b <= p + 1e-12 for b, p in zip(rmse["blocks"]["train"], rmse["plain"]["train"]))
+    hb = on_disk["hindsight"]
+    assert hb["acausal"] and len(hb["bound_ms"]) == 217 and hb["no_bound"] == sum(b is None for b in hb["bound_ms"])
+    m = hb["methods"]["Res-const"]
+    op = next(o for o in res["operating_points"] if o["method"] == "Res-const")
+    assert m["cf_ms"] == op["cf_ms"] and m["DFn"] == op["DFn"]
+    assert m["detected_with_bound"] + m["detected_no_bound"] == 217 - op["DFn"]
+    assert hb["methods"]["Never"]["detected_with_bound"] == 0
+    md = (tmp_path / "results.md").read_text()
+    assert "## Hindsight bound (acausal" in md and "blocks: position, held out" in md
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--blocks", "spring"], "invalid choice: 'spring'"),
+    (["--bound-smooth", "4"], "--bound-smooth: expected an odd number"),
+    (["--harmonics", "-1"], "--harmonics: expected an integer >= 0"),
+])
+def test_real_study_bad_options(tmp_path, capsys, args, match):
+    code = real.main(["--data", str(tmp_path / "none"), "--out", str(tmp_path / "out"), *args])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: ") and match in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
