@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from identification import fit_torque_map
-from observers import TorqueMapResidual, TorqueMapResidualDetector
+from observers import AdaptiveResidualDetector, TorqueMapResidual, TorqueMapResidualDetector
 from vsadyn import CHECKS, ConfigError, DataFileError, DimensionError, Recording, SignalError, TorqueMap, check_detector
 from vsadyn.checks import SKIPPED_NO_SAVE
 from vsadyn.detector_io import from_jsonable, to_jsonable
@@ -64,13 +64,25 @@ def plain_stream():
     return rigid_stream(seed=2)
 
 
+@pytest.fixture(scope="module")
+def planted_map(planted):
+    """The map with the position block, fitted once on the stream with the planted term."""
+    return fit_torque_map(planted, blocks=["position"])
+
+
+@pytest.fixture(scope="module")
+def plain_maps(plain_stream):
+    """The plain map and the map with the position block on the stream without a position term."""
+    return fit_torque_map(plain_stream), fit_torque_map(plain_stream, blocks=["position"])
+
+
 def _std(m: TorqueMap, j: int, key: str) -> float:
     e = m.info["joints"][j]
     return abs(e[key]) * e[f"rel_std_{key}"] / 100.0
 
 
-def test_position_block_recovers_a_planted_term(planted):
-    m = fit_torque_map(planted, blocks=["position"])
+def test_position_block_recovers_a_planted_term(planted, planted_map):
+    m = planted_map
     fitted = np.array([[m.info["joints"][j].get(f"pos{j + 1}_{c}", 0.0) for c in ("c0", "cos1", "sin1", "cos2", "sin2")]
                        for j in range(3)])
     np.testing.assert_array_equal(fitted, m.position)
@@ -90,9 +102,8 @@ def test_position_block_recovers_a_planted_term(planted):
     assert np.sqrt(np.mean(r0[:, 0] ** 2)) > 5 * NOISE
 
 
-def test_position_block_leaves_a_map_without_the_effect_alone(plain_stream):
-    m0 = fit_torque_map(plain_stream)
-    m = fit_torque_map(plain_stream, blocks=["position"])
+def test_position_block_leaves_a_map_without_the_effect_alone(plain_maps):
+    m0, m = plain_maps
     for j in range(3):
         for key in ("a", "b", "fc", "fv"):
             lim = 3.0 * max(_std(m0, j, key), _std(m, j, key))
@@ -102,8 +113,8 @@ def test_position_block_leaves_a_map_without_the_effect_alone(plain_stream):
             assert abs(m.info["joints"][j][name]) < 4.0 * _std(m, j, name) + 1e-12, name
 
 
-def test_without_blocks_the_map_is_the_plain_one_number_for_number(plain_stream):
-    m0 = fit_torque_map(plain_stream)
+def test_without_blocks_the_map_is_the_plain_one_number_for_number(plain_stream, plain_maps):
+    m0 = plain_maps[0]
     for blocks in (None, [], ()):
         m = fit_torque_map(plain_stream, blocks=blocks)
         assert m.to_dict() == m0.to_dict() and m.position is None
@@ -135,8 +146,8 @@ def test_a_model_torque_that_spans_a_column_drops_it(doosan_like):
         assert f"pos{rep['joint']}_sin1" in rep["dropped"] and f"pos{rep['joint']}_cos1" in rep["fitted"]
 
 
-def test_round_trip_and_the_detector_reads_the_angle(planted):
-    m = fit_torque_map(planted, blocks=["position"])
+def test_round_trip_and_the_detector_reads_the_angle(planted, planted_map):
+    m = planted_map
     back = TorqueMap.from_dict(m.to_dict())
     assert back.to_dict() == m.to_dict() and back.to_dict()["version"] == 2 and back.signals[-1] == "q"
     ref, v, q = planted.signal("tau_dyn"), planted.dq, planted.q
@@ -151,10 +162,13 @@ def test_round_trip_and_the_detector_reads_the_angle(planted):
     assert np.all(np.isfinite(det.score(no_q)))
 
 
-def test_the_detector_with_a_position_term_conforms(planted):
-    m = fit_torque_map(planted, blocks=["position"])
+@pytest.mark.parametrize("build", [
+    lambda m: TorqueMapResidualDetector(m, threshold="constant"),
+    lambda m: AdaptiveResidualDetector(m, adapt=("offset", "coulomb", "viscous"), threshold="constant"),
+], ids=["Res-const", "Adaptive"])
+def test_the_detectors_with_a_position_term_conform(planted, planted_map, build):
     test = rigid_stream(n=3000, seed=5, position=PLANTED, events=((1200, 1250), (2300, 2330)))
-    det = TorqueMapResidualDetector(m, threshold="constant")
+    det = build(planted_map)
     report = check_detector(det, [planted], [test])
     expected = {c: "passed" for c in CHECKS}
     if not hasattr(det, "save"):
@@ -175,8 +189,8 @@ def test_bad_options(plain_stream, kw, exc, match):
         fit_torque_map(plain_stream, **kw)
 
 
-def test_bad_maps_and_calls(planted):
-    m = fit_torque_map(planted, blocks=["position"])
+def test_bad_maps_and_calls(planted, planted_map):
+    m = planted_map
     with pytest.raises(ConfigError, match="position term needs the angle"):
         m.predict(planted.signal("tau_dyn"), planted.dq)
     with pytest.raises(DimensionError, match=r"position: expected shape \(3, 1 \+ 2 n_harm\)"):
