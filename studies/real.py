@@ -317,8 +317,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "seed": a.seed,
         "epochs": a.epochs if a.epochs is not None else 30,
         "cf_ms_sweep": list(SWEEP_MS),
+        "torque_map_terms": "tau_cmd ~ a tau_dyn + b + friction(q')" + (
+            f" + position term (Fourier series in q_j up to harmonic {a.harmonics})" if blocks else ""),
         "torque_map_blocks": list(blocks),
-        "torque_map_harmonics": a.harmonics if blocks else None,
         "library_version": __version__,
         "wall_s": round(wall, 1),
         "fp_definition": "the paper's FPn: rising edges of the filtered decision starting outside every event",
@@ -326,6 +327,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                        "window": f"{a.pre_onset_ms:g} ms before the label onset (no contact signal on this robot)",
                        "operating_point": "shortest causal filter with at most 10 false alarms per hour of motion"},
     }
+    if blocks:
+        config["torque_map_harmonics"] = a.harmonics
     extra = {}
     ops = operating_points(rows, methods=methods, max_fp=MAX_FA_PER_HOUR_STREAM, fp_key=fa_key,
                            level="real", cf_max_ms=SWEEP_MS[-1])
@@ -341,7 +344,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         hb = hindsight(torque_map, train, evalr, a.pre_onset_ms, a.bound_smooth)
         hb["methods"] = _against_bound(ops, evals, hb["bound_ms"])
         extra["hindsight"] = hb
-        notes = [_rmse_markdown(rmse, blocks), _hindsight_markdown(hb)]
+        notes = [_rmse_markdown(rmse, blocks, extra.get("torque_map_blocks", {})), _hindsight_markdown(hb)]
     extra["tradeoff"] = {"fa_key": fa_key, "budget": MAX_FA_PER_HOUR_STREAM, "scales": list(SCALES),
                          "curves": curves, "points": points}
     results = build_results(config, info, rows, operating_points=ops, **extra)
@@ -372,8 +375,9 @@ def _against_bound(ops: Sequence[Mapping[str, Any]], evals: Mapping[str, Any],
     return out
 
 
-def _rmse_markdown(rmse: Mapping[str, Mapping[str, Sequence[float]]], blocks: Sequence[str]) -> str:
-    """The map's RMSE per joint, with and without the blocks, as a Markdown section."""
+def _rmse_markdown(rmse: Mapping[str, Mapping[str, Sequence[float]]], blocks: Sequence[str],
+                   reports: Mapping[str, Sequence[Mapping[str, Any]]] | None = None) -> str:
+    """The map's RMSE per joint, with and without the blocks, and each block's excitation check, as Markdown."""
     cols = [("plain", "no blocks")] + ([("blocks", "blocks: " + ", ".join(blocks))] if "blocks" in rmse else [])
     head = "| Joint | " + " | ".join(f"{lab}, train | {lab}, held out" for _, lab in cols) + " |"
     lines = ["## The torque map's RMSE per joint", "",
@@ -384,6 +388,14 @@ def _rmse_markdown(rmse: Mapping[str, Mapping[str, Sequence[float]]], blocks: Se
     for j in range(nj):
         cells = [f"{rmse[k]['train'][j]:.4g} | {rmse[k]['held_out'][j]:.4g}" for k, _ in cols]
         lines.append(f"| {j + 1} | " + " | ".join(cells) + " |")
+    for block, per_joint in (reports or {}).items():
+        lines += ["", (f"The {block} block's excitation check (`identification.blocks.excitation_report`): a column "
+                       "whose share of variance the other columns leave is below the limit is reported and not "
+                       "fitted."), "", "| Joint | fitted | not fitted (share) | condition |", "|---|---|---|---|"]
+        for rep in per_joint:
+            share = dict(zip(rep["columns"], rep["share"]))
+            dropped = ", ".join(f"{c} ({share[c]:.2g})" for c in rep["dropped"]) or "-"
+            lines.append(f"| {rep['joint']} | {', '.join(rep['fitted']) or '-'} | {dropped} | {rep['condition']:.3g} |")
     return "\n".join(lines)
 
 
