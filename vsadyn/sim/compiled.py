@@ -11,8 +11,11 @@ and load; the cable's torque; the dead band; `vsadyn.sim.effects`), then
 hardening and hysteresis, friction, gear ripple, the contact force, a payload's
 link constants from its grasp to its release). `closed_loop` runs a whole batch
 of recordings in one compiled call; `plant_rhs` is the batched right-hand side
-alone (what `PlantDynamics.derivative` evaluates, e.g. in the impact simulator
-of the safety loop, `vsadyn.sim.impact`).
+alone (what `PlantDynamics.derivative` evaluates). `impact_loop` is the impact
+simulator's loop of the safety study (`vsadyn.sim.impact.ImpactSimulator.run`):
+the same right-hand side with the body's contact force, its RK4 steps on the
+arm's and the body's states together, the encoders, the PID and the safety
+reactions' commands, for a batch of runs in one call.
 
 The expressions are those of the NumPy code, operation for operation, so the
 recordings equal the NumPy loop's where the operations are the same
@@ -39,7 +42,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["N_EFFECT", "N_LINK", "N_PLANT", "RECORDING_ATOL", "RECORDING_RTOL", "closed_loop", "open_loop", "plant_rhs"]
+__all__ = ["N_EFFECT", "N_LINK", "N_PLANT", "RECORDING_ATOL", "RECORDING_RTOL", "closed_loop", "impact_loop", "open_loop",
+           "plant_rhs"]
 
 #: relative tolerance within which a compiled recording equals the NumPy loop's (one ulp of tanh per
 #: evaluation, grown by the friction's steep smoothing at zero velocity over a few seconds)
@@ -413,3 +417,314 @@ def open_loop(x0, lc, pp, fe, held, K, te, flags, n, h, out_every, X):
             if (k + 1) % out_every == 0:
                 for j in range(8):
                     X[(k + 1) // out_every, j, b] = x[j]
+
+
+# ------------------------------------------------------------------ the impact loop (`vsadyn.sim.impact`)
+# reaction modes of `impact_loop` (`vsadyn.sim.reactions.MODES`, in that order)
+MODE_TRACK, MODE_STOP, MODE_REFLEX, MODE_ZERO_G = 0, 1, 2, 3
+# controller scalars of `impact_loop` (``cpar``)
+_C_DT, _C_ILIM, _C_FS, _C_ALPHA, _C_RESQ, _C_RESTH, _C_H, _C_SW = range(8)
+N_CPAR = 8
+# body scalars of `impact_loop` (``bpar``): stiffness, mass, Hunt-Crossley factor, link thickness, link lengths,
+# joint 2's position in link 1's frame
+_B_K, _B_M, _B_ALPHA, _B_THICK, _B_L0, _B_L1, _B_A0, _B_A1 = range(8)
+N_BPAR = 8
+# the per-sample traces of `impact_loop`: (B,) per sample (``o1``) and (2, B) per sample (``o2``)
+O1_FORCE, O1_PEAK, O1_BODY_ENERGY, O1_POINT = range(4)
+N_O1 = 4
+O2_TAU_EXT, O2_TAU, O2_Q, O2_THETA, O2_DQ, O2_QM, O2_THM, O2_VQ, O2_VTH, O2_QREF, O2_DQREF, O2_DDQREF = range(12)
+N_O2 = 12
+
+
+@njit(cache=True, inline="always")
+def _gravity(q0, q1, u1, h2, g0):
+    """`vsadyn.twolink.gravity` at ``(q0, q1)`` of a model's ``u1, h2, g0`` (each (2,)): (g1, g2) [N m]."""
+    q12 = q0 + q1
+    c, s = np.cos(q12), np.sin(q12)
+    t2 = -((c * -h2[1] - s * h2[0]) * g0[0] + (s * -h2[1] + c * h2[0]) * g0[1])
+    c, s = np.cos(q0), np.sin(q0)
+    t1 = -((c * -u1[1] - s * u1[0]) * g0[0] + (s * -u1[1] + c * u1[0]) * g0[1]) + t2
+    return t1, t2
+
+
+@njit(cache=True, inline="always")
+def _body_contact(q0, q1, dq0, dq1, bx, by, bvx, bvy, on2, side, bpar):
+    """`vsadyn.sim.body.link_contact` and `BodyRegion.force` of one run: the force [N], its torque on the links
+    (2) [N m], the penetration [m], where on the link it acts [m] and the push direction ``sigma n`` (2)."""
+    phi = q0 + on2 * q1
+    u0, u1 = np.cos(phi), np.sin(phi)
+    n0, n1 = side * -u1, side * u0
+    c1, s1 = np.cos(q0), np.sin(q0)
+    a0, a1 = bpar[_B_A0], bpar[_B_A1]
+    r0 = bx - on2 * (a0 * c1 - a1 * s1)
+    r1 = by - on2 * (a0 * s1 + a1 * c1)
+    s = u0 * r0 + u1 * r1
+    length = bpar[_B_L1] if on2 > 0 else bpar[_B_L0]
+    pen = -(n0 * r0 + n1 * r1)
+    if not (s >= 0 and s <= length and pen < bpar[_B_THICK]):
+        pen = -1.0
+    q12 = q0 + q1
+    c12, s12 = np.cos(q12), np.sin(q12)
+    jx2 = -s * s12
+    jy2 = s * c12
+    if on2 > 0:
+        jx1 = -(a0 * s1 + a1 * c1) + jx2
+        jy1 = (a0 * c1 - a1 * s1) + jy2
+    else:
+        jx1 = -s * s1
+        jy1 = s * c1
+    jx2 = on2 * jx2
+    jy2 = on2 * jy2
+    vc0 = jx1 * dq0 + jx2 * dq1
+    vc1 = jy1 * dq0 + jy2 * dq1
+    dpen = n0 * (vc0 - bvx) + n1 * (vc1 - bvy)
+    f = 0.0
+    if pen > 0:
+        kp = bpar[_B_K] * pen
+        if bpar[_B_ALPHA] != 0.0:
+            kp = kp * (1.0 + (1.5 * bpar[_B_ALPHA]) * dpen)
+        f = max(kp, 0.0)
+    te0 = -f * (jx1 * n0 + jy1 * n1)
+    te1 = -f * (jx2 * n0 + jy2 * n1)
+    return f, te0, te1, pen, s, n0, n1
+
+
+@njit(cache=True)
+def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, tau_max, lc, pp, fe, umot, flags,
+                gnom, K_L, K_1, soften, mode, k_r, reflex_n, push, body, clamped, bpar, p0, side, on2,
+                st_x, st_b, st_i, st_e, st_h, held, start, o1, o2, lv, energy, xe, ke, save, sv_x, sv_b, sv_2):
+    """Samples ``k_from[b] <= k < k_to`` of a batch of impact runs (`vsadyn.sim.impact.ImpactSimulator.run`).
+
+    Per sample and run: the encoders and the causal velocity estimates, the body's force at the sample, the
+    reaction's switches, the gain-scheduled PID (`vsadyn.sim.controller.pid_torque`, the integral advancing only
+    while the run tracks), the reaction's command where it acts (`vsadyn.sim.reactions`), then ``nsub`` RK4
+    steps (`vsadyn.sim.integrator.rk4_step`) of the arm and the body together, the springs' stiffness at each
+    step's start, middle and end (blending to level 1 after a soften), the largest force the integrator met.
+    Shapes: ``B`` runs, ``S`` impacts, ``N`` samples. The run's state is read from and written back to the
+    ``st_*`` arrays, so a loop that steps detectors between samples calls this once per sample.
+
+    Parameters
+    ----------
+    k_from : int64 (B,). k_to : int. fresh : bool (B,): the estimators' state already holds sample
+        ``k_from`` (the run's first sample, or a branch's saved state): no encoder step there.
+    imp : int64 (B,) each run's impact. ref : (3, N + 1, 2, S) the reference q, dq, ddq. plans : (4, N + 1, 2, S)
+        theta_d, tau_ff at the commanded level, then at level 1. gains : (2, 4 levels, 4). level : int.
+        nsub : RK4 steps per period.
+    cpar : (N_CPAR,) control period [s], integral limit [rad s], rate [Hz], velocity filter factor, encoder
+        resolutions [rad], RK4 step [s], the DVSA's switch time [s]. tau_max : (2,).
+    lc, pp, fe : (N_LINK,), (N_PLANT,), (N_EFFECT,) the plant's rows (`plant_rhs`). umot : (6,) the motor's
+        friction coefficients (Coulomb, viscous, Stribeck per joint). flags : bool (11,) as `_rhs`.
+    gnom : (3, 2) the nominal model's ``u1, h2, g0`` (its gravity, for the reactions).
+    K_L, K_1 : (2,) the springs' stiffness at the level and at level 1 [N m/rad]. soften : bool (B,).
+    mode : int64 (B,) `MODE_TRACK`... k_r : int64 (B,) the reaction's sample (-1: never). reflex_n : int.
+    push : (2, B) the reflex's torque [N m]. body, clamped : bool. bpar : (N_BPAR,). p0 : (2, B) where each
+    body stands [m]. side : (B,) +-1. on2 : (B,) 1.0 where link 2 hits.
+    st_x (8, B), st_b (4, B), st_i (2, B), st_e (4, 2, B), st_h (2, 2, B), held : bool (B,), start : int64 (B,)
+        The state: arm, body (offset, velocity), the PID's integral, the estimators' last readings and
+        estimates (q, then theta), the held angles (q, theta), whether a hold started, the contact start.
+    o1 : (N_O1, N, B), o2 : (N_O2, N, 2, B), lv : int8 (N, 2, B) the traces.
+    energy : bool; xe (N, 8, B), ke (N, 2, B): the state at each period's end and the stiffness there.
+    save : bool; sv_x (N, 8, B), sv_b (N, 4, B), sv_2 (N, 5, 2, B): the state at each sample (integral,
+        estimators).
+    """
+    B = imp.size
+    h = cpar[_C_H]
+    half = 0.5 * h
+    sixth = h / 6.0
+    fs, alpha_v = cpar[_C_FS], cpar[_C_ALPHA]
+    res_q, res_th = cpar[_C_RESQ], cpar[_C_RESTH]
+    dt, ilim, sw = cpar[_C_DT], cpar[_C_ILIM], cpar[_C_SW]
+    x = np.empty(8)
+    xs = np.empty(8)
+    bb = np.empty(4)
+    bs = np.empty(4)
+    kk = np.empty((4, 8))
+    kb = np.empty((4, 4))
+    u = np.zeros(N_HELD)
+    for j in range(2):
+        u[_FCM + j] = umot[j]
+        u[_FVM + j] = umot[2 + j]
+        u[_FSM + j] = umot[4 + j]
+    Ks = np.empty((3, 2))
+    mb = bpar[_B_M]
+    u1n, h2n, g0n = gnom[0], gnom[1], gnom[2]
+    for b in range(B):
+        i_b = imp[b]
+        for i in range(8):
+            x[i] = st_x[i, b]
+        for i in range(4):
+            bb[i] = st_b[i, b]
+        I0, I1 = st_i[0, b], st_i[1, b]
+        eq0, eq1, vq0, vq1 = st_e[0, 0, b], st_e[0, 1, b], st_e[1, 0, b], st_e[1, 1, b]
+        et0, et1, vt0, vt1 = st_e[2, 0, b], st_e[2, 1, b], st_e[3, 0, b], st_e[3, 1, b]
+        hq0, hq1, ht0, ht1 = st_h[0, 0, b], st_h[0, 1, b], st_h[1, 0, b], st_h[1, 1, b]
+        hld = held[b]
+        kr = k_r[b]
+        md = mode[b]
+        sft = soften[b]
+        on2b, sideb = on2[b], side[b]
+        px, py = p0[0, b], p0[1, b]
+        for k in range(k_from[b], k_to):
+            if not (fresh[b] and k == k_from[b]):  # the encoders' readings and the velocity estimates
+                qn0, qn1 = _quantise(x[0], res_q), _quantise(x[1], res_q)
+                tn0, tn1 = _quantise(x[2], res_th), _quantise(x[3], res_th)
+                vq0 = vq0 + alpha_v * ((qn0 - eq0) * fs - vq0)
+                vq1 = vq1 + alpha_v * ((qn1 - eq1) * fs - vq1)
+                vt0 = vt0 + alpha_v * ((tn0 - et0) * fs - vt0)
+                vt1 = vt1 + alpha_v * ((tn1 - et1) * fs - vt1)
+                eq0, eq1, et0, et1 = qn0, qn1, tn0, tn1
+            qm0, qm1, tm0, tm1 = eq0, eq1, et0, et1
+            if save:
+                for i in range(8):
+                    sv_x[k, i, b] = x[i]
+                for i in range(4):
+                    sv_b[k, i, b] = bb[i]
+                sv_2[k, 0, 0, b] = I0; sv_2[k, 0, 1, b] = I1
+                sv_2[k, 1, 0, b] = eq0; sv_2[k, 1, 1, b] = eq1; sv_2[k, 2, 0, b] = vq0; sv_2[k, 2, 1, b] = vq1
+                sv_2[k, 3, 0, b] = et0; sv_2[k, 3, 1, b] = et1; sv_2[k, 4, 0, b] = vt0; sv_2[k, 4, 1, b] = vt1
+            # the body's force at the sample
+            f_k = 0.0
+            if body:
+                f_k, te0, te1, _, s_k, _, _ = _body_contact(x[0], x[1], x[4], x[5], px + bb[0], py + bb[1], bb[2],
+                                                            bb[3], on2b, sideb, bpar)
+                o2[O2_TAU_EXT, k, 0, b] = te0
+                o2[O2_TAU_EXT, k, 1, b] = te1
+                o1[O1_POINT, k, b] = s_k if f_k > 0 else 0.0
+            o1[O1_FORCE, k, b] = f_k
+            if f_k > 0 and start[b] < 0:
+                start[b] = k
+            # the reaction's switches at this sample
+            act = kr >= 0 and k >= kr
+            soft = act and sft
+            lvl = 1 if soft else level
+            g0 = gains[0, lvl - 1]
+            g1 = gains[1, lvl - 1]
+            if act and ((md == MODE_STOP and k == kr) or (md == MODE_REFLEX and k == kr + reflex_n)):
+                hq0, hq1, ht0, ht1 = qm0, qm1, tm0, tm1
+                hld = True
+            pl = 2 if soft else 0
+            track = (not act) or md == MODE_TRACK
+            qr0, qr1 = ref[0, k, 0, i_b], ref[0, k, 1, i_b]
+            dqr0, dqr1 = ref[1, k, 0, i_b], ref[1, k, 1, i_b]
+            if track:
+                dqf0, dqf1, ddqf0, ddqf1 = dqr0, dqr1, ref[2, k, 0, i_b], ref[2, k, 1, i_b]
+                I0 = min(max(I0 + (qr0 - qm0) * dt, -ilim), ilim)
+                I1 = min(max(I1 + (qr1 - qm1) * dt, -ilim), ilim)
+            else:
+                dqf0, dqf1, ddqf0, ddqf1 = 0.0, 0.0, 0.0, 0.0
+            ta0 = (plans[pl + 1, k, 0, i_b] + g0[0] * (plans[pl, k, 0, i_b] - tm0) + g0[1] * I0
+                   + g0[2] * (dqr0 - vt0) + g0[3] * (vq0 - vt0))
+            ta1 = (plans[pl + 1, k, 1, i_b] + g1[0] * (plans[pl, k, 1, i_b] - tm1) + g1[1] * I1
+                   + g1[2] * (dqr1 - vt1) + g1[3] * (vq1 - vt1))
+            if not track:  # the reaction's command replaces the PID's
+                if hld:
+                    gh0, gh1 = _gravity(hq0, hq1, u1n, h2n, g0n)
+                    ta0 = gh0 + g0[0] * (ht0 - tm0) - g0[2] * vt0 + g0[3] * (vq0 - vt0)
+                    ta1 = gh1 + g1[0] * (ht1 - tm1) - g1[2] * vt1 + g1[3] * (vq1 - vt1)
+                    qr0, qr1 = hq0, hq1
+                elif md == MODE_REFLEX:
+                    gq0, gq1 = _gravity(qm0, qm1, u1n, h2n, g0n)
+                    ta0 = gq0 + push[0, b] - g0[2] * vt0 + g0[3] * (vq0 - vt0)
+                    ta1 = gq1 + push[1, b] - g1[2] * vt1 + g1[3] * (vq1 - vt1)
+                    qr0, qr1 = qm0, qm1
+                elif md == MODE_ZERO_G:
+                    gq0, gq1 = _gravity(qm0, qm1, u1n, h2n, g0n)
+                    ta0 = gq0 + g0[3] * (vq0 - vt0)
+                    ta1 = gq1 + g1[3] * (vq1 - vt1)
+                    qr0, qr1 = qm0, qm1
+            ta0 = min(max(ta0, -tau_max[0]), tau_max[0])
+            ta1 = min(max(ta1, -tau_max[1]), tau_max[1])
+            o2[O2_TAU, k, 0, b] = ta0; o2[O2_TAU, k, 1, b] = ta1
+            o2[O2_Q, k, 0, b] = x[0]; o2[O2_Q, k, 1, b] = x[1]
+            o2[O2_THETA, k, 0, b] = x[2]; o2[O2_THETA, k, 1, b] = x[3]
+            o2[O2_DQ, k, 0, b] = x[4]; o2[O2_DQ, k, 1, b] = x[5]
+            o2[O2_QM, k, 0, b] = qm0; o2[O2_QM, k, 1, b] = qm1
+            o2[O2_THM, k, 0, b] = tm0; o2[O2_THM, k, 1, b] = tm1
+            o2[O2_VQ, k, 0, b] = vq0; o2[O2_VQ, k, 1, b] = vq1
+            o2[O2_VTH, k, 0, b] = vt0; o2[O2_VTH, k, 1, b] = vt1
+            o2[O2_QREF, k, 0, b] = qr0; o2[O2_QREF, k, 1, b] = qr1
+            o2[O2_DQREF, k, 0, b] = dqf0; o2[O2_DQREF, k, 1, b] = dqf1
+            o2[O2_DDQREF, k, 0, b] = ddqf0; o2[O2_DDQREF, k, 1, b] = ddqf1
+            lv[k, 0, b] = lvl
+            lv[k, 1, b] = lvl
+            # the period: the motor torque held, the stiffness at each step's start, middle and end
+            u[_TAU] = ta0
+            u[_TAU + 1] = ta1
+            peak = f_k
+            for i in range(nsub):
+                for m in range(3):
+                    fr = (i + 0.5 * m) / nsub
+                    if soft:
+                        blend = 1.0
+                        if sw > 0:
+                            sb = min(max(((k - kr) + fr) / fs / sw, 0.0), 1.0)
+                            blend = 3 * (sb * sb) - 2 * sb ** 3.0
+                        Ks[m, 0] = K_L[0] + (K_1[0] - K_L[0]) * blend
+                        Ks[m, 1] = K_L[1] + (K_1[1] - K_L[1]) * blend
+                    else:
+                        Ks[m, 0] = K_L[0]
+                        Ks[m, 1] = K_L[1]
+                for st in range(4):  # one call site of the right-hand side
+                    if st == 0:
+                        for j in range(8):
+                            xs[j] = x[j]
+                        for j in range(4):
+                            bs[j] = bb[j]
+                        m = 0
+                    elif st == 3:
+                        for j in range(8):
+                            xs[j] = x[j] + h * kk[2, j]
+                        for j in range(4):
+                            bs[j] = bb[j] + h * kb[2, j]
+                        m = 2
+                    else:
+                        for j in range(8):
+                            xs[j] = x[j] + half * kk[st - 1, j]
+                        for j in range(4):
+                            bs[j] = bb[j] + half * kb[st - 1, j]
+                        m = 1
+                    f, te0, te1, n0, n1 = 0.0, 0.0, 0.0, 0.0, 0.0
+                    if body:
+                        f, te0, te1, _, _, n0, n1 = _body_contact(xs[0], xs[1], xs[4], xs[5], px + bs[0], py + bs[1],
+                                                                  bs[2], bs[3], on2b, sideb, bpar)
+                        peak = max(peak, f)
+                    _rhs(xs, lc, pp, fe, u, Ks[m, 0], Ks[m, 1], 0.0, 0.0, 0.0, te0, te1, flags, kk, st)
+                    if body and not clamped:
+                        kb[st, 0] = bs[2]
+                        kb[st, 1] = bs[3]
+                        kb[st, 2] = (f / mb) * n0
+                        kb[st, 3] = (f / mb) * n1
+                    else:
+                        for j in range(4):
+                            kb[st, j] = 0.0
+                for j in range(8):
+                    x[j] = x[j] + sixth * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
+                for j in range(4):
+                    bb[j] = bb[j] + sixth * (kb[0, j] + 2.0 * (kb[1, j] + kb[2, j]) + kb[3, j])
+            eb = 0.0
+            if body:
+                f_end, _, _, pen, _, _, _ = _body_contact(x[0], x[1], x[4], x[5], px + bb[0], py + bb[1], bb[2],
+                                                          bb[3], on2b, sideb, bpar)
+                peak = max(peak, f_end)
+                pp_ = max(pen, 0.0)
+                eb = 0.5 * bpar[_B_K] * (pp_ * pp_)
+                if not clamped:
+                    eb = eb + 0.5 * mb * (bb[2] * bb[2] + bb[3] * bb[3])
+                else:
+                    eb = eb + 0.0
+            o1[O1_PEAK, k, b] = peak
+            o1[O1_BODY_ENERGY, k, b] = eb
+            if energy:
+                for j in range(8):
+                    xe[k, j, b] = x[j]
+                ke[k, 0, b] = Ks[2, 0]
+                ke[k, 1, b] = Ks[2, 1]
+        for i in range(8):
+            st_x[i, b] = x[i]
+        for i in range(4):
+            st_b[i, b] = bb[i]
+        st_i[0, b], st_i[1, b] = I0, I1
+        st_e[0, 0, b], st_e[0, 1, b], st_e[1, 0, b], st_e[1, 1, b] = eq0, eq1, vq0, vq1
+        st_e[2, 0, b], st_e[2, 1, b], st_e[3, 0, b], st_e[3, 1, b] = et0, et1, vt0, vt1
+        st_h[0, 0, b], st_h[0, 1, b], st_h[1, 0, b], st_h[1, 1, b] = hq0, hq1, ht0, ht1
+        held[b] = hld

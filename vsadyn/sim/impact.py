@@ -30,28 +30,39 @@ the alarm. `ImpactSimulator.run` therefore has three uses:
   run; what the safety study uses, as a detector's alarms come from its batch
   ``predict`` on the open-loop recording, `ImpactSimulator.first_alarms`).
 
-The laws are those of the closed-loop simulator, called, not copied: the
-PID's command is `vsadyn.sim.controller.pid_torque`, the reactions'
-`vsadyn.sim.reactions`, and each period is integrated by
-`vsadyn.sim.integrator.rk4_step` on the arm's and the body's states together,
-the arm's right-hand side being the compiled plant's (`vsadyn.sim.compiled.plant_rhs`
-through `PlantDynamics.derivative`, as in the closed-loop simulator).
+The laws are those of the closed-loop simulator: the PID's command is
+`vsadyn.sim.controller.pid_torque`, the reactions' `vsadyn.sim.reactions`,
+the body's force `vsadyn.sim.body.link_contact` and `BodyRegion.force`, and
+each period is integrated by `vsadyn.sim.integrator.rk4_step` on the arm's and
+the body's states together, the arm's right-hand side being the compiled
+plant's. The loop itself is compiled too (`vsadyn.sim.compiled.impact_loop`:
+every run of a batch in one call, no Python work per control period; with
+``streams``, one call per recorded sample and the detectors stepped between),
+those laws' expressions repeated operation for operation.
+``run(..., reference=True)`` keeps the Python loop that calls them, one batched
+NumPy step per period, as the reference the tests compare against: the two
+are equal bit for bit, except where a reaction's command holds the nominal
+model's gravity (``stop``, ``reflex``, ``zero_g``), which the Python loop takes
+through NumPy's matrix-vector product (BLAS, with fused multiply-adds on some
+rows) and the compiled one through a product and a sum; those runs agree
+within that rounding as it grows through the loop.
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from .. import __version__, twolink
 from ..errors import ConfigError, DimensionError
-from ..metrics import RESET_S, AlarmFilter, alarm_starts, cf_samples, filtered_runs, reset_samples, \
-    runs_from_decision
+from ..metrics import RESET_S, AlarmFilter, alarm_starts, cf_samples, filtered_runs, reset_samples, runs_from_decision
 from ..model import ArmModel
 from ..recording import N_LEVELS, Recording, Sample
+from . import compiled
 from .arm import nominal_arm, true_arm
 from .body import BodyRegion, contact_jacobian, contact_point, link_contact, link_normal
 from .config import full_config, merge_config
@@ -60,11 +71,14 @@ from .controller import GainScheduledPID, pid_torque, saturate
 from .effects import smoothstep
 from .integrator import rk4_step
 from .motion import point_to_point_reference
-from .reactions import Reaction, parse_reaction, retract_torque, stop_torque, zero_g_torque
-from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, white_noise
-from .simulator import PlantDynamics
+from .reactions import MODES, Reaction, parse_reaction, retract_torque, stop_torque, zero_g_torque
+from .sensors import VelocityEstimator, encoder_resolution, quantise, reported_joint_torque, velocity_alpha, white_noise
+from .simulator import PlantDynamics, effect_constants, plant_constants, rhs_flags
 
-__all__ = ["SAFETY_DEFAULTS", "safety_config", "ImpactSetup", "sample_impacts", "ImpactSimulator", "ImpactRun"]
+#: the robot's readings of an `ImpactRun` (``readings``), in the order of the compiled loop's traces
+_READINGS = ("q", "theta", "dq", "dtheta", "q_ref", "dq_ref", "ddq_ref")
+
+__all__ = ["SAFETY_DEFAULTS", "ImpactRun", "ImpactSetup", "ImpactSimulator", "safety_config", "sample_impacts"]
 
 #: the safety study's assumptions (merged like the simulator's configuration: unknown keys are refused)
 SAFETY_DEFAULTS: dict[str, Any] = {
@@ -187,9 +201,9 @@ def sample_impacts(seed: int, n: int, config: Mapping[str, Any] | None = None,
     nominal = nominal_arm(cfg)
     p = twolink.TwoLinkParams.from_model(nominal)
     lengths = p.link_lengths
-    n_w = int(round(float(cfg["sim"]["warmup"]) * fs))
-    n_app = int(round(float(imp["approach"]) * fs))
-    n_aft = int(round(float(imp["after"]) * fs))
+    n_w = round(float(cfg["sim"]["warmup"]) * fs)
+    n_app = round(float(imp["approach"]) * fs)
+    n_aft = round(float(imp["after"]) * fs)
     links = tuple(int(k) for k in imp["links"])
     out = []
     for i, ss in enumerate(np.random.SeedSequence(int(seed)).spawn(int(n))):
@@ -310,7 +324,7 @@ class ImpactSimulator:
         self.nominal = nominal_arm(self.cfg) if nominal is None else nominal
         self.fs = float(self.cfg["controller"]["rate"])
         rate = float(self.safety["impact"]["rate"])
-        self.nsub = int(round(rate / self.fs))
+        self.nsub = round(rate / self.fs)
         if self.nsub < 1 or abs(self.nsub * self.fs - rate) > 1e-9 * rate:
             raise ConfigError(f"impact.rate: expected an integer multiple of the controller rate {self.fs} Hz, "
                               f"got {rate}")
@@ -345,11 +359,12 @@ class ImpactSimulator:
                 self.noise_tau_J[self.n_w:, :, j] = white_noise(rng, (n, 2), sens["tau_J_noise"])
                 self.noise_tau_m[self.n_w:, :, j] = white_noise(rng, (n, 2), sens["tau_m_noise"])
         rea = self.safety["reaction"]
-        self.latency_n = max(1, int(round(float(rea["latency"]) * self.fs)))
-        self.reflex_n = int(round(float(rea["reflex_time"]) * self.fs))
+        self.latency_n = max(1, round(float(rea["latency"]) * self.fs))
+        self.reflex_n = round(float(rea["reflex_time"]) * self.fs)
         self.reflex_torque = np.asarray(rea["reflex_torque"], dtype=np.float64)
         if self.reflex_torque.shape != (2,):
             raise DimensionError(f"reaction.reflex_torque: expected 2 values, got {self.reflex_torque.shape}")
+        self._packed: dict[int, dict[str, np.ndarray]] = {}  # the compiled loop's inputs per level
         self.surfaces = surfaces
         if region is not None and surfaces is None:
             self.surfaces = self.reference_surfaces()
@@ -374,7 +389,8 @@ class ImpactSimulator:
     def run(self, src: Sequence[int] | None = None, reactions: Sequence[str | Reaction] | str | None = None,
             react_at: Sequence[int] | None = None, directions: np.ndarray | None = None,
             streams: Sequence[Any] | None = None, cf_ms: float = 0.0, reset_s: float = RESET_S,
-            branch: ImpactRun | None = None, save_states: bool = False, energy: bool = False) -> ImpactRun:
+            branch: ImpactRun | None = None, save_states: bool = False, energy: bool = False,
+            reference: bool = False) -> ImpactRun:
         """Integrate runs of the batch's impacts (see the module docstring).
 
         Parameters
@@ -408,6 +424,14 @@ class ImpactSimulator:
             Keep the state of every sample (for later branches).
         energy : bool
             Record the robot's and the body's energy and the motor's work.
+        reference : bool
+            Run the loop in Python, one batched NumPy step per control period (the compiled loop's
+            reference in the tests); by default the compiled loop (`vsadyn.sim.compiled.impact_loop`)
+            integrates every run in one call (with ``streams``, one call per recorded sample).
+
+        Returns
+        -------
+        ImpactRun
         """
         S = len(self.setups)
         src = np.arange(S) if src is None else np.asarray(src, dtype=np.int64)
@@ -460,6 +484,9 @@ class ImpactSimulator:
         link, a_vec, lengths = self.link[imp], self.p_true.a, self.p_true.link_lengths
         thick = float(self.safety["body"]["link_thickness"])
         zeros = np.zeros(B)
+        if not reference:
+            return self._run_compiled(src, imp, k_r, soften, mode, dirs, streams, cf_ms, reset_s, branch,
+                                      save_states, energy)
 
         def contact(x: np.ndarray, b: np.ndarray) -> tuple:
             """The body's force (B,), the generalised torque on the links (2, B), the penetration and the
@@ -618,7 +645,7 @@ class ImpactSimulator:
                         alarm[j] = k
                         k_r[j] = k + self.latency_n
 
-            def stiffness(frac: float) -> np.ndarray:
+            def stiffness(frac: float, k: int = k, soft: np.ndarray = soft) -> np.ndarray:
                 """The springs' stiffness a fraction ``frac`` of this period on: the level's, blending to
                 level 1 over the switch time after a soften."""
                 if not np.any(soft):
@@ -647,6 +674,146 @@ class ImpactSimulator:
                          tau_ext=TE, contact_point=SPT, tau_m=TAU,
                          q=Q, theta=TH, dq=DQ, levels=LV, alarm=alarm, react_at=k_r, contact_start=start,
                          readings=readings, energy=E, motor_work=W, states=saved)
+
+    def _run_compiled(self, src: np.ndarray, imp: np.ndarray, k_r: np.ndarray, soften: np.ndarray,
+                      mode: np.ndarray, dirs: np.ndarray, streams: Sequence[Any] | None, cf_ms: float,
+                      reset_s: float, branch: ImpactRun | None, save_states: bool, energy: bool) -> ImpactRun:
+        """`run` on the compiled loop (`vsadyn.sim.compiled.impact_loop`), its arguments checked by `run`."""
+        N, fs, L, B = self.N, self.fs, self.level, src.size
+        cfg = self.cfg
+        dyn = PlantDynamics(self.plant, friction=self.friction)
+        ctrl = self.ctrl
+        body = self.region is not None
+        alarm_filters = None if streams is None else [AlarmFilter(fs, cf_ms, reset_s) for _ in range(B)]
+        packed = self._packed_inputs(L)
+        # the plant's rows of the compiled right-hand side: one plant for every run, no unmodelled effect
+        lc = np.ascontiguousarray(dyn._link_rows(1)[0])
+        pp = np.ascontiguousarray(plant_constants(dyn, 1)[0])
+        fe = np.ascontiguousarray(effect_constants(None, 1)[0])
+        umot = np.concatenate([dyn.fc[1, :, 0], dyn.fv[1, :, 0], dyn.fs[1, :, 0]])
+        flags = rhs_flags(dyn, band=False, cable=False, external=body)
+        gnom = np.stack([self.p_nom.u1, self.p_nom.h[1], self.p_nom.g0]).astype(np.float64)
+        res_q = encoder_resolution(cfg["sensors"]["link_encoder_counts"])
+        res_th = encoder_resolution(cfg["sensors"]["motor_encoder_counts"])
+        alpha_v = velocity_alpha(float(cfg["sensors"]["velocity_cutoff"]), fs)
+        cpar = np.zeros(compiled.N_CPAR)
+        cpar[[compiled._C_DT, compiled._C_ILIM, compiled._C_FS, compiled._C_ALPHA, compiled._C_RESQ,
+              compiled._C_RESTH, compiled._C_H, compiled._C_SW]] = (
+            ctrl.dt, ctrl.integral_limit, fs, alpha_v, res_q, res_th, self.h, float(self.plant.switch_time))
+        K_L = np.ascontiguousarray(self.K_true[:, L - 1])
+        K_1 = np.ascontiguousarray(self.K_true[:, 0])
+        modes = np.array([MODES.index(m) for m in mode], dtype=np.int64)
+        push = np.ascontiguousarray(self.reflex_torque[:, None] * dirs)
+        bpar = np.ones(compiled.N_BPAR)
+        p0, side = np.zeros((2, B)), np.ones(B)
+        if body:
+            bpar[[compiled._B_K, compiled._B_M, compiled._B_ALPHA, compiled._B_THICK, compiled._B_L0,
+                  compiled._B_L1, compiled._B_A0, compiled._B_A1]] = (
+                self.region.stiffness, self.region.mass, self.region.alpha,
+                float(self.safety["body"]["link_thickness"]), *self.p_true.link_lengths, *self.p_true.a)
+            p0 = np.ascontiguousarray(self.surfaces[0][:, imp])
+            side = np.ascontiguousarray(self.surfaces[1][imp], dtype=np.float64)
+        on2 = (self.link[imp] == 1).astype(np.float64)
+        # outputs, and the state the loop reads and writes back
+        o1 = np.zeros((compiled.N_O1, N, B))
+        o2 = np.zeros((compiled.N_O2, N, 2, B))
+        lv = np.full((N, 2, B), L, dtype=np.int8)
+        xe = np.zeros((N if energy else 1, 8, B))
+        ke = np.zeros((N if energy else 1, 2, B))
+        sv_x = np.zeros((N if save_states else 1, 8, B))
+        sv_b = np.zeros((N if save_states else 1, 4, B))
+        sv_2 = np.zeros((N if save_states else 1, 5, 2, B))
+        st_h = np.zeros((2, 2, B))
+        held = np.zeros(B, dtype=bool)
+        if branch is None:  # the initial state, as the main simulator's: on the reference, springs pre-deflected
+            q0, dq0 = self.q_r[0][:, imp], self.dq_r[0][:, imp]
+            th0 = q0 + twolink.gravity(self.p_true, q0.T).T / K_L[:, None]
+            st_x = np.ascontiguousarray(np.stack([q0, th0, dq0, dq0]).reshape(8, B))
+            st_b = np.zeros((4, B))
+            st_i = np.zeros((2, B))
+            st_e = np.ascontiguousarray(np.stack([quantise(q0, res_q), dq0, quantise(th0, res_th), dq0]))
+            start = np.full(B, -1, dtype=np.int64)
+            k_from = np.zeros(B, dtype=np.int64)
+        else:  # each run from the open loop's state at its reaction sample, the open loop's samples before it
+            st = branch.states
+            at = lambda a, axes: np.ascontiguousarray(np.moveaxis(a[k_r, ..., src], 0, -1)).reshape(axes)
+            st_x = at(st["x"], (8, B))
+            st_b = at(st["b"], (4, B))
+            st_i = at(st["integral"], (2, B))
+            st_e = np.ascontiguousarray(np.stack([at(st[key], (2, B)) for key in ("qx", "qv", "tx", "tv")]))
+            start = branch.contact_start[src].astype(np.int64)
+            k_from = k_r.copy()
+            before = np.arange(N)[:, None] < k_r[None, :]  # (N, B)
+            for i, name in enumerate(("force", "force_peak", "body_energy", "contact_point")):
+                o1[i] = np.where(before, getattr(branch, name)[:, src], 0.0)
+            for i, arr in enumerate((branch.tau_ext, branch.tau_m, branch.q, branch.theta, branch.dq,
+                                     *(branch.readings[key] for key in _READINGS))):
+                o2[i] = np.where(before[:, None, :], arr[:, :, src], 0.0)
+            lv[:] = np.where(before[:, None, :], branch.levels[:, :, src], lv)
+            if save_states:
+                sv_x[:] = np.where(before[:, None, :], st["x"][..., src].reshape(N, 8, B), 0.0)
+                sv_b[:] = np.where(before[:, None, :], st["b"][..., src], 0.0)
+                for i, key in enumerate(("integral", "qx", "qv", "tx", "tv")):
+                    sv_2[:, i] = np.where(before[:, None, :], st[key][..., src], 0.0)
+
+        def loop(k_to: int, fresh: np.ndarray) -> None:
+            compiled.impact_loop(k_from, k_to, fresh, imp, packed["ref"], packed["plans"], ctrl.gains, L, self.nsub,
+                                 cpar, ctrl.tau_max, lc, pp, fe, umot, flags, gnom, K_L, K_1, soften, modes, k_r,
+                                 self.reflex_n, push, body, self.region is not None and self.region.clamped, bpar,
+                                 p0, side, on2, st_x, st_b, st_i, st_e, st_h, held, start, o1, o2, lv, bool(energy),
+                                 xe, ke, bool(save_states), sv_x, sv_b, sv_2)
+
+        alarm = np.full(B, -1, dtype=np.int64)
+        if streams is None:
+            loop(N, np.ones(B, dtype=bool))
+        else:  # the detectors between the samples: the loop to the end of the warm-up, then one sample a call
+            loop(self.n_w, np.ones(B, dtype=bool))
+            t_rec = (np.arange(N) - self.n_w) / fs
+            Kn_L, Kn_1 = self.K_nom[:, L - 1][:, None], self.K_nom[:, 0][:, None]
+            tr = {key: o2[compiled.O2_QM + i] for i, key in enumerate(_READINGS)}
+            for k in range(self.n_w, N):
+                k_from[:] = k
+                loop(k + 1, np.full(B, k == 0))
+                soft = (k_r >= 0) & (k >= k_r) & soften
+                qm, thm = tr["q"][k], tr["theta"][k]
+                tJ = reported_joint_torque(thm, qm, np.where(soft, Kn_1, Kn_L)) + self.noise_tau_J[k][:, imp]
+                tM = o2[compiled.O2_TAU, k] + self.noise_tau_m[k][:, imp]
+                for j in range(B):
+                    smp = Sample(t=float(t_rec[k]), q=qm[:, j].copy(), dq=tr["dq"][k][:, j].copy(),
+                                 theta=thm[:, j].copy(), dtheta=tr["dtheta"][k][:, j].copy(),
+                                 tau_J=tJ[:, j].copy(), tau_m=tM[:, j].copy(), q_ref=tr["q_ref"][k][:, j].copy(),
+                                 dq_ref=tr["dq_ref"][k][:, j].copy(), ddq_ref=tr["ddq_ref"][k][:, j].copy(),
+                                 stiffness_level=lv[k][:, j].copy())
+                    starts = alarm_filters[j].step(bool(streams[j].step(smp)))  # stepped armed or not
+                    if starts and start[j] >= 0 and alarm[j] < 0:
+                        alarm[j] = k
+                        k_r[j] = k + self.latency_n
+        E = W = None
+        if energy:  # the robot's and the body's energy at each period's end, the motor's work up to it
+            x_end = xe.reshape(N, 4, 2, B)
+            W = np.cumsum(np.sum(o2[compiled.O2_TAU] * (x_end[:, 1] - o2[compiled.O2_THETA]), axis=1), axis=0)
+            flat = lambda a: np.moveaxis(a, 0, -2).reshape(a.shape[1:-1] + (N * B,))
+            E = dyn.energy(flat(x_end), flat(ke)).reshape(N, B) + o1[compiled.O1_BODY_ENERGY]
+        saved = None
+        if save_states:
+            saved = {"x": sv_x.reshape(N, 4, 2, B), "b": sv_b}
+            saved.update({key: sv_2[:, i] for i, key in enumerate(("integral", "qx", "qv", "tx", "tv"))})
+        readings = {key: o2[compiled.O2_QM + i] for i, key in enumerate(_READINGS)}
+        return ImpactRun(src=imp if branch is None else src, force=o1[compiled.O1_FORCE],
+                         force_peak=o1[compiled.O1_PEAK], body_energy=o1[compiled.O1_BODY_ENERGY],
+                         tau_ext=o2[compiled.O2_TAU_EXT], contact_point=o1[compiled.O1_POINT],
+                         tau_m=o2[compiled.O2_TAU], q=o2[compiled.O2_Q], theta=o2[compiled.O2_THETA],
+                         dq=o2[compiled.O2_DQ], levels=lv, alarm=alarm, react_at=k_r, contact_start=start,
+                         readings=readings, energy=E, motor_work=W, states=saved)
+
+    def _packed_inputs(self, level: int) -> dict[str, np.ndarray]:
+        """The reference (3, N + 1, 2, S) and the PID's plans at ``level`` and at level 1 (4, N + 1, 2, S) as the
+        compiled loop reads them (built once per level)."""
+        cache = self._packed
+        if level not in cache:
+            cache[level] = {"ref": np.ascontiguousarray(np.stack([self.q_r, self.dq_r, self.ddq_r])),
+                            "plans": np.ascontiguousarray(np.stack([*self.plans[level], *self.plans[1]]))}
+        return cache[level]
 
     # -------------------------------------------------------------- alarms
     def first_alarms(self, run: ImpactRun, decisions: Sequence[np.ndarray], cf_ms: float = 0.0,
