@@ -728,3 +728,16 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
         st_e[2, 0, b], st_e[2, 1, b], st_e[3, 0, b], st_e[3, 1, b] = et0, et1, vt0, vt1
         st_h[0, 0, b], st_h[0, 1, b], st_h[1, 0, b], st_h[1, 1, b] = hq0, hq1, ht0, ht1
         held[b] = hld
+
+
+@njit(cache=True)
+def take_before(a, idx, k_end, out):
+    """``out[k, :, b] = a[k, :, idx[b]]`` for ``k < k_end[b]``: each run's samples before its branch.
+
+    ``a`` (N, M, S), ``out`` (N, M, B) (the same dtype), ``idx`` and ``k_end`` int64 (B,).
+    """
+    for b in range(idx.size):
+        i = idx[b]
+        for k in range(min(k_end[b], a.shape[0])):
+            for m in range(a.shape[1]):
+                out[k, m, b] = a[k, m, i]

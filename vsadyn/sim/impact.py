@@ -715,9 +715,9 @@ class ImpactSimulator:
             side = np.ascontiguousarray(self.surfaces[1][imp], dtype=np.float64)
         on2 = (self.link[imp] == 1).astype(np.float64)
         # outputs, and the state the loop reads and writes back
-        o1 = np.zeros((compiled.N_O1, N, B))
+        o1 = np.zeros((compiled.N_O1, N, B))  # (zero where nothing is written: no body, no contact point)
         o2 = np.zeros((compiled.N_O2, N, 2, B))
-        lv = np.full((N, 2, B), L, dtype=np.int8)
+        lv = np.empty((N, 2, B), dtype=np.int8)
         xe = np.zeros((N if energy else 1, 8, B))
         ke = np.zeros((N if energy else 1, 2, B))
         sv_x = np.zeros((N if save_states else 1, 8, B))
@@ -743,18 +743,20 @@ class ImpactSimulator:
             st_e = np.ascontiguousarray(np.stack([at(st[key], (2, B)) for key in ("qx", "qv", "tx", "tv")]))
             start = branch.contact_start[src].astype(np.int64)
             k_from = k_r.copy()
-            before = np.arange(N)[:, None] < k_r[None, :]  # (N, B)
+            # the open loop's samples before each run's reaction sample
+            before = lambda a, out: compiled.take_before(np.ascontiguousarray(a).reshape(N, -1, a.shape[-1]), src,
+                                                         k_r, out.reshape(N, -1, B))
             for i, name in enumerate(("force", "force_peak", "body_energy", "contact_point")):
-                o1[i] = np.where(before, getattr(branch, name)[:, src], 0.0)
+                before(getattr(branch, name), o1[i])
             for i, arr in enumerate((branch.tau_ext, branch.tau_m, branch.q, branch.theta, branch.dq,
                                      *(branch.readings[key] for key in _READINGS))):
-                o2[i] = np.where(before[:, None, :], arr[:, :, src], 0.0)
-            lv[:] = np.where(before[:, None, :], branch.levels[:, :, src], lv)
+                before(arr, o2[i])
+            before(branch.levels, lv)
             if save_states:
-                sv_x[:] = np.where(before[:, None, :], st["x"][..., src].reshape(N, 8, B), 0.0)
-                sv_b[:] = np.where(before[:, None, :], st["b"][..., src], 0.0)
+                before(st["x"], sv_x)
+                before(st["b"], sv_b)
                 for i, key in enumerate(("integral", "qx", "qv", "tx", "tv")):
-                    sv_2[:, i] = np.where(before[:, None, :], st[key][..., src], 0.0)
+                    sv_2[:, i] = st[key][..., src]
 
         def loop(k_to: int, fresh: np.ndarray) -> None:
             compiled.impact_loop(k_from, k_to, fresh, imp, packed["ref"], packed["plans"], ctrl.gains, L, self.nsub,
