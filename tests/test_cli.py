@@ -72,6 +72,8 @@ MISTAKES = [
     ("vsadyn.generate", ["--out", "{out}", "--scenario", "{missing}"], r"nothing: no such scenario file"),
     ("vsadyn.generate", ["--scenario", "{typo}"], r"the following arguments are required: --out"),
     ("vsadyn.bench", ["--scale", "-1"], r"--scale: expected a positive factor, got -1\.0"),
+    ("vsadyn.bench", ["--impacts", "0"], r"--impacts: expected a positive number of impacts, got 0"),
+    ("vsadyn.bench", ["--reference"], r"--reference: only with --impacts"),
     ("identification.fit", ["--data", "{missing}", "--out", "{out}/model.json"], r"nothing/manifest\.json: no dataset manifest"),
     ("identification.fit", ["--data", "{missing}", "--out", "{out}/model.json", "--nominal", "{garbage}"],
      r"garbage\.pt: not a complete JSON model file"),
@@ -176,7 +178,7 @@ def test_python_dash_m_exits_2_with_one_line(inputs, tmp_path):
     """The real entry point, as a user runs it."""
     for command in ("vsadyn.generate", "studies.compare"):
         res = subprocess.run([sys.executable, "-m", command, "--out", str(tmp_path / "x"), "--scenario",
-                              str(inputs["ragged"])], capture_output=True, text=True, timeout=300)
+                              str(inputs["ragged"])], check=False, capture_output=True, text=True, timeout=300)
         assert res.returncode == 2, res.stderr
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: config key 'actuator.stiffness'"), lines

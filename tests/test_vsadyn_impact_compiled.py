@@ -132,3 +132,15 @@ def test_energy_equals_the_python_loop():
     _assert_same(fast, ref, "energy")
     np.testing.assert_array_equal(fast.motor_work, ref.motor_work)
     np.testing.assert_allclose(fast.energy, ref.energy, rtol=1e-12, atol=1e-12)
+
+
+def test_impact_bench_command(capsys):
+    """``python -m vsadyn.bench --impacts N`` (``--reference``, the Python loop's time too, takes seconds per
+    impact and is left to the command)."""
+    from vsadyn.sim import bench
+
+    res = bench.run(["--impacts", "1"])
+    assert res["runs"] == 1 + len([r for r in REACTIONS if parse_reaction(r).acts])
+    assert res["impact_seconds"] > 0 and res["per_impact_ms"] == pytest.approx(1000 * res["impact_seconds"], rel=1e-2)
+    assert "reference_seconds" not in res
+    assert '"per_impact_ms"' in capsys.readouterr().out.splitlines()[-1]

@@ -3,6 +3,7 @@
 Usage::
 
     python -m vsadyn.bench [--scale F] [--workers N] [--scenario FILE]
+    python -m vsadyn.bench --impacts N [--reference]
 
 Generates the ``paper`` protocol (84 simulated minutes plus the 4 minutes of
 excitation splits at scale 1) into a temporary folder and prints, as its last
@@ -11,6 +12,15 @@ line, a JSON object with ``realtime_factor`` (simulated seconds per wall second)
 seconds, the number of recordings and of workers. ``--scenario`` simulates a
 world of `vsadyn.sim.load_worlds` (its test splits in the operation world),
 e.g. ``studies/scenarios/realistic.json`` with every unmodelled effect on.
+
+``--impacts N`` times the impact simulator of the safety loop instead
+(`vsadyn.sim.impact`): ``N`` impacts of the safety study (its default
+configuration) at level 4 against the clamped hand, the open loop with its
+saved states and every acting reaction branched at the contact start plus the
+latency, as `studies.safety` runs them; the last line's JSON object gives the
+wall time per impact (``per_impact_ms``, after a first pass that loads the
+compiled loop) and, with ``--reference``, the Python loop's (``reference=True``)
+and the ratio.
 """
 
 from __future__ import annotations
@@ -19,14 +29,17 @@ import json
 import os
 import tempfile
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 from ..cli import ArgumentParser, add_progress, run_command
 from .config import config_hash
 from .effects import load_worlds
 from .protocol import generate_dataset
 
-__all__ = ["build_parser", "run", "main"]
+__all__ = ["build_parser", "main", "run", "run_impacts"]
 
 
 def build_parser() -> ArgumentParser:
@@ -35,18 +48,76 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (the configuration's if not given)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generated data")
     p.add_argument("--scenario", default=None, help="a scenario file (one world, or calibration and operation)")
+    p.add_argument("--impacts", type=int, default=None,
+                   help="time the safety loop's impact simulator on this many impacts instead of the protocol")
+    p.add_argument("--reference", action="store_true",
+                   help="with --impacts: time the Python loop too (the compiled loop's reference)")
     add_progress(p)
     return p
 
 
+def run_impacts(n: int, seed: int = 0, reference: bool = False) -> dict[str, Any]:
+    """Time the impact simulator on ``n`` impacts (see the module docstring); returns the figures.
+
+    Parameters
+    ----------
+    n : int
+        Impacts (`vsadyn.sim.impact.sample_impacts` of ``seed``).
+    seed : int
+        Their seed.
+    reference : bool
+        Time the Python loop as well.
+
+    Returns
+    -------
+    dict
+    """
+    from .body import body_region
+    from .impact import ImpactSimulator, sample_impacts
+    from .reactions import REACTIONS, parse_reaction
+
+    sim = ImpactSimulator(sample_impacts(seed, n), 4, body_region("hand", "clamped"))
+    acting = [r for r in REACTIONS if parse_reaction(r).acts]
+    src = np.tile(np.arange(n), len(acting))
+
+    def once(ref: bool) -> float:
+        t0 = time.perf_counter()
+        ol = sim.run(save_states=True, reference=ref)
+        k = ol.contact_start[src]
+        sim.run(src=src, reactions=[r for r in acting for _ in range(n)], react_at=k + sim.latency_n,
+                directions=ol.tau_ext[k, :, src], branch=ol, reference=ref)
+        return time.perf_counter() - t0
+
+    once(False)  # loads (or compiles) the compiled loop
+    wall = once(False)
+    runs = n * (1 + len(acting))
+    res: dict[str, Any] = {"impacts": n, "runs": runs, "reactions": acting, "samples_per_run": sim.N,
+                           "impact_seconds": round(wall, 4), "per_impact_ms": round(1000.0 * wall / n, 2)}
+    if reference:
+        ref_wall = once(True)
+        res.update({"reference_seconds": round(ref_wall, 4), "reference_per_impact_ms": round(1000.0 * ref_wall / n, 2),
+                    "ratio": round(ref_wall / wall, 2)})
+    res["cpu_count"] = os.cpu_count()
+    return res
+
+
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """Generate the paper protocol into a temporary folder; print and return the timing figures."""
+    """Generate the paper protocol into a temporary folder (or time the impact simulator, ``--impacts``); print and
+    return the timing figures."""
     p = build_parser()
     args = p.parse_args(argv)
     if not args.scale > 0:
         p.error(f"--scale: expected a positive factor, got {args.scale}")
     if args.workers is not None and args.workers < 1:
         p.error(f"--workers: expected a positive integer, got {args.workers}")
+    if args.impacts is not None and args.impacts < 1:
+        p.error(f"--impacts: expected a positive number of impacts, got {args.impacts}")
+    if args.reference and args.impacts is None:
+        p.error("--reference: only with --impacts")
+    if args.impacts is not None:
+        res = run_impacts(args.impacts, args.seed, args.reference)
+        print(json.dumps(res))
+        return res
     cfg, op = load_worlds(args.scenario)  # a bad file fails here
     op = None if config_hash(op) == config_hash(cfg) else op
     nw = int(cfg["sim"]["n_workers"] if args.workers is None else args.workers)
