@@ -27,8 +27,11 @@ format is ``learned.checkpoint`` (version 1): a dict with ``format``,
 ``version``, ``detector`` (the class), ``architecture``, ``model_options``,
 ``channels``, ``n_joints``, ``fs``, ``window``, ``paper_faithful``,
 ``norm_lo``/``norm_hi`` (tensors, shape (nj, nc)), ``config`` (the
-constructor's parameters), ``history``, ``n_train_windows`` and
-``state_dict``; a `HybridDetector`'s also holds ``residual``, the description
+constructor's parameters, the conditioning's ``condition``,
+``switch_horizon_s`` and ``payload_compensation`` included), ``history``,
+``n_train_windows``, ``state_dict`` and ``payload_model`` (the model of the
+payload terms, `learned.condition`, as `vsadyn.detector_io.to_jsonable`
+describes it, or None); a `HybridDetector`'s also holds ``residual``, the description
 of its residual source (`learned.hybrid`). `vsadyn.load_detector` reads any of
 them through `load_learned_detector`; a loaded detector scores bit for bit as
 the saved one. ``config`` holds the parameters by name; a checkpoint written
@@ -46,6 +49,7 @@ import numpy as np
 import torch
 
 from vsadyn.detector import Detector, StreamingDetector, as_recording_list, check_is_fitted
+from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.errors import (
     CheckpointError,
     ConfigError,
@@ -58,6 +62,7 @@ from vsadyn.errors import (
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
+from .condition import DEFAULT_SWITCH_HORIZON_S, Conditioner
 from .incremental import build_incremental
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
@@ -70,7 +75,8 @@ __all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPO
 CHECKPOINT_FORMAT = "learned.checkpoint"
 CHECKPOINT_VERSION = 1
 _PARAMS = ("model", "channels", "n_points", "spacing", "spacing_s", "epochs", "batch_size", "lr", "l2", "seed",
-           "paper_faithful", "clip", "threads", "progress", "model_options", "threshold", "score_batch")
+           "paper_faithful", "clip", "threads", "progress", "model_options", "threshold", "score_batch", "condition",
+           "switch_horizon_s", "payload_compensation")
 #: constructor parameters renamed since the first checkpoints (old name -> current name); `load` maps them
 RENAMED_PARAMS = {"n_threads": "threads"}
 
@@ -108,6 +114,21 @@ class LearnedDetector(Detector):
         Decision threshold on the probability (0.5).
     score_batch : int
         Windows per chunk in `score_windows` (memory bound).
+    condition : sequence of str
+        Conditioning channels added to every joint's input after the signal
+        channels (`learned.condition`): ``"switch"`` (time since the joint's
+        last logged level switch [s], saturated at ``switch_horizon_s``),
+        ``"payload_mass"`` (the declared mass [kg] on every joint),
+        ``"payload_gravity"`` (the declared payload's gravity torque [N m]).
+        Empty by default (none).
+    switch_horizon_s : float
+        Saturation of the ``"switch"`` channel [s] (0.25).
+    payload_compensation : bool
+        Take the declared payload's gravity torque off the ``tau_J``/``tau_m``
+        channels (default False).
+    payload_model : vsadyn.ArmModel or None
+        The arm's (identified) model for ``"payload_gravity"`` and the
+        compensation; the caller passes it (a checkpoint stores it).
 
     Attributes
     ----------
@@ -125,7 +146,9 @@ class LearnedDetector(Detector):
                  spacing: int = 10, spacing_s: float | None = None, epochs: int = 30, batch_size: int = 1000,
                  lr: float = 1e-3, l2: float = 1e-3, seed: int = 0, paper_faithful: bool = False,
                  clip: bool = False, threads: int | None = None, progress: bool = False,
-                 model_options: dict | None = None, threshold: float = 0.5, score_batch: int = 50_000) -> None:
+                 model_options: dict | None = None, threshold: float = 0.5, score_batch: int = 50_000,
+                 condition: Sequence[str] = (), switch_horizon_s: float = DEFAULT_SWITCH_HORIZON_S,
+                 payload_compensation: bool = False, payload_model: Any = None) -> None:
         self.model = model
         self.channels = tuple(channels)
         self.n_points = n_points
@@ -143,6 +166,10 @@ class LearnedDetector(Detector):
         self.model_options = None if model_options is None else dict(model_options)
         self.threshold = threshold
         self.score_batch = score_batch
+        self.condition = tuple(condition) if not isinstance(condition, str) else (condition,)
+        self.switch_horizon_s = switch_horizon_s
+        self.payload_compensation = payload_compensation
+        self.payload_model = payload_model
         self.net_ = None
 
     # ------------------------------------------------------------ settings
@@ -150,12 +177,18 @@ class LearnedDetector(Detector):
         """The constructor's parameters (JSON-serialisable)."""
         out = {k: getattr(self, k) for k in _PARAMS}
         out["channels"] = list(self.channels)
+        out["condition"] = list(self.condition)
         return out
 
     @property
     def input_channels(self) -> tuple[str, ...]:
-        """Per-joint channels the network sees (``channels`` plus any the detector adds)."""
-        return self.channels + self.extra_channels
+        """Per-joint channels the network sees: ``channels``, any the detector adds, then ``condition``."""
+        return self.channels + self.extra_channels + self.condition
+
+    def _conditioner(self) -> Conditioner:
+        """The conditioning of this detector's settings (`learned.condition`); `ConfigError` for bad ones."""
+        return Conditioner(self.condition, self.switch_horizon_s, self.payload_compensation, self.payload_model,
+                           self.channels)
 
     def _check_params(self) -> None:
         if self.model not in MODEL_NAMES:
@@ -166,11 +199,28 @@ class LearnedDetector(Detector):
             raise ConfigError(f"channels: expected distinct names, got {list(self.input_channels)}")
         if not 0.0 < self.threshold < 1.0:
             raise ConfigError(f"threshold: expected a probability in (0, 1), got {self.threshold!r}")
+        self._cond = self._conditioner()
 
     # ------------------------------------------------------------ features
     def _raw(self, rec: Recording) -> np.ndarray:
-        """Per-sample features before normalisation, shape (N, nj, n_input_channels), float64."""
-        return raw_features(rec, self.channels, self.paper_faithful)
+        """Per-sample features before normalisation, shape (N, nj, n_input_channels), float64: the signal
+        channels (less the declared payload's gravity torque where compensated), the detector's own, the
+        conditioning channels."""
+        base = raw_features(rec, self.channels, self.paper_faithful)
+        cond = getattr(self, "_cond", None) or self._conditioner()
+        chans, comp = cond.batch(rec) if cond.active else (None, None)
+        if comp is not None:
+            for i in cond.torque_index:
+                base[:, :, i] = base[:, :, i] - comp
+        parts = [base, self._extra_raw(rec)]
+        if chans is not None:
+            parts.append(chans)
+        parts = [p for p in parts if p is not None]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=2)
+
+    def _extra_raw(self, rec: Recording) -> np.ndarray | None:
+        """The detector's own channels (``extra_channels``), shape (N, nj, n_extra), or None (hook)."""
+        return None
 
     def _normalised(self, rec: Recording, raw: np.ndarray) -> np.ndarray:
         if self.paper_faithful:
@@ -358,6 +408,8 @@ class LearnedDetector(Detector):
             "history": [float(h) for h in self.history_],
             "n_train_windows": int(self.n_train_windows_),
             "state_dict": {k: v.detach().clone() for k, v in self.net_.state_dict().items()},
+            "payload_model": (None if self.payload_model is None
+                              else to_jsonable(self.payload_model, "payload_model")),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -382,6 +434,8 @@ class LearnedDetector(Detector):
                 f"{ck.get('detector')}(...).load_checkpoint(path)"
             )
         params = renamed_settings(ck.get("config"), RENAMED_PARAMS, path)
+        if ck.get("payload_model") is not None and "payload_model" not in overrides:
+            params["payload_model"] = from_jsonable(ck["payload_model"])
         params.update(overrides)
         det = cls(**params)
         return det.load_checkpoint(path, _ck=ck)
@@ -406,6 +460,11 @@ class LearnedDetector(Detector):
         if bool(ck.get("paper_faithful")) != bool(self.paper_faithful):
             raise CheckpointError(f"{path}: checkpoint has paper_faithful={ck.get('paper_faithful')}, "
                                   f"this detector {self.paper_faithful}")
+        saved = ck.get("config") or {}
+        for key, default in (("switch_horizon_s", DEFAULT_SWITCH_HORIZON_S), ("payload_compensation", False)):
+            if saved.get(key, default) != getattr(self, key):
+                raise CheckpointError(f"{path}: checkpoint has {key}={saved.get(key, default)!r}, "
+                                      f"this detector {getattr(self, key)!r}")
         win = ck["window"]
         spec = WindowSpec(int(win["n_points"]), int(win["spacing"]))
         nj = int(ck["n_joints"])
@@ -482,6 +541,10 @@ class LearnedStream(StreamingDetector):
     equal ``score``'s bit for bit (the same compiled step). The first valid
     sample stands for the whole missing past (edge padding, as in ``predict``).
 
+    Conditioning channels (`learned.condition`) are computed from every
+    sample, dropped ones included (a level switch is logged whatever the
+    sensors gave), and appended to the sample's channels as in ``score``.
+
     A dropped (``valid=False``) or non-finite sample does not advance the
     network; ``step`` returns the previous decision and ``fault`` is True until
     ``span`` valid samples have followed (the window then holds no gap again).
@@ -501,6 +564,9 @@ class LearnedStream(StreamingDetector):
         self.spec = det.window_
         self.span = self.spec.span
         self.state = det._stream_state()
+        cond = det._conditioner()
+        self._cond = cond.stream(det.n_joints_) if cond.active else None
+        self._torque_index = cond.torque_index
         self._net = det._incremental
         self._net_state = self._net.new_state()
         self._threshold = float(det.threshold)
@@ -512,6 +578,14 @@ class LearnedStream(StreamingDetector):
     def last_score(self) -> float:
         return self.p
 
+    def _conditioned(self, cols: tuple[np.ndarray, ...], chans: tuple[np.ndarray, ...],
+                     comp: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """One sample's channels compensated for the declared payload and followed by the conditioning ones
+        (the operations of the batch form, `LearnedDetector._raw`)."""
+        if comp is not None:
+            cols = tuple(c - comp if i in self._torque_index else c for i, c in enumerate(cols))
+        return cols + chans
+
     def _probability(self, cols: tuple[np.ndarray, ...]) -> float | None:
         """Advance by one sample's raw features (one (nj,) array per channel); its probability, or None
         (nothing advanced) if one of them is not finite."""
@@ -519,7 +593,10 @@ class LearnedStream(StreamingDetector):
         return None if p < 0.0 else p
 
     def step(self, sample: Sample) -> bool:
+        extra = None if self._cond is None else self._cond.step(sample)  # every sample: switches are logged events
         cols = self.det._sample_features(sample, self.state)
+        if cols is not None and self._cond is not None:
+            cols = None if extra is None else self._conditioned(cols, *extra)
         p = None if cols is None else self._probability(cols)
         if p is None:
             self.fault, self._clean = True, 0

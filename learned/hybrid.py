@@ -149,9 +149,8 @@ class HybridDetector(LearnedDetector):
             raise DimensionError(f"residual: expected shape ({rec.n_samples}, {rec.n_joints}), got {r.shape}")
         return r
 
-    def _raw(self, rec: Recording) -> np.ndarray:
-        base = super()._raw(rec)
-        return np.concatenate([base, self._residual_of(rec)[:, :, None]], axis=2)
+    def _extra_raw(self, rec: Recording) -> np.ndarray:
+        return self._residual_of(rec)[:, :, None]
 
     # -------------------------------------------------------------- stream
     def _check_streamable(self) -> None:

@@ -96,7 +96,7 @@ from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
-__all__ = ["METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "relabelled", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
+__all__ = ["METHODS", "OPT_IN", "ALL_METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "relabelled", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
            "check_common_args", "world_file", "worlds_report", "main"]
 
 #: every method of the comparison, in report order
@@ -122,6 +122,11 @@ METHODS = (
     "Always-on",
     "Never",
 )
+#: the methods that run only when ``--methods`` names them: the learned detectors conditioned on what the robot
+#: logs (`studies.methods.CONDITIONED`), beside the plain ones
+OPT_IN = registry.CONDITIONED
+#: every method ``--methods`` may name, in report order (each conditioned one after the plain Hybrid)
+ALL_METHODS = METHODS[:METHODS.index("Hybrid") + 1] + OPT_IN + METHODS[METHODS.index("Hybrid") + 1:]
 LEVELS = (4, 3, 2)
 #: --quick: every duration of the protocol times QUICK_SCALE, except the learned detectors' training collisions
 #: (times QUICK_TRAIN_SCALE: about a dozen events, fewer teach MAD-CNN nothing), trained for QUICK_EPOCHS epochs
@@ -159,7 +164,8 @@ def simulated_context(model: ArmModel | None, cfg: Mapping[str, Any], seed: int,
 def build_detector(name: str, model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
                    progress: bool = False, threads: int | None = None, epochs: int | None = None) -> Any:
     """A fresh, unfitted detector for method ``name`` (one of `METHODS`) on the simulated arm."""
-    return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads, epochs), among=METHODS)
+    return registry.build(name, simulated_context(model, cfg, seed, quick, progress, threads, epochs),
+                          among=ALL_METHODS)
 
 
 def _step_us(det: Any, rec: Recording, n: int) -> float | None:
@@ -236,8 +242,7 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
             protocol="paper", out=data_root / f"paper-seed{seed}-scale{train_scale:g}-{config_hash(cfg)}-train",
             seed=seed, scale=train_scale, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
-    need_model = any(registry.method(m).kind in ("model-based", "hybrid") for m in methods)
-    model, ident = identify_arm(ds.select, cfg, out) if need_model else (None, None)
+    model, ident = identify_arm(ds.select, cfg, out) if registry.needs_model(methods) else (None, None)
     return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
             "model": None if model is None else to_jsonable(model, "identified model"), "identification": ident,
             "summary": ds.summary(), "data_s": t_data}
@@ -314,7 +319,7 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
                             threads=threads, epochs=epochs)
     if learned_options:
         ctx = ctx.with_(learned_options={**dict(ctx.learned_options), **dict(learned_options)})
-    det = registry.build(name, ctx, among=METHODS)
+    det = registry.build(name, ctx, among=ALL_METHODS)
     res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows)
     res["strength"] = _strength(res["grid"], peaks)
     res["example_index"] = ex_i
@@ -517,7 +522,9 @@ def build_parser() -> ArgumentParser:
                    help=f"a first look in minutes: test data at scale {QUICK_SCALE}, the learned detectors' training "
                         f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
                         "are marked, not reported")
-    p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--methods", nargs="+", default=None,
+                   help=f"subset of {' '.join(METHODS)} (all of them by default), or of these, run only when named: "
+                        f"{' '.join(OPT_IN)}")
     p.add_argument("--epochs", type=int, default=None,
                    help=f"the learned detectors' training epochs (the published 30, {QUICK_EPOCHS} with --quick, if "
                         "not given); fewer than published mark a learned row that learned nothing, as --quick does")
@@ -560,9 +567,9 @@ def add_evaluation_options(p: ArgumentParser, pre_onset: bool = False) -> None:
 def check_common_args(p: ArgumentParser, a: Any) -> None:
     """Refuse unknown ``--methods``, a non-positive ``--scale`` and bad evaluation windows (one line, exit 2)."""
     if a.methods:
-        bad = [m for m in a.methods if m not in METHODS]
+        bad = [m for m in a.methods if m not in ALL_METHODS]
         if bad:
-            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+            p.error(f"unknown methods {bad}; expected some of {list(ALL_METHODS)}")
     if a.scale is not None and not (math.isfinite(a.scale) and a.scale > 0):
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     if not (a.reset_s > 0 and a.release_ms >= 0):
@@ -639,7 +646,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
     ``label`` names the scenario in the outputs (default: the path as given)."""
     seeds = a.seeds if a.seeds else [0 if a.seed is None else a.seed]
     scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else 1.0)
-    methods = [m for m in METHODS if (a.methods is None or m in a.methods)]
+    methods = [m for m in ALL_METHODS if (m in METHODS if a.methods is None else m in a.methods)]
     cfg, operation = load_worlds(scenario)  # a bad scenario fails here, before anything is written
     if data_root is None:
         data_root = out / "data" if a.data is None else Path(a.data)
@@ -733,7 +740,7 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
     shown: dict[str, set] = {w: {m for m, i in r["methods"].items() if i.get("learned") is not False}
                              for w, r in results.items()}
     points = {w: {o["method"]: o for o in r["operating_points"] if o["method"] in shown[w]} for w, r in results.items()}
-    methods = [m for m in METHODS if any(m in points[w] for w in worlds)]
+    methods = [m for m in ALL_METHODS if any(m in points[w] for w in worlds)]
     ident = {}
     for w, r in results.items():
         tj = (r.get("identification") or {}).get("tau_J") or {}

@@ -95,8 +95,10 @@ __all__ = ["METHODS", "NOT_RUN", "QUICK_TRAIN_S", "QUICK_FREE_S", "QUICK_TEST_S"
 NOT_RUN = {
     "MOB-motor": "the files hold no motor side (no motor position, no motor torque)",
     "Oracle": "the files hold no true external torque (only the collision switch's label)",
+    **{m: "the files log no stiffness level (the switch conditioning's input)" for m in compare.OPT_IN},
 }
-#: the methods of `studies.compare` that run on the authors' files, in report order
+#: the methods of `studies.compare` that run on the authors' files, in report order (the conditioned ones of
+#: `studies.compare.OPT_IN` need logged stiffness levels, which the files do not hold)
 METHODS = tuple(m for m in compare.METHODS if m not in NOT_RUN)
 #: --quick: seconds kept from the start of each training collision file, the free-motion file, each test file
 QUICK_TRAIN_S = 30.0
@@ -225,7 +227,7 @@ def run(a: Any) -> dict[str, Any]:
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
     out = Path(a.out)
-    need_model = any(registry.method(m).kind in ("model-based", "hybrid") for m in methods)
+    need_model = registry.needs_model(methods)
     model, ident = identify_arm(splits["train_free"], out) if need_model else (None, None)
     test = splits["test"]
     fs = MADCNN_FS

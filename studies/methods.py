@@ -17,7 +17,9 @@ MOB-motor          model-based     motor-side (total momentum) observer from tau
 KF                 model-based     Kalman disturbance observer, dynamic threshold
 Res-const/-dyn     model-based     residual of a torque map of the robot's own model torque, constant / dynamic
 MAD-CNN ...        learned         MAD-CNN as published, its ablations, MNN, 1D-CNN
+M-CNN+cond, ...    learned         M-CNN or MAD-CNN conditioned on what the robot logs (`CONDITION`)
 Hybrid             hybrid          MAD-CNN with the identified observer's (or torque map's) residual as a channel
+Hybrid+cond        hybrid          the same, conditioned on what the robot logs (`CONDITION`)
 Adaptive, ...      model-based     detectors that follow what the model misses (`observers.adaptive`)
 FM-Net             learned         a free-motion torque estimator's prediction error
 PI-Hybrid          hybrid          identified observer + learned residual correction + online compensation
@@ -40,7 +42,8 @@ import numpy as np
 
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap
 
-__all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES",
+__all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES", "CONDITION",
+           "CONDITIONED", "needs_model",
            "ESTIMATOR_CHANNELS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
            "kinds", "identify_arm", "REALISTIC_BLOCKS", "other_level_stretches"]
 
@@ -52,6 +55,13 @@ ESTIMATOR_EPOCHS = 15
 ESTIMATOR_WINDOWS = 100_000
 #: the identification blocks of a world with unmodelled effects (`identification.blocks`; none in the ideal world)
 REALISTIC_BLOCKS = ("position", "spring", "hysteresis", "payload")
+#: the "+cond" methods' conditioning (`learned.condition`): the switch age as a channel, the declared payload's
+#: gravity torque (on the identified model) taken off the torque channels. The declared payload is not an input
+#: channel: the calibration session declares none, so such a channel is constant in training (its weights stay as
+#: initialised) and only the compensation carries a declaration made at test time.
+CONDITION = {"condition": ("switch",), "payload_compensation": True}
+#: the conditioned methods, each beside the plain one of the same architecture
+CONDITIONED = ("M-CNN+cond", "MAD-CNN+cond", "Hybrid+cond")
 #: what the online compensation follows on an arm with a dynamic model (every link's gravity columns)
 ADAPT_DYNAMIC = ("offset", "coulomb", "viscous", "spring", "gravity")
 
@@ -160,6 +170,9 @@ class Method:
         What it is, in one line (the reports' method table).
     build : callable Context -> detector
         Its factory: a fresh, unfitted detector.
+    uses_model : bool
+        Whether it needs the identified dynamic model though it is learned (a conditioning on the declared
+        payload); every model-based and hybrid method needs it anyway (`needs_model`).
     """
 
     name: str
@@ -167,6 +180,7 @@ class Method:
     train: tuple[str, ...]
     note: str
     build: Callable[[Context], Any]
+    uses_model: bool = False
 
 
 # --------------------------------------------------------------------------- factories
@@ -201,15 +215,29 @@ def _learned(name: str) -> Callable[[Context], Any]:
     return build
 
 
-def _hybrid(ctx: Context) -> Any:
+def _conditioned(ctx: Context, name: str) -> dict[str, Any]:
+    """The learned detectors' keyword arguments of the conditioning `CONDITION` (the identified model for the
+    payload's gravity torque)."""
+    return {**CONDITION, "payload_model": ctx.need_model(name)}
+
+
+def _learned_cond(name: str) -> Callable[[Context], Any]:
+    def build(ctx: Context) -> Any:
+        from learned import LearnedDetector
+
+        return LearnedDetector(model=name, **ctx.learned_kw(), **_conditioned(ctx, f"{name}+cond"))
+    return build
+
+
+def _hybrid(ctx: Context, cond: bool = False) -> Any:
     from learned import HybridDetector
 
+    kw = {**ctx.learned_kw(), **(_conditioned(ctx, "Hybrid+cond") if cond else {})}
     if ctx.torque_map is not None:
         from observers import TorqueMapResidual
 
-        return HybridDetector(residual=TorqueMapResidual(ctx.torque_map), **ctx.learned_kw())
-    return HybridDetector(arm_model=ctx.need_model("Hybrid"), observer_options=dict(ctx.observer_options),
-                          **ctx.learned_kw())
+        return HybridDetector(residual=TorqueMapResidual(ctx.torque_map), **kw)
+    return HybridDetector(arm_model=ctx.need_model("Hybrid"), observer_options=dict(ctx.observer_options), **kw)
 
 
 def _adaptive(threshold: str | None) -> Callable[[Context], Any]:
@@ -288,6 +316,13 @@ _METHODS = [
     Method("Hybrid", "hybrid", ("train_collision", "train_free"),
            "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the "
            "level-4 free motion", _hybrid),
+    Method("M-CNN+cond", "learned", _COLL, "M-CNN with the logged switch age as a channel and the declared payload's "
+           "gravity torque taken off tau_J", _learned_cond("M-CNN"), uses_model=True),
+    Method("MAD-CNN+cond", "learned", _COLL, "MAD-CNN with the logged switch age as a channel and the declared "
+           "payload's gravity torque taken off tau_J", _learned_cond("MAD-CNN"), uses_model=True),
+    Method("Hybrid+cond", "hybrid", ("train_collision", "train_free"),
+           "Hybrid with the logged switch age as a channel and the declared payload's gravity torque taken off tau_J",
+           lambda ctx: _hybrid(ctx, cond=True)),
     Method("Res-const", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
            "constant threshold", _residual("constant")),
     Method("Res-dyn", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
@@ -329,6 +364,12 @@ def method(name: str, among: Sequence[str] | None = None) -> Method:
 def build(name: str, ctx: Context, among: Sequence[str] | None = None) -> Any:
     """A fresh, unfitted detector of method ``name`` built from ``ctx`` (only among ``among`` if given)."""
     return method(name, among).build(ctx)
+
+
+def needs_model(names: Sequence[str]) -> bool:
+    """Whether any of the methods ``names`` needs the identified dynamic model (model-based, hybrid, or
+    ``uses_model``)."""
+    return any(REGISTRY[n].kind in ("model-based", "hybrid") or REGISTRY[n].uses_model for n in names)
 
 
 def kinds(names: Sequence[str]) -> dict[str, str]:

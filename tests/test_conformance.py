@@ -118,6 +118,15 @@ DETECTORS = {
     "PI-Hybrid (torque map)": ("stream", lambda d: (
         AdaptiveResidualDetector(d["map"], correction=_estimator(1, ("q", "dq", "dq_ref", "tau_dyn")), kind="hybrid",
                                  adapt=("offset", "coulomb", "viscous")), [d["train"]], [d["test"]])),
+    "M-CNN+cond": ("arm", lambda d: (
+        LearnedDetector("M-CNN", condition=("switch",), payload_compensation=True, payload_model=d["model"], **LEARNED),
+        [d["collision"]], [d["switch"], d["collision"]])),
+    "MAD-CNN+cond (every channel)": ("arm", lambda d: (
+        LearnedDetector("MAD-CNN", condition=("switch", "payload_mass", "payload_gravity"), payload_compensation=True,
+                        payload_model=d["model"], **LEARNED), [d["collision"]], [d["switch"], d["collision"]])),
+    "Hybrid+cond": ("arm", lambda d: (
+        HybridDetector(arm_model=d["model"], observer_options=REPORTED, condition=("switch",), payload_compensation=True,
+                       payload_model=d["model"], **LEARNED), [d["collision"], d["free"]], [d["switch"], d["collision"]])),
     "Hybrid (torque map)": ("stream", lambda d: (
         HybridDetector(residual=TorqueMapResidual(d["map"]), channels=("tau_m", "dq"), spacing=1, **LEARNED),
         [d["train"]], [d["test"]])),

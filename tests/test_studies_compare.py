@@ -11,7 +11,7 @@ import pytest
 
 from studies import compare, methods
 from vsadyn import ConfigError, metrics
-from vsadyn.sim import default_config
+from vsadyn.sim import default_config, nominal_arm
 
 
 @pytest.fixture(scope="module")
@@ -123,6 +123,21 @@ def test_unknown_method_is_refused(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: unknown methods ['MAD-CNNN']")
     assert not (tmp_path / "o").exists()
+
+
+def test_the_conditioned_methods_run_only_when_named():
+    """The "+cond" rows are opt-in: the default method list stays the plain comparison's, --methods may name them,
+    and they need the identified model (the declared payload's gravity torque) though they are learned."""
+    assert set(compare.OPT_IN) == set(methods.CONDITIONED) and not set(compare.OPT_IN) & set(compare.METHODS)
+    assert compare.ALL_METHODS.index("Hybrid") < compare.ALL_METHODS.index("M-CNN+cond")
+    a = compare.parse_args(["--methods", "M-CNN", "M-CNN+cond", "--out", "o"])
+    assert a.methods == ["M-CNN", "M-CNN+cond"]
+    assert methods.needs_model(["M-CNN+cond"]) and not methods.needs_model(["M-CNN", "MAD-CNN"])
+    ctx = compare.simulated_context(None, default_config(), 0, True)
+    with pytest.raises(ConfigError, match="M-CNN\\+cond: needs the identified dynamic model"):
+        methods.build("M-CNN+cond", ctx)
+    det = methods.build("MAD-CNN+cond", ctx.with_(model=nominal_arm()))
+    assert det.condition == ("switch",) and det.payload_compensation and det.input_channels[-1] == "switch"
 
 
 def test_the_reset_time_is_the_always_on_detectors_price(tmp_path, sim_data):
