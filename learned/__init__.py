@@ -6,6 +6,10 @@ Public API
   ``score`` and ``stream`` run the incremental network of `learned.incremental`
   (`build_incremental`, `IncrementalNetwork`: each layer's columns computed once and kept in
   ring buffers; the stream equals ``score`` bit for bit).
+- Conditioning on what the robot logs (`learned.condition`, `CONDITION_NAMES`): a detector's
+  ``condition`` adds per-joint channels (``"switch"``: time since the last logged level switch;
+  ``"payload_mass"``, ``"payload_gravity"``: the declared payload), and ``payload_compensation``
+  takes the declared payload's gravity torque off the torque channels; off by default.
 - `build_model`, `MODEL_NAMES`: the architecture registry (`learned.models`).
 - `WindowSpec`, `make_windows`, `MinMaxScaler`: causal windows and normalisation (`learned.windows`).
 - `train_model`: training as published (`learned.training`; ``threads=None`` chooses
@@ -24,6 +28,7 @@ Public API
 Command lines: ``python -m learned.train`` and ``python -m learned.bench``.
 """
 
+from .condition import CONDITION_NAMES
 from .detector import LearnedDetector, LearnedStream, load_learned_detector
 from .estimator import EstimatorStream, TorqueEstimator
 from .export import (
@@ -45,6 +50,7 @@ __all__ = [
     "LearnedDetector",
     "LearnedStream",
     "load_learned_detector",
+    "CONDITION_NAMES",
     "export_program",
     "load_program",
     "ProgramStream",
