@@ -33,6 +33,21 @@ Run
     python -m studies.compare --out runs/compare [--seed N | --seeds 0 1 2] [--scale F]
         [--quick] [--methods MOB-dyn MAD-CNN ...] [--scenario FILE | --worlds ideal realistic] [--data DIR]
 
+The switch guard (`vsadyn.SwitchGuard`) beside the plain rows: ``--switch-guard
+WINDOW_S [FACTOR]`` (repeatable) adds, for each selected method but
+``Always-on`` and ``Never``, a row of its detector behind the guard, on the
+same fit: for ``WINDOW_S`` seconds (at most 0.15) after each logged level
+switch its alarm is blanked (row ``NAME+blankWms``, ``W`` in ms) or, with
+``FACTOR``, its threshold raised that many times (``NAME+raiseFxWms``; the
+oracle is blanked only). A guarded name may also be given in ``--methods``.
+A guarded row is of its base's family; collisions inside a guard window still
+count as events, and each guarded method's entry in ``results.json`` says how
+many events the windows touch and how many of them the plain and the guarded
+detector miss (``guard``). Without the option the rows are the plain ones::
+
+    python -m studies.compare --worlds realistic --scale 0.5 --methods MOB-motor Hybrid Oracle
+        --switch-guard 0.15 --switch-guard 0.15 1.5 --out runs/guard
+
 or, on the MAD-CNN authors' own recordings instead of simulated data (`studies.madcnn_data`)::
 
     python -m studies.compare --data-mat DIR --out runs/compare-mat [--quick] [--seed N] [--methods ...]
@@ -52,8 +67,9 @@ import dataclasses
 import functools
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +93,7 @@ from vsadyn.metrics import (
     evaluate_detector,
     evaluate_grid,
     event_peaks_by_level,
+    is_free,
     mean_over_seeds,
     trace,
     write_results,
@@ -96,8 +113,26 @@ from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
-__all__ = ["METHODS", "simulated_context", "build_detector", "identify_arm", "fit_and_evaluate", "publish", "prepare_seed", "relabelled", "method_cell", "run_grid", "run_seed", "add_evaluation_options",
-           "check_common_args", "world_file", "worlds_report", "main"]
+__all__ = [
+    "METHODS",
+    "add_evaluation_options",
+    "build_detector",
+    "check_common_args",
+    "fit_and_evaluate",
+    "identify_arm",
+    "main",
+    "method_cell",
+    "parse_switch_guard",
+    "prepare_seed",
+    "publish",
+    "relabelled",
+    "run_grid",
+    "run_seed",
+    "selected_methods",
+    "simulated_context",
+    "world_file",
+    "worlds_report",
+]
 
 #: every method of the comparison, in report order
 METHODS = (
@@ -132,7 +167,7 @@ QUICK_EPOCHS = 10
 LEARNED_MIN_TRAIN_SHARE = 0.5
 #: a free-motion estimator whose held-out RMSE is at least this share of its target's spread learned nothing
 ESTIMATOR_MIN_GAIN = 0.9
-SWEEP_MS = tuple(float(c) for c in range(0, 21))
+SWEEP_MS = tuple(float(c) for c in range(21))
 MAIN_CF = (0.0, 15.0)
 
 
@@ -165,8 +200,8 @@ def build_detector(name: str, model: ArmModel | None, cfg: Mapping[str, Any], se
 def _step_us(det: Any, rec: Recording, n: int) -> float | None:
     """Mean wall time of one streaming step [us] over ``n`` samples of ``rec``; None for a detector without a
     streaming form (a learned detector with the authors' acausal preprocessing, ``paper_faithful=True``)."""
-    if getattr(det, "paper_faithful", False):
-        return None
+    if getattr(det, "paper_faithful", False) or getattr(getattr(det, "detector_", None), "paper_faithful", False):
+        return None  # (a guard around such a detector has no streaming form either)
     return streaming_step_us(det, rec, n)
 
 
@@ -185,7 +220,8 @@ def world_blocks(cfg: Mapping[str, Any]) -> tuple[str, ...]:
 
 
 def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],
-                     ex_i: int, quick: bool, windows: Mapping[str, float]) -> dict[str, Any]:
+                     ex_i: int, quick: bool, windows: Mapping[str, float],
+                     guards: Sequence[str] = ()) -> dict[str, Any]:
     """Fit one method's detector and evaluate it on the test recordings of every level in `LEVELS`.
 
     ``test[level]`` are the level's recordings; ``test[4][ex_i]`` is the example
@@ -195,20 +231,72 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     detector whether it learned anything), ``grid``, ``rows``, the trade-off
     ``curve`` (a detector with a decision threshold) or ``point`` (the
     reference rows, the other None) and the example's ``trace``.
+
+    ``guards`` are guarded names of ``name`` (`studies.methods.guard_name`):
+    each is evaluated on the same fit behind its `vsadyn.SwitchGuard`
+    (`vsadyn.SwitchGuard.around`), so that it differs from the plain row in the
+    guard only; their results, with the same entries, are under ``guarded``
+    (name -> result), each ``info`` with a ``guard`` entry (`_guard_info`).
     """
+    from vsadyn import SwitchGuard
+
     spec = registry.method(name)
     example = test[4][ex_i]
     t0 = time.perf_counter()
     det.fit(train)
     train_s = time.perf_counter() - t0
-    ev = evaluate_detector(det, {str(lv): test[lv] for lv in LEVELS}, name=name, cf_ms=SWEEP_MS, modes=CF_MODES,
-                           **windows)
+    by_level = {str(lv): test[lv] for lv in LEVELS}
+    ev = evaluate_detector(det, by_level, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, **windows)
     info = {"kind": spec.kind, "train_s": float(train_s), "step_us": _step_us(det, example, 300 if quick else 3000),
             "note": spec.note, "train_splits": list(spec.train)}
     if spec.kind in ("learned", "hybrid"):
         info.update(_learned_something(det, train, example.fs, quick))
-    return {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
-            "trace": _example_signals(det, example, ev.threshold)}
+    out = {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
+           "trace": _example_signals(det, example, ev.threshold)}
+    guarded = {}
+    for g in guards:
+        parsed = registry.parse_guarded(g)
+        if parsed is None or parsed[0] != name:
+            raise ConfigError(f"guards: expected guarded names of {name!r} (e.g. {registry.guard_name(name, 0.1)!r}), "
+                              f"got {g!r}")
+        gspec = registry.method(g)
+        gdet = SwitchGuard.around(det, window_s=parsed[1], factor=parsed[2])
+        gev = evaluate_detector(gdet, by_level, name=g, cf_ms=SWEEP_MS, modes=CF_MODES, **windows)
+        ginfo = {**info, "note": gspec.note, "step_us": _step_us(gdet, example, 300 if quick else 3000),
+                 "guard": _guard_info(name, parsed[1], parsed[2], by_level, ev.grid, gev.grid,
+                                      windows.get("pre_onset_ms"))}
+        guarded[g] = {"info": ginfo, "grid": gev.grid, "rows": gev.rows, "curve": gev.curve, "point": gev.point,
+                      "trace": _example_signals(gdet, example, gev.threshold)}
+    if guards:
+        out["guarded"] = guarded
+    return out
+
+
+def _guard_info(base: str, window_s: float, factor: float, by_level: Mapping[str, Sequence[Recording]],
+                plain: Mapping[tuple, Any], guarded: Mapping[tuple, Any], pre_onset_ms: float | None) -> dict[str, Any]:
+    """What a guard changes: the events its windows touch (`vsadyn.guard.guarded_events`), and how many of them
+    the plain and the guarded detector miss, all levels, causal, at every filter of `SWEEP_MS` (lists in its order).
+
+    The guard windows' share of the free motion (``free_share``) says how much of it the guard withholds.
+    """
+    from vsadyn.guard import guarded_events, switch_mask
+
+    touched = np.concatenate([guarded_events(r, window_s, pre_onset_ms) for recs in by_level.values() for r in recs])
+    free = [r for recs in by_level.values() for r in recs if is_free(r)]
+    n_free = sum(r.n_samples for r in free)
+    in_free = sum(int(switch_mask(r.t, r.stiffness_level, window_s).sum()) for r in free)
+    missed_plain, missed = [], []
+    for cf in SWEEP_MS:
+        dp = np.concatenate([plain[(lv, cf, "causal")].detected for lv in by_level])
+        dg = np.concatenate([guarded[(lv, cf, "causal")].detected for lv in by_level])
+        if dp.shape != touched.shape or dg.shape != touched.shape:  # the same labels: a mismatch is a bug
+            raise RuntimeError(f"guard: {touched.size} events touched or not, {dp.size} evaluated")
+        missed_plain.append(int(np.sum(~dp & touched)))
+        missed.append(int(np.sum(~dg & touched)))
+    return {"base": base, "window_s": float(window_s), "blank": bool(math.isinf(factor)),
+            "factor": None if math.isinf(factor) else float(factor), "events": int(touched.size),
+            "events_in_window": int(touched.sum()), "cf_ms": list(SWEEP_MS), "missed_in_window_plain": missed_plain,
+            "missed_in_window": missed, "free_share": float(in_free / n_free) if n_free else None}
 
 
 def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
@@ -279,7 +367,8 @@ def relabelled(rec: Recording, switch_threshold: float) -> Recording:
 def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
                 windows: Mapping[str, float], threads: int, epochs: int | None = None, *,
                 train_seed: int | None = None, learned_options: Mapping[str, Any] | None = None,
-                extra_train: Sequence[str] = (), label_force: float | None = None) -> dict[str, Any]:
+                extra_train: Sequence[str] = (), label_force: float | None = None,
+                guards: Sequence[str] = ()) -> dict[str, Any]:
     """One cell of the comparison: method ``name`` on the seed that ``prep`` (`prepare_seed`) describes.
 
     Builds the detector (learned ones with ``threads`` torch threads), fits it
@@ -295,7 +384,8 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     ``train_collision`` recordings are added to the training data (a longer
     training, `studies.learning.extra_datasets`); ``label_force`` [N] redefines
     every label, training and test, as the limit switch closing at that contact
-    force (`relabelled`).
+    force (`relabelled`); ``guards`` are guarded names of ``name`` evaluated on the same fit
+    (`fit_and_evaluate`; their results under ``guarded``, each with its ``strength``).
     """
     data = _seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
@@ -315,9 +405,10 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     if learned_options:
         ctx = ctx.with_(learned_options={**dict(ctx.learned_options), **dict(learned_options)})
     det = registry.build(name, ctx, among=METHODS)
-    res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows)
-    res["strength"] = _strength(res["grid"], peaks)
-    res["example_index"] = ex_i
+    res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows, guards=guards)
+    for r in [res, *res.get("guarded", {}).values()]:
+        r["strength"] = _strength(r["grid"], peaks)
+        r["example_index"] = ex_i
     return res
 
 
@@ -328,6 +419,8 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
     """The comparison's grid, seeds x methods: data and identification per seed here, then every
     (seed, method) cell where ``backend`` says (`studies.cells.run_cells` options; default: here, one by one).
     ``epochs``: the learned detectors' training epochs (None: the published 30, or `QUICK_EPOCHS` with ``quick``).
+    A guarded name in ``methods`` (`studies.methods.guard_name`) is evaluated in its base's cell, on the base's
+    fit; the base's own rows are kept only where ``methods`` names it.
 
     Returns one dict per seed: ``rows``, ``methods`` (per-method info), ``evals``, ``identification``,
     ``example`` (the level-4 test recording the traces show), ``traces``, ``strength``, ``data_s``,
@@ -337,12 +430,18 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     preps = [prepare_seed(s, cfg, methods, scale, quick, out, data_root, progress=progress, operation=operation)
              for s in seeds]
-    cells = [(prep, name, dict(cfg), quick, windows, opts["threads"], epochs) for prep in preps for name in methods]
-    results = run_cells(method_cell, cells, progress=progress, desc="comparison cells", **opts)
+    bases = _cell_bases(methods)
+    cells = [(prep, base, dict(cfg), quick, windows, opts["threads"], epochs, guards)
+             for prep in preps for base, guards in bases.items()]
+    results = run_cells(_guarded_cell, cells, progress=progress, desc="comparison cells", **opts)
     _seed_data.cache_clear()
     per_seed = []
     for k, prep in enumerate(preps):
-        res = dict(zip(methods, results[k * len(methods):(k + 1) * len(methods)]))
+        res = {}
+        for (base, guards), r in zip(bases.items(), results[k * len(bases):(k + 1) * len(bases)]):
+            res[base] = r
+            res.update(r.get("guarded", {}))
+        res = {m: res[m] for m in methods}
         ds = load_dataset(prep["dataset"], verify=False)
         ex_i = next(iter(res.values()))["example_index"]
         example = Recording.load(ds.root / _test_entries(ds, 4)[ex_i]["file"])
@@ -358,6 +457,24 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
                          "points": {m: res[m]["point"] for m in methods if res[m]["curve"] is None}},
         })
     return per_seed
+
+
+def _cell_bases(methods: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """The comparison's cells: each base method (in the order ``methods`` first names it) with its guarded names."""
+    out: dict[str, list[str]] = {}
+    for m in methods:
+        g = registry.parse_guarded(m)
+        out.setdefault(m if g is None else g[0], [])
+        if g is not None:
+            out[g[0]].append(m)
+    return {b: tuple(g) for b, g in out.items()}
+
+
+def _guarded_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
+                  windows: Mapping[str, float], threads: int, epochs: int | None,
+                  guards: Sequence[str]) -> dict[str, Any]:
+    """`method_cell` with its guarded names as a positional argument (`studies.cells.run_cells` passes positions)."""
+    return method_cell(prep, name, cfg, quick, windows, threads, epochs, guards=guards)
 
 
 def run_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
@@ -517,7 +634,16 @@ def build_parser() -> ArgumentParser:
                    help=f"a first look in minutes: test data at scale {QUICK_SCALE}, the learned detectors' training "
                         f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
                         "are marked, not reported")
-    p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--methods", nargs="+", default=None,
+                   help=f"subset of {' '.join(METHODS)}; a guarded name such as MOB-motor+blank100ms or "
+                        "MOB-motor+raise3x100ms (see --switch-guard) runs that method behind a switch guard")
+    p.add_argument("--switch-guard", nargs="+", action="append", default=None, metavar=("WINDOW_S", "FACTOR"),
+                   help="beside each selected method (not Always-on and Never; the Oracle blanked only) a guarded "
+                        "row, its detector behind "
+                        "vsadyn.SwitchGuard on the same fit: for WINDOW_S seconds (at most 0.15) after each logged "
+                        "level switch its alarm is blanked, or with FACTOR (> 1) its threshold raised FACTOR times; "
+                        "rows NAME+blankWms or NAME+raiseFxWms (W in ms), of NAME's family; repeat the option for "
+                        "several guards (none if not given: the plain rows only)")
     p.add_argument("--epochs", type=int, default=None,
                    help=f"the learned detectors' training epochs (the published 30, {QUICK_EPOCHS} with --quick, if "
                         "not given); fewer than published mark a learned row that learned nothing, as --quick does")
@@ -558,16 +684,62 @@ def add_evaluation_options(p: ArgumentParser, pre_onset: bool = False) -> None:
 
 
 def check_common_args(p: ArgumentParser, a: Any) -> None:
-    """Refuse unknown ``--methods``, a non-positive ``--scale`` and bad evaluation windows (one line, exit 2)."""
+    """Refuse unknown ``--methods``, a non-positive ``--scale`` and bad evaluation windows (one line, exit 2).
+
+    A guarded name (`studies.methods.guard_name`) is a method where the command has ``--switch-guard``.
+    """
+    guarded = hasattr(a, "switch_guard")
     if a.methods:
-        bad = [m for m in a.methods if m not in METHODS]
+        bad = [m for m in a.methods if m not in METHODS and not (guarded and _known_guarded(m))]
         if bad:
-            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}")
+            p.error(f"unknown methods {bad}; expected some of {list(METHODS)}"
+                    + (f" or a guarded one (e.g. {registry.guard_name('MOB-motor', 0.1)})" if guarded else ""))
+    for spec in getattr(a, "switch_guard", None) or []:
+        try:
+            parse_switch_guard(spec)
+        except ConfigError as exc:
+            p.error(f"--switch-guard: {exc}")
     if a.scale is not None and not (math.isfinite(a.scale) and a.scale > 0):
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     if not (a.reset_s > 0 and a.release_ms >= 0):
         p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
                 f"{a.reset_s}, {a.release_ms}")
+
+
+def _known_guarded(name: str) -> bool:
+    try:
+        registry.method(name, among=METHODS)
+    except ConfigError:
+        return False
+    return registry.parse_guarded(name) is not None
+
+
+def parse_switch_guard(spec: Sequence[str]) -> tuple[float, float]:
+    """``(window_s, factor)`` of one ``--switch-guard WINDOW_S [FACTOR]`` (factor inf: blank); `ConfigError`."""
+    if not 1 <= len(spec) <= 2:
+        raise ConfigError(f"expected WINDOW_S [FACTOR], got {' '.join(spec)!r}")
+    try:
+        vals = [float(x) for x in spec]
+    except ValueError:
+        raise ConfigError(f"expected numbers WINDOW_S [FACTOR], got {' '.join(spec)!r}") from None
+    window_s, factor = vals[0], vals[1] if len(vals) == 2 else math.inf
+    registry.guard_name("x", window_s, factor)  # the ranges: 0 < window <= 0.15 s, factor > 1
+    return window_s, factor
+
+
+def selected_methods(methods: Sequence[str] | None, switch_guard: Sequence[Sequence[str]] | None = None) -> list[str]:
+    """The comparison's row names: ``methods`` (None: `METHODS`) in report order, each followed by its guarded
+    names, those named in ``methods`` and one per ``--switch-guard`` spec (`parse_switch_guard`)."""
+    chosen = list(METHODS) if methods is None else list(dict.fromkeys(methods))
+    specs = [parse_switch_guard(s) for s in switch_guard or []]
+    out = []
+    for m in METHODS:
+        if m in chosen:
+            out.append(m)
+        named = [n for n in chosen if (registry.parse_guarded(n) or ("",))[0] == m]
+        added = [registry.guard_name(m, w, f) for w, f in specs if m in chosen and registry.guardable(m, f)]
+        out += [n for n in dict.fromkeys(named + added) if n not in out]
+    return out
 
 
 def parse_args(argv: Sequence[str] | None = None):
@@ -579,6 +751,8 @@ def parse_args(argv: Sequence[str] | None = None):
         p.error("--seed/--seeds: expected non-negative integers")
     if a.epochs is not None and a.epochs < 1:
         p.error(f"--epochs: expected a positive number of epochs, got {a.epochs}")
+    if a.data_mat is not None and (a.switch_guard or any(registry.parse_guarded(m) for m in a.methods or [])):
+        p.error("--switch-guard: not with --data-mat (the authors' recordings log no level switch)")
     if a.data_mat is not None:
         from .madcnn_data import check_args
 
@@ -639,7 +813,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
     ``label`` names the scenario in the outputs (default: the path as given)."""
     seeds = a.seeds if a.seeds else [0 if a.seed is None else a.seed]
     scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else 1.0)
-    methods = [m for m in METHODS if (a.methods is None or m in a.methods)]
+    methods = selected_methods(a.methods, a.switch_guard)
     cfg, operation = load_worlds(scenario)  # a bad scenario fails here, before anything is written
     if data_root is None:
         data_root = out / "data" if a.data is None else Path(a.data)
@@ -686,6 +860,9 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
                        "operating_point": "shortest causal filter with at most 10 false alarms per 45 min of free motion"},
         "preprocessing": "causal everywhere (causal velocity, training-set normalisation); paper-mode filter reported beside causal",
     }
+    if a.switch_guard:
+        config["switch_guards"] = [{"window_s": w, "factor": None if math.isinf(f) else f}
+                                   for w, f in (parse_switch_guard(g) for g in a.switch_guard)]
     results = build_results(config, minfo, rows, identification=per_seed[0]["identification"],
                                    rows_per_seed=[r["rows"] for r in per_seed], seeds=seeds,
                                    grids=per_seed[0]["evals"], stats_cf_ms=MAIN_CF,
@@ -733,7 +910,8 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
     shown: dict[str, set] = {w: {m for m, i in r["methods"].items() if i.get("learned") is not False}
                              for w, r in results.items()}
     points = {w: {o["method"]: o for o in r["operating_points"] if o["method"] in shown[w]} for w, r in results.items()}
-    methods = [m for m in METHODS if any(m in points[w] for w in worlds)]
+    methods = [m for m in dict.fromkeys(m for r in results.values() for m in r["methods"])
+               if any(m in points[w] for w in worlds)]
     ident = {}
     for w, r in results.items():
         tj = (r.get("identification") or {}).get("tau_J") or {}
@@ -754,10 +932,10 @@ def worlds_report(out: Path, results: Mapping[str, Mapping[str, Any]], files: Ma
                 f"{f(p['FA_per_hour_free'], '.1f')} FA/h")
 
     lines = ["# The comparison in several worlds", "",
-             "Each detector's operating point (the shortest causal filter with at most "
-             f"{MAX_FA_PER_HOUR_FREE:.1f} false alarms per hour of free motion (10 per 45 min), all levels), "
-             "the paper's protocol in every world. Identification, training and tuning saw only each world's calibration "
-             "session; the test data come from its operation session.", "",
+             ("Each detector's operating point (the shortest causal filter with at most "
+              f"{MAX_FA_PER_HOUR_FREE:.1f} false alarms per hour of free motion (10 per 45 min), all levels), "
+              "the paper's protocol in every world. Identification, training and tuning saw only each world's "
+              "calibration session; the test data come from its operation session."), "",
              "| detector | " + " | ".join(worlds) + " |", "|---|" + "---|" * len(worlds)]
     for m in methods:
         lines.append(f"| {m} | " + " | ".join(cell(points[w].get(m)) for w in worlds) + " |")

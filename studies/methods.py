@@ -22,7 +22,19 @@ Adaptive, ...      model-based     detectors that follow what the model misses (
 FM-Net             learned         a free-motion torque estimator's prediction error
 PI-Hybrid          hybrid          identified observer + learned residual correction + online compensation
 Oracle, ...        reference       the reference rows (true external torque, always on, never)
+NAME+blank100ms    NAME's          NAME's detector, its alarm blanked 100 ms after each logged level switch
+NAME+raise3x100ms  NAME's          NAME's detector, its threshold raised 3 times for 100 ms after a switch
 =================  ==============  ==========================================================================
+
+A guarded name (`guard_name`, `parse_guarded`) wraps its base method's
+detector in `vsadyn.SwitchGuard`: for ``WINDOW`` ms (at most 150) after each
+logged stiffness-level switch the alarm is blanked (``+blankWINDOWms``) or the
+threshold raised ``FACTOR`` times (``+raiseFACTORxWINDOWms``). Its family,
+training data and note are its base's; every method but ``Always-on`` and
+``Never`` (constant decisions, `UNGUARDED`) can be guarded, the ``Oracle``
+(its own rule, no threshold to raise) blanked only.
+Collisions inside a guard window still count as events, so the guard's cost
+shows up as misses.
 
 `identify_arm` is the one identification of a study's arm (the DVSA arm with
 its springs, or a rigid arm); in a world with unmodelled effects it fits the
@@ -32,17 +44,40 @@ springs of every level its free motion holds (`other_level_stretches`).
 
 from __future__ import annotations
 
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from vsadyn import AlwaysOn, ArmModel, ConfigError, Never, OracleDetector, Recording, TorqueMap
 
-__all__ = ["Method", "Context", "REGISTRY", "NAMES", "KINDS_OF", "ROBUST", "LEARNED_ARCHITECTURES",
-           "ESTIMATOR_CHANNELS", "ESTIMATOR_EPOCHS", "ESTIMATOR_WINDOWS", "ADAPT_DYNAMIC", "method", "build",
-           "kinds", "identify_arm", "REALISTIC_BLOCKS", "other_level_stretches"]
+__all__ = [
+    "ADAPT_DYNAMIC",
+    "ESTIMATOR_CHANNELS",
+    "ESTIMATOR_EPOCHS",
+    "ESTIMATOR_WINDOWS",
+    "KINDS_OF",
+    "LEARNED_ARCHITECTURES",
+    "NAMES",
+    "REALISTIC_BLOCKS",
+    "REGISTRY",
+    "ROBUST",
+    "UNGUARDED",
+    "Context",
+    "Method",
+    "build",
+    "guard_name",
+    "guardable",
+    "identify_arm",
+    "kinds",
+    "method",
+    "other_level_stretches",
+    "parse_guarded",
+]
 
 #: what the free-motion estimator of FM-Net and PI-Hybrid reads (per joint, over its causal window)
 ESTIMATOR_CHANNELS = ("q", "dq", "dq_ref", "ddq_ref")
@@ -114,7 +149,7 @@ class Context:
     progress: bool = False
     threads: int | None = None
 
-    def with_(self, **changes: Any) -> "Context":
+    def with_(self, **changes: Any) -> Context:
         """A copy with ``changes``."""
         return replace(self, **changes)
 
@@ -318,9 +353,94 @@ KINDS_OF: dict[str, str] = {m.name: m.kind for m in _METHODS}
 ROBUST = ("Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid")
 
 
+#: the methods whose decision is a rule, not a threshold on a score: no switch guard
+UNGUARDED = ("Always-on", "Never")
+_GUARDED = re.compile(r"^(?P<base>.+)\+(?:blank(?P<bw>\d+(?:\.\d+)?)ms|raise(?P<f>\d+(?:\.\d+)?)x"
+                      r"(?P<rw>\d+(?:\.\d+)?)ms)$")
+
+
+def _ms(window_s: float) -> str:
+    return format(round(1000.0 * float(window_s), 6), "g")
+
+
+def guard_name(base: str, window_s: float, factor: float = math.inf) -> str:
+    """The name of method ``base`` behind a switch guard: ``base+blank100ms`` or ``base+raise3x100ms``.
+
+    Parameters
+    ----------
+    base : str
+        A registry method with a decision threshold (not in `UNGUARDED`).
+    window_s : float
+        The guard's window after a logged level switch [s], 0 < window_s <= 0.15.
+    factor : float
+        The threshold's raise in the window (> 1); ``inf`` blanks the alarm.
+
+    Returns
+    -------
+    str
+        A name `parse_guarded` reads back to ``(base, window_s, factor)``.
+    """
+    from vsadyn.guard import MAX_WINDOW_S
+
+    w, f = float(window_s), float(factor)
+    if not (0.0 < w <= MAX_WINDOW_S):
+        raise ConfigError(f"switch guard window: expected 0 < window <= {MAX_WINDOW_S} [s], got {window_s!r}")
+    if math.isnan(f) or not f > 1.0:
+        raise ConfigError(f"switch guard factor: expected a raise > 1 (inf blanks), got {factor!r}")
+    return f"{base}+blank{_ms(w)}ms" if math.isinf(f) else f"{base}+raise{format(f, 'g')}x{_ms(w)}ms"
+
+
+def parse_guarded(name: str) -> tuple[str, float, float] | None:
+    """``(base, window_s [s], factor)`` of a guarded name (`guard_name`), None for any other name."""
+    m = _GUARDED.match(name) if isinstance(name, str) else None
+    if m is None:
+        return None
+    if m["bw"] is not None:
+        return m["base"], float(m["bw"]) / 1000.0, math.inf
+    return m["base"], float(m["rw"]) / 1000.0, float(m["f"])
+
+
+def guardable(name: str, factor: float = math.inf) -> bool:
+    """Whether a registry method can run behind a switch guard of ``factor`` (inf: blanking).
+
+    Not the methods of `UNGUARDED`; a reference method (the oracle) blanked only.
+    """
+    if name not in REGISTRY or name in UNGUARDED:
+        return False
+    return math.isinf(float(factor)) or REGISTRY[name].kind != "reference"
+
+
+def _guarded(base: Method, name: str, window_s: float, factor: float) -> Method:
+    def build(ctx: Context) -> Any:
+        from vsadyn import SwitchGuard
+
+        return SwitchGuard(base.build(ctx), window_s=window_s, factor=factor)
+
+    what = "alarm blanked" if math.isinf(factor) else f"threshold raised {factor:g}x"
+    return Method(name, base.kind, base.train, f"{base.note}; {what} for {_ms(window_s)} ms after each logged "
+                  "level switch (vsadyn.SwitchGuard)", build)
+
+
 def method(name: str, among: Sequence[str] | None = None) -> Method:
-    """The registry's entry of ``name``; `ConfigError` naming the choices for an unknown one."""
+    """The registry's entry of ``name``; `ConfigError` naming the choices for an unknown one.
+
+    A guarded name (`guard_name`) gives its base's entry behind `vsadyn.SwitchGuard`;
+    ``among`` then restricts the base.
+    """
     choices = NAMES if among is None else tuple(among)
+    g = parse_guarded(name)
+    if g is not None:
+        base, window_s, factor = g
+        if base not in REGISTRY or base not in choices:
+            raise ConfigError(f"method {name!r}: expected a guarded method of one of {list(choices)}, got base "
+                              f"{base!r}")
+        if not guardable(base):
+            raise ConfigError(f"method {name!r}: {base} decides by a constant rule; it cannot be guarded")
+        if REGISTRY[base].kind == "reference" and not math.isinf(factor):
+            raise ConfigError(f"method {name!r}: {base} decides by its own rule, not a threshold; it can only be "
+                              f"blanked ({guard_name(base, window_s)})")
+        guard_name(base, window_s, factor)  # the window's and the factor's ranges
+        return _guarded(REGISTRY[base], name, window_s, factor)
     if name not in REGISTRY or name not in choices:
         raise ConfigError(f"method: expected one of {list(choices)}, got {name!r}")
     return REGISTRY[name]
@@ -332,8 +452,13 @@ def build(name: str, ctx: Context, among: Sequence[str] | None = None) -> Any:
 
 
 def kinds(names: Sequence[str]) -> dict[str, str]:
-    """The family of each name; a name the registry does not know is ``"other"`` (a user's own)."""
-    return {n: KINDS_OF.get(n, "other") for n in names}
+    """The family of each name (a guarded name: its base's); a name the registry does not know is ``"other"``."""
+    out = {}
+    for n in names:
+        g = parse_guarded(n)
+        base = g[0] if g is not None and guardable(g[0]) else n
+        out[n] = KINDS_OF.get(base, "other")
+    return out
 
 
 # --------------------------------------------------------------------------- identification

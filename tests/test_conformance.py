@@ -21,16 +21,17 @@ from observers import (
     TorqueMapResidual,
     TorqueMapResidualDetector,
 )
+from studies import methods as registry
 from vsadyn import (
     CHECKS,
     AlwaysOn,
-    SwitchGuard,
-    Never,
     ConformanceError,
     Detector,
+    Never,
     OracleDetector,
     Recording,
     StreamingDetector,
+    SwitchGuard,
     check_detector,
     check_is_fitted,
     collision_free_segments,
@@ -42,7 +43,7 @@ from vsadyn.sim import Scenario, default_config, nominal_arm, simulate
 
 CFG = default_config()
 REPORTED = {"reported_stiffness": CFG["actuator"]["stiffness"]}
-LEARNED = dict(epochs=1, threads=1, seed=0)
+LEARNED = {"epochs": 1, "threads": 1, "seed": 0}
 ADAPT = ("offset", "coulomb", "viscous", "spring", "gravity")
 
 
@@ -70,6 +71,16 @@ def stream(doosan_like):
     train = doosan_like(n=3000, nj=3, seed=1, events=((1200, 1260), (2300, 2330)))
     test = doosan_like(n=3000, nj=3, seed=2, events=((1200, 1260), (2300, 2330)))
     return {"train": train, "test": test, "map": fit_torque_map(collision_free_segments(train, 0.5, 2.0))}
+
+
+def _registry_case(name, train):
+    """A registry method as the comparison builds it (a guarded name: its base behind `vsadyn.SwitchGuard`), on
+    the recordings with logged level switches."""
+    def build(d):
+        ctx = registry.Context(model=d["model"], observer_options=REPORTED, noise_std=CFG["sensors"]["tau_J_noise"],
+                               epochs=1, threads=1, seed=0)
+        return registry.build(name, ctx), [d[k] for k in train], [d["switch"], d["collision"]]
+    return "arm", build
 
 
 def _arm_case(make, train):
@@ -114,6 +125,11 @@ DETECTORS = {
     "SwitchGuard (MAD-CNN, blank)": ("arm", lambda d: (
         SwitchGuard(LearnedDetector("MAD-CNN", **LEARNED), window_s=0.1), [d["collision"]],
         [d["switch"], d["collision"]])),
+    # the comparison's guarded rows (`studies.methods.guard_name`), one per family
+    **{f"{name} (registry)": _registry_case(name, train) for name, train in (
+        ("MOB-motor+raise1.5x150ms", ["free"]), ("MOB-const+blank100ms", ["free"]),
+        ("M-CNN+raise1.5x150ms", ["collision"]), ("Hybrid+blank150ms", ["collision", "free"]),
+        ("Oracle+blank150ms", ["free"]))},
     "Adaptive (torque map)": ("stream", lambda d: (AdaptiveResidualDetector(d["map"]), [d["train"]], [d["test"]])),
     "PI-Hybrid (torque map)": ("stream", lambda d: (
         AdaptiveResidualDetector(d["map"], correction=_estimator(1, ("q", "dq", "dq_ref", "tau_dyn")), kind="hybrid",

@@ -113,10 +113,47 @@ def test_bad_guard_options(kw, exc, match):
         SwitchGuard(_Abs(), **kw).fit([_rec()])
 
 
-def test_guard_refuses_a_non_detector_and_a_score_without_threshold():
+class _Rule(_Abs):
+    """A detector that decides by its own rule (no decision threshold on its score), as the oracle does."""
+
+    decision_threshold = None
+
+    def predict(self, rec):
+        return self.score(rec) > 1.0
+
+
+def test_guard_refuses_a_non_detector_and_raises_no_threshold_it_lacks():
     with pytest.raises(TypeError, match="detector: expected a vsadyn.Detector"):
         SwitchGuard(object()).fit([_rec()])
+    with pytest.raises(ConfigError, match="expected a decision threshold > 0 .* can only be blanked"):
+        SwitchGuard(_Rule(), factor=3.0).fit([_rec()])
     d = _Abs()
-    d.decision_threshold = None
+    d.decision_threshold = 0.0
     with pytest.raises(ConfigError, match="expected a decision threshold > 0"):
         SwitchGuard(d).fit([_rec()])
+
+
+def test_a_rule_without_threshold_is_blanked_in_the_window():
+    rec = _rec()
+    g = SwitchGuard(_Rule(), window_s=0.1).fit([rec])
+    m = switch_mask(rec.t, rec.stiffness_level, 0.1)
+    own = _Rule().fit([rec]).predict(rec)
+    assert own[m].any()
+    np.testing.assert_array_equal(g.predict(rec), own & ~m)
+    np.testing.assert_array_equal(g.predict_stream(rec), own & ~m)
+
+
+def test_around_shares_the_fit_and_decides_as_a_guard_fitted_from_scratch():
+    rec = _rec()
+    inner = _Abs(level=0.5).fit([rec])
+    g = SwitchGuard.around(inner, window_s=0.1, factor=3.0)
+    assert g.detector_ is inner  # one fit, no copy: plain and guarded rows differ in the guard only
+    ref = SwitchGuard(_Abs(level=0.5), window_s=0.1, factor=3.0).fit([rec])
+    np.testing.assert_array_equal(g.score(rec), ref.score(rec))
+    np.testing.assert_array_equal(g.predict_stream(rec), ref.predict(rec))
+    with pytest.raises(ConfigError, match="window_s: expected 0 < window_s"):
+        SwitchGuard.around(inner, window_s=0.5)
+    from vsadyn import NotFittedError
+
+    with pytest.raises(NotFittedError):
+        SwitchGuard.around(_Abs(), window_s=0.1).score(rec)

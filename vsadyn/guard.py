@@ -13,6 +13,9 @@ logged switch divides its score by ``factor``::
 so that its decision ``score > decision_threshold`` has a threshold raised
 ``factor`` times; ``factor=inf`` blanks the alarm (the score is 0 there). A
 switch is a sample whose level differs from the previous sample's on any joint.
+A detector that decides by its own rule rather than a threshold on its score
+(``decision_threshold`` None, the oracle) can only be blanked: its decision is
+False in the window.
 
 What it does not do:
 
@@ -33,8 +36,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +46,7 @@ from .detector import Detector, StreamingDetector, as_recording_list, check_is_f
 from .errors import CheckpointError, ConfigError
 from .recording import Recording, Sample
 
-__all__ = ["SwitchGuard", "switch_mask", "MAX_WINDOW_S"]
+__all__ = ["MAX_WINDOW_S", "SwitchGuard", "guarded_events", "switch_mask"]
 
 #: the longest window the guard allows [s]
 MAX_WINDOW_S = 0.15
@@ -79,6 +83,43 @@ def switch_mask(t: np.ndarray, stiffness_level: np.ndarray | None, window_s: flo
     return out
 
 
+def guarded_events(recording: Recording, window_s: float, pre_onset_ms: float | None = None) -> np.ndarray:
+    """Whether each collision event of a recording is touched by a guard window, shape (E,).
+
+    An event is touched when its evaluation window (`vsadyn.metrics.event_windows`:
+    from the true contact start, else ``pre_onset_ms`` before the label onset,
+    to the event's end) shares a sample with a window of `switch_mask`. These
+    are the events whose detection a guard can withhold. The events are those
+    `vsadyn.metrics` evaluates, in its order: none in a collision-free recording
+    (`vsadyn.metrics.is_free`).
+
+    Parameters
+    ----------
+    recording : Recording
+    window_s : float
+        The guard's window after a logged level switch [s].
+    pre_onset_ms : float, optional
+        The window's opening before the onset without a contact signal [ms]
+        (default `vsadyn.metrics.PRE_ONSET_MS`).
+
+    Returns
+    -------
+    ndarray of bool, shape (E,)
+    """
+    from .metrics import PRE_ONSET_MS, event_windows, events_from_labels, is_free
+
+    if not isinstance(recording, Recording):
+        raise TypeError(f"recording: expected a vsadyn.Recording, got {type(recording).__name__}")
+    if is_free(recording):
+        return np.zeros(0, dtype=bool)
+    on, off = events_from_labels(recording.label)
+    contact = None if recording.contact_force is None else recording.contact_force > 0.0
+    w0 = event_windows(on, off, contact, recording.fs, PRE_ONSET_MS if pre_onset_ms is None else pre_onset_ms)
+    m = switch_mask(recording.t, recording.stiffness_level, float(window_s))
+    c = np.concatenate(([0], np.cumsum(m, dtype=np.int64)))
+    return (c[np.asarray(off, dtype=np.int64)] - c[w0]) > 0
+
+
 def _dropped(rec: Recording) -> np.ndarray:
     bad = np.zeros(rec.n_samples, dtype=bool)
     if rec.valid is not None:
@@ -92,7 +133,7 @@ class SwitchGuard(Detector):
     Parameters
     ----------
     detector : Detector
-        Any detector (unfitted; `fit` fits a copy).
+        Any detector (unfitted; `fit` fits a copy; `around` wraps a fitted one).
     window_s : float
         The window after a switch [s], 0 < window_s <= `MAX_WINDOW_S` (0.15 s).
     factor : float
@@ -112,6 +153,31 @@ class SwitchGuard(Detector):
         self.window_s = window_s
         self.factor = factor
 
+    @classmethod
+    def around(cls, fitted: Detector, window_s: float = 0.1, factor: float = math.inf) -> SwitchGuard:
+        """A guard around an already fitted detector, used as it is (no copy, no refit).
+
+        The guarded and the plain detector then share one fit, so that a
+        comparison of the two differs in the guard only. `fit` on the result
+        refits a copy of ``fitted``, as for any guard.
+
+        Parameters
+        ----------
+        fitted : Detector
+            A fitted detector (`NotFittedError` otherwise, on the first score or stream).
+        window_s, factor : float
+            As for `SwitchGuard` [s], [-].
+
+        Returns
+        -------
+        SwitchGuard
+            Fitted: ``detector_`` is ``fitted`` itself.
+        """
+        out = cls(fitted, window_s=window_s, factor=factor)
+        out._check_params()
+        out.detector_ = fitted
+        return out
+
     def _check_params(self) -> None:
         if not isinstance(self.detector, Detector):
             raise TypeError(f"detector: expected a vsadyn.Detector, got {type(self.detector).__name__}")
@@ -121,9 +187,11 @@ class SwitchGuard(Detector):
         if isinstance(f, bool) or not isinstance(f, (int, float)) or math.isnan(f) or not f > 1:
             raise ConfigError(f"factor: expected a raise > 1 (inf blanks), got {f!r}")
         thr = self.detector.decision_threshold
+        if thr is None and math.isinf(f):
+            return  # a detector that decides by its own rule (the oracle) can be blanked
         if thr is None or not thr > 0:
             raise ConfigError(f"detector: expected a decision threshold > 0 on its score (the guard scales the "
-                              f"score), got {thr!r}")
+                              f"score; a detector without one can only be blanked, factor=inf), got {thr!r}")
 
     @property
     def kind(self) -> str:  # the wrapped detector's family
@@ -137,12 +205,21 @@ class SwitchGuard(Detector):
     def decision_threshold(self) -> float | None:
         return self.detector.decision_threshold
 
-    def fit(self, recordings: Recording | Sequence[Recording]) -> "SwitchGuard":
+    def fit(self, recordings: Recording | Sequence[Recording]) -> SwitchGuard:
         """Fit a copy of the wrapped detector on ``recordings``; returns ``self``."""
         self._check_params()
         recs = as_recording_list(recordings)
         self.detector_ = copy.deepcopy(self.detector).fit(recs)
         return self
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        """Raw decision per sample, shape (N,): ``score > decision_threshold``; for a detector without a decision
+        threshold (blanking only), its own decision, False in each window and at a dropped sample."""
+        check_is_fitted(self, "detector_")
+        if self.detector_.decision_threshold is not None:
+            return super().predict(recording)
+        d = np.asarray(self.detector_.predict(recording), dtype=bool)
+        return d & ~np.isinf(self._scale(recording))
 
     def _scale(self, rec: Recording) -> np.ndarray:
         """Per-sample divisor of the score: ``factor`` in a window, inf at a dropped sample, 1 elsewhere."""
@@ -167,9 +244,9 @@ class SwitchGuard(Detector):
     # ----------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
         """Write the guard (JSON) and its fitted detector beside it (``<stem>.guarded``, its own format)."""
+        from . import __version__
         from .detector_io import file_sha256, to_jsonable
         from .fileio import atomic_write_json
-        from . import __version__
 
         check_is_fitted(self, "detector_")
         path = Path(path)
@@ -185,7 +262,7 @@ class SwitchGuard(Detector):
             "detector_file": {"file": inner.name, "sha256": file_sha256(inner)}})
 
     @classmethod
-    def load(cls, path: str | Path) -> "SwitchGuard":
+    def load(cls, path: str | Path) -> SwitchGuard:
         """The guard a file written by `save` holds; `CheckpointError` for a bad or mismatching file."""
         from .detector_io import _read_json, file_sha256, from_jsonable, load_detector
 
@@ -225,7 +302,8 @@ class _GuardStream(StreamingDetector):
         self.window = float(guard.window_s) - TIME_EPS
         self.blank = math.isinf(float(guard.factor))
         self.factor = float(guard.factor)
-        self.thr = float(guard.detector_.decision_threshold)
+        thr = guard.detector_.decision_threshold
+        self.thr = math.nan if thr is None else float(thr)  # a finite factor has one (`_check_params`)
         self.prev_level: tuple | None = None
         self.t_switch = -math.inf
         self.fault = False
