@@ -23,8 +23,9 @@ and the method registry's (``METHOD_NAMES``, ``METHOD_KINDS``) to
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import vsadyn.metrics as _metrics
 from vsadyn.fileio import atomic_write_text
@@ -212,9 +213,9 @@ def _verdict(rep: _Report, figure: str | None) -> list[str]:
     fk = rep.ops[0]["fp_key"]
     cf_max = rep.ops[0].get("cf_max_ms", 20.0)
     out = ["## Verdict", "",
-           f"Each detector at its operating point: the shortest causal filter (0-{fmt(cf_max, 0)} ms) with "
+           (f"Each detector at its operating point: the shortest causal filter (0-{fmt(cf_max, 0)} ms) with "
            f"{rep.criterion()} ({rep.title(rep.ops[0]['level']).lower()}). DFn and DD are counted there, the "
-           "filter's delay included; a number followed by [low, high] carries its 95 % interval (see Intervals).",
+           "filter's delay included; a number followed by [low, high] carries its 95 % interval (see Intervals)."),
            ""]
     body, lines = [], []
     for kind in _FAMILIES:
@@ -231,11 +232,11 @@ def _verdict(rep: _Report, figure: str | None) -> list[str]:
                   "within 20 ms", _FP_TITLES.get(fk, fk)], body)
     out += lines + ([""] if lines else [])
     if figure:
-        out += [f"![Detected share against false alarms, each detector's threshold scaled around its tuned value]"
-                f"({figure})", "",
-                "The trade-off figure: each detector's detected share against its false alarms per hour as its "
+        out += [(f"![Detected share against false alarms, each detector's threshold scaled around its tuned value]"
+                f"({figure})"), "",
+                ("The trade-off figure: each detector's detected share against its false alarms per hour as its "
                 "threshold is scaled 0.5-3x at its operating filter; up and to the left is better at every "
-                "false-alarm rate.", ""]
+                "false-alarm rate."), ""]
     return out + _operating_points(rep)
 
 
@@ -243,9 +244,9 @@ def _operating_points(rep: _Report) -> list[str]:
     fk = rep.ops[0]["fp_key"]
     cf_max = rep.ops[0].get("cf_max_ms", 20.0)
     out = ["## Operating points (causal filter)", "",
-           f"The shortest causal filter (0-{fmt(cf_max, 0)} ms) with {rep.criterion()}, and the detector's DFn and "
+           (f"The shortest causal filter (0-{fmt(cf_max, 0)} ms) with {rep.criterion()}, and the detector's DFn and "
            "DD there (the filter's delay included). This is the fair head-to-head; an always-on detector raises "
-           "one alarm per reset time and can never reach it.", ""]
+           "one alarm per reset time and can never reach it."), ""]
     body = [[op["method"], rep.kind.get(op["method"], "other")] + _op_cells(rep, op) for op in rep.ops]
     return out + table(["Method", "Family", "CF (ms)", "DFn", "DD mean (ms)", "DD p95, misses in (ms)",
                         "within 20 ms", _FP_TITLES.get(fk, fk)], body)
@@ -291,10 +292,10 @@ def _goals(rep: _Report) -> list[str]:
         return []
     fk = rep.ops[0]["fp_key"]
     out = ["## Goals", "",
-           f"Goals for the best detector: DFn {GOALS['DFn']}, at most {GOALS['FPn_free']} false alarms per 45 min of "
+           (f"Goals for the best detector: DFn {GOALS['DFn']}, at most {GOALS['FPn_free']} false alarms per 45 min of "
            f"free motion, mean DD at most {GOALS['DD_mean_ms']:g} ms including the filter's delay (checked at each "
            f"detector's operating point). Published MAD-CNN (paper, no filter): {PAPER_MAD_CNN['DFn']}/"
-           f"{PAPER_MAD_CNN['events']}, DD {PAPER_MAD_CNN['DD_mean_ms']:.2f} ms, {PAPER_MAD_CNN['FPn']} FP.", ""]
+           f"{PAPER_MAD_CNN['events']}, DD {PAPER_MAD_CNN['DD_mean_ms']:.2f} ms, {PAPER_MAD_CNN['FPn']} FP."), ""]
     body, scored = [], []
     for op in rep.ops:
         if op["method"] in rep.references:
@@ -324,11 +325,58 @@ def _goals(rep: _Report) -> list[str]:
 
 
 # --------------------------------------------------------------------------- the details
+def _switch_guard(rep: _Report, cf_fixed: float = 20.0) -> list[str]:
+    """Each guarded method beside its base (`studies.compare --switch-guard`), at each one's operating point and
+    at a fixed ``cf_fixed`` ms causal filter: missed events, those missed among the events a guard window
+    touches, mean DD and false alarms per hour of free motion."""
+    guarded = {m: v["guard"] for m, v in rep.methods.items() if isinstance(v.get("guard"), Mapping)}
+    if not guarded:
+        return []
+    ops = {o["method"]: o for o in rep.ops}
+    fk = rep.ops[0]["fp_key"] if rep.ops else "FA_per_hour_free"
+
+    def cells(m: str, cf: float | None, g: Mapping[str, Any], plain: bool) -> list[str]:
+        r = None if cf is None else rep.get(m, rep.top, cf, "causal")
+        if r is None:
+            return ["not reached", "-", "-", "-", "-"]
+        cfs = [float(c) for c in g["cf_ms"]]
+        missed = g["missed_in_window_plain" if plain else "missed_in_window"]
+        inside = f"{missed[cfs.index(float(cf))]}/{g['events_in_window']}" if float(cf) in cfs else "-"
+        return [fmt(cf, 0), _dfn(r), inside, fmt(r.get("DD_mean_ms")), fmt(r.get(fk), 1)]
+
+    def op_cf(m: str) -> float | None:
+        o = ops.get(m)
+        return float(o["cf_ms"]) if o is not None and o["reached"] else None
+
+    body_op, body_fixed = [], []
+    for m, g in guarded.items():
+        base = g["base"]
+        what = ("blanked" if g.get("blank", g.get("factor") is None) else f"threshold x{g['factor']:g}") + f" {1000.0 * g['window_s']:g} ms"
+        share = "-" if g.get("free_share") is None else pct(g["free_share"], 1)
+        if base in rep.methods:
+            body_op.append([base, "none", "-"] + cells(base, op_cf(base), g, True))
+            body_fixed.append([base, "none", "-"] + cells(base, cf_fixed, g, True))
+        body_op.append([m, what, share] + cells(m, op_cf(m), g, False))
+        body_fixed.append([m, what, share] + cells(m, cf_fixed, g, False))
+    head = ["Method", "Guard", "free motion guarded", "CF (ms)", "DFn", "missed in guard windows", "DD mean (ms)",
+            _FP_TITLES.get(fk, fk)]
+    out = ["## The switch guard", "",
+           ("Each guarded detector (`vsadyn.SwitchGuard`, the same fit as its base) beside its base "
+           f"({rep.title(rep.top).lower()}, causal): collisions inside a guard window still count as events. "
+           "'missed in guard windows' counts the misses among the events whose window a guard window touches; "
+           "'free motion guarded' is the share of the free motion inside guard windows. A plain row counts its "
+           "misses in the windows of the guarded row after it."), "",
+           "At each detector's operating point:", ""]
+    out += table(head, body_op)
+    out += [f"At a fixed {fmt(cf_fixed, 0)} ms causal filter:", ""]
+    return out + table(head, body_fixed)
+
+
 def _per_level(rep: _Report, cf: float, mode: str) -> list[str]:
     """One filter's table per level: DFn, DD and the false alarms (causal) or the paper's FPn."""
     body = []
     for lv in rep.levels:
-        def get(m: str) -> Mapping[str, Any] | None:
+        def get(m: str, lv: str = lv) -> Mapping[str, Any] | None:
             return rep.get(m, lv, cf, mode)
 
         def col(field: str, f: Any = fmt, with_ci: bool = True) -> list[str]:
@@ -382,11 +430,11 @@ def _causal_vs_paper(rep: _Report) -> list[str]:
     if not pairs:
         return []
     out = [f"## The robot's evaluation versus the paper's ({rep.title(rep.top).lower()})", "",
-           "The same filter length, evaluated as a robot reacts (causal filter, alarms, windows) and as the paper "
+           ("The same filter length, evaluated as a robot reacts (causal filter, alarms, windows) and as the paper "
            "counts (after-the-fact filter, detection at the run's start, rising edges). The difference in DD is the "
            "filter's delay the paper's protocol does not count; the false alarms and the paper's FPn count "
            "different things (an alarm holds for the reset time; an alarm in an event's window or release is not "
-           "false).", ""]
+           "false)."), ""]
     body = []
     for m in rep.present:
         for c in pairs:
@@ -405,9 +453,9 @@ def _dd_distributions(rep: _Report) -> list[str]:
     out: list[str] = []
     for cf in rep.main:
         out += [f"## Detection delay distribution ({rep.title(rep.top).lower()}, {_cf_title(cf, 'causal')})", "",
-                "Detected within x ms: the share of all events whose first alarm came at most x ms after the label "
+                ("Detected within x ms: the share of all events whose first alarm came at most x ms after the label "
                 "onset (early detections included). The quantiles with misses count a missed event as infinitely "
-                "late ('miss' where the quantile falls on one); mean, p95 and max are over the detected events.", ""]
+                "late ('miss' where the quantile falls on one); mean, p95 and max are over the detected events."), ""]
         body = []
         for m in rep.present:
             r = rep.get(m, rep.top, cf, "causal")
@@ -429,10 +477,10 @@ def _strength(rep: _Report) -> list[str]:
     if not meths:
         return []
     bands = bs["methods"][meths[0]]
-    out = [f"## Detected share by collision strength ({rep.title(bs['level']).lower()}, "
-           f"{_cf_title(bs['cf_ms'], bs['cf_mode'])})", "",
-           f"Events grouped by their {bs['signal']}; each cell is the share of the band's events detected "
-           "(detected/events).", ""]
+    out = [(f"## Detected share by collision strength ({rep.title(bs['level']).lower()}, "
+           f"{_cf_title(bs['cf_ms'], bs['cf_mode'])})"), "",
+           (f"Events grouped by their {bs['signal']}; each cell is the share of the band's events detected "
+           "(detected/events)."), ""]
     return out + table(["Method"] + [_band_title(b) for b in bands],
                        [[m] + [_share(b) for b in bs["methods"][m]] for m in meths])
 
@@ -441,8 +489,8 @@ def _oracle(rep: _Report) -> list[str]:
     if "Oracle" not in rep.present:
         return []
     out = [f"## Delay over the oracle's ({rep.title(rep.top).lower()}, causal)", "",
-           "Ratio of mean DDs: each detector's mean DD over the oracle's (true external torque above the joint "
-           "torque noise floor).", ""]
+           ("Ratio of mean DDs: each detector's mean DD over the oracle's (true external torque above the joint "
+           "torque noise floor)."), ""]
     body = []
     for m in rep.present:
         if m in rep.references:
@@ -480,8 +528,8 @@ def _winners(rep: _Report) -> list[str]:
                          _by(w)])
     out = ["## Winner per column", ""] + table(["Setting", "Column", "Winner", "Value", "By"], body)
     if body:
-        out += [f"The reference rows ({', '.join(rep.references) or 'none'}) are excluded: they bound the "
-                "detectors. Lower is better in every column.", ""]
+        out += [(f"The reference rows ({', '.join(rep.references) or 'none'}) are excluded: they bound the "
+                "detectors. Lower is better in every column."), ""]
     return out
 
 
@@ -498,9 +546,9 @@ def _timing(rep: _Report, hidden: Mapping[str, Mapping[str, Any]]) -> list[str]:
                   for m in rep.present])
     if hidden:
         out += ["## Not reported: learned nothing at this scale", "",
-                "These learned detectors detect fewer than half of the collisions they were trained on, so their "
+                ("These learned detectors detect fewer than half of the collisions they were trained on, so their "
                 "numbers here say nothing about them (their rows stay in results.json, marked `learned: false`). "
-                "Run without --quick for results.", ""]
+                "Run without --quick for results."), ""]
         out += table(["Method", "own training collisions detected"],
                      [[m, f"{v.get('train_detected')}/{v.get('train_events')}"] for m, v in hidden.items()])
     return out
@@ -637,7 +685,8 @@ def render_markdown(
     the reference rows, ``figure`` if given, every detector's operating point);
     the set-up; the intervals, the ranking's significance and the learned
     detectors' seed spread (`vsadyn.metrics.results_statistics`); the goals;
-    then the details: for each filter in ``main_cf`` the robot's evaluation per
+    the switch guard's rows beside their bases where the methods carry a
+    ``guard`` entry (`studies.compare --switch-guard`); then the details: for each filter in ``main_cf`` the robot's evaluation per
     level, the paper's tables (after-the-fact filter, rising edges) for filters
     > 0, the comparison laid out like the paper's comparison figure, the causal
     versus paper difference, DD distributions, detection by collision strength,
@@ -676,9 +725,10 @@ def render_markdown(
     out += _setup(rep, notes)
     out += _statistics_markdown(results, rep.rows)
     out += _goals(rep)
+    out += _switch_guard(rep)
     out += ["## Details", "",
-            "Per level and filter, the paper's evaluation beside the robot's, the delays' distribution, the "
-            "collision strength, the oracle, the winner of each column and the time each detector takes.", ""]
+            ("Per level and filter, the paper's evaluation beside the robot's, the delays' distribution, the "
+            "collision strength, the oracle, the winner of each column and the time each detector takes."), ""]
     for cf in rep.main:
         out += _per_level(rep, cf, "causal")
     for cf in rep.main:

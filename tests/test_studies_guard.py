@@ -171,6 +171,11 @@ def test_ideal_world_rows_unchanged_by_a_guard(tmp_path, sim_data):
     guarded = compare.run(args + ["--out", str(tmp_path / "b"), "--switch-guard", "0.15", "--switch-guard",
                                   "0.1", "3"])
     names = ["MOB-const", "MOB-const+blank150ms", "MOB-const+raise3x100ms", "Oracle", "Oracle+blank150ms"]
+    md = (tmp_path / "b" / "results.md").read_text()
+    assert "## The switch guard" in md and "| MOB-const+raise3x100ms | threshold x3 100 ms | 0.0 % |" in md
+    assert "switch guard" not in (tmp_path / "a" / "results.md").read_text()
+    assert guarded["config"]["switch_guards"] == [{"window_s": 0.15, "factor": None}, {"window_s": 0.1, "factor": 3.0}]
+    assert "switch_guards" not in plain["config"]
     assert list(guarded["methods"]) == names and list(plain["methods"]) == ["MOB-const", "Oracle"]
     assert [r for r in guarded["rows"] if r["method"] in plain["methods"]] == plain["rows"]
     for g in names:
@@ -182,3 +187,21 @@ def test_ideal_world_rows_unchanged_by_a_guard(tmp_path, sim_data):
         assert info["guard"]["events_in_window"] == 0 and info["guard"]["free_share"] == 0.0
         mine = [{**r, "method": base[0]} for r in guarded["rows"] if r["method"] == g]
         assert mine == [r for r in plain["rows"] if r["method"] == base[0]]
+
+
+def test_the_report_sets_each_guarded_row_beside_its_base(by_hand):
+    from studies import report
+    from vsadyn.metrics import build_results
+
+    _, _, res, _ = by_hand
+    g = res["guarded"]["Oracle+blank100ms"]
+    results = build_results({"seed": 0}, {"Oracle": res["info"], "Oracle+blank100ms": g["info"]},
+                            res["rows"] + g["rows"])
+    md = report.render_markdown(results)
+    fixed = md[md.index("At a fixed 20 ms causal filter:"):]
+    # 9 s of free motion: the plain oracle's 6 spurious alarms are 2400 per hour, the guarded one's 3 are 1200;
+    # 100 of every 3000 free samples lie in a window
+    assert "| Oracle | none | - | 20 | 0/9 | 0/6 | 19.0 | 2400.0 |" in fixed
+    assert "| Oracle+blank100ms | blanked 100 ms | 3.3 % | 20 | 3/9 | 3/6 | 29.0 | 1200.0 |" in fixed
+    at_op = md[md.index("At each detector's operating point:"):md.index("At a fixed 20 ms")]
+    assert "| Oracle+blank100ms | blanked 100 ms | 3.3 % | not reached |" in at_op  # 1200 FA/h > 10 per 45 min
