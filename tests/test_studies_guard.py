@@ -154,7 +154,7 @@ def test_a_study_without_the_option_refuses_a_guarded_name(capsys, tmp_path):
 
     assert robustness.main(["--quick", "--out", str(tmp_path / "o"), "--methods", "MOB-const+blank100ms"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "error: unknown methods ['MOB-const+blank100ms']; expected some of " + str(list(compare.METHODS))
+    assert err == "error: unknown methods ['MOB-const+blank100ms']; expected some of " + str(list(compare.ALL_METHODS))
 
 
 def test_help_documents_the_switch_guard(capsys):
