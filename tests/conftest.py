@@ -31,6 +31,23 @@ def doosan_like_stream(n: int = 6000, nj: int = 6, seed: int = 0, events=((2500,
                      meta={"name": f"doosan-like-{seed}", "split": "train"}, fs=fs)
 
 
+class ReplayStream:
+    """A detector stream that replays given raw decisions, one per recorded sample."""
+
+    def __init__(self, decision: np.ndarray) -> None:
+        self.decision, self.k = decision, 0
+
+    def step(self, sample) -> bool:
+        self.k += 1
+        return bool(self.decision[self.k - 1])
+
+
+@pytest.fixture(scope="session")
+def replay():
+    """`ReplayStream`, the class (call it with one run's decisions, shape (N,)) for the safety loop's streams."""
+    return ReplayStream
+
+
 @pytest.fixture(scope="session")
 def doosan_like():
     """`doosan_like_stream`, the generator (call it with the size, joints, seed and events wanted)."""

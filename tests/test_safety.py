@@ -143,18 +143,7 @@ def test_branching_from_the_saved_state_equals_the_in_loop_run(impacts, detector
         assert not np.array_equal(inl.tau_m, ol.tau_m)  # the reaction did act
 
 
-class _Replay:
-    """A detector stream that replays given raw decisions, one per recorded sample."""
-
-    def __init__(self, decision: np.ndarray) -> None:
-        self.decision, self.k = decision, 0
-
-    def step(self, sample) -> bool:
-        self.k += 1
-        return bool(self.decision[self.k - 1])
-
-
-def test_the_in_loop_alarm_is_the_evaluations_first_alarm_start_after_the_contact(impacts, detector, clamped):
+def test_the_in_loop_alarm_is_the_evaluations_first_alarm_start_after_the_contact(replay, impacts, detector, clamped):
     """A false alarm just before the contact, still held, does not detect it: the first alarm that starts at
     or after the contact does (the evaluation's rule), in the loop, in `first_alarms` and in the branch."""
     sim, ol = clamped
@@ -175,13 +164,13 @@ def test_the_in_loop_alarm_is_the_evaluations_first_alarm_start_after_the_contac
     assert np.array_equal(want, hold_end)  # the first alarm after the false one's hold, not the first positive
     got, before = sim.first_alarms(ol, decisions, cf_ms=cf_ms, reset_s=reset_s)
     assert np.array_equal(got, want) and np.all(before)
-    inl = sim.run(reactions="stop", streams=[_Replay(d) for d in decisions], cf_ms=cf_ms, reset_s=reset_s)
+    inl = sim.run(reactions="stop", streams=[replay(d) for d in decisions], cf_ms=cf_ms, reset_s=reset_s)
     assert np.array_equal(inl.alarm, want) and np.array_equal(inl.react_at, want + sim.latency_n)
     br = sim.run(src=range(len(impacts)), reactions="stop", react_at=want + sim.latency_n, branch=ol)
     for name in ("force", "force_peak", "tau_m", "q", "theta", "body_energy"):
         assert np.array_equal(getattr(br, name), getattr(inl, name)), name
     with pytest.raises(ConfigError, match="reset_s: expected a positive duration"):
-        sim.run(streams=[_Replay(d) for d in decisions], reset_s=0.0)
+        sim.run(streams=[replay(d) for d in decisions], reset_s=0.0)
     with pytest.raises(DimensionError, match=r"decisions: expected one per run \(3\), got 1"):
         sim.first_alarms(ol, decisions[:1])
     with pytest.raises(DimensionError, match=r"decisions\[0\]: expected shape"):

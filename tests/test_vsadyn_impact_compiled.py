@@ -91,18 +91,7 @@ def test_every_reaction_branched_equals_the_python_loop(impacts, region, contact
             assert not np.array_equal(fast.tau_m[k:k + 5, :, j], ol.tau_m[k:k + 5, :, src[j]]), r
 
 
-class _Replay:
-    """A detector stream that replays given raw decisions, one per recorded sample."""
-
-    def __init__(self, decision: np.ndarray) -> None:
-        self.decision, self.k = decision, 0
-
-    def step(self, sample) -> bool:
-        self.k += 1
-        return bool(self.decision[self.k - 1])
-
-
-def test_detector_in_the_loop_equals_the_python_loop(impacts):
+def test_detector_in_the_loop_equals_the_python_loop(replay, impacts):
     sim = _sim(impacts, "hand", "clamped")
     ol = sim.run()
     n = sim.N - sim.n_w
@@ -112,8 +101,8 @@ def test_detector_in_the_loop_equals_the_python_loop(impacts):
         d[int(ol.contact_start[j]) - sim.n_w + 4 + j:] = True
         decisions.append(d)
     for reaction in ("soften+stop",):
-        fast = sim.run(reactions=reaction, streams=[_Replay(d) for d in decisions], cf_ms=2.0)
-        ref = sim.run(reactions=reaction, streams=[_Replay(d) for d in decisions], cf_ms=2.0, reference=True)
+        fast = sim.run(reactions=reaction, streams=[replay(d) for d in decisions], cf_ms=2.0)
+        ref = sim.run(reactions=reaction, streams=[replay(d) for d in decisions], cf_ms=2.0, reference=True)
         np.testing.assert_array_equal(fast.alarm, ref.alarm)
         np.testing.assert_array_equal(fast.alarm, ol.contact_start + 5 + np.arange(len(impacts)))
         for name, va in _traces(fast).items():
