@@ -72,8 +72,10 @@ true) hold the claims table, so a run stopped there keeps it.
 Outputs in ``--out``: ``results.md`` (opens with the claims table),
 ``results.json`` (one object per claim, world and mode: ``claim``, ``paper``,
 ``ours``, ``ci_low``, ``ci_high``, ``verdict``, ``mode``, ``world``, with the
-explanations, the recipe check, the search and the supporting rows) and
-``figures/*.png``.
+explanations, the recipe check, the search, how many of its own training
+collisions each trained detector detects per replicate (``training``: a
+training that detects fewer than half learned little, and its rows stay in the
+claims) and the supporting rows) and ``figures/*.png``.
 """
 
 from __future__ import annotations
@@ -120,8 +122,8 @@ from .markdown import fmt, table
 
 __all__ = ["WORLDS", "MODES", "METHODS", "EXPLAIN_WORLD", "EXPLAIN_REPLICATES", "LABEL_FORCE_N", "SEARCH_LR",
            "VALIDATION_SEED", "MIN_TRAIN_SEEDS", "MIN_DATA_SEEDS", "RECIPE", "FORMAT", "replicates", "full_run",
-           "HEADLINE", "recipe_check", "paper_cell", "claim_instances", "explain_instances", "study",
-           "render_markdown", "build_parser", "parse_args", "run", "main"]
+           "HEADLINE", "recipe_check", "training_summary", "paper_cell", "claim_instances", "explain_instances",
+           "study", "render_markdown", "build_parser", "parse_args", "run", "main"]
 
 FORMAT = "studies.paper"
 #: the study's worlds: key -> shipped scenario (`studies/scenarios/<name>.json`)
@@ -784,6 +786,7 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
             "rows": rows,
         }
         res = jsonable(res)
+        res["training"] = training_summary(res)
         out.mkdir(parents=True, exist_ok=True)
         (out / "figures").mkdir(exist_ok=True)
         res["figures"] = _figures(out / "figures", res)
@@ -894,6 +897,7 @@ def render_markdown(res: Mapping[str, Any]) -> str:
                      "(they detect fewer than half of their own training collisions): "
                      + ", ".join(sorted({f"{c['method']} ({c['variant']})" for c in nothing})))
     lines.append("")
+    lines += _training_md(res)
     lines += _explanations_md(res)
     lines += _search_md(res)
     lines += _curve_md(res)
@@ -911,6 +915,45 @@ def render_markdown(res: Mapping[str, Any]) -> str:
               f"{cfg['label_force_N']:g} N instead of {cfg['default_switch_N']:g} N.", ""]
     lines += ["Figures: " + ", ".join(f"`figures/{Path(f).name}`" for f in res.get("figures", [])) + ".", ""]
     return "\n".join(lines)
+
+
+def training_summary(res: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """How many of its own training collisions each trained detector detects, per world and method.
+
+    Over the grid's cells (variant ``"base"``), in the order of the run's replicates: ``detected`` and ``events``
+    per replicate, and ``under_half``, the replicates that detect fewer than half of their training collisions
+    (such a training learned little; its test rows stay in the claims, as the published recipe's outcome).
+    """
+    cfg = res["config"]
+    order = {tuple(r): i for i, r in enumerate(cfg["replicates"])}
+    out = []
+    for w in cfg["worlds"]:
+        for m in cfg["methods"]:
+            cs = sorted((c for c in res["cells"] if c["world"] == w and c["method"] == m and c["variant"] == "base"
+                         and (c["data_seed"], c["train_seed"]) in order and c.get("train_events")),
+                        key=lambda c: order[(c["data_seed"], c["train_seed"])])
+            if not cs:
+                continue
+            out.append({"world": w, "method": m, "replicates": [[c["data_seed"], c["train_seed"]] for c in cs],
+                        "detected": [int(c["train_detected"]) for c in cs],
+                        "events": [int(c["train_events"]) for c in cs],
+                        "under_half": sum(1 for c in cs if 2 * int(c["train_detected"]) < int(c["train_events"]))})
+    return out
+
+
+def _training_md(res: Mapping[str, Any]) -> list[str]:
+    """The trained detectors' detection of their own training collisions, per replicate."""
+    summary = training_summary(res)
+    if not summary:
+        return []
+    lines = ["## The trained detectors", "",
+             "How many of its own training collisions each detector detects after training (no filter), per "
+             "replicate in the run's order. A training that detects fewer than half of them learned little; its "
+             "test rows stay in the claims: they are the published recipe's outcome on that seed.", ""]
+    body = [[_WORLD_TITLES[s["world"]], s["method"], ", ".join(f"{d}/{e}" for d, e in zip(s["detected"], s["events"])),
+             f"{s['under_half']} of {len(s['detected'])}"] for s in summary]
+    lines += table(["world", "method", "training collisions detected", "under half"], body)
+    return lines
 
 
 def _effect_cell(e: Mapping[str, Any] | None) -> str:

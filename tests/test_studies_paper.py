@@ -257,6 +257,39 @@ def test_quick_gives_no_verdict_only_its_shape(quick):
     assert len(mad) == 4 and all(c["ours"] is not None for c in mad)
 
 
+def test_training_summary_counts_each_replicates_own_training_collisions():
+    cfg = {"worlds": {"firm_hits": "f.json"}, "methods": ["MNN", "MAD-CNN"], "replicates": [[0, 0], [1, 1], [0, 3]]}
+
+    def cell(m, d, t, detected, events, variant="base"):
+        return {"world": "firm_hits", "method": m, "data_seed": d, "train_seed": t, "variant": variant,
+                "train_detected": detected, "train_events": events}
+
+    cells = [cell("MNN", 0, 3, 0, 72), cell("MNN", 1, 1, 49, 68), cell("MNN", 0, 0, 43, 72),
+             cell("MNN", 0, 0, 70, 72, variant="label"),            # an explanation's cell is not the grid's
+             cell("MAD-CNN", 1, 1, 34, 68), cell("MAD-CNN", 0, 0, 71, 72), cell("MAD-CNN", 0, 3, 35, 72)]
+    got = paper.training_summary({"config": cfg, "cells": cells})
+    assert [s["method"] for s in got] == ["MNN", "MAD-CNN"]
+    mnn, mad = got
+    assert mnn["replicates"] == [[0, 0], [1, 1], [0, 3]]  # the run's order, not the cells'
+    assert mnn["detected"] == [43, 49, 0] and mnn["events"] == [72, 68, 72]
+    assert mnn["under_half"] == 1                           # 0 of 72; 43 of 72 and 49 of 68 are more than half
+    assert mad["detected"] == [71, 34, 35] and mad["under_half"] == 1  # 34 of 68 is half, 35 of 72 is under
+    md = paper._training_md({"config": cfg, "cells": cells})
+    assert "| firm hits | MNN | 43/72, 49/68, 0/72 | 1 of 3 |" in md
+
+
+def test_quick_reports_each_trained_detectors_training_collisions(quick):
+    out, res = quick
+    grid = {(c["method"], c["data_seed"], c["train_seed"]) for c in res["cells"] if c["variant"] == "base"}
+    rows = {(s["world"], s["method"]): s for s in res["training"]}
+    assert {m for _, m in rows} == set(res["config"]["methods"])
+    for s in rows.values():
+        assert len(s["detected"]) == len(s["events"]) == len(s["replicates"])
+        assert all(0 <= d <= e for d, e in zip(s["detected"], s["events"]))
+        assert all((s["method"], d, t) in grid for d, t in s["replicates"])
+    assert "## The trained detectors" in (out / "results.md").read_text()
+
+
 def test_results_md_opens_with_the_claims_table(quick):
     out, _ = quick
     lines = (out / "results.md").read_text().splitlines()
