@@ -125,7 +125,7 @@ def perturbed_model(model: pin.Model, rel: float, seed: int) -> pin.Model:
     arm = ArmModel.from_pinocchio(model)
     rng = np.random.default_rng(seed)
     pi = arm.inertial_parameters()
-    return arm.with_inertial_parameters(pi * (1.0 + rng.uniform(-rel, rel, pi.shape))).pin_model
+    return arm.with_inertial_parameters(pi * (1.0 + rng.uniform(-rel, rel, pi.shape)), check=False).pin_model
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,9 @@ block         columns (per joint j, acting on joint j only)                     
 position      ``1, cos q_j, sin q_j, ..., cos(n q_j), sin(n q_j)`` (``n`` = ``harmonics``, default 2):  link
               a position-dependent torque ``tau_pos,j(q_j)`` (a cable's pull, an offset), coefficients
               ``[c0, a1, b1, a2, b2]`` [N m]
-spring        ``d, d^3`` at every level the recordings hold: ``K_l`` and ``K3_l`` per level            motor
-              (``tau_m - B theta'' - tau_f,motor`` against ``d``), the cubic term then known on the
-              link side's left-hand side ``K_l d + K3_l d^3``
+spring        ``d, d u^2 / (1 + u^2)`` (``u = K_l d / T_l``) at every level the recordings hold: ``K_l``  motor
+              and the bounded hardening ``c_l`` per level (`identification.springs`; ``tau_m - B theta''
+              - tau_f,motor`` against ``d``), then known on the link side's left-hand side
 hysteresis    ``-tanh(d'_j / v_h)`` (a Coulomb-like deflection hysteresis ``H``, the limit of a Dahl   link
               model with a short memory) and ``K_l tanh(d_j / d_w)`` (a lost motion of half-width
               ``w`` seen through the spring) [N m, rad]
@@ -47,8 +47,9 @@ __all__ = ["BLOCKS", "check_blocks", "position_columns", "position_names", "hyst
 
 #: the blocks, in the order their columns follow the rigid model's
 BLOCKS = ("position", "spring", "hysteresis", "payload")
-#: a column whose share of variance the other columns leave is below this is not fitted
-MIN_SHARE = 1e-3
+#: a column whose share of variance the other columns leave is below this is not fitted (1 %: the excitation floor
+#: of every identified term, `identification.springs` too)
+MIN_SHARE = 0.01
 #: a block whose projected columns' condition number exceeds this is not fitted
 MAX_CONDITION = 1e4
 

@@ -24,15 +24,28 @@ The procedure, as a lab would run it on the robot:
    the link dynamics alone cannot reveal a common scale of all torques
    (``Y beta`` is homogeneous in the inertial parameters). ``torque="reported"``
    regresses on the (filtered) reported ``tau_J`` instead, for comparison.
-4. **Model**: the base parameters are mapped to a full standard parameter
-   vector (minimum-norm change of the nominal CAD values, see
-   `BaseParameters.full_parameters`); the stiffness table's identified level
-   comes from step 2, and the other levels are the nominal ones scaled by the
-   same ratio identified / nominal (noted in ``model.info``).
+4. **Springs, level by level** (`identification.springs`): at every other
+   level the recordings hold, the stiffness (and with the ``"spring"`` block a
+   bounded hardening) from the motor side with ``B`` and the motor friction of
+   step 2.
+5. **Checks and model**: the base parameters are mapped to a full standard
+   parameter vector (minimum-norm change of the nominal CAD values, see
+   `BaseParameters.full_parameters`) and refused when no rigid body has them
+   (`vsadyn.model.inertial_consistency`; the nominal's then, the rest
+   refitted); friction terms are >= 0. A level the recordings do not hold, or
+   cannot determine, keeps the design table's stiffness (``uncalibrated``).
+
+**No silent fallback.** Every term has a row in the identification card
+(``report["card"]``, `identification.card`): value, interval, excitation
+share, band, whether it was kept or fell back, and the data range it was
+fitted on. A term that fell back raises one `vsadyn.IdentificationWarning`.
+The model records the range of its calibration data, ``model.info["domain"]``
+(`vsadyn.ValidityDomain`), so that a caller can ask, per sample, whether a
+recording lies outside.
 
 **Opt-in blocks** (`identification.blocks`, ``blocks=...``): a
 position-dependent torque per joint (``"position"``, Fourier in ``q`` up to
-``harmonics``), per-level stiffness with a cubic term at every level the
+``harmonics``), per-level stiffness with a bounded hardening at every level the
 recordings hold (``"spring"``), a deflection-side hysteresis and lost motion
 (``"hysteresis"``) and the payload's known torque (``"payload"``: the
 recordings' declaration or a given `vsadyn.Payload`). The identified terms go
@@ -55,15 +68,19 @@ import numpy as np
 import scipy.signal
 
 from vsadyn.detector import as_recording_list, require_signals
+from vsadyn.domain import ValidityDomain
 from vsadyn.recording import check_levels
 from vsadyn.errors import ConfigError, DimensionError, RankDeficientError, StiffnessLevelError, TrainingDataError
-from vsadyn.model import ArmModel, Friction, JointTerms
+from vsadyn.model import ArmModel, Friction, JointTerms, inertial_consistency, spring_hardening
 from vsadyn.payload import Payload
 from vsadyn.recording import Recording
 
 from . import blocks as _blocks
+from . import card as _card
+from . import springs as _springs
 
-from .friction import FrictionFit, fit_motor_side, fit_stiffness
+from .friction import FrictionFit, fit_motor_side
+from .springs import SpringFit
 from .lsq import LSQResult, irls, ols, wls
 from .metrics import r2, rmse, symmetric_relative_error
 from .regressor import BaseParameters, base_parameters, friction_regressor, stacked_regressor
@@ -73,7 +90,7 @@ __all__ = ["identify", "IdentificationResult", "estimate_noise_floor", "process_
            "parameter_table", "parameter_errors", "level_stretches"]
 
 _METHODS = {"ols", "wls", "irls"}
-#: the spring block alternates the motor side's fit and the level's cubic fit this many times
+#: the spring block alternates the motor side's fit and the level's hardening fit this many times
 SPRING_ITERATIONS = 3
 _TORQUES = {"identified", "reported"}
 
@@ -234,7 +251,7 @@ class IdentificationResult:
         ``tau_J = K_nominal (theta - q)``, i.e. multiplies by ``K_nominal / K_id``
         (a link model fitted with ``torque="reported"`` already predicts the
         reported torque and is not converted). With identified spring terms
-        (``model.joint_terms``: cubic, hysteresis, lost motion) the spring torque
+        (``model.joint_terms``: hardening, hysteresis, lost motion) the spring torque
         beyond ``K_id d`` is evaluated at the measured deflection and its rate and
         taken off first, as an observer does. ``payload_torque`` (N, nj) [N m]
         is added to the link model's (a declared payload, `blocks.payload_torque`).
@@ -464,8 +481,19 @@ def identify(
     lost_motion_scale: float = 1e-4,
     min_share: float = _blocks.MIN_SHARE,
     max_condition: float = _blocks.MAX_CONDITION,
+    uncalibrated: str = "table",
+    stiffness_band: float = _springs.STIFFNESS_BAND,
 ) -> IdentificationResult:
     """Identify link dynamics, friction, rotor inertia and spring stiffness from collision-free recordings.
+
+    A pipeline of stages, each returning its rows of the identification card
+    (``report["card"]``, `identification.card`): the motor side at ``level``;
+    the springs, level by level (`identification.springs`); the link side with
+    its blocks; the checks (friction signs, the inertia's physical consistency).
+    A term the data cannot determine, or one that leaves its admissible band,
+    falls back to its prior with an `vsadyn.IdentificationWarning`, and the card
+    says why. The model records the range of its calibration data
+    (`vsadyn.ValidityDomain`, ``model.info["domain"]``).
 
     Parameters
     ----------
@@ -475,8 +503,8 @@ def identify(
         ``excitation`` splits of the paper protocol).
     nominal : ArmModel
         The CAD model: kinematics, gravity, friction smoothing velocities, the
-        nominal stiffness table (which defines the reported ``tau_J``) and the
-        reference for parameters the data cannot reveal.
+        nominal stiffness table (which defines the reported ``tau_J``, and is the
+        springs' prior) and the reference for parameters the data cannot reveal.
     level : int
         Stiffness level of the recordings (1..4).
     method : {"ols", "wls", "irls"}
@@ -499,15 +527,14 @@ def identify(
         (``v_stribeck`` about 0.1 rad/s) in view.
     other_levels : mapping level -> recordings, optional
         Collision-free recordings at other stiffness levels. For each, the
-        spring stiffness of that level is fitted from the motor side with the
-        rotor inertia and motor friction identified at ``level`` held fixed
-        (`fit_stiffness` of ``tau_m - B theta'' - tau_f,motor(theta')`` against
-        ``theta - q``). Levels without data keep the nominal table scaled by the
-        identified/nominal ratio at ``level``; ``model.info`` says which is which.
+        spring of that level is fitted from the motor side with the rotor
+        inertia and motor friction identified at ``level`` held fixed
+        (`identification.springs.fit_spring`).
     blocks : sequence of str, optional
         Opt-in regressor blocks (`identification.blocks.BLOCKS`): ``"position"``,
-        ``"spring"`` (applies to ``level`` and every level of ``other_levels``),
-        ``"hysteresis"``, ``"payload"``. None or empty: none.
+        ``"spring"`` (the bounded hardening `vsadyn.model.spring_hardening` at
+        ``level`` and every level of ``other_levels``), ``"hysteresis"``,
+        ``"payload"``. None or empty: none.
     payload : vsadyn.Payload, optional
         With the ``"payload"`` block: the payload every recording carries (e.g.
         `identify_payload`'s); None: each recording's declaration.
@@ -516,7 +543,18 @@ def identify(
     hysteresis_rate, lost_motion_scale : float
         The ``"hysteresis"`` block's smoothing rate ``v_h`` [rad/s] and deflection ``d_w`` [rad].
     min_share, max_condition : float
-        A block column is fitted only where the excitation reveals it (`identification.blocks.excitation_report`).
+        The excitation rule: a column whose share of variance the other
+        columns leave is below ``min_share`` (1 %), or a block whose condition
+        number exceeds ``max_condition``, is not fitted
+        (`identification.blocks.excitation_report`); the springs' terms too.
+    uncalibrated : {"table", "scaled"}
+        The prior of a level the recordings do not hold (or cannot determine):
+        the design table's value (``"table"``), or the table scaled by the ratio
+        identified / table at ``level`` (``"scaled"``: springs that share one
+        tolerance, the paper's calibration at one level).
+    stiffness_band : float
+        An identified stiffness within this share of the design table is
+        admissible (`identification.springs.STIFFNESS_BAND`).
 
     Returns
     -------
@@ -534,6 +572,10 @@ def identify(
         raise ConfigError(f"method: expected one of {sorted(_METHODS)}, got {method!r}")
     if torque not in _TORQUES:
         raise ConfigError(f"torque: expected one of {sorted(_TORQUES)}, got {torque!r}")
+    if uncalibrated not in _UNCALIBRATED:
+        raise ConfigError(f"uncalibrated: expected one of {sorted(_UNCALIBRATED)}, got {uncalibrated!r}")
+    if not (np.isfinite(stiffness_band) and stiffness_band > 0):
+        raise ConfigError(f"stiffness_band: expected a share > 0, got {stiffness_band!r}")
     if not isinstance(nominal, ArmModel):
         raise TypeError(f"nominal: expected a vsadyn.ArmModel, got {type(nominal).__name__}")
     if nominal.stiffness_table is None:
@@ -552,6 +594,8 @@ def identify(
     for key, v in (("hysteresis_rate", hysteresis_rate), ("lost_motion_scale", lost_motion_scale)):
         if not (np.isfinite(v) and v > 0):
             raise ConfigError(f"{key}: expected > 0, got {v!r}")
+    if not (np.isfinite(v_exclude) and v_exclude >= 0):
+        raise ConfigError(f"v_exclude: expected a velocity >= 0 [rad/s], got {v_exclude!r}")
     spec = FilterSpec() if filter_spec is None else filter_spec
     recs = as_recording_list(recordings)
     nj = nominal.n_joints
@@ -560,99 +604,299 @@ def identify(
     parts = [process_recording(r, spec) for r in recs]
     sig = ProcessedSignals.concatenate(parts)
     bp = base_parameters(nominal) if base is None else base
-
-    # ---- motor side: B, K_level, motor friction, per joint
-    if not (np.isfinite(v_exclude) and v_exclude >= 0):
-        raise ConfigError(f"v_exclude: expected a velocity >= 0 [rad/s], got {v_exclude!r}")
-
-    def motor_fits(extra: np.ndarray | None) -> list:
-        out = []
-        for j in range(nj):
-            m = np.abs(sig.dtheta[:, j]) >= v_exclude
-            if np.count_nonzero(m) < 50:
-                raise RankDeficientError(
-                    f"motor side: rank deficient, joint {j} moves faster than {v_exclude:g} rad/s in only "
-                    f"{int(np.count_nonzero(m))} of {sig.n_samples} samples; the recordings do not excite it"
-                )
-            tm = sig.tau_m[m, j] if extra is None else sig.tau_m[m, j] - extra[m, j]
-            out.append(fit_motor_side(sig.ddtheta[m, j], sig.deflection[m, j], sig.dtheta[m, j], tm,
-                                      float(nominal.motor_friction.v_smooth[j]), stribeck=stribeck))
-        return out
-
-    fits = motor_fits(None)
-    K_id = np.array([f.params["K"] for f in fits])
-    B_id = np.array([f.params["B"] for f in fits])
-    ratio = K_id / nominal.stiffness_table[:, level - 1]
-    table = nominal.stiffness_table * ratio[:, None]
-    cubic = np.zeros_like(table)
-    measured = {int(level): K_id.tolist()}
-    spring_report: dict[str, Any] = {}
-    level_sigs = {level: sig}
+    level_sigs, level_recs = {level: sig}, {level: recs}
     for lv, lrecs in sorted((other_levels or {}).items()):
-        if not (isinstance(lv, (int, np.integer)) and 1 <= lv <= table.shape[1]) or lv == level:
+        if not (isinstance(lv, (int, np.integer)) and 1 <= lv <= nominal.n_levels) or lv == level:
             raise StiffnessLevelError(
-                f"other_levels: expected levels 1..{table.shape[1]} other than {level}, got {lv!r}"
+                f"other_levels: expected levels 1..{nominal.n_levels} other than {level}, got {lv!r}"
             )
         lrecs = as_recording_list(lrecs)
         for r in lrecs:
             _check_recording(r, int(lv), nj, ("theta", "tau_m"))
-        level_sigs[int(lv)] = process_recordings(lrecs, spec)
+        level_sigs[int(lv)], level_recs[int(lv)] = process_recordings(lrecs, spec), lrecs
+    opts = _Options(v_exclude=float(v_exclude), stribeck=bool(stribeck), use=use, min_share=float(min_share),
+                    stiffness_band=float(stiffness_band), hysteresis_rate=float(hysteresis_rate),
+                    lost_motion_scale=float(lost_motion_scale), uncalibrated=uncalibrated)
 
-    def spring_level(ls: ProcessedSignals, mf: Friction, lv: int) -> None:
-        # K_l (and K3_l with the spring block) of one level, B and motor friction held fixed
-        spring = ls.tau_m - B_id * ls.ddtheta - mf.torque(ls.dtheta)
-        for j in range(nj):
-            m = np.abs(ls.dtheta[:, j]) >= v_exclude
-            if "spring" not in use:
-                table[j, lv - 1] = fit_stiffness(spring[m, j], ls.deflection[m, j]).K
-                continue
-            d = ls.deflection[m, j]
-            cols = [_blocks.spring_columns(d)]
-            nuis = []
-            if "hysteresis" in use:  # the spring's hysteresis and lost motion act on the motor side too
-                Kd = np.full(d.shape, table[j, lv - 1])
-                h = _blocks.hysteresis_columns(d[:, None], (ls.dtheta - ls.dq)[m, j][:, None], Kd[:, None],
-                                               hysteresis_rate, lost_motion_scale)[:, 0, :]
-                nuis = [f"hyst{j + 1}", f"lost{j + 1}"]
-                cols.append(h)
-            Wm = np.concatenate(cols, axis=1)
-            cnames = [f"K{lv}_{j + 1}", f"K3_{lv}_{j + 1}"] + nuis
-            rep_ = _blocks.excitation_report(Wm, {"spring": np.array([1])}, cnames, min_share, max_condition)["spring"]
-            keep = [0] + ([1] if rep_["excited"] else []) + list(range(2, Wm.shape[1]))
-            sc = np.linalg.norm(Wm[:, keep], axis=0)  # unit columns: d^3 is orders of magnitude below d
-            res = ols(Wm[:, keep] / sc, spring[m, j], [cnames[i] for i in keep])
-            x, xs = res.x / sc, res.std / sc
-            table[j, lv - 1] = x[0]
-            cubic[j, lv - 1] = x[1] if rep_["excited"] else 0.0
-            rep_.pop("drop")
-            spring_report[f"level{lv}_joint{j + 1}"] = {
-                **rep_, "K": float(x[0]), "K3": float(cubic[j, lv - 1]),
-                "K3_std": float(xs[1]) if rep_["excited"] else None, "n_samples": int(np.count_nonzero(m))}
-        measured[int(lv)] = table[:, lv - 1].tolist()
-
-    mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    # ---- stages: motor side, springs per level (the calibration level's again with its hardening known), link side
+    fits = _stage_motor(sig, nominal, opts)
+    springs = _stage_springs(level_sigs, fits, nominal, level, opts)
     if "spring" in use:
-        spring_level(sig, mf_id, level)
-        for _ in range(SPRING_ITERATIONS):  # the motor side again, with the cubic term known
-            fits = motor_fits(cubic[:, level - 1] * sig.deflection**3)
-            B_id = np.array([f.params["B"] for f in fits])
-            mf_id = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
-            spring_level(sig, mf_id, level)
-        K_id = table[:, level - 1].copy()
-        ratio = K_id / nominal.stiffness_table[:, level - 1]
-        unmeasured = [k for k in range(table.shape[1]) if k + 1 not in level_sigs]
-        table[:, unmeasured] = nominal.stiffness_table[:, unmeasured] * ratio[:, None]
-    for lv in sorted(level_sigs):
-        if lv != level:
-            spring_level(level_sigs[lv], mf_id, lv)
+        for _ in range(SPRING_ITERATIONS):  # the motor side again, with the hardening known
+            fits = _stage_motor(sig, nominal, opts, extra=springs.extra(level, sig))
+            springs = _stage_springs(level_sigs, fits, nominal, level, opts, only=level, previous=springs)
+    link = _stage_link(sig, parts, recs, nominal, bp, springs, level, torque, method, payload, harmonics,
+                       max_condition, opts)
+    inertia, pi_full = _stage_inertia(link, bp, nominal)
+    if inertia["status"] != "fitted":  # refused: the nominal's inertia, friction and blocks refitted beside it
+        link = _stage_link(sig, parts, recs, nominal, bp, springs, level, torque, method, payload, harmonics,
+                           max_condition, opts, fixed_beta=bp.beta(nominal.inertial_parameters()))
+    motor_friction, motor_rows = _stage_motor_friction(fits, nominal)
 
-    # ---- link side
+    # ---- the model, its card and its domain
+    terms = link.joint_terms(springs, opts)
+    model = nominal.with_inertial_parameters(pi_full, name="identified", check=False).replace(
+        rotor_inertia=np.array([f.params["B"] for f in fits]), stiffness_table=springs.table,
+        motor_friction=motor_friction, link_friction=link.friction(nominal), info={}, joint_terms=terms,
+    )
+    result = IdentificationResult(model=model, report={}, base=bp, link_fit=link.full_fit, motor_fits=fits,
+                                  nominal=nominal, filter_spec=spec, level=int(level), torque=torque)
+    card = _card.finite(springs.card(opts) + link.card + [inertia] + motor_rows)
+    domain = _domain(level_sigs, level_recs, nominal)
+    measured = springs.measured()
+    report = {
+        "method": method,
+        "torque": torque,
+        "level": int(level),
+        "filter": spec.to_dict(),
+        "v_exclude": float(v_exclude),
+        "recordings": [r.meta.get("name", "?") for r in recs],
+        "n_samples": sig.n_samples,
+        "link_condition_number": float(link.fit.condition_number),
+        "link_residual_std": float(np.sqrt(link.fit.sigma2)) if method == "ols" else None,
+        "motor_rmse": [f.rmse for f in fits],
+        "stiffness_note": springs.note(level, opts),
+        "stiffness_measured": {str(k): v for k, v in measured.items()},
+        "parameters": parameter_table(result),
+        "card": card,
+        "rules": _card.rules(opts.min_share, max_condition, opts.stiffness_band),
+    }
+    if use:
+        report["blocks"] = {"used": list(use), "excitation": link.excitation,
+                            **({"spring": _card.finite(springs.block_report())} if "spring" in use else {}),
+                            **({"payload": link.payload_note} if link.payload_note is not None else {})}
+    result.report = report = _card.finite(report)
+    model.info = {"identification": report, "domain": domain.to_dict()}
+    _card.warn_fallbacks(card, "identification")
+    return result
+
+
+# --------------------------------------------------------------------------- the stages
+_UNCALIBRATED = {"table", "scaled"}
+
+
+@dataclass(frozen=True)
+class _Options:
+    v_exclude: float
+    stribeck: bool
+    use: tuple
+    min_share: float
+    stiffness_band: float
+    hysteresis_rate: float
+    lost_motion_scale: float
+    uncalibrated: str
+
+
+def _moving(x: np.ndarray, v_exclude: float) -> np.ndarray:
+    return np.abs(x) >= v_exclude
+
+
+def _stage_motor(sig: ProcessedSignals, nominal: ArmModel, opts: _Options,
+                 extra: np.ndarray | None = None) -> list[FrictionFit]:
+    """The motor side of each joint: ``B``, ``K`` at the calibration level, the motor friction."""
+    out = []
+    for j in range(nominal.n_joints):
+        m = _moving(sig.dtheta[:, j], opts.v_exclude)
+        if np.count_nonzero(m) < 50:
+            raise RankDeficientError(
+                f"motor side: rank deficient, joint {j} moves faster than {opts.v_exclude:g} rad/s in only "
+                f"{int(np.count_nonzero(m))} of {sig.n_samples} samples; the recordings do not excite it"
+            )
+        tm = sig.tau_m[m, j] if extra is None else sig.tau_m[m, j] - extra[m, j]
+        out.append(fit_motor_side(sig.ddtheta[m, j], sig.deflection[m, j], sig.dtheta[m, j], tm,
+                                  float(nominal.motor_friction.v_smooth[j]), stribeck=opts.stribeck))
+    return out
+
+
+@dataclass
+class _Springs:
+    """The springs stage's result: one `SpringFit` per (level, joint) the recordings hold, and the table."""
+
+    fits: dict  # (level, joint 0-based) -> SpringFit
+    table: np.ndarray
+    hardening: np.ndarray
+    torque_scale: np.ndarray
+    levels: tuple
+    nominal_table: np.ndarray
+
+    def extra(self, lv: int, s: ProcessedSignals) -> np.ndarray:
+        """The hardening's torque at level ``lv`` along ``s`` (N, nj)."""
+        k = lv - 1
+        return spring_hardening(s.deflection, self.table[:, k], self.hardening[:, k], self.torque_scale[:, k])
+
+    def at_samples(self, s: ProcessedSignals, level: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each sample's stiffness and hardening torque (N, nj)."""
+        lv = np.broadcast_to(level if s.level is None else s.level, s.q.shape).astype(np.int64) - 1
+        pick = lambda a: np.take_along_axis(np.broadcast_to(a, (s.n_samples,) + a.shape), lv[..., None], axis=2)[..., 0]
+        K = pick(self.table)
+        return K, spring_hardening(s.deflection, K, pick(self.hardening), pick(self.torque_scale))
+
+    def measured(self) -> dict[int, list[float]]:
+        return {lv: self.table[:, lv - 1].tolist() for lv in self.levels}
+
+    def card(self, opts: _Options) -> list[dict[str, Any]]:
+        rows = []
+        nj, nl = self.table.shape
+        for lv in range(1, nl + 1):
+            for j in range(nj):
+                f = self.fits.get((lv, j))
+                if f is None:
+                    rows.append(_card.prior_row(f"K{lv}_{j + 1}", "spring", "N m/rad", float(self.table[j, lv - 1]),
+                                                float(self.nominal_table[j, lv - 1]), opts.stiffness_band,
+                                                "not in the calibration"))
+                else:
+                    rows += f.card(opts.stiffness_band)
+        return rows
+
+    def note(self, level: int, opts: _Options) -> str:
+        fitted = sorted({lv for (lv, _), f in self.fits.items() if f.K_status == "fitted"})
+        prior = "the design table" if opts.uncalibrated == "table" else \
+            f"the design table scaled by the identified/table ratio at level {level}"
+        rest = [lv for lv in range(1, self.table.shape[1] + 1)
+                if any(self.fits.get((lv, j)) is None or self.fits[(lv, j)].K_status != "fitted"
+                       for j in range(self.table.shape[0]))]
+        return (f"levels {fitted} identified from the motor side (B and motor friction of level {level})"
+                + (f"; levels {rest} (some joint or every joint) keep {prior}: not in the calibration, not "
+                   "determined or out of band (the card says which)" if rest else ""))
+
+    def block_report(self) -> dict[str, Any]:
+        return {f"level{lv}_joint{j + 1}": f.to_dict() for (lv, j), f in sorted(self.fits.items())}
+
+
+def _stage_springs(level_sigs: Mapping[int, ProcessedSignals], fits: Sequence[FrictionFit], nominal: ArmModel,
+                   level: int, opts: _Options, only: int | None = None, previous: _Springs | None = None) -> _Springs:
+    """Each level's spring from the motor side with ``B`` and the motor friction of ``fits`` held fixed.
+
+    At the calibration level without the ``"spring"`` block the stiffness is the motor side's own joint fit
+    (with ``B`` and friction); the rules (`identification.springs`) apply to every level alike.
+    """
+    nj, nl = nominal.stiffness_table.shape
+    nom = nominal.stiffness_table
+    B = np.array([f.params["B"] for f in fits])
+    mf = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    hard = "spring" in opts.use
+    fdict = dict(previous.fits) if previous is not None else {}
+    for lv in sorted(level_sigs):
+        if only is not None and lv != only:
+            continue
+        ls = level_sigs[lv]
+        spring = ls.tau_m - B * ls.ddtheta - mf.torque(ls.dtheta)
+        for j in range(nj):
+            m = _moving(ls.dtheta[:, j], opts.v_exclude)
+            d = ls.deflection[m, j]
+            if lv == level and not hard:
+                fdict[(lv, j)] = _motor_spring(fits[j], float(nom[j, lv - 1]), j, lv, d, opts)
+                continue
+            nuis, names = None, ()
+            if hard and "hysteresis" in opts.use:  # the spring's hysteresis and lost motion act on the motor side too
+                K0 = float(previous.table[j, lv - 1]) if previous is not None else float(nom[j, lv - 1])
+                nuis = _blocks.hysteresis_columns(d[:, None], (ls.dtheta - ls.dq)[m, j][:, None],
+                                                  np.full((d.size, 1), K0), opts.hysteresis_rate,
+                                                  opts.lost_motion_scale)[:, 0, :]
+                names = (f"hyst{j + 1}", f"lost{j + 1}")
+            fdict[(lv, j)] = _springs.fit_spring(spring[m, j], d, float(nom[j, lv - 1]), joint=j + 1, level=lv,
+                                                 hardening=hard, nuisance=nuis, nuisance_names=names,
+                                                 min_share=opts.min_share, stiffness_band=opts.stiffness_band)
+    # the table: fitted levels, the prior elsewhere
+    cal = [fdict.get((level, j)) for j in range(nj)]
+    if opts.uncalibrated == "scaled":
+        ratio = np.array([f.K / nom[j, level - 1] if f is not None and f.K_status == "fitted" else 1.0
+                          for j, f in enumerate(cal)])
+        table = nom * ratio[:, None]
+    else:
+        table = nom.copy()
+    c = np.zeros((nj, nl))
+    T = np.ones((nj, nl))
+    for (lv, j), f in fdict.items():
+        if f.K_status == "fitted" and not (lv == level and not hard and opts.uncalibrated == "scaled"):
+            table[j, lv - 1] = f.K
+        if f.c_status in ("fitted", "bound"):
+            c[j, lv - 1], T[j, lv - 1] = f.c, f.T
+    return _Springs(fits=fdict, table=table, hardening=c, torque_scale=T, levels=tuple(sorted(level_sigs)),
+                    nominal_table=nom)
+
+
+def _motor_spring(fit: FrictionFit, prior: float, j: int, lv: int, d: np.ndarray, opts: _Options) -> SpringFit:
+    """The calibration level's spring as the motor side's joint fit found it, with the stiffness rules."""
+    K, K_std = float(fit.params["K"]), float(fit.std["K"])
+    f = SpringFit(joint=j + 1, level=lv, K=prior, K_prior=prior, K_status="prior", K_fitted=K, c_status="off",
+                  n_samples=int(d.size), deflection=[float(d.min()), float(d.max())] if d.size else None,
+                  torque=[float((K * d).min()), float((K * d).max())] if d.size else None)
+    if not K_std <= _springs.MAX_REL_STD * abs(K):
+        f.reasons.append(f"K: relative std {K_std / abs(K):.2g} > {_springs.MAX_REL_STD:g}: not determined")
+    elif abs(K / prior - 1.0) > opts.stiffness_band:
+        f.reasons.append(f"K: {K:.4g} N m/rad is outside the band of +-{100 * opts.stiffness_band:g} % around the "
+                         f"prior {prior:.4g}")
+    else:
+        f.K, f.K_std, f.K_status = K, K_std, "fitted"
+    return f
+
+
+_SIGNED = ("link_coulomb", "link_viscous", "hyst", "lost")  # columns that are >= 0 (name prefixes)
+
+
+@dataclass
+class _Link:
+    """The link stage's result."""
+
+    fit: LSQResult
+    full_fit: LSQResult
+    x: np.ndarray
+    std: np.ndarray
+    names: list
+    block_cols: dict
+    excitation: dict
+    payload_note: dict | None
+    card: list
+    n_base: int
+    nj: int
+
+    def friction(self, nominal: ArmModel) -> Friction:
+        phi = self.x[self.n_base: self.n_base + 2 * self.nj].reshape(self.nj, 2)
+        return Friction(coulomb=phi[:, 0].copy(), viscous=phi[:, 1].copy(), stribeck=np.zeros(self.nj),
+                        v_stribeck=nominal.link_friction.v_stribeck.copy(),
+                        v_smooth=nominal.link_friction.v_smooth.copy())
+
+    def joint_terms(self, springs: _Springs, opts: _Options) -> JointTerms | None:
+        if not opts.use:
+            return None
+        kw: dict[str, Any] = {}
+        if "position" in self.block_cols:
+            kw["position"] = self.x[self.block_cols["position"]].reshape(self.nj, -1)
+        if "hysteresis" in self.block_cols:
+            hv = self.x[self.block_cols["hysteresis"]].reshape(self.nj, 2)
+            kw.update(hysteresis=hv[:, 0].copy(), lost_motion=hv[:, 1].copy(), hysteresis_rate=opts.hysteresis_rate,
+                      lost_motion_scale=opts.lost_motion_scale)
+        if "spring" in opts.use and np.any(springs.hardening != 0.0):
+            kw.update(hardening=springs.hardening.copy(), hardening_torque=springs.torque_scale.copy())
+        return JointTerms(self.nj, **kw) if kw else None
+
+
+def _gram_shares(W: np.ndarray) -> np.ndarray:
+    """Each column's share of variance that the others leave: ``1 / [(Wn^T Wn)^-1]_ii`` of the unit columns."""
+    n = np.linalg.norm(W, axis=0)
+    Wn = W / np.where(n > 0, n, 1.0)
+    G = Wn.T @ Wn
+    try:
+        inv = np.linalg.inv(G)
+        return np.where(n > 0, 1.0 / np.maximum(np.diag(inv), 1.0), 0.0)
+    except np.linalg.LinAlgError:
+        return np.zeros(W.shape[1])
+
+
+def _stage_link(sig: ProcessedSignals, parts: Sequence[ProcessedSignals], recs: Sequence[Recording],
+                nominal: ArmModel, bp: BaseParameters, springs: _Springs, level: int, torque: str, method: str,
+                payload: Payload | None, harmonics: int, max_condition: float, opts: _Options,
+                fixed_beta: np.ndarray | None = None) -> _Link:
+    """The link side: base parameters, link friction and the blocks by least squares, with the sign rules.
+
+    ``fixed_beta``: the base parameters held at these values (a refused inertia's prior), the rest refitted.
+    """
+    use, nj = opts.use, nominal.n_joints
     D = link_design(nominal, bp, sig)  # (N, nj, p)
     names = bp.names + [f"link_{k}{j + 1}" for j in range(nj) for k in ("coulomb", "viscous")]
     block_cols: dict[str, np.ndarray] = {}
-    lv_s = np.broadcast_to(level if sig.level is None else sig.level, sig.q.shape)
-    K_s = np.take_along_axis(table[None].repeat(1, 0).repeat(sig.n_samples, 0), (lv_s - 1)[..., None].astype(np.int64),
-                             axis=2)[..., 0]
+    K_s, extra = springs.at_samples(sig, level)
     extra_d: list[np.ndarray] = []
     if "position" in use:
         P = _blocks.position_columns(sig.q, harmonics)
@@ -660,19 +904,17 @@ def identify(
         extra_d.append(P)
         names += _blocks.position_names(nj, harmonics)
     if "hysteresis" in use:
-        H = _blocks.hysteresis_columns(sig.deflection, sig.dtheta - sig.dq, K_s, hysteresis_rate, lost_motion_scale)
+        H = _blocks.hysteresis_columns(sig.deflection, sig.dtheta - sig.dq, K_s, opts.hysteresis_rate,
+                                       opts.lost_motion_scale)
         block_cols["hysteresis"] = np.arange(H.shape[2]) + D.shape[2] + sum(e.shape[2] for e in extra_d)
         extra_d.append(H)
         names += _blocks.hysteresis_names(nj)
     if extra_d:
         D = np.concatenate([D] + extra_d, axis=2)
     if torque == "identified" and "spring" not in use:
-        y = K_id * sig.deflection
+        y = np.array([springs.fits[(level, j)].K for j in range(nj)]) * sig.deflection
     elif torque == "identified":
-        y = K_s * sig.deflection
-        if "spring" in use:
-            y = y + np.take_along_axis(cubic[None].repeat(sig.n_samples, 0), (lv_s - 1)[..., None].astype(np.int64),
-                                       axis=2)[..., 0] * sig.deflection**3
+        y = K_s * sig.deflection + extra
     else:
         y = sig.tau_J
     payload_note = None
@@ -682,91 +924,142 @@ def identify(
                              for r, p in zip(recs, parts)])
         y = y - pt
         payload_note = {"source": "declared" if payload is None else "given", "max_torque": np.abs(pt).max(0).tolist()}
-    keep = (np.abs(sig.dq) >= v_exclude).reshape(-1)
+    keep = (np.abs(sig.dq) >= opts.v_exclude).reshape(-1)
     W = D.reshape(-1, D.shape[2])[keep]
     yv = y.reshape(-1)[keep]
     groups = np.tile(np.arange(nj), sig.n_samples)[keep]
-    excitation = _blocks.excitation_report(W, block_cols, names, min_share, max_condition) if block_cols else {}
+    excitation = _blocks.excitation_report(W, block_cols, names, opts.min_share, max_condition) if block_cols else {}
     drop = sorted(i for b in excitation.values() for i in b.pop("drop"))
-    fitted = np.setdiff1d(np.arange(W.shape[1]), drop)
-    Wf, names_f = W[:, fitted], [names[i] for i in fitted]
-    if method == "ols":
-        fit = ols(Wf, yv, names_f)
-    elif method == "wls":
-        fit = wls(Wf, yv, groups, names_f)
-    else:
-        fit = irls(Wf, yv, groups, names_f)
+    fixed: dict[int, float] = {}
+    reasons: dict[int, str] = {}
+    if fixed_beta is not None:
+        for i in range(bp.n_base):
+            fixed[i] = float(fixed_beta[i])
+            reasons[i] = "the identified inertia was refused (physically inconsistent); the nominal's"
+    prior_of = {bp.n_base + 2 * j + k: float(getattr(nominal.link_friction, key)[j])
+                for j in range(nj) for k, key in enumerate(("coulomb", "viscous"))}
+    signed = [i for i, n in enumerate(names) if n.startswith(_SIGNED)]
+    while True:  # a signed term that comes out negative is held at its prior and the rest refitted
+        fitted = np.setdiff1d(np.arange(W.shape[1]), drop + sorted(fixed))
+        yf = yv - (W[:, sorted(fixed)] @ np.array([fixed[i] for i in sorted(fixed)]) if fixed else 0.0)
+        Wf, names_f = W[:, fitted], [names[i] for i in fitted]
+        fit = ols(Wf, yf, names_f) if method == "ols" else \
+            (wls(Wf, yf, groups, names_f) if method == "wls" else irls(Wf, yf, groups, names_f))
+        neg = [int(fitted[k]) for k in range(fitted.size) if fitted[k] in signed and fit.x[k] < 0.0]
+        if not neg:
+            break
+        for i in neg:
+            fixed[i] = prior_of.get(i, 0.0)
+            reasons[i] = f"{fit.x[list(fitted).index(i)]:.3g} < 0: a friction or hysteresis term is >= 0; its prior"
     x_all = np.zeros(W.shape[1])
     x_all[fitted] = fit.x
+    for i, v in fixed.items():
+        x_all[i] = v
     std_all = np.full(W.shape[1], np.nan)
     std_all[fitted] = fit.std
-    n_rigid = bp.n_base + 2 * nj
-    beta = x_all[: bp.n_base]
-    phi = x_all[bp.n_base : n_rigid].reshape(nj, 2)
-    pi_full = bp.full_parameters(beta, nominal.inertial_parameters())
-    link_friction = Friction(
-        coulomb=phi[:, 0].copy(), viscous=phi[:, 1].copy(), stribeck=np.zeros(nj),
-        v_stribeck=nominal.link_friction.v_stribeck.copy(), v_smooth=nominal.link_friction.v_smooth.copy(),
-    )
-    motor_friction = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
-    terms = None
-    block_values: dict[str, Any] = {}
-    if use:
-        kw: dict[str, Any] = {}
-        for b, cols in block_cols.items():
-            block_values[b] = {names[c]: {"value": float(x_all[c]),
-                                          "std": float(std_all[c]) if np.isfinite(std_all[c]) else None}
-                               for c in cols}
-            excitation[b]["values"] = block_values[b]
-        if "position" in block_cols:
-            kw["position"] = x_all[block_cols["position"]].reshape(nj, -1)
-        if "hysteresis" in block_cols:
-            hv = x_all[block_cols["hysteresis"]].reshape(nj, 2)
-            kw.update(hysteresis=hv[:, 0].copy(), lost_motion=hv[:, 1].copy(), hysteresis_rate=hysteresis_rate,
-                      lost_motion_scale=lost_motion_scale)
-        if "spring" in use:
-            kw["cubic"] = cubic.copy()
-        terms = JointTerms(nj, **kw) if kw else None
-    model = nominal.with_inertial_parameters(pi_full, name="identified").replace(
-        rotor_inertia=B_id, stiffness_table=table, motor_friction=motor_friction, link_friction=link_friction,
-        info={}, joint_terms=terms,
-    )
-    link_fit = fit
-    if drop:  # the full vector, a dropped column's value 0 and its spread infinite
+    full_fit = fit
+    if drop or fixed:  # the full vector, a dropped or held column's spread infinite
         cov = np.zeros((W.shape[1], W.shape[1]))
         cov[np.ix_(fitted, fitted)] = fit.cov
         rs = np.full(W.shape[1], np.inf)
         rs[fitted] = fit.rel_std
-        link_fit = LSQResult(x_all, cov, std_all, rs, fit.residual, fit.sigma2, fit.weights, fit.condition_number,
+        full_fit = LSQResult(x_all, cov, std_all, rs, fit.residual, fit.sigma2, fit.weights, fit.condition_number,
                              fit.n_iter)
-    result = IdentificationResult(model=model, report={}, base=bp, link_fit=link_fit, motor_fits=fits,
-                                  nominal=nominal, filter_spec=spec, level=int(level), torque=torque)
-    report = {
-        "method": method,
-        "torque": torque,
-        "level": int(level),
-        "filter": spec.to_dict(),
-        "v_exclude": float(v_exclude),
-        "recordings": [r.meta.get("name", "?") for r in recs],
-        "n_samples": sig.n_samples,
-        "link_condition_number": float(fit.condition_number),
-        "link_residual_std": float(np.sqrt(fit.sigma2)) if method == "ols" else None,
-        "motor_rmse": [f.rmse for f in fits],
-        "stiffness_note": (
-            f"level {level} identified from the motor side"
-            + (f"; levels {sorted(k for k in measured if k != level)} fitted from the motor side with B and motor "
-               f"friction of level {level}" if len(measured) > 1 else "")
-            + (f"; levels {[k + 1 for k in range(table.shape[1]) if k + 1 not in measured]} are the nominal table "
-               f"scaled by the identified/nominal ratio at level {level} ({[round(float(x), 5) for x in ratio]}), "
-               f"not measured" if len(measured) < table.shape[1] else "")
-        ),
-        "stiffness_measured": {str(k): v for k, v in measured.items()},
-        "parameters": parameter_table(result),
-    }
-    if use:
-        report["blocks"] = {"used": list(use), "excitation": excitation,
-                            **({"spring": spring_report} if "spring" in use else {}),
-                            **({"payload": payload_note} if payload_note is not None else {})}
-    result.report = report
-    model.info = {"identification": report}
-    return result
+    shares = np.zeros(W.shape[1])  # the excitation: the rigid columns' among the kept ones, the blocks' as reported
+    kept = np.setdiff1d(np.arange(W.shape[1]), drop)
+    shares[kept] = _gram_shares(W[:, kept])
+    for b, cols in block_cols.items():
+        shares[np.asarray(cols)] = excitation[b]["share"]
+    for b, cols in block_cols.items():
+        excitation[b]["values"] = {names[c]: {"value": float(x_all[c]),
+                                              "std": float(std_all[c]) if np.isfinite(std_all[c]) else None}
+                                   for c in cols}
+    group_of = {}
+    for b, cols in block_cols.items():
+        for c in cols:
+            group_of[int(c)] = b
+    card = []
+    for i, n in enumerate(names):
+        group = "base" if i < bp.n_base else group_of.get(i, "link friction")
+        if i in fixed:
+            status, reason = "prior", reasons[i]
+        elif i in drop:
+            status, reason = "prior", (f"share of variance {100 * shares[i]:.2g} % (floor {100 * opts.min_share:g} %)"
+                                       f" or its block's condition number over {max_condition:g}: not excited; 0")
+        else:
+            status, reason = "fitted", None
+        iv = None if status != "fitted" else [float(x_all[i] - 1.96 * std_all[i]), float(x_all[i] + 1.96 * std_all[i])]
+        card.append({"term": n, "group": group, "unit": "SI", "value": float(x_all[i]), "interval": iv,
+                     "share": float(shares[i]), "band": [0.0, None] if i in signed else None,
+                     "prior": prior_of.get(i, 0.0) if i >= bp.n_base else None, "status": status,
+                     "reason": reason, "domain": None})
+    return _Link(fit=fit, full_fit=full_fit, x=x_all, std=std_all, names=names, block_cols=block_cols,
+                 excitation=excitation, payload_note=payload_note, card=card, n_base=bp.n_base, nj=nj)
+
+
+def _stage_inertia(link: _Link, bp: BaseParameters, nominal: ArmModel) -> tuple[dict[str, Any], np.ndarray]:
+    """The full inertial parameters of the identified base parameters, refused when no rigid body has them."""
+    pi_nom = nominal.inertial_parameters()
+    beta = link.x[: bp.n_base]
+    pi_mn = bp.full_parameters(beta, pi_nom)
+    pi_full = bp.consistent_parameters(beta, pi_nom)
+    bad = inertial_consistency(pi_mn)
+    note = None
+    if bad and pi_full is not None:
+        note = ("the minimum-norm completion of the nominal broke " + "; ".join(bad)
+                + "; the nearest consistent completion of the same base parameters is used")
+    row = {"term": "inertial parameters", "group": "inertia", "unit": "SI", "value": None, "interval": None,
+           "share": None, "band": "physically consistent: m > 0, I_c > 0, triangle inequalities", "prior": "nominal",
+           "status": "fitted" if pi_full is not None else "prior",
+           "reason": note if pi_full is not None else "refused: no consistent body has these base parameters ("
+           + "; ".join(bad) + ")", "domain": None}
+    if pi_full is None:
+        return row, pi_nom
+    return row, pi_full
+
+
+def _stage_motor_friction(fits: Sequence[FrictionFit], nominal: ArmModel) -> tuple[Friction, list[dict[str, Any]]]:
+    """The motor friction with its sign rules (a negative term takes the nominal's value), and its card rows."""
+    nf = nominal.motor_friction
+    out = _friction_from_fits(fits, nominal.motor_friction.v_smooth)
+    vals = {"coulomb": out.coulomb.copy(), "viscous": out.viscous.copy(), "stribeck": out.stribeck.copy()}
+    rows = []
+    for j, f in enumerate(fits):
+        B = float(f.params["B"])
+        rows.append({"term": f"B{j + 1}", "group": "motor side", "unit": "kg m^2", "value": B,
+                     "interval": [B - 1.96 * f.std["B"], B + 1.96 * f.std["B"]], "share": None, "band": [0.0, None],
+                     "prior": float(nominal.rotor_inertia[j]), "status": "fitted" if B > 0 else "bound",
+                     "reason": None if B > 0 else "a rotor inertia <= 0", "domain": None})
+        for key, p in (("coulomb", "fc"), ("viscous", "fv"), ("stribeck", "fs")):
+            if key == "stribeck" and not f.stribeck:
+                continue
+            v = float(f.params[p])
+            status, reason = "fitted", None
+            if v < 0.0:
+                status, reason = "prior", f"{v:.3g} < 0: friction is >= 0; the nominal's (the rest not refitted)"
+                vals[key][j] = float(getattr(nf, key)[j])
+            rows.append({"term": f"motor_{key}{j + 1}", "group": "motor side", "unit": "SI", "value": float(vals[key][j]),
+                         "interval": None if status != "fitted" else [v - 1.96 * f.std[p], v + 1.96 * f.std[p]],
+                         "share": None, "band": [0.0, None], "prior": float(getattr(nf, key)[j]), "status": status,
+                         "reason": reason, "domain": None})
+    fr = Friction(coulomb=vals["coulomb"], viscous=vals["viscous"], stribeck=vals["stribeck"],
+                  v_stribeck=out.v_stribeck, v_smooth=out.v_smooth)
+    return fr, rows
+
+
+def _domain(level_sigs: Mapping[int, ProcessedSignals], level_recs: Mapping[int, Sequence[Recording]],
+            nominal: ArmModel) -> ValidityDomain:
+    """The range of the calibration data (`vsadyn.ValidityDomain`)."""
+    defl, tq = {}, {}
+    rng = lambda x: np.stack([x.min(axis=0), x.max(axis=0)], axis=1)
+    for lv, s in level_sigs.items():
+        defl[lv] = rng(s.deflection)
+        tq[lv] = rng(s.tau_J if s.tau_J is not None else nominal.stiffness_table[:, lv - 1] * s.deflection)
+    vel = rng(np.concatenate([s.dq for s in level_sigs.values()]))
+    masses = [np.asarray(r.payload_mass, dtype=np.float64) for recs in level_recs.values() for r in recs
+              if r.payload_mass is not None]
+    mm = np.concatenate(masses) if masses else np.zeros(1)
+    mm = mm[np.isfinite(mm)] if np.isfinite(mm).any() else np.zeros(1)
+    if len(masses) < sum(len(v) for v in level_recs.values()):
+        mm = np.concatenate([mm, [0.0]])  # a recording without a declaration carries none
+    return ValidityDomain(deflection=defl, torque=tq, velocity=vel, payload_mass=[float(mm.min()), float(mm.max())])

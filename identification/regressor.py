@@ -189,6 +189,51 @@ class BaseParameters:
         A = self.matrix
         return pi_ref + np.linalg.pinv(A) @ (beta - A @ pi_ref)
 
+    def consistent_parameters(self, beta: np.ndarray, pi_ref: np.ndarray, margin: float = 1e-6) -> np.ndarray | None:
+        """A physically consistent standard vector with these base parameters, closest to ``pi_ref``; or None.
+
+        `full_parameters` moves only the combinations ``beta`` fixes, so the
+        directions the data cannot see (e.g. a planar arm's ``I_xx``, ``I_yy``)
+        keep their reference values, which may then break a body's triangle
+        inequality. This searches those unseen directions (the null space of
+        the base map) for the nearest vector whose every body has a
+        pseudo-inertia matrix ``[[tr(I)/2 1 - I, h], [h^T, m]]`` with eigenvalues
+        of at least ``margin`` times its largest (Wensing, Kim & Slotine 2017):
+        the identified dynamics are unchanged, since ``A pi = beta`` still holds.
+        None where no such vector is found (the base parameters themselves are
+        inconsistent).
+        """
+        import scipy.optimize
+
+        from vsadyn.model import inertial_consistency
+
+        pi0 = self.full_parameters(beta, pi_ref)
+        if not inertial_consistency(pi0):
+            return pi0
+        N = scipy.linalg.null_space(self.matrix)
+        nb = pi0.size // 10
+
+        def lam(pi: np.ndarray) -> np.ndarray:
+            out = []
+            for b in range(nb):
+                p = pi[10 * b: 10 * b + 10]
+                I = np.array([[p[4], p[5], p[7]], [p[5], p[6], p[8]], [p[7], p[8], p[9]]])
+                J = np.zeros((4, 4))
+                J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
+                J[:3, 3] = J[3, :3] = p[1:4]
+                J[3, 3] = p[0]
+                ev = np.linalg.eigvalsh(J)
+                out.append(ev[0] - margin * max(abs(ev[-1]), 1e-12))
+            return np.array(out)
+
+        scale = max(float(np.max(np.abs(pi0))), 1e-12)
+        res = scipy.optimize.minimize(lambda z: float(np.sum((N @ z) ** 2)) / scale**2, np.zeros(N.shape[1]),
+                                      jac=lambda z: 2.0 * (N.T @ (N @ z)) / scale**2, method="SLSQP",
+                                      constraints=[{"type": "ineq", "fun": lambda z: lam(pi0 + N @ z) / scale}],
+                                      options={"maxiter": 200, "ftol": 1e-14})
+        pi = pi0 + N @ res.x
+        return pi if not inertial_consistency(pi) else None
+
 
 def base_parameters(
     model: ArmModel,

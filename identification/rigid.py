@@ -55,7 +55,7 @@ from vsadyn.errors import (
     RankDeficientError,
     TrainingDataError,
 )
-from vsadyn.model import ArmModel, Friction
+from vsadyn.model import ArmModel, Friction, inertial_consistency
 from vsadyn.recording import Recording
 
 from .identify import process_recordings
@@ -339,8 +339,10 @@ def identify_rigid_signals(
         "filter": spec.to_dict(),
         "v_smooth": None if vsm is None else vsm.tolist(),
         "v_exclude": float(v_exclude),
+        # a rigid robot's full parameters are the nominal's minimum-norm change: kept as they are, and said
+        "physical_consistency": inertial_consistency(pi_full),
     }
-    model = nominal.with_inertial_parameters(pi_full, name="identified").replace(
+    model = nominal.with_inertial_parameters(pi_full, name="identified", check=False).replace(
         link_friction=fr if fr is not None else Friction.zero(nj), info={"identification": info},
     )
     return RigidIdentification(model=model, base=bp, lsq=fit, friction=fr, info=info, nominal=nominal,

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from vsadyn.errors import ConfigError, DimensionError
-from vsadyn.recording import Recording, Sample
+from vsadyn.recording import PAYLOAD_FIELDS, Recording, Sample
 
 from .inputs import ObserverInputs
 
@@ -35,8 +35,8 @@ __all__ = ["ResidualObserver", "NOMINAL_STEP_TOL", "per_joint", "sample_signal"]
 #: relative tolerance for treating a time step as exactly one nominal sample
 NOMINAL_STEP_TOL = 1e-6
 #: the per-joint signals of a `vsadyn.Sample` that are its own fields (any other name is one of its ``extras``)
-_SAMPLE_JOINT_FIELDS = frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level",
-                                                                 "payload_mass", "payload_com"}
+_SAMPLE_JOINT_FIELDS = (frozenset(Sample.__dataclass_fields__) - {"t", "extras", "valid", "stiffness_level"}
+                        - {name for pair in PAYLOAD_FIELDS for name in pair})
 
 
 def sample_signal(sample: Sample, name: str) -> Any:
@@ -90,17 +90,23 @@ class ResidualObserver(abc.ABC):
     """
 
     def __init__(self, model: Any, side: str = "link", fs: float = 1000.0, friction: bool = True,
-                 reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
+                 reported_stiffness: Any = None, closed_form: bool | None = None, payload: str = "declared") -> None:
         fs = float(fs)
         if not (math.isfinite(fs) and fs > 0):
             raise ConfigError(f"fs: expected a positive sampling rate [Hz], got {fs!r}")
-        self.inputs = ObserverInputs(model, side, friction, reported_stiffness, closed_form)
+        self.inputs = ObserverInputs(model, side, friction, reported_stiffness, closed_form, payload=payload)
         self.model = self.inputs.model
         self.side = side
         self.nj = self.inputs.nj
         self.fs = fs
         self.dt = 1.0 / fs
         self.reset()
+
+    @property
+    def needs_truth(self) -> bool:
+        """Whether the observer reads ground truth (the true payload, ``payload="true"``): its samples are a
+        recording's ``sample(k, truth=True)``."""
+        return self.inputs.payload == "true"
 
     # ---------------------------------------------------------- streaming
     def reset(self) -> None:

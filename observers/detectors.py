@@ -14,6 +14,13 @@ Both share `ObserverDetector`:
   threshold (a hit on link ``j`` loads joints ``0..j`` only), ``-1`` when none;
 - ``stream().step(sample)`` gives the same decisions one sample at a time.
 
+**Which payload.** ``payload="declared"`` (the default) reads the payload each
+recording declares, ``"none"`` none, ``"true"`` the recording's true payload
+(ground truth: `observers.inputs`). With ``"true"`` the detector reads the
+truth: its ``kind`` is ``"reference"`` and ``needs_truth`` is True (its stream
+is fed ``Recording.sample(k, truth=True)``), a reference row beside the oracle
+(the observer on a world's true model and payload), not a robot's detector.
+
 **Dropped samples in the stream.** A sample that the observer cannot use (see
 `observers.base`) or whose threshold features are missing or non-finite sets
 ``fault``, holds the observer state and returns the **previous decision**
@@ -127,6 +134,8 @@ class ObserverDetector(JsonDetectorIO, Detector):
     side : {"link", "motor"}
     friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
+    payload : {"declared", "true", "none"}
+        Which payload of each recording the model carries (`observers.inputs.PAYLOADS`; the module docstring).
 
     Attributes
     ----------
@@ -136,18 +145,28 @@ class ObserverDetector(JsonDetectorIO, Detector):
         Sampling rate of the training data [Hz].
     """
 
-    kind = "model-based"
     _FITTED_ATTR = "observer_"
     _SAVED = ("threshold_", "fs_")
 
     def __init__(self, model: Any, threshold: Any = "constant", side: str = "link", friction: bool = True,
-                 reported_stiffness: Any = None, closed_form: bool | None = None) -> None:
+                 reported_stiffness: Any = None, closed_form: bool | None = None, payload: str = "declared") -> None:
         self.model = model
         self.threshold = threshold
         self.side = side
         self.friction = friction
         self.reported_stiffness = reported_stiffness
         self.closed_form = closed_form
+        self.payload = payload
+
+    @property
+    def kind(self) -> str:  # type: ignore[override]
+        """``"model-based"``; ``"reference"`` when it reads the true payload (ground truth)."""
+        return "reference" if self.payload == "true" else "model-based"
+
+    @property
+    def needs_truth(self) -> bool:  # type: ignore[override]
+        """Whether its stream reads ground truth (the true payload, ``payload="true"``)."""
+        return self.payload == "true"
 
     # ------------------------------------------------------------- hooks
     @abc.abstractmethod
@@ -156,7 +175,7 @@ class ObserverDetector(JsonDetectorIO, Detector):
 
     def _observer_kwargs(self, fs: float) -> dict[str, Any]:
         return dict(side=self.side, fs=fs, friction=self.friction, reported_stiffness=self.reported_stiffness,
-                    closed_form=self.closed_form)
+                    closed_form=self.closed_form, payload=self.payload)
 
     def _threshold_template(self) -> ConstantThreshold | DynamicThreshold:
         th = self.threshold
@@ -236,7 +255,8 @@ class ObserverDetector(JsonDetectorIO, Detector):
         self.observer_ = self._make_observer(self.fs_)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(side={self.side!r}, threshold={self.threshold!r})"
+        extra = "" if self.payload == "declared" else f", payload={self.payload!r}"
+        return f"{type(self).__name__}(side={self.side!r}, threshold={self.threshold!r}{extra})"
 
 
 class MomentumObserverDetector(ObserverDetector):
@@ -247,7 +267,7 @@ class MomentumObserverDetector(ObserverDetector):
     model : vsadyn.ArmModel or pinocchio.Model
     gains : float or array_like, shape (nj,)
         Observer gains ``K_O`` [rad/s].
-    threshold, side, friction, reported_stiffness, closed_form
+    threshold, side, friction, reported_stiffness, closed_form, payload
         See `ObserverDetector`.
     """
 
@@ -255,8 +275,8 @@ class MomentumObserverDetector(ObserverDetector):
 
     def __init__(self, model: Any, gains: Any = 50.0, threshold: Any = "constant", side: str = "link",
                  friction: bool = True, reported_stiffness: Any = None,
-                 closed_form: bool | None = None) -> None:
-        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form)
+                 closed_form: bool | None = None, payload: str = "declared") -> None:
+        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form, payload)
         self.gains = gains
 
     def _make_observer(self, fs: float) -> MomentumObserver:
@@ -273,7 +293,7 @@ class KalmanObserverDetector(ObserverDetector):
         Noise intensities: the external torque's process noise [N^2 m^2 / s], the momentum model error's
         [N^2 m^2 s] and the measured momentum's variance [N^2 m^2 s^2] (see `KalmanDisturbanceObserver`).
     implementation : {"fast", "filterpy"}
-    threshold, side, friction, reported_stiffness, closed_form
+    threshold, side, friction, reported_stiffness, closed_form, payload
         See `ObserverDetector`.
     """
 
@@ -285,8 +305,8 @@ class KalmanObserverDetector(ObserverDetector):
     def __init__(self, model: Any, q_tau_ext: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  threshold: Any = "constant", side: str = "link", friction: bool = True,
                  reported_stiffness: Any = None, closed_form: bool | None = None,
-                 implementation: str = "fast") -> None:
-        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form)
+                 implementation: str = "fast", payload: str = "declared") -> None:
+        super().__init__(model, threshold, side, friction, reported_stiffness, closed_form, payload)
         self.q_tau_ext = q_tau_ext
         self.q_p = q_p
         self.r_p = r_p

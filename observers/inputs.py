@@ -44,6 +44,16 @@ with the model carrying that payload on its last link
 (`vsadyn.ArmModel.with_payload`): ``M``, ``C`` and ``g`` above include it, and
 change at the logged grasp and release events. A recording without a
 declaration, or a declared mass of 0, uses the model as it is.
+
+**Which payload** (``payload``). ``"declared"`` (the default) reads the
+declaration as above; ``"none"`` ignores any payload (the model as it is);
+``"true"`` reads the recording's **true** payload (``payload_mass_true``,
+``payload_com_true``: ground truth, known to a simulation or a weighed load)
+in the same way. A sample carries the true payload only when a recording's
+``sample(k, truth=True)`` made it, so a detector reading it streams with
+``needs_truth``. A recording that declares a payload but carries no true one
+is refused (`SignalError`), and such a streamed sample is dropped; a
+recording with neither uses the model as it is.
 """
 
 from __future__ import annotations
@@ -54,16 +64,18 @@ from typing import Any
 import numpy as np
 
 from vsadyn.detector import require_signals
-from vsadyn.errors import ConfigError, DimensionError, StiffnessLevelError
+from vsadyn.errors import ConfigError, DimensionError, SignalError, StiffnessLevelError
 from vsadyn.model import friction_law
 from vsadyn.payload import Payload, payload_runs
 from vsadyn.recording import Recording, Sample, check_levels
 
 from .dynamics import LinkDynamics, as_arm_model, link_dynamics
 
-__all__ = ["ObserverInputs", "SIDES"]
+__all__ = ["ObserverInputs", "PAYLOADS", "SIDES"]
 
 SIDES = ("link", "motor")
+#: which payload an observer reads of each recording or sample (see the module docstring)
+PAYLOADS = ("declared", "true", "none")
 
 
 def _fric_scalar(v: float, fc: float, fv: float, fs: float, vs: float, vsm: float) -> float:
@@ -91,7 +103,18 @@ class ObserverInputs:
         Passed to `observers.dynamics.link_dynamics`.
     declared_payload : bool
         Read the payload a recording declares (see the module docstring); False
-        ignores it (the model as it is, whatever the robot declares).
+        ignores it (the model as it is, whatever the robot declares): the same
+        as ``payload="none"``.
+    payload : {"declared", "true", "none"}, optional
+        Which payload to read (`PAYLOADS`, the module docstring); None: ``"declared"``,
+        or ``"none"`` with ``declared_payload=False``.
+
+    Attributes
+    ----------
+    payload : str
+        The payload read (one of `PAYLOADS`).
+    declared_payload : bool
+        Whether it is the declared one.
     """
 
     def __init__(
@@ -102,15 +125,25 @@ class ObserverInputs:
         reported_stiffness: Any = None,
         closed_form: bool | None = None,
         declared_payload: bool = True,
+        payload: str | None = None,
     ) -> None:
         if side not in SIDES:
             raise ConfigError(f"side: expected one of {SIDES}, got {side!r}")
+        if payload is None:
+            payload = "declared" if declared_payload else "none"
+        elif payload not in PAYLOADS:
+            raise ConfigError(f"payload: expected one of {PAYLOADS}, got {payload!r}")
+        elif not declared_payload and payload != "none":
+            raise ConfigError(f"payload={payload!r} with declared_payload=False: contradictory (declared_payload="
+                              "False is payload='none')")
         self.model = as_arm_model(model)
         self.side = side
         self.friction = bool(friction)
         self.dyn = link_dynamics(self.model, closed_form)
         self.nj = self.dyn.nj
-        self.declared_payload = bool(declared_payload)
+        self.payload = payload
+        self.declared_payload = payload == "declared"
+        self._truth = payload == "true"
         self._with_payload: dict[Payload, LinkDynamics] = {}  # the dynamics of each payload seen
         self._last_payload: tuple | None = None  # (mass, com) of the last streamed sample and its dynamics
         nj = self.nj
@@ -162,11 +195,17 @@ class ObserverInputs:
         return d
 
     def _sample_dynamics(self, s: Sample) -> LinkDynamics | None:
-        """The dynamics for a sample's declared payload; None for an unusable declaration (a dropped sample)."""
-        m = s.payload_mass
-        if m is None or not self.declared_payload:
+        """The dynamics for a sample's payload (`payload`); None for an unusable one (a dropped sample)."""
+        if self.payload == "none":
             return self.dyn
-        c = s.payload_com
+        if self._truth:
+            m, c = s.payload_mass_true, s.payload_com_true
+            if m is None:  # no truth: a payload declared without it is unusable (the batch refuses it)
+                return None if s.payload_mass is not None else self.dyn
+        else:
+            m, c = s.payload_mass, s.payload_com
+        if m is None:
+            return self.dyn
         if c is None:
             return None
         key = (m, tuple(np.asarray(c, dtype=np.float64).tolist()))
@@ -194,7 +233,7 @@ class ObserverInputs:
             raise DimensionError(f"q: expected shape (N, {self.nj}), got {rec.q.shape}")
         require_signals(rec, self.needed, f"the {self.side}-side observer")
         q, dq = rec.q, rec.dq
-        runs = payload_runs(rec) if self.declared_payload else None
+        runs = self._payload_runs(rec)
         if runs is None or all(p.mass == 0.0 for _, _, p in runs):
             z, beta = self.dyn.momentum_batch(q, dq)
         else:  # one model per stretch of one declared payload
@@ -219,6 +258,16 @@ class ObserverInputs:
                                 None if not self._spring else rec.stiffness_level,
                                 rec.dtheta - dq if self._spring and self.terms.needs_rate else None)
         return z, u
+
+    def _payload_runs(self, rec: Recording) -> list | None:
+        """The stretches of one payload of ``rec`` that this observer reads (`payload`); None: the model as it is."""
+        if self.payload == "none":
+            return None
+        runs = payload_runs(rec, truth=self._truth)
+        if runs is None and self._truth and rec.payload_mass is not None:
+            raise SignalError(f"recording {rec.meta.get('name', '?')!r} declares a payload but carries no true one "
+                              "(payload_mass_true, payload_com_true), which the observer with payload='true' reads")
+        return runs
 
     def _terms(self, q, tau_J, level, dd) -> np.ndarray:
         """The joint terms' part of ``u``: ``-tau_pos(q)`` plus, on the link side, the spring's extra torque."""

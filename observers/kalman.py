@@ -102,7 +102,7 @@ class KalmanDisturbanceObserver(ResidualObserver):
         Intensity of the momentum model error [N^2 m^2 s] (may be 0).
     r_p : float or array_like, shape (nj,)
         Variance of the measured momentum [N^2 m^2 s^2] (positive).
-    side, fs, friction, reported_stiffness, closed_form
+    side, fs, friction, reported_stiffness, closed_form, payload
         As for `MomentumObserver`.
     implementation : {"fast", "filterpy"}
         Constant-gain scalar recursion or filterpy's `KalmanFilter`.
@@ -124,13 +124,13 @@ class KalmanDisturbanceObserver(ResidualObserver):
     def __init__(self, model: Any, q_tau_ext: Any = 6.0e-3, q_p: Any = 0.0, r_p: Any = 1.0e-6,
                  side: str = "link", fs: float = 1000.0, friction: bool = True,
                  reported_stiffness: Any = None, closed_form: bool | None = None,
-                 implementation: str = "fast") -> None:
+                 implementation: str = "fast", payload: str = "declared") -> None:
         if implementation not in IMPLEMENTATIONS:
             raise ConfigError(f"implementation: expected one of {IMPLEMENTATIONS}, got {implementation!r}")
         self.implementation = implementation
         self.kf = None
         self._ready = False
-        super().__init__(model, side, fs, friction, reported_stiffness, closed_form)
+        super().__init__(model, side, fs, friction, reported_stiffness, closed_form, payload)
         nj = self.nj
         self.q_tau_ext = per_joint("q_tau_ext", q_tau_ext, nj)
         self.q_p = per_joint("q_p", q_p, nj, allow_zero=True)

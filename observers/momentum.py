@@ -51,6 +51,8 @@ class MomentumObserver(ResidualObserver):
         Nominal sampling rate [Hz].
     friction, reported_stiffness, closed_form
         See `observers.inputs.ObserverInputs`.
+    payload : {"declared", "true", "none"}
+        Which payload of each recording the model carries (`observers.inputs`).
 
     Attributes
     ----------
@@ -71,8 +73,8 @@ class MomentumObserver(ResidualObserver):
 
     def __init__(self, model: Any, gains: Any = 50.0, side: str = "link", fs: float = 1000.0,
                  friction: bool = True, reported_stiffness: Any = None,
-                 closed_form: bool | None = None) -> None:
-        super().__init__(model, side, fs, friction, reported_stiffness, closed_form)
+                 closed_form: bool | None = None, payload: str = "declared") -> None:
+        super().__init__(model, side, fs, friction, reported_stiffness, closed_form, payload)
         self.K = per_joint("gains", gains, self.nj)
         self._a = [math.exp(-k * self.dt) for k in self.K]
         self._b = [-math.expm1(-k * self.dt) for k in self.K]

@@ -17,10 +17,23 @@ rising edges) beside it; a 0-20 ms filter sweep for every detector; each
 detector's operating point (shortest causal filter with at most 10 false
 alarms per 45 min of free motion); and each detector's trade-off curve
 (detected share against false alarms, its threshold scaled 0.5-3x at its
-operating filter). Always-on and Never are reference rows beside the oracle.
+operating filter); and, beside each operating point, the detection at the
+false-alarm budget at 0 and 20 ms (`vsadyn.metrics.detection_at_budget`: the
+lowest of the score's own free-motion values within the budget, a ceiling since
+it is chosen on the test free motion; it ranks probabilities too). Always-on
+and Never are reference rows beside the oracle.
 
 The model-based detectors run on the model **identified** from the level-4
-free-motion and excitation recordings, never on the simulator's truth.
+free-motion and excitation recordings, never on the simulator's truth. The
+reference row ``MOB-true`` beside the oracle is MOB-const (the same gain,
+constant threshold, tuned on the same free motion) on the world's **true**
+model (`vsadyn.sim.true_arm`) reading each recording's true payload: what
+exact rigid-body, actuator and payload parameters buy, and no ceiling (the
+true model holds none of the unmodelled effects' terms). Its truth is the
+operation world's true arm, the one the test data come from (`prepare_seed`
+stores it); in every shipped scenario that is the calibration world's, as the
+two worlds differ only in their session and effects, which the true arm does
+not hold.
 Beside the paper's detectors, those built to survive a world that differs
 from the model (`studies.methods.ROBUST`: ``Adaptive``, ``Adaptive-state``, ``KF-bias``,
 ``FM-Net``, ``PI-Hybrid``; `observers.adaptive`, `learned.estimator`) train
@@ -80,6 +93,7 @@ from vsadyn.detector import streaming_step_us
 from vsadyn.detector_io import from_jsonable, to_jsonable
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.metrics import (
+    CEILING_NOTE,
     CF_MODES,
     MAX_FA_PER_HOUR_FREE,
     PRE_ONSET_MS,
@@ -89,6 +103,7 @@ from vsadyn.metrics import (
     STRENGTH_EDGES,
     build_results,
     decide,
+    detection_at_budget,
     detection_by_strength,
     evaluate_detector,
     evaluate_grid,
@@ -156,6 +171,7 @@ METHODS = (
     "FM-Net",
     "PI-Hybrid",
     "Oracle",
+    "MOB-true",
     "Always-on",
     "Never",
 )
@@ -176,11 +192,13 @@ LEARNED_MIN_TRAIN_SHARE = 0.5
 ESTIMATOR_MIN_GAIN = 0.9
 SWEEP_MS = tuple(float(c) for c in range(21))
 MAIN_CF = (0.0, 15.0)
+#: the causal filters [ms] of each detector's detection at the false-alarm budget (a ceiling, `_at_budget`)
+BUDGET_CF = (0.0, 20.0)
 
 
 def simulated_context(model: ArmModel | None, cfg: Mapping[str, Any], seed: int, quick: bool,
                       progress: bool = False, threads: int | None = None,
-                      epochs: int | None = None) -> registry.Context:
+                      epochs: int | None = None, true_model: ArmModel | None = None) -> registry.Context:
     """What the methods need of the simulated arm (`studies.registry.Context`), from its config ``cfg``.
 
     The joint-torque noise (the oracle) and the data-sheet stiffness table the
@@ -188,12 +206,15 @@ def simulated_context(model: ArmModel | None, cfg: Mapping[str, Any], seed: int,
     table over it) come from ``cfg``; ``quick`` trains the learned detectors for
     `QUICK_EPOCHS` epochs, ``epochs`` (when given) for that many, the free-motion
     estimator included. ``threads``: the learned detectors' torch threads
-    (None: their default).
+    (None: their default). ``true_model``: the world's true arm (``MOB-true``;
+    None: ``vsadyn.sim.true_arm(cfg)``, pass the operation world's where the test
+    data come from another world).
     """
     if epochs is None and quick:
         epochs = QUICK_EPOCHS
     return registry.Context(model=model, observer_options={"reported_stiffness": cfg["actuator"]["stiffness"]},
                            noise_std=cfg["sensors"]["tau_J_noise"], seed=seed,
+                           true_model=true_arm(cfg) if true_model is None else true_model,
                            epochs=epochs, estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
                            estimator_options={"spacing_s": 0.005}, progress=progress, threads=threads)
 
@@ -214,12 +235,15 @@ def _step_us(det: Any, rec: Recording, n: int) -> float | None:
 
 
 def identify_arm(split: Callable[[str], list], cfg: Mapping[str, Any], out: Path) -> tuple[ArmModel, dict]:
-    """The simulated arm identified from ``split("train_free") + split("excitation")`` and validated on
-    ``split("excitation_val")`` (`studies.methods.identify_arm`, with `world_blocks`), saved as
-    ``out/identified_model.json``."""
+    """The simulated arm identified from ``split("train_free") + split("excitation")`` (and the load
+    identification ``split("excitation_payload")`` where the world's calibration plan has one) and validated on
+    ``split("excitation_val")`` (`studies.methods.identify_arm`, with `world_blocks` and the plan's prior of a level
+    it does not calibrate), saved as ``out/identified_model.json``."""
     return registry.identify_arm(split("train_free") + split("excitation"), nominal_arm(cfg), out,
                                 validation=split("excitation_val"), true_model=true_arm(cfg),
-                                noise_floor=cfg["sensors"]["tau_J_noise"], blocks=world_blocks(cfg))
+                                noise_floor=cfg["sensors"]["tau_J_noise"], blocks=world_blocks(cfg),
+                                loaded=split("excitation_payload"),
+                                uncalibrated=cfg["calibration_plan"]["uncalibrated"])
 
 
 def world_blocks(cfg: Mapping[str, Any]) -> tuple[str, ...]:
@@ -238,7 +262,10 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     Returns ``info`` (kind, training time, step time, and for a learned
     detector whether it learned anything), ``grid``, ``rows``, the trade-off
     ``curve`` (a detector with a decision threshold) or ``point`` (the
-    reference rows, the other None) and the example's ``trace``.
+    reference rows, the other None), ``budget`` (the detection at the
+    false-alarm budget at each filter of `BUDGET_CF`, a ceiling: its threshold
+    is chosen on the test free motion, `_at_budget`; None without a threshold
+    on a score) and the example's ``trace``.
 
     ``guards`` are guarded names of ``name`` (`studies.methods.guard_name`):
     each is evaluated on the same fit behind its `vsadyn.SwitchGuard`
@@ -254,13 +281,13 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     det.fit(train)
     train_s = time.perf_counter() - t0
     by_level = {str(lv): test[lv] for lv in LEVELS}
-    ev = evaluate_detector(det, by_level, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, **windows)
+    ev = evaluate_detector(det, by_level, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True, **windows)
     info = {"kind": spec.kind, "train_s": float(train_s), "step_us": _step_us(det, example, 300 if quick else 3000),
             "note": spec.note, "train_splits": list(spec.train)}
     if spec.kind in ("learned", "hybrid"):
         info.update(_learned_something(det, train, example.fs, quick))
     out = {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
-           "trace": _example_signals(det, example, ev.threshold)}
+           "budget": _at_budget(ev, by_level, windows), "trace": _example_signals(det, example, ev.threshold)}
     guarded = {}
     for g in guards:
         parsed = registry.parse_guarded(g)
@@ -269,15 +296,28 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
                               f"got {g!r}")
         gspec = registry.method(g)
         gdet = SwitchGuard.around(det, window_s=parsed[1], factor=parsed[2])
-        gev = evaluate_detector(gdet, by_level, name=g, cf_ms=SWEEP_MS, modes=CF_MODES, **windows)
+        gev = evaluate_detector(gdet, by_level, name=g, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True,
+                                **windows)
         ginfo = {**info, "note": gspec.note, "step_us": _step_us(gdet, example, 300 if quick else 3000),
                  "guard": _guard_info(name, parsed[1], parsed[2], by_level, ev.grid, gev.grid,
                                       windows.get("pre_onset_ms"))}
         guarded[g] = {"info": ginfo, "grid": gev.grid, "rows": gev.rows, "curve": gev.curve, "point": gev.point,
+                      "budget": _at_budget(gev, by_level, windows),
                       "trace": _example_signals(gdet, example, gev.threshold)}
     if guards:
         out["guarded"] = guarded
     return out
+
+
+def _at_budget(ev: Any, by_level: Mapping[str, Sequence[Recording]],
+               windows: Mapping[str, float]) -> list[dict[str, Any]] | None:
+    """The detection at the false-alarm budget at each filter of `BUDGET_CF` (`vsadyn.metrics.detection_at_budget`,
+    a CEILING: the threshold is chosen on the test free motion), from the scores the evaluation ``ev`` kept; None for
+    a detector without a threshold on a score (the reference rows) or without collision-free test recordings."""
+    if ev.scores is None or not any(is_free(r) for recs in by_level.values() for r in recs):
+        return None
+    pairs = {lv: list(zip(by_level[lv], ev.scores[lv])) for lv in ev.scores}
+    return detection_at_budget(pairs, ev.fs, BUDGET_CF, max_fa_per_hour=MAX_FA_PER_HOUR_FREE, **windows)
 
 
 def _guard_info(base: str, window_s: float, factor: float, by_level: Mapping[str, Sequence[Recording]],
@@ -319,7 +359,9 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
     calibration world; the test splits are simulated in ``operation`` when it
     is given and differs. Returns plain values: the folders, the identified
     model as an exact JSON-able description (`vsadyn.detector_io.to_jsonable`),
-    the identification's validation, the data summary and the generation time.
+    the true arm of the world the test data come from (``true_model``, the same
+    description; ``MOB-true``'s model), the identification's validation, the data
+    summary and the generation time.
     """
     t_start = time.perf_counter()
     op = None if operation is None or config_hash(operation) == config_hash(cfg) else operation
@@ -334,7 +376,8 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
     t_data = time.perf_counter() - t_start
     model, ident = identify_arm(ds.select, cfg, out) if registry.needs_model(methods) else (None, None)
     return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
-            "model": None if model is None else to_jsonable(model, "identified model"), "identification": ident,
+            "model": None if model is None else to_jsonable(model, "identified model"),
+            "true_model": to_jsonable(true_arm(cfg if op is None else op), "true model"), "identification": ident,
             "summary": ds.summary(), "data_s": t_data}
 
 
@@ -407,8 +450,9 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
         train = [relabelled(r, label_force) for r in train]
         peaks = event_peaks_by_level({str(lv): test[lv] for lv in LEVELS}, "tau_ext")
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
+    truth = None if prep.get("true_model") is None else from_jsonable(prep["true_model"])
     ctx = simulated_context(model, cfg, prep["seed"] if train_seed is None else int(train_seed), quick,
-                            threads=threads, epochs=epochs)
+                            threads=threads, epochs=epochs, true_model=truth)
     if learned_options:
         ctx = ctx.with_(learned_options={**dict(ctx.learned_options), **dict(learned_options)})
     det = registry.build(name, ctx, among=ALL_METHODS)
@@ -431,7 +475,7 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
 
     Returns one dict per seed: ``rows``, ``methods`` (per-method info), ``evals``, ``identification``,
     ``example`` (the level-4 test recording the traces show), ``traces``, ``strength``, ``data_s``,
-    ``dataset``, ``summary``, ``tradeoff`` (``curves``, ``points``).
+    ``dataset``, ``summary``, ``tradeoff`` (``curves``, ``points``), ``budget`` (method -> `_at_budget` or None).
     """
     windows = dict(windows or {})
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
@@ -462,6 +506,7 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
             "data_s": prep["data_s"], "dataset": prep["dataset"], "summary": prep["summary"],
             "tradeoff": {"curves": {m: res[m]["curve"] for m in methods if res[m]["curve"] is not None},
                          "points": {m: res[m]["point"] for m in methods if res[m]["curve"] is None}},
+            "budget": {m: res[m].get("budget") for m in methods},
         })
     return per_seed
 
@@ -878,7 +923,12 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
                                    by_strength=_pool_strength(per_seed, methods),
                                    tradeoff={"fa_key": "FA_per_hour_free", "budget": MAX_FA_PER_HOUR_FREE,
                                              "scales": list(SCALES), "seed": seeds[0],
-                                             **per_seed[0]["tradeoff"]})
+                                             **per_seed[0]["tradeoff"]},
+                                   detection_at_budget={"ceiling": True, "note": CEILING_NOTE,
+                                                        "fa_key": "FA_per_hour_free",
+                                                        "max_fa_per_hour": MAX_FA_PER_HOUR_FREE,
+                                                        "cf_ms": list(BUDGET_CF), "seed": seeds[0],
+                                                        "methods": per_seed[0]["budget"]})
     write_results(out / "results.json", results)
     report.write_markdown(out / "results.md", results, main_cf=MAIN_CF, figure="figures/tradeoff.png")
     publish(out, results, rows, minfo, per_seed[0], wall, by_strength=results["by_strength"])

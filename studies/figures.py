@@ -60,13 +60,13 @@ COLORS = {
     "MAD-CNN": "#00441b", "M-CNN": "#1b7837", "MD-CNN": "#41ab5d", "MA-CNN": "#7fbc41", "AD-CNN": "#b8e186",
     "MNN": "#8c6d31", "1D-CNN": "#bd9e39", "FM-Net": "#006d2c",
     "Hybrid": "#6a3d9a", "PI-Hybrid": "#9e9ac8",
-    "Oracle": "#000000", "Always-on": "#969696", "Never": "#525252",
+    "Oracle": "#000000", "MOB-true": "#737373", "Always-on": "#969696", "Never": "#525252",
 }
 #: one marker per detector, so that shades of one family stay apart
 MARKERS = {
     "MOB-const": "o", "MOB-dyn": "s", "MOB-motor": "^", "KF": "D", "Res-const": "o", "Res-dyn": "s",
     "MAD-CNN": "o", "M-CNN": "s", "MD-CNN": "^", "MA-CNN": "v", "AD-CNN": "D", "MNN": "P", "1D-CNN": "X",
-    "Hybrid": "*", "Oracle": "o", "Always-on": "s", "Never": "x",
+    "Hybrid": "*", "Oracle": "o", "MOB-true": "^", "Always-on": "s", "Never": "x",
     "Adaptive": "h", "Adaptive-state": "H", "KF-bias": "d", "FM-Net": "p", "PI-Hybrid": "8",
 }
 #: a user's own methods (names the library does not know): one neutral family, orange, in distinct shades

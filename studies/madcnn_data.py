@@ -49,7 +49,8 @@ Detectors
   adds the identified observer's residual and the free motion; ``FM-Net``
   learns ``tau_J`` from the free motion only.
 - Not run: ``Oracle`` (the files hold no true external torque, only the
-  switch's label) and ``MOB-motor`` (no motor position or torque).
+  switch's label), ``MOB-true`` (no true model, no true payload: what only a
+  simulation knows) and ``MOB-motor`` (no motor position or torque).
   ``Always-on`` and ``Never`` are the reference rows.
 
 Without a contact signal each event's window opens `vsadyn.metrics.PRE_ONSET_MS`
@@ -95,6 +96,9 @@ __all__ = ["METHODS", "NOT_RUN", "QUICK_TRAIN_S", "QUICK_FREE_S", "QUICK_TEST_S"
 NOT_RUN = {
     "MOB-motor": "the files hold no motor side (no motor position, no motor torque)",
     "Oracle": "the files hold no true external torque (only the collision switch's label)",
+    # every other method that reads a simulation's truth (`studies.methods.needs_truth`): MOB-true
+    **{m: "the files come with no true model of the robot and no true payload (what only a simulation knows)"
+       for m in registry.needs_truth(compare.METHODS) if m != "Oracle"},
     **{m: "the files log no stiffness level (the switch conditioning's input)" for m in compare.OPT_IN},
 }
 #: the methods of `studies.compare` that run on the authors' files, in report order (the conditioned ones of

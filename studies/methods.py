@@ -24,6 +24,7 @@ Adaptive, ...      model-based     detectors that follow what the model misses (
 FM-Net             learned         a free-motion torque estimator's prediction error
 PI-Hybrid          hybrid          identified observer + learned residual correction + online compensation
 Oracle, ...        reference       the reference rows (true external torque, always on, never)
+MOB-true           reference       MOB-const on the world's true model and the true payload (`needs_truth`)
 NAME+blank100ms    NAME's          NAME's detector, its alarm blanked 100 ms after each logged level switch
 NAME+raise3x100ms  NAME's          NAME's detector, its threshold raised 3 times for 100 ms after a switch
 =================  ==============  ==========================================================================
@@ -33,10 +34,22 @@ detector in `vsadyn.SwitchGuard`: for ``WINDOW`` ms (at most 150) after each
 logged stiffness-level switch the alarm is blanked (``+blankWINDOWms``) or the
 threshold raised ``FACTOR`` times (``+raiseFACTORxWINDOWms``). Its family,
 training data and note are its base's; every method but ``Always-on`` and
-``Never`` (constant decisions, `UNGUARDED`) can be guarded, the ``Oracle``
-(its own rule, no threshold to raise) blanked only.
+``Never`` (constant decisions, `UNGUARDED`) can be guarded, the reference
+rows (the ``Oracle``: its own rule, no threshold to raise; ``MOB-true``)
+blanked only.
 Collisions inside a guard window still count as events, so the guard's cost
 shows up as misses.
+
+A method that reads what only a simulation knows (``Method.needs_truth``: the
+Oracle's true external torque, MOB-true's true model and true payload) runs
+only where a study has it; the studies of real recordings (`studies.real`,
+`studies.madcnn_data`) leave such methods out (`needs_truth`). ``MOB-true`` is
+MOB-const (the same gain, constant threshold tuned on the same calibration
+free motion, the same ``observer_options``) built on `Context.true_model` and
+reading each recording's true payload (``payload="true"``,
+`observers.inputs`): what exact rigid-body, actuator and payload parameters
+buy. It is no ceiling: the true model holds none of the unmodelled effects'
+terms.
 
 `identify_arm` is the one identification of a study's arm (the DVSA arm with
 its springs, or a rigid arm); in a world with unmodelled effects it fits the
@@ -80,6 +93,7 @@ __all__ = [
     "kinds",
     "method",
     "needs_model",
+    "needs_truth",
     "other_level_stretches",
     "parse_guarded",
 ]
@@ -123,6 +137,9 @@ class Context:
         declared payloads reach the model-based detectors and the hybrids.
     noise_std : float, array or None
         The oracle's joint-torque noise floor [N m].
+    true_model : ArmModel or None
+        The world's true model (a simulation knows it: `vsadyn.sim.true_arm`), for
+        ``MOB-true``; None where no one knows it (a real robot).
     seed : int
         Training seed of the learned detectors.
     epochs : int or None
@@ -150,6 +167,7 @@ class Context:
     torque_map: TorqueMap | None = None
     observer_options: Mapping[str, Any] = field(default_factory=dict)
     noise_std: Any = None
+    true_model: ArmModel | None = None
     seed: int = 0
     epochs: int | None = None
     estimator_epochs: int = ESTIMATOR_EPOCHS
@@ -210,6 +228,9 @@ class Method:
     uses_model : bool
         Whether it needs the identified dynamic model though it is learned (a conditioning on the declared
         payload); every model-based and hybrid method needs it anyway (`needs_model`).
+    needs_truth : bool
+        Whether it reads what only a simulation knows (ground-truth signals, the true model, the true payload):
+        it cannot run on a real robot's recordings (`needs_truth`).
     """
 
     name: str
@@ -218,6 +239,7 @@ class Method:
     note: str
     build: Callable[[Context], Any]
     uses_model: bool = False
+    needs_truth: bool = False
 
 
 # --------------------------------------------------------------------------- factories
@@ -320,6 +342,16 @@ def _pi_hybrid(ctx: Context) -> Any:
                                     threshold=ctx.adaptive_threshold, kind="hybrid", **dict(ctx.observer_options))
 
 
+def _mob_true(ctx: Context) -> Any:
+    """MOB-const (`_observer`) on the world's true model, reading each recording's true payload."""
+    from observers import MomentumObserverDetector
+
+    if ctx.true_model is None:
+        raise ConfigError("MOB-true: needs the world's true model (a simulation knows it)")
+    return MomentumObserverDetector(ctx.true_model, threshold="constant", payload="true",
+                                    **dict(ctx.observer_options))
+
+
 def _oracle(ctx: Context) -> Any:
     if ctx.noise_std is None:
         raise ConfigError("Oracle: needs the joint-torque noise floor (noise_std)")
@@ -375,7 +407,9 @@ _METHODS = [
     Method("PI-Hybrid", "hybrid", _FREE, "identified momentum observer + learned residual correction (free motion "
            "only) + online compensation, constant threshold", _pi_hybrid),
     Method("Oracle", "reference", _FREE, "true external torque above 3 sigma of the joint-torque noise (reads "
-           "ground truth; learns nothing)", _oracle),
+           "ground truth; learns nothing)", _oracle, needs_truth=True),
+    Method("MOB-true", "reference", _FREE, "MOB-const on the world's true model and the true payload (reads the "
+           "simulator's truth; tuned like MOB-const)", _mob_true, needs_truth=True),
     Method("Always-on", "reference", _FREE, "always positive (a trivial detector)", lambda ctx: AlwaysOn()),
     Method("Never", "reference", _FREE, "never positive (a trivial detector)", lambda ctx: Never()),
 ]
@@ -440,7 +474,7 @@ def parse_guarded(name: str) -> tuple[str, float, float] | None:
 def guardable(name: str, factor: float = math.inf) -> bool:
     """Whether a registry method can run behind a switch guard of ``factor`` (inf: blanking).
 
-    Not the methods of `UNGUARDED`; a reference method (the oracle) blanked only.
+    Not the methods of `UNGUARDED`; a reference method (the oracle, MOB-true) blanked only.
     """
     if name not in REGISTRY or name in UNGUARDED:
         return False
@@ -455,7 +489,8 @@ def _guarded(base: Method, name: str, window_s: float, factor: float) -> Method:
 
     what = "alarm blanked" if math.isinf(factor) else f"threshold raised {factor:g}x"
     return Method(name, base.kind, base.train, f"{base.note}; {what} for {_ms(window_s)} ms after each logged "
-                  "level switch (vsadyn.SwitchGuard)", build, uses_model=base.uses_model)
+                  "level switch (vsadyn.SwitchGuard)", build, uses_model=base.uses_model,
+                  needs_truth=base.needs_truth)
 
 
 def method(name: str, among: Sequence[str] | None = None) -> Method:
@@ -495,6 +530,12 @@ def needs_model(names: Sequence[str]) -> bool:
     return any(m.kind in ("model-based", "hybrid") or m.uses_model for m in entries)
 
 
+def needs_truth(names: Sequence[str]) -> list[str]:
+    """The methods of ``names`` that read what only a simulation knows (`Method.needs_truth`; a guarded name:
+    its base's), in the order given: none of them runs on a real robot's recordings."""
+    return [n for n in names if method(n).needs_truth]
+
+
 def kinds(names: Sequence[str]) -> dict[str, str]:
     """The family of each name (a guarded name: its base's); a name the registry does not know is ``"other"``."""
     out = {}
@@ -527,7 +568,8 @@ def other_level_stretches(recordings: Sequence[Recording], level: int = 4,
 
 def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path | None = None, *,
                  rigid: bool = False, validation: Sequence[Recording] = (), true_model: ArmModel | None = None,
-                 noise_floor: Any = None, blocks: Sequence[str] = ()) -> tuple[ArmModel, dict[str, Any]]:
+                 noise_floor: Any = None, blocks: Sequence[str] = (), loaded: Sequence[Recording] = (),
+                 uncalibrated: str = "table") -> tuple[ArmModel, dict[str, Any]]:
     """Identify a study's arm from collision-free recordings; validate it on held-out ones; save it.
 
     Parameters
@@ -549,8 +591,14 @@ def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path 
         DVSA arm's validation reports the error against them).
     blocks : sequence of str
         The DVSA arm's identification blocks (`identification.blocks.BLOCKS`); with
-        ``"spring"`` the springs of every other level the free motion holds are fitted
-        too (`other_level_stretches`). Empty (the ideal world): the plain procedure.
+        ``"spring"`` a bounded hardening of each level's spring. Empty (the ideal world): the plain procedure.
+        The springs of every other level the recordings hold (their own excitation, or the stretches of a
+        logged level switch) are fitted in either case (`other_level_stretches`).
+    loaded : sequence of Recording
+        A load identification's recordings (a known test mass, declared): with the ``"payload"`` block their
+        level-4 stretches join the link side, and every level's the springs; without it they are left out.
+    uncalibrated : {"table", "scaled"}
+        The stiffness prior of a level the recordings do not determine (`identification.identify`).
 
     Returns
     -------
@@ -568,9 +616,12 @@ def identify_arm(train: Sequence[Recording], nominal: ArmModel, out: str | Path 
     else:
         from identification import identify, level_stretches
 
-        # the stretches at the identified level (a world that switches levels during motion logs it)
-        others = other_level_stretches(train, 4, nominal.n_levels) if "spring" in blocks else None
-        res = identify(level_stretches(list(train)), nominal, blocks=tuple(blocks), other_levels=others or None)
+        recs = list(train) + (list(loaded) if "payload" in blocks else [])
+        # the stretches at the identified level (a world that switches levels during motion logs it), and at the
+        # others (their own excitation, or a logged switch's hold)
+        main = [r for r in level_stretches(recs) if r.stiffness_level is None or np.all(r.stiffness_level == 4)]
+        others = other_level_stretches(recs, 4, nominal.n_levels)
+        res = identify(main, nominal, blocks=tuple(blocks), other_levels=others or None, uncalibrated=uncalibrated)
         info = res.validate(level_stretches(list(validation)) if validation else [], true_model=true_model,
                             noise_floor=noise_floor)
     if out is not None:

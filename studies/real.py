@@ -170,8 +170,10 @@ def hindsight(torque_map: TorqueMap, train: Recording, evalr: Recording, pre_ons
 
 #: the learned estimator of FM-Net and PI-Hybrid on this robot: it reads the controller's model torque too
 ESTIMATOR = {"spacing_s": 0.01, "torque_signal": "tau_m", "channels": ("q", "dq", "dq_ref", "ddq_ref", "tau_dyn")}
-#: every method that can run on this stream: `METHODS` and the ablations (no dynamic model, no ground truth)
-RUNNABLE = METHODS + tuple(m for m in registry.LEARNED_ARCHITECTURES if m not in METHODS)
+#: every method that can run on this stream: `METHODS` and the ablations (no dynamic model, no ground truth: never
+#: a method that reads a simulation's truth, `studies.methods.needs_truth`, such as the Oracle or MOB-true)
+RUNNABLE = tuple(m for m in METHODS + tuple(n for n in registry.LEARNED_ARCHITECTURES if n not in METHODS)
+                 if m not in registry.needs_truth([m]))
 
 
 def context(torque_map: TorqueMap | None, seed: int, epochs: int | None) -> registry.Context:

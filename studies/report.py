@@ -9,10 +9,12 @@ reported; a method's family comes from its ``kind`` in the results.
 
 ``results.md`` opens with the verdict: each family's best detector at its
 operating point, with intervals, the operating point of every detector and the
-figure that says most (the trade-off curves); then the set-up, the ranking's
-significance, the goals, and the details (per-level tables, the paper's
-evaluation beside the robot's, delay distributions, collision strength, the
-oracle, the winners of each column, timing).
+figure that says most (the trade-off curves), and each detector's detection at
+the false-alarm budget (a ceiling: its threshold chosen on the test free
+motion); then the set-up, the ranking's significance, the goals, and the
+details (per-level tables, the paper's evaluation beside the robot's, delay
+distributions, collision strength, the oracle, the winners of each column,
+timing).
 
 This module also forwards the evaluation's names (``trace``,
 ``evaluate_grid``, ``build_results``, ...) to `vsadyn.metrics` for one release,
@@ -42,7 +44,7 @@ from vsadyn.metrics import (
 )
 
 from . import methods as _registry
-from .markdown import fmt, num, pct, table
+from .markdown import defined, fmt, num, pct, table
 
 __all__ = ["GOALS", "PAPER_MAD_CNN", "level_title", "render_markdown", "write_markdown"]
 
@@ -250,6 +252,44 @@ def _operating_points(rep: _Report) -> list[str]:
     body = [[op["method"], rep.kind.get(op["method"], "other")] + _op_cells(rep, op) for op in rep.ops]
     return out + table(["Method", "Family", "CF (ms)", "DFn", "DD mean (ms)", "DD p95, misses in (ms)",
                         "within 20 ms", _FP_TITLES.get(fk, fk)], body)
+
+
+_BUDGET_TITLE = "Detection at the false-alarm budget (a ceiling: threshold chosen on the test free motion)"
+
+
+def _at_budget(rep: _Report) -> list[str]:
+    """Each detector's detection at the false-alarm budget (``results["detection_at_budget"]``,
+    `vsadyn.metrics.detection_at_budget`), all levels, at each of its filters: a ceiling, "n/a" without a score."""
+    ab = rep.results.get("detection_at_budget")
+    if not isinstance(ab, Mapping) or not isinstance(ab.get("methods"), Mapping):
+        return []
+    per = ab["methods"]
+    budget = ab.get("max_fa_per_hour")
+    words = f"within the budget (at most {fmt(budget * 0.75, 0)} per 45 min of free motion)" if defined(budget) \
+        else "within the budget"
+    seed = f" Seed {ab['seed']}." if ab.get("seed") is not None else ""
+    out = [f"## {_BUDGET_TITLE}", "",
+           (f"Each detector's score thresholded at the lowest of its own values on the test free motion (all levels "
+            f"together) that keeps its false alarms {words}, at each causal filter: the events detected there "
+            "(DFn, the mean DD with the filter's delay, the false alarms per hour of free motion), all levels. "
+            "**A ceiling, not a result**: the threshold is chosen in hindsight, on the very free motion it is "
+            "judged on, not in calibration like the operating points above. It ranks any score, probabilities "
+            "included, where no detector reaches its operating point. The quantile is the share of free-motion "
+            f"samples at or below the threshold; n/a: no threshold on a score (the reference rows).{seed}"), ""]
+    body = []
+    for m in rep.present:
+        entries = per.get(m)
+        if not entries:
+            body.append([m, rep.kind.get(m, "other")] + ["n/a"] * 7)
+            continue
+        for e in entries:
+            tot = e["levels"][TOTAL]
+            share = pct(tot["detected_share"], 1) + (" (never fires)" if e.get("never") else "")
+            thr = "inf" if e["threshold"] is None else f"{float(e['threshold']):.4g}"
+            body.append([m, rep.kind.get(m, "other"), fmt(e["cf_ms"], 0), share, _dfn(tot), fmt(tot["DD_mean_ms"]),
+                         fmt(tot["FA_per_hour_free"], 1), thr, f"{100.0 * float(e['quantile']):.4f} %"])
+    return out + table(["Method", "Family", "CF (ms)", "Detected", "DFn", "DD mean (ms)", "FA per hour (free)",
+                        "Threshold", "Free-motion quantile"], body)
 
 
 # --------------------------------------------------------------------------- set-up and goals
@@ -683,6 +723,9 @@ def render_markdown(
 
     Sections: the verdict (each family's best detector at its operating point,
     the reference rows, ``figure`` if given, every detector's operating point);
+    where the results hold ``detection_at_budget``, each detector's detection at
+    the false-alarm budget (a ceiling: the threshold chosen on the test free
+    motion; "n/a" for a method without a score);
     the set-up; the intervals, the ranking's significance and the learned
     detectors' seed spread (`vsadyn.metrics.results_statistics`); the goals;
     the switch guard's rows beside their bases where the methods carry a
@@ -722,6 +765,7 @@ def render_markdown(
     rep = _Report(results, main_cf)
     out: list[str] = [f"# {title}", ""]
     out += _verdict(rep, figure)
+    out += _at_budget(rep)
     out += _setup(rep, notes)
     out += _statistics_markdown(results, rep.rows)
     out += _goals(rep)

@@ -39,7 +39,8 @@ from vsadyn import (
 )
 from vsadyn.checks import SKIPPED_NO_SAVE
 from vsadyn.detector_io import JsonDetectorIO
-from vsadyn.sim import Scenario, default_config, nominal_arm, simulate
+from vsadyn.sim import Scenario, default_config, merge_config, nominal_arm, operation_world, simulate, true_arm, \
+    with_effects
 
 CFG = default_config()
 REPORTED = {"reported_stiffness": CFG["actuator"]["stiffness"]}
@@ -63,6 +64,20 @@ def arm():
     sw = simulate([Scenario("test-switch", 5.0, seed=203, levels=[(0.0, (4, 4)), (1.5, (3, 4)), (3.0, (4, 4))])],
                   n_workers=1)[0]
     return {"free": free, "collision": coll, "test": test, "switch": sw, "model": nominal_arm()}
+
+
+@pytest.fixture(scope="module")
+def payload_arm():
+    """Short runs of the operation world with payloads grasped and released every 1.5-2.5 s: each recording
+    carries the declared and the true payload (they differ by the declaration's error), and the true model."""
+    cfg = merge_config(operation_world(with_effects(CFG, {"payload": 1.0})),
+                       {"sim": {"n_batches": 1, "n_workers": 1},
+                        "effects": {"payload": {"interval": [1.5, 2.5], "held": 1.0}}})
+    free, coll = simulate([Scenario("free", 8.0, seed=301, collisions=[]), Scenario("coll", 6.0, seed=302)],
+                          config=cfg, n_workers=1)
+    assert coll.n_events >= 1 and free.payload_mass_true is not None
+    assert np.any(free.payload_mass_true != free.payload_mass)
+    return {"free": free, "collision": coll, "true": true_arm(cfg)}
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +105,12 @@ def _arm_case(make, train):
 #: name -> (fixture, build(data) -> (unfitted detector, train recordings, test recordings))
 DETECTORS = {
     "MOB link, constant": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, **REPORTED), ["free"])),
+    # MOB-true: MOB-const on the world's true model, reading the true payload (a reference row)
+    "MOB-true": ("payload_arm", lambda d: (MomentumObserverDetector(d["true"], payload="true", **REPORTED),
+                                           [d["free"]], [d["collision"], d["free"]])),
+    "MOB-true (registry)": ("payload_arm", lambda d: (
+        registry.build("MOB-true", registry.Context(true_model=d["true"], observer_options=REPORTED)), [d["free"]],
+        [d["collision"]])),
     "MOB link, dynamic": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, threshold="dynamic", **REPORTED),
                                            ["free"])),
     "MOB motor, dynamic": ("arm", _arm_case(lambda m: MomentumObserverDetector(m, threshold="dynamic", side="motor"),

@@ -54,7 +54,7 @@ def nominal(truth) -> pin.Model:
     """The plain Pinocchio model with every inertial parameter off by up to 30 % (seeded)."""
     rng = np.random.default_rng(7)
     pi = truth.inertial_parameters() * (1.0 + rng.uniform(-0.3, 0.3, 10 * truth.n_joints))
-    return truth.with_inertial_parameters(pi, name="nominal").pin_model
+    return truth.with_inertial_parameters(pi, name="nominal", check=False).pin_model
 
 
 @pytest.fixture(scope="module")

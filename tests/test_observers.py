@@ -19,6 +19,7 @@ from scipy.integrate import solve_ivp
 from observers import (
     KalmanDisturbanceObserver,
     MomentumObserver,
+    MomentumObserverDetector,
     PinocchioDynamics,
     PlanarTwoLinkDynamics,
     bandwidth,
@@ -106,7 +107,7 @@ def test_closed_form_equals_pinocchio(which):
     model = nominal_arm() if which == "nominal" else true_arm()
     rng = np.random.default_rng(3)
     if which == "random_params":
-        model = model.with_inertial_parameters(model.inertial_parameters() * rng.uniform(0.5, 1.5, 20))
+        model = model.with_inertial_parameters(model.inertial_parameters() * rng.uniform(0.5, 1.5, 20), check=False)
     cf = link_dynamics(model)
     assert isinstance(cf, PlanarTwoLinkDynamics)
     ref = PinocchioDynamics(model.pin_model)
@@ -344,6 +345,7 @@ def test_time_must_increase_in_stream(step_rec, true_model):
     (dict(side="joint"), ConfigError, "side: expected one of"),
     (dict(fs=0.0), ConfigError, "fs: expected a positive sampling rate"),
     (dict(reported_stiffness=np.ones((2, 3))), DimensionError, r"reported_stiffness: expected shape \(2, 4\)"),
+    (dict(payload="measured"), ConfigError, "payload: expected one of"),
 ])
 def test_mob_bad_parameters(kw, exc, msg):
     with pytest.raises(exc, match=msg):
@@ -362,6 +364,37 @@ def test_mob_bad_recordings(step_rec):
         MomentumObserver(nominal_arm(), side="motor").residual(no_tau)
     with pytest.raises(TypeError, match="expected a vsadyn.ArmModel or a pinocchio.Model"):
         MomentumObserver("arm.urdf")
+
+
+def test_the_true_payload_option_reads_the_true_payload_as_a_declaration_of_it(step_rec, true_model):
+    """``payload="true"`` gives, batch and stream, the residual of the same observer on a recording that declares
+    the true payload; the declared one (here another mass and centre of mass) is not read."""
+    n = step_rec.n_samples
+    mass, com = np.r_[np.zeros(300), np.full(n - 300, 1.2)], np.tile([0.22, 0.01, 0.0], (n, 1))
+    mass_t, com_t = np.r_[np.zeros(300), np.full(400, 0.9), np.full(n - 700, 0.5)], np.tile([0.15, -0.02, 0.0], (n, 1))
+    sig = dict(t=step_rec.t, dq=step_rec.dq, tau_J=step_rec.tau_J, stiffness_level=4)
+    both = Recording.from_arrays(step_rec.q, **sig, payload_mass=mass, payload_com=com, payload_mass_true=mass_t,
+                                 payload_com_true=com_t)
+    as_declared = Recording.from_arrays(step_rec.q, **sig, payload_mass=mass_t, payload_com=com_t)
+    ref = MomentumObserver(true_model).residual(as_declared)
+    obs = MomentumObserver(true_model, payload="true")
+    assert obs.needs_truth and not MomentumObserver(true_model).needs_truth
+    np.testing.assert_array_equal(obs.residual(both), ref)
+    assert np.abs(MomentumObserver(true_model).residual(both) - ref).max() > 0.1  # the declaration differs
+    r_s = np.array([obs.step(both.sample(k, truth=True)) for k in range(n)])
+    np.testing.assert_allclose(r_s, ref, atol=CLOSED_FORM_TOL)
+    # the detector: the same residual, a reference that streams on the truth
+    det = MomentumObserverDetector(true_model, payload="true").fit([both])
+    assert det.kind == "reference" and det.needs_truth
+    np.testing.assert_array_equal(det.residual(both), ref)
+    np.testing.assert_array_equal(det.predict_stream(both), det.predict(both))
+    # "none" ignores every payload, as declared_payload=False; a declaration without a true payload is refused
+    np.testing.assert_array_equal(MomentumObserver(true_model, payload="none").residual(both),
+                                  MomentumObserver(true_model).residual(Recording.from_arrays(step_rec.q, **sig)))
+    assert ObserverInputs(true_model, declared_payload=False).payload == "none"
+    with pytest.raises(SignalError, match="carries no true one"):
+        obs.residual(as_declared)
+    assert obs.inputs.step(as_declared.sample(500, truth=True)) is None  # a dropped sample in the stream
 
 
 def test_import_observers_does_not_import_casadi():

@@ -140,6 +140,34 @@ def test_the_conditioned_methods_run_only_when_named():
     assert det.condition == ("switch",) and det.payload_compensation and det.input_channels[-1] == "switch"
 
 
+def test_mob_true_is_mob_const_on_the_truth_and_runs_only_where_a_simulation_knows_it(capsys):
+    """MOB-true: a reference row beside the oracle in every simulated world, MOB-const's observer and threshold on
+    the world's true model reading the true payload; it needs the truth, so the studies of real recordings leave it
+    out."""
+    from studies import madcnn_data, real
+    from vsadyn.sim import true_arm
+
+    spec = methods.method("MOB-true")
+    assert spec.kind == "reference" and spec.needs_truth and spec.train == methods.method("MOB-const").train
+    assert compare.METHODS.index("MOB-true") == compare.METHODS.index("Oracle") + 1
+    assert methods.needs_truth(["MOB-const", "Oracle", "MOB-true", "MOB-true+blank100ms"]) == \
+        ["Oracle", "MOB-true", "MOB-true+blank100ms"]
+    assert not methods.needs_model(["MOB-true"])
+    with pytest.raises(ConfigError, match="MOB-true: needs the world's true model \\(a simulation knows it\\)"):
+        methods.build("MOB-true", methods.Context())
+    cfg = default_config()
+    ctx = compare.simulated_context(nominal_arm(), cfg, 0, True)
+    det, const = methods.build("MOB-true", ctx), methods.build("MOB-const", ctx)
+    assert det.model.name == true_arm(cfg).name == "true" and det.payload == "true" and det.needs_truth
+    assert {k: v for k, v in vars(det).items() if k not in ("model", "payload")} == \
+        {k: v for k, v in vars(const).items() if k not in ("model", "payload")}
+    assert const.payload == "declared" and not const.needs_truth
+    assert "MOB-true" in madcnn_data.NOT_RUN and "MOB-true" not in madcnn_data.METHODS
+    assert "MOB-true" not in real.RUNNABLE and not methods.needs_truth(real.RUNNABLE)
+    assert compare.main(["--data-mat", "d", "--methods", "MOB-true", "--out", "o"]) == 2
+    assert "MOB-true" in capsys.readouterr().err
+
+
 def test_the_reset_time_is_the_always_on_detectors_price(tmp_path, sim_data):
     res = compare.run(["--quick", "--methods", "Always-on", "--reset-s", "0.5", "--out", str(tmp_path / "o"),
                        "--data", str(sim_data), "--no-progress"])

@@ -117,7 +117,8 @@ def test_bad_guarded_names(name, match):
 def test_default_method_list_unchanged_and_guarded_rows_beside_the_plain_ones():
     assert compare.METHODS == (
         "MOB-const", "MOB-dyn", "MOB-motor", "KF", "MAD-CNN", "M-CNN", "MD-CNN", "MA-CNN", "AD-CNN", "MNN", "1D-CNN",
-        "Hybrid", "Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid", "Oracle", "Always-on", "Never")
+        "Hybrid", "Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid", "Oracle", "MOB-true", "Always-on",
+        "Never")
     assert compare.selected_methods(None) == list(compare.METHODS)
     assert compare.selected_methods(None, []) == list(compare.METHODS)
     got = compare.selected_methods(["Oracle", "Never", "MOB-const", "M-CNN+blank50ms"], [["0.1"], ["0.1", "3"]])

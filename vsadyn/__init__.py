@@ -6,7 +6,8 @@
   (`vsadyn.dataset`);
 - event runs and collision-free segments, one implementation (`vsadyn.events`);
 - `ArmModel` (Pinocchio link model + actuators), `Friction` and the one friction
-  law `friction_law`, `TorqueMap` (`vsadyn.model`); the payload description
+  law `friction_law`, `TorqueMap` (`vsadyn.model`); the validity domain of an
+  identified model, `ValidityDomain` (`vsadyn.domain`); the payload description
   `Payload` a cobot's user declares (`vsadyn.payload`); the planar two-link closed
   form and the paper's joint space (`vsadyn.twolink`);
 - the detector protocol (`Detector`, `StreamingDetector`), its conformance suite
@@ -33,7 +34,9 @@ from .errors import (
     DataFileError,
     DimensionError,
     NonFiniteError,
+    IdentificationWarning,
     NotFittedError,
+    PhysicalConsistencyError,
     RankDeficientError,
     SignalError,
     StiffnessLevelError,
@@ -41,6 +44,7 @@ from .errors import (
     TrainingDataError,
     VsadynError,
 )
+from .domain import ValidityDomain
 from .guard import SwitchGuard
 from .events import collision_free_segments, count_runs, event_runs, runs
 from .model import ArmModel, Friction, JointTerms, TorqueMap, friction_law
@@ -74,6 +78,7 @@ __all__ = [
     "register_format",
     "check_detector",
     "SwitchGuard",
+    "ValidityDomain",
     "CHECKS",
     "OracleDetector",
     "AlwaysOn",
@@ -91,4 +96,6 @@ __all__ = [
     "RankDeficientError",
     "CheckpointError",
     "ConformanceError",
+    "PhysicalConsistencyError",
+    "IdentificationWarning",
 ]

@@ -47,7 +47,7 @@ import numpy as np
 from .detector import KINDS, as_recording_list
 from .detector_io import load_detector
 from .errors import ConformanceError, DimensionError, NotFittedError, SignalError, TrainingDataError
-from .recording import MEASURED_JOINT_FIELDS, Recording, Sample
+from .recording import MEASURED_JOINT_FIELDS, PAYLOAD_FIELDS, Recording, Sample
 
 __all__ = ["check_detector", "CHECKS", "KINDS", "SKIPPED_NO_SAVE"]
 
@@ -287,7 +287,7 @@ def _perturbed_after(rec: Recording, k: int) -> Recording:
     for key, v in out.extras.items():
         if v.dtype.kind == "f":
             v[k:] = v[src] * 1.5 + 0.1
-    for name in ("payload_mass", "payload_com"):  # the declared payload is measured too (masses stay >= 0)
+    for name in (n for pair in PAYLOAD_FIELDS for n in pair):  # declared (measured) and true (masses stay >= 0)
         v = getattr(out, name)
         if v is not None:
             v[k:] = v[src] * 1.5 + 0.1

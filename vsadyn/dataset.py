@@ -12,7 +12,8 @@ The simulator writes datasets in this layout (`vsadyn.sim.generate_dataset`);
 any other source of recordings can too (`write_dataset`).
 
 Split names are those of the paper's protocol (`SPLITS`): ``train_collision``,
-``train_free``, ``test_collision``, ``test_free``, ``excitation``, ``excitation_val``.
+``train_free``, ``test_collision``, ``test_free``, ``excitation``, ``excitation_val``, and the load
+identification a world's calibration may add, ``excitation_payload``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ __all__ = ["SPLITS", "MANIFEST_FORMAT", "Dataset", "load_dataset", "read_manifes
            "write_recording", "write_dataset", "file_ok"]
 
 MANIFEST_FORMAT = "vsadyn.Dataset"
-SPLITS = ("train_collision", "train_free", "test_collision", "test_free", "excitation", "excitation_val")
+SPLITS = ("train_collision", "train_free", "test_collision", "test_free", "excitation", "excitation_val",
+          "excitation_payload")
 
 
 def recording_bytes(rec: Recording) -> bytes:

@@ -21,6 +21,8 @@ __all__ = [
     "RankDeficientError",
     "CheckpointError",
     "ConformanceError",
+    "PhysicalConsistencyError",
+    "IdentificationWarning",
 ]
 
 
@@ -76,3 +78,13 @@ class CheckpointError(VsadynError, ValueError):
 
 class ConformanceError(VsadynError, AssertionError):
     """A detector breaks the detector protocol (raised by `vsadyn.check_detector`)."""
+
+
+class PhysicalConsistencyError(VsadynError, ValueError):
+    """Inertial parameters that no rigid body has: a non-positive mass, a rotational inertia that is not
+    positive definite, or principal moments that break the triangle inequalities."""
+
+
+class IdentificationWarning(UserWarning):
+    """An identified term that the data cannot determine, or that leaves its admissible band, fell back to
+    its prior (the identification card says which and why)."""

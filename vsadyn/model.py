@@ -14,10 +14,12 @@ series-elastic joints::
     tau_J = K_l (theta - q)
 
 Identified joint terms (`JointTerms`, optional, ``joint_terms``): a
-position-dependent torque on each link, a cubic spring term per level, a
-deflection-side hysteresis and a lost motion; the transmitted spring torque is
-then ``K_l d + K3_l d^3 + H tanh(d' / v_h) - K_l w tanh(d / d_w)`` and the link
-side gains ``tau_pos(q)`` beside ``g(q)`` (see `JointTerms`).
+position-dependent torque on each link, a bounded hardening of each level's
+spring (`spring_hardening`), a deflection-side hysteresis and a lost motion;
+the transmitted spring torque is then
+``K_l d + c_l d u^2 / (1 + u^2) + H tanh(d' / v_h) - K_l w tanh(d / d_w)``
+(``u = K_l d / T_l``) and the link side gains ``tau_pos(q)`` beside ``g(q)``
+(see `JointTerms`).
 
 A rigid-joint robot has no stiffness table (``stiffness_table=None``) and, if
 its motor side is unknown, zero rotor inertia and zero motor friction.
@@ -43,7 +45,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigError, DataFileError, DimensionError
+from .errors import ConfigError, DataFileError, DimensionError, PhysicalConsistencyError
 from .fileio import atomic_write_json, read_json
 from .payload import Payload
 from .recording import check_levels
@@ -58,6 +60,9 @@ __all__ = [
     "friction_law",
     "position_basis",
     "position_torque",
+    "spring_hardening",
+    "spring_hardening_stiffness",
+    "inertial_consistency",
 ]
 
 MODEL_FORMAT = "vsadyn.ArmModel"
@@ -233,6 +238,96 @@ def position_torque(coefficients: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
+#: the largest incremental stiffness the hardening adds, as a share of ``c`` (at ``u^2 = 3``)
+HARDENING_PEAK = 1.125
+
+
+def spring_hardening(d: np.ndarray, K: np.ndarray, c: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The spring torque a harmonic drive in series adds beyond ``K d`` [N m]: a bounded, saturating hardening.
+
+    ::
+
+        tau_h(d) = c d u^2 / (1 + u^2),   u = K d / T
+
+    Below the torque scale ``T`` the spring hardens like ``c (K/T)^2 d^3``
+    (the catalogues' soft first segment); well above it the incremental
+    stiffness settles at ``K + c`` (their stiff last segment). The law is odd
+    in ``d``, its incremental stiffness ``K + c g(u^2)`` is bounded,
+    ``0 <= g <= HARDENING_PEAK``, so with ``c > -K / HARDENING_PEAK`` the spring
+    is monotonic everywhere, and past any deflection it was fitted on it grows
+    no faster than linearly: unlike a polynomial, it cannot explode.
+
+    Parameters
+    ----------
+    d : ndarray, shape (...)
+        Deflection ``theta - q`` [rad].
+    K : ndarray, broadcastable to ``d``
+        The level's no-load stiffness [N m/rad].
+    c : ndarray, broadcastable to ``d``
+        The stiffness gained at full hardening [N m/rad] (negative: softening).
+    T : ndarray, broadcastable to ``d``
+        The torque scale of the hardening [N m], > 0.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    u2 = (np.asarray(K, dtype=np.float64) * d / np.asarray(T, dtype=np.float64)) ** 2
+    return np.asarray(c, dtype=np.float64) * d * u2 / (1.0 + u2)
+
+
+def spring_hardening_stiffness(d: np.ndarray, K: np.ndarray, c: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """The incremental stiffness ``d(K d + tau_h)/dd`` of `spring_hardening`'s law [N m/rad], shape of ``d``."""
+    d = np.asarray(d, dtype=np.float64)
+    u2 = (np.asarray(K, dtype=np.float64) * d / np.asarray(T, dtype=np.float64)) ** 2
+    return np.asarray(K, dtype=np.float64) + np.asarray(c, dtype=np.float64) * (u2 / (1 + u2) + 2 * u2 / (1 + u2) ** 2)
+
+
+def inertial_consistency(pi: np.ndarray, tol: float = 1e-9) -> list[str]:
+    """What makes a standard inertial parameter vector physically inconsistent; empty when it is consistent.
+
+    Each body's ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]``
+    (Pinocchio's order, inertia about the joint frame) must have a positive mass,
+    a rotational inertia about its centre of mass ``I_c = I - m (|c|^2 1 - c c^T)``
+    that is positive definite, and principal moments that satisfy the triangle
+    inequalities ``I_1 <= I_2 + I_3`` (each pair): together, a pseudo-inertia
+    matrix that is positive definite (Wensing, Kim & Slotine 2017, "Linear
+    matrix inequalities for physically consistent inertial parameter
+    identification"; Sousa & Cortesao 2014).
+
+    Parameters
+    ----------
+    pi : ndarray, shape (10 nb,)
+        The parameters of ``nb`` bodies.
+    tol : float
+        Relative tolerance of the inequalities (of the body's largest moment).
+
+    Returns
+    -------
+    list of str
+        One line per violation, e.g. ``"body 2: principal moments [...] break the triangle inequality"``.
+    """
+    pi = np.asarray(pi, dtype=np.float64).reshape(-1)
+    if pi.size % 10 or not np.all(np.isfinite(pi)):
+        raise DimensionError(f"inertial parameters: expected finite values, shape (10 nb,), got {pi.shape}")
+    out = []
+    for b in range(pi.size // 10):
+        p = pi[10 * b : 10 * b + 10]
+        m, h = p[0], p[1:4]
+        if not m > 0:
+            out.append(f"body {b + 1}: mass {m:.4g} kg is not positive")
+            continue
+        c = h / m
+        I = np.array([[p[4], p[5], p[7]], [p[5], p[6], p[8]], [p[7], p[8], p[9]]])
+        Ic = I - m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        lam = np.linalg.eigvalsh(Ic)
+        scale = max(float(np.max(np.abs(lam))), 1e-300)
+        if lam[0] <= tol * scale:
+            out.append(f"body {b + 1}: the rotational inertia about the centre of mass is not positive definite "
+                       f"(principal moments {np.round(lam, 8).tolist()} kg m^2)")
+        elif lam[2] > lam[0] + lam[1] + tol * scale:
+            out.append(f"body {b + 1}: principal moments {np.round(lam, 8).tolist()} kg m^2 break the triangle "
+                       "inequality")
+    return out
+
+
 def _opt_array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray | None:
     if v is None:
         return None
@@ -254,7 +349,10 @@ class JointTerms:
         tau_J = K_l d + K3_l d^3 + H tanh(d' / v_h) - K_l w tanh(d / d_w)
 
     (a cubic hardening or softening, a Coulomb-like deflection hysteresis and a
-    lost motion of half-width ``w`` seen through a linear spring), and a
+    lost motion of half-width ``w`` seen through a linear spring), plus the
+    bounded hardening ``c_l d u^2 / (1 + u^2)``, ``u = K_l d / T_l``
+    (`spring_hardening`, what `identification` fits: the cubic is kept for
+    models that carry one, but grows without bound past its data), and a
     position-dependent torque (a cable's pull, a residual gravity) acts on each
     link like gravity::
 
@@ -277,6 +375,10 @@ class JointTerms:
         ``w`` [rad].
     lost_motion_scale : float
         ``d_w`` [rad].
+    hardening : ndarray, shape (nj, n_levels), optional
+        ``c_l`` per joint and level [N m/rad] (`spring_hardening`).
+    hardening_torque : ndarray, shape (nj, n_levels), optional
+        ``T_l`` per joint and level [N m], > 0; given with ``hardening``.
     """
 
     n_joints: int
@@ -286,6 +388,8 @@ class JointTerms:
     hysteresis_rate: float = 0.01
     lost_motion: np.ndarray | None = None
     lost_motion_scale: float = 1e-4
+    hardening: np.ndarray | None = None
+    hardening_torque: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = int(self.n_joints)
@@ -299,6 +403,17 @@ class JointTerms:
         if cub is not None and (cub.ndim != 2 or cub.shape[0] != n):
             raise DimensionError(f"cubic: expected shape ({n}, n_levels), got {cub.shape}")
         object.__setattr__(self, "cubic", _opt_array("cubic", cub, None if cub is None else cub.shape))
+        if (self.hardening is None) != (self.hardening_torque is None):
+            raise ConfigError("hardening, hardening_torque: expected both or neither")
+        if self.hardening is not None:
+            h = np.asarray(self.hardening, dtype=np.float64)
+            if h.ndim != 2 or h.shape[0] != n:
+                raise DimensionError(f"hardening: expected shape ({n}, n_levels), got {h.shape}")
+            object.__setattr__(self, "hardening", _opt_array("hardening", h, h.shape))
+            ht = _opt_array("hardening_torque", self.hardening_torque, h.shape)
+            if np.any(ht <= 0):
+                raise ConfigError(f"hardening_torque: expected > 0 [N m], got {ht.tolist()}")
+            object.__setattr__(self, "hardening_torque", ht)
         object.__setattr__(self, "hysteresis", _opt_array("hysteresis", self.hysteresis, (n,)))
         object.__setattr__(self, "lost_motion", _opt_array("lost_motion", self.lost_motion, (n,)))
         for key in ("hysteresis_rate", "lost_motion_scale"):
@@ -316,7 +431,8 @@ class JointTerms:
     @property
     def spring_terms(self) -> bool:
         """True when the spring torque is not ``K_l d`` alone."""
-        return self.cubic is not None or self.hysteresis is not None or self.lost_motion is not None
+        return (self.cubic is not None or self.hardening is not None or self.hysteresis is not None
+                or self.lost_motion is not None)
 
     def position_torque(self, q: np.ndarray) -> np.ndarray:
         """``tau_pos(q)`` [N m], shape of ``q`` (..., nj); zeros without a position term (`position_torque`)."""
@@ -336,7 +452,7 @@ class JointTerms:
         K : ndarray, shape (..., nj)
             The level's stiffness [N m/rad].
         level : ndarray of int, shape (..., nj), optional
-            Levels 1..n_levels (needed with a cubic term).
+            Levels 1..n_levels (needed with a cubic or a hardening term).
         dd : ndarray, shape (..., nj), optional
             Deflection rate [rad/s] (needed with a hysteresis).
         """
@@ -348,6 +464,15 @@ class JointTerms:
             lv0 = np.broadcast_to(np.asarray(level), d.shape).astype(np.int64) - 1
             k3 = np.broadcast_to(self.cubic, d.shape[:-1] + self.cubic.shape)
             out = out + np.take_along_axis(k3, lv0[..., None], axis=-1)[..., 0] * d**3
+        if self.hardening is not None:
+            if level is None:
+                raise ConfigError("JointTerms.spring_extra: the hardening term needs the stiffness level")
+            lv0 = np.broadcast_to(np.asarray(level), d.shape).astype(np.int64)[..., None] - 1
+            c = np.take_along_axis(np.broadcast_to(self.hardening, d.shape[:-1] + self.hardening.shape), lv0,
+                                   axis=-1)[..., 0]
+            T = np.take_along_axis(np.broadcast_to(self.hardening_torque, d.shape[:-1] + self.hardening.shape), lv0,
+                                   axis=-1)[..., 0]
+            out = out + spring_hardening(d, K, c, T)
         if self.hysteresis is not None:
             if dd is None:
                 raise ConfigError("JointTerms.spring_extra: the hysteresis needs the deflection rate")
@@ -360,17 +485,20 @@ class JointTerms:
         lst = lambda a: None if a is None else a.tolist()
         return {"position": lst(self.position), "cubic": lst(self.cubic), "hysteresis": lst(self.hysteresis),
                 "hysteresis_rate": self.hysteresis_rate, "lost_motion": lst(self.lost_motion),
-                "lost_motion_scale": self.lost_motion_scale}
+                "lost_motion_scale": self.lost_motion_scale, "hardening": lst(self.hardening),
+                "hardening_torque": lst(self.hardening_torque)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], n: int) -> "JointTerms":
         if not isinstance(d, Mapping):
             raise DataFileError(f"joint_terms: expected an object, got {type(d).__name__}")
-        unknown = set(d) - {"position", "cubic", "hysteresis", "hysteresis_rate", "lost_motion", "lost_motion_scale"}
+        unknown = set(d) - {"position", "cubic", "hysteresis", "hysteresis_rate", "lost_motion", "lost_motion_scale",
+                            "hardening", "hardening_torque"}
         if unknown:
             raise DataFileError(f"joint_terms: unknown entries {sorted(unknown)}")
         return cls(n, d.get("position"), d.get("cubic"), d.get("hysteresis"), d.get("hysteresis_rate", 0.01),
-                   d.get("lost_motion"), d.get("lost_motion_scale", 1e-4))
+                   d.get("lost_motion"), d.get("lost_motion_scale", 1e-4), d.get("hardening"),
+                   d.get("hardening_torque"))
 
 
 @dataclass
@@ -444,6 +572,11 @@ class ArmModel:
                 raise DimensionError("joint_terms.cubic: expected the stiffness table's shape "
                                      f"{None if self.stiffness_table is None else self.stiffness_table.shape}, "
                                      f"got {jt.cubic.shape}")
+            if jt.hardening is not None and (self.stiffness_table is None
+                                             or jt.hardening.shape != self.stiffness_table.shape):
+                raise DimensionError("joint_terms.hardening: expected the stiffness table's shape "
+                                     f"{None if self.stiffness_table is None else self.stiffness_table.shape}, "
+                                     f"got {jt.hardening.shape}")
         self._data = self.pin_model.createData()
 
     # ---------------------------------------------------------------- sizes
@@ -567,16 +700,27 @@ class ArmModel:
         ``[m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` (inertia at the joint frame)."""
         return np.concatenate([self.pin_model.inertias[j + 1].toDynamicParameters() for j in range(self.n_joints)])
 
-    def with_inertial_parameters(self, pi: np.ndarray, name: str | None = None) -> "ArmModel":
+    def with_inertial_parameters(self, pi: np.ndarray, name: str | None = None, check: bool = True) -> "ArmModel":
         """A copy whose link inertias are set from a (10 nj,) parameter vector.
 
-        The vector need not be physically consistent (identified base
-        parameters mapped to a full set may not be); the dynamics stay linear
-        in it, which is all RNEA needs.
+        With ``check`` (the default) a vector that no rigid body has is
+        refused (`inertial_consistency`: positive mass, positive-definite
+        rotational inertia, the triangle inequalities); ``check=False`` takes it
+        anyway (the dynamics stay linear in it, which is all RNEA needs).
+
+        Raises
+        ------
+        PhysicalConsistencyError
+            With ``check``, for an inconsistent vector (the message lists the violations).
         """
         pi = np.asarray(pi, dtype=np.float64).reshape(-1)
         if pi.shape != (10 * self.n_joints,):
             raise DimensionError(f"inertial parameters: expected shape ({10 * self.n_joints},), got {pi.shape}")
+        if check:
+            bad = inertial_consistency(pi)
+            if bad:
+                raise PhysicalConsistencyError("inertial parameters: expected a physically consistent body per link; "
+                                               + "; ".join(bad))
         out = self.replace(name=self.name if name is None else name)
         for j in range(self.n_joints):
             out.pin_model.inertias[j + 1] = pin.Inertia.FromDynamicParameters(pi[10 * j : 10 * j + 10])
@@ -716,7 +860,7 @@ class ArmModel:
                 info=dict(d.get("info", {})),
                 joint_terms=None if d.get("joint_terms") is None else JointTerms.from_dict(d["joint_terms"], n),
             )
-            return arm.with_inertial_parameters(np.asarray(d["inertial_parameters"]))
+            return arm.with_inertial_parameters(np.asarray(d["inertial_parameters"]), check=False)
         except KeyError as exc:
             raise DataFileError(f"model description lacks the entry {exc}") from exc
         except (ConfigError, DimensionError, TypeError, ValueError, RuntimeError) as exc:

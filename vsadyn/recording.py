@@ -350,7 +350,9 @@ class Sample:
     a dropped sample (a detector must treat it explicitly, e.g. raise its fault
     flag and hold its state). ``payload_mass`` [kg] (float) and ``payload_com``
     [m] (shape (3,), the last link's frame) are the payload the robot declares
-    at this sample (``None`` where the recording carries none).
+    at this sample (``None`` where the recording carries none); the true
+    payload (``payload_mass_true``, ``payload_com_true``) is ground truth, set
+    only by ``Recording.sample(k, truth=True)``.
 
     Parameters
     ----------
@@ -371,6 +373,8 @@ class Sample:
         Declared payload mass [kg].
     payload_com : ndarray, shape (3,), optional
         Declared payload centre of mass in the last link's frame [m].
+    payload_mass_true, payload_com_true : float and ndarray of shape (3,), optional
+        The true payload [kg, m] (ground truth, for analysis and the reference rows; a detector does not read it).
     """
 
     t: float
@@ -389,6 +393,8 @@ class Sample:
     tau_ext: np.ndarray | None = None
     payload_mass: float | None = None
     payload_com: np.ndarray | None = None
+    payload_mass_true: float | None = None
+    payload_com_true: np.ndarray | None = None
 
 
 @dataclass
@@ -622,6 +628,8 @@ class Recording:
         tau_ext: Any = None,
         payload_mass: Any = None,
         payload_com: Any = None,
+        payload_mass_true: Any = None,
+        payload_com_true: Any = None,
         extras: dict | None = None,
         meta: dict | None = None,
         units: str = "rad",
@@ -674,6 +682,9 @@ class Recording:
         payload_com : array_like, shape (3,) or (N, 3), optional
             Its centre of mass [m] in the last link's frame (required with
             ``payload_mass``; a mass without it raises `SignalError`).
+        payload_mass_true, payload_com_true : float or array_like, optional
+            The true payload, where known (ground truth: a weighed load, a
+            simulation), in the same forms; both or neither.
         extras : dict of str -> array_like of shape (N,) or (N, nj), optional
             Other named signals, stored as given (no unit conversion).
         meta : dict, optional
@@ -758,16 +769,21 @@ class Recording:
         ok = None if valid is None else _binary("valid", valid, n,
                                                 "booleans (1 for a received sample, 0 for a dropped one)")
         pay: dict[str, Any] = {}
-        if payload_mass is not None or payload_com is not None:
-            if payload_mass is None or payload_com is None:
-                raise SignalError("payload_mass and payload_com: expected both (a payload is its mass and its "
+        given_pay = {"payload_mass": payload_mass, "payload_com": payload_com,
+                     "payload_mass_true": payload_mass_true, "payload_com_true": payload_com_true}
+        for mass_name, com_name in PAYLOAD_FIELDS:
+            mass, com = given_pay[mass_name], given_pay[com_name]
+            if mass is None and com is None:
+                continue
+            if mass is None or com is None:
+                raise SignalError(f"{mass_name} and {com_name}: expected both (a payload is its mass and its "
                                   "centre of mass), got only one")
-            pm, pc = _numbers("payload_mass", payload_mass), _numbers("payload_com", payload_com)
+            pm, pc = _numbers(mass_name, mass), _numbers(com_name, com)
             if pm.ndim == 0:
                 pm = np.full(n, float(pm))
             if pc.shape == (3,):
                 pc = np.broadcast_to(pc, (n, 3)).copy()
-            pay = {"payload_mass": pm, "payload_com": pc}
+            pay.update({mass_name: pm, com_name: pc})
         if dq is None:
             check_joint_array("q", sig["q"], n, nj)  # the velocity of a NaN would hide where it came from
             sig["dq"] = causal_velocity(sig["q"], fs_, velocity_cutoff, valid=ok)
@@ -802,7 +818,8 @@ class Recording:
         return v
 
     def sample(self, k: int, truth: bool = False) -> Sample:
-        """The measured signals at index ``k`` as a `Sample`; ``truth=True`` adds the true ``tau_ext``."""
+        """The measured signals at index ``k`` as a `Sample`; ``truth=True`` adds the true ``tau_ext`` and the
+        true payload (``payload_mass_true``, ``payload_com_true``) where the recording carries them."""
         kw = {}
         for name in MEASURED_JOINT_FIELDS:
             v = getattr(self, name)
@@ -813,6 +830,9 @@ class Recording:
         ok = True if self.valid is None else bool(self.valid[k])
         pm = None if self.payload_mass is None else float(self.payload_mass[k])
         pc = None if self.payload_com is None else self.payload_com[k]
+        if truth and self.payload_mass_true is not None:
+            kw["payload_mass_true"] = float(self.payload_mass_true[k])
+            kw["payload_com_true"] = self.payload_com_true[k]
         return Sample(t=float(self.t[k]), stiffness_level=lv, extras=ex, tau_ext=te, valid=ok, payload_mass=pm,
                       payload_com=pc, **kw)
 

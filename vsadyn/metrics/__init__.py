@@ -78,6 +78,10 @@ All counted in samples and converted to milliseconds at the recording's rate ``f
 - **trade-off curve**: the detected share against the false alarms per hour
   as the detector's decision threshold (`vsadyn.Detector.decision_threshold`)
   is scaled 0.5-3x at its operating filter (`vsadyn.metrics.tradeoff`).
+- **detection at the budget** (a CEILING, not a result): for any score (a
+  residual ratio, a raw residual, a probability), the lowest of its own values
+  on the test free motion whose false alarms stay within the budget, chosen in
+  hindsight, and the events detected there (`detection_at_budget`).
 
 **The paper's evaluation** (``cf_mode="paper"``; reproduces its tables):
 
@@ -107,6 +111,7 @@ Modules
 - `vsadyn.metrics.grid`: the evaluation grid over levels, result rows, the mean over seeds, operating
   points, winners;
 - `vsadyn.metrics.tradeoff`: trade-off curves;
+- `vsadyn.metrics.budget`: detection at the false-alarm budget, for any score (a ceiling);
 - `vsadyn.metrics.stats`: bootstrap intervals and paired differences over seeds or events;
 - `vsadyn.metrics.results`: ``results.json``, its schema, validation and statistics;
 - `vsadyn.metrics.detector`: `evaluate_detector`, the common case in one call;
@@ -134,6 +139,7 @@ from .alarms import (
     reset_samples,
     runs_from_decision,
 )
+from .budget import CEILING_NOTE, detection_at_budget, detector_at_budget
 from .detector import SWEEP_MS, DetectorEvaluation, decide, evaluate_detector, recordings_by_level
 from .evaluation import (
     STRENGTH_EDGES,
@@ -226,6 +232,8 @@ __all__ = [
     "winners", "rank",
     # trade-off curves
     "SCALES", "decision_threshold", "curve", "point",
+    # detection at the false-alarm budget (a ceiling)
+    "CEILING_NOTE", "detection_at_budget", "detector_at_budget",
     # intervals
     "LEVEL", "N_BOOT", "bootstrap_mean_ci", "bootstrap_columns_ci", "bootstrap_events_ci", "paired_difference",
     "paired_events_difference",

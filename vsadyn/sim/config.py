@@ -116,6 +116,21 @@ DEFAULT_CONFIG: dict[str, Any] = {
         "q0": [1.5708, 0.0],  # fallback: centre of the motion [rad]
         "amplitude": [0.7, 0.9],  # fallback: largest excursion from q0 [rad]
     },
+    # ---------------------------------------------------------- the calibration an integrator runs
+    # (vsadyn.sim.protocol): the paper's protocol calibrates at level 4 alone (its excitation split); a world may
+    # add the excitation trajectory at further levels (split "excitation" at each of them) and a load
+    # identification with a known test mass at the tool (split "excitation_payload", the same trajectory at each
+    # listed level, the mass declared exactly). "uncalibrated" is the stiffness prior of a level the
+    # calibration does not determine: "table" (the design table) or "scaled" (the table times the ratio
+    # identified / table at level 4: springs that share one tolerance)
+    "calibration_plan": {
+        "levels": "4",  # levels the excitation runs at, e.g. "4,3,2" (4 is always the protocol's own excitation)
+        "excitation_s": 120.0,  # excitation at each further level [s]
+        "test_mass": 0.0,  # the load identification's test mass [kg]; 0: none
+        "test_mass_point": 1.0,  # where it sits along link 2 (a fraction of its length: 1 is the tool)
+        "payload_s": 60.0,  # the load identification's excitation at each level [s]
+        "uncalibrated": "scaled",
+    },
     # ---------------------------------------------------------- collisions
     # An operator's tool pushes normal to a link with a smooth force profile (vsadyn.sim.contact):
     #   raised-cosine rise to the peak in `rise`, raised-cosine decay to zero at `duration`.

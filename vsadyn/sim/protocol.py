@@ -19,6 +19,12 @@ excitation         4      Fourier excitation (identification), collision-free  1
 excitation_val     4      a second excitation segment / trajectory             60 s
 =================  =====  ===================================================  ===========
 
+A world's ``calibration_plan`` (`vsadyn.sim.config`) may add the calibration an
+integrator runs (`calibration_entries`): the excitation at further levels
+(split ``excitation`` at those levels) and a load identification with a known
+test mass at the tool (split ``excitation_payload``). The paper's plan adds
+nothing.
+
 The excitation splits use the optimised trajectory shipped as
 ``vsadyn/sim/data/excitation.json`` when it exists (its ``val`` entry, if present,
 for ``excitation_val``; otherwise the segment of the same series that follows
@@ -53,6 +59,7 @@ import numpy as np
 from .. import __version__
 from ..dataset import SPLITS, Dataset, file_ok, read_manifest, write_dataset, write_recording
 from ..errors import ConfigError, DataFileError
+from ..payload import Payload
 from ..fileio import folder_lock
 from ..recording import Recording
 from ..twolink import TwoLinkParams
@@ -62,7 +69,7 @@ from ..excitation import load_excitation
 from .motion import Reference, excitation_path, fourier_reference, random_fourier_coefficients
 from .simulator import Scenario, simulate
 
-__all__ = ["PROTOCOLS", "TEST_SPLITS", "generate_dataset", "protocol_scenarios"]
+__all__ = ["PROTOCOLS", "TEST_SPLITS", "PLAN_SPLITS", "calibration_entries", "generate_dataset", "protocol_scenarios"]
 
 #: the splits simulated in the operation world when one is given
 TEST_SPLITS = ("test_collision", "test_free")
@@ -80,12 +87,60 @@ PROTOCOLS: dict[str, list[tuple[str, int, list[tuple[float, tuple | None]], str]
 }
 
 
+#: the random excitation's stream: after every split's (the paper's six; fixed, so that adding a split changes no file)
+_FALLBACK_STREAM = 6
+#: the splits a world's calibration plan adds (``calibration_plan``): the load identification
+PLAN_SPLITS = ("excitation_payload",)
+
+
+def plan_levels(plan: Mapping[str, Any]) -> list[int]:
+    """The levels of a calibration plan's ``levels`` (``"4,3,2"``), checked: distinct, 1..4, 4 among them."""
+    text = plan["levels"]
+    try:
+        levels = [int(x) for x in str(text).replace(" ", "").split(",") if x]
+    except ValueError:
+        levels = []
+    if not levels or 4 not in levels or any(not 1 <= v <= 4 for v in levels) or len(set(levels)) != len(levels):
+        raise ConfigError(f"calibration_plan.levels: expected distinct levels 1..4 including 4, e.g. '4,3,2', got "
+                          f"{text!r}")
+    return levels
+
+
+def calibration_entries(cfg: Mapping[str, Any]) -> list[tuple[str, int, list[tuple[float, tuple | None]], str]]:
+    """The calibration a world's ``calibration_plan`` adds to the protocol, as protocol entries.
+
+    The excitation trajectory at each listed level other than 4 (split
+    ``excitation``, ``excitation_s`` each; level 4's is the protocol's own),
+    and with a test mass the same trajectory carrying it at each listed level
+    (split ``excitation_payload``, ``payload_s`` each). They follow the
+    protocol's splits on the calibration session's clock, so that the
+    protocol's own files do not change.
+    """
+    plan = cfg["calibration_plan"]
+    levels = plan_levels(plan)
+    for key in ("excitation_s", "payload_s"):
+        if not (isinstance(plan[key], (int, float)) and math.isfinite(plan[key]) and plan[key] > 0):
+            raise ConfigError(f"calibration_plan.{key}: expected a duration > 0 [s], got {plan[key]!r}")
+    if not (isinstance(plan["test_mass"], (int, float)) and math.isfinite(plan["test_mass"]) and plan["test_mass"] >= 0):
+        raise ConfigError(f"calibration_plan.test_mass: expected a mass >= 0 [kg], got {plan['test_mass']!r}")
+    if not (isinstance(plan["test_mass_point"], (int, float)) and 0 <= plan["test_mass_point"] <= 1.5):
+        raise ConfigError(f"calibration_plan.test_mass_point: expected a share of link 2's length in [0, 1.5], got "
+                          f"{plan['test_mass_point']!r}")
+    if plan["uncalibrated"] not in ("table", "scaled"):
+        raise ConfigError(f"calibration_plan.uncalibrated: expected 'table' or 'scaled', got {plan['uncalibrated']!r}")
+    order = sorted(levels, reverse=True)
+    out = [("excitation", lv, [(float(plan["excitation_s"]), None)], "excitation") for lv in order if lv != 4]
+    if plan["test_mass"] > 0:
+        out += [("excitation_payload", lv, [(float(plan["payload_s"]), None)], "excitation") for lv in order]
+    return out
+
+
 def _excitation_coeffs(seed: int, cfg: Mapping[str, Any], l1: float, l2: float) -> dict[str, Any]:
     """The excitation trajectories: ``{"train": coeffs, "val": coeffs or None, "source": ...}``."""
     shipped = load_excitation(excitation_path(cfg["excitation"]["file"]))
     if shipped is not None:
         return {"train": shipped, "val": shipped.get("val"), "source": shipped["source"]}
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), len(SPLITS), 0, 0]))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), _FALLBACK_STREAM, 0, 0]))
     tr = random_fourier_coefficients(rng, l1, l2, cfg["motion"], cfg["excitation"])
     va = random_fourier_coefficients(rng, l1, l2, cfg["motion"], cfg["excitation"])
     return {"train": tr, "val": va, "source": "random"}
@@ -135,10 +190,14 @@ def protocol_scenarios(
     exc = None
     out: list[Scenario] = []
     clock = {"calibration": 0.0, "operation": 0.0}
-    known = {sp for sp, *_ in PROTOCOLS[protocol]}
+    entries = list(PROTOCOLS[protocol]) + calibration_entries(cfg)
+    known = {sp for sp, *_ in PROTOCOLS[protocol]} | set(PLAN_SPLITS)
     if splits is not None and not set(splits) <= known:
         raise ConfigError(f"splits: expected some of {sorted(known)}, got {sorted(set(splits) - known)}")
-    for split, level, parts, kind in PROTOCOLS[protocol]:
+    plan = cfg["calibration_plan"]
+    test_mass = Payload(float(plan["test_mass"]), (float(plan["test_mass_point"]) * l2, 0.0, 0.0)) \
+        if float(plan["test_mass"]) > 0 else None
+    for split, level, parts, kind in entries:
         session = "operation" if operation and split in TEST_SPLITS else "calibration"
         k = 0
         offset = 0.0
@@ -170,11 +229,15 @@ def protocol_scenarios(
                     meta["excitation"] = {"source": exc["source"], "start": start,
                                           "base_freq": coeffs["base_freq"]}
                 meta["session"] = session
+                load = {}
+                if split == "excitation_payload":  # the load identification: a known test mass, declared exactly
+                    load = {"payload": test_mass, "declared_payload": test_mass}
+                    meta["test_mass"] = test_mass.to_dict()
                 sc = Scenario(
                     name=name, duration=d_chunk, seed=sseed, levels=(level, level), reference=ref,
                     collisions="random" if links is not None else [],
                     collision_links=tuple(links) if links is not None else (0, 1), meta=meta,
-                    session_time=clock[session], session_seed=(int(seed), SESSIONS.index(session)),
+                    session_time=clock[session], session_seed=(int(seed), SESSIONS.index(session)), **load,
                 )
                 clock[session] += d_chunk
                 if splits is None or split in splits:
