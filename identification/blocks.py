@@ -47,9 +47,9 @@ __all__ = ["BLOCKS", "check_blocks", "position_columns", "position_names", "hyst
 
 #: the blocks, in the order their columns follow the rigid model's
 BLOCKS = ("position", "spring", "hysteresis", "payload")
-#: a column whose share of variance the other columns leave is below this is not fitted (1 %: the excitation floor
+#: a column whose share of variance the other columns leave is below this is not fitted (0.5 %: the excitation floor
 #: of every identified term, `identification.springs` too)
-MIN_SHARE = 0.01
+MIN_SHARE = 0.005
 #: a block whose projected columns' condition number exceeds this is not fitted
 MAX_CONDITION = 1e4
 

@@ -544,7 +544,7 @@ def identify(
         The ``"hysteresis"`` block's smoothing rate ``v_h`` [rad/s] and deflection ``d_w`` [rad].
     min_share, max_condition : float
         The excitation rule: a column whose share of variance the other
-        columns leave is below ``min_share`` (1 %), or a block whose condition
+        columns leave is below ``min_share`` (0.5 %), or a block whose condition
         number exceeds ``max_condition``, is not fitted
         (`identification.blocks.excitation_report`); the springs' terms too.
     uncalibrated : {"table", "scaled"}
@@ -749,14 +749,17 @@ class _Springs:
         return rows
 
     def note(self, level: int, opts: _Options) -> str:
-        fitted = sorted({lv for (lv, _), f in self.fits.items() if f.K_status == "fitted"})
-        prior = "the design table" if opts.uncalibrated == "table" else \
-            f"the design table scaled by the identified/table ratio at level {level}"
-        rest = [lv for lv in range(1, self.table.shape[1] + 1)
-                if any(self.fits.get((lv, j)) is None or self.fits[(lv, j)].K_status != "fitted"
-                       for j in range(self.table.shape[0]))]
-        return (f"levels {fitted} identified from the motor side (B and motor friction of level {level})"
-                + (f"; levels {rest} (some joint or every joint) keep {prior}: not in the calibration, not "
+        nj, nl = self.table.shape
+        ok = lambda lv: all(self.fits.get((lv, j)) is not None and self.fits[(lv, j)].K_status == "fitted"
+                            for j in range(nj))
+        others = [lv for lv in range(1, nl + 1) if lv != level and ok(lv)]
+        rest = [lv for lv in range(1, nl + 1) if not ok(lv)]
+        prior = ("the nominal table scaled by the identified/nominal ratio at level "
+                 f"{level}" if opts.uncalibrated == "scaled" else "the design (nominal) table")
+        return (f"level {level} identified from the motor side"
+                + (f"; levels {others} fitted from the motor side with B and motor friction of level {level}"
+                   if others else "")
+                + (f"; levels {rest} are {prior} on some joint or every joint: not in the calibration, not "
                    "determined or out of band (the card says which)" if rest else ""))
 
     def block_report(self) -> dict[str, Any]:

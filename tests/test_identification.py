@@ -16,6 +16,8 @@ from identification.regressor import base_parameters, friction_regressor, joint_
 from identification.signals import FilterSpec, differentiate, lowpass, process_recording
 from identification.synthetic import link_torque, noise_free_recording
 from vsadyn import ArmModel
+from vsadyn.errors import PhysicalConsistencyError
+from vsadyn.model import inertial_consistency
 from vsadyn.sim import nominal_arm, true_arm
 from vsadyn.errors import (
     ConfigError,
@@ -112,9 +114,18 @@ def test_base_parameters_reproduce_the_dynamics(true, nominal, bp):
     # a full vector consistent with beta (starting from the nominal CAD values) gives the same RNEA
     full = bp.full_parameters(beta, nominal.inertial_parameters())
     np.testing.assert_allclose(bp.beta(full), beta, atol=1e-12)
-    m = nominal.with_inertial_parameters(full)
-    for k in range(5):
-        np.testing.assert_allclose(m.rnea(q[k], dq[k], ddq[k]), true.rnea(q[k], dq[k], ddq[k]), atol=RNEA_TOL)
+    # the minimum-norm completion keeps the nominal's unseen I_xx, I_yy, which breaks a triangle inequality here;
+    # the consistent completion moves only those unseen directions
+    assert inertial_consistency(full)
+    consistent = bp.consistent_parameters(beta, nominal.inertial_parameters())
+    assert consistent is not None and not inertial_consistency(consistent)
+    np.testing.assert_allclose(bp.beta(consistent), beta, atol=1e-10)
+    for pi in (full, consistent):
+        m = nominal.with_inertial_parameters(pi, check=False)
+        for k in range(5):
+            np.testing.assert_allclose(m.rnea(q[k], dq[k], ddq[k]), true.rnea(q[k], dq[k], ddq[k]), atol=RNEA_TOL)
+    with pytest.raises(PhysicalConsistencyError, match="triangle inequality"):
+        nominal.with_inertial_parameters(full)
 
 
 def test_friction_regressor_columns():
@@ -245,7 +256,10 @@ def test_noise_free_recovery_of_base_and_friction(exact_result, true, bp):
                 continue
             np.testing.assert_allclose(getattr(fr, k), t_, rtol=FRICTION_TOL, err_msg=k)
     np.testing.assert_allclose(m.rotor_inertia, true.rotor_inertia, rtol=FRICTION_TOL)
-    np.testing.assert_allclose(m.stiffness_table, true.stiffness_table, rtol=1e-4)
+    # the calibration holds level 4 alone: the other levels keep the design table (the prior), or with
+    # uncalibrated="scaled" the table times level 4's identified ratio (the simulated springs share one tolerance)
+    np.testing.assert_allclose(m.stiffness_table[:, 3], true.stiffness_table[:, 3], rtol=1e-4)
+    np.testing.assert_array_equal(m.stiffness_table[:, :3], res.nominal.stiffness_table[:, :3])
 
 
 def test_identified_model_reproduces_the_link_torque(exact_result, true, exact_rec):
@@ -384,7 +398,8 @@ def test_other_levels_are_fitted_when_data_is_given(exact_rec, true, nominal, bp
     res = identify([exact_rec], nominal, method="ols", base=bp, other_levels={2: [rec2]})
     np.testing.assert_allclose(res.model.stiffness_table[:, 1], true.stiffness_table[:, 1], rtol=1e-3)
     note = res.model.info["identification"]["stiffness_note"]
-    assert "levels [2] fitted" in note and "levels [1, 3] are the nominal table scaled" in note
+    assert "levels [2] fitted" in note and "levels [1, 3] are the design (nominal) table" in note
+    np.testing.assert_array_equal(res.model.stiffness_table[:, [0, 2]], nominal.stiffness_table[:, [0, 2]])
     with pytest.raises(StiffnessLevelError, match="other than 4"):
         identify([exact_rec], nominal, base=bp, other_levels={4: [exact_rec]})
     with pytest.raises(StiffnessLevelError, match="expected stiffness level 3"):

@@ -26,7 +26,6 @@ from vsadyn.sim import nominal_arm, true_arm
 FS = 1000.0
 NOISE = (0.01, 0.01)  # white noise on tau_J and tau_m [N m]
 POS_TOL = 0.01  # a position coefficient [N m]
-K3_TOL = 0.15  # a cubic stiffness (relative)
 HYST_TOL = 0.30  # a hysteresis torque and a lost-motion width (relative)
 # "unchanged within its interval": each rigid parameter within 3 std of the blocks-off fit plus 2 % of its value
 # plus 2e-4 (SI; the data's own model error, the filter and the differentiation, which the std does not count),
@@ -88,7 +87,7 @@ def _identify(recs, nominal, **kw):
     return _MEMO[key]
 
 
-def _recording(plant: ArmModel, nominal: ArmModel, traj=TRAJ, level: int = 4, position=None, cubic=None,
+def _recording(plant: ArmModel, nominal: ArmModel, traj=TRAJ, level: int = 4, position=None, spring=None,
               hysteresis=None, lost=None, payload: Payload | None = None, declared: Payload | None = None,
               seed: int = 0, rate: float = 0.01, scale: float = 1e-4) -> Recording:
     """An exact recording with the effects in closed form (see `vsadyn.JointTerms`), plus white noise."""
@@ -100,16 +99,24 @@ def _recording(plant: ArmModel, nominal: ArmModel, traj=TRAJ, level: int = 4, po
         T = T + JointTerms(2, position=position).position_torque(q)
     K = plant.stiffness_table[:, level - 1]
     d = T / K  # the spring's own deflection; the measured one adds what the effects add
-    if cubic is not None:
-        for _ in range(30):  # K d + K3 d^3 = T (Newton)
-            d = d - (K * d + cubic * d**3 - T) / (K + 3 * cubic * d**2)
-    if hysteresis is not None:  # K d + H tanh(d' / rate) = T, sample by sample (implicit Euler, Newton)
+    c, Ts = spring if spring is not None else (0.0, 1.0)
+
+    def hard(x):  # the hardening spring's extra torque c x u^2 / (1 + u^2), u = K x / T_s, and its slope (by hand)
+        u2 = (K * x / Ts) ** 2
+        return c * x * u2 / (1 + u2), c * (u2 / (1 + u2) + 2 * u2 / (1 + u2) ** 2)
+
+    if spring is not None:  # K d + hard(d) = T (Newton)
+        for _ in range(40):
+            h, dh = hard(d)
+            d = d - (K * d + h - T) / (K + dh)
+    if hysteresis is not None:  # K d + hard(d) + H tanh(d' / rate) = T, sample by sample (implicit Euler, Newton)
         d = d.copy()
         for k in range(1, d.shape[0]):
             x = d[k - 1].copy()
             for _ in range(30):
                 th = np.tanh((x - d[k - 1]) * FS / rate)
-                step = (K * x + hysteresis * th - T[k]) / (K + hysteresis * (1 - th**2) * FS / rate)
+                h, dh = hard(x)
+                step = (K * x + h + hysteresis * th - T[k]) / (K + dh + hysteresis * (1 - th**2) * FS / rate)
                 x = x - step
                 if abs(step[0]) + abs(step[1]) < 1e-15:
                     break
@@ -190,6 +197,13 @@ def test_joint_terms_round_trip_and_bad_shapes(nominal):
     back = ArmModel.from_dict(m.to_dict())
     np.testing.assert_array_equal(back.joint_terms.position, POSITION)
     np.testing.assert_array_equal(back.joint_terms.cubic, np.ones((2, 4)))
+    hj = JointTerms(2, hardening=np.full((2, 4), 30.0), hardening_torque=np.full((2, 4), 2.0))
+    back = ArmModel.from_dict(nominal.replace(joint_terms=hj).to_dict())
+    np.testing.assert_array_equal(back.joint_terms.hardening_torque, np.full((2, 4), 2.0))
+    with pytest.raises(ConfigError, match="both or neither"):
+        JointTerms(2, hardening=np.ones((2, 4)))
+    with pytest.raises(ConfigError, match="hardening_torque: expected > 0"):
+        JointTerms(2, hardening=np.ones((2, 4)), hardening_torque=np.zeros((2, 4)))
     assert "joint_terms" not in nominal.to_dict()  # a model without terms is written as before
     with pytest.raises(DimensionError, match="cubic: expected the stiffness table's shape"):
         nominal.replace(joint_terms=JointTerms(2, cubic=np.ones((2, 3))))
@@ -227,26 +241,99 @@ def test_position_block_leaves_a_fit_without_the_effect_alone(true, nominal, bp)
         assert abs(v["value"]) <= POS_TOL / 5  # a tiny fraction of the effect the block recovers
 
 
-# --------------------------------------------------------------------------- (b) per-level cubic spring
-K3 = {4: np.array([6.0e4, 8.0e4]), 3: np.array([3.0e4, 4.0e4])}  # [N m/rad^3]
+# --------------------------------------------------------------------------- (b) per-level bounded spring
+#: a planted hardening (c [N m/rad], T [N m]) per level: 10 % stiffer at full hardening, saturating at T
+SPRING = {4: (np.array([62.0, 39.0]), np.array([3.0, 1.0])), 3: (np.array([31.0, 20.0]), np.array([3.0, 1.0]))}
+SPRING_TOL = 0.2  # the spring torque over the data's deflections, against the planted hardening's largest torque
 
 
-def test_spring_block_recovers_the_cubic_term_at_every_level(true, nominal, bp):
-    recs = [recording(true, nominal, cubic=K3[4], seed=s) for s in (0, 1)]
-    l3 = [recording(true, nominal, level=3, cubic=K3[3], seed=s) for s in (3, 4)]
+def test_spring_block_recovers_a_planted_hardening_at_every_level(true, nominal, bp):
+    recs = [recording(true, nominal, spring=SPRING[4], seed=s) for s in (0, 1)]
+    l3 = [recording(true, nominal, level=3, spring=SPRING[3], seed=s) for s in (3, 4)]
     on = _identify(recs, nominal, base=bp, blocks=["spring"], other_levels={3: l3})
-    cubic = on.model.joint_terms.cubic
+    from vsadyn.model import spring_hardening
+
+    jt = on.model.joint_terms
     for lv in (4, 3):
-        np.testing.assert_allclose(cubic[:, lv - 1], K3[lv], rtol=K3_TOL)
         np.testing.assert_allclose(on.model.stiffness_table[:, lv - 1], true.stiffness_table[:, lv - 1], rtol=0.01)
-    assert np.all(cubic[:, :2] == 0.0)  # levels without data get no cubic term
-    val = {4: recording(true, nominal, TRAJ_VAL, cubic=K3[4], seed=6),
-           3: recording(true, nominal, TRAJ_VAL, level=3, cubic=K3[3], seed=7)}
+        fitted = on.report["blocks"]["spring"]
+        for j in range(2):
+            # the law over the data's deflections: c and T trade off inside them, the torque they add does not
+            d = np.linspace(*fitted[f"level{lv}_joint{j + 1}"]["deflection"], 201)
+            K = true.stiffness_table[j, lv - 1]
+            planted = spring_hardening(d, K, SPRING[lv][0][j], SPRING[lv][1][j])
+            got = spring_hardening(d, on.model.stiffness_table[j, lv - 1], jt.hardening[j, lv - 1],
+                                   jt.hardening_torque[j, lv - 1])
+            total = K * d + planted
+            assert np.max(np.abs(got + on.model.stiffness_table[j, lv - 1] * d - total)) <= \
+                SPRING_TOL * np.max(np.abs(planted)), (lv, j)
+            assert jt.hardening[j, lv - 1] > 0  # a hardening, recognised as such
+    assert np.all(jt.hardening[:, :2] == 0.0)  # levels without data get no hardening, and the table's stiffness
+    np.testing.assert_array_equal(on.model.stiffness_table[:, :2], nominal.stiffness_table[:, :2])
+    val = {4: recording(true, nominal, TRAJ_VAL, spring=SPRING[4], seed=6),
+           3: recording(true, nominal, TRAJ_VAL, level=3, spring=SPRING[3], seed=7)}
     off = _identify(recs, nominal, base=bp, other_levels={3: l3})
     for lv, rec in val.items():
         e_on = np.array(on.validate(rec, noise_floor=NOISE[0], level=lv)["tau_J"]["rmse_over_noise"])
         e_off = np.array(off.validate(rec, noise_floor=NOISE[0], level=lv)["tau_J"]["rmse_over_noise"])
         assert np.all(e_on < 1.5) and np.all(e_on < e_off), (lv, e_off, e_on)
+
+
+def test_identified_spring_law_stays_within_its_bound_past_the_data(true, nominal, bp):
+    """Far past the fitted deflections the law's incremental stiffness stays in [K, K + 1.125 c]: no explosion."""
+    from vsadyn.model import HARDENING_PEAK, spring_hardening_stiffness
+
+    recs = [recording(true, nominal, spring=SPRING[4], seed=s) for s in (0, 1)]
+    on = _identify(recs, nominal, base=bp, blocks=["spring"])
+    jt, K = on.model.joint_terms, on.model.stiffness_table[:, 3]
+    fitted = on.report["blocks"]["spring"]
+    for j in range(2):
+        lo, hi = fitted[f"level4_joint{j + 1}"]["deflection"]
+        d = np.linspace(-50 * max(abs(lo), hi), 50 * max(abs(lo), hi), 2001)  # 50 times the data's range
+        k = spring_hardening_stiffness(d, K[j], jt.hardening[j, 3], jt.hardening_torque[j, 3])
+        c = jt.hardening[j, 3]
+        assert np.all(k >= K[j] + min(0.0, HARDENING_PEAK * c) - 1e-9)
+        assert np.all(k <= K[j] + max(0.0, HARDENING_PEAK * c) + 1e-9)
+        tau = K[j] * d + jt.spring_extra(np.c_[d, d], np.c_[np.full_like(d, K[0]), np.full_like(d, K[1])],
+                                         np.full((d.size, 2), 4))[:, j]
+        assert np.all(np.diff(tau) > 0)  # monotonic
+        assert np.max(np.abs(tau)) <= (K[j] + abs(c)) * np.max(np.abs(d)) * (1 + 1e-12)  # grows at most linearly
+
+
+def test_a_calibration_without_a_level_keeps_the_table_and_warns(true, nominal, bp):
+    """Level 3 absent from the calibration: its stiffness is the design table's, the card says why, a warning."""
+    from vsadyn.errors import IdentificationWarning
+
+    recs = [recording(true, nominal, seed=s) for s in (0, 1)]
+    l2 = [recording(true, nominal, level=2, seed=s) for s in (3, 4)]
+    with pytest.warns(IdentificationWarning, match=r"K3_1, K3_2.*not in the calibration"):
+        res = identify(recs, nominal, base=bp, blocks=["spring"], other_levels={2: l2})
+    np.testing.assert_array_equal(res.model.stiffness_table[:, 2], nominal.stiffness_table[:, 2])
+    np.testing.assert_allclose(res.model.stiffness_table[:, 1], true.stiffness_table[:, 1], rtol=0.01)
+    card = {r["term"]: r for r in res.report["card"]}
+    for j in (1, 2):
+        assert card[f"K3_{j}"]["status"] == "prior" and card[f"K3_{j}"]["reason"] == "not in the calibration"
+        assert card[f"K2_{j}"]["status"] == "fitted" and card[f"K2_{j}"]["share"] > 0.1
+    # a level the recordings visit only briefly (a switch hold of a second) is not determined either
+    short = [recording(true, nominal, level=3, seed=9).slice(0, 1500)]
+    with pytest.warns(IdentificationWarning, match="K3_1"):
+        res = identify(recs, nominal, base=bp, blocks=["spring"], other_levels={2: l2, 3: short})
+    np.testing.assert_array_equal(res.model.stiffness_table[:, 2], nominal.stiffness_table[:, 2])
+    assert "moving samples" in {r["term"]: r for r in res.report["card"]}["K3_1"]["reason"]
+
+
+def test_a_stiffness_out_of_its_band_falls_back(true, nominal, bp):
+    """Data of a spring twice as stiff as the table at level 2: outside the +-50 % band, the table is kept."""
+    from vsadyn.errors import IdentificationWarning
+
+    stiff = true.replace(stiffness_table=true.stiffness_table * np.array([1.0, 2.0, 1.0, 1.0]), name="stiff")
+    recs = [recording(true, nominal, seed=s) for s in (0, 1)]
+    l2 = [recording(stiff, nominal, level=2, seed=s) for s in (3, 4)]
+    with pytest.warns(IdentificationWarning, match="outside the band"):
+        res = identify(recs, nominal, base=bp, other_levels={2: l2})
+    np.testing.assert_array_equal(res.model.stiffness_table[:, 1], nominal.stiffness_table[:, 1])
+    row = {r["term"]: r for r in res.report["card"]}["K2_1"]
+    assert row["status"] == "prior" and row["fitted_value"] == pytest.approx(2 * true.stiffness_table[0, 1], rel=0.02)
 
 
 def test_spring_block_leaves_a_linear_spring_alone(true, nominal, bp):
@@ -256,7 +343,8 @@ def test_spring_block_leaves_a_linear_spring_alone(true, nominal, bp):
     _unchanged(off, on, bp.n_base + 4, recording(true, nominal, TRAJ_VAL, seed=5))
     for j in range(2):
         s = on.report["blocks"]["spring"][f"level4_joint{j + 1}"]
-        assert abs(s["K3"]) <= UNCHANGED_SIGMAS * s["K3_std"] or abs(s["K3"]) <= K3_TOL * K3[4][j] / 5
+        # the hardening of a linear spring is not determined (0), or negligible: under 1 % of K at full hardening
+        assert s["c_status"] == "prior" or abs(s["c"]) <= 0.01 * s["K"], s
         assert on.model.stiffness_table[j, 3] == pytest.approx(off.model.stiffness_table[j, 3], rel=1e-3)
 
 
@@ -346,8 +434,9 @@ def test_observer_reads_the_models_joint_terms(true, nominal):
     """With the plant's own terms, the momentum observer's residual of a recording with every effect is noise."""
     from observers import MomentumObserver
 
-    jt = JointTerms(2, position=POSITION, cubic=np.tile(K3[4][:, None], (1, 4)), hysteresis=HYST)
-    rec = recording(true, nominal, TRAJ_VAL, position=POSITION, cubic=K3[4], hysteresis=HYST, seed=11)
+    jt = JointTerms(2, position=POSITION, hardening=np.tile(SPRING[4][0][:, None], (1, 4)),
+                    hardening_torque=np.tile(SPRING[4][1][:, None], (1, 4)), hysteresis=HYST)
+    rec = recording(true, nominal, TRAJ_VAL, position=POSITION, spring=SPRING[4], hysteresis=HYST, seed=11)
     rep = {"reported_stiffness": nominal.stiffness_table}
     plain = MomentumObserver(true, **rep).residual(rec)
     obs = MomentumObserver(true.replace(joint_terms=jt), **rep)
