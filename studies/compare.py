@@ -126,6 +126,7 @@ from vsadyn.sim import (
 
 from . import methods as registry
 from . import report
+from .modelcheck import model_check
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
 __all__ = [
@@ -375,6 +376,15 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
             seed=seed, scale=train_scale, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
     model, ident = identify_arm(ds.select, cfg, out) if registry.needs_model(methods) else (None, None)
+    if model is not None:  # the identification card, and how far the model is from the truth on the operation data
+        test = {lv: ds.select(split="test_collision", level=lv) + ds.select(split="test_free", level=lv)
+                for lv in LEVELS}
+        free = {lv: ds.select(split="test_free", level=lv) for lv in LEVELS}
+        ident = dict(ident, card=model.info["identification"]["card"],
+                     rules=model.info["identification"]["rules"],
+                     check=model_check(model, nominal_arm(cfg).stiffness_table, test, free,
+                                       true=true_arm(cfg if op is None else op),
+                                       reported_stiffness=cfg["actuator"]["stiffness"]))
     return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
             "model": None if model is None else to_jsonable(model, "identified model"),
             "true_model": to_jsonable(true_arm(cfg if op is None else op), "true model"), "identification": ident,

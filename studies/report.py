@@ -327,6 +327,70 @@ def _setup(rep: _Report, notes: Sequence[str]) -> list[str]:
     return out
 
 
+def _identification(results: Mapping[str, Any]) -> list[str]:
+    """The identified model: its validation (RMSE), its stiffness against the table, the operation data's share
+    outside its domain, its residual against the true model's, and its identification card."""
+    ident = results.get("identification")
+    if not isinstance(ident, Mapping) or "card" not in ident:
+        return []
+    from identification.card import card_markdown
+
+    out = ["## Identification", "",
+           "The model every model-based detector and hybrid reads, identified on the calibration session's "
+           "collision-free motion (`identification.identify`). A term the data cannot determine, or one that "
+           "leaves its admissible band, falls back to its prior (the card's status and reason).", ""]
+    tj = ident.get("tau_J") or {}
+    if tj.get("rmse") is not None:
+        body = [[f"joint {j + 1}", fmt(tj["rmse"][j], 4), fmt(tj["rmse_over_noise"][j], 2),
+                 fmt((tj.get("rmse_centred_over_noise") or [None] * 9)[j], 2), fmt(tj["r2"][j], 4)]
+                for j in range(len(tj["rmse"]))]
+        out += ["Held-out joint-torque prediction (the calibration session's `excitation_val`):", ""]
+        out += table(["Joint", "RMSE (N m)", "RMSE / noise floor", "centred / noise floor", "R^2"], body)
+    check = ident.get("check") or {}
+    if check.get("stiffness"):
+        body = [[str(r["level"]), str(r["joint"]), fmt(r["identified"], 1), fmt(r["design"], 1),
+                 fmt(r["true"], 1) if r["true"] is not None else "-",
+                 pct(r["identified"] / r["true"] - 1, 1) if r["true"] else "-", r["status"] or "-",
+                 r["reason"] or ""] for r in check["stiffness"]]
+        out += ["Stiffness per level and joint (N m/rad), identified against the design table and the truth:", ""]
+        out += table(["Level", "Joint", "Identified", "Table", "True", "Error", "Status", "Why"], body)
+    dom = check.get("domain")
+    if dom:
+        qs = list((dom.get("quantities") or {}).keys())
+        body = [[k, num(v["n_samples"]), pct(v["share"], 2)] + [pct(v["quantities"][q], 2) for q in qs]
+                for k, v in (dom.get("levels") or {}).items()]
+        body.append(["all", num(dom["n_samples"]), pct(dom["share"], 2)] + [pct(dom["quantities"][q], 2) for q in qs])
+        out += ["Operation samples outside the model's validity domain (the range of its calibration data, "
+                "`vsadyn.ValidityDomain`), per level; a level the calibration never held is outside whole:", ""]
+        out += table(["Level", "Samples", "Outside"] + [f"by {q}" for q in qs], body)
+    res = check.get("residuals")
+    if res:
+        goal = check.get("residual_goal")
+        nj = len(res[0]["identified"])
+        head = ["Level", "Payload", "Samples"]
+        for j in range(nj):
+            head += [f"J{j + 1} identified", f"J{j + 1} identified, true payload", f"J{j + 1} true",
+                     f"J{j + 1} ratio"]
+        body = []
+        for r in res:
+            row = [str(r["level"]), r["payload"], num(r["n_samples"])]
+            for j in range(nj):
+                ratio = (r.get("ratio") or [None] * nj)[j]
+                mark = "" if ratio is None or goal is None or ratio <= goal else " (over)"
+                row += [fmt(r["identified"][j], 3), fmt((r.get("identified_true_payload") or [None] * nj)[j], 3),
+                        fmt((r.get("true") or [None] * nj)[j], 3), (fmt(ratio, 2) + mark) if ratio else "-"]
+            body.append(row)
+        out += [f"The link-side momentum observer's residual std (N m) on the operation free motion: the "
+                f"identified model with the declared payload (what MOB-const reads), the same model with the true "
+                f"payload, and the world's true model with the true payload (MOB-true's); the ratio is identified / "
+                f"true, goal at most {fmt(goal, 1)} in every cell. Bins by the true payload mass (kg):", ""]
+        out += table(head, body)
+    out += ["Identification card (every term: value, 95 % interval, the share of its column's variance the other "
+            "columns leave, its band, whether it was kept, and the range of data it was fitted on):", ""]
+    out += [card_markdown(ident["card"]).rstrip(), ""]
+    return out
+
+
 def _goals(rep: _Report) -> list[str]:
     if not rep.ops or not rep.has_free:
         return []
@@ -767,6 +831,7 @@ def render_markdown(
     out += _verdict(rep, figure)
     out += _at_budget(rep)
     out += _setup(rep, notes)
+    out += _identification(results)
     out += _statistics_markdown(results, rep.rows)
     out += _goals(rep)
     out += _switch_guard(rep)
