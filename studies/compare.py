@@ -78,8 +78,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -126,6 +129,7 @@ from vsadyn.sim import (
 
 from . import methods as registry
 from . import report
+from .fitcache import FitCache, code_hash, manifest_hash
 from .modelcheck import model_check
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
@@ -254,7 +258,8 @@ def world_blocks(cfg: Mapping[str, Any]) -> tuple[str, ...]:
 
 def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],
                      ex_i: int, quick: bool, windows: Mapping[str, float],
-                     guards: Sequence[str] = ()) -> dict[str, Any]:
+                     guards: Sequence[str] = (), cache: FitCache | None = None, cache_data: Sequence[str] = (),
+                     cache_extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Fit one method's detector and evaluate it on the test recordings of every level in `LEVELS`.
 
     ``test[level]`` are the level's recordings; ``test[4][ex_i]`` is the example
@@ -273,18 +278,21 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     (`vsadyn.SwitchGuard.around`), so that it differs from the plain row in the
     guard only; their results, with the same entries, are under ``guarded``
     (name -> result), each ``info`` with a ``guard`` entry (`_guard_info`).
+
+    ``cache`` (`studies.fitcache.FitCache`) reads the fitted detector where the same method was fitted on the same
+    data (``cache_data``: the dataset folders ``train`` comes from; ``cache_extra``: anything else the fit reads)
+    with the same code, and stores it otherwise; ``info["from_cache"]`` says which, ``train_s`` is the original
+    fit's time.
     """
     from vsadyn import SwitchGuard
 
     spec = registry.method(name)
     example = test[4][ex_i]
-    t0 = time.perf_counter()
-    det.fit(train)
-    train_s = time.perf_counter() - t0
+    det, train_s, from_cache = (cache or FitCache(None)).fit(name, det, train, cache_data, cache_extra)
     by_level = {str(lv): test[lv] for lv in LEVELS}
     ev = evaluate_detector(det, by_level, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True, **windows)
     info = {"kind": spec.kind, "train_s": float(train_s), "step_us": _step_us(det, example, 300 if quick else 3000),
-            "note": spec.note, "train_splits": list(spec.train)}
+            "note": spec.note, "train_splits": list(spec.train), "from_cache": bool(from_cache)}
     if spec.kind in ("learned", "hybrid"):
         info.update(_learned_something(det, train, example.fs, quick))
     out = {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
@@ -350,7 +358,7 @@ def _guard_info(base: str, window_s: float, factor: float, by_level: Mapping[str
 
 def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool, out: Path,
                  data_root: Path, progress: bool = True, operation: Mapping[str, Any] | None = None,
-                 train_scale: float = QUICK_TRAIN_SCALE) -> dict[str, Any]:
+                 train_scale: float = QUICK_TRAIN_SCALE, fit_cache: str | Path | None = None) -> dict[str, Any]:
     """Generate (or reuse) the data of one seed and identify the arm: what every method cell of that seed reads.
 
     The datasets are folders under ``data_root`` named by the seed, the scale
@@ -375,20 +383,46 @@ def prepare_seed(seed: int, cfg: Mapping[str, Any], methods: Sequence[str], scal
             protocol="paper", out=data_root / f"paper-seed{seed}-scale{train_scale:g}-{config_hash(cfg)}-train",
             seed=seed, scale=train_scale, config=cfg, progress=progress, splits=["train_collision"]).root)
     t_data = time.perf_counter() - t_start
-    model, ident = identify_arm(ds.select, cfg, out) if registry.needs_model(methods) else (None, None)
-    if model is not None:  # the identification card, and how far the model is from the truth on the operation data
-        test = {lv: ds.select(split="test_collision", level=lv) + ds.select(split="test_free", level=lv)
-                for lv in LEVELS}
-        free = {lv: ds.select(split="test_free", level=lv) for lv in LEVELS}
-        ident = dict(ident, card=model.info["identification"]["card"],
-                     rules=model.info["identification"]["rules"],
-                     check=model_check(model, nominal_arm(cfg).stiffness_table, test, free,
-                                       true=true_arm(cfg if op is None else op),
-                                       reported_stiffness=cfg["actuator"]["stiffness"]))
+    model, ident = _identified(ds, cfg, op, out, fit_cache) if registry.needs_model(methods) else (None, None)
     return {"seed": int(seed), "dataset": str(ds.root), "quick_train": quick_root,
+            "fit_cache": None if fit_cache is None else str(fit_cache),
             "model": None if model is None else to_jsonable(model, "identified model"),
             "true_model": to_jsonable(true_arm(cfg if op is None else op), "true model"), "identification": ident,
             "summary": ds.summary(), "data_s": t_data}
+
+
+def _identified(ds: Any, cfg: Mapping[str, Any], op: Mapping[str, Any] | None, out: Path,
+                fit_cache: str | Path | None) -> tuple[ArmModel, dict[str, Any]]:
+    """`identify_arm` on a seed's dataset, with the card and `studies.modelcheck.model_check` on its operation
+    data; read from ``fit_cache`` where the same data and code made it before (then saved to ``out`` all the same)."""
+    entry = None
+    if fit_cache is not None:
+        key = hashlib.sha256(json.dumps({"data": manifest_hash(str(ds.root)), "config": config_hash(cfg),
+                                         "operation": None if op is None else config_hash(op), "code": code_hash(),
+                                         "version": __version__}, sort_keys=True).encode()).hexdigest()
+        entry = Path(fit_cache) / "identification" / f"{key}.json"
+        if entry.is_file():
+            try:
+                got = from_jsonable(json.loads(entry.read_text()))
+                model, ident = got["model"], dict(got["identification"], from_cache=True)
+                Path(out).mkdir(parents=True, exist_ok=True)
+                model.save_json(Path(out) / "identified_model.json")
+                return model, ident
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                warnings.warn(f"fit cache: {entry} is unreadable ({exc}); identifying again", RuntimeWarning,
+                              stacklevel=2)
+    model, ident = identify_arm(ds.select, cfg, out)
+    # the identification card, and how far the model is from the truth on the operation data
+    test = {lv: ds.select(split="test_collision", level=lv) + ds.select(split="test_free", level=lv) for lv in LEVELS}
+    free = {lv: ds.select(split="test_free", level=lv) for lv in LEVELS}
+    ident = dict(ident, card=model.info["identification"]["card"], rules=model.info["identification"]["rules"],
+                 check=model_check(model, nominal_arm(cfg).stiffness_table, test, free,
+                                   true=true_arm(cfg if op is None else op),
+                                   reported_stiffness=cfg["actuator"]["stiffness"]))
+    if entry is not None:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(entry, to_jsonable({"model": model, "identification": ident}, "identification"))
+    return model, ident
 
 
 def _test_entries(ds: Any, level: int) -> list[Mapping[str, Any]]:
@@ -466,7 +500,10 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     if learned_options:
         ctx = ctx.with_(learned_options={**dict(ctx.learned_options), **dict(learned_options)})
     det = registry.build(name, ctx, among=ALL_METHODS)
-    res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows, guards=guards)
+    folders = [prep["dataset"]] + ([prep["quick_train"]] if prep.get("quick_train") else []) + list(extra_train)
+    res = fit_and_evaluate(name, det, train, test, ex_i, quick or epochs is not None, windows, guards=guards,
+                           cache=FitCache(prep.get("fit_cache")), cache_data=folders,
+                           cache_extra={"splits": list(spec.train), "label_force": label_force})
     for r in [res, *res.get("guarded", {}).values()]:
         r["strength"] = _strength(r["grid"], peaks)
         r["example_index"] = ex_i
@@ -476,10 +513,11 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
 def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str], scale: float, quick: bool,
              out: Path, data_root: Path, progress: bool = True, windows: Mapping[str, float] | None = None,
              operation: Mapping[str, Any] | None = None, backend: Mapping[str, Any] | None = None,
-             epochs: int | None = None) -> list[dict[str, Any]]:
+             epochs: int | None = None, fit_cache: str | Path | None = None) -> list[dict[str, Any]]:
     """The comparison's grid, seeds x methods: data and identification per seed here, then every
     (seed, method) cell where ``backend`` says (`studies.cells.run_cells` options; default: here, one by one).
     ``epochs``: the learned detectors' training epochs (None: the published 30, or `QUICK_EPOCHS` with ``quick``).
+    ``fit_cache``: the folder of `studies.fitcache.FitCache` (None: no cache), for the identification and every cell.
     A guarded name in ``methods`` (`studies.methods.guard_name`) is evaluated in its base's cell, on the base's
     fit; the base's own rows are kept only where ``methods`` names it.
 
@@ -489,8 +527,8 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
     """
     windows = dict(windows or {})
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
-    preps = [prepare_seed(s, cfg, methods, scale, quick, out, data_root, progress=progress, operation=operation)
-             for s in seeds]
+    preps = [prepare_seed(s, cfg, methods, scale, quick, out, data_root, progress=progress, operation=operation,
+                          fit_cache=fit_cache) for s in seeds]
     bases = _cell_bases(methods)
     cells = [(prep, base, dict(cfg), quick, windows, opts["threads"], epochs, guards)
              for prep in preps for base, guards in bases.items()]
@@ -719,6 +757,12 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", "--cache", dest="data", default=None,
                    help="where generated datasets are cached, by content hash (OUT/data if not given); with "
                         "--backend ray on a cluster, a folder every node sees")
+    p.add_argument("--fit-cache", default=None, metavar="DIR",
+                   help="the cache of fitted detectors and identified models, by content hash (studies.fitcache; "
+                        "DATA/fitted if not given): a fit of the same method on the same data with the same code is "
+                        "read, not repeated")
+    p.add_argument("--no-fit-cache", action="store_true", help="fit everything, read and write no cache")
+    p.add_argument("--clear-fit-cache", action="store_true", help="empty the fit cache before running")
     p.add_argument("--data-mat", default=None, metavar="DIR",
                    help="run on the MAD-CNN authors' .mat recordings in DIR instead of simulated data "
                         "(studies.madcnn_data; not with --scenario, --worlds, --data, --scale, --seeds)")
@@ -854,6 +898,10 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         from . import madcnn_data
 
         return madcnn_data.run(a)
+    if a.clear_fit_cache:
+        root = fit_cache_root(a, Path(a.out) / "data" if a.data is None else Path(a.data))
+        if root is not None:
+            print(f"fit cache {root}: removed {FitCache(root).clear()} entries")
     if not a.worlds:
         return _run_world(a, a.scenario, Path(a.out))
     files = {w: world_file(w) for w in a.worlds}
@@ -870,6 +918,13 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return {"worlds": results}
 
 
+def fit_cache_root(a: Any, data_root: Path) -> Path | None:
+    """The fit cache's folder of a study's options: ``--fit-cache``, else ``DATA/fitted``; None with ``--no-fit-cache``."""
+    if getattr(a, "no_fit_cache", False):
+        return None
+    return Path(a.fit_cache) if getattr(a, "fit_cache", None) else Path(data_root) / "fitted"
+
+
 def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None = None,
                label: str | None = None) -> dict[str, Any]:
     """The comparison in the world of ``scenario`` (None: the ideal world), written to ``out``.
@@ -884,7 +939,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
     t0 = time.perf_counter()
     per_seed = run_grid(seeds, cfg, methods, scale, a.quick, out, data_root, progress=a.progress,
                         windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, operation=operation,
-                        backend=backend_options(a), epochs=a.epochs)
+                        backend=backend_options(a), epochs=a.epochs, fit_cache=fit_cache_root(a, data_root))
     wall = time.perf_counter() - t0
     rows = per_seed[0]["rows"] if len(seeds) == 1 else mean_over_seeds([r["rows"] for r in per_seed])
     minfo = {}
@@ -894,6 +949,7 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
         minfo[name] = dict(per_seed[0]["methods"][name])
         minfo[name]["train_s"] = float(np.mean(ts))
         minfo[name]["step_us"] = float(np.mean(st)) if st else None
+        minfo[name]["from_cache"] = all(r["methods"][name].get("from_cache", False) for r in per_seed)
         if "train_events" in minfo[name]:
             for key in ("train_events", "train_detected"):
                 minfo[name][key] = int(sum(r["methods"][name][key] for r in per_seed))
@@ -915,6 +971,9 @@ def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None =
         "levels": [str(lv) for lv in LEVELS],
         "cf_ms_sweep": list(SWEEP_MS),
         "wall_s": round(wall, 1),
+        "fit_cache": None if fit_cache_root(a, data_root) is None else str(fit_cache_root(a, data_root)),
+        "fits_from_cache": sorted(m for m in methods if minfo[m].get("from_cache")),
+        "identification_from_cache": bool((per_seed[0]["identification"] or {}).get("from_cache", False)),
         "backend": backend_options(a),
         "datasets": [r["dataset"] for r in per_seed],
         "data_summary": per_seed[0]["summary"],

@@ -57,6 +57,24 @@ DD at its operating point is set beside it: the median of ``DD - bound`` over
 its detected events, the share of them within 20 ms of the bound, and the
 events that never exceed it (``results.json``: ``hindsight``).
 
+The torque map's identification card (`identification.fit_torque_map`,
+`identification.card`) sits beside the RMSE table: per joint the gain, the
+offset, the friction and the position columns with their values, intervals,
+excitation shares, bands and status (a term that is not excited or leaves its
+band falls back to its prior, with a warning); with it the map's validity
+domain (the range of ``tau_dyn``, ``q'`` and ``q`` per joint in fitting) and
+the share of evaluation samples outside it (``results.json``:
+``torque_map_identification``).
+
+Each detector's detection at the false-alarm budget
+(`vsadyn.metrics.detection_at_budget`, at the causal filters of
+`studies.compare.BUDGET_CF`): its score thresholded at the lowest of its own
+values on the evaluation stream that keeps the stream's false alarms within
+``MAX_FA_PER_HOUR_STREAM`` per hour (``choose_on="all"``: the operating
+point's criterion on this stream). **A ceiling, not a result**: the
+threshold is chosen on the very stream it is judged on (``results.json``:
+``detection_at_budget_stream``).
+
 The evaluation is the robot's (`vsadyn.metrics`): alarms that hold 1 s, event
 windows that open 50 ms before the label's onset (this robot logs no contact
 signal), release alarms within 300 ms after an event, false alarms per hour of
@@ -83,9 +101,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from identification import fit_torque_map
+from identification.card import card_markdown
 from identification.torque_map import TORQUE_MAP_BLOCKS
 from observers import TorqueMapResidual, with_reference_acceleration
-from vsadyn import ConfigError, Recording, TorqueMap, __version__, collision_free_segments, event_runs
+from vsadyn import ConfigError, Recording, TorqueMap, ValidityDomain, __version__, collision_free_segments, event_runs
 from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.detector import streaming_step_us
 from vsadyn.detector_io import from_jsonable, to_jsonable
@@ -94,11 +113,13 @@ from vsadyn.metrics import (
     BOUND_QUANTILE,
     BOUND_SMOOTH,
     BOUND_WITHIN_MS,
+    CEILING_NOTE,
     CF_MODES,
     MAX_FA_PER_HOUR_STREAM,
     SCALES,
     build_results,
     dd_against_bound,
+    detection_at_budget,
     evaluate_detector,
     hindsight_bound,
     hindsight_threshold,
@@ -109,7 +130,7 @@ from vsadyn.metrics import (
 from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .compare import add_evaluation_options
+from .compare import BUDGET_CF, add_evaluation_options
 
 __all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
 
@@ -229,11 +250,21 @@ def method_cell(data: str, cache: str | None, name: str, seed: int, epochs: int 
     # where the drives are off (Recording.valid, vsadyn.io.drives_off)
     ev = evaluate_detector(det, {"real": [evalr]}, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True,
                            **windows)
+    budget = at_budget(evalr, ev.scores["real"][0], windows) if ev.scores is not None else None
     score = det.score(evalr) if ev.scores is None else ev.scores["real"][0]
     score = np.where(np.isneginf(score), 0.0, score)  # the samples left out (drives off) drawn at 0
     return {"score": score, "grid": ev.grid, "rows": ev.rows, "threshold": ev.threshold, "point": ev.point,
-            "curve": ev.curve, "info": {"kind": registry.method(name).kind, "train_s": float(train_s),
-                                        "step_us": _step_us(det, evalr)}}
+            "curve": ev.curve, "budget": budget,
+            "info": {"kind": registry.method(name).kind, "train_s": float(train_s), "step_us": _step_us(det, evalr)}}
+
+
+def at_budget(evalr: Recording, score: np.ndarray, windows: Mapping[str, float]) -> list[dict[str, Any]]:
+    """A score's detection at the stream's false-alarm budget at each filter of `studies.compare.BUDGET_CF`
+    (`vsadyn.metrics.detection_at_budget`, ``choose_on="all"``: at most ``MAX_FA_PER_HOUR_STREAM`` false alarms
+    per hour of the evaluation stream, the operating point's criterion). A CEILING: the threshold is chosen on the
+    stream it is judged on. ``score``: shape (N,), ``-inf`` where left out (drives off)."""
+    return detection_at_budget({"real": [(evalr, score)]}, evalr.fs, BUDGET_CF, max_fa_per_hour=MAX_FA_PER_HOUR_STREAM,
+                               choose_on="all", **windows)
 
 
 def build_parser() -> ArgumentParser:
@@ -287,6 +318,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     thresholds = {}
     curves: dict[str, list] = {}
     points: dict[str, dict] = {}
+    budgets: dict[str, Any] = {}
     fa_key = "FA_per_hour_collision"
     map_json = None if torque_map is None else to_jsonable(torque_map, "torque map")
     opts = backend_options(a)
@@ -303,6 +335,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
             thresholds[name] = c["threshold"]
             curves[name] = c["curve"]
         info[name] = c["info"]
+        budgets[name] = c["budget"]
     wall = time.perf_counter() - t_start
     config = {
         "dataset": "doosan-6dof real collision stream (100 Hz, 6 joints, motor-current torque)",
@@ -346,7 +379,15 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         hb = hindsight(torque_map, train, evalr, a.pre_onset_ms, a.bound_smooth)
         hb["methods"] = _against_bound(ops, evals, hb["bound_ms"])
         extra["hindsight"] = hb
-        notes = [_rmse_markdown(rmse, blocks, extra.get("torque_map_blocks", {})), _hindsight_markdown(hb)]
+        ident = map_identification(torque_map, evalr)
+        extra["torque_map_identification"] = ident
+        notes = [_rmse_markdown(rmse, blocks, extra.get("torque_map_blocks", {})), _card_markdown(ident),
+                 _hindsight_markdown(hb)]
+    extra["detection_at_budget_stream"] = {
+        "ceiling": True, "note": CEILING_NOTE, "cf_ms": list(BUDGET_CF), "choose_on": "all", "fa_key": "FA_per_hour",
+        "max_fa_per_hour": MAX_FA_PER_HOUR_STREAM, "level": "real",
+        "methods": {m: budgets[m] for m in methods}}
+    notes.append(_budget_markdown(extra["detection_at_budget_stream"], info))
     extra["tradeoff"] = {"fa_key": fa_key, "budget": MAX_FA_PER_HOUR_STREAM, "scales": list(SCALES),
                          "curves": curves, "points": points}
     results = build_results(config, info, rows, operating_points=ops, **extra)
@@ -358,6 +399,70 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print((out / "results.md").read_text())
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}; wall time {wall:.0f} s")
     return results
+
+
+def map_identification(torque_map: TorqueMap, evalr: Recording) -> dict[str, Any]:
+    """The map's identification card, its rules, its torque signs and its validity domain
+    (`identification.fit_torque_map`), with the share of the evaluation part's samples outside the domain
+    (`vsadyn.ValidityDomain.share_outside`: all samples, and per quantity)."""
+    dom = ValidityDomain.of(torque_map)
+    return {"card": torque_map.info["card"], "rules": torque_map.info.get("rules"),
+            "torque_sign": torque_map.info.get("torque_sign"), "domain": torque_map.info.get("domain"),
+            "outside_eval": None if dom is None else dom.share_outside(evalr, by_level=False)}
+
+
+def _card_markdown(ident: Mapping[str, Any]) -> str:
+    """The map's identification card and the evaluation part's share outside its domain, as Markdown."""
+    card = ident["card"]
+    fb = [r["term"] for r in card if r["status"] != "fitted"]
+    lines = ["## The torque map's identification card", "",
+             ("Per joint (`identification.fit_torque_map`): the value the map uses, its 95 % interval (value +- 1.96 "
+              "std of the fit), its excitation (the share of its unit-norm column's variance the map's other columns "
+              "leave), its band and its status: a term that is not excited or leaves its band falls back to its "
+              "prior (a = 1, b = 0, friction 0) and the rest is refitted; `bound`: at an end of its search interval. "
+              "The friction's sign rule reads the torque signal's direction against the velocity (-1: `tau_cmd` "
+              "counts against `q'`), inferred per joint from the fitted friction's power: "
+              + ", ".join(f"joint {j + 1} {s:+g}" for j, s in enumerate(ident.get("torque_sign") or [])) + ". "
+              + (f"Not the data's: {', '.join(fb)}." if fb else "Every term keeps its fit.")
+              + " The domain is the range seen in fitting."), "", card_markdown(card).rstrip()]
+    out = ident.get("outside_eval")
+    if out:
+        q = ", ".join(f"{k} {100 * v:.2f} %" for k, v in out["quantities"].items() if v)
+        lines += ["", (f"Evaluation samples outside the map's validity domain (`vsadyn.ValidityDomain`, each range "
+                       f"widened by 5 % of its span): **{100 * out['share']:.2f} %** of {out['n_samples']}"
+                       + (f" (by {q})" if q else "") + ".")]
+    return "\n".join(lines)
+
+
+def _budget_markdown(ab: Mapping[str, Any], info: Mapping[str, Mapping[str, Any]]) -> str:
+    """Each detector's detection at the stream's false-alarm budget (a ceiling), as Markdown."""
+    def fmt(v: Any, nd: int = 1) -> str:
+        return "-" if v is None else f"{float(v):.{nd}f}"
+
+    lines = ["## Detection at the false-alarm budget (a ceiling: threshold chosen on the evaluation stream)", "",
+             (f"Each detector's score thresholded at the lowest of its own values on the evaluation stream that keeps "
+              f"its false alarms within {ab['max_fa_per_hour']:g} per hour of the stream, at each causal filter "
+              "(`vsadyn.metrics.detection_at_budget`, `choose_on=\"all\"`): the events detected there (DFn, the mean "
+              "DD with the filter's delay, the false alarms per hour of the stream). **A ceiling, not a result**: "
+              "the threshold is chosen in hindsight, on the very stream it is judged on, not on the training part "
+              "like the operating points. The quantile is the share of the stream's samples at or below the "
+              "threshold; n/a: no threshold on a score (the reference rows)."), "",
+             "| Method | Family | CF (ms) | Detected | DFn | DD mean (ms) | FA per hour | Threshold | Quantile |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for m, entries in ab["methods"].items():
+        kind = info.get(m, {}).get("kind", "other")
+        if not entries:
+            lines.append(f"| {m} | {kind} | n/a | n/a | n/a | n/a | n/a | n/a | n/a |")
+            continue
+        for e in entries:
+            lv = e["levels"][ab["level"]]
+            share = "-" if lv["detected_share"] is None else f"{100 * lv['detected_share']:.1f} %"
+            share += " (never fires)" if e.get("never") else ""
+            thr = "inf" if e["threshold"] is None else f"{float(e['threshold']):.4g}"
+            lines.append(f"| {m} | {kind} | {e['cf_ms']:g} | {share} | {lv['DFn']}/{lv['events']} | "
+                         f"{fmt(lv['DD_mean_ms'])} | {fmt(lv['FA_per_hour'])} | {thr} | "
+                         f"{100 * float(e['quantile']):.4f} % |")
+    return "\n".join(lines)
 
 
 def _against_bound(ops: Sequence[Mapping[str, Any]], evals: Mapping[str, Any],

@@ -645,9 +645,10 @@ def _timing(rep: _Report, hidden: Mapping[str, Mapping[str, Any]]) -> list[str]:
         return "-" if n is None else f"{meth[m]['train_detected']}/{n}"
 
     out = ["## Training time and streaming step time", ""]
-    out += table(["Method", "Kind", "train (s)", "step (us)", "own training collisions detected"],
-                 [[m, rep.kind[m], fmt(meth[m].get("train_s"), 1), fmt(meth[m].get("step_us"), 1), own(m)]
-                  for m in rep.present])
+    out += table(["Method", "Kind", "train (s)", "fit", "step (us)", "own training collisions detected"],
+                 [[m, rep.kind[m], fmt(meth[m].get("train_s"), 1),
+                   "read from the fit cache" if meth[m].get("from_cache") else "fitted in this run",
+                   fmt(meth[m].get("step_us"), 1), own(m)] for m in rep.present])
     if hidden:
         out += ["## Not reported: learned nothing at this scale", "",
                 ("These learned detectors detect fewer than half of the collisions they were trained on, so their "

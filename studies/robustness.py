@@ -164,7 +164,7 @@ RETUNE_SCALES = tuple(round(0.5 + 0.05 * i, 2) for i in range(91))
 #: the splits simulated in each operation world
 OPERATION_SPLITS = ("test_collision", "test_free", "train_free")
 #: the splits the identification table simulates per effect
-IDENTIFICATION_SPLITS = ("train_free", "excitation", "excitation_val")
+IDENTIFICATION_SPLITS = ("train_free", "excitation", "excitation_val", "excitation_payload")
 #: the false-alarm field of the tables and the figure (the operating point's and the retuning's budget)
 FA_KEY = "FA_per_hour_free"
 #: the heat map's colour scale ends [false alarms per hour]

@@ -469,3 +469,25 @@ def test_registry_uses_the_blocks_only_where_the_world_has_effects(true, nominal
                       "stiffness_level": lv, "fs": FS, "meta": {"name": "switch"}})
     got = other_level_stretches([sw])
     assert list(got) == [3] and got[3][0].n_samples == 3000 - int(0.5 * FS)
+
+
+# --------------------------------------------------------------------------- the inertia's physical consistency
+def test_an_inconsistent_inertia_is_refused(true, nominal, bp):
+    """Data of a link with a negative mass (no body has it): the identified inertia is refused, with the warning;
+    the model keeps the nominal's inertia and the card says why."""
+    from vsadyn.errors import IdentificationWarning
+
+    pi = true.inertial_parameters().copy()
+    pi[10:20] *= -1.0
+    bad = true.with_inertial_parameters(pi, name="negative mass", check=False)
+    recs = [recording(bad, nominal, seed=s) for s in (0, 1)]
+    with pytest.warns(IdentificationWarning, match="inertia was refused"):
+        res = identify(recs, nominal, base=bp)
+    row = next(r for r in res.report["card"] if r["group"] == "inertia")
+    assert row["status"] == "prior" and "refused" in row["reason"] and "not positive definite" in row["reason"]
+    np.testing.assert_array_equal(res.model.inertial_parameters(), nominal.inertial_parameters())
+    # a consistent plant's identified inertia is kept (the consistent completion of its base parameters)
+    ok = _identify([recording(true, nominal, seed=s) for s in (0, 1)], nominal, base=bp)
+    assert next(r for r in ok.report["card"] if r["group"] == "inertia")["status"] == "fitted"
+    from vsadyn.model import inertial_consistency
+    assert inertial_consistency(ok.model.inertial_parameters()) == []

@@ -269,3 +269,29 @@ def test_results_md_shows_the_ceiling_beside_the_operating_points(probabilities)
     assert "| Mine | learned | 20 | 100.0 % | 0/4 | 40.0 | 12.0 | 0.01 | 99.9900 % |" in section
     assert "| Never | reference | n/a | n/a |" in section
     assert md.replace(title + section + "\n", "") == render_markdown(plain, main_cf=(0.0,))
+
+
+def test_a_stream_chooses_its_threshold_on_its_own_false_alarms():
+    """``choose_on="all"``: one 360 s stream (0.1 h) with its free motion between the events, as a real robot logs.
+
+    Events at 0.28, 0.18, 0.12; spikes outside every window of 0.5 (2 samples), 0.22 and 0.15 (1 sample each). The
+    budget, 10 per hour of the stream, allows 1 false alarm: above 0.15 two spikes fire (20 per hour), above 0.22
+    one (10 per hour): the threshold is 0.22, and only the 0.28 event is detected, 3 samples (30 ms) after its onset.
+    """
+    rec, p = _collision(36000, [(1000, 0.28), (3000, 0.18), (20000, 0.12)],
+                        spikes=[(10000, 2, 0.5), (15000, 1, 0.22), (25000, 1, 0.15)])
+    rec.meta["split"] = "eval"
+    with pytest.raises(ConfigError, match="collision-free recording"):
+        detection_at_budget({"real": [(rec, p)]}, max_fa_per_hour=10.0)
+    r0, r20 = detection_at_budget({"real": [(rec, p)]}, cf_ms=[0.0, 20.0], max_fa_per_hour=10.0, choose_on="all")
+    # the stream's distinct values: 0.01, 0.12, 0.15, 0.18, 0.22, 0.28, 0.5
+    assert r0["candidates"] == 7 and r0["free_samples"] == 36000 and r0["choose_on"] == "all"
+    assert r0["fa_key"] == "FA_per_hour" and r0["threshold"] == pytest.approx(0.22) and r0["ceiling"]
+    lv = r0["levels"]["real"]
+    assert (lv["events"], lv["detected"], lv["DFn"], lv["FA_collision"]) == (3, 1, 2, 1)
+    assert lv["FA_per_hour"] == pytest.approx(10.0) and lv["DD_mean_ms"] == pytest.approx(30.0)
+    # 20 ms holds 2 samples: the 1-sample spikes never fire, the 2-sample one does: 0.01 keeps 1 false alarm
+    assert r20["threshold"] == pytest.approx(BASE) and r20["levels"]["real"]["detected"] == 3
+    assert r20["levels"]["real"]["FA_collision"] == 1
+    with pytest.raises(ConfigError, match="choose_on"):
+        detection_at_budget({"real": [(rec, p)]}, choose_on="stream")

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from studies import real
+from vsadyn import IdentificationWarning
 from vsadyn.metrics import validate_results
 
 
@@ -64,6 +65,40 @@ def test_real_study_with_the_position_block_and_the_hindsight_bound(tmp_path):
     assert hb["methods"]["Never"]["detected_with_bound"] == 0
     md = (tmp_path / "results.md").read_text()
     assert "## Hindsight bound (acausal" in md and "blocks: position, held out" in md
+    card = on_disk["torque_map_identification"]["card"]
+    assert {r["group"] for r in card} == {"gain", "offset", "friction", "position"}
+    assert not any(r["term"].endswith("_c0") for r in card)  # the offset b is that column
+
+
+@pytest.mark.realdata
+@pytest.mark.skipif(_real_path() is None, reason="the real Doosan recording (shared/datasets/doosan-6dof) is not present")
+def test_real_study_writes_the_maps_card_and_the_detection_at_the_budget(tmp_path):
+    with pytest.warns(IdentificationWarning, match="torque map: .*vs1"):  # three Stribeck velocities at the bound
+        res = real.run(["--data", str(_real_path()), "--out", str(tmp_path), "--methods", "Res-const", "Never",
+                        "--no-progress"])
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    validate_results(on_disk)
+    ident = on_disk["torque_map_identification"]
+    card = {r["term"]: r for r in ident["card"]}
+    for j, joint in enumerate(on_disk["torque_map"]):  # the card holds the map's values
+        for t in ("a", "b", "fc", "fv", "fs", "vs"):
+            assert card[f"{t}{j + 1}"]["value"] == joint[t]
+    # tau_cmd counts against q' on joints 1, 2, 4, 6: an all-negative friction there is a sign, not a fallback
+    assert ident["torque_sign"] == [-1.0, -1.0, 1.0, -1.0, 1.0, -1.0]
+    assert {r["term"] for r in ident["card"] if r["status"] != "fitted"} == {"vs1", "vs3", "vs6"}
+    assert 0.0 < ident["outside_eval"]["share"] < 0.5 and ident["outside_eval"]["n_samples"] > 100000
+    ab = on_disk["detection_at_budget_stream"]
+    assert ab["ceiling"] and ab["max_fa_per_hour"] == 10.0 and ab["methods"]["Never"] is None
+    r0, r20 = ab["methods"]["Res-const"]
+    assert (r0["cf_ms"], r20["cf_ms"]) == (0.0, 20.0)
+    for r in (r0, r20):
+        lv = r["levels"]["real"]
+        assert r["ceiling"] and lv["events"] == 217 and lv["FA_per_hour"] <= 10.0
+    assert any(o["method"] == "Res-const" for o in res["operating_points"])
+    md = (tmp_path / "results.md").read_text()
+    assert "## The torque map's identification card" in md and "| fc1 | friction |" in md
+    assert md.index("## The torque map's RMSE per joint") < md.index("## The torque map's identification card")
+    assert "## Detection at the false-alarm budget (a ceiling" in md and "outside the map's validity domain" in md
 
 
 @pytest.mark.parametrize("args, match", [

@@ -11,7 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from vsadyn import DataFileError, Recording
+from pathlib import Path
+
+from vsadyn import ConfigError, DataFileError, Recording
 from vsadyn.dataset import load_dataset
 from vsadyn.sim import generate_dataset, protocol_scenarios
 from vsadyn.twolink import satisfies_constraints
@@ -155,3 +157,40 @@ def test_paper_protocol_at_full_scale(tmp_path):
         assert 150 <= rows[("test_collision", lv)]["events"] <= 195
     assert 480 <= sum(rows[("test_collision", lv)]["events"] for lv in (4, 3, 2)) <= 560
     assert wall <= 60.0, f"paper protocol took {wall:.1f} s"
+
+
+# --------------------------------------------------------------------------- the calibration plan
+def test_calibration_plan_adds_excitation_at_each_level_and_a_load_identification():
+    """The realistic plan adds the excitation at levels 3 and 2 and a known test mass at each level, after the
+    protocol's own scenarios, which stay exactly as the paper's plan makes them."""
+    from vsadyn.sim.effects import load_worlds
+    from vsadyn.sim.protocol import protocol_scenarios
+
+    scen = Path(__file__).resolve().parents[1] / "studies" / "scenarios"
+    cal, _ = load_worlds(scen / "realistic.json")
+    paper = {**cal, "calibration_plan": {**cal["calibration_plan"], "levels": "4", "test_mass": 0.0}}
+    a = protocol_scenarios("paper", 3, 0.05, paper, operation=True)
+    b = protocol_scenarios("paper", 3, 0.05, cal, operation=True)
+    assert [s.name for s in b[: len(a)]] == [s.name for s in a]
+    for x, y in zip(a, b):
+        assert (x.seed, x.session_time, x.levels, x.duration) == (y.seed, y.session_time, y.levels, y.duration)
+    extra = b[len(a):]
+    assert [(s.meta["split"], s.meta["level"]) for s in extra] == [
+        ("excitation", 3), ("excitation", 2), ("excitation_payload", 4), ("excitation_payload", 3),
+        ("excitation_payload", 2)]
+    for s in extra:
+        assert s.reference is not None and s.collisions == [] and s.meta["session"] == "calibration"
+        if s.meta["split"] == "excitation_payload":
+            assert s.payload is not None and s.payload == s.declared_payload and s.payload.mass == 1.5
+    assert len({s.seed for s in b}) == len(b)
+
+
+@pytest.mark.parametrize("plan, match", [
+    ({"levels": "3,2"}, "including 4"), ({"levels": "4,4"}, "distinct"), ({"levels": "4,x"}, "levels"),
+    ({"test_mass": -1.0}, "test_mass"), ({"uncalibrated": "guess"}, "uncalibrated"), ({"payload_s": 0.0}, "payload_s"),
+])
+def test_bad_calibration_plan(plan, match):
+    from vsadyn.sim.protocol import protocol_scenarios
+
+    with pytest.raises(ConfigError, match=match):
+        protocol_scenarios("paper", 0, 0.05, {"calibration_plan": plan})

@@ -12,7 +12,12 @@ deflection      ``theta - q`` [rad]                                 joint, level
 torque          the reported joint torque ``tau_J`` [N m]           joint, level
 velocity        the link velocity ``dq`` [rad/s]                    joint
 payload_mass    the declared payload's mass [kg] (0 without one)    arm
+signals         any named signal (`Recording.signal`), optional     joint
 ==============  ==================================================  ============
+
+``signals`` holds the ranges of further inputs by signal name, e.g. a torque
+map's reference torque ``tau_dyn`` and angle ``q`` (`identification.fit_torque_map`):
+a model that is no spring law still says where its data end.
 
 `ValidityDomain.outside` answers, for every sample of any `Recording`, whether
 it lies outside: a sample at a level the calibration never held is outside,
@@ -61,6 +66,8 @@ class ValidityDomain:
         ``[min, max]`` of the declared payload mass [kg].
     margin : float
         Share of each span added on either side (`DOMAIN_MARGIN`).
+    signals : dict name -> ndarray, shape (nj, 2)
+        ``[min, max]`` per joint of further signals by name (`Recording.signal`); default none.
     """
 
     deflection: dict = field(default_factory=dict)
@@ -68,6 +75,7 @@ class ValidityDomain:
     velocity: np.ndarray | None = None
     payload_mass: np.ndarray = field(default_factory=lambda: np.zeros(2))
     margin: float = DOMAIN_MARGIN
+    signals: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.margin) and self.margin >= 0):
@@ -96,6 +104,17 @@ class ValidityDomain:
         if p.shape != (2,) or not np.all(np.isfinite(p)) or p[0] > p[1]:
             raise ConfigError(f"payload_mass: expected a finite [min, max] [kg], got {p.tolist()}")
         self.payload_mass = p
+        sig = {}
+        for name, r in dict(self.signals).items():
+            if name in QUANTITIES + ("level",):
+                raise ConfigError(f"signals: {name!r} is a quantity of the domain, not a signal name")
+            a = np.asarray(r, dtype=np.float64)
+            if a.ndim != 2 or a.shape[1] != 2:
+                raise DimensionError(f"signals[{name!r}]: expected shape (nj, 2), got {a.shape}")
+            if not np.all(np.isfinite(a)) or np.any(a[:, 0] > a[:, 1]):
+                raise ConfigError(f"signals[{name!r}]: expected finite [min, max] ranges, got {a.tolist()}")
+            sig[str(name)] = a
+        self.signals = sig
 
     @property
     def levels(self) -> list[int]:
@@ -120,7 +139,12 @@ class ValidityDomain:
         ndarray of bool, shape (N,)
             True where any quantity of any joint is outside (or, with ``detail``,
             a dict quantity -> mask (N,), plus ``"level"``: a level the calibration
-            never held).
+            never held, and one per name of ``signals``).
+
+        Raises
+        ------
+        SignalError
+            ``rec`` lacks a signal of ``signals``.
         """
         n = int(rec.n_samples)
         out = {k: np.zeros(n, dtype=bool) for k in QUANTITIES + ("level",)}
@@ -148,6 +172,12 @@ class ValidityDomain:
             lo, hi = _span(self.payload_mass, self.margin)
             m = np.asarray(m, dtype=np.float64)
             out["payload_mass"] = np.isfinite(m) & ((m < lo - 1e-12) | (m > hi + 1e-12))
+        for name, r in self.signals.items():
+            x = rec.signal(name)
+            if x.shape[1] != r.shape[0]:
+                raise DimensionError(f"recording: expected {r.shape[0]} joints of {name!r}, got {x.shape[1]}")
+            lo, hi = _span(r, self.margin)
+            out[name] = np.any((x < lo) | (x > hi), axis=1)
         if detail:
             return out
         return np.logical_or.reduce(list(out.values()))
@@ -159,7 +189,7 @@ class ValidityDomain:
         -------
         dict
             ``all`` (share over every sample), ``n_samples``, ``quantities``
-            (share per quantity, `QUANTITIES` and ``"level"``) and, with
+            (share per quantity, `QUANTITIES`, ``"level"`` and each of ``signals``) and, with
             ``by_level``, ``levels``: the same per stiffness level (a sample
             counts at the level of its joints when they agree, else at
             ``"mixed"``).
@@ -188,7 +218,7 @@ class ValidityDomain:
         def shares(e: Mapping[str, int]) -> dict[str, Any]:
             n = max(e["n"], 1)
             return {"n_samples": e["n"], "share": e["out"] / n,
-                    "quantities": {q: e[q] / n for q in QUANTITIES + ("level",)}}
+                    "quantities": {q: v / n for q, v in e.items() if q not in ("n", "out")}}
 
         res = shares(tot["all"]) if "all" in tot else {"n_samples": 0, "share": 0.0, "quantities": {}}
         if by_level:
@@ -197,23 +227,26 @@ class ValidityDomain:
 
     # ---------------------------------------------------------------------------- files
     def to_dict(self) -> dict[str, Any]:
-        return {"deflection": {str(k): v.tolist() for k, v in self.deflection.items()},
-                "torque": {str(k): v.tolist() for k, v in self.torque.items()},
-                "velocity": None if self.velocity is None else self.velocity.tolist(),
-                "payload_mass": self.payload_mass.tolist(), "margin": float(self.margin)}
+        d = {"deflection": {str(k): v.tolist() for k, v in self.deflection.items()},
+             "torque": {str(k): v.tolist() for k, v in self.torque.items()},
+             "velocity": None if self.velocity is None else self.velocity.tolist(),
+             "payload_mass": self.payload_mass.tolist(), "margin": float(self.margin)}
+        if self.signals:  # a domain without signals keeps its earlier form
+            d["signals"] = {k: v.tolist() for k, v in self.signals.items()}
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ValidityDomain":
         if not isinstance(d, Mapping):
             raise DataFileError(f"domain: expected an object, got {type(d).__name__}")
-        unknown = set(d) - {"deflection", "torque", "velocity", "payload_mass", "margin"}
+        unknown = set(d) - {"deflection", "torque", "velocity", "payload_mass", "margin", "signals"}
         if unknown:
             raise DataFileError(f"domain: unknown entries {sorted(unknown)}")
         try:
             return cls(deflection={int(k): v for k, v in d.get("deflection", {}).items()},
                        torque={int(k): v for k, v in d.get("torque", {}).items()},
                        velocity=d.get("velocity"), payload_mass=d.get("payload_mass", [0.0, 0.0]),
-                       margin=float(d.get("margin", DOMAIN_MARGIN)))
+                       margin=float(d.get("margin", DOMAIN_MARGIN)), signals=dict(d.get("signals") or {}))
         except (TypeError, ValueError) as exc:
             raise DataFileError(f"domain: {exc}") from exc
 

@@ -28,6 +28,17 @@ For one causal filter of ``cf_ms``:
    (`vsadyn.metrics.evaluate_grid`): detected events, DFn, mean DD and false
    alarms per level and in total.
 
+A continuous stream whose collision-free motion lies between its events (a
+real robot's log, budgeted per hour of the stream) chooses with
+``choose_on="all"``: the candidates are the values of every recording's score
+and the criterion is the false alarms per hour of all the motion
+(``FA_per_hour``: the alarms outside every event window, release alarms
+apart), the operating point's own criterion on such a stream. There an alarm
+that an event's window holds can hide a later positive, so a higher threshold
+can, rarely, raise one false alarm more; the bisection's threshold meets the
+budget all the same (the highest candidate never fires), it is then the lowest
+only up to such a hold.
+
 The threshold is chosen on the very free motion it is judged on: the numbers
 are a **ceiling** (what the score's ranking of samples allows), never a
 result, and every output says so (``"ceiling": True`` and `CEILING_NOTE`).
@@ -64,6 +75,7 @@ def detection_at_budget(
     reset_s: float = RESET_S,
     release_ms: float = RELEASE_MS,
     pre_onset_ms: float = PRE_ONSET_MS,
+    choose_on: str = "free",
 ) -> dict[str, Any] | list[dict[str, Any]]:
     """The detection at the lowest threshold whose free-motion false alarms meet the budget: a CEILING.
 
@@ -92,13 +104,18 @@ def detection_at_budget(
     reset_s, release_ms, pre_onset_ms : float
         The alarms' reset time [s], the release tolerance [ms] and the window's opening before the onset
         without a contact signal [ms] (`vsadyn.metrics.evaluate`).
+    choose_on : {"free", "all"}
+        ``"free"``: the threshold is chosen on the collision-free recordings, their false alarms per hour of free
+        motion; ``"all"``: on every recording, the false alarms per hour of all the motion (a stream whose free
+        motion lies between its events; no collision-free recording needed; see the module docstring).
 
     Returns
     -------
     dict, or list of dict (``cf_ms`` a sequence)
         ``ceiling`` (always True) and ``note`` (`CEILING_NOTE`); ``cf_ms``,
         ``cf_mode`` (``"causal"``), ``decision`` (``"score > threshold"``),
-        ``fa_key`` (``"FA_per_hour_free"``), ``max_fa_per_hour``;
+        ``fa_key`` (``"FA_per_hour_free"``; ``"FA_per_hour"`` with ``choose_on="all"``), ``choose_on``,
+        ``max_fa_per_hour``;
         ``threshold`` (the chosen value, in the score's units; ``inf`` where
         the free motion's maximum is infinite); ``quantile`` (the share of
         the free-motion samples with a score at or below it); ``candidates``
@@ -132,19 +149,22 @@ def detection_at_budget(
     levels, f = _check_scores(scores_by_level, fs)
     budget = _check_budget(max_fa_per_hour)
     windows = {"reset_s": float(reset_s), "release_ms": float(release_ms), "pre_onset_ms": float(pre_onset_ms)}
-    free = [(r, sc) for pairs in levels.values() for r, sc in pairs if is_free(r)]
+    if choose_on not in ("free", "all"):
+        raise ConfigError(f"choose_on: expected 'free' or 'all', got {choose_on!r}")
+    free = [(r, sc) for pairs in levels.values() for r, sc in pairs if choose_on == "all" or is_free(r)]
     if not free:
         raise ConfigError("scores_by_level: expected at least one collision-free recording (vsadyn.metrics.is_free) "
                           "to choose the threshold on, got none")
     pooled = np.concatenate([sc for _, sc in free])
     cand = np.unique(pooled[pooled > -np.inf])
     if cand.size == 0:
-        raise ConfigError("scores_by_level: every collision-free sample is left out (-inf); no threshold to choose")
+        raise ConfigError(f"scores_by_level: every {'collision-free ' if choose_on == 'free' else ''}sample is left "
+                          "out (-inf); no threshold to choose")
     single = isinstance(cf_ms, (int, float, np.integer, np.floating)) and not isinstance(cf_ms, bool)
     cfs = [cf_ms] if single else list(cf_ms)
     if not cfs:
         raise ConfigError("cf_ms: expected at least one filter length [ms]")
-    out = [_at_filter(levels, free, pooled, cand, f, _check_ms("cf_ms", c), budget, windows) for c in cfs]
+    out = [_at_filter(levels, free, pooled, cand, f, _check_ms("cf_ms", c), budget, windows, choose_on) for c in cfs]
     return out[0] if single else out
 
 
@@ -245,15 +265,18 @@ def _check_scores(scores_by_level: Any, fs: Any) -> tuple[dict[str, list[tuple[R
 
 
 def _free_eval(free: Sequence[tuple[Recording, np.ndarray]], thr: float, fs: float, cf_ms: float,
-               windows: Mapping[str, float]) -> Evaluation:
-    return evaluate_many([trace(r, sc > thr, free=True) for r, sc in free], fs, cf_ms, "causal", **windows)
+               windows: Mapping[str, float], choose_on: str = "free") -> Evaluation:
+    return evaluate_many([trace(r, sc > thr, free=True if choose_on == "free" else None) for r, sc in free], fs,
+                         cf_ms, "causal", **windows)
 
 
 def _at_filter(levels: Mapping[str, Sequence[tuple[Recording, np.ndarray]]],
                free: Sequence[tuple[Recording, np.ndarray]], pooled: np.ndarray, cand: np.ndarray, fs: float,
-               cf_ms: float, budget: float, windows: Mapping[str, float]) -> dict[str, Any]:
+               cf_ms: float, budget: float, windows: Mapping[str, float], choose_on: str = "free") -> dict[str, Any]:
+    fa_key = "FA_per_hour_free" if choose_on == "free" else "FA_per_hour"
+
     def meets(i: int) -> bool:
-        v = _free_eval(free, float(cand[i]), fs, cf_ms, windows).FA_per_hour_free
+        v = getattr(_free_eval(free, float(cand[i]), fs, cf_ms, windows, choose_on), fa_key)
         return v is not None and float(v) <= budget  # the operating point's criterion
 
     # the highest candidate (the free maximum) raises no free-motion alarm with "score > threshold": lo..hi holds
@@ -271,7 +294,7 @@ def _at_filter(levels: Mapping[str, Sequence[tuple[Recording, np.ndarray]]],
     per_level = {lv: _summary(grid[(lv, cf_ms, "causal")]) for lv in list(levels) + [TOTAL]}
     tot = grid[(TOTAL, cf_ms, "causal")]
     return {"ceiling": True, "note": CEILING_NOTE, "cf_ms": cf_ms, "cf_mode": "causal",
-            "decision": "score > threshold", "fa_key": "FA_per_hour_free", "max_fa_per_hour": budget,
+            "decision": "score > threshold", "fa_key": fa_key, "choose_on": choose_on, "max_fa_per_hour": budget,
             "threshold": thr, "quantile": float(np.count_nonzero(pooled <= thr)) / pooled.size,
             "candidates": int(cand.size), "free_samples": int(pooled.size),
             "never": bool(tot.alarms_free + tot.alarms_collision == 0), "levels": per_level}

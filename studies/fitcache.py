@@ -1,0 +1,173 @@
+"""A content-addressed cache of fitted detectors: a study never fits the same detector on the same data twice.
+
+An entry's key is the SHA-256 of everything a fit depends on:
+
+- the training data: the manifests of the datasets the training recordings come
+  from (each manifest holds the SHA-256 of every file), and any change made to
+  them (e.g. a relabelling);
+- the method's name and its recipe: the unfitted detector's constructor
+  parameters (`vsadyn.detector_io.init_params`, as its file format writes them:
+  the identified model, the seed, the epochs, the threads, every option);
+- the code: a hash of the library's sources (``vsadyn``, ``identification``,
+  ``observers``, ``learned``), so that no change of the code is read from an
+  old entry; and the library version.
+
+An entry is a folder ``ROOT/<key[:2]>/<key>/`` holding the fitted detector in
+its own checkpoint format (`vsadyn.load_detector`, tensors read with
+``weights_only=True``) and ``entry.json`` (the method, the fit's wall time, the
+key's parts). It is written in a temporary folder and renamed into place, so a
+reader never sees half an entry; an entry that fails to load is removed and
+refitted.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from vsadyn import __version__, load_detector
+from vsadyn.detector_io import init_params, to_jsonable
+from vsadyn.errors import CheckpointError, ConfigError
+from vsadyn.fileio import atomic_write_json
+
+__all__ = ["FitCache", "code_hash", "manifest_hash", "ENTRY_FILE"]
+
+#: the entry's description, beside the detector's file
+ENTRY_FILE = "entry.json"
+#: the packages whose sources the key holds
+CODE_PACKAGES = ("vsadyn", "identification", "observers", "learned")
+
+
+@functools.lru_cache(maxsize=1)
+def code_hash() -> str:
+    """SHA-256 of the library's Python sources (`CODE_PACKAGES`), file names and contents, in sorted order."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parents[1]
+    for pkg in CODE_PACKAGES:
+        for f in sorted((root / pkg).rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=64)
+def manifest_hash(folder: str) -> str:
+    """SHA-256 of a dataset's ``manifest.json`` (which holds the SHA-256 of each of its files)."""
+    p = Path(folder) / "manifest.json"
+    if not p.is_file():
+        raise ConfigError(f"{folder}: no manifest.json; expected a dataset folder")
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+class FitCache:
+    """Fitted detectors by content (see the module docstring).
+
+    Parameters
+    ----------
+    root : path-like or None
+        The cache folder; None: no cache (every fit runs, nothing is written).
+    """
+
+    def __init__(self, root: str | Path | None) -> None:
+        self.root = None if root is None else Path(root)
+
+    @property
+    def enabled(self) -> bool:
+        return self.root is not None
+
+    def clear(self) -> int:
+        """Remove every entry; returns how many there were."""
+        if self.root is None or not self.root.is_dir():
+            return 0
+        n = sum(1 for _ in self.root.glob("*/*/" + ENTRY_FILE))
+        shutil.rmtree(self.root)
+        return n
+
+    @staticmethod
+    def key(method: str, detector: Any, data: Sequence[str], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The key's parts (JSON) and its hash: ``{"parts": ..., "hash": ...}``.
+
+        ``data`` are the dataset folders the training recordings come from; ``extra`` anything else the fit
+        reads (e.g. a relabelling's contact force).
+        """
+        parts = {"method": method, "type": f"{type(detector).__module__}:{type(detector).__qualname__}",
+                 "recipe": to_jsonable(init_params(detector), f"{method} parameters"),
+                 "data": [manifest_hash(str(d)) for d in data], "extra": dict(extra or {}),
+                 "code": code_hash(), "version": __version__}
+        text = json.dumps(parts, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return {"parts": parts, "hash": hashlib.sha256(text.encode()).hexdigest()}
+
+    def _folder(self, h: str) -> Path:
+        assert self.root is not None
+        return self.root / h[:2] / h
+
+    def load(self, key: Mapping[str, Any]) -> tuple[Any, dict[str, Any]] | None:
+        """The fitted detector of ``key`` and its entry, or None (no cache, no entry, or an unreadable one)."""
+        if self.root is None:
+            return None
+        folder = self._folder(key["hash"])
+        entry_path = folder / ENTRY_FILE
+        if not entry_path.is_file():
+            return None
+        try:
+            entry = json.loads(entry_path.read_text())
+            det = load_detector(folder / entry["file"])
+        except (OSError, ValueError, KeyError, TypeError, CheckpointError) as exc:
+            warnings.warn(f"fit cache: entry {folder} is unreadable ({type(exc).__name__}: {exc}); it is removed "
+                          "and the detector refitted", RuntimeWarning, stacklevel=2)
+            shutil.rmtree(folder, ignore_errors=True)
+            return None
+        return det, entry
+
+    def save(self, key: Mapping[str, Any], detector: Any, train_s: float) -> Path | None:
+        """Store a fitted detector under ``key`` (atomically); None where the detector has no file format."""
+        if self.root is None or not callable(getattr(detector, "save", None)):
+            return None
+        folder = self._folder(key["hash"])
+        if (folder / ENTRY_FILE).is_file():
+            return folder
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key['hash'][:12]}-", dir=folder.parent))
+        try:
+            path = Path(detector.save(tmp / "detector"))
+            atomic_write_json(tmp / ENTRY_FILE, {"file": path.name, "method": key["parts"]["method"],
+                                                 "train_s": float(train_s), "created": time.time(),
+                                                 "key": key["hash"], "parts": {k: v for k, v in key["parts"].items()
+                                                                              if k != "recipe"}})
+            try:
+                os.replace(tmp, folder)  # atomic: another process that got there first keeps its entry
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except ConfigError:  # a detector whose format is not registered: not cached
+            shutil.rmtree(tmp, ignore_errors=True)
+            return None
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return folder
+
+    def fit(self, method: str, detector: Any, train: Sequence[Any], data: Sequence[str],
+            extra: Mapping[str, Any] | None = None) -> tuple[Any, float, bool]:
+        """``detector.fit(train)``, or its cached fit: returns (fitted detector, fit wall time [s], from cache).
+
+        The wall time of a cached fit is the original fit's.
+        """
+        key = self.key(method, detector, data, extra) if self.enabled else None
+        if key is not None:
+            hit = self.load(key)
+            if hit is not None:
+                return hit[0], float(hit[1].get("train_s", 0.0)), True
+        t0 = time.perf_counter()
+        detector.fit(train)
+        train_s = time.perf_counter() - t0
+        if key is not None:
+            self.save(key, detector, train_s)
+        return detector, train_s, False
