@@ -28,7 +28,10 @@ Modules:
   robot that logs its own model torque (`fit_torque_map`).
 - `identification.payload`: the payload (`vsadyn.Payload`) from a short static
   routine, each pose approached from both sides (`identify_payload`).
-- `identification.identify`: the whole procedure and its validation.
+- `identification.identify`: the whole procedure, as stages, and its validation.
+- `identification.springs`: each level's stiffness and bounded hardening with their bands and
+  excitation rules (`fit_spring`).
+- `identification.card`: the identification card, one row per term, and the warning of a fallback.
 - `identification.rigid`: base parameters and joint friction of a rigid arm
   with joint-torque sensing, any URDF (`identify_rigid`).
 - `identification.metrics`: RMSE, R^2, symmetric relative error.
@@ -36,6 +39,7 @@ Modules:
 - `identification.fit`: ``python -m identification.fit --data DIR --out model.json``.
 """
 
+from .card import card_markdown
 from .friction import FrictionFit, StiffnessFit, fit_friction, fit_motor_side, fit_stiffness
 from .identify import (IdentificationResult, estimate_noise_floor, identify, level_stretches, parameter_errors,
                        parameter_table)
@@ -45,6 +49,7 @@ from .metrics import r2, rmse, symmetric_relative_error
 from .rigid import RigidIdentification, identify_rigid
 from .regressor import BaseParameters, base_parameters, friction_regressor, joint_torque_regressor, stacked_regressor
 from .signals import FilterSpec, process_recording
+from .springs import SpringFit, fit_spring
 from .torque_map import fit_torque_map
 
 __all__ = [
@@ -65,6 +70,9 @@ __all__ = [
     "fit_friction",
     "fit_motor_side",
     "fit_stiffness",
+    "fit_spring",
+    "SpringFit",
+    "card_markdown",
     "fit_torque_map",
     "identify_payload",
     "fit_payload",

@@ -99,7 +99,19 @@ def _num(x: Any) -> str:
 
 
 def card_markdown(card: Sequence[Mapping[str, Any]], groups: Sequence[str] | None = None) -> str:
-    """The card as a Markdown table (only ``groups`` where given)."""
+    """The card as a Markdown table.
+
+    Parameters
+    ----------
+    card : sequence of mapping
+        The rows (``report["card"]`` of `identification.identify`).
+    groups : sequence of str, optional
+        Only the rows of these groups (e.g. ``["spring", "spring hardening"]``).
+
+    Returns
+    -------
+    str
+    """
     rows = [r for r in card if groups is None or r["group"] in groups]
     head = "| term | group | value | 95 % interval | excitation share | band | status | reason | domain |\n" \
            "|---|---|---|---|---|---|---|---|---|\n"

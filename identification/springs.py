@@ -85,7 +85,7 @@ def projected_share(W: np.ndarray, col: int) -> float:
 class SpringFit:
     """One joint's spring at one level: what was fitted, what was kept, and why.
 
-    Attributes
+    Parameters
     ----------
     joint, level : int
         Joint (1-based) and stiffness level.

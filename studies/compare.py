@@ -129,7 +129,7 @@ from vsadyn.sim import (
 
 from . import methods as registry
 from . import report
-from .fitcache import FitCache, code_hash, manifest_hash
+from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, code_hash, fit_cache_root, manifest_hash
 from .modelcheck import model_check
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
@@ -757,12 +757,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", "--cache", dest="data", default=None,
                    help="where generated datasets are cached, by content hash (OUT/data if not given); with "
                         "--backend ray on a cluster, a folder every node sees")
-    p.add_argument("--fit-cache", default=None, metavar="DIR",
-                   help="the cache of fitted detectors and identified models, by content hash (studies.fitcache; "
-                        "DATA/fitted if not given): a fit of the same method on the same data with the same code is "
-                        "read, not repeated")
-    p.add_argument("--no-fit-cache", action="store_true", help="fit everything, read and write no cache")
-    p.add_argument("--clear-fit-cache", action="store_true", help="empty the fit cache before running")
+    add_fit_cache_options(p)
     p.add_argument("--data-mat", default=None, metavar="DIR",
                    help="run on the MAD-CNN authors' .mat recordings in DIR instead of simulated data "
                         "(studies.madcnn_data; not with --scenario, --worlds, --data, --scale, --seeds)")
@@ -898,10 +893,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         from . import madcnn_data
 
         return madcnn_data.run(a)
-    if a.clear_fit_cache:
-        root = fit_cache_root(a, Path(a.out) / "data" if a.data is None else Path(a.data))
-        if root is not None:
-            print(f"fit cache {root}: removed {FitCache(root).clear()} entries")
+    clear_if_asked(a, Path(a.out) / "data" if a.data is None else Path(a.data))
     if not a.worlds:
         return _run_world(a, a.scenario, Path(a.out))
     files = {w: world_file(w) for w in a.worlds}
@@ -916,13 +908,6 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                for w, f in files.items()}
     worlds_report(out, results, {Path(w).stem: labels[w] for w in files})
     return {"worlds": results}
-
-
-def fit_cache_root(a: Any, data_root: Path) -> Path | None:
-    """The fit cache's folder of a study's options: ``--fit-cache``, else ``DATA/fitted``; None with ``--no-fit-cache``."""
-    if getattr(a, "no_fit_cache", False):
-        return None
-    return Path(a.fit_cache) if getattr(a, "fit_cache", None) else Path(data_root) / "fitted"
 
 
 def _run_world(a: Any, scenario: str | None, out: Path, data_root: Path | None = None,

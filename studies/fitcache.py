@@ -38,7 +38,8 @@ from vsadyn.detector_io import init_params, to_jsonable
 from vsadyn.errors import CheckpointError, ConfigError
 from vsadyn.fileio import atomic_write_json
 
-__all__ = ["FitCache", "code_hash", "manifest_hash", "ENTRY_FILE"]
+__all__ = ["FitCache", "code_hash", "manifest_hash", "ENTRY_FILE", "add_fit_cache_options", "fit_cache_root",
+           "clear_if_asked"]
 
 #: the entry's description, beside the detector's file
 ENTRY_FILE = "entry.json"
@@ -171,3 +172,28 @@ class FitCache:
         if key is not None:
             self.save(key, detector, train_s)
         return detector, train_s, False
+
+
+def add_fit_cache_options(p: Any) -> None:
+    """``--fit-cache DIR``, ``--no-fit-cache`` and ``--clear-fit-cache``: the same in every study."""
+    p.add_argument("--fit-cache", default=None, metavar="DIR",
+                   help="the cache of fitted detectors and identified models, by content hash (studies.fitcache; "
+                        "DATA/fitted if not given): a fit of the same method on the same data with the same code is "
+                        "read, not repeated")
+    p.add_argument("--no-fit-cache", action="store_true", help="fit everything, read and write no cache")
+    p.add_argument("--clear-fit-cache", action="store_true", help="empty the fit cache before running")
+
+
+def fit_cache_root(a: Any, data_root: str | Path) -> Path | None:
+    """The fit cache's folder of a study's options: ``--fit-cache``, else ``DATA/fitted``; None with
+    ``--no-fit-cache``."""
+    if getattr(a, "no_fit_cache", False):
+        return None
+    return Path(a.fit_cache) if getattr(a, "fit_cache", None) else Path(data_root) / "fitted"
+
+
+def clear_if_asked(a: Any, data_root: str | Path) -> None:
+    """Empty the fit cache where ``--clear-fit-cache`` asks (and say how many entries went)."""
+    root = fit_cache_root(a, data_root)
+    if getattr(a, "clear_fit_cache", False) and root is not None:
+        print(f"fit cache {root}: removed {FitCache(root).clear()} entries")

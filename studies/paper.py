@@ -105,6 +105,7 @@ from vsadyn.sim import config_hash, generate_dataset, load_worlds
 from . import compare, learning
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .fitcache import add_fit_cache_options, clear_if_asked, fit_cache_root
 from .claims import (
     CLAIMS,
     FACTORS,
@@ -572,7 +573,7 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
           train_scale: float | None = None, worlds: Sequence[str] | None = None, search: bool = True,
           explain_replicates: int, data_root: Path, windows: Mapping[str, float],
           backend: Mapping[str, Any] | None = None, progress: bool = True,
-          command: str | None = None) -> dict[str, Any]:
+          command: str | None = None, fit_cache: str | Path | None = None) -> dict[str, Any]:
     """Run the grid, judge every claim, explain the gaps, write ``results.json``, ``results.md`` and the figures.
 
     Parameters
@@ -645,7 +646,8 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         cfg, op = cfgs[w]
         for d in sorted({d for d, _ in reps}):
             preps[(w, d)] = compare.prepare_seed(d, cfg, list(methods), scale, quick, out, data_root,
-                                                 progress=progress, operation=op, train_scale=train_scale)
+                                                 progress=progress, operation=op, train_scale=train_scale,
+                                                 fit_cache=fit_cache)
     blocks: dict[tuple[str, int], list[str]] = {}
 
     def blocks_of(w: str, d: int) -> list[str]:
@@ -1249,6 +1251,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", "--cache", dest="data", default=None,
                    help="where generated datasets are cached, by content hash (OUT/data if not given)")
     compare.add_evaluation_options(p)
+    add_fit_cache_options(p)
     add_backend_options(p)
     add_progress(p)
     return p
@@ -1303,10 +1306,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out = Path(a.out)
     scale = a.scale if a.scale is not None else (compare.QUICK_SCALE if a.quick else 1.0)
     args = list(sys.argv[1:] if argv is None else argv)
+    data_root = out / "data" if a.data is None else Path(a.data)
+    clear_if_asked(a, data_root)
     res = study(out, seeds=a.seeds, data_seeds=a.data_seeds, scale=scale, quick=a.quick, epochs=a.epochs,
                 methods=a.methods, minutes=a.minutes, explain=a.explain, explain_replicates=a.explain_replicates,
                 train_scale=a.train_scale, worlds=a.worlds, search=a.search,
-                data_root=out / "data" if a.data is None else Path(a.data),
+                data_root=data_root, fit_cache=fit_cache_root(a, data_root),
                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a),
                 progress=a.progress, command="python -m studies.paper " + " ".join(args))
     md = (out / "results.md").read_text()

@@ -140,6 +140,7 @@ from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, oper
 from . import compare
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, fit_cache_root
 from .compare import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, _learned_something, build_detector, identify_arm
 from .markdown import fmt, table
 
@@ -221,6 +222,7 @@ def calibrate(
     progress: bool = True,
     windows: Mapping[str, float] | None = None,
     backend: Mapping[str, Any] | None = None,
+    fit_cache: str | Path | None = None,
 ) -> dict[str, Any]:
     """Simulate the calibration world, identify, fit every method once and find its operating filter.
 
@@ -234,7 +236,8 @@ def calibrate(
     """
     windows = dict(windows or {})
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
-    prep = compare.prepare_seed(seed, cal, methods, scale, quick, out, data_root, progress=progress)
+    prep = compare.prepare_seed(seed, cal, methods, scale, quick, out, data_root, progress=progress,
+                                fit_cache=fit_cache)
     cells = [(prep, name, dict(cal), quick, windows, str(out / "detectors"), opts["threads"]) for name in methods]
     done = run_cells(calibration_cell, cells, progress=progress, desc="calibration: methods", **opts)
     compare._seed_data.cache_clear()
@@ -265,15 +268,15 @@ def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any],
     spec = registry.method(name)
     det = build_detector(name, model, cal, prep["seed"], quick, threads=threads)
     train = [r for sp in spec.train for r in data["split"](sp)]
-    t0 = time.perf_counter()
-    det.fit(train)
-    train_s = time.perf_counter() - t0
+    folders = [prep["dataset"]] + ([prep["quick_train"]] if prep.get("quick_train") else [])
+    det, train_s, from_cache = FitCache(prep.get("fit_cache")).fit(name, det, train, folders,
+                                                                   {"splits": list(spec.train), "label_force": None})
     thr, decisions, _ = decide(det, test)
     grid = evaluate_grid(decisions, fs, SWEEP_MS, ("causal",), **windows)
     rows_m = rows_from_grid(name, grid)
     op = operating_points(rows_m)[0]
     cf = float(op["cf_ms"]) if op["reached"] else float(SWEEP_MS[-1])
-    info: dict[str, Any] = {"kind": spec.kind, "train_s": float(train_s), "note": spec.note,
+    info: dict[str, Any] = {"kind": spec.kind, "train_s": float(train_s), "note": spec.note, "from_cache": from_cache,
                             "train_splits": list(spec.train), "threshold": thr,
                             "operating_filter_ms": cf, "reached": bool(op["reached"])}
     if thr is not None:  # the retuning rule applied to the calibration world's own free motion, for reference
@@ -440,6 +443,7 @@ def study(
     windows: Mapping[str, float] | None = None,
     backend: Mapping[str, Any] | None = None,
     scenarios: Sequence[tuple[str, Mapping[str, Any]]] = (),
+    fit_cache: str | Path | None = None,
 ) -> dict[str, Any]:
     """Calibrate, run every operation world and the identification table; the results (not yet written).
 
@@ -455,7 +459,7 @@ def study(
     """
     windows = dict(windows or {})
     t0 = time.perf_counter()
-    calib = calibrate(cal, methods, seed, scale, quick, out, data_root, progress, windows, backend)
+    calib = calibrate(cal, methods, seed, scale, quick, out, data_root, progress, windows, backend, fit_cache)
     worlds = [(e, float(m)) for e in effects if e != ALL for m in magnitudes]
     if ALL in effects:
         worlds.append((ALL, ALL_MAGNITUDE))
@@ -799,6 +803,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--no-identification", dest="identification", action="store_false",
                    help="skip the identification table (identification on: %(default)s)")
     compare.add_evaluation_options(p)
+    add_fit_cache_options(p)
     add_backend_options(p)
     add_progress(p)
     return p
@@ -831,10 +836,11 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     scenarios = [(Path(n).stem, load_worlds(compare.world_file(n))[1]) for n in dict.fromkeys(a.scenarios)]
     out = Path(a.out)
     data_root = out / "data" if a.data is None else Path(a.data)
+    clear_if_asked(a, data_root)
     res = study(cal, operation, methods, effects, magnitudes, a.seed, scale, a.quick, out, data_root,
                 identification=a.identification, progress=a.progress,
                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a),
-                scenarios=scenarios)
+                scenarios=scenarios, fit_cache=fit_cache_root(a, data_root))
     res["config"]["scenario"] = a.scenario
     atomic_write_json(out / "results.json", res)
     atomic_write_text(out / "results.md", render_markdown(res))
