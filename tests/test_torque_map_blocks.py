@@ -142,8 +142,15 @@ def test_a_joint_the_data_cannot_excite_is_reported_not_fitted():
 def test_a_model_torque_that_spans_a_column_drops_it(doosan_like):
     # doosan_like's model torque is 3 sin q + 0.2 q': with the viscous column it spans sin q exactly
     m = fit_torque_map(doosan_like(n=3000, nj=2, seed=1, events=()), blocks=["position"])
+    from identification.blocks import MIN_SHARE
+
     for rep in m.info["blocks"]["position"]:
-        assert f"pos{rep['joint']}_sin1" in rep["dropped"] and f"pos{rep['joint']}_cos1" in rep["fitted"]
+        j = rep["joint"]
+        assert f"pos{j}_sin1" in rep["dropped"] and f"pos{j}_cos2" in rep["fitted"]
+        share = dict(zip(rep["columns"], rep["share"]))
+        assert share[f"pos{j}_sin1"] < 1e-9  # spanned exactly
+        # every column under the excitation floor is dropped, every one above it fitted
+        assert all((c in rep["dropped"]) == (share[c] < MIN_SHARE) for c in rep["columns"] if c != f"pos{j}_c0")
 
 
 def test_round_trip_and_the_detector_reads_the_angle(planted, planted_map):
