@@ -620,11 +620,16 @@ def identify(
 
     # ---- stages: motor side, springs per level (the calibration level's again with its hardening known), link side
     fits = _stage_motor(sig, nominal, opts)
-    springs = _stage_springs(level_sigs, fits, nominal, level, opts)
     if "spring" in use:
+        springs = _stage_springs(level_sigs, fits, nominal, level, opts, levels=[level])
         for _ in range(SPRING_ITERATIONS):  # the motor side again, with the hardening known
             fits = _stage_motor(sig, nominal, opts, extra=springs.extra(level, sig))
-            springs = _stage_springs(level_sigs, fits, nominal, level, opts, only=level, previous=springs)
+            springs = _stage_springs(level_sigs, fits, nominal, level, opts, levels=[level], previous=springs)
+        # the other levels with the final rotor inertia and motor friction
+        springs = _stage_springs(level_sigs, fits, nominal, level, opts,
+                                 levels=[lv for lv in level_sigs if lv != level], previous=springs)
+    else:
+        springs = _stage_springs(level_sigs, fits, nominal, level, opts)
     link = _stage_link(sig, parts, recs, nominal, bp, springs, level, torque, method, payload, harmonics,
                        max_condition, opts)
     inertia, pi_full = _stage_inertia(link, bp, nominal)
@@ -767,11 +772,13 @@ class _Springs:
 
 
 def _stage_springs(level_sigs: Mapping[int, ProcessedSignals], fits: Sequence[FrictionFit], nominal: ArmModel,
-                   level: int, opts: _Options, only: int | None = None, previous: _Springs | None = None) -> _Springs:
+                   level: int, opts: _Options, levels: Sequence[int] | None = None,
+                   previous: _Springs | None = None) -> _Springs:
     """Each level's spring from the motor side with ``B`` and the motor friction of ``fits`` held fixed.
 
     At the calibration level without the ``"spring"`` block the stiffness is the motor side's own joint fit
-    (with ``B`` and friction); the rules (`identification.springs`) apply to every level alike.
+    (with ``B`` and friction); the rules (`identification.springs`) apply to every level alike. ``levels``:
+    only these are fitted (default: all of ``level_sigs``), the others kept from ``previous``.
     """
     nj, nl = nominal.stiffness_table.shape
     nom = nominal.stiffness_table
@@ -780,7 +787,7 @@ def _stage_springs(level_sigs: Mapping[int, ProcessedSignals], fits: Sequence[Fr
     hard = "spring" in opts.use
     fdict = dict(previous.fits) if previous is not None else {}
     for lv in sorted(level_sigs):
-        if only is not None and lv != only:
+        if levels is not None and lv not in levels:
             continue
         ls = level_sigs[lv]
         spring = ls.tau_m - B * ls.ddtheta - mf.torque(ls.dtheta)

@@ -394,7 +394,7 @@ def test_mat_loader_study_end_to_end(mat_dir, tmp_path):
         assert r["free_minutes"] == pytest.approx(DUR_S / 60.0)
         assert r["DFn"] < r["events"]  # the identified rigid model's residual sees the bumps
     cfg = on_disk["config"]
-    assert cfg["quick"] is True and cfg["levels"] == ["4", "3", "2"] and set(cfg["not_run"]) == {"Oracle", "MOB-motor",
+    assert cfg["quick"] is True and cfg["levels"] == ["4", "3", "2"] and set(cfg["not_run"]) == {"Oracle", "MOB-true", "MOB-motor",
                                                                                               *compare.OPT_IN}
     assert cfg["ignored_files"] == ["Testing_5mins_C1_with_load_highest_stiff.mat"]
     assert on_disk["identification"]["held_out"]["rmse"]

@@ -18,6 +18,8 @@ TRACES = ("force", "force_peak", "body_energy", "tau_ext", "contact_point", "tau
 #: matrix-vector product (BLAS, a fused multiply-add), the compiled loop through a product and a sum: their
 #: gravity differs by an ulp and the runs by the rounding it grows to (relative to each trace's range)
 GRAVITY_RTOL = 1e-9
+#: the same operations, compiled or not: equal to this share of the trace's range (a few ulps: an FMA's rounding)
+ULPS = 1e-14
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +67,7 @@ def test_open_loop_and_states_equal_the_python_loop_bit_for_bit(impacts, region,
 
 @pytest.mark.parametrize("region, contact", [("hand", "clamped"), ("chest", "transient")])
 def test_every_reaction_branched_equals_the_python_loop(impacts, region, contact):
-    """Every reaction of the safety study, branched from the open loop's saved state at its sample: bit for bit
+    """Every reaction of the safety study, branched from the open loop's saved state at its sample: to a few ulps
     where the operations are the same (the PID's reactions), within the gravity's rounding elsewhere."""
     sim = _sim(impacts, region, contact)
     ol = sim.run(save_states=True)
@@ -80,8 +82,10 @@ def test_every_reaction_branched_equals_the_python_loop(impacts, region, contact
     gravity = np.array([parse_reaction(r).mode != "track" for r in rx])
     for name, va in _traces(fast).items():
         vb = _traces(ref)[name]
-        np.testing.assert_array_equal(va[..., ~gravity], vb[..., ~gravity], err_msg=name)
         scale = max(float(np.ptp(vb)), 1e-300)
+        # the PID's reactions run the same operations; the compiled loop may still contract a multiply and an add
+        # into one rounding (an FMA) where the CPU has one, so they agree to a few ulps of the trace's range
+        np.testing.assert_allclose(va[..., ~gravity], vb[..., ~gravity], rtol=0, atol=ULPS * scale, err_msg=name)
         np.testing.assert_allclose(va[..., gravity], vb[..., gravity], rtol=0, atol=GRAVITY_RTOL * scale,
                                    err_msg=name)
     for j, r in enumerate(rx):  # the reaction acted from its sample on

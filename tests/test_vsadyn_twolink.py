@@ -20,7 +20,7 @@ def _models():
     # a physically inconsistent parameter vector, as identification may return
     pi = nom.inertial_parameters() * (1 + 0.3 * rng.standard_normal(20))
     pi[[2, 12]] = [0.05, -0.03]  # first moments off the link axis
-    return [nom, true_arm(), nom.with_inertial_parameters(pi, name="perturbed")]
+    return [nom, true_arm(), nom.with_inertial_parameters(pi, name="perturbed", check=False)]
 
 
 @pytest.mark.parametrize("arm", _models(), ids=lambda a: a.name)
