@@ -614,6 +614,9 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         Progress bars.
     command : str, optional
         The command line, for the report.
+    fit_cache : path-like, optional
+        The folder of `studies.fitcache.FitCache`: the identification and every cell's fit read where the same
+        data and code made them before (None: no cache).
 
     Returns
     -------

@@ -232,7 +232,8 @@ def calibrate(
     "methods", "rows", "operating_points", "identification", "dataset", "files"}``: the fitted detectors
     (loaded back), their decision thresholds (None for the reference rows), operating filters, the method
     information of ``results.json``, the calibration world's rows at the operating filter, its
-    identification, and each detector's saved file.
+    identification, and each detector's saved file. ``fit_cache``: the folder of `studies.fitcache.FitCache`
+    (the identification and each method's fit are read where the same data and code made them; None: none).
     """
     windows = dict(windows or {})
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
