@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from vsadyn import Payload, Recording, ValidityDomain
+from vsadyn import Recording, ValidityDomain
 from vsadyn.errors import ConfigError, DataFileError, DimensionError, IdentificationWarning
 
 FS = 1000.0
@@ -88,28 +88,33 @@ def test_round_trip_and_bad_input():
 
 
 def test_identify_records_the_range_of_its_calibration():
-    """The domain identify stores is the min/max of its processed calibration data, per level; a payload
-    recording widens the payload range; a model without one answers None."""
+    """The domain identify stores is the min/max of its processed calibration data, per level; a level never
+    calibrated, or a payload heavier than any in calibration, lies outside; a model without one answers None."""
+    import dataclasses
+
     from identification import identify
+    from identification.excitation import FourierTrajectory
     from identification.signals import process_recording
-    from test_identification_blocks import recording
+    from identification.synthetic import noise_free_recording
     from vsadyn.sim import nominal_arm, true_arm
 
+    traj = FourierTrajectory(0.1, [1.57, 0.0], [[0.3, -0.2, 0.1, 0.05, -0.25], [0.4, -0.3, 0.2, -0.1, -0.2]],
+                             [[0.2, 0.1, -0.1, 0.05, -0.02], [-0.3, 0.2, 0.1, -0.05, 0.0]], 20.0)
     nominal, true = nominal_arm(), true_arm()
-    recs = [recording(true, nominal, seed=s) for s in (0, 1)]
-    l3 = [recording(true, nominal, level=3, seed=3)]
+    recs = [noise_free_recording(true, traj, nominal=nominal, name="l4")]
+    l3 = [noise_free_recording(true, traj, level=3, nominal=nominal, name="l3")]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentificationWarning)
         res = identify(recs, nominal, other_levels={3: l3})
     dom = ValidityDomain.of(res.model)
     assert dom.levels == [3, 4]
-    d4 = np.concatenate([process_recording(r).deflection for r in recs])
+    d4 = process_recording(recs[0]).deflection
     np.testing.assert_allclose(dom.deflection[4][:, 0], d4.min(axis=0))
     np.testing.assert_allclose(dom.deflection[4][:, 1], d4.max(axis=0))
     np.testing.assert_array_equal(dom.payload_mass, [0.0, 0.0])
-    assert dom.outside(recording(true, nominal, level=2, seed=8)).all()  # level 2 never calibrated
-    inside = recording(true, nominal, seed=0)
-    assert dom.outside(inside).mean() < 0.01  # the calibration's own raw samples: inside but for filter noise
-    heavy = recording(true, nominal, seed=5, payload=Payload(1.0, (0.25, 0, 0)), declared=Payload(1.0, (0.25, 0, 0)))
+    assert dom.outside(noise_free_recording(true, traj, level=2, nominal=nominal)).all()  # never calibrated
+    assert dom.outside(recs[0]).mean() < 0.01  # the calibration's own raw samples: inside but for the filter
+    n = recs[0].n_samples
+    heavy = dataclasses.replace(recs[0], payload_mass=np.full(n, 1.0), payload_com=np.tile([0.25, 0.0, 0.0], (n, 1)))
     assert dom.outside(heavy, detail=True)["payload_mass"].all()
     assert ValidityDomain.of(nominal) is None
