@@ -165,7 +165,7 @@ class _Prob:
 
 
 def test_a_detector_and_its_recordings(probabilities):
-    recs, scores = {}, {}
+    recs = {}
     for lv, pairs in probabilities.items():
         recs[lv] = []
         for r, p in pairs:
