@@ -129,7 +129,8 @@ from vsadyn.sim import (
 
 from . import methods as registry
 from . import report
-from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, code_hash, fit_cache_root, manifest_hash
+from .fitcache import (FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, code_hash,
+                       fit_cache_root, manifest_hash)
 from .modelcheck import model_check
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
@@ -806,6 +807,7 @@ def check_common_args(p: ArgumentParser, a: Any) -> None:
     if not (a.reset_s > 0 and a.release_ms >= 0):
         p.error(f"--reset-s, --release-ms: expected a positive reset and a release tolerance >= 0, got "
                 f"{a.reset_s}, {a.release_ms}")
+    check_fit_cache_args(p, a)
 
 
 def _known_guarded(name: str) -> bool:

@@ -39,7 +39,7 @@ from vsadyn.errors import CheckpointError, ConfigError
 from vsadyn.fileio import atomic_write_json
 
 __all__ = ["FitCache", "code_hash", "manifest_hash", "ENTRY_FILE", "add_fit_cache_options", "fit_cache_root",
-           "clear_if_asked"]
+           "clear_if_asked", "check_fit_cache_args"]
 
 #: the entry's description, beside the detector's file
 ENTRY_FILE = "entry.json"
@@ -197,3 +197,11 @@ def clear_if_asked(a: Any, data_root: str | Path) -> None:
     root = fit_cache_root(a, data_root)
     if getattr(a, "clear_fit_cache", False) and root is not None:
         print(f"fit cache {root}: removed {FitCache(root).clear()} entries")
+
+
+def check_fit_cache_args(p: Any, a: Any) -> None:
+    """Refuse ``--fit-cache`` with ``--no-fit-cache``, and a ``--fit-cache`` that is a file (one line, exit 2)."""
+    if getattr(a, "no_fit_cache", False) and (getattr(a, "fit_cache", None) or getattr(a, "clear_fit_cache", False)):
+        p.error("--no-fit-cache: not with --fit-cache or --clear-fit-cache")
+    if getattr(a, "fit_cache", None) and Path(a.fit_cache).exists() and not Path(a.fit_cache).is_dir():
+        p.error(f"--fit-cache {a.fit_cache}: is a file; expected a folder")

@@ -105,7 +105,7 @@ from vsadyn.sim import config_hash, generate_dataset, load_worlds
 from . import compare, learning
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .fitcache import add_fit_cache_options, clear_if_asked, fit_cache_root
+from .fitcache import add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
 from .claims import (
     CLAIMS,
     FACTORS,
@@ -1265,6 +1265,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
     p = build_parser()
     a = p.parse_args(argv)
     check_backend_args(p, a)
+    check_fit_cache_args(p, a)
     a.seeds = a.seeds if a.seeds is not None else ([0] if a.quick else [0, 1, 2, 3, 4])
     a.data_seeds = a.data_seeds if a.data_seeds is not None else ([0] if a.quick else [0, 1, 2])
     for name, v in (("--seeds", a.seeds), ("--data-seeds", a.data_seeds)):
