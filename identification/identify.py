@@ -832,11 +832,9 @@ def _motor_spring(fit: FrictionFit, prior: float, j: int, lv: int, d: np.ndarray
     f = SpringFit(joint=j + 1, level=lv, K=prior, K_prior=prior, K_status="prior", K_fitted=K, c_status="off",
                   n_samples=int(d.size), deflection=[float(d.min()), float(d.max())] if d.size else None,
                   torque=[float((K * d).min()), float((K * d).max())] if d.size else None)
-    if not K_std <= _springs.MAX_REL_STD * abs(K):
-        f.reasons.append(f"K: relative std {K_std / abs(K):.2g} > {_springs.MAX_REL_STD:g}: not determined")
-    elif abs(K / prior - 1.0) > opts.stiffness_band:
-        f.reasons.append(f"K: {K:.4g} N m/rad is outside the band of +-{100 * opts.stiffness_band:g} % around the "
-                         f"prior {prior:.4g}")
+    why = _springs.stiffness_rule(K, K_std, prior, stiffness_band=opts.stiffness_band)
+    if why is not None:
+        f.reasons.append(why)
     else:
         f.K, f.K_std, f.K_status = K, K_std, "fitted"
     return f

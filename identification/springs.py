@@ -44,7 +44,7 @@ from vsadyn.model import HARDENING_PEAK, spring_hardening
 from .blocks import MIN_SHARE as _BLOCKS_MIN_SHARE
 from .lsq import ols
 
-__all__ = ["SpringFit", "fit_spring", "STIFFNESS_BAND", "HARDENING_BAND", "MIN_SHARE", "MAX_REL_STD",
+__all__ = ["SpringFit", "fit_spring", "stiffness_rule", "STIFFNESS_BAND", "HARDENING_BAND", "MIN_SHARE", "MAX_REL_STD",
            "MIN_SAMPLES", "TORQUE_SCALES", "projected_share"]
 
 #: an identified stiffness within this share of its prior (the design table) is admissible
@@ -167,6 +167,20 @@ def _range(x: np.ndarray) -> list[float] | None:
     return [float(np.min(x)), float(np.max(x))] if x.size else None
 
 
+def stiffness_rule(K: float, K_std: float, prior: float, share: float | None = None,
+                   min_share: float = MIN_SHARE, stiffness_band: float = STIFFNESS_BAND,
+                   max_rel_std: float = MAX_REL_STD) -> str | None:
+    """Why a fitted stiffness cannot be kept (not excited, not determined, out of band), or None: the rule's one
+    home (``share`` None: no excitation share to check)."""
+    if share is not None and share < min_share:
+        return f"K: the deflection explains {100 * share:.2g} % of the variance (< {100 * min_share:g} %): not excited"
+    if not K_std <= max_rel_std * abs(K):
+        return f"K: relative std {K_std / abs(K):.2g} > {max_rel_std:g}: not determined"
+    if abs(K / prior - 1.0) > stiffness_band:
+        return f"K: {K:.4g} N m/rad is outside the band of +-{100 * stiffness_band:g} % around the prior {prior:.4g}"
+    return None
+
+
 def fit_spring(torque: np.ndarray, d: np.ndarray, prior: float, *, joint: int = 1, level: int = 4,
                hardening: bool = True, nuisance: np.ndarray | None = None, nuisance_names: Sequence[str] = (),
                min_share: float = MIN_SHARE, stiffness_band: float = STIFFNESS_BAND,
@@ -224,14 +238,9 @@ def fit_spring(torque: np.ndarray, d: np.ndarray, prior: float, *, joint: int = 
     K, K_std = float(res.x[0] / sc[0]), float(res.std[0] / sc[0])
     fit.K_fitted, fit.share_K = K, projected_share(W, 0)
     fit.torque = _range(K * d)
-    if fit.share_K < min_share:
-        fit.reasons.append(f"K: the deflection explains {100 * fit.share_K:.2g} % of the variance (< "
-                           f"{100 * min_share:g} %): not excited")
-    elif not K_std <= max_rel_std * abs(K):
-        fit.reasons.append(f"K: relative std {K_std / abs(K):.2g} > {max_rel_std:g}: not determined")
-    elif abs(K / prior - 1.0) > stiffness_band:
-        fit.reasons.append(f"K: {K:.4g} N m/rad is outside the band of +-{100 * stiffness_band:g} % around the "
-                           f"prior {prior:.4g}")
+    why = stiffness_rule(K, K_std, prior, fit.share_K, min_share, stiffness_band, max_rel_std)
+    if why is not None:
+        fit.reasons.append(why)
     else:
         fit.K, fit.K_std, fit.K_status = K, K_std, "fitted"
         fit.nuisance = {n: float(v / s) for n, v, s in zip(names, res.x[1:], sc[1:])}
