@@ -176,8 +176,7 @@ def payload_torque(model: ArmModel, rec: Recording, index: np.ndarray, q: np.nda
         m = (index >= a) & (index < b)
         if not m.any():
             continue
-        loaded = model.with_payload(p)
-        out[m] = np.array([loaded.rnea(x, v, w) - model.rnea(x, v, w) for x, v, w in zip(q[m], dq[m], ddq[m])])
+        out[m] = model.inverse_dynamics(q[m], dq[m], ddq[m], payload=p) - model.inverse_dynamics(q[m], dq[m], ddq[m])
     return out
 
 

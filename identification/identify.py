@@ -257,7 +257,7 @@ class IdentificationResult:
         is added to the link model's (a declared payload, `blocks.payload_torque`).
         """
         m = self.model
-        tau = np.array([m.rnea(q, v, a) for q, v, a in zip(sig.q, sig.dq, sig.ddq)])
+        tau = m.inverse_dynamics(sig.q, sig.dq, sig.ddq)
         tau = tau + m.link_friction.torque(sig.dq)
         jt = m.joint_terms
         if jt is not None:

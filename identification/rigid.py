@@ -129,7 +129,7 @@ class RigidIdentification:
             Link angle [rad], velocity [rad/s], acceleration [rad/s^2].
         """
         m = self.model
-        tau = np.array([m.rnea(a, b, c) for a, b, c in zip(np.asarray(q), np.asarray(dq), np.asarray(ddq))])
+        tau = m.inverse_dynamics(np.asarray(q), np.asarray(dq), np.asarray(ddq))
         return tau.reshape(-1, m.n_joints) + m.link_friction.torque(dq)
 
     def validate(self, recordings: Sequence[Recording] | Recording) -> dict:

@@ -25,7 +25,7 @@ __all__ = ["link_torque", "noise_free_recording"]
 
 def link_torque(model: ArmModel, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
     """``M q'' + C q' + g + tau_f,link(q')`` along a trajectory, shape (N, nj) [N m]."""
-    tau = np.array([model.rnea(a, b, c) for a, b, c in zip(q, dq, ddq)])
+    tau = model.inverse_dynamics(q, dq, ddq)
     return tau + model.link_friction.torque(dq)
 
 

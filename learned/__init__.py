@@ -18,10 +18,11 @@ Public API
   (`learned.estimator`), whose prediction error a detector thresholds.
 - Files: ``save``/``load`` of every detector and estimator (torch checkpoints read with
   ``weights_only=True``; `vsadyn.load_detector` reads them through `load_learned_detector`).
-- `export_program` (a ``torch.export`` program, ``.pt2``), `export_onnx` and the deprecated
-  `export_torchscript`: the fitted network with its normalisation as a graph that takes raw
-  windows (batch, n_joints * n_channels, n_points); `load_program` reads a ``.pt2`` back;
-  `ProgramStream`, `OnnxStream`: the detector's stream running the exported graph;
+- `export_program` (a ``torch.export`` program, ``.pt2``) and `export_onnx` (TorchScript export is
+  removed: `export_torchscript` raises `learned.export.ExportRemovedError`, and an old ``.ts`` file loads
+  with `learned.export.load_torchscript` and a deprecation warning): the fitted network with its
+  normalisation as a graph that takes raw windows (batch, n_joints * n_channels, n_points);
+  `load_program` reads a ``.pt2`` back; `ProgramStream`, `OnnxStream`: the detector's stream running the exported graph;
   `raw_windows`: the graph's input from a recording (`learned.export`; ONNX needs
   ``pip install 'vsa-collision[export]'``).
 

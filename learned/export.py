@@ -1,13 +1,15 @@
-"""Export of fitted learned detectors: torch.export programs, ONNX, TorchScript, and sample-by-sample streams.
+"""Export of fitted learned detectors: torch.export programs, ONNX, and sample-by-sample streams.
 
-``export_program(detector, path)`` (a ``.pt2`` file of `torch.export`),
-``export_onnx(detector, path)`` and ``export_torchscript(detector, path)``
-write the fitted network of a `LearnedDetector` (every architecture of
-`learned.models`, the `HybridDetector`'s network included) or of a
-`TorqueEstimator` as a graph that a controller runs without this library.
-TorchScript is deprecated by PyTorch (``torch.jit.trace``, ``save`` and
-``load`` warn so); `export_program` replaces `export_torchscript`, which stays
-while torch supports it.
+``export_program(detector, path)`` (a ``.pt2`` file of `torch.export`) and
+``export_onnx(detector, path)`` write the fitted network of a
+`LearnedDetector` (every architecture of `learned.models`, the
+`HybridDetector`'s network included) or of a `TorqueEstimator` as a graph
+that a controller runs without this library.
+TorchScript export is removed (PyTorch deprecates TorchScript: ``torch.jit.trace``,
+``save`` and ``load`` warn so): `export_torchscript` raises
+`ExportRemovedError`, naming `export_program` and `export_onnx`; a ``.ts``
+(or ``.pt``) TorchScript file written by an earlier version still loads, with
+a ``DeprecationWarning``, through `load_torchscript`.
 
 Input of every exported graph
 -----------------------------
@@ -51,7 +53,7 @@ Every file holds, beside the graph, a JSON object with the exporter's format
 architecture, channels, joints, window points and spacing, sampling rate,
 decision threshold, input and output (`export_metadata`). The ONNX model
 keeps it in its metadata (``metadata_props``) under ``"vsadyn.export"``; a
-``.pt2`` program and a TorchScript file as their extra file
+``.pt2`` program (and an old TorchScript file) as their extra file
 ``vsadyn_export.json``.
 
 - ``.pt2`` (`export_program`): ``torch.export.export`` with a dynamic batch
@@ -65,7 +67,8 @@ keeps it in its metadata (``metadata_props``) under ``"vsadyn.export"``; a
   dimension is dynamic (``batch=None``, named ``"batch"``) or fixed. onnx,
   onnxscript and onnxruntime are the optional extra ``export``
   (``pip install 'vsa-collision[export]'``), imported only here.
-- TorchScript (`export_torchscript`, deprecated): ``torch.jit.trace``.
+- TorchScript: removed (`export_torchscript` raises `ExportRemovedError`);
+  `load_torchscript` still reads an old file, with a ``DeprecationWarning``.
 
 Streams
 -------
@@ -104,7 +107,7 @@ import torch
 from torch import nn
 
 from vsadyn.detector import check_is_fitted
-from vsadyn.errors import CheckpointError, ConfigError, DimensionError
+from vsadyn.errors import CheckpointError, ConfigError, DimensionError, VsadynError
 from vsadyn.fileio import atomic_write
 from vsadyn.recording import Recording
 
@@ -118,6 +121,7 @@ __all__ = [
     "METADATA_KEY",
     "DetectorGraph",
     "EstimatorGraph",
+    "ExportRemovedError",
     "OnnxStream",
     "ProgramStream",
     "export_metadata",
@@ -126,6 +130,7 @@ __all__ = [
     "export_program",
     "export_torchscript",
     "load_program",
+    "load_torchscript",
     "onnx_session",
     "program_metadata",
     "raw_windows",
@@ -133,7 +138,8 @@ __all__ = [
 
 EXPORT_FORMAT = "learned.export"
 EXPORT_VERSION = 1
-#: key of the layout description in the ONNX metadata (a .pt2 or TorchScript file holds it as the extra file below)
+#: key of the layout description in the ONNX metadata (a .pt2 file, or an old TorchScript file, holds it as the
+#: extra file below)
 METADATA_KEY = "vsadyn.export"
 _EXTRA_FILE = "vsadyn_export.json"
 #: layout entries that must agree between a file and the detector that runs it
@@ -141,6 +147,10 @@ _LAYOUT_KEYS = ("detector", "architecture", "channels", "n_joints", "n_points", 
 #: largest difference allowed between an exported graph and the PyTorch module it came from (checked at export)
 EXPORT_TOL = 1e-5
 _INSTALL = "pip install 'vsa-collision[export]'"
+
+
+class ExportRemovedError(VsadynError, NotImplementedError):
+    """An export format this library no longer writes (TorchScript); the message names the replacements."""
 
 
 def _require(name: str, what: str) -> Any:
@@ -351,52 +361,38 @@ def export_onnx(detector: LearnedDetector | TorqueEstimator, path: str | Path, *
 
 
 def export_torchscript(detector: LearnedDetector | TorqueEstimator, path: str | Path) -> Path:
-    """Write the fitted network with its normalisation as a TorchScript file (``torch.jit.load``); returns the path.
+    """Removed: TorchScript export; raises `ExportRemovedError` naming `export_program` and `export_onnx`.
 
     .. deprecated:: 0.1.0
-        TorchScript is deprecated by PyTorch (``torch.jit.trace``,
-        ``torch.jit.save`` and ``torch.jit.load`` warn so); `export_program`
-        (a ``torch.export`` program, ``.pt2``) is the replacement. This
-        function stays while torch supports TorchScript.
-
-    The module is traced with a dynamic batch (checked on two batch sizes
-    against the PyTorch module, `EXPORT_TOL`); input and output as for
-    `export_onnx`, the layout description in the extra file
-    ``vsadyn_export.json``.
+        Deprecated with TorchScript itself (``torch.jit.trace``, ``save`` and
+        ``load`` warn so in PyTorch), and now removed: write the same graph
+        with `export_program` (a ``torch.export`` program, ``.pt2``, read back
+        by `load_program`) or `export_onnx` (an ONNX model). An old TorchScript
+        file still loads with `load_torchscript`.
 
     Parameters
     ----------
     detector : LearnedDetector or TorqueEstimator
-        A fitted detector or estimator.
+        Not used.
     path : str or Path
-        The file to write.
+        Not used: nothing is written.
 
     Raises
     ------
-    NotFittedError, ConfigError, TypeError
-        An unfitted or ``paper_faithful`` detector, a folder as ``path``, another object.
-    CheckpointError
-        The traced module disagrees with the PyTorch module.
+    ExportRemovedError
+        Always.
     """
-    obj = _checked(detector)
-    path = _target(path)
-    module = export_module(obj)
-    with torch.inference_mode(False), torch.enable_grad(), warnings.catch_warnings():
-        # the networks' input-shape checks read static dimensions only: the trace keeps them as constants
-        warnings.simplefilter("ignore", torch.jit.TracerWarning)
-        traced = torch.jit.trace(module, (_example(obj, 3),), check_trace=False)
-        for b in (1, 5):
-            x = _example(obj, b, seed=b)
-            _compare(f"the traced module (batch {b})", traced(x).numpy(), module(x).numpy())
-    buf = io.BytesIO()
-    torch.jit.save(traced, buf, _extra_files={_EXTRA_FILE: json.dumps(export_metadata(obj))})
-    return atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+    raise ExportRemovedError(
+        "learned.export_torchscript is removed (TorchScript is deprecated by PyTorch): export the same graph with "
+        "learned.export_program(detector, 'detector.pt2') (torch.export; read back with learned.load_program) or "
+        "learned.export_onnx(detector, 'detector.onnx') (ONNX); an old TorchScript file still loads with "
+        "learned.export.load_torchscript")
 
 
 def export_program(detector: LearnedDetector | TorqueEstimator, path: str | Path) -> Path:
     """Write the fitted network with its normalisation as a ``torch.export`` program (``.pt2``); returns the path.
 
-    The replacement of the deprecated `export_torchscript`. The graph is
+    The replacement of the removed `export_torchscript`. The graph is
     `export_module`'s, exported by ``torch.export.export`` with a dynamic
     batch dimension ``"batch"`` and written by ``torch.export.save``, with
     `export_metadata` as the extra file ``vsadyn_export.json``; input and
@@ -715,6 +711,73 @@ def _load_program(path: str | Path, detector: Any) -> tuple[torch.export.Exporte
     except Exception as exc:  # torch.export.load's errors for a damaged program vary by version
         first = str(exc).strip().split("\n")[0][:160]
         raise CheckpointError(f"{p}: not a program torch.export.load can read: {type(exc).__name__}: {first}") from exc
+
+
+def load_torchscript(path: str | Path, detector: LearnedDetector | TorqueEstimator | None = None) -> Any:
+    """Deprecated: the TorchScript module of a file an earlier ``export_torchscript`` wrote (``.ts``, ``.pt``).
+
+    .. deprecated:: 0.1.0
+        TorchScript export is removed (`export_torchscript`); this reader
+        stays so that old files still run. Re-export the detector with
+        `export_program` (``.pt2``, `load_program`) or `export_onnx`.
+
+    The module is read with ``torch.jit.load`` (on the CPU) and runs as the
+    exported graph (module docstring): ``module(windows)``. Its layout
+    description (extra file ``vsadyn_export.json``) is checked as `load_program`
+    checks a program's, and kept as the module's ``vsadyn_metadata`` attribute
+    when it has one (a scripted module without it loads, with no layout check).
+
+    Parameters
+    ----------
+    path : path-like
+        The TorchScript file.
+    detector : LearnedDetector, HybridDetector or TorqueEstimator, optional
+        The fitted detector the file is meant for: its class, architecture,
+        channels, joints and window must be the file's (which must then
+        carry its layout description).
+
+    Returns
+    -------
+    torch.jit.ScriptModule
+
+    Warns
+    -----
+    DeprecationWarning
+        Always (naming `export_program` and ONNX); torch's own warning of
+        ``torch.jit.load`` is folded into it.
+
+    Raises
+    ------
+    CheckpointError
+        A missing or foreign file, a layout description of another format or
+        version, or (with ``detector``) a file exported from a detector of another layout.
+    """
+    p = Path(path)
+    warnings.warn(f"{p}: TorchScript files are deprecated (TorchScript export is removed); re-export the detector "
+                  "with learned.export_program (a torch.export .pt2 program) or learned.export_onnx (ONNX)",
+                  DeprecationWarning, stacklevel=2)
+    if not p.is_file():
+        raise CheckpointError(f"{p}: no such TorchScript file")
+    extra = {_EXTRA_FILE: ""}
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*torch\.jit\.load.* is deprecated",
+                                    category=DeprecationWarning)  # this function's own warning says it
+            module = torch.jit.load(str(p), map_location="cpu", _extra_files=extra)
+    except Exception as exc:  # torch.jit.load's errors for a foreign or damaged file vary by version
+        first = str(exc).strip().split("\n")[0][:160]
+        raise CheckpointError(f"{p}: not a TorchScript file torch.jit.load can read: {type(exc).__name__}: "
+                              f"{first}") from exc
+    raw = extra[_EXTRA_FILE]
+    meta = _checked_metadata(raw, p, f"a TorchScript file (extra file {_EXTRA_FILE!r})") if raw else None
+    if detector is not None:
+        if meta is None:
+            raise CheckpointError(f"{p}: a TorchScript file without the layout description of learned.export "
+                                  f"(extra file {_EXTRA_FILE!r}); load it without a detector")
+        _check_layout(p, meta, _checked(detector))
+    if meta is not None:
+        module.vsadyn_metadata = meta
+    return module
 
 
 class ProgramStream(LearnedStream):

@@ -88,7 +88,7 @@ def synthetic_recording(n: int, seed: int = 0, fs: float = 1000.0):
             q[:, j] += amp[j] / 2 * np.sin(arg)
             dq[:, j] += amp[j] / 2 * w[j, i] * np.cos(arg)
             ddq[:, j] -= amp[j] / 2 * w[j, i] ** 2 * np.sin(arg)
-    tau = np.array([model.rnea(q[k], dq[k], ddq[k]) for k in range(n)]) + model.link_friction.torque(dq)
+    tau = model.inverse_dynamics(q, dq, ddq) + model.link_friction.torque(dq)
     tau_J = tau + 0.03 * rng.standard_normal((n, 2))
     theta = q + tau_J / model.stiffness_table[:, -1]
     return Recording(

@@ -160,7 +160,6 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import pinocchio as pin
 from scipy.fft import dct, idct
 
 from identification import fit_torque_map
@@ -263,7 +262,7 @@ def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference
     """A model's inverse-dynamics motor torque along a recording's state, what a controller logs as its model torque.
 
     ``tau_dyn = M(q) a_q + C(q, q') q' + g(q) + B a_theta``: the link dynamics
-    (`pinocchio.rnea`) plus the rotor inertia ``B`` (``model.rotor_inertia``),
+    (`vsadyn.ArmModel.inverse_dynamics`) plus the rotor inertia ``B`` (``model.rotor_inertia``),
     at the measured link position and velocity. With ``acceleration=
     "reference"`` (what the Doosan's log shows its controller does),
     ``a_q = a_theta = q''_ref``, the controller's reference acceleration; with
@@ -317,10 +316,7 @@ def model_torque(model: ArmModel, rec: Recording, acceleration: str = "reference
     out = np.empty_like(q)
     runs = payload_runs(rec) if declared_payload else None
     for a, b, payload in runs or [(0, q.shape[0], None)]:
-        m = model if payload is None or payload.mass == 0.0 else model.with_payload(payload)
-        pm, data = m.pin_model, m.create_data()
-        for k in range(a, b):
-            out[k] = pin.rnea(pm, data, q[k], dq[k], ddq[k])
+        out[a:b] = model.inverse_dynamics(q[a:b], dq[a:b], ddq[a:b], payload=payload)
     return out + model.rotor_inertia * ddtheta
 
 

@@ -1,5 +1,5 @@
-"""Export of the learned detectors: torch.export programs, ONNX (onnxruntime) and TorchScript against PyTorch,
-the program and ONNX streams, bad inputs.
+"""Export of the learned detectors: torch.export programs and ONNX (onnxruntime) against PyTorch, old TorchScript
+files (export removed, loading deprecated), the program and ONNX streams, bad inputs.
 
 Every test name contains ``onnx`` or ``program`` (``pytest -k "onnx or program"``
 selects them); the ONNX tests need the optional extra ``export``, the program
@@ -13,6 +13,7 @@ import copy
 import io
 import json
 import sys
+import warnings
 import zipfile
 
 import numpy as np
@@ -24,12 +25,14 @@ from learned.export import (
     METADATA_KEY,
     OnnxStream,
     ProgramStream,
+    ExportRemovedError,
     export_metadata,
     export_module,
     export_onnx,
     export_program,
     export_torchscript,
     load_program,
+    load_torchscript,
     onnx_session,
     program_metadata,
     raw_windows,
@@ -51,7 +54,7 @@ needs_onnx = pytest.mark.skipif(onnx is None, reason="needs onnx and onnxruntime
 torch.set_num_threads(1)
 
 LEARNED = dict(epochs=1, threads=1, seed=0)
-#: ONNX and TorchScript against the detector's own PyTorch scores (float32 networks)
+#: ONNX and old TorchScript files against the detector's own PyTorch scores (float32 networks)
 TOL = 1e-5
 #: distance of every score from a test's decision threshold (float32's spacing at 0.5 is 6e-8)
 DECISION_MARGIN = 5e-7
@@ -73,6 +76,20 @@ def fitted(data):
     out = {n: LearnedDetector(n, **LEARNED).fit(data["train"]) for n in ARCHITECTURES if n != "Hybrid"}
     out["Hybrid"] = HybridDetector(arm_model=nominal_arm(), **LEARNED).fit(data["train"])
     return out
+
+
+def _old_torchscript(obj, windows, path):
+    """A TorchScript file as the removed ``export_torchscript`` wrote it: the traced graph, its layout description."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch.jit.trace and save are deprecated; the trace keeps static checks
+        traced = torch.jit.trace(export_module(obj), (torch.from_numpy(windows[:3]),), check_trace=False)
+        torch.jit.save(traced, str(path), _extra_files={"vsadyn_export.json": json.dumps(export_metadata(obj))})
+    return path
+
+
+def _load_old(path, detector=None):
+    with pytest.warns(DeprecationWarning, match="export_program"):
+        return load_torchscript(path, detector)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +124,7 @@ def test_onnx_and_torchscript_equal_pytorch(arch, fitted, onnx_files, data, tmp_
     meta = json.loads(session.get_modelmeta().custom_metadata_map[METADATA_KEY])
     assert meta["architecture"] == det.model and meta["channels"] == list(det.input_channels)
     assert (meta["n_points"], meta["spacing"], meta["threshold"]) == (11, 10, 0.5)
-    ts = torch.jit.load(str(export_torchscript(det, tmp_path / "det.pt")))
+    ts = _load_old(_old_torchscript(det, windows, tmp_path / "det.ts"), det)
     with torch.no_grad():
         np.testing.assert_allclose(ts(torch.from_numpy(windows)).numpy(), ref, atol=TOL, rtol=0)
 
@@ -131,7 +148,7 @@ def test_onnx_estimator_equals_predict(data, tmp_path):
     session = onnx_session(export_onnx(est, tmp_path / "est.onnx"))
     assert session.get_outputs()[0].name == "prediction"
     np.testing.assert_allclose(session.run(None, {"windows": windows})[0], ref, atol=ESTIMATOR_TOL, rtol=0)
-    ts = torch.jit.load(str(export_torchscript(est, tmp_path / "est.pt")))
+    ts = _load_old(_old_torchscript(est, windows, tmp_path / "est.ts"), est)
     np.testing.assert_allclose(ts(torch.from_numpy(windows)).numpy(), ref, atol=ESTIMATOR_TOL, rtol=0)
 
 
@@ -183,13 +200,14 @@ def _file(tmp, name, data):
 
 @pytest.mark.parametrize("call, exc, match", [
     (lambda f, d, t: export_onnx(LearnedDetector("MNN"), t / "m.onnx"), NotFittedError, "not fitted yet; call fit"),
-    (lambda f, d, t: export_torchscript(LearnedDetector("MNN"), t / "m.pt"), NotFittedError, "call fit"),
+    (lambda f, d, t: export_torchscript(LearnedDetector("MNN"), t / "m.pt"), ExportRemovedError,
+     "export_program"),
     (lambda f, d, t: export_onnx(LearnedDetector("MNN", paper_faithful=True, **LEARNED).fit(d["train"]),
                                  t / "m.onnx"), ConfigError, "paper_faithful=True .* no fixed normalisation"),
     (lambda f, d, t: export_onnx(MomentumObserverDetector(nominal_arm()), t / "m.onnx"), TypeError,
      "expected a fitted learned.LearnedDetector, HybridDetector or TorqueEstimator, got MomentumObserverDetector"),
     (lambda f, d, t: export_onnx(f["MNN"], t), ConfigError, "is a folder"),
-    (lambda f, d, t: export_torchscript(f["MNN"], t), ConfigError, "is a folder"),
+    (lambda f, d, t: export_torchscript(f["MNN"], t), ExportRemovedError, "export_onnx"),
     (lambda f, d, t: export_onnx(f["MNN"], t / "m.onnx", batch=0), ConfigError, "batch: expected None"),
     (lambda f, d, t: OnnxStream(f["MNN"], t / "missing.onnx"), CheckpointError, "no such ONNX file"),
     (lambda f, d, t: OnnxStream(f["MNN"], _file(t, "junk.onnx", b"not a model")), CheckpointError,
@@ -205,6 +223,36 @@ def _file(tmp, name, data):
 def test_onnx_bad_inputs(call, exc, match, fitted, data, tmp_path):
     with pytest.raises(exc, match=match):
         call(fitted, data, tmp_path)
+
+
+def test_program_replaces_the_removed_torchscript_export(fitted, tmp_path):
+    with pytest.raises(ExportRemovedError, match=r"export_program\(.*\bONNX\b") as info:
+        export_torchscript(fitted["MNN"], tmp_path / "m.ts")
+    assert isinstance(info.value, NotImplementedError)
+    assert not (tmp_path / "m.ts").exists()
+
+
+def test_old_torchscript_file_loads_with_a_deprecation_warning_beside_program(fitted, data, tmp_path):
+    det, rec = fitted["MNN"], data["test"]
+    windows = raw_windows(det, rec)
+    path = _old_torchscript(det, windows, tmp_path / "old.ts")
+    ts = _load_old(path)
+    assert ts.vsadyn_metadata == export_metadata(det)
+    with torch.no_grad():
+        np.testing.assert_allclose(ts(torch.from_numpy(windows)).numpy(), det.score(rec), atol=TOL, rtol=0)
+    with pytest.raises(CheckpointError, match="exported from another detector: architecture 'MNN'"):
+        _load_old(path, fitted["1D-CNN"])
+    # a scripted module without the layout description (torch.jit.script, not traced) loads too
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.jit.save(torch.jit.script(torch.nn.Linear(3, 1)), str(tmp_path / "plain.ts"))
+    assert not hasattr(_load_old(tmp_path / "plain.ts"), "vsadyn_metadata")
+    with pytest.raises(CheckpointError, match="without the layout description"):
+        _load_old(tmp_path / "plain.ts", det)
+    with pytest.raises(CheckpointError, match="not a TorchScript file"):
+        _load_old(_file(tmp_path, "junk.ts", b"not a module"))
+    with pytest.raises(CheckpointError, match="no such TorchScript file"):
+        _load_old(tmp_path / "missing.ts")
 
 
 def test_onnx_missing_extra_names_the_install(fitted, tmp_path, monkeypatch):

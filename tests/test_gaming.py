@@ -54,7 +54,7 @@ def setting(tmp_path_factory):
 def _op(det, test) -> dict:
     dec = {lv: [metrics.trace(r, det.predict(r)) for r in recs] for lv, recs in test.items()}
     fs = test["4"][0].fs
-    rows = metrics.rows_from_grid("MOB-const", metrics.evaluate_grid(dec, fs, compare.SWEEP_MS, ("causal",)))
+    rows = metrics.rows_from_grid("MOB-const", metrics.grid.evaluate_grid(dec, fs, compare.SWEEP_MS, ("causal",)))
     return metrics.operating_points(rows)[0]
 
 

@@ -19,13 +19,12 @@ from vsadyn.metrics import (
     dd_vs_oracle,
     estimate_noise_std,
     evaluate,
-    evaluate_many,
-    evaluate_sweep,
     events_from_labels,
     fp_per_hour,
     operating_point,
     oracle_detection_times,
 )
+from vsadyn.metrics.evaluation import evaluate_many, evaluate_sweep
 from vsadyn.errors import ConfigError, DimensionError, NonFiniteError, SignalError, TimeAxisError
 
 FS = 1000.0  # 1 sample = 1 ms

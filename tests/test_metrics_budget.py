@@ -15,10 +15,10 @@ from vsadyn.metrics import (
     MAX_FA_PER_HOUR_FREE,
     detection_at_budget,
     detector_at_budget,
-    evaluate_grid,
-    evaluate_many,
     trace,
 )
+from vsadyn.metrics.evaluation import evaluate_many
+from vsadyn.metrics.grid import evaluate_grid
 
 FS = 100.0  # [Hz]: one sample is 10 ms, the 1 s reset is 100 samples
 BASE = 0.01  # the probability's floor everywhere
@@ -249,11 +249,12 @@ def test_results_md_shows_the_ceiling_beside_the_operating_points(probabilities)
     """The report's section: per method and filter, detected share, DFn, mean DD, FA per hour and the threshold,
     labelled a ceiling; a method without a score reads n/a; every other section is as without it."""
     from studies.report import render_markdown
-    from vsadyn.metrics import build_results, evaluate_method
+    from vsadyn.metrics import build_results
+    from vsadyn.metrics.grid import method_rows
 
     dec = {lv: [trace(r, p > 0.5) for r, p in pairs] for lv, pairs in probabilities.items()}
     never = {lv: [trace(r, np.zeros(r.n_samples, bool)) for r, _ in pairs] for lv, pairs in probabilities.items()}
-    rows = evaluate_method("Mine", dec, FS, [0.0, 20.0]) + evaluate_method("Never", never, FS, [0.0, 20.0])
+    rows = method_rows("Mine", dec, FS, [0.0, 20.0]) + method_rows("Never", never, FS, [0.0, 20.0])
     methods = {"Mine": {"kind": "learned"}, "Never": {"kind": "reference"}}
     plain = build_results({"fs": FS}, methods, rows)
     at = detection_at_budget(probabilities, cf_ms=[0.0, 20.0])

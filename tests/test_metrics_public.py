@@ -123,10 +123,10 @@ def test_operating_points_keep_every_method_whatever_its_name():
     lab[2000:2200] = True
     dec = np.zeros(5000, bool)
     dec[2010:2100] = True
-    from vsadyn.metrics import evaluate_method
+    from vsadyn.metrics.grid import method_rows
 
-    rows = evaluate_method("Mine", {"1": [(lab, dec, False)]}, FS, [0.0], ["causal"])
-    rows += evaluate_method("MAD-CNN", {"1": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    rows = method_rows("Mine", {"1": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    rows += method_rows("MAD-CNN", {"1": [(lab, dec, False)]}, FS, [0.0], ["causal"])
     ops = operating_points(rows, fp_key="FA_per_hour_collision", level="1")
     assert [o["method"] for o in ops] == ["Mine", "MAD-CNN"] and all(o["reached"] for o in ops)
 
@@ -194,3 +194,56 @@ def test_the_studies_old_homes_forward_for_one_release():
     assert studies.tradeoff.curve is m.curve and studies.stats.bootstrap_mean_ci is ms.bootstrap_mean_ci
     with pytest.raises(AttributeError):
         studies.report.no_such_name  # noqa: B018
+
+
+#: the old public names of `vsadyn.metrics` and their new homes (deprecated aliases for one release)
+MOVED = {"evaluate_sweep": "vsadyn.metrics.evaluation.evaluate_sweep",
+         "evaluate_many": "vsadyn.metrics.evaluation.evaluate_many",
+         "evaluate_grid": "vsadyn.metrics.grid.evaluate_grid",
+         "evaluate_method": "vsadyn.metrics.grid.method_rows",
+         "decide": "vsadyn.metrics.detector.decide"}
+
+
+def test_two_entry_points_and_the_old_names_warn_naming_their_new_home():
+    import importlib
+
+    import vsadyn.metrics as m
+
+    assert m.__all__[:2] == ["evaluate_detector", "evaluate"]
+    assert not set(MOVED) & set(m.__all__) and len(set(m.__all__)) == len(m.__all__)
+    for old, new in MOVED.items():
+        home, name = new.rsplit(".", 1)
+        target = getattr(importlib.import_module(home), name)
+        with pytest.warns(DeprecationWarning, match=f"vsadyn.metrics.{old} is deprecated: use {new}"):
+            assert getattr(m, old) is target
+    with pytest.warns(DeprecationWarning, match="use vsadyn.metrics.grid.method_rows"):
+        from vsadyn.metrics.grid import evaluate_method
+    assert evaluate_method is m.grid.method_rows and "evaluate_method" not in m.grid.__all__
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        m.no_such_name  # noqa: B018
+    with pytest.raises(AttributeError):
+        m.grid.no_such_name  # noqa: B018
+
+
+def test_the_library_uses_the_new_homes_of_the_old_metrics_names():
+    """No module of the library imports an old name from `vsadyn.metrics` (which would warn at every import)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for package in ("vsadyn", "observers", "learned", "identification", "studies", "examples"):
+        for path in sorted((root / package).rglob("*.py")):
+            tree = ast.parse(path.read_text(), str(path))
+            aliases = {"vsadyn.metrics"}
+            for node in ast.walk(tree):
+                if isinstance(node, ast.ImportFrom) and node.module == "vsadyn.metrics":
+                    found += [f"{path.relative_to(root)}:{node.lineno}: {a.name}" for a in node.names if a.name in MOVED]
+                elif isinstance(node, ast.Import):
+                    aliases |= {a.asname for a in node.names if a.name == "vsadyn.metrics" and a.asname}
+                elif isinstance(node, ast.ImportFrom) and node.module == "vsadyn":
+                    aliases |= {a.asname or a.name for a in node.names if a.name == "metrics"}
+            found += [f"{path.relative_to(root)}:{node.lineno}: {ast.unparse(node)}" for node in ast.walk(tree)
+                      if isinstance(node, ast.Attribute) and node.attr in MOVED
+                      and ast.unparse(node.value) in aliases]
+    assert not found, found

@@ -16,8 +16,6 @@ from vsadyn.metrics import (
     ROW_FIELDS,
     build_results,
     evaluate,
-    evaluate_grid,
-    evaluate_method,
     event_peaks_by_level,
     load_results,
     mean_over_seeds,
@@ -27,6 +25,7 @@ from vsadyn.metrics import (
     winners,
     write_results,
 )
+from vsadyn.metrics.grid import evaluate_grid, method_rows
 from vsadyn.recording import Recording
 
 FS = 1000.0
@@ -78,9 +77,9 @@ CFS = [0.0, 5.0, 10.0, 15.0, 20.0]
 @pytest.fixture(scope="module")
 def results():
     rows = []
-    rows += evaluate_method("MAD-CNN", _decisions(0, 5, 0.003), FS, CFS)
-    rows += evaluate_method("MOB-dyn", _decisions(1, 3, 0.0005), FS, CFS)
-    rows += evaluate_method("MNN", _decisions(2, 12, 0.01), FS, CFS)
+    rows += method_rows("MAD-CNN", _decisions(0, 5, 0.003), FS, CFS)
+    rows += method_rows("MOB-dyn", _decisions(1, 3, 0.0005), FS, CFS)
+    rows += method_rows("MNN", _decisions(2, 12, 0.01), FS, CFS)
     methods = {"MAD-CNN": {"kind": "learned", "train_s": 12.5, "step_us": 80.0},
                "MOB-dyn": {"kind": "model-based", "train_s": 1.0, "step_us": 5.0},
                "MNN": {"kind": "learned", "train_s": 3.0, "step_us": 20.0}}
@@ -94,7 +93,7 @@ def results():
 # ----------------------------------------------------------------------------- grid
 def test_grid_rows_have_the_schema_fields_and_total_pools_the_levels():
     dec = _decisions(0, 5, 0.003)
-    rows = evaluate_method("MAD-CNN", dec, FS, [0.0, 15.0])
+    rows = method_rows("MAD-CNN", dec, FS, [0.0, 15.0])
     assert len(rows) == 4 * 2 * 2  # levels 4, 3, 2, total x 2 filters x 2 modes
     for r in rows:
         assert set(ROW_FIELDS) <= set(r)
@@ -119,7 +118,7 @@ def test_grid_without_total_for_a_single_level_and_bad_levels():
     # any level key and any method name: a user's own
     grid = evaluate_grid({"1": [(lab, dec, False)], "payload-2kg": [(lab, dec, False)]}, FS, [0.0], ["causal"])
     assert [k[0] for k in grid] == ["1", "payload-2kg", "total"]
-    rows = evaluate_method("MAD-CNN-v2", {"5": [(lab, dec, False)]}, FS, [0.0], ["causal"])
+    rows = method_rows("MAD-CNN-v2", {"5": [(lab, dec, False)]}, FS, [0.0], ["causal"])
     assert [(r["method"], r["level"]) for r in rows] == [("MAD-CNN-v2", "5")]
     for bad, msg in (({"total": [(lab, dec, False)]}, "reserved"), ({"": [(lab, dec, False)]}, "non-empty"),
                      ({4: [(lab, dec, False)], "4": [(lab, dec, False)]}, "name the same level")):
@@ -128,7 +127,7 @@ def test_grid_without_total_for_a_single_level_and_bad_levels():
     with pytest.raises(ConfigError, match="cf_mode"):
         evaluate_grid({"4": [(lab, dec, False)]}, FS, modes=["late"])
     with pytest.raises(ConfigError, match="method: expected a non-empty name"):
-        evaluate_method("", {"4": [(lab, dec, False)]}, FS)
+        method_rows("", {"4": [(lab, dec, False)]}, FS)
 
 
 def test_trace_reads_free_from_the_split():
@@ -152,7 +151,7 @@ def test_a_recording_whose_label_is_all_zeros_is_collision_free_motion():
     dec[1000:1010] = True
     lab, _, free, _ = trace(rec, dec)
     assert free is True
-    row = evaluate_method("Mine", {"x": [trace(rec, dec)]}, FS, [0.0], ["causal"])[0]
+    row = method_rows("Mine", {"x": [trace(rec, dec)]}, FS, [0.0], ["causal"])[0]
     assert row["free_minutes"] == pytest.approx(0.1) and row["FA_free"] == 1
     assert row["FA_per_hour_free"] == pytest.approx(600.0)
 
@@ -170,7 +169,7 @@ def test_round_trip(results, tmp_path):
 
 def test_undefined_delay_is_null_not_nan(tmp_path):
     lab, _ = _collision(0)
-    rows = evaluate_method("KF", {"4": [(lab, np.zeros_like(lab), False)]}, FS, [0.0])
+    rows = method_rows("KF", {"4": [(lab, np.zeros_like(lab), False)]}, FS, [0.0])
     res = build_results({}, {"KF": {"train_s": 0.0, "step_us": 1.0}}, rows, operating_points=[])
     assert res["rows"][0]["DD_mean_ms"] is None and res["rows"][0]["DFn"] == res["rows"][0]["events"]
     text = write_results(tmp_path / "r.json", res).read_text()
@@ -290,8 +289,8 @@ def test_markdown_has_every_section(results, tmp_path):
 
 def test_markdown_for_a_real_stream_uses_fp_per_hour():
     lab, dec = _collision(3, n=20000, n_events=20)
-    rows = evaluate_method("MAD-CNN", {"real": [(lab, dec, False)]}, 100.0, [0.0, 10.0, 20.0])
-    rows += evaluate_method("MOB-dyn", {"real": [(lab, np.roll(dec, 1), False)]}, 100.0, [0.0, 10.0, 20.0])
+    rows = method_rows("MAD-CNN", {"real": [(lab, dec, False)]}, 100.0, [0.0, 10.0, 20.0])
+    rows += method_rows("MOB-dyn", {"real": [(lab, np.roll(dec, 1), False)]}, 100.0, [0.0, 10.0, 20.0])
     res = build_results({"data": "real"}, {"MAD-CNN": {"train_s": 1, "step_us": 1},
                                            "MOB-dyn": {"train_s": 1, "step_us": 1}}, rows)
     assert res["operating_points"][0]["fp_key"] == "FA_per_hour_collision"

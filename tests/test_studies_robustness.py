@@ -145,7 +145,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
         scores = [det.score(r) for r in free]
 
         def fa_per_hour(scale, scores=scores, fs=free[0].fs):
-            ev = metrics.evaluate_many([(None, sc > scale, True) for sc in scores], fs, cf, "causal")
+            ev = metrics.evaluation.evaluate_many([(None, sc > scale, True) for sc in scores], fs, cf, "causal")
             return ev.FA_per_hour_free
 
         s_op = t["scale_operation"]
@@ -156,7 +156,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
         # the same rule on the calibration world's own free motion gives the reference factor
         cal_scores = [det.score(r) for r in cal_ds.select("train_free")]
         ok = [x for x in robustness.RETUNE_SCALES
-              if metrics.evaluate_many([(None, sc > x, True) for sc in cal_scores], free[0].fs, cf,
+              if metrics.evaluation.evaluate_many([(None, sc > x, True) for sc in cal_scores], free[0].fs, cf,
                                        "causal").FA_per_hour_free <= budget]
         assert t["scale_calibration"] == ok[0]
         s = s_op / t["scale_calibration"]
@@ -164,7 +164,7 @@ def test_the_retuned_threshold_meets_the_budget_on_the_operation_free_motion(tin
             assert s == 1.0
         # the retuned test rows are that threshold's evaluation of the world's test data
         test = [r for lv in (4, 3, 2) for r in ds.select("test_collision", lv) + ds.select("test_free", lv)]
-        ev = metrics.evaluate_many([metrics.trace(r, det.score(r) > s) for r in test], test[0].fs, cf, "causal")
+        ev = metrics.evaluation.evaluate_many([metrics.trace(r, det.score(r) > s) for r in test], test[0].fs, cf, "causal")
         row = next(r for r in res["rows"] if r["method"] == "MOB-const" and r["effect"] == t["effect"]
                    and r["magnitude"] == t["magnitude"] and r["column"] == "retuned" and r["level"] == "total")
         assert (row["DFn"], row["FA_free"], row["FA_collision"]) == (ev.DFn, ev.fa_free, ev.fa_collision)

@@ -9,7 +9,8 @@ import pytest
 
 from studies.report import render_markdown, write_markdown
 from vsadyn.errors import ConfigError, DimensionError, NonFiniteError
-from vsadyn.metrics import build_results, evaluate_grid, load_results, mean_over_seeds, rows_from_grid, write_results
+from vsadyn.metrics.grid import evaluate_grid
+from vsadyn.metrics import build_results, load_results, mean_over_seeds, rows_from_grid, write_results
 from vsadyn.metrics.stats import (
     bootstrap_columns_ci,
     bootstrap_events_ci,

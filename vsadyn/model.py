@@ -27,6 +27,10 @@ its motor side is unknown, zero rotor inertia and zero motor friction.
 The friction law of the whole library is `friction_law` (Coulomb + viscous +
 Stribeck, smoothed by ``tanh``); `Friction` holds its per-joint parameters.
 
+Inverse dynamics along a trajectory (``M q'' + C q' + g`` at each sample,
+optionally with a payload) has one home: `inverse_dynamics` for any
+``pinocchio.Model``, and `ArmModel.inverse_dynamics`, which calls it.
+
 The model is fixed (like ``pinocchio.Model``); algorithms that need a
 workspace create their own ``pinocchio.Data`` (`create_data`). The convenience
 methods (`mass_matrix`, `rnea`, ...) use a private workspace and are not
@@ -63,6 +67,7 @@ __all__ = [
     "spring_hardening",
     "spring_hardening_stiffness",
     "inertial_consistency",
+    "inverse_dynamics",
 ]
 
 MODEL_FORMAT = "vsadyn.ArmModel"
@@ -326,6 +331,62 @@ def inertial_consistency(pi: np.ndarray, tol: float = 1e-9) -> list[str]:
             out.append(f"body {b + 1}: principal moments {np.round(lam, 8).tolist()} kg m^2 break the triangle "
                        "inequality")
     return out
+
+
+def inverse_dynamics(model: Any, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, data: Any = None) -> np.ndarray:
+    """Inverse dynamics ``M(q) q'' + C(q, q') q' + g(q)`` at each sample of a trajectory [N m], shape (..., nv).
+
+    Pinocchio's RNEA (``pinocchio.rnea``) on every sample, in order: the one
+    home of inverse dynamics along a trajectory in this library, for any
+    robot's ``pinocchio.Model`` (`ArmModel.inverse_dynamics` calls it). Link
+    side only: no friction, no rotor inertia, no joint terms.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The link dynamics (its own inertias and gravity).
+    q, dq, ddq : ndarray, shape (..., nv)
+        Link angle [rad], velocity [rad/s] and acceleration [rad/s^2], one row per sample
+        (``nq == nv``: revolute or prismatic joints).
+    data : pinocchio.Data, optional
+        The workspace (a fresh ``model.createData()`` if omitted).
+
+    Returns
+    -------
+    ndarray, shape (..., nv)
+        The joint torque [N m] (zero samples: an empty array).
+
+    Raises
+    ------
+    TypeError
+        ``model`` is not a ``pinocchio.Model``.
+    DimensionError
+        ``q``, ``dq`` and ``ddq`` are not all of shape (..., nv).
+
+    Examples
+    --------
+    >>> model = pin.buildSampleModelManipulator()
+    >>> tau = inverse_dynamics(model, np.zeros((5, model.nv)), np.zeros((5, model.nv)), np.zeros((5, model.nv)))
+    >>> tau.shape == (5, model.nv)
+    True
+    """
+    if not isinstance(model, pin.Model):
+        raise TypeError(f"model: expected a pinocchio.Model, got {type(model).__name__}")
+    nv = int(model.nv)
+    if int(model.nq) != nv:
+        raise DimensionError(f"inverse_dynamics: expected a model with nq == nv, got nq={model.nq}, nv={nv}")
+    arrs = [np.asarray(a, dtype=np.float64) for a in (q, dq, ddq)]
+    shape = arrs[0].shape
+    for name, a in zip(("q", "dq", "ddq"), arrs):
+        if a.ndim < 1 or a.shape[-1] != nv or a.shape != shape:
+            raise DimensionError(f"{name}: expected shape (..., {nv}) like q's {shape}, got {a.shape}")
+    q2, dq2, ddq2 = (np.ascontiguousarray(a.reshape(-1, nv)) for a in arrs)
+    if data is None:
+        data = model.createData()
+    out = np.empty(q2.shape)
+    for k in range(q2.shape[0]):
+        out[k] = pin.rnea(model, data, q2[k], dq2[k], ddq2[k])
+    return out.reshape(shape)
 
 
 def _opt_array(name: str, v: Any, shape: tuple[int, ...]) -> np.ndarray | None:
@@ -789,6 +850,34 @@ class ArmModel:
     def rnea(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Inverse dynamics M q'' + C q' + g (no friction), shape (nj,)."""
         return pin.rnea(self.pin_model, self._data, self._q(q), self._q(dq, "dq"), self._q(ddq, "ddq")).copy()
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                         payload: Payload | None = None) -> np.ndarray:
+        """Inverse dynamics ``M q'' + C q' + g`` (no friction) along a trajectory, shape (..., nj) [N m].
+
+        `inverse_dynamics` on this model's link dynamics, or on those of the
+        model carrying ``payload`` (`with_payload`: gravity, inertia and
+        Coriolis terms include it). Each sample equals `rnea` at that sample.
+
+        Parameters
+        ----------
+        q, dq, ddq : ndarray, shape (..., nj)
+            Link angle [rad], velocity [rad/s] and acceleration [rad/s^2], one row per sample.
+        payload : vsadyn.Payload, optional
+            A point-mass payload carried along the whole trajectory; None or a
+            massless one: the model as it is.
+
+        Returns
+        -------
+        ndarray, shape (..., nj)
+            The joint torque [N m].
+        """
+        if payload is not None and not isinstance(payload, Payload):
+            raise TypeError(f"payload: expected a vsadyn.Payload or None, got {type(payload).__name__}")
+        if payload is None or payload.mass == 0.0:
+            return inverse_dynamics(self.pin_model, q, dq, ddq, self._data)
+        loaded = self.with_payload(payload)
+        return inverse_dynamics(loaded.pin_model, q, dq, ddq, loaded._data)
 
     def nle(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Non-linear effects C q' + g, shape (nj,)."""

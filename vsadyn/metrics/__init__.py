@@ -4,12 +4,30 @@ One evaluation scores every detector of this library, and any of yours, the
 way a robot reacts to it. It works on plain arrays and `vsadyn.Recording`
 objects; it never asks where a detector or a recording came from, and
 accepts any method name (``"Mine"``) and any level key (``"1"``, ``"real"``,
-``"payload-2kg"``). The common case is one call::
+``"payload-2kg"``).
 
-    from vsadyn.metrics import evaluate_detector
-    ev = evaluate_detector(detector, {"1": level_1_recordings, "real": robot_log})
-    ev.rows, ev.operating_point, ev.curve
-    ev.write("runs/mine")                      # a valid results.json
+Two entry points
+----------------
+- **a detector and recordings in**: `evaluate_detector`, the common case in
+  one call::
+
+      from vsadyn.metrics import evaluate_detector
+      ev = evaluate_detector(detector, {"1": level_1_recordings, "real": robot_log})
+      ev.rows, ev.operating_point, ev.curve
+      ev.write("runs/mine")                      # a valid results.json
+
+- **decisions and labels in**: `evaluate`, one recording's raw decisions
+  against its labels (``evaluate(label, decision, fs, cf_ms=15.0)``), an
+  `Evaluation`; `Evaluation.merge` pools several.
+
+The steps between them live in their submodules: the sweep over filters and
+the pooling of several recordings (`vsadyn.metrics.evaluation.evaluate_sweep`,
+`vsadyn.metrics.evaluation.evaluate_many`), the grid over levels and its rows
+(`vsadyn.metrics.grid.evaluate_grid`, `vsadyn.metrics.grid.method_rows`) and
+the scoring of a detector (`vsadyn.metrics.detector.decide`). Their old names
+in this package (``evaluate_sweep``, ``evaluate_many``, ``evaluate_grid``,
+``evaluate_method``, ``decide``) are deprecated aliases for one release: they
+warn ``DeprecationWarning`` naming the new home.
 
 and on the robot, the same filter and alarm sample by sample::
 
@@ -107,14 +125,15 @@ All counted in samples and converted to milliseconds at the recording's rate ``f
 Modules
 -------
 - `vsadyn.metrics.alarms`: runs, events, the continuous filter, alarms, windows, `AlarmFilter`;
-- `vsadyn.metrics.evaluation`: `Evaluation`, `evaluate` and its sweep, event strength, the oracle's delays;
-- `vsadyn.metrics.grid`: the evaluation grid over levels, result rows, the mean over seeds, operating
-  points, winners;
+- `vsadyn.metrics.evaluation`: `Evaluation`, `evaluate`, its sweep (``evaluate_sweep``) and pooling
+  (``evaluate_many``), event strength, the oracle's delays;
+- `vsadyn.metrics.grid`: the evaluation grid over levels (``evaluate_grid``), result rows (``method_rows``),
+  the mean over seeds, operating points, winners;
 - `vsadyn.metrics.tradeoff`: trade-off curves;
 - `vsadyn.metrics.budget`: detection at the false-alarm budget, for any score (a ceiling);
 - `vsadyn.metrics.stats`: bootstrap intervals and paired differences over seeds or events;
 - `vsadyn.metrics.results`: ``results.json``, its schema, validation and statistics;
-- `vsadyn.metrics.detector`: `evaluate_detector`, the common case in one call;
+- `vsadyn.metrics.detector`: `evaluate_detector`, the common case in one call, and its scoring (``decide``);
 - `vsadyn.metrics.hindsight`: the hindsight bound per event (an acausal, smoothed residual against its
   free-motion quantile), a floor for the delays where the label's onset is not the contact's.
 
@@ -123,6 +142,10 @@ M-sample test set takes milliseconds once the raw decision's runs are known.
 """
 
 from __future__ import annotations
+
+import importlib as _importlib
+import warnings as _warnings
+from typing import Any as _Any
 
 from .alarms import (
     CF_MODES,
@@ -140,7 +163,7 @@ from .alarms import (
     runs_from_decision,
 )
 from .budget import CEILING_NOTE, detection_at_budget, detector_at_budget
-from .detector import SWEEP_MS, DetectorEvaluation, decide, evaluate_detector, recordings_by_level
+from .detector import SWEEP_MS, DetectorEvaluation, evaluate_detector, recordings_by_level
 from .evaluation import (
     STRENGTH_EDGES,
     WITHIN_MS,
@@ -149,8 +172,6 @@ from .evaluation import (
     detection_by_strength,
     estimate_noise_std,
     evaluate,
-    evaluate_many,
-    evaluate_sweep,
     event_peaks,
     fp_per_hour,
     oracle_detection_times,
@@ -167,8 +188,6 @@ from .grid import (
     TOTAL,
     check_level,
     default_operating_points,
-    evaluate_grid,
-    evaluate_method,
     event_peaks_by_level,
     is_free,
     level_order,
@@ -214,8 +233,10 @@ from .stats import (
 from .tradeoff import SCALES, curve, decision_threshold, point
 
 __all__ = [
-    # the common case
-    "evaluate_detector", "DetectorEvaluation", "AlarmFilter", "SWEEP_MS", "decide", "recordings_by_level",
+    # the two entry points: a detector and recordings in, or decisions and labels in
+    "evaluate_detector", "evaluate",
+    # what they return and take
+    "DetectorEvaluation", "Evaluation", "AlarmFilter", "SWEEP_MS", "recordings_by_level",
     # definitions and their constants
     "CF_MODES", "RESET_S", "RELEASE_MS", "PRE_ONSET_MS", "WITHIN_MS", "STRENGTH_EDGES",
     "MAX_FA_PER_HOUR_FREE", "MAX_FA_PER_HOUR_STREAM", "TOTAL", "REFERENCE_METHODS",
@@ -223,12 +244,12 @@ __all__ = [
     "runs_from_decision", "events_from_labels", "cf_samples", "filtered_runs", "continuous_filter",
     "alarm_starts", "reset_samples", "event_windows",
     # one evaluation
-    "Evaluation", "evaluate", "evaluate_sweep", "evaluate_many", "unpack_trace", "fp_per_hour",
+    "unpack_trace", "fp_per_hour",
     "event_peaks", "detection_by_strength", "estimate_noise_std", "oracle_detection_times", "dd_vs_oracle",
     # the grid, rows, operating points, winners
     "ROW_FIELDS", "ALARM_FIELDS", "OPTIONAL_ROW_FIELDS", "NUMERIC_FIELDS", "check_level", "level_order",
-    "is_free", "trace", "event_peaks_by_level", "evaluate_grid", "row_from_evaluation", "rows_from_grid",
-    "evaluate_method", "mean_over_seeds", "operating_point", "operating_points", "default_operating_points",
+    "is_free", "trace", "event_peaks_by_level", "row_from_evaluation", "rows_from_grid",
+    "mean_over_seeds", "operating_point", "operating_points", "default_operating_points",
     "winners", "rank",
     # trade-off curves
     "SCALES", "decision_threshold", "curve", "point",
@@ -244,3 +265,21 @@ __all__ = [
     "SCHEMA", "KINDS", "STAT_FIELDS", "results_statistics", "jsonable", "build_results", "validate_results",
     "write_results", "load_results", "index_rows",
 ]
+
+#: old public names of this package -> (their home, their name there): deprecated aliases for one release
+_MOVED = {
+    "evaluate_sweep": ("vsadyn.metrics.evaluation", "evaluate_sweep"),
+    "evaluate_many": ("vsadyn.metrics.evaluation", "evaluate_many"),
+    "evaluate_grid": ("vsadyn.metrics.grid", "evaluate_grid"),
+    "evaluate_method": ("vsadyn.metrics.grid", "method_rows"),
+    "decide": ("vsadyn.metrics.detector", "decide"),
+}
+
+
+def __getattr__(name: str) -> _Any:
+    if name in _MOVED:
+        home, new = _MOVED[name]
+        _warnings.warn(f"vsadyn.metrics.{name} is deprecated: use {home}.{new} (the entry points of vsadyn.metrics "
+                       "are evaluate_detector and evaluate)", DeprecationWarning, stacklevel=2)
+        return getattr(_importlib.import_module(home), new)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

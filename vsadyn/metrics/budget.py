@@ -18,14 +18,14 @@ For one causal filter of ``cf_ms``:
    ``predict`` (`vsadyn.metrics.decision_threshold`), so the highest
    candidate, the free motion's maximum, never fires on the free motion: the
    budget can always be met;
-2. the false alarms on the free motion (`vsadyn.metrics.evaluate_many`: the
+2. the false alarms on the free motion (`vsadyn.metrics.evaluation.evaluate_many`: the
    same causal filter, alarms held for the reset time) never increase with the
    threshold (a higher threshold keeps a subset of the positives, and the
    alarms of a subset are never more), so a bisection over the sorted
    candidates finds the **lowest** candidate with at most ``max_fa_per_hour``
    false alarms per hour of free motion (the most detections);
 3. every recording, collision and free, is evaluated at that threshold
-   (`vsadyn.metrics.evaluate_grid`): detected events, DFn, mean DD and false
+   (`vsadyn.metrics.grid.evaluate_grid`): detected events, DFn, mean DD and false
    alarms per level and in total.
 
 A continuous stream whose collision-free motion lies between its events (a
@@ -181,7 +181,7 @@ def detector_at_budget(
 
     Each recording is scored once; with ``mask_invalid`` a sample the recording
     marks invalid (``Recording.valid`` False) scores ``-inf`` (never positive),
-    as in `vsadyn.metrics.decide`.
+    as in `vsadyn.metrics.detector.decide`.
 
     Parameters
     ----------

@@ -6,13 +6,19 @@ become one `Evaluation` per (level, filter length, filter mode)
 (`evaluate_grid`), pooled over the levels as ``"total"`` when there are
 several. Each becomes one plain result row (`rows_from_grid`); the operating
 point is the shortest causal filter within a false-alarm budget
-(`operating_point`). Nothing here knows a method's name: a user's detector,
-named anything, gets the same rows as the library's.
+(`operating_point`); `method_rows` is both steps for one detector. Nothing
+here knows a method's name: a user's detector, named anything, gets the same
+rows as the library's.
+
+``evaluate_method``, this module's old name of `method_rows`, is a deprecated
+alias for one release (it warns ``DeprecationWarning``): the studies'
+``studies.robustness.evaluate_method`` is another function.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -40,7 +46,7 @@ __all__ = [
     "evaluate_grid",
     "row_from_evaluation",
     "rows_from_grid",
-    "evaluate_method",
+    "method_rows",
     "mean_over_seeds",
     "operating_point",
     "operating_points",
@@ -324,7 +330,7 @@ def rows_from_grid(method: str, grid: Mapping[tuple[str, float, str], Evaluation
     return [row_from_evaluation(method, k[0], grid[k]) for k in keys]
 
 
-def evaluate_method(
+def method_rows(
     name: str,
     decisions_by_level: Mapping[Any, Sequence[tuple[Any, ...]]],
     fs: float,
@@ -364,6 +370,14 @@ def evaluate_method(
     """
     return rows_from_grid(_check_method(name), evaluate_grid(decisions_by_level, fs, cf_ms_list, modes, total,
                                                               merge_ms, **windows))
+
+
+def __getattr__(name: str) -> Any:
+    if name == "evaluate_method":  # renamed for one release: studies.robustness.evaluate_method is another function
+        warnings.warn("vsadyn.metrics.grid.evaluate_method is deprecated: use vsadyn.metrics.grid.method_rows",
+                      DeprecationWarning, stacklevel=2)
+        return method_rows
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _check_method(name: Any) -> str:

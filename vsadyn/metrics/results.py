@@ -396,7 +396,7 @@ def build_results(
         Any names; ``kind`` (one of `KINDS`) defaults to ``"other"`` and the
         times to None when omitted. A method that has rows but no entry here
         gets one with these defaults.
-    rows : sequence of row mappings (`evaluate_method`).
+    rows : sequence of row mappings (`vsadyn.metrics.grid.method_rows`).
     operating_points : sequence of mappings, optional
         Default: `vsadyn.metrics.default_operating_points` of ``rows``.
     rows_per_seed : sequence of sequences of row mappings, optional

@@ -324,7 +324,7 @@ def paired_events_difference(
     """The paired bootstrap of the difference in detection failures, ``DFn(a) - DFn(b)``, on the same events.
 
     Element ``i`` of both inputs must be the same event (the same test set
-    evaluated in the same order, as `vsadyn.metrics.evaluate_grid` does); the
+    evaluated in the same order, as `vsadyn.metrics.grid.evaluate_grid` does); the
     events are resampled as pairs, so an event both miss or both detect
     does not widen the interval.
 
