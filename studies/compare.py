@@ -78,11 +78,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
-import json
 import math
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -105,17 +102,17 @@ from vsadyn.metrics import (
     SCALES,
     STRENGTH_EDGES,
     build_results,
-    decide,
     detection_at_budget,
     detection_by_strength,
     evaluate_detector,
-    evaluate_grid,
     event_peaks_by_level,
     is_free,
     mean_over_seeds,
     trace,
     write_results,
 )
+from vsadyn.metrics.detector import decide
+from vsadyn.metrics.grid import evaluate_grid
 from vsadyn.sim import (
     config_hash,
     generate_dataset,
@@ -129,8 +126,8 @@ from vsadyn.sim import (
 
 from . import methods as registry
 from . import report
-from .fitcache import (FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, code_hash,
-                       fit_cache_root, manifest_hash)
+from .fitcache import (FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root,
+                       manifest_hash)
 from .modelcheck import model_check
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 
@@ -151,6 +148,7 @@ __all__ = [
     "relabelled",
     "run_grid",
     "run_seed",
+    "seed_data",
     "selected_methods",
     "simulated_context",
     "world_file",
@@ -396,33 +394,26 @@ def _identified(ds: Any, cfg: Mapping[str, Any], op: Mapping[str, Any] | None, o
                 fit_cache: str | Path | None) -> tuple[ArmModel, dict[str, Any]]:
     """`identify_arm` on a seed's dataset, with the card and `studies.modelcheck.model_check` on its operation
     data; read from ``fit_cache`` where the same data and code made it before (then saved to ``out`` all the same)."""
-    entry = None
-    if fit_cache is not None:
-        key = hashlib.sha256(json.dumps({"data": manifest_hash(str(ds.root)), "config": config_hash(cfg),
-                                         "operation": None if op is None else config_hash(op), "code": code_hash(),
-                                         "version": __version__}, sort_keys=True).encode()).hexdigest()
-        entry = Path(fit_cache) / "identification" / f"{key}.json"
-        if entry.is_file():
-            try:
-                got = from_jsonable(json.loads(entry.read_text()))
-                model, ident = got["model"], dict(got["identification"], from_cache=True)
-                Path(out).mkdir(parents=True, exist_ok=True)
-                model.save_json(Path(out) / "identified_model.json")
-                return model, ident
-            except (OSError, ValueError, KeyError, TypeError) as exc:
-                warnings.warn(f"fit cache: {entry} is unreadable ({exc}); identifying again", RuntimeWarning,
-                              stacklevel=2)
-    model, ident = identify_arm(ds.select, cfg, out)
-    # the identification card, and how far the model is from the truth on the operation data
-    test = {lv: ds.select(split="test_collision", level=lv) + ds.select(split="test_free", level=lv) for lv in LEVELS}
-    free = {lv: ds.select(split="test_free", level=lv) for lv in LEVELS}
-    ident = dict(ident, card=model.info["identification"]["card"], rules=model.info["identification"]["rules"],
-                 check=model_check(model, nominal_arm(cfg).stiffness_table, test, free,
-                                   true=true_arm(cfg if op is None else op),
-                                   reported_stiffness=cfg["actuator"]["stiffness"]))
-    if entry is not None:
-        entry.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(entry, to_jsonable({"model": model, "identification": ident}, "identification"))
+
+    def make() -> dict[str, Any]:
+        model, ident = identify_arm(ds.select, cfg, out)
+        # the identification card, and how far the model is from the truth on the operation data
+        test = {lv: ds.select(split="test_collision", level=lv) + ds.select(split="test_free", level=lv)
+                for lv in LEVELS}
+        free = {lv: ds.select(split="test_free", level=lv) for lv in LEVELS}
+        ident = dict(ident, card=model.info["identification"]["card"], rules=model.info["identification"]["rules"],
+                     check=model_check(model, nominal_arm(cfg).stiffness_table, test, free,
+                                       true=true_arm(cfg if op is None else op),
+                                       reported_stiffness=cfg["actuator"]["stiffness"]))
+        return {"model": model, "identification": ident}
+
+    got, hit = FitCache(fit_cache).result("identification", {
+        "data": manifest_hash(str(ds.root)), "config": config_hash(cfg),
+        "operation": None if op is None else config_hash(op)}, make)
+    model, ident = got["model"], dict(got["identification"], from_cache=hit) if hit else got["identification"]
+    if hit:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        model.save_json(Path(out) / "identified_model.json")
     return model, ident
 
 
@@ -432,7 +423,7 @@ def _test_entries(ds: Any, level: int) -> list[Mapping[str, Any]]:
 
 
 @functools.lru_cache(maxsize=1)
-def _seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
+def seed_data(dataset: str, quick_train: str | None) -> dict[str, Any]:
     """A seed's recordings, read once per process: ``split(name)`` and ``test[level]`` (see `method_cell`)."""
     ds = load_dataset(dataset, verify=False)  # verified when `prepare_seed` made or reused it
     quick_ds = None if quick_train is None else load_dataset(quick_train, verify=False)
@@ -482,7 +473,7 @@ def method_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quic
     force (`relabelled`); ``guards`` are guarded names of ``name`` evaluated on the same fit
     (`fit_and_evaluate`; their results under ``guarded``, each with its ``strength``).
     """
-    data = _seed_data(prep["dataset"], prep["quick_train"])
+    data = seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     spec = registry.method(name)
     test = data["test"]
@@ -534,7 +525,7 @@ def run_grid(seeds: Sequence[int], cfg: Mapping[str, Any], methods: Sequence[str
     cells = [(prep, base, dict(cfg), quick, windows, opts["threads"], epochs, guards)
              for prep in preps for base, guards in bases.items()]
     results = run_cells(_guarded_cell, cells, progress=progress, desc="comparison cells", **opts)
-    _seed_data.cache_clear()
+    seed_data.cache_clear()
     per_seed = []
     for k, prep in enumerate(preps):
         res = {}
@@ -735,10 +726,11 @@ def build_parser() -> ArgumentParser:
                    help=f"a first look in minutes: test data at scale {QUICK_SCALE}, the learned detectors' training "
                         f"collisions at {QUICK_TRAIN_SCALE}, {QUICK_EPOCHS} epochs; learned rows that learned nothing "
                         "are marked, not reported")
-    p.add_argument("--methods", nargs="+", default=None,
+    p.add_argument("--methods", "--method", dest="methods", nargs="+", default=None,
                    help=f"subset of {' '.join(METHODS)} (all of them by default), or of these, run only when named: "
                         f"{' '.join(OPT_IN)}; a guarded name such as MOB-motor+blank100ms or MOB-motor+raise3x100ms "
-                        "(see --switch-guard) runs that method behind a switch guard")
+                        "(see --switch-guard) runs that method behind a switch guard; a detector class of your own "
+                        "as module:Class (importable from where you run; studies.methods.external_method)")
     p.add_argument("--switch-guard", nargs="+", action="append", default=None, metavar=("WINDOW_S", "FACTOR"),
                    help="beside each selected method (not Always-on and Never; the Oracle blanked only) a guarded "
                         "row, its detector behind "
@@ -791,9 +783,18 @@ def check_common_args(p: ArgumentParser, a: Any) -> None:
 
     A guarded name (`studies.methods.guard_name`) is a method where the command has ``--switch-guard``.
     """
-    guarded = hasattr(a, "switch_guard")
+    guarded = hasattr(a, "switch_guard")  # the comparison's own parser (robustness shares this check)
     if a.methods:
-        bad = [m for m in a.methods if m not in ALL_METHODS and not (guarded and _known_guarded(m))]
+        for m in a.methods:  # a detector class of your own, "module:Class": importable, with the protocol
+            if registry.is_external(m) and not guarded:
+                p.error(f"--methods {m}: a detector class of your own runs in python -m studies.compare only")
+            if registry.is_external(m):
+                try:
+                    registry.external_method(m)
+                except ConfigError as exc:
+                    p.error(f"--methods: {exc}")
+        bad = [m for m in a.methods if m not in ALL_METHODS and not (guarded and _known_guarded(m))
+               and not registry.is_external(m)]
         if bad:
             p.error(f"unknown methods {bad}; expected some of {list(ALL_METHODS)}"
                     + (f" or a guarded one (e.g. {registry.guard_name('MOB-motor', 0.1)})" if guarded else ""))
@@ -834,7 +835,8 @@ def parse_switch_guard(spec: Sequence[str]) -> tuple[float, float]:
 def selected_methods(methods: Sequence[str] | None, switch_guard: Sequence[Sequence[str]] | None = None) -> list[str]:
     """The comparison's row names: ``methods`` (None: `METHODS`; the opt-in `OPT_IN` only when named) in report
     order (`ALL_METHODS`), each followed by its guarded
-    names, those named in ``methods`` and one per ``--switch-guard`` spec (`parse_switch_guard`)."""
+    names, those named in ``methods`` and one per ``--switch-guard`` spec (`parse_switch_guard`); then the
+    detector classes of your own named in ``methods`` (``module:Class``, `studies.methods.external_method`)."""
     chosen = list(METHODS) if methods is None else list(dict.fromkeys(methods))
     specs = [parse_switch_guard(s) for s in switch_guard or []]
     out = []
@@ -844,7 +846,7 @@ def selected_methods(methods: Sequence[str] | None, switch_guard: Sequence[Seque
         named = [n for n in chosen if (registry.parse_guarded(n) or ("",))[0] == m]
         added = [registry.guard_name(m, w, f) for w, f in specs if m in chosen and registry.guardable(m, f)]
         out += [n for n in dict.fromkeys(named + added) if n not in out]
-    return out
+    return out + [n for n in chosen if registry.is_external(n)]  # classes of your own, last, in the order named
 
 
 def parse_args(argv: Sequence[str] | None = None):
@@ -858,6 +860,8 @@ def parse_args(argv: Sequence[str] | None = None):
         p.error(f"--epochs: expected a positive number of epochs, got {a.epochs}")
     if a.data_mat is not None and (a.switch_guard or any(registry.parse_guarded(m) for m in a.methods or [])):
         p.error("--switch-guard: not with --data-mat (the authors' recordings log no level switch)")
+    if a.data_mat is not None and any(registry.is_external(m) for m in a.methods or []):
+        p.error("--methods module:Class: not with --data-mat (the authors' recordings run the registry's methods)")
     if a.data_mat is not None:
         from .madcnn_data import check_args
 

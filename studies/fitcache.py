@@ -22,6 +22,7 @@ refitted.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -31,14 +32,17 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
 
 from vsadyn import __version__, load_detector
-from vsadyn.detector_io import init_params, to_jsonable
+from vsadyn.detector_io import from_jsonable, init_params, to_jsonable
 from vsadyn.errors import CheckpointError, ConfigError
 from vsadyn.fileio import atomic_write_json
 
-__all__ = ["FitCache", "code_hash", "manifest_hash", "ENTRY_FILE", "add_fit_cache_options", "fit_cache_root",
+__all__ = ["FitCache", "code_hash", "manifest_hash", "recordings_hash", "data_hash", "ENTRY_FILE",
+           "add_fit_cache_options", "fit_cache_root",
            "clear_if_asked", "check_fit_cache_args"]
 
 #: the entry's description, beside the detector's file
@@ -68,6 +72,34 @@ def manifest_hash(folder: str) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
+def recordings_hash(recordings: Sequence[Any]) -> str:
+    """SHA-256 of recordings' contents, for training data that are no dataset folder (e.g. a real robot's stream):
+    every array field (name, dtype, shape, bytes), the extras, the meta data and the rate, in order."""
+    h = hashlib.sha256()
+    for rec in recordings:
+        for f in dataclasses.fields(rec):
+            v = getattr(rec, f.name)
+            if isinstance(v, np.ndarray):
+                a = np.ascontiguousarray(v)
+                h.update(f"{f.name}:{a.dtype.str}:{a.shape}".encode())
+                h.update(a.tobytes())
+        for k in sorted(rec.extras):
+            a = np.ascontiguousarray(rec.extras[k])
+            h.update(f"extras.{k}:{a.dtype.str}:{a.shape}".encode())
+            h.update(a.tobytes())
+        h.update(json.dumps(rec.meta, sort_keys=True, default=str).encode())
+        h.update(repr(float(rec.fs)).encode())
+    return h.hexdigest()
+
+
+def data_hash(item: Any) -> str:
+    """The key's part of one source of training data: a dataset folder (its manifest's hash, `manifest_hash`), or
+    a sequence of recordings (their contents' hash, `recordings_hash`)."""
+    if isinstance(item, (str, os.PathLike)):
+        return manifest_hash(str(item))
+    return "recordings:" + recordings_hash(list(item))
+
+
 class FitCache:
     """Fitted detectors by content (see the module docstring).
 
@@ -93,15 +125,16 @@ class FitCache:
         return n
 
     @staticmethod
-    def key(method: str, detector: Any, data: Sequence[str], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    def key(method: str, detector: Any, data: Sequence[Any], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """The key's parts (JSON) and its hash: ``{"parts": ..., "hash": ...}``.
 
-        ``data`` are the dataset folders the training recordings come from; ``extra`` anything else the fit
-        reads (e.g. a relabelling's contact force).
+        ``data`` are the dataset folders the training recordings come from, or for data that are no dataset
+        (a real robot's stream) the recordings themselves, as a list (`data_hash`); ``extra`` anything else the
+        fit reads (e.g. a relabelling's contact force).
         """
         parts = {"method": method, "type": f"{type(detector).__module__}:{type(detector).__qualname__}",
                  "recipe": to_jsonable(init_params(detector), f"{method} parameters"),
-                 "data": [manifest_hash(str(d)) for d in data], "extra": dict(extra or {}),
+                 "data": [data_hash(d) for d in data], "extra": dict(extra or {}),
                  "code": code_hash(), "version": __version__}
         text = json.dumps(parts, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return {"parts": parts, "hash": hashlib.sha256(text.encode()).hexdigest()}
@@ -155,7 +188,31 @@ class FitCache:
             raise
         return folder
 
-    def fit(self, method: str, detector: Any, train: Sequence[Any], data: Sequence[str],
+    def result(self, kind: str, parts: Mapping[str, Any], make: Callable[[], Any]) -> tuple[Any, bool]:
+        """``make()``, or its result where the same ``parts`` (plain JSON values, e.g. a dataset's `manifest_hash`
+        and a configuration's hash) made it before with the same code: returns (result, from the cache).
+
+        For results that are no detector (an identified model and its report): they are stored as
+        `vsadyn.detector_io.to_jsonable` writes them, in ``ROOT/<kind>/<key>.json`` (atomically); an
+        unreadable entry is made again, with a warning.
+        """
+        if self.root is None:
+            return make(), False
+        text = json.dumps({"kind": kind, "parts": dict(parts), "code": code_hash(), "version": __version__},
+                          sort_keys=True, separators=(",", ":"), allow_nan=False)
+        entry = self.root / kind / f"{hashlib.sha256(text.encode()).hexdigest()}.json"
+        if entry.is_file():
+            try:
+                return from_jsonable(json.loads(entry.read_text())), True
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                warnings.warn(f"fit cache: {entry} is unreadable ({type(exc).__name__}: {exc}); it is made again",
+                              RuntimeWarning, stacklevel=2)
+        value = make()
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(entry, to_jsonable(value, kind))
+        return value, False
+
+    def fit(self, method: str, detector: Any, train: Sequence[Any], data: Sequence[Any],
             extra: Mapping[str, Any] | None = None) -> tuple[Any, float, bool]:
         """``detector.fit(train)``, or its cached fit: returns (fitted detector, fit wall time [s], from cache).
 
@@ -174,19 +231,20 @@ class FitCache:
         return detector, train_s, False
 
 
-def add_fit_cache_options(p: Any) -> None:
-    """``--fit-cache DIR``, ``--no-fit-cache`` and ``--clear-fit-cache``: the same in every study."""
+def add_fit_cache_options(p: Any, default: str = "DATA/fitted") -> None:
+    """``--fit-cache DIR``, ``--no-fit-cache`` and ``--clear-fit-cache``: the same in every study (``default``
+    names the folder `fit_cache_root` is given when ``--fit-cache`` is not)."""
     p.add_argument("--fit-cache", default=None, metavar="DIR",
                    help="the cache of fitted detectors and identified models, by content hash (studies.fitcache; "
-                        "DATA/fitted if not given): a fit of the same method on the same data with the same code is "
+                        f"{default} if not given): a fit of the same method on the same data with the same code is "
                         "read, not repeated")
     p.add_argument("--no-fit-cache", action="store_true", help="fit everything, read and write no cache")
     p.add_argument("--clear-fit-cache", action="store_true", help="empty the fit cache before running")
 
 
 def fit_cache_root(a: Any, data_root: str | Path) -> Path | None:
-    """The fit cache's folder of a study's options: ``--fit-cache``, else ``DATA/fitted``; None with
-    ``--no-fit-cache``."""
+    """The fit cache's folder of a study's options: ``--fit-cache``, else ``data_root/fitted`` (the study's data
+    folder, or its output folder where it has none); None with ``--no-fit-cache``."""
     if getattr(a, "no_fit_cache", False):
         return None
     return Path(a.fit_cache) if getattr(a, "fit_cache", None) else Path(data_root) / "fitted"

@@ -52,6 +52,7 @@ from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, evaluate_detector, event_peaks_
 from vsadyn.sim import config_hash, generate_dataset, load_scenario, protocol_scenarios, simulate
 
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .fitcache import FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
 from .markdown import fmt
 
 __all__ = ["extra_training", "extra_datasets", "learning_cell", "score", "study", "run", "render_markdown", "main"]
@@ -120,7 +121,10 @@ def score(det: Any, test: Mapping[str, Sequence[Recording]], forces: Mapping[str
 
 def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: bool,
          options: Mapping[str, Any] | None = None, arm_model: Any = None,
-         reported_stiffness: Any = None, threads: int | None = None) -> tuple[Any, float]:
+         reported_stiffness: Any = None, threads: int | None = None, fit_cache: str | None = None,
+         data: Sequence[str] = (), splits: Sequence[str] = ()) -> tuple[Any, float, bool]:
+    """Fit ``model`` on ``train`` (or read its fit from ``fit_cache``, keyed by the dataset folders ``data`` the
+    recordings come from and their ``splits``): (detector, fit wall time [s], from the cache)."""
     from learned import HybridDetector, LearnedDetector
 
     kw: dict[str, Any] = {"epochs": QUICK_EPOCHS} if quick else {}
@@ -132,9 +136,7 @@ def _fit(model: str, seed: int, train: list[Recording], quick: bool, progress: b
         kw["model"] = model
         cls = LearnedDetector
     det = cls(seed=seed, progress=progress, model_options=dict(options or {}), threads=threads, **kw)
-    t0 = time.perf_counter()
-    det.fit(train)
-    return det, time.perf_counter() - t0
+    return FitCache(fit_cache).fit(model, det, train, list(data), {"splits": list(splits), "level": 4})
 
 
 @functools.lru_cache(maxsize=1)
@@ -147,7 +149,7 @@ def _test_data(dataset: str) -> tuple[dict[str, list[Recording]], dict[str, np.n
 
 def learning_cell(kind: str, seed: int, blocks: int, dataset: str, extra: Sequence[str], model: str, quick: bool,
                   options: Mapping[str, Any], arm_model: Any, reported_stiffness: Any, light_below: float,
-                  threads: int) -> dict[str, Any]:
+                  threads: int, fit_cache: str | None = None) -> dict[str, Any]:
     """One training run: ``model`` with training seed ``seed`` on the dataset's level-4 training collisions
     (and, for the Hybrid, its level-4 free motion) plus the ``extra`` blocks' datasets, scored on the test
     sets (`score`). Depends on its arguments only (`studies.cells`)."""
@@ -158,13 +160,16 @@ def learning_cell(kind: str, seed: int, blocks: int, dataset: str, extra: Sequen
     for folder in extra:
         train += load_dataset(folder, verify=False).select("train_collision")
     test, forces = _test_data(dataset)
-    det, train_s = _fit(model, seed, train, quick, progress=False, options=options,
-                        arm_model=None if arm_model is None else from_jsonable(arm_model),
-                        reported_stiffness=reported_stiffness, threads=threads)
+    splits = ["train_collision"] + (["train_free"] if model == "Hybrid" else [])
+    det, train_s, from_cache = _fit(model, seed, train, quick, progress=False, options=options,
+                                    arm_model=None if arm_model is None else from_jsonable(arm_model),
+                                    reported_stiffness=reported_stiffness, threads=threads, fit_cache=fit_cache,
+                                    data=[dataset, *extra], splits=splits)
     levels = score(det, test, forces, light_below)
     curve = levels.pop("tradeoff")
     return {"kind": kind, "train_seed": int(seed), "blocks": int(blocks), "train_recordings": len(train),
-            "train_events": int(sum(r.n_events for r in train)), "train_s": round(train_s, 2), "levels": levels,
+            "train_events": int(sum(r.n_events for r in train)), "train_s": round(train_s, 2),
+            "from_cache": bool(from_cache), "levels": levels,
             "tradeoff": curve}
 
 
@@ -172,8 +177,11 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
         minutes: Sequence[float] = (4.0, 8.0, 16.0), scale: float = 1.0, quick: bool = False,
         data_seed: int = 0, data_root: Path | None = None, scenario: str | None = None,
         progress: bool = True, model_options: Mapping[str, Any] | None = None,
-        backend: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        backend: Mapping[str, Any] | None = None, fit_cache: str | Path | None = None) -> dict[str, Any]:
     """Train and score every seed (at 4 min) and every training length (with ``seeds[0]``).
+
+    ``fit_cache``: the folder of `studies.fitcache.FitCache` (a training run on the same data with the same
+    recipe and code is read, not repeated; each run's ``from_cache`` says which); None: none.
 
     Each training run is a cell (`learning_cell`, run where ``backend`` says: `studies.cells.run_cells`
     options); the data, the extra blocks and the Hybrid's identification are made here first.
@@ -215,7 +223,8 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
     jobs = [("seed", s, 1) for s in seeds] + [("minutes", seeds[0], b) for b in sorted(set(blocks)) if b > 1]
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     cells = [(kind, s, b, str(ds.root), extra[: b - 1], model, quick, dict(model_options or {}), model_json,
-              cfg["actuator"]["stiffness"], light_below, opts["threads"]) for kind, s, b in jobs]
+              cfg["actuator"]["stiffness"], light_below, opts["threads"],
+              None if fit_cache is None else str(fit_cache)) for kind, s, b in jobs]
     runs = run_cells(learning_cell, cells, progress=progress, desc=f"{model}: seeds and training lengths", **opts)
     _test_data.cache_clear()
     for r in runs:
@@ -294,6 +303,9 @@ def render_markdown(res: Mapping[str, Any]) -> str:
         lines += [f"## Training minutes (seed {curve[0]['train_seed']})", ""]
         lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
         lines += ["| " + " | ".join(row(f"{r['train_minutes']:g} min", r)) + " |" for r in curve] + [""]
+    cached = sum(1 for r in res["runs"] if r.get("from_cache"))
+    lines += [f"Training runs read from the fit cache (studies.fitcache; `train (s)` is the original fit's): "
+              f"{cached} of {len(res['runs'])}.", ""]
     return "\n".join(lines)
 
 
@@ -358,6 +370,7 @@ def build_parser() -> ArgumentParser:
                    help='architecture options as JSON, e.g. \'{"attention": "joints"}\' (paper variants of MAD-CNN)')
     p.add_argument("--quick", action="store_true", help=f"scale 0.04, {QUICK_EPOCHS} epochs, seeds 0 1, minutes 4 8")
     add_backend_options(p)
+    add_fit_cache_options(p)
     add_progress(p)
     return p
 
@@ -379,12 +392,15 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if a.scale is not None and not a.scale > 0:
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     check_backend_args(p, a)
+    check_fit_cache_args(p, a)
+    data_root = Path(a.out) / "data" if a.data is None else Path(a.data)
+    clear_if_asked(a, data_root)
     seeds = a.seeds or ([0, 1] if a.quick else [0, 1, 2, 3, 4])
     minutes = a.minutes or ([4.0, 8.0] if a.quick else [4.0, 8.0, 16.0])
     scale = a.scale if a.scale is not None else (0.04 if a.quick else 1.0)
     res = study(Path(a.out), a.model, seeds, minutes, scale, a.quick, a.data_seed,
-                None if a.data is None else Path(a.data), a.scenario, progress=a.progress, model_options=options,
-                backend=backend_options(a))
+                data_root, a.scenario, progress=a.progress, model_options=options,
+                backend=backend_options(a), fit_cache=fit_cache_root(a, data_root))
     print(render_markdown(res))
     print(f"wrote {Path(a.out) / 'learning.json'}, {Path(a.out) / 'learning.md'} and {res['figures'][0]}")
     return res

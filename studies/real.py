@@ -130,6 +130,7 @@ from vsadyn.metrics import (
 from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .fitcache import FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
 from .compare import BUDGET_CF, add_evaluation_options
 
 __all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
@@ -237,15 +238,14 @@ def _split(data: str, cache: str | None) -> tuple[Any, Recording, Recording]:
 
 
 def method_cell(data: str, cache: str | None, name: str, seed: int, epochs: int | None, torque_map: Any,
-                windows: Mapping[str, float], threads: int) -> dict[str, Any]:
-    """One method on the real stream: fit on the training part, score and evaluate the evaluation part.
+                windows: Mapping[str, float], threads: int, fit_cache: str | None = None) -> dict[str, Any]:
+    """One method on the real stream: fit on the training part (or read its fit from ``fit_cache``,
+    `studies.fitcache.FitCache`, keyed by the training part's contents), score and evaluate the evaluation part.
     Depends on its arguments only (`studies.cells`)."""
     _, train, evalr = _split(data, cache)
     tmap = None if torque_map is None else from_jsonable(torque_map)
     det = build_detector(name, seed, epochs, tmap)
-    t0 = time.perf_counter()
-    det.fit([train])
-    train_s = time.perf_counter() - t0
+    det, train_s, from_cache = FitCache(fit_cache).fit(name, det, [train], [[train]])
     # no contact signal on a real robot: each window opens pre_onset_ms before the label's onset; no alarm
     # where the drives are off (Recording.valid, vsadyn.io.drives_off)
     ev = evaluate_detector(det, {"real": [evalr]}, name=name, cf_ms=SWEEP_MS, modes=CF_MODES, keep_scores=True,
@@ -255,7 +255,8 @@ def method_cell(data: str, cache: str | None, name: str, seed: int, epochs: int 
     score = np.where(np.isneginf(score), 0.0, score)  # the samples left out (drives off) drawn at 0
     return {"score": score, "grid": ev.grid, "rows": ev.rows, "threshold": ev.threshold, "point": ev.point,
             "curve": ev.curve, "budget": budget,
-            "info": {"kind": registry.method(name).kind, "train_s": float(train_s), "step_us": _step_us(det, evalr)}}
+            "info": {"kind": registry.method(name).kind, "train_s": float(train_s), "from_cache": bool(from_cache),
+                     "step_us": _step_us(det, evalr)}}
 
 
 def at_budget(evalr: Recording, score: np.ndarray, windows: Mapping[str, float]) -> list[dict[str, Any]]:
@@ -282,6 +283,7 @@ def build_parser() -> ArgumentParser:
                    help="samples of the hindsight bound's centred (acausal) moving average, odd")
     add_evaluation_options(p, pre_onset=True)
     add_backend_options(p)
+    add_fit_cache_options(p, default="OUT/fitted")
     add_progress(p)
     return p
 
@@ -305,6 +307,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         p.error(f"--bound-smooth: expected an odd number of samples >= 1, got {a.bound_smooth}")
     windows = {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": a.pre_onset_ms}
     check_backend_args(p, a)
+    check_fit_cache_args(p, a)
+    clear_if_asked(a, a.out)
+    fit_cache = fit_cache_root(a, a.out)
     t_start = time.perf_counter()
     split, train, evalr = _split(a.data, a.cache)  # a missing or damaged file fails before anything is written
     methods = list(a.methods or METHODS)
@@ -322,7 +327,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     fa_key = "FA_per_hour_collision"
     map_json = None if torque_map is None else to_jsonable(torque_map, "torque map")
     opts = backend_options(a)
-    cells = [(a.data, a.cache, name, a.seed, a.epochs, map_json, windows, opts["threads"]) for name in methods]
+    cells = [(a.data, a.cache, name, a.seed, a.epochs, map_json, windows, opts["threads"],
+              None if fit_cache is None else str(fit_cache)) for name in methods]
     done = run_cells(method_cell, cells, progress=a.progress, desc="real robot: methods", **opts)
     _split.cache_clear()
     for name, c in zip(methods, done):

@@ -117,7 +117,6 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from vsadyn import ConfigError, Recording, __version__
 from vsadyn.cli import ArgumentParser, add_progress, run_command
@@ -128,19 +127,19 @@ from vsadyn.metrics import (
     MAX_FA_PER_HOUR_FREE,
     RELEASE_MS,
     RESET_S,
-    decide,
-    evaluate_grid,
     jsonable,
     operating_points,
     rows_from_grid,
     trace,
 )
+from vsadyn.metrics.detector import decide
+from vsadyn.metrics.grid import evaluate_grid
 from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, operation_world, with_effects
 
 from . import compare
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
-from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, fit_cache_root
+from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, fit_cache_root, manifest_hash
 from .compare import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, _learned_something, build_detector, identify_arm
 from .markdown import fmt, table
 
@@ -210,6 +209,26 @@ def _dataset(data_root: Path, prefix: str, seed: int, scale: float, cfg: Mapping
                             seed=seed, scale=scale, progress=progress, **kw)
 
 
+def dataset_cell(data_root: str, prefix: str, seed: int, scale: float, cfg: Mapping[str, Any],
+                 operation: Mapping[str, Any] | None, splits: Sequence[str]) -> str:
+    """One world's dataset (`_dataset`, its own simulation in one process): the folder. Depends on its arguments
+    only (`studies.cells`), so that the worlds are simulated side by side, never changing a file."""
+    kw: dict[str, Any] = {"operation": operation} if operation is not None else {}
+    return str(_dataset(Path(data_root), prefix, seed, scale, cfg, False, config=cfg, splits=list(splits),
+                        n_workers=1, **kw).root)
+
+
+def simulate_worlds(jobs: Sequence[tuple[str, Mapping[str, Any], Mapping[str, Any] | None, Sequence[str]]],
+                    data_root: Path, seed: int, scale: float, workers: int, progress: bool = True) -> list[str]:
+    """The datasets of ``jobs`` (prefix, world, operation world or None, splits), simulated ``workers`` at once
+    in local processes (one pool for every world, each simulated in one process; the files are the same
+    whatever ``workers``): their folders, in order."""
+    cells = [(str(data_root), prefix, seed, scale, dict(cfg), None if op is None else dict(op), list(splits))
+             for prefix, cfg, op, splits in jobs]
+    return run_cells(dataset_cell, cells, workers=max(1, int(workers)), progress=progress,
+                     desc="worlds: data")
+
+
 # --------------------------------------------------------------------------- calibration
 def calibrate(
     cal: Mapping[str, Any],
@@ -241,7 +260,7 @@ def calibrate(
                                 fit_cache=fit_cache)
     cells = [(prep, name, dict(cal), quick, windows, str(out / "detectors"), opts["threads"]) for name in methods]
     done = run_cells(calibration_cell, cells, progress=progress, desc="calibration: methods", **opts)
-    compare._seed_data.cache_clear()
+    compare.seed_data.cache_clear()
     res: dict[str, Any] = {"detectors": {}, "thresholds": {}, "cf_ms": {}, "reached": {}, "methods": {},
                            "rows": [], "operating_points": [], "identification": prep["identification"],
                            "dataset": prep["dataset"], "files": {}}
@@ -262,7 +281,7 @@ def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any],
     """One method's calibration: fit it on its splits of the calibration world (``prep``,
     `studies.compare.prepare_seed`), find its operating filter on that world's test data and its retuning
     scale on that world's free motion, save it under ``folder``. Depends on its arguments only."""
-    data = compare._seed_data(prep["dataset"], prep["quick_train"])
+    data = compare.seed_data(prep["dataset"], prep["quick_train"])
     test = {str(lv): recs for lv, recs in data["test"].items()}
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     fs = test["4"][0].fs
@@ -398,26 +417,44 @@ def world_cell(dataset: str, name: str, path: str, thr: float | None, cf: float,
 # --------------------------------------------------------------------------- identification
 def identification_table(cal: Mapping[str, Any], effects: Sequence[str], seed: int, scale: float, out: Path,
                          data_root: Path, progress: bool = True,
-                         baseline: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+                         baseline: Mapping[str, Any] | None = None, folders: Sequence[str] | None = None,
+                         backend: Mapping[str, Any] | None = None,
+                         fit_cache: str | Path | None = None) -> list[dict[str, Any]]:
     """Each effect's (at magnitude 1) held-out joint-torque RMSE over the noise floor, worst first.
 
     The identification splits are simulated in the calibration world with the effect on
-    (``with_effects(cal, {effect: 1})``, not the operation session) and identified as the
-    comparison does (`studies.compare.identify_arm`, validated on ``excitation_val``).
+    (``with_effects(cal, {effect: 1})``, not the operation session; ``folders``: these datasets where they are
+    made already, one per effect) and identified as the comparison does (`studies.compare.identify_arm`,
+    validated on ``excitation_val``), one cell per effect (`identification_cell`, where ``backend`` says), each
+    read from ``fit_cache`` where the same data and code identified it before.
     ``baseline`` (the calibration world's validation) adds the row ``effect: None``.
     """
-    out_rows = []
-    if baseline is not None:
-        out_rows.append(_ident_row(None, 0.0, baseline))
-    bar = tqdm(list(effects), desc="identification: effects", disable=not progress, unit="world")
-    for e in bar:
-        bar.set_postfix_str(e)
-        cfg = with_effects(cal, {e: 1.0})
-        ds = _dataset(data_root, "identification", seed, scale, cfg, progress, config=cfg,
-                      splits=list(IDENTIFICATION_SPLITS))
-        _, val = identify_arm(ds.select, cfg, out / "identification" / e)
-        out_rows.append(_ident_row(e, 1.0, val))
+    effects = list(effects)
+    if folders is None:
+        jobs = [("identification", with_effects(cal, {e: 1.0}), None, IDENTIFICATION_SPLITS) for e in effects]
+        folders = simulate_worlds(jobs, data_root, seed, scale, int(dict(backend or {}).get("workers", 1)), progress)
+    opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
+    cells = [(e, folder, dict(cal), str(out / "identification" / e), None if fit_cache is None else str(fit_cache))
+             for e, folder in zip(effects, folders)]
+    vals = run_cells(identification_cell, cells, progress=progress, desc="identification: effects", **opts)
+    out_rows = [] if baseline is None else [_ident_row(None, 0.0, baseline)]
+    out_rows += [_ident_row(e, 1.0, val) for e, val in zip(effects, vals)]
     return sorted(out_rows, key=lambda r: -r["worst_over_noise"])
+
+
+def identification_cell(effect: str, folder: str, cal: Mapping[str, Any], out: str,
+                        fit_cache: str | None) -> dict[str, Any]:
+    """One effect's identification (`identification_table`): the validation of `studies.compare.identify_arm`
+    on the dataset ``folder``, or its cached result. Depends on its arguments only (`studies.cells`)."""
+    cfg = with_effects(cal, {effect: 1.0})
+    ds = load_dataset(folder, verify=False)  # verified when it was made or reused
+
+    def make() -> dict[str, Any]:
+        return identify_arm(ds.select, cfg, Path(out))[1]
+
+    val, _ = FitCache(fit_cache).result("identification-validation", {
+        "data": manifest_hash(folder), "config": config_hash(cfg)}, make)
+    return val
 
 
 def _ident_row(effect: str | None, magnitude: float, val: Mapping[str, Any]) -> dict[str, Any]:
@@ -474,13 +511,19 @@ def study(
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
     keys: dict[str, str] = {}  # config hash -> dataset (identical worlds are simulated and scored once)
     world_key: dict[tuple[str, float], str] = {}
-    for e, m in tqdm(worlds, desc="operation worlds: data", disable=not progress, unit="world"):
+    world_cfg: dict[str, Mapping[str, Any]] = {}
+    for e, m in worlds:
         op = named[e] if e in named else _operation(base, e, m)
         key = config_hash(op)
-        if key not in keys:
-            keys[key] = str(_dataset(data_root, "operation", seed, scale, op, progress, config=op, operation=op,
-                                     splits=list(OPERATION_SPLITS)).root)
+        world_cfg.setdefault(key, op)
         world_key[(e, m)] = key
+    sim_workers = max(int(opts["workers"]), int(base["sim"]["n_workers"]))
+    ident_jobs = ([("identification", with_effects(cal, {e: 1.0}), None, IDENTIFICATION_SPLITS)
+                   for e in effects] if identification else [])
+    folders = simulate_worlds([("operation", op, op, OPERATION_SPLITS) for op in world_cfg.values()] + ident_jobs,
+                              data_root, seed, scale, sim_workers, progress)
+    keys = dict(zip(world_cfg, folders))
+    ident_folders = folders[len(world_cfg):]
     order = list(keys)
     cells = [(keys[k], name, calib["files"][name], calib["thresholds"][name], calib["cf_ms"][name],
               calib["methods"][name].get("retune_scale_calibration"), windows) for k in order for name in methods]
@@ -502,7 +545,8 @@ def study(
     ident = None
     if identification:
         ident = identification_table(cal, list(effects), seed, scale, out, data_root, progress,
-                                     baseline=calib["identification"])
+                                     baseline=calib["identification"], folders=ident_folders, backend=opts,
+                                     fit_cache=fit_cache)
     wall = time.perf_counter() - t0
     config = {
         "protocol": "paper",

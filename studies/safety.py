@@ -66,6 +66,7 @@ from vsadyn.sim.reactions import REACTIONS, parse_reaction
 from . import compare
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
+from .fitcache import FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
 from .markdown import fmt
 
 __all__ = ["DETECTORS", "REFERENCE", "run", "main", "fit_cell", "impact_cell", "summarise", "sensitivity"]
@@ -101,14 +102,17 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     ``path`` and ``info`` (kind, training time, the operating filter and, for a learned detector, whether it
     learned anything).
     """
-    data = compare._seed_data(prep["dataset"], prep["quick_train"])
+    data = compare.seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     spec = registry.method(name)
     det = compare.build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
     train = [r for s in spec.train for r in data["split"](s)]
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
-    res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)})
+    folders = [prep["dataset"]] + ([prep["quick_train"]] if prep.get("quick_train") else [])
+    res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)},
+                                   cache=FitCache(prep.get("fit_cache")), cache_data=folders,
+                                   cache_extra={"splits": list(spec.train), "label_force": None})
     op = operating_points(res["rows"])[0]
     info = {k: v for k, v in res["info"].items() if k != "step_us"}
     info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(compare.SWEEP_MS[-1]),
@@ -394,7 +398,9 @@ def write_markdown(path: Path, results: Mapping[str, Any]) -> None:
                  f"{r['fti_Ns']:.2f} | "
                  f"{1000 * r['energy_J']:.0f} | {r['time_above_ms']:.0f} | {100 * r['exceeded_share']:.0f} % | "
                  f"{100 * r['pre_contact_alarm_share']:.0f} % |")
-    L += ["", f"Wall time {results['timing']['total_s']:.0f} s; library version {__version__}.", ""]
+    cached = [n for n, i in results["detectors"].items() if i.get("from_cache")]
+    L += ["", f"Wall time {results['timing']['total_s']:.0f} s; library version {__version__}; fits read from the "
+          f"fit cache (studies.fitcache): {', '.join(cached) or 'none'}.", ""]
     atomic_write_text(path, "\n".join(L))
 
 
@@ -497,6 +503,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--data", "--cache", dest="data", default=None,
                    help="where the detectors' training datasets are cached (OUT/data if not given)")
     add_backend_options(p)
+    add_fit_cache_options(p)
     add_progress(p)
     return p
 
@@ -508,6 +515,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
     p = build_parser()
     a = p.parse_args(argv)
     check_backend_args(p, a)
+    check_fit_cache_args(p, a)
     dets = a.detectors or list(QUICK_DETECTORS if a.quick else DETECTORS)
     bad = [d for d in dets if d not in compare.METHODS or registry.method(d).kind == "reference"]
     if bad:
@@ -562,10 +570,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     opts = backend_options(a)
     progress = a.progress
     fit_names = list(dict.fromkeys([*a.detectors, ISOLATION]))
-    prep = compare.prepare_seed(a.seed, cfg, fit_names, scale, a.quick, out, data_root, progress=progress)
+    clear_if_asked(a, data_root)
+    prep = compare.prepare_seed(a.seed, cfg, fit_names, scale, a.quick, out, data_root, progress=progress,
+                                fit_cache=fit_cache_root(a, data_root))
     fitted = run_cells(fit_cell, [(prep, n, cfg, a.quick, str(out / "detectors"), opts["threads"], a.reset_s)
                                   for n in fit_names], progress=progress, desc="fitting detectors", **opts)
-    compare._seed_data.cache_clear()
+    compare.seed_data.cache_clear()
     by_name = {f["name"]: f for f in fitted}
     t_fit = time.perf_counter() - t_start
     delays = list(QUICK_DELAYS_MS if a.quick else DELAYS_MS)

@@ -79,3 +79,19 @@ def test_no_cache_and_clear(tmp_path):
     cache.fit("Adaptive", _detector(), [_recording(0)], [data])
     assert cache.clear() == 1 and not (tmp_path / "cache").exists()
     assert not cache.fit("Adaptive", _detector(), [_recording(0)], [data])[2]
+
+
+def test_recordings_without_a_dataset_are_keyed_by_their_contents(tmp_path):
+    cache = FitCache(tmp_path / "cache")
+    train = [_recording(0)]
+    _, _, hit = cache.fit("Adaptive", _detector(), train, [train])
+    assert not hit
+    same = [_recording(0)]  # equal contents, another object
+    assert cache.fit("Adaptive", _detector(), same, [same])[2]
+    other = _recording(0)
+    other.tau_J[100, 1] += 1e-9  # one sample changed
+    assert not cache.fit("Adaptive", _detector(), [other], [[other]])[2]
+    relabelled = _recording(0)
+    relabelled.meta = dict(relabelled.meta, onset="shifted")
+    assert FitCache.key("Adaptive", _detector(), [[relabelled]])["hash"] != FitCache.key(
+        "Adaptive", _detector(), [train])["hash"]

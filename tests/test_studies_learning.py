@@ -55,7 +55,7 @@ def test_extra_blocks_are_new_recordings_not_test_data(quick):
     _, data, _ = quick
     from vsadyn.dataset import load_dataset
 
-    ds = load_dataset(next(p for p in data.iterdir() if p.is_dir() and not p.name.endswith("-train")))
+    ds = load_dataset(next(p for p in data.iterdir() if p.name.startswith("paper-") and not p.name.endswith("-train")))
     blk = learning.extra_training(1, 0, 0.04, default_config(), n_workers=1)[0]
     # the block the study trained on, from its dataset on disk, has this block's signals bit for bit
     on_disk = load_dataset(next(p for p in data.iterdir() if p.name.endswith("-train"))).select("train_collision")
@@ -77,9 +77,16 @@ def test_extra_blocks_are_new_recordings_not_test_data(quick):
 def test_the_runs_are_cells_with_the_same_results_in_two_processes(quick, tmp_path):
     _, data, res = quick
     two = learning.run(["--quick", "--out", str(tmp_path / "two"), "--data", str(data), "--no-progress",
-                        "--workers", "2"])
-    strip = lambda runs: [{k: v for k, v in r.items() if k != "train_s"} for r in runs]  # noqa: E731
+                        "--workers", "2", "--no-fit-cache"])
+    strip = lambda runs: [{k: v for k, v in r.items() if k not in ("train_s", "from_cache")} for r in runs]  # noqa: E731
     assert strip(two["runs"]) == strip(res["runs"])
+    assert not any(r["from_cache"] for r in two["runs"] + res["runs"])
+    # the same data again: every training run is read from the fit cache (DATA/fitted), with the same results
+    again = learning.run(["--quick", "--out", str(tmp_path / "again"), "--data", str(data), "--no-progress"])
+    assert all(r["from_cache"] for r in again["runs"])
+    assert [{k: v for k, v in r.items()} for r in again["runs"]] == [
+        dict(r, from_cache=True) for r in res["runs"]]
+    assert f"{len(res['runs'])} of {len(res['runs'])}" in (tmp_path / "again" / "learning.md").read_text()
 
 
 def test_bad_arguments_are_refused(tmp_path, capsys):

@@ -41,6 +41,13 @@ def test_real_study_runs_on_the_recording(tmp_path):
     two = real.run(["--data", str(_real_path()), "--out", str(tmp_path / "two"), "--methods", "Res-dyn", "MAD-CNN",
                     "Adaptive", "PI-Hybrid", "--epochs", "1", "--no-progress", "--workers", "2"])
     assert two["rows"] == res["rows"]
+    assert not any(v["from_cache"] for v in res["methods"].values())
+    # the same output folder again: every fit is read from its fit cache (OUT/fitted), the rows are the same
+    again = real.run(["--data", str(_real_path()), "--out", str(tmp_path), "--methods", "Res-dyn", "MAD-CNN",
+                      "Adaptive", "PI-Hybrid", "--epochs", "1", "--no-progress"])
+    assert all(v["from_cache"] for v in again["methods"].values())
+    assert again["rows"] == res["rows"]
+    assert "read from the fit cache" in (tmp_path / "results.md").read_text()
 
 
 @pytest.mark.realdata
