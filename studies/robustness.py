@@ -157,6 +157,8 @@ SCENARIO_PREFIX = "scenario:"
 #: the name of the reference among the scenario worlds: the operation world of ``--scenario`` as it is
 AS_CALIBRATED = "as calibrated"
 DEFAULT_MAGNITUDES = (0.0, 1.0, 2.0)
+#: --quick's methods: each family's plain detectors and the oracle (every effect still runs)
+QUICK_METHODS = ("MOB-const", "MOB-dyn", "KF", "MAD-CNN", "Hybrid", "Adaptive", "PI-Hybrid", "Oracle")
 #: the protocol's durations times this by default (a full run well under an hour on 2 cores)
 DEFAULT_SCALE = 0.25
 #: the retuned column's threshold factors, smallest first
@@ -830,14 +832,16 @@ def build_parser() -> ArgumentParser:
                    help=f"shrink every duration of the protocol ({DEFAULT_SCALE}, or {QUICK_SCALE} with --quick, "
                         "if not given)")
     p.add_argument("--quick", action="store_true",
-                   help=f"a first look: the comparison's quick settings (scale {QUICK_SCALE}, fewer epochs); every "
-                        "effect still runs")
+                   help=f"a first look: the comparison's quick settings (scale {QUICK_SCALE}, fewer epochs), the "
+                        f"methods {' '.join(QUICK_METHODS)} unless --methods says, no identification table unless "
+                        "--identification says; every effect still runs")
     p.add_argument("--effects", nargs="+", default=None,
                    help=f"effects, one operation world each per magnitude, and '{ALL}' (every effect at once, "
                         f"magnitude {ALL_MAGNITUDE:g}); every one of {' '.join(EFFECTS)} and {ALL} if not given")
     p.add_argument("--magnitudes", type=float, nargs="+", default=list(DEFAULT_MAGNITUDES),
                    help="magnitudes of each effect, times its default (0: off)")
-    p.add_argument("--methods", nargs="+", default=None, help=f"subset of {' '.join(METHODS)}")
+    p.add_argument("--methods", nargs="+", default=None,
+                   help=f"subset of {' '.join(METHODS)} (every one if not given; --quick: {' '.join(QUICK_METHODS)})")
     p.add_argument("--scenario", default=None,
                    help="JSON worlds file: overrides common to both worlds, and 'calibration' / 'operation' parts")
     p.add_argument("--scenarios", nargs="+", default=[],
@@ -845,8 +849,11 @@ def build_parser() -> ArgumentParser:
                         "the harsh undeclared_payload nonrealtime_timing frequent_switches, or files), each against "
                         f"the operation world of --scenario ('{AS_CALIBRATED}')")
     p.add_argument("--data", default=None, help="where generated datasets are cached (OUT/data if not given)")
-    p.add_argument("--no-identification", dest="identification", action="store_false",
-                   help="skip the identification table (identification on: %(default)s)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--identification", dest="identification", action="store_true", default=None,
+                   help="the identification table (each effect identified; on by default, off with --quick)")
+    g.add_argument("--no-identification", dest="identification", action="store_false",
+                   help="skip the identification table")
     compare.add_evaluation_options(p)
     add_fit_cache_options(p)
     add_backend_options(p)
@@ -874,7 +881,9 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The study: parse ``argv``, simulate, fit, evaluate, write ``--out``; returns the results."""
     a = parse_args(argv)
     scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else DEFAULT_SCALE)
-    methods = [m for m in METHODS if a.methods is None or m in a.methods]
+    chosen = a.methods if a.methods is not None else (QUICK_METHODS if a.quick else METHODS)
+    methods = [m for m in METHODS if m in chosen]
+    identification = (not a.quick) if a.identification is None else a.identification
     effects = list(EFFECTS) + [ALL] if a.effects is None else list(dict.fromkeys(a.effects))
     magnitudes = sorted({float(m) for m in a.magnitudes})
     cal, operation = load_worlds(None if a.scenario is None else compare.world_file(a.scenario))  # fails here
@@ -883,7 +892,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     data_root = out / "data" if a.data is None else Path(a.data)
     clear_if_asked(a, data_root)
     res = study(cal, operation, methods, effects, magnitudes, a.seed, scale, a.quick, out, data_root,
-                identification=a.identification, progress=a.progress,
+                identification=identification, progress=a.progress,
                 windows={"reset_s": a.reset_s, "release_ms": a.release_ms}, backend=backend_options(a),
                 scenarios=scenarios, fit_cache=fit_cache_root(a, data_root))
     res["config"]["scenario"] = a.scenario

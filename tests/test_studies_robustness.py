@@ -12,7 +12,7 @@ import pytest
 from studies import compare, methods, robustness
 from vsadyn import ArmModel, Recording, metrics
 from vsadyn.dataset import load_dataset
-from vsadyn.sim import default_config
+from vsadyn.sim import default_config, merge_config
 
 METHODS = ("MOB-const", "Oracle", "Never")
 EXTRA = {"effect", "magnitude", "column", "threshold_scale", "retune_reached"}
@@ -226,3 +226,20 @@ def test_a_bad_worlds_file_fails_before_anything_is_written(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "scael" in err[0], err
     assert not out.exists()
+
+
+def test_the_identification_table_is_made_once_and_read_from_the_fit_cache(tmp_path):
+    """Each effect identified as a cell; the same data and code again: the same rows, read from the cache."""
+    cal = merge_config(default_config(), {"sim": {"n_batches": 1, "n_workers": 1}})
+    kw = dict(seed=0, scale=compare.QUICK_SCALE, out=tmp_path / "out", data_root=tmp_path / "data", progress=False,
+              fit_cache=tmp_path / "fitted")
+    first = robustness.identification_table(cal, ["gear_ripple"], **kw)
+    entries = sorted((tmp_path / "fitted" / "identification-validation").glob("*.json"))
+    assert len(entries) == 1
+    again = robustness.identification_table(cal, ["gear_ripple"], **kw)
+    assert again == first
+    (row,) = first
+    assert row["effect"] == "gear_ripple" and row["n_samples"] > 0
+    assert row["worst_over_noise"] == max(row["rmse_over_noise"]) and len(row["rmse"]) == 2
+    # no cache: identified again, the same numbers
+    assert robustness.identification_table(cal, ["gear_ripple"], **dict(kw, fit_cache=None)) == first
