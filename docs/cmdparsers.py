@@ -8,7 +8,7 @@ from argparse import ArgumentParser
 COMMANDS = ["vsadyn.sim.generate", "vsadyn.sim.bench", "identification.fit", "observers.bench", "learned.train",
             "learned.bench", "studies.compare", "studies.evaluate", "studies.robustness", "studies.safety",
             "studies.learning", "studies.paper", "studies.real", "studies.realism", "studies.identification",
-            "studies.payload", "studies.excitation", "examples.panda"]
+            "studies.payload", "studies.excitation", "studies.summary", "examples.panda"]
 
 
 def parser(module: str) -> ArgumentParser:
@@ -24,9 +24,16 @@ def parser(module: str) -> ArgumentParser:
     argparse.ArgumentParser
     """
     p = importlib.import_module(module).build_parser()
-    for action in p._actions:
-        if action.help:
-            action.help = action.help.replace("*", r"\*")
+    parsers = [p]
+    while parsers:  # the parser and its subcommands' parsers
+        for action in parsers.pop()._actions:
+            if action.help:
+                action.help = action.help.replace("*", r"\*")
+            if isinstance(action.default, (list, tuple)):
+                action.default = [d.replace("*", r"\*") if isinstance(d, str) else d for d in action.default]
+            choices = getattr(action, "choices", None)
+            if isinstance(choices, dict):  # a subcommand's parser
+                parsers += [c for c in choices.values() if isinstance(c, ArgumentParser)]
     return p
 
 

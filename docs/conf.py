@@ -107,6 +107,7 @@ sphinx_gallery_conf = {
     "download_all_examples": False,
     "remove_config_comments": True,
     "within_subsection_order": "FileNameSortKey",
+    "ignore_pattern": r"__init__\.py|mydetectors\.py",  # the example's own detector module, imported by it
     "matplotlib_animations": False,
     "show_memory": False,
     "min_reported_time": 1,
@@ -153,5 +154,20 @@ def _constant_docstrings(app, what, name, obj, options, lines):
         lines[:] = _attr_comment(name, obj)
 
 
+# ----------------------------------------------------------------------------- tables rendered from the summary
+def _check_summary_blocks(app) -> None:
+    """The headline's tables of the README and the pages are the summary's (`studies.summary`); a warning, so an
+    error under ``-W``, where one differs."""
+    from sphinx.util import logging
+
+    from studies.summary import load_summary, render_files
+
+    stale = render_files(load_summary(DOCS / "_data" / "summary.json"), ROOT, check=True)
+    for block in stale:
+        logging.getLogger(__name__).warning(f"{block}: differs from docs/_data/summary.json; run "
+                                            "python -m studies.summary render")
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _constant_docstrings, priority=100)
+    app.connect("builder-inited", _check_summary_blocks)

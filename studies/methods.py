@@ -27,6 +27,7 @@ Oracle, ...        reference       the reference rows (true external torque, alw
 MOB-true           reference       MOB-const on the world's true model and the true payload (`needs_truth`)
 NAME+blank100ms    NAME's          NAME's detector, its alarm blanked 100 ms after each logged level switch
 NAME+raise3x100ms  NAME's          NAME's detector, its threshold raised 3 times for 100 ms after a switch
+module:Class       its ``kind``    a detector class of your own, imported by name (`external_method`)
 =================  ==============  ==========================================================================
 
 A guarded name (`guard_name`, `parse_guarded`) wraps its base method's
@@ -87,9 +88,11 @@ __all__ = [
     "Context",
     "Method",
     "build",
+    "external_method",
     "guard_name",
     "guardable",
     "identify_arm",
+    "is_external",
     "kinds",
     "method",
     "needs_model",
@@ -497,8 +500,11 @@ def method(name: str, among: Sequence[str] | None = None) -> Method:
     """The registry's entry of ``name``; `ConfigError` naming the choices for an unknown one.
 
     A guarded name (`guard_name`) gives its base's entry behind `vsadyn.SwitchGuard`;
-    ``among`` then restricts the base.
+    ``among`` then restricts the base. A name ``"module:Class"`` is a detector class of your own
+    (`external_method`), whatever ``among`` says.
     """
+    if is_external(name):  # a detector class of the user's own, "module:Class" (`external_method`)
+        return external_method(name)
     choices = NAMES if among is None else tuple(among)
     g = parse_guarded(name)
     if g is not None:
@@ -540,10 +546,96 @@ def kinds(names: Sequence[str]) -> dict[str, str]:
     """The family of each name (a guarded name: its base's); a name the registry does not know is ``"other"``."""
     out = {}
     for n in names:
+        if is_external(n):
+            out[n] = external_method(n).kind
+            continue
         g = parse_guarded(n)
         base = g[0] if g is not None and guardable(g[0]) else n
         out[n] = KINDS_OF.get(base, "other")
     return out
+
+
+# --------------------------------------------------------------------------- a detector class of your own
+#: ``module.path:Class`` (the class may be nested: ``module:Outer.Inner``)
+_EXTERNAL = re.compile(r"^(?P<module>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*):(?P<qualname>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)$")
+#: the splits an external detector may train on (its ``train_splits``; default: the free motion)
+EXTERNAL_SPLITS = ("train_free", "train_collision")
+
+
+def is_external(name: str) -> bool:
+    """Whether ``name`` names a detector class of your own, ``"module:Class"`` (`external_method`)."""
+    return isinstance(name, str) and _EXTERNAL.match(name) is not None
+
+
+def external_method(name: str) -> Method:
+    """The registry entry of a detector class of your own, named ``"module:Class"``.
+
+    The class is imported (the module must be importable: installed, or on
+    ``PYTHONPATH``, or in the folder the study runs from) and used as any
+    registry method, without editing the library, e.g.
+    ``python -m studies.compare --methods MOB-const mydetectors:Mine``. What the
+    entry reads of the class:
+
+    - ``kind``: its family, one of `vsadyn.detector.KINDS` (any other: ``"other"``);
+    - ``train_splits`` (optional): the protocol's splits it fits on, among
+      `EXTERNAL_SPLITS` (default ``("train_free",)``, collision-free motion);
+    - ``from_context(ctx)`` (optional classmethod): builds the unfitted detector
+      from the study's `Context` (the identified model ``ctx.model``, the seed);
+      without it the class is called with no arguments;
+    - its docstring's first line: the method's note in the reports.
+
+    Parameters
+    ----------
+    name : str
+        ``"module:Class"``, e.g. ``"mydetectors:Mine"``.
+
+    Returns
+    -------
+    Method
+        The entry, named ``name``.
+
+    Raises
+    ------
+    ConfigError
+        ``name`` is not ``module:Class``, the module cannot be imported, it has
+        no such class, or the class lacks the detector protocol (``fit``,
+        ``score``, ``predict``, ``stream``) or declares unknown splits.
+    """
+    import importlib
+
+    from vsadyn.detector import KINDS
+
+    m = _EXTERNAL.match(name) if isinstance(name, str) else None
+    if m is None:
+        raise ConfigError(f"method {name!r}: expected a detector class of your own as 'module:Class'")
+    try:
+        obj: Any = importlib.import_module(m["module"])
+    except ImportError as exc:
+        raise ConfigError(f"method {name!r}: cannot import module {m['module']!r} ({exc}); is it on "
+                          "PYTHONPATH or in the folder you run from?") from None
+    for part in m["qualname"].split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"method {name!r}: module {m['module']!r} has no {m['qualname']!r}")
+        obj = getattr(obj, part)
+    missing = [f for f in ("fit", "score", "predict", "stream") if not callable(getattr(obj, f, None))]
+    if not isinstance(obj, type) or missing:
+        what = f"class {obj.__name__} without {missing}" if isinstance(obj, type) else f"a {type(obj).__name__}"
+        raise ConfigError(f"method {name!r}: expected a detector class (fit, score, predict, stream; "
+                          f"vsadyn.Detector), got {what}")
+    splits = tuple(getattr(obj, "train_splits", ("train_free",)))
+    if not splits or any(s not in EXTERNAL_SPLITS for s in splits):
+        raise ConfigError(f"method {name!r}: train_splits: expected some of {list(EXTERNAL_SPLITS)}, got "
+                          f"{list(splits)}")
+    kind = getattr(obj, "kind", "other")
+    cls = obj
+
+    def build(ctx: Context) -> Any:
+        factory = getattr(cls, "from_context", None)
+        return factory(ctx) if callable(factory) else cls()
+
+    doc = (cls.__doc__ or "").strip().splitlines()
+    note = doc[0].strip() if doc else f"a detector of your own ({name})"
+    return Method(name, kind if kind in KINDS else "other", splits, note, build)
 
 
 # --------------------------------------------------------------------------- identification
