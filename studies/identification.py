@@ -52,7 +52,7 @@ from vsadyn.sim import generate_dataset, nominal_arm, true_arm
 from vsadyn.sim.config import config_hash
 from vsadyn.sim.effects import load_worlds
 
-from . import compare
+from . import protocol
 from .markdown import fmt, table
 from .methods import other_level_stretches
 
@@ -100,7 +100,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         p.error(f"--scale: expected a positive factor, got {a.scale}")
     if a.seed < 0:
         p.error(f"--seed: expected a non-negative integer, got {a.seed}")
-    scenario = compare.world_file(a.scenario)
+    scenario = protocol.world_file(a.scenario)
     cal, _ = load_worlds(scenario)  # a bad scenario fails here, before anything is written
     scale = a.scale if a.scale is not None else (QUICK_SCALE if a.quick else 1.0)
     out = Path(a.out)

@@ -208,7 +208,7 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
                           seed=data_seed, scale=scale, config=cfg, progress=progress)
     arm_model, hybrid = None, None
     if model == "Hybrid":  # as in the main comparison: identified model, plus the level-4 free motion
-        from .compare import identify_arm
+        from .protocol import identify_arm
 
         out.mkdir(parents=True, exist_ok=True)
         arm_model, _ = identify_arm(ds.select, cfg, out)

@@ -59,7 +59,7 @@ Without a contact signal each event's window opens `vsadyn.metrics.PRE_ONSET_MS`
 ``--quick`` is a first look in minutes: the first `QUICK_TRAIN_S` of each
 training collision file, `QUICK_FREE_S` of the free-motion file and
 `QUICK_TEST_S` of each test file (cut where no event is on), and
-`studies.compare.QUICK_EPOCHS` epochs; a learned row that detects fewer than
+`studies.protocol.QUICK_EPOCHS` epochs; a learned row that detects fewer than
 half of its own training collisions learned nothing at that scale and is
 marked, not reported (`studies.compare`'s rule).
 
@@ -86,7 +86,7 @@ from vsadyn.io.madcnn import MADCNN_FS, madcnn_protocol
 from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, PRE_ONSET_MS, SCALES, build_results, write_results
 from vsadyn.sim import DEFAULT_CONFIG, nominal_arm
 
-from . import compare, report
+from . import report, protocol
 from . import methods as registry
 
 __all__ = ["METHODS", "NOT_RUN", "QUICK_TRAIN_S", "QUICK_FREE_S", "QUICK_TEST_S", "IDENTIFY_SHARE",
@@ -98,12 +98,12 @@ NOT_RUN = {
     "Oracle": "the files hold no true external torque (only the collision switch's label)",
     # every other method that reads a simulation's truth (`studies.methods.needs_truth`): MOB-true
     **{m: "the files come with no true model of the robot and no true payload (what only a simulation knows)"
-       for m in registry.needs_truth(compare.METHODS) if m != "Oracle"},
-    **{m: "the files log no stiffness level (the switch conditioning's input)" for m in compare.OPT_IN},
+       for m in registry.needs_truth(protocol.METHODS) if m != "Oracle"},
+    **{m: "the files log no stiffness level (the switch conditioning's input)" for m in protocol.OPT_IN},
 }
 #: the methods of `studies.compare` that run on the authors' files, in report order (the conditioned ones of
-#: `studies.compare.OPT_IN` need logged stiffness levels, which the files do not hold)
-METHODS = tuple(m for m in compare.METHODS if m not in NOT_RUN)
+#: `studies.protocol.OPT_IN` need logged stiffness levels, which the files do not hold)
+METHODS = tuple(m for m in protocol.METHODS if m not in NOT_RUN)
 #: --quick: seconds kept from the start of each training collision file, the free-motion file, each test file
 QUICK_TRAIN_S = 30.0
 QUICK_FREE_S = 60.0
@@ -157,7 +157,7 @@ def load_splits(root: str | Path, quick: bool) -> tuple[dict[str, Any], Any]:
     data = madcnn_protocol(root, velocity_cutoff=VELOCITY_CUTOFF)
     train_c = data.select("train_collision")
     train_f = data.select("train_free")
-    test = {lv: data.select("test_collision", lv) + data.select("test_free", lv) for lv in compare.LEVELS}
+    test = {lv: data.select("test_collision", lv) + data.select("test_free", lv) for lv in protocol.LEVELS}
     if quick:
         train_c = [_head(r, QUICK_TRAIN_S) for r in train_c]
         train_f = [_head(r, QUICK_FREE_S) for r in train_f]
@@ -189,9 +189,9 @@ def context(model: ArmModel | None, seed: int, quick: bool, progress: bool = Fal
             epochs: int | None = None) -> registry.Context:
     """What the methods need of the authors' arm (`studies.methods.Context`): the identified rigid model, its
     measured joint torque as it is (no stiffness rescaling), the simulated protocol's training settings
-    (``epochs`` when given, else `studies.compare.QUICK_EPOCHS` with ``quick``, else the published 30)."""
+    (``epochs`` when given, else `studies.protocol.QUICK_EPOCHS` with ``quick``, else the published 30)."""
     if epochs is None and quick:
-        epochs = compare.QUICK_EPOCHS
+        epochs = protocol.QUICK_EPOCHS
     return registry.Context(model=model, seed=seed, epochs=epochs,
                             estimator_epochs=registry.ESTIMATOR_EPOCHS if epochs is None else epochs,
                             estimator_options={"spacing_s": 0.005}, learned_options={"channels": ("tau_J", "dq")},
@@ -209,7 +209,7 @@ def build_detector(name: str, model: ArmModel | None, seed: int, quick: bool, pr
 def _summary(splits: Mapping[str, Any]) -> list[dict[str, Any]]:
     """Rows ``split, level, minutes, events, files`` of the recordings used."""
     groups = [("train_collision", 4, splits["train_collision"]), ("train_free", 4, splits["train_free"])]
-    for lv in compare.LEVELS:
+    for lv in protocol.LEVELS:
         for s in ("test_collision", "test_free"):
             groups.append((s, lv, [r for r in splits["test"][lv] if r.meta["split"] == s]))
     return [{"split": s, "level": lv, "minutes": round(sum(r.duration for r in recs) / 60.0, 3),
@@ -250,7 +250,7 @@ def run(a: Any) -> dict[str, Any]:
         bar.set_postfix_str(name)
         spec = registry.method(name)
         det = build_detector(name, model, seed, a.quick, progress=a.progress, epochs=a.epochs)
-        res = compare.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i,
+        res = protocol.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i,
                                        a.quick or a.epochs is not None, windows)
         info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
         rows += res["rows"]
@@ -273,8 +273,8 @@ def run(a: Any) -> dict[str, Any]:
         "velocity": f"causal: backward difference low-passed at {VELOCITY_CUTOFF:g} Hz (vsadyn.recording.causal_velocity)",
         "library_version": __version__,
         "fs": fs,
-        "levels": [str(lv) for lv in compare.LEVELS],
-        "cf_ms_sweep": list(compare.SWEEP_MS),
+        "levels": [str(lv) for lv in protocol.LEVELS],
+        "cf_ms_sweep": list(protocol.SWEEP_MS),
         "wall_s": round(wall, 1),
         "data_summary": _summary(splits),
         "not_run": dict(NOT_RUN),
@@ -295,8 +295,8 @@ def run(a: Any) -> dict[str, Any]:
     results = build_results(config, info, rows, **extra)
     notes = ["Not run on these recordings: " + "; ".join(f"{m} ({why})" for m, why in NOT_RUN.items()) + "."]
     write_results(out / "results.json", results)
-    report.write_markdown(out / "results.md", results, main_cf=compare.MAIN_CF,
+    report.write_markdown(out / "results.md", results, main_cf=protocol.MAIN_CF,
                           title="Collision detection comparison on the MAD-CNN authors' recordings", notes=notes)
     res0 = {"tradeoff": {"curves": curves, "points": points}, "evals": evals, "example": example, "traces": traces}
-    compare.publish(out, results, rows, info, res0, wall)
+    protocol.publish(out, results, rows, info, res0, wall)
     return results

@@ -102,7 +102,7 @@ from vsadyn.metrics import (
 )
 from vsadyn.sim import config_hash, generate_dataset, load_worlds
 
-from . import compare, learning
+from . import learning, protocol
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .fitcache import add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
@@ -270,8 +270,8 @@ def _compact(res: Mapping[str, Any]) -> dict[str, Any]:
 def _claim_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: bool,
                 windows: Mapping[str, float], threads: int, epochs: int | None, train_seed: int,
                 options: Mapping[str, Any]) -> dict[str, Any]:
-    """One comparison cell (`studies.compare.method_cell`) with the variant's ``options``, reduced (`_compact`)."""
-    res = compare.method_cell(prep, name, cfg, quick, windows, threads, epochs, train_seed=train_seed,
+    """One comparison cell (`studies.protocol.method_cell`) with the variant's ``options``, reduced (`_compact`)."""
+    res = protocol.method_cell(prep, name, cfg, quick, windows, threads, epochs, train_seed=train_seed,
                               learned_options=options.get("learned_options"),
                               extra_train=tuple(options.get("extra_train", ())), label_force=options.get("label_force"))
     return _compact(res)
@@ -284,8 +284,8 @@ def _search_cell(prep: Mapping[str, Any], validation: str, name: str, cfg: Mappi
     train = load_dataset(prep["quick_train"] or prep["dataset"], verify=False).select("train_collision")
     vds = load_dataset(validation, verify=False)
     val = vds.select("train_collision") + vds.select("train_free")
-    ctx = compare.simulated_context(None, cfg, train_seed, quick, threads=threads, epochs=epochs)
-    det = registry.build(name, ctx.with_(learned_options={"lr": float(lr)}), among=compare.METHODS)
+    ctx = protocol.simulated_context(None, cfg, train_seed, quick, threads=threads, epochs=epochs)
+    det = registry.build(name, ctx.with_(learned_options={"lr": float(lr)}), among=protocol.METHODS)
     t0 = time.perf_counter()
     det.fit(train)
     train_s = time.perf_counter() - t0
@@ -298,7 +298,7 @@ def _search_cell(prep: Mapping[str, Any], validation: str, name: str, cfg: Mappi
 
 
 def paper_cell(kind: str, *args: Any) -> dict[str, Any]:
-    """One cell of the study (``kind`` ``"claim"``: a comparison cell, `studies.compare.method_cell`, reduced to
+    """One cell of the study (``kind`` ``"claim"``: a comparison cell, `studies.protocol.method_cell`, reduced to
     what the claims read; ``"search"``: one point of the recipe search). Depends on its arguments only."""
     if kind == "claim":
         return _claim_cell(*args)
@@ -588,7 +588,7 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         `studies.compare`'s quick mode: the training collisions at ``train_scale``, its epochs.
     train_scale : float, optional
         With ``quick``: the scale of the training collisions and the learning curve's extra blocks (default
-        `studies.compare.QUICK_TRAIN_SCALE`); without, they have the protocol's ``scale``.
+        `studies.protocol.QUICK_TRAIN_SCALE`); without, they have the protocol's ``scale``.
     epochs : int or None
         The learned detectors' epochs (None: the published 30, or the quick mode's).
     methods : sequence of str
@@ -632,11 +632,11 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
         raise ConfigError(f"worlds: expected some of {list(WORLDS)} with {EXPLAIN_WORLD!r} among them (the "
                           f"explanations and the search run there), got {list(worlds)}")
     worlds = [w for w in WORLDS if worlds is None or w in worlds]
-    cfgs = {w: load_worlds(compare.world_file(WORLDS[w])) for w in worlds}
+    cfgs = {w: load_worlds(protocol.world_file(WORLDS[w])) for w in worlds}
     if train_scale is not None and not quick:
         raise ConfigError("train_scale: only with quick (otherwise the training data have the protocol's scale)")
-    train_scale = (compare.QUICK_TRAIN_SCALE if train_scale is None else float(train_scale)) if quick else scale
-    eff_epochs = epochs if epochs is not None else (compare.QUICK_EPOCHS if quick else 30)
+    train_scale = (protocol.QUICK_TRAIN_SCALE if train_scale is None else float(train_scale)) if quick else scale
+    eff_epochs = epochs if epochs is not None else (protocol.QUICK_EPOCHS if quick else 30)
     longest = max([PAPER_MINUTES] + [float(m) for m in minutes])
     n_blocks = int(round(longest / PAPER_MINUTES)) - 1
     explain_reps = reps[:max(1, int(explain_replicates))]
@@ -648,7 +648,7 @@ def study(out: Path, *, seeds: Sequence[int], data_seeds: Sequence[int], scale: 
     for w in worlds:
         cfg, op = cfgs[w]
         for d in sorted({d for d, _ in reps}):
-            preps[(w, d)] = compare.prepare_seed(d, cfg, list(methods), scale, quick, out, data_root,
+            preps[(w, d)] = protocol.prepare_seed(d, cfg, list(methods), scale, quick, out, data_root,
                                                  progress=progress, operation=op, train_scale=train_scale,
                                                  fit_cache=fit_cache)
     blocks: dict[tuple[str, int], list[str]] = {}
@@ -1224,16 +1224,16 @@ def build_parser() -> ArgumentParser:
     p = ArgumentParser("python -m studies.paper", __doc__)
     p.add_argument("--out", default="runs/paper", help="output folder")
     p.add_argument("--quick", action="store_true",
-                   help=f"a first look: test data at scale {compare.QUICK_SCALE}, training collisions at "
-                        f"{compare.QUICK_TRAIN_SCALE}, {compare.QUICK_EPOCHS} epochs, one replicate; no verdicts")
+                   help=f"a first look: test data at scale {protocol.QUICK_SCALE}, training collisions at "
+                        f"{protocol.QUICK_TRAIN_SCALE}, {protocol.QUICK_EPOCHS} epochs, one replicate; no verdicts")
     p.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="training seeds (0 1 2 3 4; 0 with --quick)")
     p.add_argument("--data-seeds", type=int, nargs="+", default=None, help="data seeds (0 1 2; 0 with --quick)")
     p.add_argument("--scale", type=float, default=None,
-                   help=f"shrink every duration of the protocol (1, or {compare.QUICK_SCALE} with --quick)")
+                   help=f"shrink every duration of the protocol (1, or {protocol.QUICK_SCALE} with --quick)")
     p.add_argument("--train-scale", type=float, default=None,
                    help=f"with --quick: the scale of the training collisions and the learning curve's extra data "
-                        f"({compare.QUICK_TRAIN_SCALE}); without --quick they have the protocol's --scale")
+                        f"({protocol.QUICK_TRAIN_SCALE}); without --quick they have the protocol's --scale")
     p.add_argument("--epochs", type=int, default=None,
                    help="the learned detectors' epochs (the published 30, or the quick mode's); the search tries "
                         "these and twice these")
@@ -1253,7 +1253,7 @@ def build_parser() -> ArgumentParser:
                    help="how many replicates (the first ones) the explanations run on")
     p.add_argument("--data", "--cache", dest="data", default=None,
                    help="where generated datasets are cached, by content hash (OUT/data if not given)")
-    compare.add_evaluation_options(p)
+    protocol.add_evaluation_options(p)
     add_fit_cache_options(p)
     add_backend_options(p)
     add_progress(p)
@@ -1308,7 +1308,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The command: parse ``argv``, run `study`, print the claims table; returns the results."""
     a = parse_args(argv)
     out = Path(a.out)
-    scale = a.scale if a.scale is not None else (compare.QUICK_SCALE if a.quick else 1.0)
+    scale = a.scale if a.scale is not None else (protocol.QUICK_SCALE if a.quick else 1.0)
     args = list(sys.argv[1:] if argv is None else argv)
     data_root = out / "data" if a.data is None else Path(a.data)
     clear_if_asked(a, data_root)

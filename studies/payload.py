@@ -53,7 +53,7 @@ from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.metrics import jsonable
 from vsadyn.sim import load_worlds, merge_config, nominal_arm, operation_world, payload_routine, simulate, true_arm
 
-from . import compare
+from . import protocol
 from .markdown import fmt, table
 
 __all__ = ["FORMAT", "GOAL_MASS", "GOAL_COM_M", "VARIANTS", "draw_payloads", "study", "render_markdown", "run",
@@ -213,7 +213,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         p.error(f"--pose-tol: expected a positive angle [rad], got {a.pose_tol}")
     if a.seed < 0 or a.workers < 1:
         p.error(f"--seed >= 0 and --workers >= 1 expected, got {a.seed} and {a.workers}")
-    _, operation = load_worlds(compare.world_file(a.scenario))  # a bad scenario fails here, before anything
+    _, operation = load_worlds(protocol.world_file(a.scenario))  # a bad scenario fails here, before anything
     world = operation if operation["session"]["operation"] else operation_world(operation)
     t0 = time.perf_counter()
     res = study(world, draw_payloads(n, a.seed, tuple(a.mass)), a.seed, a.progress, a.workers, a.move_s, a.hold_s,

@@ -68,7 +68,7 @@ the share of evaluation samples outside it (``results.json``:
 
 Each detector's detection at the false-alarm budget
 (`vsadyn.metrics.detection_at_budget`, at the causal filters of
-`studies.compare.BUDGET_CF`): its score thresholded at the lowest of its own
+`studies.protocol.BUDGET_CF`): its score thresholded at the lowest of its own
 values on the evaluation stream that keeps the stream's false alarms within
 ``MAX_FA_PER_HOUR_STREAM`` per hour (``choose_on="all"``: the operating
 point's criterion on this stream). **A ceiling, not a result**: the
@@ -131,7 +131,7 @@ from . import methods as registry
 from . import report
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .fitcache import FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
-from .compare import BUDGET_CF, add_evaluation_options
+from .protocol import BUDGET_CF, add_evaluation_options
 
 __all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
 
@@ -260,7 +260,7 @@ def method_cell(data: str, cache: str | None, name: str, seed: int, epochs: int 
 
 
 def at_budget(evalr: Recording, score: np.ndarray, windows: Mapping[str, float]) -> list[dict[str, Any]]:
-    """A score's detection at the stream's false-alarm budget at each filter of `studies.compare.BUDGET_CF`
+    """A score's detection at the stream's false-alarm budget at each filter of `studies.protocol.BUDGET_CF`
     (`vsadyn.metrics.detection_at_budget`, ``choose_on="all"``: at most ``MAX_FA_PER_HOUR_STREAM`` false alarms
     per hour of the evaluation stream, the operating point's criterion). A CEILING: the threshold is chosen on the
     stream it is judged on. ``score``: shape (N,), ``-inf`` where left out (drives off)."""

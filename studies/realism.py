@@ -25,7 +25,7 @@ The pipeline (the same code on both robots, at 100 Hz)
      belongs to neither part).
    - Simulator: the world's calibration session (``train_free``,
      ``excitation``, ``excitation_val``) identifies the arm as the comparison
-     does (`studies.compare.prepare_seed`, `studies.compare.identify_arm`);
+     does (`studies.protocol.prepare_seed`, `studies.protocol.identify_arm`);
      the operation session's recordings (``test_collision`` and ``test_free``
      at levels 4, 3 and 2) are the stream. The robot's **model torque**
      ``tau_dyn`` is what a controller logs: the identified model's
@@ -184,7 +184,7 @@ from vsadyn.metrics import (
 )
 from vsadyn.sim import load_worlds
 
-from . import compare, real
+from . import real, protocol
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .markdown import fmt, table
 
@@ -817,7 +817,7 @@ def _sim_streams(dataset: str, model: ArmModel, method: str, factor: int, accele
     ds = load_dataset(dataset, verify=False)
     streams = []
     for split in SIM_SPLITS:
-        for lv in compare.LEVELS:
+        for lv in protocol.LEVELS:
             entries = sorted(ds.entries(split, lv), key=lambda e: e["name"])
             recs = []
             for e in entries:
@@ -834,7 +834,7 @@ def _sim_streams(dataset: str, model: ArmModel, method: str, factor: int, accele
 
 def sim_cell(dataset: str, model_json: Mapping[str, Any], decimation: str, acceleration: str, seed: int,
              margin_s: float, min_s: float, windows: Mapping[str, float]) -> dict[str, Any]:
-    """The pipeline on the simulated operation session (the dataset of `studies.compare.prepare_seed` and its
+    """The pipeline on the simulated operation session (the dataset of `studies.protocol.prepare_seed` and its
     identified model): model torque, 100 Hz, the 30/70 split of each stream, `robot_statistics`."""
     model = from_jsonable(model_json)
     fs_in = float(load_dataset(dataset, verify=False).manifest.get("fs", 1000.0))
@@ -981,10 +981,10 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--scenario", default="realistic",
                    help="the simulated world: a shipped scenario name (studies/scenarios/<name>.json) or a file")
     p.add_argument("--quick", action="store_true",
-                   help=f"simulate at the comparison's quick scale ({compare.QUICK_SCALE:g}: 3 min of operation "
+                   help=f"simulate at the comparison's quick scale ({protocol.QUICK_SCALE:g}: 3 min of operation "
                         "session); the Doosan stream is always read whole")
     p.add_argument("--scale", type=float, default=None,
-                   help=f"shrink every duration of the simulated protocol (1, or {compare.QUICK_SCALE:g} with --quick)")
+                   help=f"shrink every duration of the simulated protocol (1, or {protocol.QUICK_SCALE:g} with --quick)")
     p.add_argument("--seed", type=int, default=0, help="the simulation's seed")
     p.add_argument("--decimation", choices=DECIMATIONS, default="mean",
                    help="1 kHz to 100 Hz: the causal mean of each 10-sample block, or every 10th sample")
@@ -1000,7 +1000,7 @@ def build_parser() -> ArgumentParser:
                    help="where generated datasets are cached, by content hash (OUT/data if not given)")
     p.add_argument("--cache", default=None,
                    help="folder for a binary cache of the parsed Doosan CSV (outside the repository)")
-    compare.add_evaluation_options(p, pre_onset=True)
+    protocol.add_evaluation_options(p, pre_onset=True)
     add_backend_options(p)
     add_progress(p)
     return p
@@ -1029,17 +1029,17 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     a = p.parse_args(argv)
     _check_args(p, a)
     t0 = time.perf_counter()
-    scenario = compare.world_file(a.scenario)
-    label = f"studies/scenarios/{scenario.name}" if scenario.parent == compare.SCENARIOS_DIR else str(a.scenario)
+    scenario = protocol.world_file(a.scenario)
+    label = f"studies/scenarios/{scenario.name}" if scenario.parent == protocol.SCENARIOS_DIR else str(a.scenario)
     cfg, operation = load_worlds(scenario)  # a bad scenario fails here, before anything is written
     if abs(float(cfg["controller"]["rate"]) / FS - round(float(cfg["controller"]["rate"]) / FS)) > 1e-9:
         raise ConfigError(f"controller.rate: expected a whole multiple of {FS:g} Hz, got {cfg['controller']['rate']}")
     cache = a.cache
     _doosan(a.data, cache)  # a missing or damaged Doosan file fails here, before anything is written
-    scale = a.scale if a.scale is not None else (compare.QUICK_SCALE if a.quick else 1.0)
+    scale = a.scale if a.scale is not None else (protocol.QUICK_SCALE if a.quick else 1.0)
     out = Path(a.out)
     data_root = out / "data" if a.sim_data is None else Path(a.sim_data)
-    prep = compare.prepare_seed(a.seed, cfg, ["Res-const"], scale, False, out, data_root, progress=a.progress,
+    prep = protocol.prepare_seed(a.seed, cfg, ["Res-const"], scale, False, out, data_root, progress=a.progress,
                                 operation=operation)
     windows = {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": a.pre_onset_ms}
     cells = [(doosan_cell, (a.data, cache, a.seed, a.margin_s, a.min_s, windows)),

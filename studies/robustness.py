@@ -12,8 +12,8 @@ what each of those effects costs each detector, one effect at a time.
 1. **Calibration.** The paper's protocol is simulated in the calibration
    world (the ``"calibration"`` part of ``--scenario``; the ideal world, every
    effect off, by default). The arm is identified from its level-4 free motion
-   and excitation (`studies.compare.identify_arm`), and every method is built
-   and fitted once, exactly as in the comparison (`studies.compare.build_detector`
+   and excitation (`studies.protocol.identify_arm`), and every method is built
+   and fitted once, exactly as in the comparison (`studies.protocol.build_detector`
    on the splits of the registry, `studies.methods.REGISTRY`, ``--quick`` with the comparison's
    quick settings). Each detector's **operating filter** is chosen on the
    calibration world's own test data: the shortest causal filter of the 0-20
@@ -136,11 +136,11 @@ from vsadyn.metrics.detector import decide
 from vsadyn.metrics.grid import evaluate_grid
 from vsadyn.sim import EFFECTS, config_hash, generate_dataset, load_worlds, operation_world, with_effects
 
-from . import compare
+from . import protocol
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .fitcache import FitCache, add_fit_cache_options, clear_if_asked, fit_cache_root, manifest_hash
-from .compare import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, _learned_something, build_detector, identify_arm
+from .protocol import LEVELS, METHODS, QUICK_SCALE, SWEEP_MS, build_detector, identify_arm, learned_something
 from .markdown import fmt, table
 
 __all__ = ["ALL", "DEFAULT_MAGNITUDES", "DEFAULT_SCALE", "RETUNE_SCALES", "FORMAT", "operation_base", "calibrate",
@@ -247,7 +247,7 @@ def calibrate(
 ) -> dict[str, Any]:
     """Simulate the calibration world, identify, fit every method once and find its operating filter.
 
-    The data and the identification are made here (`studies.compare.prepare_seed`); each method is a cell
+    The data and the identification are made here (`studies.protocol.prepare_seed`); each method is a cell
     (`calibration_cell`, run where ``backend`` says: `studies.cells.run_cells` options), which saves its
     fitted detector under ``out/detectors``. Returns ``{"detectors", "thresholds", "cf_ms", "reached",
     "methods", "rows", "operating_points", "identification", "dataset", "files"}``: the fitted detectors
@@ -258,11 +258,11 @@ def calibrate(
     """
     windows = dict(windows or {})
     opts = {"backend": "local", "workers": 1, "address": None, "threads": 1, **dict(backend or {})}
-    prep = compare.prepare_seed(seed, cal, methods, scale, quick, out, data_root, progress=progress,
+    prep = protocol.prepare_seed(seed, cal, methods, scale, quick, out, data_root, progress=progress,
                                 fit_cache=fit_cache)
     cells = [(prep, name, dict(cal), quick, windows, str(out / "detectors"), opts["threads"]) for name in methods]
     done = run_cells(calibration_cell, cells, progress=progress, desc="calibration: methods", **opts)
-    compare.seed_data.cache_clear()
+    protocol.seed_data.cache_clear()
     res: dict[str, Any] = {"detectors": {}, "thresholds": {}, "cf_ms": {}, "reached": {}, "methods": {},
                            "rows": [], "operating_points": [], "identification": prep["identification"],
                            "dataset": prep["dataset"], "files": {}}
@@ -281,9 +281,9 @@ def calibrate(
 def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any], quick: bool,
                      windows: Mapping[str, float], folder: str, threads: int) -> dict[str, Any]:
     """One method's calibration: fit it on its splits of the calibration world (``prep``,
-    `studies.compare.prepare_seed`), find its operating filter on that world's test data and its retuning
+    `studies.protocol.prepare_seed`), find its operating filter on that world's test data and its retuning
     scale on that world's free motion, save it under ``folder``. Depends on its arguments only."""
-    data = compare.seed_data(prep["dataset"], prep["quick_train"])
+    data = protocol.seed_data(prep["dataset"], prep["quick_train"])
     test = {str(lv): recs for lv, recs in data["test"].items()}
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     fs = test["4"][0].fs
@@ -306,7 +306,7 @@ def calibration_cell(prep: Mapping[str, Any], name: str, cal: Mapping[str, Any],
         info["retune_scale_calibration"] = tune["threshold_scale"]
         info["retune_reached_calibration"] = tune["retune_reached"]
     if spec.kind in ("learned", "hybrid"):
-        info.update(_learned_something(det, train, fs, quick))
+        info.update(learned_something(det, train, fs, quick))
     path = Path(folder) / f"{name}-seed{prep['seed']}-{config_hash(cal)}{'-quick' if quick else ''}.det"
     path.parent.mkdir(parents=True, exist_ok=True)
     det.save(path)
@@ -426,7 +426,7 @@ def identification_table(cal: Mapping[str, Any], effects: Sequence[str], seed: i
 
     The identification splits are simulated in the calibration world with the effect on
     (``with_effects(cal, {effect: 1})``, not the operation session; ``folders``: these datasets where they are
-    made already, one per effect) and identified as the comparison does (`studies.compare.identify_arm`,
+    made already, one per effect) and identified as the comparison does (`studies.protocol.identify_arm`,
     validated on ``excitation_val``), one cell per effect (`identification_cell`, where ``backend`` says), each
     read from ``fit_cache`` where the same data and code identified it before.
     ``baseline`` (the calibration world's validation) adds the row ``effect: None``.
@@ -446,7 +446,7 @@ def identification_table(cal: Mapping[str, Any], effects: Sequence[str], seed: i
 
 def identification_cell(effect: str, folder: str, cal: Mapping[str, Any], out: str,
                         fit_cache: str | None) -> dict[str, Any]:
-    """One effect's identification (`identification_table`): the validation of `studies.compare.identify_arm`
+    """One effect's identification (`identification_table`): the validation of `studies.protocol.identify_arm`
     on the dataset ``folder``, or its cached result. Depends on its arguments only (`studies.cells`)."""
     cfg = with_effects(cal, {effect: 1.0})
     ds = load_dataset(folder, verify=False)  # verified when it was made or reused
@@ -854,7 +854,7 @@ def build_parser() -> ArgumentParser:
                    help="the identification table (each effect identified; on by default, off with --quick)")
     g.add_argument("--no-identification", dest="identification", action="store_false",
                    help="skip the identification table")
-    compare.add_evaluation_options(p)
+    protocol.add_evaluation_options(p)
     add_fit_cache_options(p)
     add_backend_options(p)
     add_progress(p)
@@ -864,7 +864,7 @@ def build_parser() -> ArgumentParser:
 def parse_args(argv: Sequence[str] | None = None):
     p = build_parser()
     a = p.parse_args(argv)
-    compare.check_common_args(p, a)
+    protocol.check_common_args(p, a)
     check_backend_args(p, a)
     if a.effects:
         bad = [e for e in a.effects if e not in EFFECTS and e != ALL]
@@ -886,8 +886,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     identification = (not a.quick) if a.identification is None else a.identification
     effects = list(EFFECTS) + [ALL] if a.effects is None else list(dict.fromkeys(a.effects))
     magnitudes = sorted({float(m) for m in a.magnitudes})
-    cal, operation = load_worlds(None if a.scenario is None else compare.world_file(a.scenario))  # fails here
-    scenarios = [(Path(n).stem, load_worlds(compare.world_file(n))[1]) for n in dict.fromkeys(a.scenarios)]
+    cal, operation = load_worlds(None if a.scenario is None else protocol.world_file(a.scenario))  # fails here
+    scenarios = [(Path(n).stem, load_worlds(protocol.world_file(n))[1]) for n in dict.fromkeys(a.scenarios)]
     out = Path(a.out)
     data_root = out / "data" if a.data is None else Path(a.data)
     clear_if_asked(a, data_root)

@@ -63,7 +63,7 @@ from vsadyn.sim.body import CONTACTS, ISO_TS_15066, body_region
 from vsadyn.sim.impact import ImpactSimulator, safety_config, sample_impacts
 from vsadyn.sim.reactions import REACTIONS, parse_reaction
 
-from . import compare
+from . import protocol
 from . import methods as registry
 from .cells import add_backend_options, backend_options, check_backend_args, run_cells
 from .fitcache import FitCache, add_fit_cache_options, check_fit_cache_args, clear_if_asked, fit_cache_root
@@ -102,20 +102,20 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     ``path`` and ``info`` (kind, training time, the operating filter and, for a learned detector, whether it
     learned anything).
     """
-    data = compare.seed_data(prep["dataset"], prep["quick_train"])
+    data = protocol.seed_data(prep["dataset"], prep["quick_train"])
     model = None if prep["model"] is None else from_jsonable(prep["model"])
     spec = registry.method(name)
-    det = compare.build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
+    det = protocol.build_detector(name, model, cfg, prep["seed"], quick, threads=threads)
     train = [r for s in spec.train for r in data["split"](s)]
     test = data["test"]
     ex_i = next(i for i, r in enumerate(test[4]) if r.n_events > 0)
     folders = [prep["dataset"]] + ([prep["quick_train"]] if prep.get("quick_train") else [])
-    res = compare.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)},
+    res = protocol.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)},
                                    cache=FitCache(prep.get("fit_cache")), cache_data=folders,
                                    cache_extra={"splits": list(spec.train), "label_force": None})
     op = operating_points(res["rows"])[0]
     info = {k: v for k, v in res["info"].items() if k != "step_us"}
-    info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(compare.SWEEP_MS[-1]),
+    info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(protocol.SWEEP_MS[-1]),
                  "reached": bool(op["reached"]), "FA_per_hour_free": op.get("FA_per_hour_free")})
     path = Path(folder) / f"{name}-seed{prep['seed']}-{'quick' if quick else 'full'}.det"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -517,10 +517,10 @@ def parse_args(argv: Sequence[str] | None = None) -> Any:
     check_backend_args(p, a)
     check_fit_cache_args(p, a)
     dets = a.detectors or list(QUICK_DETECTORS if a.quick else DETECTORS)
-    bad = [d for d in dets if d not in compare.METHODS or registry.method(d).kind == "reference"]
+    bad = [d for d in dets if d not in protocol.METHODS or registry.method(d).kind == "reference"]
     if bad:
         p.error(f"--detectors: unknown or reference methods {bad}; expected some of "
-                f"{[m for m in compare.METHODS if registry.method(m).kind != 'reference']}")
+                f"{[m for m in protocol.METHODS if registry.method(m).kind != 'reference']}")
     a.detectors = list(dict.fromkeys(dets))
     rx = a.reactions or list(DEFAULT_REACTIONS)
     for r in rx:
@@ -565,17 +565,17 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     cfg = default_config()
     safety = safety_config(None if a.latency_ms is None else {"reaction": {"latency": a.latency_ms / 1000.0}})
     latency_ms = 1000.0 * float(safety["reaction"]["latency"])
-    scale = a.scale if a.scale is not None else (compare.QUICK_SCALE if a.quick else SCALE)
+    scale = a.scale if a.scale is not None else (protocol.QUICK_SCALE if a.quick else SCALE)
     data_root = out / "data" if a.data is None else Path(a.data)
     opts = backend_options(a)
     progress = a.progress
     fit_names = list(dict.fromkeys([*a.detectors, ISOLATION]))
     clear_if_asked(a, data_root)
-    prep = compare.prepare_seed(a.seed, cfg, fit_names, scale, a.quick, out, data_root, progress=progress,
+    prep = protocol.prepare_seed(a.seed, cfg, fit_names, scale, a.quick, out, data_root, progress=progress,
                                 fit_cache=fit_cache_root(a, data_root))
     fitted = run_cells(fit_cell, [(prep, n, cfg, a.quick, str(out / "detectors"), opts["threads"], a.reset_s)
                                   for n in fit_names], progress=progress, desc="fitting detectors", **opts)
-    compare.seed_data.cache_clear()
+    protocol.seed_data.cache_clear()
     by_name = {f["name"]: f for f in fitted}
     t_fit = time.perf_counter() - t_start
     delays = list(QUICK_DELAYS_MS if a.quick else DELAYS_MS)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from studies import compare, methods
+from studies import compare, methods, protocol
 from vsadyn import ConfigError, OracleDetector, Recording, SwitchGuard
 from vsadyn.guard import guarded_events
 
@@ -124,7 +124,7 @@ def test_default_method_list_unchanged_and_guarded_rows_beside_the_plain_ones():
     got = compare.selected_methods(["Oracle", "Never", "MOB-const", "M-CNN+blank50ms"], [["0.1"], ["0.1", "3"]])
     assert got == ["MOB-const", "MOB-const+blank100ms", "MOB-const+raise3x100ms", "M-CNN+blank50ms", "Oracle",
                    "Oracle+blank100ms", "Never"]
-    assert compare._cell_bases(got) == {"MOB-const": ("MOB-const+blank100ms", "MOB-const+raise3x100ms"),
+    assert protocol._cell_bases(got) == {"MOB-const": ("MOB-const+blank100ms", "MOB-const+raise3x100ms"),
                                         "M-CNN": ("M-CNN+blank50ms",), "Oracle": ("Oracle+blank100ms",),
                                         "Never": ()}
 
