@@ -50,7 +50,7 @@ from vsadyn.cli import ArgumentParser, add_progress, run_command
 from vsadyn.fileio import atomic_write_json, atomic_write_text
 from vsadyn.sim import generate_dataset, nominal_arm, true_arm
 from vsadyn.sim.config import config_hash
-from vsadyn.sim.effects import load_worlds
+from vsadyn.sim.config import load_worlds
 
 from . import protocol
 from .markdown import fmt, table

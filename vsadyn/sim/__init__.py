@@ -23,10 +23,10 @@ package: what they need of the simulated arm, the caller passes.
 """
 
 from .arm import builtin_urdf_path, nominal_arm, true_arm
-from .config import DEFAULT_CONFIG, config_hash, default_config, full_config, load_scenario, merge_config
+from .config import (DEFAULT_CONFIG, EFFECTS, config_hash, default_config, full_config, load_scenario, load_worlds,
+                     merge_config, operation_world, with_effects)
 from .body import ISO_TS_15066, BodyRegion, body_region
 from .contact import Collision, switch_label
-from .effects import EFFECTS, load_worlds, operation_world, with_effects
 from .motion import Reference, fourier_reference
 from .protocol import PROTOCOLS, generate_dataset, protocol_scenarios
 from .impact import ImpactSimulator, sample_impacts, safety_config

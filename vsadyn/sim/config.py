@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -25,9 +26,99 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..fileio import read_json
-from .effects import EFFECT_DEFAULTS, SESSION_DEFAULTS
 
-__all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "full_config", "load_scenario", "config_hash"]
+__all__ = ["DEFAULT_CONFIG", "default_config", "merge_config", "full_config", "load_scenario", "config_hash",
+           "EFFECT_DEFAULTS", "EFFECTS", "SESSION_DEFAULTS", "effect_scale", "with_effects", "operation_world",
+           "load_worlds"]
+
+#: the effects, their default magnitudes and the sources of those numbers (all assumptions for this arm)
+EFFECT_DEFAULTS: dict[str, dict[str, Any]] = {
+    # The spring acts through a harmonic drive in series, whose torsional stiffness rises with load: the
+    # Harmonic Drive CSF/CSG catalogues give three segments K1 < K2 < K3 (K3/K1 about 1.5-2.5, of the order of
+    # 1e4 N m/rad for the sizes of these joints, the change between their T1 and T2), and Tuttle & Seering
+    # (1996, "A nonlinear model of a harmonic drive gear transmission", IEEE T-RA 12(3)) measured the curve.
+    # In series, 1/K_eff = 1/K + 1/K_hd(tau): the pair stiffens by K (1/K1 - 1/K3), at most a few per cent for
+    # the stiffest spring (600 N m/rad) and in proportion to K at the softer levels (the springs themselves are
+    # linear). Assumption: h = 4 % at the stiffest level (the 2-6 % that K1-K3 of 1-2e4 N m/rad give), half of
+    # it reached at T = 12 / 8 N m (between the catalogues' T1 and T2 for these torques).
+    "spring_nonlinearity": {"scale": 0.0, "hardening": 0.04, "torque": [12.0, 8.0]},
+    # Hysteresis of elastic joints: Taghirad & Belanger (1998, "Modeling and parameter identification of
+    # harmonic drive systems", ASME JDSMC 120) and Ruderman & Bertram (2011, IFAC WC, "Modeling and
+    # observation of hysteresis lost motion in elastic robot joints") report loops of a few per cent of the
+    # rated torque. Assumption: 0.25 / 0.15 N m (about 1 % of the 25-40 N m range), v_h in rad/s.
+    "spring_hysteresis": {"scale": 0.0, "torque": [0.25, 0.15], "rate": 0.01},
+    # A discrete VSA engages a new spring through a locking mechanism; no published figure for this arm.
+    # Assumption: a play of at most 1 mrad in all (half-width 0.5 mrad, of the order of a harmonic drive's
+    # lost motion, <= 1 arcmin = 0.29 mrad in the catalogues) closing over 0.1 s; a switch once per 30-120 s
+    # (uniform), held 1-3 s, in the calibration session as in operation (a task that needs another stiffness
+    # does so in either; the switch times are logged in ``stiffness_level``).
+    "engagement_play": {"scale": 0.0, "play": [0.0005, 0.0005], "play_time": 0.10, "interval": [30.0, 120.0],
+                        "hold": [1.0, 3.0], "calibration": True},
+    # Lost motion of harmonic drives: <= 1 arcmin (2.9e-4 rad) in the Harmonic Drive CSG/CSD catalogues;
+    # Ruderman & Bertram (2011) measured lost motion of the same order. Assumption: 2 arcmin full width.
+    "lost_motion": {"scale": 0.0, "width": [0.0006, 0.0006]},
+    # Load-dependent friction: Bittencourt & Gunnarsson (2012, "Static friction in a robot joint - modeling
+    # and identification of load and temperature effects", ASME JDSMC 134) and Hamon, Gautier & Garrec
+    # (2010, IROS) find the Coulomb level growing with the load torque; a harmonic drive's efficiency of
+    # 73-78 % at rated load (Harmonic Drive catalogues' efficiency curves) puts the load-dependent share of
+    # its losses at several per cent of the transmitted torque. Assumption: 5 %.
+    "load_friction": {"scale": 0.0, "coefficient": [0.05, 0.05]},
+    # Position-dependent friction of a gear train (e.g. the output-angle dependence of harmonic-drive
+    # friction in Tuttle & Seering 1996). Assumption: +-15 %, two periods per link revolution.
+    "position_friction": {"scale": 0.0, "amplitude": [0.15, 0.15], "periods": [2.0, 2.0], "phase": [0.3, 1.1]},
+    # Temperature: Bittencourt & Gunnarsson (2012) and the Harmonic Drive catalogues (no-load running torque
+    # against temperature) show friction falling by tens of per cent as the grease warms up over a session.
+    # Assumption: 30 % lower when warm, time constant 15 min.
+    "thermal_friction": {"scale": 0.0, "drop": 0.30, "time_constant": 900.0},
+    # Harmonic-drive torque ripple at twice the wave-generator frequency (Tuttle & Seering 1996; Godler,
+    # Ohnishi & Yamashita 1995, "Ripple compensation for torque sensors built into harmonic drives").
+    # Assumption: ratio 100, 0.12 / 0.08 N m at harmonic 2.
+    "gear_ripple": {"scale": 0.0, "amplitude": [0.12, 0.08], "gear_ratio": [100.0, 100.0], "harmonic": 2.0,
+                    "phase": [0.0, 0.7]},
+    # Encoder eccentricity: a few um of eccentricity on a ~50 mm scale gives tens of arcsec once per revolution
+    # (encoder makers' installation notes). Assumption: 1e-4 rad (21 arcsec), once per revolution.
+    "encoder_error": {"scale": 0.0, "amplitude": [1.0e-4, 1.0e-4], "periods": [1.0, 1.0], "phase": [0.4, 1.9]},
+    # Zero drift of strain-gauge joint-torque sensors and of current sensing with temperature (a known
+    # problem of torque-controlled arms, e.g. the DLR/KUKA LWR), which is why cobots zero their torque
+    # sensors at start-up after a standstill (e.g. Franka's and KUKA's start-up routines). Assumption: the
+    # offsets follow the joints' thermal state (the clock of thermal_friction, one time constant), drifting
+    # by 0.10 / 0.08 N m on tau_J and 0.15 / 0.10 N m on the current's torque from cold to warm; they are
+    # re-zeroed at each session's start after a 2 s standstill, which leaves about 0.02 N m (issue statement:
+    # the zeroing's repeatability), drawn per session.
+    "offset_drift": {"scale": 0.0, "tau_J": [0.10, -0.08], "tau_m": [0.15, -0.10], "zero_residual": 0.02},
+    # Coloured measurement noise (electrical pick-up, filtering in the drives). Assumption: AR(1) noise of
+    # 0.03 / 0.025 N m on tau_J and 0.05 / 0.03 N m on tau_m, correlation time 20 ms, beside the white noise.
+    "coloured_noise": {"scale": 0.0, "tau_J": [0.03, 0.025], "tau_m": [0.05, 0.03], "correlation_time": 0.02},
+    # Cable or hose dress: a position-dependent torque on the links, with some hysteresis (the cables'
+    # internal friction). No published figure for this arm. Assumption: joint 2 carries at most 0.2 N m over
+    # its range (0.05 N m/rad about the rest pose, a 0.03 N m two-period term, 0.04 N m of it hysteretic:
+    # about 20 %); joint 1, which carries the whole dress, about 0.9 N m (0.5 N m/rad, 0.12 N m, 0.18 N m
+    # hysteretic). The hysteresis is Coulomb-like, smoothed over ``rate`` [rad/s].
+    "cable_torque": {"scale": 0.0, "stiffness": [0.5, 0.05], "rest": [1.5708, 0.0], "amplitude": [0.12, 0.03],
+                     "friction": [0.18, 0.04], "rate": 0.01},
+    # Sampling of an EtherCAT drive network with distributed clocks: the slaves latch their inputs on a
+    # clock synchronised to well under 1 us (EtherCAT Technology Group, distributed-clocks documentation),
+    # and a real-time master keeps its cycle within a few us (Cereia, Bertolotti & Scanzio 2011,
+    # "Performance of a real-time EtherCAT master under Linux", IEEE T-II 7(4), report tens of us only for
+    # a master without real-time scheduling). Assumption: 3 us std (of the 2-5 us such loops show), one
+    # dropped sample per 10 s.
+    "sample_timing": {"scale": 0.0, "jitter": 3.0e-6, "drop_rate": 1.0e-4},
+    # Payloads of 0-1.5 kg (issue statement) at 50-100 % of link 2. A cobot is operated with its payload
+    # declared: Franka, Universal Robots, KUKA and Doosan require the mass and centre of mass, and document that
+    # a wrong one causes protective stops. Assumptions: a declaration error drawn per object, 5-10 % of the
+    # mass (sign random) and 1-2 cm of the centre of mass (direction random in the arm's plane); objects
+    # grasped and released at logged events about once per 20-60 s (uniform), at the next rest of the motion,
+    # each recording starting with an object held with probability ``held``. ``declared`` false: one mass per
+    # recording from its start, declared as none (the harsh scenario).
+    "payload": {"scale": 0.0, "mass": [0.0, 1.5], "point": [0.5, 1.0], "declared": True,
+                "mass_error": [0.05, 0.10], "com_error": [0.01, 0.02], "interval": [20.0, 60.0], "held": 0.5},
+}
+EFFECTS: tuple[str, ...] = tuple(EFFECT_DEFAULTS)
+
+#: the session: clock at the first recording [s], whether it is the operation session, and where a warm
+#: operation session's clock starts [s] (`operation_world`)
+SESSION_DEFAULTS: dict[str, Any] = {"start": 0.0, "operation": False, "warm_start": 3600.0}
+
 
 DEFAULT_CONFIG: dict[str, Any] = {
     # ------------------------------------------------------------------ arm
@@ -326,3 +417,88 @@ def config_hash(cfg: Mapping[str, Any]) -> str:
     """
     blob = json.dumps(cfg, sort_keys=True, separators=(",", ":")).encode("utf-8")
     return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# ------------------------------------------------------------ world transforms
+def effect_scale(cfg: Mapping[str, Any], name: str) -> float:
+    """The scale of effect ``name`` in ``cfg`` (0 when off); raises `ConfigError` for a negative one."""
+    s = float(cfg["effects"][name]["scale"])
+    if s < 0:
+        raise ConfigError(f"effects.{name}.scale: expected >= 0, got {s}")
+    return s
+
+
+def with_effects(cfg: Mapping[str, Any], magnitudes: Mapping[str, float]) -> dict[str, Any]:
+    """A copy of ``cfg`` with ``effects[name].scale = magnitude`` for each entry ("all": every effect).
+
+    Parameters
+    ----------
+    cfg : mapping
+        A configuration.
+    magnitudes : mapping of str to float
+        Effect name (one of `EFFECTS`, or ``"all"``) to its scale (0 off, 1 its default magnitude).
+
+    Returns
+    -------
+    dict
+
+    Examples
+    --------
+    >>> from vsadyn.sim import default_config, with_effects
+    >>> with_effects(default_config(), {"gear_ripple": 2.0})["effects"]["gear_ripple"]["scale"]
+    2.0
+    """
+    out = copy.deepcopy(dict(cfg))
+    for name, m in magnitudes.items():
+        names = EFFECTS if name == "all" else (name,)
+        if name != "all" and name not in EFFECTS:
+            raise ConfigError(f"effect {name!r}: expected one of {list(EFFECTS)} or 'all'")
+        if not (isinstance(m, (int, float)) and not isinstance(m, bool) and math.isfinite(m) and m >= 0):
+            raise ConfigError(f"effect {name!r}: expected a magnitude >= 0, got {m!r}")
+        for n in names:
+            out["effects"][n] = dict(out["effects"][n], scale=float(m))
+    return out
+
+
+def operation_world(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The operation session of a world: warm (the clock at ``session.warm_start``) and ``operation`` set.
+
+    Parameters
+    ----------
+    cfg : mapping
+        The calibration world's configuration.
+
+    Returns
+    -------
+    dict
+    """
+    out = copy.deepcopy(dict(cfg))
+    out["session"] = dict(out["session"], operation=True, start=float(out["session"]["warm_start"]))
+    return out
+
+
+def load_worlds(path: str | Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The calibration and the operation world of a scenario file (both the default config for None).
+
+    The file's top-level entries other than ``"calibration"`` and ``"operation"``
+    override both worlds; those two, the one session each. A file without them
+    describes one world used for both sessions (the paper's protocol).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A scenario file.
+
+    Returns
+    -------
+    calibration, operation : dict
+        The two worlds' configurations.
+    """
+
+    base = default_config()
+    if path is None:
+        return base, copy.deepcopy(base)
+    raw = read_scenario_file(path)
+    cal_o, op_o = raw.pop("calibration", {}), raw.pop("operation", {})
+    common = merge_config(base, raw)  # its errors name the key (as `load_scenario`'s do)
+    return merge_config(common, cal_o, "calibration."), merge_config(common, op_o, "operation.")
