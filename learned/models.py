@@ -199,6 +199,24 @@ def max_pool2(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
     return F.max_pool1d(x.movedim(dim, -1), 2).movedim(-1, dim)
 
 
+class _TimeMajorGrad(torch.autograd.Function):
+    """The identity on a pooled map (batch, channels, time) stored time-major; its backward hands the
+    gradient on in that same (time-major) memory layout.
+
+    The max-pool's backward (``max_pool2d_with_indices_backward``) is fast when its gradient has the memory
+    layout of its input (time-major here) and several times slower otherwise; the flatten before ``fc``
+    hands back a channel-major gradient. Only a copy: the values, and so the training, are unchanged.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, h: torch.Tensor) -> torch.Tensor:
+        return h.view_as(h)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        return grad.transpose(1, 2).contiguous().transpose(1, 2)
+
+
 class Branch(nn.Module):
     """The per-joint feature extractor of MAD-CNN and its ablations.
 
@@ -230,6 +248,8 @@ class Branch(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = F.max_pool1d(self.act(self._bn(self.bn1, self.conv1(x))).transpose(1, 2), 2)  # (batch, 16, t1)
         h = F.max_pool1d(self.act(self._bn(self.bn2, self.conv2(h))).transpose(1, 2), 2)  # (batch, 32, t2)
+        if self.training and h.requires_grad:  # a training step (not an export or eval-mode trace)
+            h = _TimeMajorGrad.apply(h)
         return self.act(self.fc(h.flatten(1)))
 
     @staticmethod
@@ -386,7 +406,7 @@ def _check_input(x: torch.Tensor, n_ch: int, n_points: int) -> None:
         raise DimensionError(f"x: expected shape (batch, {n_ch}, {n_points}), got {tuple(x.shape)}")
 
 
-#: name -> (class, fixed options, default number of channels per joint)
+#: name -> (class, fixed options): the architecture of each name and the options its name fixes
 MODEL_SPECS: dict[str, tuple[type[nn.Module], dict[str, Any]]] = {
     "MAD-CNN": (ModularCNN, {"modular": True, "dilation": True, "attention": "token"}),
     "M-CNN": (ModularCNN, {"modular": True, "dilation": False, "attention": None}),

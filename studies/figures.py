@@ -43,6 +43,7 @@ from vsadyn.events import event_runs  # noqa: E402
 from vsadyn.fileio import atomic_write  # noqa: E402
 from vsadyn.metrics import level_order  # noqa: E402
 
+from . import methods as registry  # noqa: E402
 from .methods import KINDS_OF, NAMES  # noqa: E402
 
 __all__ = ["tradeoff", "filter_sweep", "per_level_bars", "dd_distributions", "detection_by_strength",
@@ -53,22 +54,9 @@ _LEVEL_TITLES = {"total": "total", "real": "real"}
 
 #: one fixed colour per detector of the library: a hue per family (model-based blue, learned green, hybrid
 #: purple, reference grey/black), distinct shades within it
-COLORS = {
-    "MOB-const": "#08306b", "MOB-dyn": "#2171b5", "MOB-motor": "#4eb3d3", "KF": "#7b9fd4",
-    "Res-const": "#08306b", "Res-dyn": "#2171b5",
-    "Adaptive": "#3f007d", "Adaptive-state": "#0570b0", "KF-bias": "#74a9cf",
-    "MAD-CNN": "#00441b", "M-CNN": "#1b7837", "MD-CNN": "#41ab5d", "MA-CNN": "#7fbc41", "AD-CNN": "#b8e186",
-    "MNN": "#8c6d31", "1D-CNN": "#bd9e39", "FM-Net": "#006d2c",
-    "Hybrid": "#6a3d9a", "PI-Hybrid": "#9e9ac8",
-    "Oracle": "#000000", "MOB-true": "#737373", "Always-on": "#969696", "Never": "#525252",
-}
-#: one marker per detector, so that shades of one family stay apart
-MARKERS = {
-    "MOB-const": "o", "MOB-dyn": "s", "MOB-motor": "^", "KF": "D", "Res-const": "o", "Res-dyn": "s",
-    "MAD-CNN": "o", "M-CNN": "s", "MD-CNN": "^", "MA-CNN": "v", "AD-CNN": "D", "MNN": "P", "1D-CNN": "X",
-    "Hybrid": "*", "Oracle": "o", "MOB-true": "^", "Always-on": "s", "Never": "x",
-    "Adaptive": "h", "Adaptive-state": "H", "KF-bias": "d", "FM-Net": "p", "PI-Hybrid": "8",
-}
+COLORS = {n: m.color for n, m in registry.REGISTRY.items() if m.color}
+#: one marker per detector, so that shades of one family stay apart (`studies.methods.Method.marker`)
+MARKERS = {n: m.marker for n, m in registry.REGISTRY.items() if m.marker}
 #: a user's own methods (names the library does not know): one neutral family, orange, in distinct shades
 _OTHER = ("#a63603", "#e6550d", "#fd8d3c", "#fdae6b", "#7f2704", "#f16913")
 

@@ -80,6 +80,9 @@ __all__ = [
     "ESTIMATOR_WINDOWS",
     "KINDS_OF",
     "LEARNED_ARCHITECTURES",
+    "FAMILY_ORDER",
+    "default_methods",
+    "style",
     "NAMES",
     "REALISTIC_BLOCKS",
     "REGISTRY",
@@ -234,6 +237,12 @@ class Method:
     needs_truth : bool
         Whether it reads what only a simulation knows (ground-truth signals, the true model, the true payload):
         it cannot run on a real robot's recordings (`needs_truth`).
+    color, marker : str or None
+        How the figures draw it (a matplotlib colour and marker; shades of one family stay apart by their
+        markers); None: a neutral colour of the user's own methods, a circle (`style`).
+    studies : tuple of str
+        The studies that run it by default (`default_methods`): ``"compare"``, ``"real"``, ``"safety"``,
+        ``"robustness-quick"``.
     """
 
     name: str
@@ -243,6 +252,9 @@ class Method:
     build: Callable[[Context], Any]
     uses_model: bool = False
     needs_truth: bool = False
+    color: str | None = None
+    marker: str | None = None
+    studies: tuple[str, ...] = ()
 
 
 # --------------------------------------------------------------------------- factories
@@ -376,18 +388,28 @@ _LEARNED_NOTES = {
     "1D-CNN": "Park et al. 2020 baseline",
 }
 
+_C, _R, _S, _Q = "compare", "real", "safety", "robustness-quick"
+#: each learned architecture's colour, marker and default studies
+_LEARNED_STYLE = {
+    "MAD-CNN": ("#00441b", "o", (_C, _R, _S, _Q)), "M-CNN": ("#1b7837", "s", (_C,)),
+    "MD-CNN": ("#41ab5d", "^", (_C,)), "MA-CNN": ("#7fbc41", "v", (_C,)), "AD-CNN": ("#b8e186", "D", (_C,)),
+    "MNN": ("#8c6d31", "P", (_C, _R)), "1D-CNN": ("#bd9e39", "X", (_C, _R)),
+}
+
 _METHODS = [
     Method("MOB-const", "model-based", _FREE, "link-side momentum observer (K_O = 50/s), constant threshold",
-           _observer("constant")),
+           _observer("constant"), color="#08306b", marker="o", studies=(_C, _Q)),
     Method("MOB-dyn", "model-based", _FREE, "link-side momentum observer, CasADi-tuned dynamic threshold",
-           _observer("dynamic")),
+           _observer("dynamic"), color="#2171b5", marker="s", studies=(_C, _S, _Q)),
     Method("MOB-motor", "model-based", _FREE, "motor-side (total momentum) observer from tau_m, dynamic threshold",
-           _observer("dynamic", side="motor")),
-    Method("KF", "model-based", _FREE, "Kalman disturbance observer, dynamic threshold", _kalman),
-    *[Method(n, "learned", _COLL, _LEARNED_NOTES[n], _learned(n)) for n in LEARNED_ARCHITECTURES],
+           _observer("dynamic", side="motor"), color="#4eb3d3", marker="^", studies=(_C,)),
+    Method("KF", "model-based", _FREE, "Kalman disturbance observer, dynamic threshold", _kalman,
+           color="#7b9fd4", marker="D", studies=(_C, _S, _Q)),
+    *[Method(n, "learned", _COLL, _LEARNED_NOTES[n], _learned(n), color=_LEARNED_STYLE[n][0],
+             marker=_LEARNED_STYLE[n][1], studies=_LEARNED_STYLE[n][2]) for n in LEARNED_ARCHITECTURES],
     Method("Hybrid", "hybrid", ("train_collision", "train_free"),
            "MAD-CNN with the identified momentum observer's residual as a third channel; also trained on the "
-           "level-4 free motion", _hybrid),
+           "level-4 free motion", _hybrid, color="#6a3d9a", marker="*", studies=(_C, _R, _S, _Q)),
     Method("M-CNN+cond", "learned", _COLL, "M-CNN with the logged switch age as a channel and the declared payload's "
            "gravity torque taken off tau_J", _learned_cond("M-CNN"), uses_model=True),
     Method("MAD-CNN+cond", "learned", _COLL, "MAD-CNN with the logged switch age as a channel and the declared "
@@ -396,25 +418,32 @@ _METHODS = [
            "Hybrid with the logged switch age as a channel and the declared payload's gravity torque taken off tau_J",
            lambda ctx: _hybrid(ctx, cond=True)),
     Method("Res-const", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
-           "constant threshold", _residual("constant")),
+           "constant threshold", _residual("constant"), color="#08306b", marker="o", studies=(_R,)),
     Method("Res-dyn", "model-based", _FREE, "residual of the identified map of the robot's model torque, "
-           "CasADi-tuned dynamic threshold", _residual("dynamic")),
+           "CasADi-tuned dynamic threshold", _residual("dynamic"), color="#2171b5", marker="s", studies=(_R,)),
     Method("Adaptive", "model-based", _FREE, "momentum observer - online RLS of offset, friction, spring and gravity "
-           "terms (frozen around alarms), constant threshold", _adaptive(None)),
+           "terms (frozen around alarms), constant threshold", _adaptive(None), color="#3f007d", marker="h",
+           studies=(_C, _R, _Q)),
     Method("Adaptive-state", "model-based", _FREE, "Adaptive with the state-dependent CasADi threshold (|q'|, "
-           "|q''_ref|, |tau|, friction reversal)", _adaptive("dynamic")),
+           "|q''_ref|, |tau|, friction reversal)", _adaptive("dynamic"), color="#0570b0", marker="H",
+           studies=(_C, _R, _S)),
     Method("KF-bias", "model-based", _FREE, "Kalman observer with an augmented bias state (frozen around alarms), "
-           "constant threshold", _bias_kalman),
+           "constant threshold", _bias_kalman, color="#74a9cf", marker="d", studies=(_C,)),
     Method("FM-Net", "learned", _FREE, "causal network predicting tau_J from the state history, trained on free "
-           "motion only; alarm on its prediction error", _fm_net),
+           "motion only; alarm on its prediction error", _fm_net, color="#006d2c", marker="p", studies=(_C, _R)),
     Method("PI-Hybrid", "hybrid", _FREE, "identified momentum observer + learned residual correction (free motion "
-           "only) + online compensation, constant threshold", _pi_hybrid),
+           "only) + online compensation, constant threshold", _pi_hybrid, color="#9e9ac8", marker="8",
+           studies=(_C, _R, _Q)),
     Method("Oracle", "reference", _FREE, "true external torque above 3 sigma of the joint-torque noise (reads "
-           "ground truth; learns nothing)", _oracle, needs_truth=True),
+           "ground truth; learns nothing)", _oracle, needs_truth=True, color="#000000", marker="o",
+           studies=(_C, _Q)),
     Method("MOB-true", "reference", _FREE, "MOB-const on the world's true model and the true payload (reads the "
-           "simulator's truth; tuned like MOB-const)", _mob_true, needs_truth=True),
-    Method("Always-on", "reference", _FREE, "always positive (a trivial detector)", lambda ctx: AlwaysOn()),
-    Method("Never", "reference", _FREE, "never positive (a trivial detector)", lambda ctx: Never()),
+           "simulator's truth; tuned like MOB-const)", _mob_true, needs_truth=True, color="#737373", marker="^",
+           studies=(_C,)),
+    Method("Always-on", "reference", _FREE, "always positive (a trivial detector)", lambda ctx: AlwaysOn(),
+           color="#969696", marker="s", studies=(_C, _R)),
+    Method("Never", "reference", _FREE, "never positive (a trivial detector)", lambda ctx: Never(),
+           color="#525252", marker="x", studies=(_C, _R)),
 ]
 
 #: every method by name, in the order tables list them
@@ -425,6 +454,26 @@ NAMES: tuple[str, ...] = tuple(REGISTRY)
 KINDS_OF: dict[str, str] = {m.name: m.kind for m in _METHODS}
 #: the detectors built to survive a world that differs from the model: adaptive model-based, free-motion learned
 ROBUST = ("Adaptive", "Adaptive-state", "KF-bias", "FM-Net", "PI-Hybrid")
+#: the families in the order the tables group them
+FAMILY_ORDER = ("model-based", "learned", "hybrid", "reference")
+
+
+def default_methods(study: str, by_family: bool = False) -> tuple[str, ...]:
+    """The methods a study runs by default (each `Method.studies`), in the registry's order, or grouped by family
+    (`FAMILY_ORDER`, the registry's order within one) with ``by_family``."""
+    names = [m.name for m in _METHODS if study in m.studies]
+    if not names:
+        raise ConfigError(f"study {study!r}: no method runs in it by default")
+    if by_family:
+        names.sort(key=lambda n: FAMILY_ORDER.index(REGISTRY[n].kind))  # stable: the registry's order within
+    return tuple(names)
+
+
+def style(name: str) -> tuple[str | None, str]:
+    """A method's colour and marker in the figures; None and a circle for a name the registry does not know (a
+    guarded row, a user's own method) or a method without a colour."""
+    m = REGISTRY.get(name)
+    return (None, "o") if m is None else (m.color, m.marker or "o")
 
 
 #: the methods whose decision is a rule, not a threshold on a score: no switch guard

@@ -66,29 +66,7 @@ from .cells import run_cells
 
 
 #: every method of the comparison, in report order
-METHODS = (
-    "MOB-const",
-    "MOB-dyn",
-    "MOB-motor",
-    "KF",
-    "MAD-CNN",
-    "M-CNN",
-    "MD-CNN",
-    "MA-CNN",
-    "AD-CNN",
-    "MNN",
-    "1D-CNN",
-    "Hybrid",
-    "Adaptive",
-    "Adaptive-state",
-    "KF-bias",
-    "FM-Net",
-    "PI-Hybrid",
-    "Oracle",
-    "MOB-true",
-    "Always-on",
-    "Never",
-)
+METHODS = registry.default_methods("compare")
 
 
 #: the methods that run only when ``--methods`` names them: the learned detectors conditioned on what the robot
@@ -190,7 +168,7 @@ def world_blocks(cfg: Mapping[str, Any]) -> tuple[str, ...]:
 def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapping[int, Sequence[Recording]],
                      ex_i: int, quick: bool, windows: Mapping[str, float],
                      guards: Sequence[str] = (), cache: FitCache | None = None, cache_data: Sequence[str] = (),
-                     cache_extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                     cache_extra: Mapping[str, Any] | None = None, keep_detector: bool = False) -> dict[str, Any]:
     """Fit one method's detector and evaluate it on the test recordings of every level in `LEVELS`.
 
     ``test[level]`` are the level's recordings; ``test[4][ex_i]`` is the example
@@ -213,7 +191,7 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
     ``cache`` (`studies.fitcache.FitCache`) reads the fitted detector where the same method was fitted on the same
     data (``cache_data``: the dataset folders ``train`` comes from; ``cache_extra``: anything else the fit reads)
     with the same code, and stores it otherwise; ``info["from_cache"]`` says which, ``train_s`` is the original
-    fit's time.
+    fit's time. ``keep_detector``: the fitted detector (``det`` itself, or the cache's) under ``detector``.
     """
     from vsadyn import SwitchGuard
 
@@ -228,6 +206,8 @@ def fit_and_evaluate(name: str, det: Any, train: Sequence[Recording], test: Mapp
         info.update(learned_something(det, train, example.fs, quick))
     out = {"info": info, "grid": ev.grid, "rows": ev.rows, "curve": ev.curve, "point": ev.point,
            "budget": _at_budget(ev, by_level, windows), "trace": _example_signals(det, example, ev.threshold)}
+    if keep_detector:
+        out["detector"] = det
     guarded = {}
     for g in guards:
         parsed = registry.parse_guarded(g)

@@ -135,8 +135,7 @@ from .protocol import BUDGET_CF, add_evaluation_options
 
 __all__ = ["METHODS", "RUNNABLE", "context", "build_detector", "fit_map", "run", "main"]
 
-METHODS = ("Res-const", "Res-dyn", "Adaptive", "Adaptive-state", "MAD-CNN", "MNN", "1D-CNN", "FM-Net", "Hybrid", "PI-Hybrid",
-           "Always-on", "Never")
+METHODS = registry.default_methods("real", by_family=True)
 SWEEP_MS = tuple(float(c) for c in range(0, 101, 10))
 MAIN_CF = (0.0, 30.0)
 #: collision-free stretches for the map and the thresholds: this far from every event [s], at least this long [s]

@@ -158,7 +158,7 @@ SCENARIO_PREFIX = "scenario:"
 AS_CALIBRATED = "as calibrated"
 DEFAULT_MAGNITUDES = (0.0, 1.0, 2.0)
 #: --quick's methods: each family's plain detectors and the oracle (every effect still runs)
-QUICK_METHODS = ("MOB-const", "MOB-dyn", "KF", "MAD-CNN", "Hybrid", "Adaptive", "PI-Hybrid", "Oracle")
+QUICK_METHODS = registry.default_methods("robustness-quick")
 #: the protocol's durations times this by default (a full run well under an hour on 2 cores)
 DEFAULT_SCALE = 0.25
 #: the retuned column's threshold factors, smallest first

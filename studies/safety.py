@@ -72,7 +72,7 @@ from .markdown import fmt
 __all__ = ["DETECTORS", "REFERENCE", "run", "main", "fit_cell", "impact_cell", "summarise", "sensitivity"]
 
 #: the detectors of the full study (any method of `studies.compare` but its reference rows may be named)
-DETECTORS = ("MOB-dyn", "KF", "Adaptive-state", "MAD-CNN", "Hybrid")
+DETECTORS = registry.default_methods("safety", by_family=True)
 QUICK_DETECTORS = ("MOB-dyn", "MAD-CNN")
 #: the alarm at the true contact start (the reference row)
 REFERENCE = "Oracle"
@@ -112,7 +112,8 @@ def fit_cell(prep: Mapping[str, Any], name: str, cfg: Mapping[str, Any], quick: 
     folders = [prep["dataset"]] + ([prep["quick_train"]] if prep.get("quick_train") else [])
     res = protocol.fit_and_evaluate(name, det, train, test, ex_i, quick, {"reset_s": float(reset_s)},
                                    cache=FitCache(prep.get("fit_cache")), cache_data=folders,
-                                   cache_extra={"splits": list(spec.train), "label_force": None})
+                                   cache_extra={"splits": list(spec.train), "label_force": None}, keep_detector=True)
+    det = res.pop("detector")  # fitted here, or read from the fit cache
     op = operating_points(res["rows"])[0]
     info = {k: v for k, v in res["info"].items() if k != "step_us"}
     info.update({"operating_filter_ms": float(op["cf_ms"]) if op["reached"] else float(protocol.SWEEP_MS[-1]),

@@ -265,6 +265,9 @@ def test_safety_study_quick_command(tmp_path, capsys, sim_data):
                       "--regions", "hand", "--contacts", "clamped", "--detectors", "MOB-dyn", "--reactions", "stop",
                       "soften", "--no-progress", "--data", str(sim_data), "--workers", "2"])
     assert two["rows"] == res["rows"] and two["sensitivity"] == res["sensitivity"]
+    # the second run read its fits from the fit cache (DATA/fitted), and its report says so
+    assert two["detectors"]["MOB-dyn"]["from_cache"]
+    assert "fit cache (studies.fitcache): MOB-dyn" in (tmp_path / "two" / "results.md").read_text()
 
 
 @pytest.mark.parametrize("argv, msg", [
