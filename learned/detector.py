@@ -5,20 +5,35 @@
 - ``fit(train_recordings)``: fits the min-max normalisation on the training
   recordings, builds causal windows (every sample with a complete window is
   one training example, labelled by ``label[k]``) and trains as published.
-- ``score(recording)``: collision probability per sample, shape (N,).
-- ``predict(recording)``: ``score > 0.5``.
+- ``score(recording, precision="float32")``: collision probability per
+  sample, shape (N,).
+- ``predict(recording, precision="float32")``: ``score > threshold`` (0.5).
 - ``stream()``: a `LearnedStream` whose ``step(sample)`` advances the network
   incrementally (`learned.incremental`): each layer's columns are computed
   once, at the first sample whose window holds them, and kept in ring
   buffers, so a step costs about one new column per layer instead of the
   whole window.
 
-``score`` runs the same compiled step over the recording's rows, so the
-stream's probabilities equal ``score``'s bit for bit and its decisions
-``predict``'s. Decisions at samples k < span - 1 use edge padding with the
-first sample (see `learned.windows`), identically in ``predict`` and ``step``.
-``score_windows`` (ready-made windows) evaluates the network on each window in
-float32 (`learned.inference`); it agrees with ``score`` to float32 rounding.
+Batch scoring has two precisions (`PRECISIONS`), both compiled forms of the
+stream's incremental network (`learned.incremental`):
+
+- ``"float32"``, the default: the float32 batch form (seven to eight times
+  the float64 one's speed), whose probabilities are within float32 rounding of the
+  stream's (`learned.incremental.FLOAT32_BOUND`, 2e-5; 5.4e-6 measured on a
+  MAD-CNN trained as published). A sample whose float32 probability lies within
+  `learned.incremental.TIE_TOL` (1e-4) of ``threshold`` is a possible tie:
+  ``score`` gives it the exact float64 value (computed on its window alone), so
+  that ``predict``'s decisions equal the stream's on every sample;
+- ``"float64"``: the exact batch form, the same compiled operations as the
+  stream's step, so the stream's probabilities equal ``score``'s bit for bit.
+
+Both are causal (a sample's value depends on its window only), deterministic
+and independent of the number of threads (``threads``). Decisions at samples
+k < span - 1 use edge padding with the first sample (see `learned.windows`),
+identically in ``predict`` and ``step``. ``score_windows`` (ready-made
+windows) runs the float32 window form of the same network, equal to ``score``'s
+float32 values bit for bit on a recording's windows in float64 (to the rounding
+of the windows otherwise: `make_windows` builds them in float32).
 
 Checkpoints (`save`, `load`, `load_checkpoint`) hold the weights, the
 normalisation, the window, the channels and the detector's settings; they are
@@ -63,14 +78,14 @@ from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, Recording, Sample
 
 from .condition import DEFAULT_SWITCH_HORIZON_S, Conditioner
-from .incremental import build_incremental
+from .incremental import TIE_TOL, build_incremental
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
 from .training import read_envelope, renamed_settings, seeded_model, torch_threads, train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
 
 __all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION",
-           "RENAMED_PARAMS"]
+           "PRECISIONS", "RENAMED_PARAMS"]
 
 CHECKPOINT_FORMAT = "learned.checkpoint"
 CHECKPOINT_VERSION = 1
@@ -79,6 +94,8 @@ _PARAMS = ("model", "channels", "n_points", "spacing", "spacing_s", "epochs", "b
            "switch_horizon_s", "payload_compensation")
 #: constructor parameters renamed since the first checkpoints (old name -> current name); `load` maps them
 RENAMED_PARAMS = {"n_threads": "threads"}
+#: the ``precision`` of `LearnedDetector.score`: the float32 batch form (default, ties exact) or the exact float64
+PRECISIONS = ("float32", "float64")
 
 
 class LearnedDetector(Detector):
@@ -104,7 +121,8 @@ class LearnedDetector(Detector):
     clip : bool
         Clip normalised inputs to [0, 1] (default False, see `learned.windows`).
     threads : int or None
-        Torch CPU threads for training and for `score_windows` (None:
+        CPU threads for training (torch's) and for the float32 batch forms of
+        `score` and `score_windows`, whose results do not depend on it (None:
         `learned.training.default_threads`: half of the usable CPUs, 1 to 4).
     progress : bool
         tqdm progress bar while training.
@@ -113,7 +131,7 @@ class LearnedDetector(Detector):
     threshold : float
         Decision threshold on the probability (0.5).
     score_batch : int
-        Windows per chunk in `score_windows` (memory bound).
+        Windows per call of the compiled window form in `score_windows`.
     condition : sequence of str
         Conditioning channels added to every joint's input after the signal
         channels (`learned.condition`): ``"switch"`` (time since the joint's
@@ -312,21 +330,54 @@ class LearnedDetector(Detector):
         if rec.fs != self.fs_:
             raise TimeAxisError(f"recording {rec.meta.get('name', '?')!r}: expected fs={self.fs_} Hz as in training, got {rec.fs}")
 
-    def score(self, recording: Recording) -> np.ndarray:
-        """Collision probability per sample, shape (N,), float64 in [0, 1]."""
+    def score(self, recording: Recording, precision: str = "float32") -> np.ndarray:
+        """Collision probability per sample, shape (N,), float64 in [0, 1].
+
+        Parameters
+        ----------
+        recording : Recording
+        precision : {"float32", "float64"}
+            ``"float32"`` (the default): the float32 batch form of the incremental network
+            (`learned.incremental`, seven to eight times faster), except on the samples whose float32
+            probability lies within `learned.incremental.TIE_TOL` of ``threshold`` (the ties), which get the
+            exact float64 value: the decisions ``score > threshold`` are the stream's on every sample (the
+            float32 error is far below the tolerance, tested and measured by ``python -m learned.bench``),
+            and the other probabilities are within float32 rounding of the stream's. ``"float64"``: the
+            exact float64 batch form, equal to the stream's probabilities bit for bit.
+
+        Raises
+        ------
+        ConfigError
+            Another ``precision``.
+        """
         check_is_fitted(self, "net_")
+        _check_precision(precision)
         self._check_recording(recording)
         feats = self._normalised(recording, self._checked_raw(recording, self.window_))
-        return self._score_windows(feats)
+        return self._score_windows(feats, precision)
 
-    def _score_windows(self, feats: np.ndarray) -> np.ndarray:
-        """Probabilities of every sample of normalised features (N, nj, nc): the stream's compiled step."""
-        return self._incremental.probability_batch(feats)
+    def _score_windows(self, feats: np.ndarray, precision: str = "float32") -> np.ndarray:
+        """Probabilities of every sample of normalised features (N, nj, nc) at ``precision`` (`score`)."""
+        inc = self._incremental
+        if precision == "float64":
+            return inc.probability_batch(feats)
+        p = inc.probability_batch32(feats, threads=_score_threads(self.threads))
+        tie = np.flatnonzero(np.abs(p - self.threshold) < TIE_TOL)
+        if tie.size:
+            p[tie] = inc.probability_at(feats, tie)
+        return p
 
     def score_windows(self, windows: np.ndarray) -> np.ndarray:
-        """Collision probability of ready-made normalised windows, shape (B, nj*nc, T) -> (B,)."""
+        """Collision probability of ready-made normalised windows, shape (B, nj*nc, T) -> (B,).
+
+        The float32 window form of the incremental network (`learned.incremental.IncrementalNetwork.
+        window_probability32`), ``score_batch`` windows per call, its first layer in float64: on a
+        recording's windows in float64 it equals ``score``'s float32 probabilities bit for bit (before the
+        ties are made exact); on the float32 windows of `make_windows`, to their rounding. For exact float64
+        values, score the recording with ``precision="float64"``.
+        """
         check_is_fitted(self, "net_")
-        w = np.asarray(windows, dtype=np.float32)
+        w = np.asarray(windows, dtype=np.float64)
         exp = (self.n_joints_ * len(self.input_channels), self.window_.n_points)
         if w.ndim != 3 or w.shape[1:] != exp:
             raise DimensionError(f"windows: expected shape (B, {exp[0]}, {exp[1]}), got {w.shape}")
@@ -335,9 +386,9 @@ class LearnedDetector(Detector):
             raise NonFiniteError(f"windows: expected finite values, got a non-finite value in window {k}")
         out = np.empty(w.shape[0], dtype=np.float64)
         step = max(1, int(self.score_batch))
-        with torch_threads(self.threads), torch.inference_mode():
-            for a in range(0, w.shape[0], step):
-                out[a:a + step] = self._infer.probability_batch(torch.from_numpy(w[a:a + step])).numpy()
+        threads = _score_threads(self.threads)
+        for a in range(0, w.shape[0], step):
+            out[a:a + step] = self._incremental.window_probability32(w[a:a + step], threads=threads)
         return out
 
     @property
@@ -345,9 +396,10 @@ class LearnedDetector(Detector):
         """The probability threshold of ``predict`` (``threshold``, 0.5 as published)."""
         return float(self.threshold)
 
-    def predict(self, recording: Recording) -> np.ndarray:
-        """Collision decision per sample, ``score > threshold`` (0.5), bool shape (N,)."""
-        return self.score(recording) > self.threshold
+    def predict(self, recording: Recording, precision: str = "float32") -> np.ndarray:
+        """Collision decision per sample, ``score(recording, precision) > threshold`` (0.5), bool shape (N,):
+        the stream's decisions at either precision (`score`)."""
+        return self.score(recording, precision) > self.threshold
 
     # -------------------------------------------------------------- stream
     def stream(self) -> "LearnedStream":
@@ -488,6 +540,19 @@ class LearnedDetector(Detector):
         self.n_train_windows_ = int(ck.get("n_train_windows", 0))
         self._set_net(net)
         return self
+
+
+def _check_precision(precision: Any) -> None:
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision: expected one of {list(PRECISIONS)}, got {precision!r}")
+
+
+def _score_threads(threads: int | None) -> int:
+    """Threads of the float32 batch forms: the detector's ``threads`` (None: `learned.training.default_threads`);
+    the probabilities do not depend on it."""
+    from .training import default_threads
+
+    return int(threads) if threads else default_threads()
 
 
 def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector:

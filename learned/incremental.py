@@ -1,5 +1,11 @@
 """Compiled, incremental evaluation of the learned detectors' networks: each window's columns computed once.
 
+Three compiled forms of one network, all computing each intermediate value once per sample: the stream
+(`IncrementalNetwork.step`, float64), its exact batch form (`IncrementalNetwork.probability_batch`,
+float64, equal to the stream bit for bit: the reference) and the **float32 batch form**
+(`IncrementalNetwork.probability_batch32`, and `IncrementalNetwork.window_probability32` for ready-made
+windows), the default of ``LearnedDetector.score`` (see "The float32 batch form" below).
+
 A detector's network sees, at sample k, the window of the samples ``k - (T -
 1) s, ..., k - s, k`` (``T`` points at a spacing of ``s`` samples). Most of
 what it computes at sample k was already computed at an earlier sample: a
@@ -57,8 +63,8 @@ from 11 columns per layer to 3.
 Exactness
 ---------
 `step` (the stream, `_advance` one sample at a time) and `probability_batch`
-(``score``/``predict``, `_batch`) are two compiled forms (numba, float64) of
-the same computation. The batch form works class by class over chunks of
+(``score(precision="float64")``, `_batch`) are two compiled forms (numba,
+float64) of the same computation. The batch form works class by class over chunks of
 ``_CHUNK`` samples: each class's values at every anchor the chunk needs,
 stored channel by channel so that the innermost loop runs over consecutive
 samples (vectorised; 1.2-1.8x the per-sample loop on MAD-CNN, 1.2-2x on
@@ -77,11 +83,52 @@ Edge padding: before the first complete window the missing past is the first
 row, exactly as `learned.windows.make_windows` pads: the first row is fed
 ``span - 1`` times before the first real step (the values that depend on rows
 before that are never read).
+
+The float32 batch form
+----------------------
+`probability_batch32` (`_batch32`) is the batch form in float32: the same
+classes, ops and order of operations, over chunks of ``_CHUNK32`` samples
+(fixed, counted from sample 0), with three changes that make it seven to
+eight times faster than the float64 form on one thread (measured under load;
+``python -m learned.bench`` reports both in one run): float32 maps (twice the
+vector lanes); the multiply-adds blocked by four
+inputs and four outputs (`_gemm32`: four output rows per pass over the
+samples, each sum still formed over the inputs in ascending order, with fused
+multiply-adds); the GELU with a branch-free rational ``erf`` (`_gelu32`,
+within 1e-6 of the exact GELU) instead of the scalar ``math.erf``, so that its
+loops are vectorised. The two logits' softmax is taken in float64. The
+chunks can be split over threads (``threads``, new threads at each call, which
+inherit the caller's floating-point mode): each chunk is computed alone from
+the rows it needs, so the result does not depend on the number of
+threads, and since every value is formed by the same operations wherever it
+falls in a chunk, a sample's probability depends only on its window (not on
+the recording's length: causal and deterministic, tested).
+`window_probability32` (`_windows32`) evaluates ready-made windows (each on
+its own points, `_window_program`) with the same op kernel (`_op32`), so on a
+recording's windows it equals `probability_batch32` bit for bit.
+
+The first layer (the ops that read the input rows) is computed in float64
+from the float64 rows and rounded to float32 after its activation: rounding
+the normalised inputs to float32 alone moves a trained network's probability
+by up to 5e-6, half of the error of a float32 evaluation (this costs about
+10 % of the speed). Against the exact form the probability differs by float32
+rounding, amplified by the network: up to 5.4e-6 on a MAD-CNN trained as
+published, over a paper-scale test split (``python -m learned.bench``
+measures it), 1e-8 to 1e-7 on untrained networks; tested to be below
+`FLOAT32_BOUND` (2e-5). A sample is a **tie** when its exact probability lies
+within `TIE_TOL` (1e-4) of the decision threshold; outside ties the float32
+decision equals the stream's. `probability_at` gives the exact value of
+chosen samples (each evaluated on its window only), which
+``LearnedDetector.score`` uses for the samples whose float32 probability lies
+within `TIE_TOL` of its threshold: its decisions then equal the stream's on
+every sample.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -93,7 +140,7 @@ from vsadyn.errors import ConfigError, DimensionError
 
 from .models import CNN1D, MNN, Branch, ModularCNN
 
-__all__ = ["ACT_CODES", "IncrementalNetwork", "build_incremental"]
+__all__ = ["ACT_CODES", "FLOAT32_BOUND", "TIE_TOL", "IncrementalNetwork", "build_incremental"]
 
 #: activation codes of the compiled step
 ACT_CODES = {None: 0, "relu": 1, "gelu": 2}
@@ -109,6 +156,16 @@ _H_NOPS, _H_OPS, _H_TAPS, _H_CLS, _H_R, _H_SPAN, _H_NST, _H_OUT, _H_NIN, _H_LO, 
 _HEADER = 16
 #: samples per chunk of the batch form (its class maps stay in the cache)
 _CHUNK = 512
+#: bound on |float32 - float64| of a probability (tested; ``python -m learned.bench`` measures it). Float32's unit
+#: roundoff is 2**-24 = 6.0e-8, but a trained network amplifies it: the BatchNorm folded into the convolutions
+#: and the head's folded attention make sums whose terms are much larger than the result, so the error is that of
+#: the terms. Measured: 5.4e-6 on a MAD-CNN trained as published (30 epochs, 4 minutes), over a paper-scale
+#: test split of 480 k samples (the PyTorch module itself in float32: up to 9.5e-6 from the float64 one on an
+#: 8-epoch MAD-CNN, where this form gives 3.8e-6); 1e-8 to 1e-7 on untrained networks
+FLOAT32_BOUND = 2e-5
+#: a float32 probability within this of the decision threshold may decide otherwise than the exact one (a tie):
+#: five times `FLOAT32_BOUND`, eighteen times the largest error measured on a trained MAD-CNN
+TIE_TOL = 1e-4
 
 
 # ------------------------------------------------------------------ compiled step
@@ -400,6 +457,414 @@ def _stream_step(wts, plan, st, cols):
     return p
 
 
+# ------------------------------------------------------------------ float32 batch form
+
+#: samples per chunk of the float32 batch form, and windows per chunk of its window form; fixed, so that the
+#: chunks, hence every value, do not depend on the recording's length or on the number of threads
+_CHUNK32 = 512
+_WCHUNK32 = 256
+#: floating-point flags of the float32 kernels: ``contract`` lets a multiply and the add that follows it be one
+#: fused multiply-add (the same in every loop, vector or scalar: each value is still formed by the same
+#: operations in the same order, whatever its position in a chunk)
+_MATH32 = {"contract"}
+_F32 = np.float32
+_Z32, _HALF32, _ONE32, _FOUR32, _SQRT1_2_32 = _F32(0.0), _F32(0.5), _F32(1.0), _F32(4.0), _F32(_SQRT1_2)
+# erf(x) = x P(x^2) / Q(x^2) on [-4, 4] (+-1 beyond in float32): the rational approximation of Eigen's
+# ``generic_fast_erf_float`` (absolute error 6.5e-8 in exact arithmetic, 4.5e-7 in float32; the GELU it gives
+# is within 1e-6 of the exact one, 9.3e-7 near -5.6, tested in tests/test_learned_batch.py)
+_EA1, _EA3, _EA5, _EA7, _EA9, _EA11, _EA13 = (_F32(v) for v in (
+    -1.60960333262415e-02, -2.95459980854025e-03, -7.34990630326855e-04, -5.69250639462346e-05,
+    -2.10102402082508e-06, 2.77068142495902e-08, -2.72614225801306e-10))
+_EB0, _EB2, _EB4, _EB6, _EB8 = (_F32(v) for v in (
+    -1.42647390514189e-02, -7.37332916720468e-03, -1.68282697438203e-03, -2.13374055278905e-04,
+    -1.45660718464996e-05))
+
+
+@njit(cache=True, inline="always", fastmath=_MATH32, error_model="numpy")
+def _gelu32(v):
+    """GELU in float32 without branches (``0.5 v (1 + erf(v / sqrt 2))``, the rational erf above): loops
+    over it are vectorised."""
+    x = min(max(v * _SQRT1_2_32, -_FOUR32), _FOUR32)
+    x2 = x * x
+    p = _EA13 * x2 + _EA11
+    p = p * x2 + _EA9
+    p = p * x2 + _EA7
+    p = p * x2 + _EA5
+    p = p * x2 + _EA3
+    p = p * x2 + _EA1
+    q = _EB8 * x2 + _EB6
+    q = q * x2 + _EB4
+    q = q * x2 + _EB2
+    q = q * x2 + _EB0
+    return _HALF32 * v * (_ONE32 + x * p / q)
+
+
+@njit(cache=True, fastmath=_MATH32, error_model="numpy")
+def _act32(Y, n, ln, act):
+    """The activation ``act`` in place on rows ``0..n-1``, columns ``0..ln-1`` of ``Y`` (one loop per code)."""
+    if act == 2:
+        for o in range(n):
+            yr = Y[o]
+            for j in range(ln):
+                yr[j] = _gelu32(yr[j])
+    elif act == 1:
+        for o in range(n):
+            yr = Y[o]
+            for j in range(ln):
+                yr[j] = max(_Z32, yr[j])
+
+
+@njit(cache=True, fastmath=_MATH32, error_model="numpy")
+def _gemm32(Y, X, ioff, sh, W, ln):
+    """``Y[o, j] += sum_i W[i, o] X[ioff + i, sh + j]`` for ``j < ln``, the inputs ``i`` in ascending order.
+
+    Blocked by four inputs (then two, then one) and four outputs (each pass over j reads the block's input rows
+    and updates four output rows); the sum of each block is written left to right, ``y + w0 x0 + w1 x1 + w2
+    x2 + w3 x3``, so every output is still the sum over the inputs in ascending order, as in the unblocked
+    loop.
+    """
+    n_in, n_out = W.shape
+    i = 0
+    while i + 4 <= n_in:
+        x0r, x1r = X[ioff + i, sh:sh + ln], X[ioff + i + 1, sh:sh + ln]
+        x2r, x3r = X[ioff + i + 2, sh:sh + ln], X[ioff + i + 3, sh:sh + ln]
+        o = 0
+        while o + 4 <= n_out:
+            y0, y1, y2, y3 = Y[o], Y[o + 1], Y[o + 2], Y[o + 3]
+            a00, a01, a02, a03 = W[i, o], W[i, o + 1], W[i, o + 2], W[i, o + 3]
+            a10, a11, a12, a13 = W[i + 1, o], W[i + 1, o + 1], W[i + 1, o + 2], W[i + 1, o + 3]
+            a20, a21, a22, a23 = W[i + 2, o], W[i + 2, o + 1], W[i + 2, o + 2], W[i + 2, o + 3]
+            a30, a31, a32, a33 = W[i + 3, o], W[i + 3, o + 1], W[i + 3, o + 2], W[i + 3, o + 3]
+            for j in range(ln):
+                x0, x1, x2, x3 = x0r[j], x1r[j], x2r[j], x3r[j]
+                y0[j] = y0[j] + a00 * x0 + a10 * x1 + a20 * x2 + a30 * x3
+                y1[j] = y1[j] + a01 * x0 + a11 * x1 + a21 * x2 + a31 * x3
+                y2[j] = y2[j] + a02 * x0 + a12 * x1 + a22 * x2 + a32 * x3
+                y3[j] = y3[j] + a03 * x0 + a13 * x1 + a23 * x2 + a33 * x3
+            o += 4
+        while o < n_out:
+            y0 = Y[o]
+            a0, a1, a2, a3 = W[i, o], W[i + 1, o], W[i + 2, o], W[i + 3, o]
+            for j in range(ln):
+                y0[j] = y0[j] + a0 * x0r[j] + a1 * x1r[j] + a2 * x2r[j] + a3 * x3r[j]
+            o += 1
+        i += 4
+    while i + 2 <= n_in:
+        x0r, x1r = X[ioff + i, sh:sh + ln], X[ioff + i + 1, sh:sh + ln]
+        o = 0
+        while o + 4 <= n_out:
+            y0, y1, y2, y3 = Y[o], Y[o + 1], Y[o + 2], Y[o + 3]
+            a00, a01, a02, a03 = W[i, o], W[i, o + 1], W[i, o + 2], W[i, o + 3]
+            a10, a11, a12, a13 = W[i + 1, o], W[i + 1, o + 1], W[i + 1, o + 2], W[i + 1, o + 3]
+            for j in range(ln):
+                x0, x1 = x0r[j], x1r[j]
+                y0[j] = y0[j] + a00 * x0 + a10 * x1
+                y1[j] = y1[j] + a01 * x0 + a11 * x1
+                y2[j] = y2[j] + a02 * x0 + a12 * x1
+                y3[j] = y3[j] + a03 * x0 + a13 * x1
+            o += 4
+        while o < n_out:
+            y0 = Y[o]
+            a0, a1 = W[i, o], W[i + 1, o]
+            for j in range(ln):
+                y0[j] = y0[j] + a0 * x0r[j] + a1 * x1r[j]
+            o += 1
+        i += 2
+    while i < n_in:
+        xr = X[ioff + i, sh:sh + ln]
+        for o in range(n_out):
+            w = W[i, o]
+            yr = Y[o]
+            for j in range(ln):
+                yr[j] = yr[j] + w * xr[j]
+        i += 1
+
+
+@njit(cache=True)
+def _map32(buf, s):
+    """The map ``s = (base, rows, stride, shift)`` of ``buf``: a (rows, stride) view, and the column of j = 0."""
+    return buf[s[0]:s[0] + s[1] * s[2]].reshape((s[1], s[2])), s[3]
+
+
+@njit(cache=True, fastmath=_MATH32, error_model="numpy")
+def _op32(wts, plan, b, buf, Y, src, ln):
+    """Evaluate the op at ``plan[b]`` in float32 on ``ln`` consecutive values of its class into ``Y`` (width,
+    >= ln); its k-th input (tap, or pooled pair member) is the map ``src[k]`` of ``buf`` (`_map32`).
+
+    The same operations in the same order as `_advance` (bias first, then each tap and each input in turn,
+    then the activation), in float32, with `_gelu32` for the GELU.
+    """
+    t0 = plan[_H_TAPS]
+    kind = plan[b]
+    if kind == _CONV:
+        n_out, bias, ts, te, act = plan[b + 3], plan[b + 4], plan[b + 5], plan[b + 6], plan[b + 7]
+        for o in range(n_out):
+            bo = wts[bias + o]
+            yr = Y[o]
+            for j in range(ln):
+                yr[j] = bo
+        for k in range(te - ts):
+            tb = t0 + (ts + k) * _TPW
+            ioff, n_in, w = plan[tb + 2], plan[tb + 3], plan[tb + 4]
+            X, sh = _map32(buf, src[k])
+            _gemm32(Y, X, ioff, sh, wts[w:w + n_in * n_out].reshape((n_in, n_out)), ln)
+        _act32(Y, n_out, ln, act)
+    elif kind == _POOL:
+        A, sa = _map32(buf, src[0])
+        B, sb = _map32(buf, src[1])
+        for o in range(plan[b + 3]):
+            ar, br, yr = A[o, sa:sa + ln], B[o, sb:sb + ln], Y[o]
+            for j in range(ln):
+                yr[j] = max(ar[j], br[j])
+    elif kind == _CAT:
+        ts, te, act = plan[b + 5], plan[b + 6], plan[b + 7]
+        o = 0
+        for k in range(te - ts):
+            tb = t0 + (ts + k) * _TPW
+            X, sh = _map32(buf, src[k])
+            for i in range(plan[tb + 3]):
+                xr, yr = X[plan[tb + 2] + i, sh:sh + ln], Y[o]
+                for j in range(ln):
+                    yr[j] = xr[j]
+                o += 1
+        _act32(Y, o, ln, act)
+    else:  # _ATTN, sample by sample on gathered tokens (float64 inside, as `_attention`)
+        nj, nf, w, act = plan[b + 3], plan[b + 4], plan[b + 7], plan[b + 8]
+        X, sh = _map32(buf, src[0])
+        tok, y = np.empty(nj * nf), np.empty(nj * nf)
+        w64 = wts[w:w + 4 * nf * (nf + 1)].astype(np.float64)
+        for j in range(ln):
+            for i in range(nj * nf):
+                tok[i] = X[i, sh + j]
+            _attention(w64, tok, y, nj, nf, act)
+            for i in range(nj * nf):
+                Y[i, j] = y[i]
+
+
+def _op_inputs(plan: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The inputs of every op, in `_op32`'s order: ``ins[at[q]:at[q + 1]]`` holds op q's (class, absolute lag);
+    ``first[q]`` is 1 for an op of the first layer (every input of it is an input row)."""
+    t0, o0 = int(plan[_H_TAPS]), int(plan[_H_OPS])
+    rows, at = [], [0]
+    for q in range(int(plan[_H_NOPS])):
+        b = o0 + q * _OPW
+        kind = int(plan[b])
+        if kind == _POOL:
+            rows += [[plan[b + 4], plan[b + 5]], [plan[b + 6], plan[b + 7]]]
+        elif kind == _ATTN:
+            rows.append([plan[b + 5], plan[b + 6]])
+        else:
+            rows += [[plan[t0 + tp * _TPW], plan[t0 + tp * _TPW + 1]] for tp in range(plan[b + 5], plan[b + 6])]
+        at.append(len(rows))
+    ins = np.array(rows, np.int64).reshape(-1, 2)
+    first = np.array([int(not ins[a:b, 0].any()) for a, b in itertools.pairwise(at)], np.int64)
+    return ins, np.array(at, np.int64), first
+
+
+@njit(cache=True, nogil=True, fastmath=_MATH32, error_model="numpy")
+def _batch32(wts32, wts, plan, ins, ins_at, first, feats, out, chunk, c_lo, c_hi):
+    """Float32 probabilities of the rows of chunks ``c_lo .. c_hi - 1`` (of ``chunk`` rows each) of ``feats``
+    (N, n_in) (normalised, float64), edge-padded with the first row, into ``out``.
+
+    `_batch`'s layout and order (each class's values at every anchor the chunk needs, channel by channel), in
+    float32 (``wts32``) but for the first layer (``first``), which reads the rows in float64 (``wts``) and is
+    rounded to float32 after its activation. Each value is formed by the same operations in the same order
+    whatever the chunk, so a sample's probability does not depend on where its chunk starts, on the
+    recording's length or on the thread. ``ins``, ``ins_at``, ``first``: `_op_inputs`. The two logits are
+    read in float64 for the softmax.
+    """
+    n = feats.shape[0]
+    ncls, c0, l0, o0 = plan[_H_NCLS], plan[_H_CLS], plan[_H_LAGS], plan[_H_OPS]
+    base = np.empty(ncls, np.int64)
+    stride = np.empty(ncls, np.int64)
+    total = 0
+    for c in range(ncls):
+        stride[c] = chunk + plan[l0 + 2 * c + 1] - plan[l0 + 2 * c]
+        base[c] = total
+        total += plan[c0 + 2 * c + 1] * stride[c]
+    buf = np.empty(total, np.float32)
+    w0 = plan[c0 + 1]
+    buf64 = np.empty(total)  # float64 maps of the input and the first layer, at their places in `buf`'s layout
+    src = np.empty((np.max(ins_at[1:] - ins_at[:-1]), 4), np.int64)
+    for ch in range(c_lo, c_hi):
+        r0 = ch * chunk
+        m = min(n, r0 + chunk) - r0
+        a0 = r0 - plan[l0 + 1]
+        X = buf[base[0]:base[0] + w0 * stride[0]].reshape((w0, stride[0]))
+        X64 = buf64[base[0]:base[0] + w0 * stride[0]].reshape((w0, stride[0]))
+        for j in range(m + plan[l0 + 1] - plan[l0]):
+            row = feats[max(0, a0 + j)]
+            for i in range(w0):
+                X64[i, j] = row[i]
+                X[i, j] = row[i]
+        for q in range(plan[_H_NOPS]):
+            b = o0 + q * _OPW
+            oc, lag = plan[b + 1], plan[b + 2]
+            hi = plan[l0 + 2 * oc + 1]
+            for k in range(ins_at[q + 1] - ins_at[q]):
+                ic, il = ins[ins_at[q] + k, 0], ins[ins_at[q] + k, 1]
+                src[k, 0], src[k, 1], src[k, 2] = base[ic], plan[c0 + 2 * ic + 1], stride[ic]
+                src[k, 3] = plan[l0 + 2 * ic + 1] - hi + lag - il  # the input's column of j = 0
+            width = plan[c0 + 2 * oc + 1]
+            Y = buf[base[oc]:base[oc] + width * stride[oc]].reshape((width, stride[oc]))
+            ln = m + hi - lag
+            if first[q]:
+                Y64 = buf64[base[oc]:base[oc] + width * stride[oc]].reshape((width, stride[oc]))
+                _op32(wts, plan, b, buf64, Y64, src, ln)
+                _round_into(Y, Y64, width, ln)
+            else:
+                _op32(wts32, plan, b, buf, Y, src, ln)
+        oc = plan[_H_OUT]
+        L = buf[base[oc]:base[oc] + 2 * stride[oc]].reshape((2, stride[oc]))
+        for j in range(m):
+            _softmax_into(out, r0 + j, L[0, j], L[1, j])
+
+
+@njit(cache=True, inline="always")
+def _round_into(Y, Y64, width, ln):
+    """``Y[:width, :ln] = Y64[:width, :ln]`` rounded to float32."""
+    for o in range(width):
+        yr, xr = Y[o], Y64[o]
+        for j in range(ln):
+            yr[j] = xr[j]
+
+
+@njit(cache=True, inline="always")
+def _softmax_into(out, k, a, b):
+    """``out[k]``: the softmax's second component of the logits ``a``, ``b`` (float64, as `_probability`)."""
+    l0_, l1_ = np.float64(a), np.float64(b)
+    top = max(l0_, l1_)
+    e0, e1 = math.exp(l0_ - top), math.exp(l1_ - top)
+    out[k] = e1 / (e0 + e1)
+
+
+@njit(cache=True, nogil=True, fastmath=_MATH32, error_model="numpy")
+def _windows32(wts32, wts, plan, prog, psrc, slots, points, windows, out, chunk, c_lo, c_hi):
+    """Float32 probabilities of ready-made windows (B, n_in, T) (normalised, float64), chunks ``c_lo .. c_hi -
+    1`` of ``chunk`` windows, into ``out``.
+
+    The values a window needs, (class, lag) by (class, lag) (`_window_program`), each over a chunk of windows:
+    ``slots[s] = (row, width)`` places value s in the buffer (``width`` rows of ``chunk`` from row ``row``),
+    ``points[s]`` is the window point of an input value (-1 for the others); ``prog`` lists, in order, the op
+    (its offset in ``plan``), the output slot, the first of its input slots in ``psrc``, their number and
+    whether the op is of the first layer (float64, as in `_batch32`). `_op32` evaluates each, so a window's
+    probability equals `_batch32`'s at the sample it ends at, bit for bit.
+    """
+    n = windows.shape[0]
+    total = 0
+    for s in range(slots.shape[0]):
+        total = max(total, (slots[s, 0] + slots[s, 1]) * chunk)
+    buf = np.empty(total, np.float32)
+    buf64 = np.empty(total)
+    src = np.empty((max(1, np.max(prog[:, 3])), 4), np.int64)
+    last = slots.shape[0] - 1  # the output's slot
+    for ch in range(c_lo, c_hi):
+        r0 = ch * chunk
+        m = min(n, r0 + chunk) - r0
+        for s in range(slots.shape[0]):
+            t = points[s]
+            if t < 0:
+                continue
+            X = buf[slots[s, 0] * chunk:(slots[s, 0] + slots[s, 1]) * chunk].reshape((slots[s, 1], chunk))
+            X64 = buf64[slots[s, 0] * chunk:(slots[s, 0] + slots[s, 1]) * chunk].reshape((slots[s, 1], chunk))
+            for j in range(m):
+                for i in range(slots[s, 1]):
+                    X64[i, j] = windows[r0 + j, i, t]
+                    X[i, j] = windows[r0 + j, i, t]
+        for r in range(prog.shape[0]):
+            b, ys, k0 = prog[r, 0], prog[r, 1], prog[r, 2]
+            for k in range(prog[r, 3]):
+                s = psrc[k0 + k]
+                src[k, 0], src[k, 1], src[k, 2], src[k, 3] = slots[s, 0] * chunk, slots[s, 1], chunk, 0
+            y0, y1 = slots[ys, 0] * chunk, (slots[ys, 0] + slots[ys, 1]) * chunk
+            Y = buf[y0:y1].reshape((slots[ys, 1], chunk))
+            if prog[r, 4]:
+                Y64 = buf64[y0:y1].reshape((slots[ys, 1], chunk))
+                _op32(wts, plan, b, buf64, Y64, src, m)
+                _round_into(Y, Y64, slots[ys, 1], m)
+            else:
+                _op32(wts32, plan, b, buf, Y, src, m)
+        L = buf[slots[last, 0] * chunk:(slots[last, 0] + 2) * chunk].reshape((2, chunk))
+        for j in range(m):
+            _softmax_into(out, r0 + j, L[0, j], L[1, j])
+
+
+def _window_program(plan: np.ndarray, n_points: int, spacing: int) -> tuple[np.ndarray, ...]:
+    """The (class, lag) values one window needs and their order, for `_windows32`.
+
+    From the output (lag 0) down: an op computing class c at its smallest lag ``L0`` reads input ``(ic, l)``;
+    at lag ``L`` it reads ``(ic, l + L - L0)``. Inputs (class 0) at lag ``(T - 1 - t) s`` are window point t.
+    """
+    c0, o0 = int(plan[_H_CLS]), int(plan[_H_OPS])
+    nops = int(plan[_H_NOPS])
+    ins, ins_at, first = _op_inputs(plan)
+    op_of = {int(plan[o0 + q * _OPW + 1]): q for q in range(nops)}
+    need: dict[int, set[int]] = {int(plan[_H_OUT]): {0}}
+    for q in reversed(range(nops)):  # ops are in topological order
+        b = o0 + q * _OPW
+        oc, lag0 = int(plan[b + 1]), int(plan[b + 2])
+        for lag in need.get(oc, ()):
+            for ic, il in ins[ins_at[q]:ins_at[q + 1]]:
+                need.setdefault(int(ic), set()).add(int(il) + lag - lag0)
+    slot: dict[tuple[int, int], int] = {}
+    rows, points, prog, psrc = [], [], [], []
+    at = 0
+    order = [0] + [int(plan[o0 + q * _OPW + 1]) for q in range(nops)]
+    for c in order:
+        width = int(plan[c0 + 2 * c + 1])
+        for lag in sorted(need.get(c, ())):
+            if c == 0:
+                if lag % spacing or not 0 <= lag // spacing < n_points:
+                    raise ConfigError(f"an input at lag {lag} is not a window point")  # cannot happen
+                points.append(n_points - 1 - lag // spacing)
+            else:
+                q = op_of[c]
+                b = o0 + q * _OPW
+                k0 = len(psrc)
+                for ic, il in ins[ins_at[q]:ins_at[q + 1]]:
+                    psrc.append(slot[(int(ic), int(il) + lag - int(plan[b + 2]))])
+                prog.append([b, len(rows), k0, len(psrc) - k0, first[q]])
+                points.append(-1)
+            slot[(c, lag)] = len(rows)
+            rows.append([at, width])
+            at += width
+    out = slot[(int(plan[_H_OUT]), 0)]
+    if out != len(rows) - 1:
+        raise ConfigError("the output is not the last value")  # cannot happen: the output is the last class
+    return (np.array(prog, np.int64).reshape(-1, 5), np.array(psrc, np.int64), np.array(rows, np.int64),
+            np.array(points, np.int64))
+
+
+def _in_threads(kernel: Any, args: tuple, n_chunks: int, threads: int) -> None:
+    """Run ``kernel(*args, c_lo, c_hi)`` over chunks ``0 .. n_chunks - 1`` split into ``threads`` contiguous
+    ranges, each in its own new thread (the calling thread runs the first).
+
+    The chunks are fixed (`_CHUNK32`), so the result does not depend on ``threads``. New threads inherit the
+    caller's floating-point mode (denormals flushed or kept), so every chunk is computed under one mode.
+    """
+    threads = max(1, min(int(threads), n_chunks // 4))  # at least four chunks per thread
+    if threads == 1:
+        kernel(*args, 0, n_chunks)
+        return
+    cuts = [n_chunks * i // threads for i in range(threads + 1)]
+    errors: list[Exception] = []
+
+    def work(lo: int, hi: int) -> None:
+        try:
+            kernel(*args, lo, hi)
+        except Exception as exc:  # noqa: BLE001 - re-raised in the caller
+            errors.append(exc)
+
+    pool = [threading.Thread(target=work, args=(cuts[i], cuts[i + 1])) for i in range(1, threads)]
+    for t in pool:
+        t.start()
+    work(cuts[0], cuts[1])
+    for t in pool:
+        t.join()
+    if errors:
+        raise errors[0]
+
+
 # ------------------------------------------------------------------ plan builder
 
 
@@ -605,7 +1070,7 @@ class _Plan:
         plan = np.array(flat, dtype=np.int64)
         wts = np.concatenate(self.chunks) if self.chunks else np.zeros(0)
         counts = {"classes": len(live) - 1, "ops": len(ops), "state_floats": n_st}
-        return IncrementalNetwork(wts, plan, self.span, counts)
+        return IncrementalNetwork(wts, plan, self.span, counts, n_points=self.T, spacing=self.s)
 
 
 def _inputs_of(recipe: tuple) -> list[tuple[int, int]]:
@@ -719,13 +1184,31 @@ class IncrementalNetwork:
         ``classes`` (distinct values computed per step), ``ops`` and ``state_floats`` (the rings' size).
     """
 
-    def __init__(self, wts: np.ndarray, plan: np.ndarray, span: int, counts: dict[str, int]) -> None:
+    def __init__(self, wts: np.ndarray, plan: np.ndarray, span: int, counts: dict[str, int],
+                 n_points: int | None = None, spacing: int | None = None) -> None:
         self.wts, self.plan, self.span, self.counts = wts, plan, int(span), dict(counts)
         self.n_joints = int(plan[_H_NJ])
         self.n_channels = int(plan[_H_NC])
+        self.n_points = None if n_points is None else int(n_points)
+        self.spacing = None if spacing is None else int(spacing)
+        self._wts32 = self._ins = self._window_prog = None
+
+    def _features(self, feats: np.ndarray) -> np.ndarray:
+        f = np.ascontiguousarray(np.asarray(feats, dtype=np.float64).reshape(len(feats), -1))
+        if f.shape[1] != self.n_joints * self.n_channels:
+            raise DimensionError(f"feats: expected {self.n_joints * self.n_channels} values per sample "
+                                 f"({self.n_joints} joints x {self.n_channels} channels), got {f.shape[1]}")
+        return f
+
+    def _float32(self) -> tuple[np.ndarray, ...]:
+        """The weights in float32 and the ops' inputs (`_op_inputs`), made on first use."""
+        if self._wts32 is None:
+            self._ins = _op_inputs(self.plan)
+            self._wts32 = self.wts.astype(np.float32)
+        return (self._wts32, *self._ins)
 
     def probability_batch(self, feats: np.ndarray) -> np.ndarray:
-        """Collision probability of every sample of a recording's normalised features.
+        """Collision probability of every sample of a recording's normalised features: the exact float64 form.
 
         Parameters
         ----------
@@ -738,13 +1221,121 @@ class IncrementalNetwork:
             ``p[k]`` of the window ending at sample k (edge padding before the first complete window),
             equal bit for bit to `step` fed the same rows.
         """
-        f = np.ascontiguousarray(np.asarray(feats, dtype=np.float64).reshape(len(feats), -1))
-        if f.shape[1] != self.n_joints * self.n_channels:
-            raise DimensionError(f"feats: expected {self.n_joints * self.n_channels} values per sample "
-                                 f"({self.n_joints} joints x {self.n_channels} channels), got {f.shape[1]}")
+        f = self._features(feats)
         out = np.empty(f.shape[0])
         if f.shape[0]:
             _batch(self.wts, self.plan, f, out, _CHUNK)
+        return out
+
+    def probability_batch32(self, feats: np.ndarray, threads: int = 1) -> np.ndarray:
+        """`probability_batch` in float32 (module docstring, "The float32 batch form"): 7-8x faster.
+
+        Parameters
+        ----------
+        feats : ndarray, shape (N, n_joints, n_channels) or (N, n_joints * n_channels)
+            Normalised features, in sample order (float64; cast to float32 inside).
+        threads : int
+            Threads to split the recording's chunks over; the result does not depend on it.
+
+        Returns
+        -------
+        ndarray, shape (N,), float64
+            The probabilities of the float32 network: within float32 rounding of `probability_batch`'s,
+            and a function of the window ending at each sample only (not of the recording's length,
+            of where a chunk starts, or of ``threads``).
+        """
+        f = self._features(feats)
+        out = np.empty(f.shape[0])
+        if f.shape[0]:
+            wts32, ins, at, first = self._float32()
+            n_chunks = -(-f.shape[0] // _CHUNK32)
+            _in_threads(_batch32, (wts32, self.wts, self.plan, ins, at, first, f, out, _CHUNK32), n_chunks,
+                        threads)
+        return out
+
+    def probability_at(self, feats: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """The exact float64 probabilities of the samples ``index`` of a recording: ``probability_batch(feats)
+        [index]``, bit for bit, computed on the windows of those samples only.
+
+        A sample's value depends on its window only (``span`` rows), and is formed by the same operations
+        wherever the batch form starts, so each group of samples less than ``span`` apart is evaluated on its
+        rows from ``span - 1`` before its first (from row 0, edge padding included, near the start).
+
+        Parameters
+        ----------
+        feats : ndarray, shape (N, n_joints, n_channels) or (N, n_joints * n_channels)
+            Normalised features.
+        index : array of int
+            Sample indices in ``[0, N)``, any order.
+
+        Returns
+        -------
+        ndarray, shape (len(index),), float64
+
+        Raises
+        ------
+        DimensionError
+            An index outside the recording.
+        """
+        f = self._features(feats)
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
+        out = np.empty(idx.size)
+        if idx.size == 0:
+            return out
+        if idx.min() < 0 or idx.max() >= f.shape[0]:
+            raise DimensionError(f"index: expected samples in [0, {f.shape[0]}), got {int(idx.min())} to "
+                                 f"{int(idx.max())}")
+        order = np.argsort(idx, kind="stable")
+        srt = idx[order]
+        cuts = np.flatnonzero(np.diff(srt) >= self.span) + 1
+        vals = np.empty(idx.size)
+        for g0, g1 in zip(np.r_[0, cuts], np.r_[cuts, srt.size]):
+            a, b = int(srt[g0]), int(srt[g1 - 1])
+            s0 = max(0, a - self.span + 1)
+            seg = np.empty(b + 1 - s0)
+            _batch(self.wts, self.plan, f[s0:b + 1], seg, _CHUNK)
+            vals[g0:g1] = seg[srt[g0:g1] - s0]
+        out[order] = vals
+        return out
+
+    def window_probability32(self, windows: np.ndarray, threads: int = 1) -> np.ndarray:
+        """Float32 probabilities of ready-made normalised windows, each evaluated on its own points.
+
+        Parameters
+        ----------
+        windows : ndarray, shape (B, n_joints * n_channels, n_points)
+            Normalised windows, laid out as `learned.windows.make_windows` builds them (read in float64: the
+            first layer is computed in float64, as in `probability_batch32`).
+        threads : int
+            Threads to split the windows' chunks over; the result does not depend on it.
+
+        Returns
+        -------
+        ndarray, shape (B,), float64
+            Equal bit for bit to `probability_batch32` at the samples the windows end at (the same
+            operations on the same values), when the windows are a recording's features' in float64.
+
+        Raises
+        ------
+        ConfigError
+            A network compiled without its window geometry (``n_points``, ``spacing``).
+        DimensionError
+            Windows of another shape.
+        """
+        if self.n_points is None or self.spacing is None:
+            raise ConfigError("this network was compiled without its window geometry (n_points, spacing)")
+        w = np.ascontiguousarray(windows, dtype=np.float64)
+        exp = (self.n_joints * self.n_channels, self.n_points)
+        if w.ndim != 3 or w.shape[1:] != exp:
+            raise DimensionError(f"windows: expected shape (B, {exp[0]}, {exp[1]}), got {w.shape}")
+        if self._window_prog is None:
+            self._window_prog = _window_program(self.plan, self.n_points, self.spacing)
+        out = np.empty(w.shape[0])
+        if w.shape[0]:
+            wts32 = self._float32()[0]
+            n_chunks = -(-w.shape[0] // _WCHUNK32)
+            _in_threads(_windows32, (wts32, self.wts, self.plan, *self._window_prog, w, out, _WCHUNK32), n_chunks,
+                        threads)
         return out
 
     def new_state(self) -> np.ndarray:

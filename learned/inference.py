@@ -10,9 +10,15 @@ of windows with torch float32; it equals the module's own eval-mode forward to
 about 1e-6 (tested to 1e-5). `TorchInference` wraps any other module (MNN,
 1D-CNN) with the same method.
 
-A detector's ``score`` and stream do not evaluate windows one by one: they
-run the incremental network of `learned.incremental`; this form serves
-``LearnedDetector.score_windows`` (windows given by the caller).
+No detector path runs this form any more: ``LearnedDetector.score`` (float32
+by default, exact float64 with ``precision="float64"``), ``score_windows``
+(windows given by the caller) and the stream all run the compiled incremental
+network of `learned.incremental`, whose float32 window form is about ten times
+faster than this one on ready-made windows (measured under load on 2 CPUs:
+0.53 M against 54 k windows/s; ``python -m learned.bench`` reports
+``madcnn_windows_vs_torch``). This form stays as an independent float32
+evaluation of the folded network (``LearnedDetector._infer``, the tests, the
+bench's comparison).
 """
 
 from __future__ import annotations

@@ -432,13 +432,13 @@ def test_score_predict_shapes(fitted, test_rec, name):
 def test_stream_scores_equal_batch_scores(fitted, test_rec, name):
     det = fitted[name]
     s = det.stream()
-    p = det.score(test_rec)
+    p = det.score(test_rec, precision="float64")
     steps, ps = [], []
     for x in test_rec.samples():
         steps.append(s.step(x))
         ps.append(s.last_score())
     assert np.array_equal(np.array(ps), p)  # the same compiled step: bit for bit
-    np.testing.assert_array_equal(np.array(steps), det.predict(test_rec))
+    np.testing.assert_array_equal(np.array(steps), det.predict(test_rec))  # the default float32 form's decisions
     assert not s.fault
 
 
@@ -658,7 +658,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
     det = HybridDetector(residual=_LowPassResidual(), epochs=1, threads=1).fit(train_recs)
     assert det.kind == "hybrid" and det.input_channels == ("tau_J", "dq", "residual")
     assert det.n_parameters_ == PARAMS["Hybrid"]
-    p = det.score(test_rec)
+    p = det.score(test_rec, precision="float64")
     s = det.stream()
     ps = []
     for x in test_rec.samples():
@@ -669,7 +669,7 @@ def test_hybrid_with_a_residual_source(train_recs, test_rec, tmp_path):
     with pytest.raises(ConfigError, match="arm_model"):
         HybridDetector.load(path)
     back = HybridDetector.load(path, residual=_LowPassResidual())
-    np.testing.assert_array_equal(back.score(test_rec), p)
+    np.testing.assert_array_equal(back.score(test_rec, precision="float64"), p)
     with pytest.raises(CheckpointError, match="channels"):
         LearnedDetector("Hybrid").load_checkpoint(path)
 

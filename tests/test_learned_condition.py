@@ -105,7 +105,7 @@ def test_stream_equals_score_bit_for_bit_with_every_conditioning(name, data):
     det = LearnedDetector(name, condition=COND, payload_compensation=True, payload_model=data["model"],
                           **FAST).fit([data["train"]])
     steps, ps = _stream(det, data["test"])
-    assert np.array_equal(ps, det.score(data["test"]))
+    assert np.array_equal(ps, det.score(data["test"], precision="float64"))
     assert np.array_equal(steps, det.predict(data["test"]))
 
 
@@ -115,7 +115,7 @@ def test_the_hybrids_conditioned_stream_takes_the_decisions_of_predict(data):
     assert det.input_channels == ("tau_J", "dq", "residual", "switch")
     steps, ps = _stream(det, data["test"])
     # the observer's streaming residual equals its batch one to rounding (as for the plain hybrid)
-    np.testing.assert_allclose(ps, det.score(data["test"]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ps, det.score(data["test"], precision="float64"), rtol=0, atol=1e-12)
     assert np.array_equal(steps, det.predict(data["test"]))
 
 

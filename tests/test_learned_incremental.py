@@ -8,7 +8,8 @@ computation, the module itself in float64 on windows built by
 recordings long enough to wrap every ring several times and to cross the batch
 form's chunks, at window geometries whose edge columns and pooling pairs differ
 (odd and even point counts, spacings 1 to 10, dilations larger than the pooled
-map).
+map). A detector's stream equals ``score(precision="float64")`` bit for bit; the
+default float32 ``score`` is checked against it in tests/test_learned_batch.py.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import pytest
 import torch
 
 from learned import LearnedDetector, WindowSpec
-from learned.incremental import _CHUNK, IncrementalNetwork, build_incremental
+from learned.incremental import _CHUNK, FLOAT32_BOUND, IncrementalNetwork, build_incremental
 from learned.models import MODEL_NAMES, build_model
 from learned.synthetic import synthetic_recording
 from learned.training import seeded_model
@@ -133,7 +134,7 @@ def test_batch_refuses_another_channel_count():
 
 
 @pytest.mark.parametrize("name", [n for n in MODEL_NAMES if n != "Hybrid"])
-def test_detector_stream_equals_score_bit_for_bit(name):
+def test_detector_stream_equals_the_exact_score_bit_for_bit(name):
     det = LearnedDetector(name, epochs=1, threads=1, seed=0).fit([synthetic_recording(3.0, seed=31, event_rate=2.0)])
     rec = synthetic_recording(2.0, seed=32, event_rate=2.0)
     s = det.stream()
@@ -141,7 +142,10 @@ def test_detector_stream_equals_score_bit_for_bit(name):
     for x in rec.samples():
         steps.append(s.step(x))
         ps.append(s.last_score())
-    assert np.array_equal(np.array(ps), det.score(rec))
+    assert np.array_equal(np.array(ps), det.score(rec, precision="float64"))
+    assert np.array_equal(np.array(steps), det.predict(rec, precision="float64"))
+    # the default float32 batch: within float32 rounding, the same decisions (tests/test_learned_batch.py)
+    np.testing.assert_allclose(det.score(rec), np.array(ps), atol=FLOAT32_BOUND, rtol=0)
     assert np.array_equal(np.array(steps), det.predict(rec))
 
 
