@@ -56,6 +56,8 @@ before a parameter was renamed (`RENAMED_PARAMS`: ``n_threads`` is now
 
 from __future__ import annotations
 
+import importlib
+
 import io
 from pathlib import Path
 from typing import Any, Sequence
@@ -81,7 +83,7 @@ from .condition import DEFAULT_SWITCH_HORIZON_S, Conditioner
 from .incremental import TIE_TOL, build_incremental
 from .inference import make_inference
 from .models import MODEL_NAMES, build_model, count_parameters
-from .training import read_envelope, renamed_settings, seeded_model, torch_threads, train_model
+from .training import read_envelope, renamed_settings, seeded_model, train_model
 from .windows import MinMaxScaler, WindowSpec, make_windows, raw_features
 
 __all__ = ["LearnedDetector", "LearnedStream", "load_learned_detector", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION",
@@ -555,6 +557,12 @@ def _score_threads(threads: int | None) -> int:
     return int(threads) if threads else default_threads()
 
 
+#: the classes a ``learned.checkpoint`` file may hold (its ``detector`` entry) -> "module:class", resolved when a
+#: file names it (a subclass in a module of its own, the hybrid, is not imported here)
+CHECKPOINT_CLASSES: dict[str, str] = {"LearnedDetector": "learned.detector:LearnedDetector",
+                                      "HybridDetector": "learned.hybrid:HybridDetector"}
+
+
 def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector:
     """The detector a ``learned.checkpoint`` file holds, of the class it names (`LearnedDetector` or `HybridDetector`).
 
@@ -574,13 +582,10 @@ def load_learned_detector(path: str | Path, **overrides: Any) -> LearnedDetector
     """
     ck = LearnedDetector.read_checkpoint(path)
     name = ck.get("detector")
-    if name == "LearnedDetector":
-        return LearnedDetector.load(path, **overrides)
-    if name == "HybridDetector":
-        from .hybrid import HybridDetector
-
-        return HybridDetector.load(path, **overrides)
-    raise CheckpointError(f"{path}: checkpoint holds a {name!r}; expected a LearnedDetector or a HybridDetector")
+    if name not in CHECKPOINT_CLASSES:
+        raise CheckpointError(f"{path}: checkpoint holds a {name!r}; expected one of {sorted(CHECKPOINT_CLASSES)}")
+    module, attr = CHECKPOINT_CLASSES[name].split(":")
+    return getattr(importlib.import_module(module), attr).load(path, **overrides)
 
 
 def _joint_values(v: Any, shape: tuple[int]) -> np.ndarray | None:
