@@ -45,7 +45,9 @@ Exact inference
 ---------------
 After fitting, the weights are copied to float64 numpy arrays. ``predict``
 runs the affine layers in numpy (in chunks of rows, with BLAS); the stream
-runs one row in a single compiled call (numba, `_mlp_step`). To make the
+runs one row in a single compiled call (numba, `observers._kernels.estimator_step`
+on preallocated float64 state; `observers.AdaptiveResidualDetector` runs the
+same network, `observers._kernels.mlp_stage`, inside its own step). To make the
 stream's output equal ``predict``'s rows bit for bit, every affine layer is
 evaluated in **exact** fixed-point arithmetic carried by float64: per layer,
 the inputs are rounded to a grid ``gx`` and the weights to a grid ``gw``
@@ -58,10 +60,16 @@ the exact value whatever the summation order, blocking, threading or batch
 size. The elementwise steps are the same operations on each element in both
 paths: normalisation, clipping, rounding to a grid by ``rint`` and
 power-of-two scaling, and de-normalisation are correctly rounded (or exact)
-whichever code performs them, and ``tanh`` is evaluated by one compiled
-function in both (`_tanh_on_grid` in ``predict``, the same expression in the
-stream), never by NumPy's vectorised ``tanh``, whose SIMD path may differ from
-the scalar one in the last bit. For the default layout the grids are
+whichever code performs them, and ``tanh`` and its rounding to the next
+grid are one compiled function in both (`observers._kernels.tanh_on_grid`),
+never NumPy's vectorised ``tanh``, whose SIMD path may differ from the scalar
+one in the last bit. That function forms ``tanh`` without a call (a table
+and a polynomial for ``exp``, in a loop that vectorises) and asks the C
+library's ``tanh`` only for a layer with a value near a rounding boundary of
+the grid; it equals ``rint(tanh(s) * scale) * unit`` with the library's
+``tanh`` bit for bit (the margin is 175 times both functions' error bounds),
+at a seventh of the cost: the library's tanh was half of the network's time.
+For the default layout the grids are
 ``2**-20`` training standard deviations for the inputs, ``2**-23`` for the
 tanh activations and ``2**-19`` (first layer) to ``2**-22`` (other layers) of
 a layer's largest weight; the numpy inference then follows the trained network
@@ -100,7 +108,6 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 import torch.nn.functional as F
-from numba import njit
 from torch import nn
 
 from vsadyn.detector import as_recording_list, check_is_fitted
@@ -210,19 +217,21 @@ class _ExactMLP:
         """Normalised outputs, shape (n, n_out), of prepared inputs ``x`` of shape (n, n_in)."""
         h = x
         last = len(self.layers) - 1
+        tanh_rows = _kernels().tanh_on_grid_rows
         for i, layer in enumerate(self.layers):
             s = h @ layer.w + layer.b  # exact (fixed point)
             if i < last:
                 nxt = self.layers[i + 1]
                 h = np.empty_like(s)
-                _tanh_on_grid(s, nxt.x_scale, nxt.x_unit, h)
+                tanh_rows(s, nxt.x_scale, nxt.x_unit, h)
             else:
                 h = s
         return h
 
     def packed(self, in_mean: np.ndarray, in_std: np.ndarray, out_mean: np.ndarray, out_std: np.ndarray,
                spec: WindowSpec) -> tuple[np.ndarray, np.ndarray]:
-        """The constants of `_mlp_step`: float64 values and an int64 layout (see `_mlp_step`)."""
+        """The constants of the compiled step (`observers._kernels.mlp_stage`): float64 values ``wts`` and the
+        int64 layout ``lay``, whose head also places the stream's state (``lay[16]`` values)."""
         nj, nc = in_mean.shape
         chunks: list[np.ndarray] = []
         size = 0
@@ -235,85 +244,30 @@ class _ExactMLP:
             return size - a.size
 
         head = [nj, nc, spec.span, spec.spacing, spec.n_points, len(self.layers),
-                put(in_mean), put(in_std), put(out_mean), put(out_std)]
+                put(in_mean), put(in_std), put(out_mean), put(out_std), put([self.clip])]
+        body: list[int] = []
         for layer in self.layers:
-            head += [layer.w.shape[0], layer.w.shape[1], put(layer.w), put(layer.b),
+            body += [layer.w.shape[0], layer.w.shape[1], put(layer.w), put(layer.b),
                      put([layer.x_scale, layer.x_unit])]
-        return np.concatenate(chunks), np.array(head, dtype=np.int64)
+        n = nj * nc
+        width = max(layer.w.shape[1] for layer in self.layers)
+        ring = 2 + nj  # the state: [newest slot, started, prediction (nj), ring, two activation buffers, raw row]
+        buf0 = ring + spec.span * n
+        buf1 = buf0 + width
+        raw = buf1 + width
+        head += [size, ring, buf0, buf1, raw, raw + n]
+        lay = np.array(head + body, dtype=np.int64)
+        assert lay.size == _kernels().MLP_HEAD + 5 * len(self.layers)
+        return np.concatenate(chunks), lay
 
 
-@njit(cache=True)
-def _tanh_on_grid(s, scale, unit, out):
-    """``out = rint(tanh(s) * scale) * unit`` elementwise (2-D), the one tanh of batch and stream."""
-    for i in range(s.shape[0]):
-        for j in range(s.shape[1]):
-            out[i, j] = np.rint(math.tanh(s[i, j]) * scale) * unit
+def _kernels() -> Any:
+    """`observers._kernels`, imported on first use: it holds the exact network's compiled step, which
+    `observers.AdaptiveResidualDetector` also runs inside its own (importing `observers` up front would slow
+    ``import learned``)."""
+    from observers import _kernels
 
-
-@njit(cache=True)
-def _mlp_step(wts, lay, st, cols):
-    """One `EstimatorStream` step: the raw inputs ``cols`` (n_channels arrays of nj values) in; False (nothing
-    changed) when a value is not finite.
-
-    The same elementwise operations as `TorqueEstimator.predict` (normalisation, clipping to
-    ``+-INPUT_CLIP``, rounding to the first grid, `_tanh_on_grid`'s tanh and rounding, de-normalisation);
-    the affine layers are exact, so their order of summation does not matter. The state ``st`` is
-    ``[newest ring row, started, prediction (nj), ring (span x nj nc) of prepared rows]``. ``lay``:
-    ``[nj, nc, span, spacing, n_points, n_layers, mean, std, out_mean, out_std]`` then ``[n_in, n_out, w,
-    b, grid]`` per layer (offsets into ``wts``).
-    """
-    nj, nc, span, sp, T, nl = lay[0], lay[1], lay[2], lay[3], lay[4], lay[5]
-    mean, std, omean, ostd = lay[6], lay[7], lay[8], lay[9]
-    n = nj * nc
-    g0 = lay[14]
-    scale0, unit0 = wts[g0], wts[g0 + 1]
-    row = np.empty(n)
-    for c in range(nc):
-        col = cols[c]
-        for j in range(nj):
-            v = col[j]
-            if not math.isfinite(v):
-                return False
-            i = j * nc + c
-            z = (v - wts[mean + i]) / wts[std + i]
-            z = min(max(z, -INPUT_CLIP), INPUT_CLIP)
-            row[i] = np.rint(z * scale0) * unit0
-    ring = st[2 + nj:].reshape((span, n))
-    if st[1] == 0.0:
-        for r in range(span):
-            for i in range(n):
-                ring[r, i] = row[i]
-        pos = 0
-        st[1] = 1.0
-    else:
-        pos = (int(st[0]) + 1) % span
-        for i in range(n):
-            ring[pos, i] = row[i]
-    st[0] = pos
-    h = np.empty(T * n)
-    for t in range(T):
-        r = (pos - (T - 1 - t) * sp) % span
-        for i in range(n):
-            h[t * n + i] = ring[r, i]
-    for q in range(nl):
-        base = 10 + 5 * q
-        n_in, n_out, w, b = lay[base], lay[base + 1], lay[base + 2], lay[base + 3]
-        W = wts[w:w + n_in * n_out].reshape((n_in, n_out))
-        acc = wts[b:b + n_out].copy()
-        for i in range(n_in):
-            x = h[i]
-            for o in range(n_out):
-                acc[o] += W[i, o] * x
-        if q < nl - 1:
-            g = lay[base + 9]
-            scale, unit = wts[g], wts[g + 1]
-            h = np.empty(n_out)
-            for o in range(n_out):
-                h[o] = np.rint(math.tanh(acc[o]) * scale) * unit
-        else:
-            for o in range(n_out):
-                st[2 + o] = acc[o] * wts[ostd + o] + wts[omean + o]
-    return True
+    return _kernels
 
 
 _DIGEST_KEYS = ("in_mean", "in_std", "out_mean", "out_std")
@@ -804,9 +758,10 @@ class EstimatorStream:
     """Streaming form of a fitted `TorqueEstimator`: one `Sample` in, one prediction out.
 
     Keeps the last ``span`` prepared input rows in a ring buffer and evaluates
-    the window ending at the new sample in one compiled call (`_mlp_step`:
-    normalisation, the ring, the exact fixed-point layers, tanh and the
-    de-normalisation), with the same elementwise operations as
+    the window ending at the new sample in one compiled call
+    (`observers._kernels.estimator_step`: the channels' checks, normalisation,
+    the ring, the exact fixed-point layers, tanh and the de-normalisation, on
+    preallocated float64 state), with the same elementwise operations as
     `TorqueEstimator.predict` and exact affine layers: on a recording without
     dropped samples, ``step`` returns ``predict``'s rows bit for bit. The first
     good sample fills the whole buffer (edge padding, as in ``predict``).
@@ -833,17 +788,27 @@ class EstimatorStream:
     """
 
     def __init__(self, est: TorqueEstimator) -> None:
+        self._step_kernel = _kernels().estimator_step
         self._channels = est.channels
         self._nj, self._nc = est.n_joints_, est.n_channels
-        self._span = est.window_.span
         self._wts, self._lay = est._infer.packed(est.in_mean_, est.in_std_, est.out_mean_, est.out_std_, est.window_)
-        fields = all(name in MEASURED_JOINT_FIELDS for name in self._channels)
-        # every input a Sample field: one C-level call reads them all
-        self._fields = operator.attrgetter(*self._channels) if fields and len(self._channels) > 1 else None
-        self._getters = tuple(_getter(name) for name in self._channels)
-        self._shape = (self._nj,)
-        self._st = np.zeros(2 + self._nj + self._span * self._nj * self._nc)
+        self._buf = np.concatenate([self._wts, np.zeros(int(self._lay[16]))])  # [constants, state]
+        self._st = self._buf[self._wts.size:]
+        self._pred = self._st[2:2 + self._nj]
+        self._get = _channel_getter(self.readers())
         self.reset()
+
+    def readers(self) -> tuple[tuple[str, str], ...]:
+        """How each channel is read from a `Sample`: ``("field", name)``, ``("level", "")`` (the stiffness level
+        as a float) or ``("extra", name)``."""
+        return tuple(("level", "") if c == LEVEL else ("field", c) if c in MEASURED_JOINT_FIELDS else ("extra", c)
+                     for c in self._channels)
+
+    def compiled_network(self) -> tuple[np.ndarray, np.ndarray, tuple[tuple[str, str], ...]]:
+        """``(wts, lay, readers)``: the constants of `observers._kernels.mlp_stage` and the channels' readers, for a
+        host that runs this network inside its own compiled step (`observers.AdaptiveStream`) with its own state
+        (``lay[16]`` zeros to start; this stream's state is not shared)."""
+        return self._wts.copy(), self._lay.copy(), self.readers()
 
     def reset(self) -> None:
         """Forget the past: the next good sample starts a new padded window."""
@@ -851,43 +816,57 @@ class EstimatorStream:
         self.fault = False
         self.prediction: tuple[float, ...] | None = None
 
-    def _read(self, sample: Sample) -> tuple[np.ndarray, ...] | None:
-        """The sample's raw inputs, one C-contiguous float64 array of shape (nj,) per channel, or None if one is
-        missing or misshapen (non-finite values are caught by the compiled step)."""
-        if not sample.valid:
-            return None
-        shape = self._shape
-        values = self._fields(sample) if self._fields is not None else [get(sample) for get in self._getters]
-        cols = []
-        for v in values:
-            if v is None:
-                return None
-            if (type(v) is not np.ndarray or v.dtype != np.float64 or v.shape != shape
-                    or not v.flags.c_contiguous):
-                try:  # one array type for every channel (C-contiguous): the compiled step indexes the tuple
-                    v = np.ascontiguousarray(v, dtype=np.float64)
-                except (TypeError, ValueError):
-                    return None
-                if v.shape != shape:
-                    return None
-            cols.append(v)
-        return tuple(cols)
-
     def step(self, sample: Sample) -> tuple[float, ...] | None:
         """Advance by one sample; the prediction for it (nj floats), see the class docstring for faults."""
-        cols = self._read(sample)
-        if cols is None or not _mlp_step(self._wts, self._lay, self._st, cols):
-            self.fault = True
-            return self.prediction
-        self.fault = False
-        self.prediction = tuple(self._st[2:2 + self._nj].tolist())
+        if sample.valid:
+            cols = self._get(sample)
+            for v in cols:
+                if type(v) is not _NDARRAY or v.dtype is not _FLOAT64 or v.ndim != 1:
+                    cols = _as_float_rows(cols)  # None: one is missing or not an array of numbers
+                    break
+            if cols is not None and self._step_kernel(self._buf, self._lay, *cols):
+                self.fault = False
+                self.prediction = p = tuple(self._pred.tolist())
+                return p
+        self.fault = True
         return self.prediction
 
 
-def _getter(name: str) -> Any:
-    """``sample -> value`` of the input ``name`` (a `Sample` field, ``"level"`` or an extra)."""
-    if name == LEVEL:
+_NDARRAY = np.ndarray
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _channel_getter(readers: Sequence[tuple[str, str]]) -> Any:
+    """``sample -> tuple`` of the raw values of the channels ``readers`` (`EstimatorStream.readers`): one C-level
+    call (``operator.attrgetter``) when every channel is a `Sample` field."""
+    if all(kind == "field" for kind, _ in readers):
+        get = operator.attrgetter(*(name for _, name in readers))
+        return get if len(readers) > 1 else (lambda s: (get(s),))
+    gets = tuple(_getter(kind, name) for kind, name in readers)
+    return lambda s: tuple(g(s) for g in gets)
+
+
+def _as_float_rows(values: Sequence[Any]) -> tuple[np.ndarray, ...] | None:
+    """``values`` as one-dimensional float64 arrays (the compiled step checks their length and values), or None
+    where one is missing or is not one-dimensional numbers."""
+    out = []
+    for v in values:
+        if v is None:
+            return None
+        try:
+            v = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            return None
+        if v.ndim != 1:
+            return None
+        out.append(v)
+    return tuple(out)
+
+
+def _getter(kind: str, name: str) -> Any:
+    """``sample -> value`` of a channel read as ``kind`` (see `EstimatorStream.readers`)."""
+    if kind == "level":
         return lambda s: s.stiffness_level
-    if name in MEASURED_JOINT_FIELDS:
+    if kind == "field":
         return lambda s: getattr(s, name)
     return lambda s: s.extras.get(name)

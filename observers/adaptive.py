@@ -58,7 +58,12 @@ the 90 % quantile of ``|q'|`` in the calibration data (the robot's own scale;
 pass ``v_rev`` to fix it). ``threshold="constant"`` is the envelope.
 
 It is causal: batch and stream run the same compiled recursion
-(`observers._kernels`) and give the same decisions bit for bit. The stream
+(`observers._kernels`) and give the same decisions bit for bit. A stream
+step is one compiled call where the residual is a measured signal and the
+correction a `learned.TorqueEstimator` or none (FM-Net: the estimator's
+network runs inside it), two around a model's residual or a correction
+object in Python (PI-Hybrid: the momentum observer and the model columns);
+see `AdaptiveStream`. The stream
 treats a dropped or non-finite sample as every observer here does: ``fault``,
 the state held, the previous decision returned; the batch skips the
 recording's dropped samples (``Recording.valid``) the same way
@@ -85,12 +90,12 @@ from __future__ import annotations
 
 import copy
 import math
+import operator
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from vsadyn.detector import StreamingDetector, as_recording_list, require_signals
 from vsadyn.detector_io import Renamed, file_sha256, resolve_format
@@ -99,17 +104,10 @@ from vsadyn.model import TorqueMap
 from vsadyn.recording import Recording, Sample
 
 from . import _kernels
-from .features import (
-    STATE_FEATURES,
-    SampleFeatures,
-    check_features,
-    feature_values,
-    state_signals,
-    tune_threshold,
-    velocity_scale,
-)
+from .base import _SAMPLE_JOINT_FIELDS
+from .features import STATE_FEATURES, check_features, feature_values, state_signals, tune_threshold, velocity_scale
 from .recursion import _RecursionDetector, check_time, free_parts
-from .sources import make_source
+from .sources import _SignalSource, make_source
 from .thresholds import THRESHOLDS
 
 __all__ = ["AdaptiveResidualDetector", "AdaptiveStream", "ADAPT_TERMS", "STATE_FEATURES", "THRESHOLDS"]
@@ -186,38 +184,37 @@ def _model_columns(adapt: Sequence[str], model: Any) -> "_GravityColumns | _Rigi
 
 
 class _ColumnStep:
-    """One sample's model columns for the kernel, shape (1, nj, width), with the rigid columns' history.
+    """One sample's model columns for the stream's compiled step, shape (nj, width), with the rigid columns' history.
 
-    ``read`` stages the sample's ``(q, q', t)``; ``commit`` (once the whole step has succeeded) keeps it.
+    `columns` stages the sample's ``(q, q', t)``; `commit` (once the whole step has succeeded) keeps it.
     """
 
-    def __init__(self, payload: "_GravityColumns | _RigidColumns | None", nj: int, fs: float) -> None:
+    def __init__(self, payload: "_GravityColumns | _RigidColumns", nj: int, fs: float) -> None:
         self.payload = payload
+        self.rigid = isinstance(payload, _RigidColumns)
         self.nj = nj
         self.fs = fs
         self.prev_qdq: tuple | None = None
         self._pending: tuple | None = None
-        self._zeros = np.zeros((1, nj, 1))
 
-    def read(self, s: Sample, dq: np.ndarray, features: SampleFeatures) -> np.ndarray | None:
-        """The columns at this sample (zeros of width 1 without model terms); None where ``q`` is unusable."""
-        if self.payload is None:
-            self._pending = None
-            return self._zeros
-        qv = features.value(s, "q")
-        if qv is None:
+    def index(self, c: int) -> int:
+        """Where column ``c`` of the batch's columns is in those of `columns`."""
+        return c if self.rigid else int(self.payload.cols[c])
+
+    def columns(self, q: np.ndarray, dq: np.ndarray, t: float) -> np.ndarray | None:
+        """The columns at a sample of finite ``q`` and ``q'`` (nj float64 values each), shape (nj, width); None
+        where the interval since the last committed sample is not positive (the rigid columns difference
+        ``q'``). The gravity columns come as the whole joint-torque regressor (see `index`): taking them would
+        copy it."""
+        if not self.rigid:
+            g = self.payload
+            return pin.computeJointTorqueRegressor(g.model, g.data, q, g.zero, g.zero)
+        dt = 1.0 / self.fs if self.prev_qdq is None else t - self.prev_qdq[2]
+        if not dt > 0:
             return None
-        q = np.array(qv, dtype=np.float64)
-        qdq = None
-        if isinstance(self.payload, _RigidColumns):
-            dt = 1.0 / self.fs if self.prev_qdq is None else s.t - self.prev_qdq[2]
-            if not dt > 0:
-                return None
-            G = self.payload.step(self.prev_qdq, q, dq, dt)[None]
-            qdq = (q, np.array(dq, dtype=np.float64), s.t)  # a copy: the caller may reuse its array
-        else:
-            G = self.payload.one(q)[None]
-        self._pending = qdq
+        G = self.payload.step(self.prev_qdq, q, dq, dt)
+        # copies: the caller may reuse its arrays
+        self._pending = (np.array(q, dtype=np.float64), np.array(dq, dtype=np.float64), t)
         return G
 
     def commit(self) -> None:
@@ -580,42 +577,70 @@ class AdaptiveResidualDetector(_RecursionDetector):
                 f"adapt={list(self.adapt)}, threshold={self.threshold!r})")
 
 
-@njit(cache=True)
-def _stream_kernel(x, G, fc, ic, theta, P, psif, counters, score, e):
-    """`_kernels.adaptive_run` on one sample, its constants packed (a stream's one compiled call per step).
+_NDARRAY = np.ndarray
+_FLOAT64 = np.dtype(np.float64)
+_EMPTY = np.zeros(0)
+_stream_step = _kernels.adaptive_stream_step
+_stream_stage = _kernels.adaptive_stream_stage
+_stream_finish = _kernels.adaptive_stream_finish
 
-    ``x`` (5, nj): the residual, ``q'``, ``q''_ref``, the torque and the correction's prediction (row 4,
-    subtracted from the residual when ``ic[6]``, as ``r - correction.predict`` in the batch). ``fc``:
-    ``[lam, coef (nj x nf), v_rev, tau_scale, a_f, p0 (nj x p)]``; ``ic``: ``[nf, p, hold_n, max_freeze_n,
-    warm_n, adapt, correction, feat (nf), terms (p), term_col (p)]`` (`AdaptiveStream._packed`).
-    """
-    nj = x.shape[1]
-    nf, p = ic[0], ic[1]
-    o = 1
-    coef = fc[o:o + nj * nf].reshape((nj, nf))
-    o += nj * nf
-    v_rev = fc[o:o + nj]
-    tau_scale = fc[o + nj:o + 2 * nj]
-    a_f = fc[o + 2 * nj:o + 3 * nj]
-    o += 3 * nj
-    p0 = fc[o:o + nj * p].reshape((nj, p))
-    feat = ic[7:7 + nf]
-    terms = ic[7 + nf:7 + nf + p]
-    term_col = ic[7 + nf + p:7 + nf + 2 * p]
-    r = np.empty((1, nj))
-    for j in range(nj):
-        r[0, j] = x[0, j] - x[4, j] if ic[6] != 0 else x[0, j]
-    _kernels.adaptive_run(r, x[1:2], x[2:3], x[3:4], G, feat, coef, v_rev, tau_scale, terms, term_col, a_f, fc[0],
-                          p0, ic[2], ic[3], ic[4], theta, P, psif, counters, ic[5] != 0, score, e)
+
+def _signal_key(name: str) -> tuple[str, str]:
+    """How a step reads the per-joint signal ``name`` (`observers.base.sample_signal`: a field or an extra)."""
+    return ("field", name) if name in _SAMPLE_JOINT_FIELDS else ("extra", name)
+
+
+def _slot_getter(keys: Sequence[tuple[str, str]]) -> Any:
+    """``sample -> tuple`` of the signals ``keys`` (``("field", name)``, ``("extra", name)`` or ``("level", "")``,
+    the stiffness level): one C-level call (``operator.attrgetter``) where all are `Sample` fields."""
+    if all(kind == "field" for kind, _ in keys):
+        get = operator.attrgetter(*(name for _, name in keys))
+        return get if len(keys) > 1 else (lambda s: (get(s),))
+
+    def one(kind: str, name: str) -> Any:
+        if kind == "level":
+            return lambda s: s.stiffness_level
+        if kind == "field":
+            return lambda s: getattr(s, name)
+        return lambda s: s.extras.get(name)
+
+    gets = tuple(one(kind, name) for kind, name in keys)
+    return lambda s: tuple(g(s) for g in gets)
+
+
+def _as_values(v: Any, what: str) -> Any:
+    """A source's or correction's nj values as the compiled step takes them (a tuple of floats or a 1-D float64
+    array); `DimensionError` for anything else."""
+    if type(v) is tuple or (type(v) is _NDARRAY and v.dtype is _FLOAT64 and v.ndim == 1):
+        return v
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DimensionError(f"{what}: expected one number per joint, got {type(v).__name__}") from None
+    if a.ndim != 1:
+        raise DimensionError(f"{what}: expected one number per joint, got shape {a.shape}")
+    return a
 
 
 class AdaptiveStream(StreamingDetector):
-    """Streaming form of `AdaptiveResidualDetector` (the same kernel on one sample at a time).
+    """Streaming form of `AdaptiveResidualDetector`: the same recursion on one sample at a time.
 
-    A step reads the sample's state signals, the model columns, the residual
-    and the correction's prediction into one (5, nj) array and makes one
-    compiled call (`_stream_kernel`, with the detector's constants packed once
-    per stream), which runs `_kernels.adaptive_run` on that sample.
+    A step reads the sample's signals (the threshold's state signals, the
+    model columns' position, a measured residual and a compiled correction's
+    channels; one ``operator.attrgetter`` call where all are `Sample` fields)
+    and runs compiled code on the detector's state, packed once per stream
+    into one float64 and one int64 array (`observers._kernels`,
+    `adaptive_stream_state`). With a measured signal as the residual and a
+    `learned.TorqueEstimator` as the correction (FM-Net) or none, that is
+    **one** compiled call (`adaptive_stream_step`): the input checks, the
+    reference acceleration, the estimator's exact network on its window, the
+    compensation and the threshold. A model's residual (the momentum
+    observer) or a correction object in Python run between two calls
+    (`adaptive_stream_stage`, `adaptive_stream_finish`), in the order in
+    which a dropped sample leaves each part's state: the state signals and
+    ``q`` first (nothing moves when one is bad), the model columns, the
+    source (which moves on whatever follows), then the correction, and the
+    compensation (`_kernels._adaptive_sample`, the batch's own sample) last.
 
     Parameters
     ----------
@@ -625,42 +650,70 @@ class AdaptiveStream(StreamingDetector):
 
     def __init__(self, det: AdaptiveResidualDetector) -> None:
         self.det = det
-        nj = det.source_.nj
-        self.src = det.source_.stream()
-        self.corr = det.correction_.stream() if det.correction_ is not None else None
-        self.state = det._state()
-        self.features = SampleFeatures(det.threshold_features, nj, det.fs_, det.source_.torque_signal,
-                                       need_dq=True, need_tau=det._needs_tau())
-        self.columns = _ColumnStep(det._payload, nj, det.fs_)
-        self._fc, self._ic = self._packed(det)
-        self._x = np.zeros((5, nj))
-        self._score = np.empty(1)
-        self._e = np.empty((1, nj))
+        src = det.source_
+        nj = src.nj
+        signal = isinstance(src, _SignalSource)
+        self.src = None if signal else src.stream()
+        corr = det.correction_.stream() if det.correction_ is not None else None
+        compiled = getattr(corr, "compiled_network", None)
+        est = compiled() if callable(compiled) else None  # (wts, lay, readers) of a network run inside the step
+        self.corr = corr if est is None else None  # a correction stepped in Python
+        self.columns = _ColumnStep(det._payload, nj, det.fs_) if det._payload is not None else None
+        keys: list[tuple[str, str]] = []
+
+        def slot(key: tuple[str, str]) -> int:
+            if key not in keys:
+                keys.append(key)
+            return keys.index(key)
+
+        roles = {"dq": slot(_signal_key("dq"))}
+        if "ddq_ref" in det.threshold_features:  # the sample's own, else the difference of dq_ref
+            roles["ddq_ref"] = slot(_signal_key("ddq_ref"))
+            roles["dq_ref"] = slot(_signal_key("dq_ref"))
+        if det._needs_tau():
+            roles["tau"] = slot(_signal_key(src.torque_signal))
+        if signal:
+            roles["r"] = slot(_signal_key(src.name))
+        if self.columns is not None:
+            roles["q"] = slot(_signal_key("q"))
+        eslots = [slot(tuple(k)) for k in est[2]] if est is not None else []
+        self._keys = tuple(keys)
+        self._get = _slot_getter(keys)
+        self._q, self._dq = roles.get("q", -1), roles["dq"]
+        self._F, self._I = self._packed(det, roles, len(keys), est, eslots, signal)
+        self._miss = int(self._I[_kernels._I_MISS])
+        self._score_at = int(self._I[_kernels._F_SCORE])
+        self._one_call = signal and self.corr is None and self.columns is None
+        self._G0 = np.zeros((nj, 1))
+        self._none = np.zeros(nj)  # the values a step passes for a source or a correction run inside it
         self._decision = False
-        self._last = float("nan")
         self.fault = False
         self.n_dropped = 0
 
-    def _packed(self, d: AdaptiveResidualDetector) -> tuple[np.ndarray, np.ndarray]:
-        """The constants of `_stream_kernel`: floats ``fc`` and integers ``ic``."""
+    def _packed(self, d: AdaptiveResidualDetector, roles: dict[str, int], n_slots: int, est: tuple | None,
+                eslots: list[int], signal: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The state and constants of the compiled step: floats ``F`` and integers ``I``."""
         nj, p = d.theta0_.shape
         feat = np.asarray(d._feat, dtype=np.int64).reshape(-1)
-        codes = np.array([_kernels.TERM_CODES[t] for t in d.terms_], dtype=np.int64)
-        fc = np.concatenate([[float(d._lam)], np.asarray(d._coef, dtype=np.float64).reshape(-1),
-                             np.asarray(d.v_rev_, dtype=np.float64).reshape(-1),
-                             np.asarray(d.tau_scale_, dtype=np.float64).reshape(-1),
-                             np.asarray(d.source_.a_f, dtype=np.float64).reshape(-1),
-                             np.asarray(d.p0_, dtype=np.float64).reshape(-1)])
-        ic = np.concatenate([[feat.size, p, int(d._hold_n), int(d._max_freeze_n), int(d._warm_n), int(p > 0),
-                              int(self.corr is not None)], feat, codes,
-                             np.asarray(d._term_col, dtype=np.int64).reshape(-1)]).astype(np.int64)
         if np.asarray(d._coef).shape != (nj, feat.size):
             raise DimensionError(f"threshold coefficients: expected shape ({nj}, {feat.size}), got "
                                  f"{np.asarray(d._coef).shape}")
-        return fc, ic
+        theta, P, _, counters = d._state()
+        codes = np.array([_kernels.TERM_CODES[t] for t in d.terms_], dtype=np.int64)
+        cols = np.array([self.columns.index(int(c)) if t == _kernels.TERM_CODES["gravity"] else int(c)
+                         for t, c in zip(codes, d._term_col)], dtype=np.int64)
+        corr = (_kernels.CORR_MLP if est is not None else
+                _kernels.CORR_OBJECT if self.corr is not None else _kernels.CORR_NONE)
+        return _kernels.adaptive_stream_state(
+            nj=nj, lam=float(d._lam), fs=float(d.fs_), coef=d._coef, v_rev=d.v_rev_, tau_scale=d.tau_scale_,
+            a_f=d.source_.a_f, p0=d.p0_, theta=theta, P=P, counters=counters, feat=feat,
+            terms=codes, term_col=cols,
+            hold_n=int(d._hold_n), max_freeze_n=int(d._max_freeze_n), warm_n=int(d._warm_n), adapt=p > 0,
+            roles=roles, n_slots=n_slots, corr=corr, src=_kernels.SRC_SIGNAL if signal else _kernels.SRC_OBJECT,
+            est=None if est is None else (est[0], est[1], eslots))
 
     def last_score(self) -> float:
-        return self._last
+        return float(self._F[self._score_at])
 
     def _drop(self) -> bool:
         self.fault = True
@@ -671,28 +724,82 @@ class AdaptiveStream(StreamingDetector):
         """Advance by one sample; return the raw collision decision (the previous one for a dropped sample)."""
         if not sample.valid:
             return self._drop()
-        sig = self.features._signals(sample)  # dq, ddq, tau as lists (SampleFeatures.read without the arrays)
-        if sig is None:
+        vals = self._get(sample)
+        for v in vals:
+            if type(v) is not _NDARRAY or v.dtype is not _FLOAT64 or v.ndim != 1:
+                return self._step_converted(sample, vals)
+        if not self._one_call:
+            return self._step_parts(sample, vals)
+        d = _stream_step(self._F, self._I, *vals)
+        if d < 0:
             return self._drop()
-        x = self._x
-        x[1], x[2], x[3] = sig[0], sig[1], sig[2]
-        G = self.columns.read(sample, x[1], self.features)
-        if G is None:
+        self.fault = False
+        self._decision = d == 1
+        return self._decision
+
+    def _step_converted(self, sample: Sample, vals: tuple) -> bool:
+        """A step whose signals are not all float64 rows: the missing ones flagged, the others converted."""
+        out, miss = [], []
+        for v in vals:
+            if v is None:
+                out.append(_EMPTY)
+                miss.append(1)
+                continue
+            if not (type(v) is _NDARRAY and v.dtype is _FLOAT64 and v.ndim == 1):
+                try:
+                    v = np.asarray(v, dtype=np.float64)
+                except (TypeError, ValueError):
+                    v = _EMPTY  # not numbers: of the wrong size, so that the step drops the sample
+                if v.ndim != 1:
+                    v = _EMPTY
+            out.append(v)
+            miss.append(0)
+        flags = self._I[self._miss:self._miss + len(out)]
+        flags[:] = miss
+        try:
+            if not self._one_call:
+                return self._step_parts(sample, tuple(out))
+            d = _stream_step(self._F, self._I, *out)
+            if d < 0:
+                return self._drop()
+            self.fault = False
+            self._decision = d == 1
+            return self._decision
+        finally:
+            flags[:] = 0
+
+    def _step_parts(self, sample: Sample, vals: tuple) -> bool:
+        """A step with a model's residual, model columns or a correction in Python (see the class docstring)."""
+        F, I = self._F, self._I
+        code = _stream_stage(F, I, *vals)
+        if code == 1:
             return self._drop()
-        r = self.src.step(sample)
-        if r is None:
+        G = self._G0
+        if self.columns is not None:
+            G = self.columns.columns(vals[self._q], vals[self._dq], sample.t)
+            if G is None:
+                return self._drop()
+        r = self._none
+        if self.src is not None:
+            r = self.src.step(sample)
+            if r is None:
+                return self._drop()
+            r = _as_values(r, "the residual source's value")
+        if code == 2:  # the compiled correction's inputs are missing or not finite
             return self._drop()
-        x[0] = r
+        c = self._none
         if self.corr is not None:
             c = self.corr.step(sample)
             if c is None or getattr(self.corr, "fault", False):
                 return self._drop()
-            x[4] = c
-        theta, P, psif, counters = self.state
-        _stream_kernel(x, G, self._fc, self._ic, theta, P, psif, counters, self._score, self._e)
-        self.features.commit()
-        self.columns.commit()
+            c = _as_values(c, "the correction's prediction")
+        d = _stream_finish(F, I, G, r, c)
+        if d < 0:
+            what = {-1: "the residual source's value", -2: "the correction's prediction", -3: "the model columns"}[d]
+            raise DimensionError(f"{what}: expected {self.det.source_.nj} values (one per joint), got "
+                                 f"{len(r) if d == -1 else len(c) if d == -2 else G.shape[0]}")
+        if self.columns is not None:
+            self.columns.commit()
         self.fault = False
-        self._last = float(self._score[0])
-        self._decision = self._last > 1.0
+        self._decision = d == 1
         return self._decision

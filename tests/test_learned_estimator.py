@@ -9,6 +9,7 @@ checkpoint and bad-input checks.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -169,6 +170,91 @@ def test_stream_equals_predict_bit_for_bit(which, request, test2):
     s.reset()
     assert s.prediction is None and not s.fault
     assert np.array_equal(np.array([s.step(x) for x in samples[100:400]]), est.predict(test2.slice(100, 400)))
+
+
+def _reference_stream(est: TorqueEstimator, rec: Recording, n: int) -> np.ndarray:
+    """The first ``n`` predictions of the exact inference, written out in Python floats: each sample's window
+    (edge padded), normalised, clipped and rounded to the first grid; each layer's sum by ``math.fsum`` (its
+    exact value, which the grids make a float64) and ``rint(math.tanh(s) * scale) * unit`` between layers."""
+    raw = est._raw(rec)  # (N, nj, nc)
+    nj, nc = raw.shape[1:]
+    layers = est._infer.layers
+    g0 = layers[0]
+    out = np.empty((n, nj))
+    for k in range(n):
+        x = []
+        for off in est.window_.offsets:  # oldest first, time-major: (point, joint, channel)
+            for j in range(nj):
+                for c in range(nc):
+                    z = (float(raw[max(k + int(off), 0), j, c]) - float(est.in_mean_[j, c])) / float(est.in_std_[j, c])
+                    z = min(max(z, -INPUT_CLIP), INPUT_CLIP)
+                    x.append(float(np.rint(z * g0.x_scale)) * g0.x_unit)
+        for i, layer in enumerate(layers):
+            s = [math.fsum([float(layer.b[o])] + [xi * float(layer.w[m, o]) for m, xi in enumerate(x)])
+                 for o in range(layer.w.shape[1])]
+            if i < len(layers) - 1:
+                nxt = layers[i + 1]
+                x = [float(np.rint(math.tanh(v) * nxt.x_scale)) * nxt.x_unit for v in s]
+            else:
+                x = s
+        out[k] = [x[j] * float(est.out_std_[j]) + float(est.out_mean_[j]) for j in range(nj)]
+    return out
+
+
+@pytest.mark.parametrize("which", ["est5", "est_default"])
+def test_stream_equals_a_straightforward_reference(which, request, test2):
+    """The compiled step (one call: checks, normalisation, ring, the exact layers, the fast tanh) gives the
+    Python-float reference's predictions bit for bit, the padded start included."""
+    est = request.getfixturevalue(which)
+    n = 60 if which == "est_default" else 200
+    ref = _reference_stream(est, test2, n)
+    got = _stream_all(est, list(test2.samples())[:n])
+    assert np.array_equal(got.view(np.uint64), ref.view(np.uint64))
+    assert np.unique(ref[:, 0]).size > n // 2  # the predictions move
+
+
+def test_tanh_on_grid_is_the_library_tanh_rounded():
+    """The fast ``rint(tanh(s) * scale) * unit`` equals the one through ``math.tanh`` bit for bit (sign of zero
+    included), value by value: on the values a network forms (where the fast form stands), on values whose tanh
+    lies next to a rounding boundary of the grid (where it must hand over to ``math.tanh``), at the extremes and
+    for several grids; and its error is far inside the margin that decides."""
+    from observers._kernels import TANH_MARGIN, _tanh_fast, tanh_on_grid
+
+    def ref(x, scale, unit):
+        return np.array([float(np.rint(math.tanh(float(v)) * scale)) * unit for v in x])
+
+    rng = np.random.default_rng(11)
+    for e in (23, 10, 30, 44):
+        scale, unit = 2.0 ** e, 2.0 ** -e
+        typical = np.concatenate([rng.normal(0.0, 0.7, 40000), rng.normal(0.0, 4.0, 4000), rng.normal(0.0, 1e-6, 500),
+                                  [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, 19.0, -19.0, 42.0, 400.0, -400.0,
+                                   1e300, np.inf, -np.inf]])
+        for a in range(0, typical.size, 64):  # the network's layer widths
+            x = typical[a:a + 64]
+            got = np.empty_like(x)
+            near = tanh_on_grid(x, got, scale, unit)
+            assert np.array_equal(got.view(np.uint64), ref(x, scale, unit).view(np.uint64)), (e, a)
+            assert near == x.size if e == 44 else near < 4  # a grid finer than 2**-38: the library decides
+        k = rng.integers(-2 ** min(e, 40) + 1, 2 ** min(e, 40) - 1, 400).astype(np.float64)
+        edge = np.arctanh((k + 0.5) * unit)  # tanh(edge) * scale is within a few ulp of k + 1/2
+        for x in np.concatenate([edge, np.nextafter(edge, np.inf), np.nextafter(edge, -np.inf)]):
+            got = np.empty(1)
+            assert tanh_on_grid(np.array([x]), got, scale, unit) == 1
+            assert got.view(np.uint64)[0] == ref([x], scale, unit).view(np.uint64)[0], (e, x)
+    # the fast form's own error: far inside the margin (5e-15 in the worst case of its rounding errors)
+    x = np.abs(np.concatenate([rng.normal(0.0, 2.0, 20000), rng.uniform(0.0, 1e-3, 2000), [0.0, 41.0, 42.0, 1e9]]))
+    err = max(abs(_tanh_fast(float(v)) - math.tanh(float(v))) for v in x)
+    assert err < 1e-15 < TANH_MARGIN / 100
+
+
+def test_compiled_form_for_a_host(est5, test2):
+    """`compiled_network` hands a host its own copy of the constants and says how to read each channel."""
+    s = est5.stream()
+    wts, lay, readers = s.compiled_network()
+    assert readers == (("field", "q"), ("field", "dq"), ("field", "ddq_ref"), ("level", ""), ("extra", "tau_model"))
+    assert wts.dtype == np.float64 and lay.dtype == np.int64 and int(lay[11]) == wts.size
+    wts[:] = 0.0  # a copy: the stream is unchanged
+    assert s.step(test2.sample(0)) == tuple(est5.predict(test2.slice(0, 1))[0].tolist())
 
 
 def test_spacing_in_seconds_is_converted_at_the_training_rate(train2):

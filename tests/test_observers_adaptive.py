@@ -15,12 +15,17 @@ constant external torque. The physics each test checks:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from observers import AdaptiveResidualDetector, BiasKalmanDetector, MomentumObserverDetector
-from vsadyn import ConfigError, Recording, check_detector
+from learned import TorqueEstimator
+from observers import AdaptiveResidualDetector, BiasKalmanDetector, MomentumObserverDetector, _kernels
+from observers.adaptive import _RigidColumns
+from observers.features import SampleFeatures
+from vsadyn import ConfigError, DimensionError, Recording, check_detector
 
 FS = 1000.0
 NOISE = 0.05  # joint-torque noise [N m]
@@ -213,3 +218,148 @@ def test_warm_up_learns_a_power_up_offset_faster(data):
     assert cold.predict(rec)[part].mean() > 0.95 and warm.predict(rec)[part].mean() < 0.85
     assert check_detector(adaptive(data["model"], warmup_s=0.5), [data["calib"].slice(0, 6000)],
                           [data["hit"].slice(5000, 9000)])["stream"] == "passed"
+
+
+# ------------------------------------------------------------------ the stream's compiled step
+
+
+class _OffsetCorrection:
+    """A correction of the caller's own, stepped in Python: a constant per joint (``bad``: a prediction of the
+    wrong length)."""
+
+    def __init__(self, bad: bool = False) -> None:
+        self.bad = bad
+        self.fault = False
+
+    def fit(self, recordings, targets):
+        self.c_ = np.mean(np.concatenate(targets), axis=0)
+        return self
+
+    def predict(self, rec):
+        return np.tile(self.c_, (rec.n_samples, 1))
+
+    def stream(self):
+        return self
+
+    def step(self, sample):
+        return tuple(self.c_.tolist()) + ((0.0,) if self.bad else ())
+
+
+def _reference_stream(det: AdaptiveResidualDetector, samples) -> tuple[np.ndarray, np.ndarray]:
+    """Decisions and scores of a straightforward stream: the threshold's signals (`SampleFeatures`), then the
+    model columns, the source, the correction (its own stream) and `_kernels.adaptive_run` on the one row, each
+    a call of its own, in the order in which a dropped sample leaves their states."""
+    nj = det.source_.nj
+    feats = SampleFeatures(det.threshold_features, nj, det.fs_, det.source_.torque_signal, need_dq=True,
+                           need_tau=det._needs_tau())
+    src = det.source_.stream()
+    corr = det.correction_.stream() if det.correction_ is not None else None
+    theta, P, psif, counters = det._state()
+    codes = np.array([_kernels.TERM_CODES[t] for t in det.terms_], dtype=np.int64)
+    prev = None
+    dec, last = False, np.nan
+    out_d, out_s = [], []
+    for s in samples:
+        sig = feats.read(s) if s.valid else None
+        G, pending = np.zeros((1, nj, 1)), None
+        if sig is not None and det._payload is not None:
+            q = feats.value(s, "q")
+            if q is None:
+                sig = None
+            elif isinstance(det._payload, _RigidColumns):
+                dt = 1.0 / det.fs_ if prev is None else s.t - prev[2]
+                pending = (np.array(q), sig[0].copy(), s.t)
+                G = det._payload.step(prev, np.array(q), sig[0], dt)[None]
+            else:
+                G = det._payload.one(np.array(q))[None]
+        r = src.step(s) if sig is not None else None
+        c = corr.step(s) if r is not None and corr is not None else None
+        if r is not None and (corr is None or (c is not None and not getattr(corr, "fault", False))):
+            dq, ddq, tau, _ = sig
+            rr = np.asarray(r, dtype=np.float64) - (np.asarray(c, dtype=np.float64) if corr is not None else 0.0)
+            score, e = np.empty(1), np.empty((1, nj))
+            _kernels.adaptive_run(rr[None], dq[None], ddq[None], tau[None], G, det._feat, det._coef, det.v_rev_,
+                                  det.tau_scale_, codes, det._term_col, det.source_.a_f, det._lam, det.p0_,
+                                  det._hold_n, det._max_freeze_n, det._warm_n, theta, P, psif, counters,
+                                  len(det.terms_) > 0, score, e)
+            feats.commit()
+            prev = pending if pending is not None else prev
+            last = float(score[0])
+            dec = last > 1.0
+        out_d.append(dec)
+        out_s.append(last)
+    return np.array(out_d), np.array(out_s)
+
+
+def _with_bad_samples(rec: Recording) -> list:
+    """The recording's samples with some dropped or damaged: each kind of bad input the step meets."""
+    samples = list(rec.samples())
+    nan = np.full(rec.n_joints, np.nan)
+    bad = {
+        30: lambda x: dataclasses.replace(x, valid=False),
+        31: lambda x: dataclasses.replace(x, dq=nan),
+        200: lambda x: dataclasses.replace(x, ddq_ref=nan, dq_ref=nan),  # a reference: the source still could
+        201: lambda x: dataclasses.replace(x, q=np.zeros(rec.n_joints + 1)),
+        420: lambda x: dataclasses.replace(x, tau_J=None),
+        700: lambda x: dataclasses.replace(x, dq_ref=nan),  # read by the estimator only (if at all)
+        701: lambda x: dataclasses.replace(x, ddq_ref=None),  # the difference of dq_ref instead, if it has one
+        702: lambda x: dataclasses.replace(x, q=[float(v) for v in x.q]),  # a list: converted
+        703: lambda x: dataclasses.replace(x, dq=np.repeat(x.dq, 2)[::2]),  # a strided view
+    }
+    for k, f in bad.items():
+        samples[k] = f(samples[k])
+    assert not samples[703].dq.flags.c_contiguous
+    return samples
+
+
+def _small_estimator(channels=("q", "dq", "dq_ref", "ddq_ref")) -> TorqueEstimator:
+    return TorqueEstimator(channels=channels, n_points=3, spacing=4, hidden=(8,), epochs=1, threads=1, seed=0,
+                           max_train_samples=3000)
+
+
+@pytest.mark.parametrize("make, refs", [
+    (lambda m: AdaptiveResidualDetector(m, correction=_small_estimator(), time_constant_s=2.0,
+                                        adapt=("offset", "coulomb", "viscous", "spring", "gravity")), False),
+    (lambda m: AdaptiveResidualDetector("tau_J", correction=_small_estimator(), adapt=(), kind="learned"), False),
+    (lambda m: AdaptiveResidualDetector("tau_J", correction=_small_estimator(("q", "dq", "dq_ref")),
+                                        adapt=("offset", "coulomb"), time_constant_s=2.0), True),
+    (lambda m: AdaptiveResidualDetector(m, correction=_OffsetCorrection(), adapt=("offset", "rigid"),
+                                        time_constant_s=2.0), False),
+    (lambda m: AdaptiveResidualDetector("tau_J", correction=_OffsetCorrection(), adapt=("offset",)), True),
+    (lambda m: adaptive(m, adapt=("offset", "payload"), threshold="constant"), True),
+], ids=["PI-Hybrid", "FM-Net", "FM-Net-adapting", "rigid+object", "signal+object", "no-correction"])
+def test_stream_equals_a_straightforward_reference(data, make, refs):
+    """The stream's compiled step (one call for a measured residual, two around a model's) equals a reference
+    made of the parts one call each, decision and score bit for bit, through every kind of bad sample; ``refs``:
+    the recordings carry ``dq_ref`` and no ``ddq_ref`` (the threshold differences ``dq_ref``)."""
+    def prep(rec: Recording) -> Recording:
+        kw = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
+        if refs:
+            kw["dq_ref"], kw["ddq_ref"] = rec.dq, None
+        else:
+            kw["dq_ref"] = rec.dq + 0.01
+        return Recording(**kw)
+
+    det = make(data["model"]).fit([prep(data["calib"].slice(0, 6000))])
+    rec = prep(data["hit"].slice(5000, 6500))
+    samples = _with_bad_samples(rec)
+    ref_d, ref_s = _reference_stream(det, samples)
+    st = det.stream()
+    got_d, got_s = [], []
+    for x in samples:
+        got_d.append(st.step(x))
+        got_s.append(st.last_score())
+    got_s = np.array(got_s)
+    assert np.array_equal(np.array(got_d), ref_d)
+    assert np.array_equal(got_s.view(np.uint64), ref_s.view(np.uint64))
+    assert np.isfinite(got_s[1:]).all() and np.unique(got_s).size > 1000 and st.n_dropped >= 4
+    if not refs and "rigid" not in det.adapt:  # the batch agrees on the good samples before the first bad one (the
+        np.testing.assert_array_equal(det.score(rec.slice(0, 30)), got_s[:30])  # rigid columns' stream divides
+        # by the time stamps' own interval, the batch by the rate: their last bits differ)
+
+
+def test_a_bad_correction_raises_a_dimension_error(data):
+    det = AdaptiveResidualDetector("tau_J", correction=_OffsetCorrection(bad=True), adapt=()).fit(
+        [data["calib"].slice(0, 3000)])
+    with pytest.raises(DimensionError, match=r"correction's prediction: expected 6 values \(one per joint\), got 7"):
+        det.stream().step(data["hit"].sample(0))
