@@ -35,7 +35,9 @@ any other name      ``|s_j|`` of that per-joint signal of the recording (a field
 The compiled recursions evaluate the same features from ``(q', q''_ref,
 tau)`` themselves (`observers._kernels`, feature codes `FEATURE_CODES`), so
 that batch and stream agree bit for bit; they read those signals through
-`state_signals` (a recording) and `SampleFeatures.read` (a sample), and
+`state_signals` (a recording) and, for a sample, the adaptive stream's own
+compiled step (`observers._kernels.adaptive_stream_step`) or
+`SampleFeatures.read` (the bias-augmented Kalman stream), and
 `tune_threshold` fits their constant or CasADi-tuned threshold on
 `feature_values`.
 """
