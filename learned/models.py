@@ -58,7 +58,10 @@ channels) matrix, whose CPU kernel is several times faster than on (batch,
 channels, time); each max-pool reads that map transposed and returns (batch,
 channels, time), the layout the next convolution and the flatten read. The
 statistics and the result are the same (tested against ``nn.Conv1d`` +
-``nn.BatchNorm1d`` + ``F.max_pool1d``).
+``nn.BatchNorm1d`` + ``F.max_pool1d``). In a training step the gradient of the
+second pooled map, which the flatten hands back channel-major, is passed on
+time-major, the layout of the map itself, for which the max-pool's backward is
+several times faster (`_TimeMajorGrad`: a copy, the same numbers).
 """
 
 from __future__ import annotations
