@@ -81,19 +81,14 @@ def backend_options(a: Any) -> dict[str, Any]:
 @contextlib.contextmanager
 def cell_threads(threads: int) -> Iterator[None]:
     """Run the block with ``threads`` threads (torch and the BLAS/OpenMP pools) and denormal floats flushed to
-    zero; restores torch's threads and the floating-point mode (denormals kept, torch's default) afterwards."""
-    import torch
+    zero; restores torch's threads and the floating-point mode found on entry afterwards (`learned.training`'s
+    `torch_threads` and `flushed_denormals`: one home for both)."""
     from threadpoolctl import threadpool_limits
 
-    old = torch.get_num_threads()
-    torch.set_num_threads(int(threads))
-    torch.set_flush_denormal(True)
-    try:
-        with threadpool_limits(limits=int(threads)):
-            yield
-    finally:
-        torch.set_flush_denormal(False)
-        torch.set_num_threads(old)
+    from learned.training import flushed_denormals, torch_threads
+
+    with torch_threads(int(threads)), flushed_denormals(), threadpool_limits(limits=int(threads)):
+        yield
 
 
 def _call(fn: Callable[..., Any], args: tuple, threads: int) -> Any:

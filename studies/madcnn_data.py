@@ -81,6 +81,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
+from learned.training import torch_threads
 from vsadyn import ArmModel, ConfigError, Recording, __version__, event_runs
 from vsadyn.io.madcnn import MADCNN_FS, madcnn_protocol
 from vsadyn.metrics import MAX_FA_PER_HOUR_FREE, PRE_ONSET_MS, SCALES, build_results, write_results
@@ -224,12 +225,6 @@ def run(a: Any) -> dict[str, Any]:
     seed = 0 if a.seed is None else int(a.seed)
     windows = {"reset_s": a.reset_s, "release_ms": a.release_ms, "pre_onset_ms": PRE_ONSET_MS}
     splits, data = load_splits(a.data_mat, a.quick)  # a missing or damaged file fails before anything is written
-    try:
-        import torch
-
-        torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
     out = Path(a.out)
     need_model = registry.needs_model(methods)
     model, ident = identify_arm(splits["train_free"], out) if need_model else (None, None)
@@ -246,18 +241,20 @@ def run(a: Any) -> dict[str, Any]:
     curves: dict[str, list] = {}
     points: dict[str, dict] = {}
     bar = tqdm(methods, desc="authors' recordings: methods", disable=not a.progress, unit="method")
-    for name in bar:
-        bar.set_postfix_str(name)
-        spec = registry.method(name)
-        det = build_detector(name, model, seed, a.quick, progress=a.progress, epochs=a.epochs)
-        res = protocol.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i,
-                                       a.quick or a.epochs is not None, windows)
-        info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
-        rows += res["rows"]
-        if res["curve"] is None:
-            points[name] = res["point"]
-        else:
-            curves[name] = res["curve"]
+    # the learned detectors train on up to two threads here, restored afterwards (one study, no cells)
+    with torch_threads(max(1, min(2, os.cpu_count() or 1))):
+        for name in bar:
+            bar.set_postfix_str(name)
+            spec = registry.method(name)
+            det = build_detector(name, model, seed, a.quick, progress=a.progress, epochs=a.epochs)
+            res = protocol.fit_and_evaluate(name, det, [r for s in spec.train for r in splits[s]], test, ex_i,
+                                           a.quick or a.epochs is not None, windows)
+            info[name], evals[name], traces[name] = res["info"], res["grid"], res["trace"]
+            rows += res["rows"]
+            if res["curve"] is None:
+                points[name] = res["point"]
+            else:
+                curves[name] = res["curve"]
     wall = time.perf_counter() - t_start
     config = {
         "protocol": "paper",
