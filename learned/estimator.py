@@ -124,7 +124,7 @@ from vsadyn.fileio import atomic_write
 from vsadyn.recording import MEASURED_JOINT_FIELDS, TRUTH_JOINT_FIELDS, Recording, Sample, check_joint_array
 
 from .training import _deterministic, flushed_denormals, read_envelope, renamed_settings, seeded_model, torch_threads
-from .windows import WindowSpec
+from .windows import WindowSpec, windows_at
 
 __all__ = ["TorqueEstimator", "EstimatorStream", "checkpoint_digest", "ESTIMATOR_FORMAT", "ESTIMATOR_VERSION",
            "INPUT_CLIP", "RENAMED_PARAMS"]
@@ -524,7 +524,7 @@ class TorqueEstimator:
         out_mean, out_sd = ally.mean(axis=0), ally.std(axis=0)
         out_std = np.where(out_sd > 0, out_sd, 1.0)
         z = np.clip((allraw - in_mean) / in_std, -INPUT_CLIP, INPUT_CLIP).reshape(allraw.shape[0], -1)
-        X = z.astype(np.float32)[ends[:, None] + spec.offsets[None, :]].reshape(ends.size, -1)
+        X = windows_at(z, spec, ends, layout="time", dtype=np.float32)
         Y = ((ally[ends] - out_mean) / out_std).astype(np.float32)
         n_val = max(1, int(round(VAL_FRACTION * ends.size)))
         n_val = min(n_val, ends.size - 1)
@@ -538,7 +538,7 @@ class TorqueEstimator:
         self.n_train_windows_, self.n_val_windows_ = int(ends.size - n_val), int(n_val)
         self._set_net(net)
         vend = ends[-n_val:]
-        xv = self._infer.prepare_inputs(z[vend[:, None] + spec.offsets[None, :]].reshape(n_val, -1))
+        xv = self._infer.prepare_inputs(windows_at(z, spec, vend, layout="time"))
         pred = self._infer.forward(xv) * self.out_std_ + self.out_mean_
         self.val_rmse_ = np.sqrt(np.mean((pred - ally[vend]) ** 2, axis=0))
         # the error of predicting the training mean on the same windows: what the network has to beat
@@ -625,13 +625,10 @@ class TorqueEstimator:
         self._check_recording(recording)
         feats = self._features(self._raw(recording))
         n = feats.shape[0]
-        flat = feats.reshape(n, -1)
         out = np.empty((n, self.n_joints_), dtype=np.float64)
-        offs = self.window_.offsets
         for a in range(0, n, _PREDICT_CHUNK):
             b = min(n, a + _PREDICT_CHUNK)
-            idx = np.maximum(np.arange(a, b)[:, None] + offs[None, :], 0)
-            out[a:b] = self._infer.forward(flat[idx].reshape(b - a, -1))
+            out[a:b] = self._infer.forward(windows_at(feats, self.window_, np.arange(a, b), layout="time"))
         return out * self.out_std_ + self.out_mean_
 
     def predict_stream(self, recording: Recording) -> np.ndarray:

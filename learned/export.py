@@ -113,6 +113,7 @@ from vsadyn.recording import Recording
 
 from .detector import LearnedDetector, LearnedStream
 from .estimator import INPUT_CLIP, TorqueEstimator
+from .windows import windows_at
 
 __all__ = [
     "EXPORT_FORMAT",
@@ -464,9 +465,7 @@ def raw_windows(detector: LearnedDetector | TorqueEstimator, recording: Recordin
     stop = n if stop is None else int(stop)
     if not 0 <= start <= stop <= n:
         raise DimensionError(f"start/stop: expected 0 <= start <= stop <= {n}, got {start}, {stop}")
-    flat = raw.reshape(n, -1)
-    idx = np.maximum(np.arange(start, stop)[:, None] + obj.window_.offsets[None, :], 0)
-    return np.ascontiguousarray(flat[idx].transpose(0, 2, 1), dtype=np.float64)
+    return windows_at(raw, obj.window_, np.arange(start, stop), dtype=np.float64)
 
 
 def onnx_session(path: str | Path, threads: int = 1) -> Any:

@@ -27,7 +27,7 @@ files included). Both look into the future: results so obtained are non-causal.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -38,6 +38,7 @@ __all__ = [
     "WindowSpec",
     "MinMaxScaler",
     "make_windows",
+    "windows_at",
     "savgol_velocity",
     "raw_features",
     "SAVGOL_LENGTH",
@@ -137,6 +138,45 @@ def make_windows(features: np.ndarray, spec: WindowSpec, start: int = 0, stop: i
         raise DimensionError(f"out: expected a float32 array of shape {shape}, got {out.dtype} {out.shape}")
     out[...] = view[:, :, ::spec.spacing]
     return out
+
+
+def windows_at(features: np.ndarray, spec: WindowSpec, ends: np.ndarray, layout: str = "channels",
+               dtype: Any = None) -> np.ndarray:
+    """The causal windows that end at the samples ``ends`` (edge padding before sample 0, as `make_windows`).
+
+    Parameters
+    ----------
+    features : ndarray, shape (N, ...)
+        Per-sample features; each sample's values are flattened (joint-major for (N, n_joints, n_channels)).
+    spec : WindowSpec
+    ends : ndarray of int, shape (m,)
+        The samples the windows end at (each window's newest point).
+    layout : {"channels", "time"}
+        ``"channels"``: shape (m, n_values, n_points), as `make_windows` and the networks' input;
+        ``"time"``: shape (m, n_points * n_values), oldest point first, each point's values together (the
+        free-motion estimator's input).
+    dtype : dtype, optional
+        Of the result (default: the features').
+
+    Returns
+    -------
+    ndarray
+        The windows, gathered by index: the same values as `make_windows`, in either layout.
+    """
+    f = np.asarray(features)
+    if f.ndim < 2:
+        raise DimensionError(f"features: expected shape (N, ...) with values per sample, got {f.shape}")
+    if layout not in ("channels", "time"):
+        raise ConfigError(f"layout: expected 'channels' or 'time', got {layout!r}")
+    flat = f.reshape(f.shape[0], -1)
+    if dtype is not None:
+        flat = flat.astype(dtype, copy=False)
+    e = np.asarray(ends, dtype=np.int64)
+    idx = np.maximum(e[:, None] + spec.offsets[None, :], 0)
+    w = flat[idx]  # (m, n_points, n_values)
+    if layout == "time":
+        return w.reshape(e.size, -1)
+    return np.ascontiguousarray(w.transpose(0, 2, 1))
 
 
 def savgol_velocity(q: np.ndarray, fs: float, length: int = SAVGOL_LENGTH, order: int = SAVGOL_ORDER) -> np.ndarray:

@@ -895,3 +895,23 @@ def test_banded_conv_cache_follows_the_weights():
         y1 = c(x)
     torch.testing.assert_close(y1, F.conv1d(x, c.weight, c.bias, dilation=2, padding=2), atol=1e-5, rtol=1e-5)
     assert not torch.allclose(y0, y1)
+
+
+def test_windows_at_are_make_windows_in_either_layout():
+    """One window builder: the gathered windows (any end samples, both layouts) are make_windows' values."""
+    from learned.windows import WindowSpec, make_windows, windows_at
+
+    rng = np.random.default_rng(3)
+    feats = rng.standard_normal((40, 2, 3))
+    spec = WindowSpec(5, 3)
+    ref = make_windows(feats, spec)  # float32, (N, 6, 5), edge-padded
+    ends = np.array([0, 1, 7, 12, 39])
+    np.testing.assert_array_equal(windows_at(feats, spec, ends, dtype=np.float32), ref[ends])
+    t = windows_at(feats, spec, ends, layout="time")
+    assert t.dtype == np.float64 and t.shape == (5, 5 * 6)
+    np.testing.assert_array_equal(t.reshape(5, 5, 6).transpose(0, 2, 1).astype(np.float32), ref[ends])
+    # the newest point is the end sample itself, the oldest (span - 1) samples before it (or sample 0)
+    np.testing.assert_array_equal(t[:, -6:], feats[ends].reshape(5, -1))
+    np.testing.assert_array_equal(t[3, :6], feats[12 - spec.span + 1].ravel())
+    with pytest.raises(ConfigError, match="layout"):
+        windows_at(feats, spec, ends, layout="rows")
