@@ -28,7 +28,7 @@ Run
 ---
 ``python -m studies.learning --out runs/learning [--model MAD-CNN | Hybrid | ...] [--seeds 0 1 2 3 4]
 [--minutes 4 8 16] [--scale F] [--quick]`` (about 15 min at paper scale on 2 cores).
-Outputs in ``--out``: ``learning.json``, ``learning.md`` and
+Outputs in ``--out``: ``results.json``, ``results.md`` and
 ``figures/learning.png``.
 """
 
@@ -243,12 +243,12 @@ def study(out: Path, model: str = "MAD-CNN", seeds: Sequence[int] = (0, 1, 2, 3,
         "runs": runs,
     }
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "learning.json", res)
-    atomic_write_text(out / "learning.md", render_markdown(res))
+    atomic_write_json(out / "results.json", res)
+    atomic_write_text(out / "results.md", render_markdown(res))
     (out / "figures").mkdir(exist_ok=True)
     res["figures"] = [str(_figure(res, out / "figures" / "learning.png")), str(_tradeoff_figure(res, out / "figures"
                                                                                                  / "tradeoff.png"))]
-    atomic_write_json(out / "learning.json", res)
+    atomic_write_json(out / "results.json", res)
     return res
 
 
@@ -402,7 +402,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 data_root, a.scenario, progress=a.progress, model_options=options,
                 backend=backend_options(a), fit_cache=fit_cache_root(a, data_root))
     print(render_markdown(res))
-    print(f"wrote {Path(a.out) / 'learning.json'}, {Path(a.out) / 'learning.md'} and {res['figures'][0]}")
+    print(f"wrote {Path(a.out) / 'results.json'}, {Path(a.out) / 'results.md'} and {res['figures'][0]}")
     return res
 
 

@@ -141,7 +141,7 @@ Run
 ``--quick`` simulates the protocol at the comparison's quick scale (0.04:
 3 min of operation session) and reads the whole Doosan stream; a full run
 simulates 75 min of operation session and 13 min of calibration session.
-Outputs in ``--out``: ``realism.md`` (the side-by-side table), ``realism.json``, ``figures/realism.png`` (the
+Outputs in ``--out``: ``results.md`` (the side-by-side table), ``results.json``, ``figures/realism.png`` (the
 quantile curves and the band shares of every joint of both robots) and
 ``identified_model.json`` (the simulated arm identified in the calibration
 session). Generated datasets are cached under ``OUT/data`` unless
@@ -867,7 +867,7 @@ def _pct(v: Any) -> str:
 
 
 def render_markdown(results: Mapping[str, Any]) -> str:
-    """``realism.md``: the side-by-side table, the operating points and how each number was made."""
+    """``results.md``: the side-by-side table, the operating points and how each number was made."""
     d, s, cfg = results["doosan"], results["sim"], results["config"]
     nd, ns = d["joints"], s["joints"]
     lines = ["# Realism: the simulated world beside a real cobot", "",
@@ -1022,7 +1022,7 @@ def _check_args(p: ArgumentParser, a: Any) -> None:
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The study: parse ``argv``, simulate (or reuse) the world, run the pipeline on both robots, write ``--out``.
 
-    Returns the results object of ``realism.json``; the last line printed is
+    Returns the results object of ``results.json``; the last line printed is
     ``{"within": N, "total": M}``.
     """
     p = build_parser()
@@ -1062,12 +1062,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
               "wall_s": round(wall, 1)}
     results = jsonable({"format": FORMAT, "version": 1, "config": config, "doosan": doosan, "sim": sim,
                         "comparison": rows, "within": within, "total": len(rows)})
-    atomic_write_json(out / "realism.json", results)
+    atomic_write_json(out / "results.json", results)
     text = render_markdown(results)
-    atomic_write_text(out / "realism.md", text)
+    atomic_write_text(out / "results.md", text)
     _figure(out / "figures" / "realism.png", results["doosan"], results["sim"])
     print(text)
-    print(f"wrote {out / 'realism.json'}, {out / 'realism.md'} and {out / 'figures' / 'realism.png'}; "
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} and {out / 'figures' / 'realism.png'}; "
           f"wall time {wall:.0f} s")
     print(json.dumps({"within": within, "total": len(rows)}))
     return results

@@ -23,11 +23,11 @@ def quick(tmp_path_factory):
 
 def test_quick_study_writes_json_markdown_and_figure(quick):
     out, _, res = quick
-    on_disk = json.loads((out / "learning.json").read_text())
+    on_disk = json.loads((out / "results.json").read_text())
     assert on_disk == res
     assert [(r["kind"], r["train_seed"], r["blocks"]) for r in res["runs"]] == [("seed", 0, 1), ("seed", 1, 1),
                                                                                 ("minutes", 0, 2)]
-    md = (out / "learning.md").read_text()
+    md = (out / "results.md").read_text()
     assert "## Training seeds" in md and "## Training minutes (seed 0)" in md and "mean +- sd" in md
     assert open(res["figures"][0], "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
@@ -86,7 +86,7 @@ def test_the_runs_are_cells_with_the_same_results_in_two_processes(quick, tmp_pa
     assert all(r["from_cache"] for r in again["runs"])
     assert [{k: v for k, v in r.items()} for r in again["runs"]] == [
         dict(r, from_cache=True) for r in res["runs"]]
-    assert f"{len(res['runs'])} of {len(res['runs'])}" in (tmp_path / "again" / "learning.md").read_text()
+    assert f"{len(res['runs'])} of {len(res['runs'])}" in (tmp_path / "again" / "results.md").read_text()
 
 
 def test_bad_arguments_are_refused(tmp_path, capsys):
@@ -114,7 +114,7 @@ def test_hybrid_trains_on_the_identified_residual_and_the_free_motion(quick, tmp
     assert run["train_recordings"] > ref["train_recordings"]  # plus the level-4 free motion
     assert run["train_events"] == ref["train_events"]  # free motion adds no event
     assert "free motion" in res["config"]["hybrid"]["also_trained_on"]
-    assert "Hybrid: residual of the" in (out / "learning.md").read_text()
+    assert "Hybrid: residual of the" in (out / "results.md").read_text()
     assert base["config"]["hybrid"] is None
 
 
@@ -123,7 +123,7 @@ def test_architecture_options_reach_the_model_and_the_report(quick, tmp_path, ca
     res = learning.study(tmp_path / "o", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
                        progress=False, model_options={"attention": "joints"})
     assert res["model_options"] == {"attention": "joints"}
-    assert (tmp_path / "o" / "learning.md").read_text().startswith('# MAD-CNN {"attention": "joints"}')
+    assert (tmp_path / "o" / "results.md").read_text().startswith('# MAD-CNN {"attention": "joints"}')
     with pytest.raises(ConfigError, match="unknown option"):
         learning.study(tmp_path / "p", seeds=[0], minutes=[4.0], scale=0.04, quick=True, data_root=data,
                      progress=False, model_options={"heads": 4})

@@ -281,12 +281,12 @@ def test_the_study_runs_end_to_end_at_quick_scale(doosan_folder, tmp_path, capsy
     assert last == {"within": sum(r["within"] for r in res["comparison"]), "total": total}
     assert last["total"] == 15
     # the table: one row per statistic, six Doosan joints, the accepted band, two simulated joints, the verdict
-    md = (out / "realism.md").read_text()
+    md = (out / "results.md").read_text()
     table = ("| statistic |" + md.split("| statistic |")[1].split("\n\n")[0]).strip().splitlines()
     assert len(table) == 2 + total
     assert sum("quantile of abs(r) / sigma" in ln for ln in table) == 5
     assert all(ln.count("|") == 1 + 6 + 1 + 2 + 1 + 1 for ln in table)
-    on_disk = json.loads((out / "realism.json").read_text())
+    on_disk = json.loads((out / "results.json").read_text())
     assert on_disk["format"] == "studies.realism" and on_disk["total"] == total
     assert [r["statistic"] for r in on_disk["comparison"]] == [s[0] for s in realism.STATISTICS]
     assert len(on_disk["doosan"]["statistics"]["q99.9"]) == 6 and len(on_disk["sim"]["statistics"]["q99.9"]) == 2
