@@ -112,3 +112,25 @@ def test_open_loop_integration_equals_the_numpy_steps(hold):
         np.testing.assert_allclose(getattr(got, key), getattr(want, key), rtol=compiled.RECORDING_RTOL,
                                    atol=compiled.RECORDING_ATOL, err_msg=key)
     assert got.q.shape == (400 // 3 + 1, 3, 2) and np.ptp(got.q[:, :, 1]) > 1e-3  # it moved
+
+
+def test_saturated_tanh_and_friction_without_stribeck_are_the_same_numbers():
+    """The compiled loop answers ``tanh`` of ``|a| >= 22`` without the call (the platform's returns exactly
+    +-1 there) and skips the exponential of a friction law without a Stribeck term: bit for bit the full
+    expressions."""
+    from numba import njit
+
+    full_tanh = njit(lambda a: np.tanh(a))
+    short_tanh = njit(lambda a: compiled._tanh(a))
+    full_friction = njit(lambda v, fc, fs, fv, ivs, ivsm: (fc + fs * np.exp(-((v * ivs) * (v * ivs)))) * np.tanh(
+        v * ivsm) + fv * v)
+    short_friction = njit(lambda v, fc, fs, fv, ivs, ivsm: compiled._friction(v, fc, fs, fv, ivs, ivsm))
+    a = np.concatenate([[0.0, -0.0, 1e-300, 22.0, -22.0, np.nextafter(22.0, 0.0), np.nextafter(-22.0, 0.0), 1e300,
+                         np.inf, -np.inf], np.linspace(-40.0, 40.0, 20001), np.random.default_rng(0).normal(0, 30, 5000)])
+    for x in a:
+        assert np.float64(short_tanh(x)).tobytes() == np.float64(full_tanh(x)).tobytes(), x
+    assert np.isnan(short_tanh(np.nan))
+    for v in np.concatenate([a[np.isfinite(a)] / 50.0, [0.0, -0.0]]):
+        for fs in (0.0, -0.0, 0.12):
+            args = (v, 0.03, fs, 0.01, 10.0, 100.0)
+            assert np.float64(short_friction(*args)).tobytes() == np.float64(full_friction(*args)).tobytes(), args

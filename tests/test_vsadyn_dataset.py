@@ -194,3 +194,87 @@ def test_bad_calibration_plan(plan, match):
 
     with pytest.raises(ConfigError, match=match):
         protocol_scenarios("paper", 0, 0.05, {"calibration_plan": plan})
+
+
+# --------------------------------------------------------------------------- the output path
+def _zipfile_npz(rec: Recording) -> bytes:
+    """The ``.npz`` as `zipfile` and `np.lib.format.write_array` write it (the writer before `recording_pieces`)."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in rec.to_arrays().items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+    return buf.getvalue()
+
+
+def test_recording_file_is_written_from_the_arrays_own_buffers_byte_for_byte(ds):
+    """`write_recording` lays the file out without copying the arrays: the same bytes as `zipfile` and
+    `np.lib.format.write_array` give (and so the same sha256 as files written before), whatever the layout."""
+    from vsadyn.dataset import recording_bytes
+
+    for e in ds.files[:3]:
+        rec = Recording.load(ds.root / e["file"])
+        assert recording_bytes(rec) == _zipfile_npz(rec) == (ds.root / e["file"]).read_bytes()
+    n = rec.n_samples
+    rec.extras["fortran"] = np.asfortranarray(np.arange(2.0 * n).reshape(n, 2))
+    rec.extras["strided"] = np.arange(4.0 * n).reshape(n, 4)[:, ::2]
+    rec.extras["flag"] = np.ones(n, dtype=bool)
+    assert recording_bytes(rec) == _zipfile_npz(rec)
+
+
+def test_files_flushed_in_the_background_are_durable_before_the_manifest(ds, tmp_path, monkeypatch):
+    """``durable=False``: the file is renamed into place at once (never partial) and flushed by a background
+    thread; `write_dataset` flushes every listed file before the manifest."""
+    import os
+
+    from vsadyn import fileio
+    from vsadyn.dataset import write_dataset, write_recording
+
+    synced: list[str] = []
+    real = fileio._fsync_path
+    monkeypatch.setattr(fileio, "_fsync_path", lambda p: (synced.append(p.name), real(p)))
+    recs = [Recording.load(ds.root / e["file"]) for e in ds.files[:2]]
+    entries = [write_recording(r, tmp_path / "d", durable=False) for r in recs]
+    assert sorted(p.name for p in (tmp_path / "d").iterdir()) == sorted(e["file"] for e in entries)
+    out = write_dataset(tmp_path / "d", entries, **{k: ds.manifest[k] for k in
+                                                    ("name", "protocol", "seed", "scale", "config_hash", "version")})
+    assert synced.count(entries[0]["file"]) >= 2  # in the background, then before the manifest
+    assert [e["sha256"] for e in load_dataset(out.root).files] == [e["sha256"] for e in ds.files[:2]]
+    assert not [p for p in os.listdir(tmp_path / "d") if p.endswith(".tmp")]
+
+
+def test_compressed_recordings_of_older_datasets_still_load(ds, tmp_path):
+    """A dataset whose files are compressed ``.npz`` (`Recording.save`, and datasets written before) loads."""
+    from vsadyn.dataset import write_dataset
+
+    root = tmp_path / "old"
+    entries = []
+    for e in ds.files[:2]:
+        rec = Recording.load(ds.root / e["file"])
+        rec.save(root / e["file"])
+        entries.append(dict(e, sha256=hashlib.sha256((root / e["file"]).read_bytes()).hexdigest()))
+    write_dataset(root, entries, **{k: ds.manifest[k] for k in
+                                    ("name", "protocol", "seed", "scale", "config_hash", "version")})
+    old = load_dataset(root)
+    for e, rec in zip(ds.files[:2], old.select()):
+        new = Recording.load(ds.root / e["file"])
+        for k, a in new.to_arrays().items():
+            np.testing.assert_array_equal(rec.to_arrays()[k], a)
+
+
+def test_bench_reports_the_integration_and_the_whole_path(capsys):
+    """``python -m vsadyn.bench``: the integration alone and the whole path (simulate and write), with the
+    seconds of each phase."""
+    from vsadyn.sim import bench
+
+    res = bench.run(["--scale", "0.002", "--workers", "1", "--no-progress"])
+    assert res["integration_realtime_factor"] > 0 and res["realtime_factor"] > 0
+    assert set(res["phase_seconds"]) == {"start", "prepare", "integrate", "record", "sink"}
+    assert res["phase_seconds"]["integrate"] > 0 and res["phase_seconds"]["sink"] > 0
+    assert '"integration_realtime_factor"' in capsys.readouterr().out.splitlines()[-1]
+    assert "integration_realtime_factor" not in bench.run(["--scale", "0.002", "--workers", "1", "--no-progress",
+                                                           "--no-integration"])

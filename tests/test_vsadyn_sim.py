@@ -128,3 +128,19 @@ def test_a_run_does_not_depend_on_its_batch():
     alone = simulate(sc[1:2], n_workers=1)[0]
     for name in ("q", "dq", "tau_J", "tau_m", "tau_ext", "q_true"):
         np.testing.assert_array_equal(getattr(together[1], name), getattr(alone, name))
+
+
+def test_runs_handed_out_to_this_process_and_a_worker_with_their_phases():
+    """With two processes this one simulates too (the runs handed out one at a time, the longest first), the
+    recordings those of one process, in the scenarios' order; `simulator.PHASES` adds up each phase's seconds."""
+    from vsadyn.sim import simulator
+
+    sc = [Scenario(f"r{i}", 0.5 + 0.25 * i, seed=(9, i), levels=(4, 4)) for i in range(5)]
+    one = simulate(sc, n_workers=1)
+    assert simulator.PHASES["integrate"] > 0 and simulator.PHASES["prepare"] > 0 and simulator.PHASES["sink"] == 0
+    two = simulate(sc, n_workers=2)
+    assert [r.meta["name"] for r in two] == [s.name for s in sc]
+    for a, b in zip(one, two):
+        for k, v in a.to_arrays().items():
+            np.testing.assert_array_equal(v, b.to_arrays()[k], err_msg=k)
+    assert simulator.PHASES["start"] > 0 and sum(simulator.PHASES.values()) > simulator.PHASES["start"]

@@ -28,45 +28,125 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import ConfigError, DataFileError
-from .fileio import atomic_write, atomic_write_json, read_json
+from .fileio import atomic_write, atomic_write_json, read_json, sync_files
 from .recording import N_LEVELS, Recording, check_levels
 
 __all__ = ["SPLITS", "MANIFEST_FORMAT", "Dataset", "load_dataset", "read_manifest", "recording_bytes",
-           "write_recording", "write_dataset", "file_ok"]
+           "recording_pieces", "write_recording", "write_dataset", "file_ok"]
 
 MANIFEST_FORMAT = "vsadyn.Dataset"
 SPLITS = ("train_collision", "train_free", "test_collision", "test_free", "excitation", "excitation_val",
           "excitation_payload")
 
 
+class _Pieces:
+    """A write-only, seekable file that keeps what is written as a list of pieces, without copying them.
+
+    `zipfile` writes a member's header, its data, then seeks back and writes the header again with the
+    sizes and CRC: a write at a piece's start with that piece's length replaces it; every other write
+    appends. The data pieces are the arrays' own buffers (memoryviews), so a recording's file is laid
+    out without a copy of its arrays, then hashed and written piece by piece (`recording_pieces`).
+    """
+
+    def __init__(self) -> None:
+        self.pieces: list = []
+        self.starts: dict[int, int] = {}  # offset -> index of the piece starting there
+        self.size = 0
+        self.pos = 0
+
+    def write(self, b: Any) -> int:
+        n = memoryview(b).nbytes
+        if self.pos == self.size:
+            if not isinstance(b, memoryview):
+                b = bytes(b)
+            self.starts[self.pos] = len(self.pieces)
+            self.pieces.append(b)
+            self.size += n
+        else:
+            i = self.starts.get(self.pos)
+            if i is None or memoryview(self.pieces[i]).nbytes != n:
+                raise io.UnsupportedOperation("_Pieces: only a piece's own bytes may be written again")
+            self.pieces[i] = bytes(b)
+        self.pos += n
+        return n
+
+    def tell(self) -> int:
+        return self.pos
+
+    def seek(self, pos: int, whence: int = 0) -> int:
+        self.pos = {0: pos, 1: self.pos + pos, 2: self.size + pos}[whence]
+        return self.pos
+
+    def seekable(self) -> bool:
+        return True
+
+    def flush(self) -> None:
+        pass
+
+
+def _npy_pieces(arr: np.ndarray) -> tuple[bytes, memoryview]:
+    """The ``.npy`` header and the data buffer that `np.save` writes for ``arr`` (its exact bytes)."""
+    arr = np.asanyarray(arr)
+    if arr.dtype.hasobject:
+        raise ConfigError("recording_bytes: object arrays cannot be written")
+    hdr = io.BytesIO()
+    np.lib.format.write_array_header_1_0(hdr, np.lib.format.header_data_from_array_1_0(arr))
+    if arr.flags.c_contiguous:
+        data = arr
+    elif arr.flags.f_contiguous:  # written in Fortran order, as its header says
+        data = arr.T
+    else:
+        data = np.ascontiguousarray(arr)
+    return hdr.getvalue(), memoryview(data.reshape(-1).view(np.uint8))
+
+
+def recording_pieces(rec: Recording) -> list:
+    """The bytes of `recording_bytes` as a list of pieces (headers, then the arrays' own buffers)."""
+    out = _Pieces()
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in rec.to_arrays().items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_STORED
+            hdr, data = _npy_pieces(arr)
+            with zf.open(info, "w", force_zip64=True) as fh:
+                fh.write(hdr)
+                fh.write(data)
+    return out.pieces
+
+
 def recording_bytes(rec: Recording) -> bytes:
     """The recording as an uncompressed ``.npz`` with fixed zip timestamps (bit-reproducible).
 
-    ``Recording.load`` reads it like any ``.npz``. Compression is not used: the
-    noisy float64 signals barely compress and zlib would dominate generation time.
+    ``Recording.load`` reads it like any ``.npz`` (as it reads the compressed files of
+    `Recording.save` and of datasets written before). Compression is not used: measured on
+    the paper protocol's recordings, the noisy float64 signals shrink by a quarter at best and
+    zlib's fastest level writes several times slower than the disk takes the stored bytes.
     """
-    arrays = rec.to_arrays()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_STORED
-            with zf.open(info, "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
-    return buf.getvalue()
+    return b"".join(bytes(p) for p in recording_pieces(rec))
 
 
-def write_recording(rec: Recording, root: str | Path) -> dict[str, Any]:
+def write_recording(rec: Recording, root: str | Path, durable: bool = True) -> dict[str, Any]:
     """Write ``rec`` as ``root/<meta name>.npz`` (bit-reproducible, atomic); returns its manifest entry.
 
-    ``rec.meta`` must give ``name``, ``split`` and ``level``.
+    ``rec.meta`` must give ``name``, ``split`` and ``level``. The file's bytes are those of
+    `recording_bytes`, written and hashed from the arrays' own buffers. ``durable=False`` flushes
+    it to the disk in the background (`vsadyn.fileio.atomic_write`); `write_dataset` makes every
+    listed file durable before its manifest.
     """
     for k in ("name", "split", "level"):
         if k not in rec.meta:
             raise ConfigError(f"write_recording: expected meta[{k!r}] on the recording")
-    data = recording_bytes(rec)
+    pieces = recording_pieces(rec)
+    h = hashlib.sha256()
+    for piece in pieces:
+        h.update(piece)
+
+    def write(fh: Any) -> None:
+        for piece in pieces:
+            fh.write(piece)
+
     fname = f"{rec.meta['name']}.npz"
-    atomic_write(Path(root) / fname, lambda fh: fh.write(data))
+    atomic_write(Path(root) / fname, write, durable=durable)
     return {
         "file": fname,
         "name": rec.meta["name"],
@@ -75,7 +155,7 @@ def write_recording(rec: Recording, root: str | Path) -> dict[str, Any]:
         "duration": float(rec.duration),
         "events": int(rec.n_events),
         "collisions": int(rec.meta.get("n_collisions", 0)),
-        "sha256": hashlib.sha256(data).hexdigest(),
+        "sha256": h.hexdigest(),
     }
 
 
@@ -230,5 +310,8 @@ def write_dataset(root: str | Path, files: Sequence[Mapping[str, Any]], **manife
         if k not in m:
             raise ConfigError(f"write_dataset: expected the manifest entry {k!r}")
     root = Path(root)
+    # every listed file durable before the manifest that vouches for it (recordings written with
+    # ``durable=False`` were flushed in the background as they were written)
+    sync_files((root / e["file"] for e in m["files"]), root)
     atomic_write_json(root / "manifest.json", m)
     return Dataset(root=root, manifest=m)

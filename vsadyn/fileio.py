@@ -3,6 +3,13 @@
 A crash or a full disk never leaves a half-written file under the final name;
 a missing, unreadable or truncated JSON file raises one specific error naming
 the file and what it was expected to be (`read_json`).
+
+A file that a later index makes durable (the recordings of a dataset, before
+its manifest) may be written with ``durable=False``: it is renamed into place at
+once and flushed to the disk by a background thread of the writing process
+(`sync_later`), while the writer goes on; `sync_files` then makes every listed
+file durable (at little cost, the background thread having flushed them)
+before the index that names them is written.
 """
 
 from __future__ import annotations
@@ -11,15 +18,19 @@ import contextlib
 import json
 import os
 import tempfile
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 from .errors import DataFileError
 
-__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "read_json", "folder_lock"]
+__all__ = ["atomic_write", "atomic_write_text", "atomic_write_json", "read_json", "folder_lock", "sync_later",
+           "sync_files"]
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb") -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = "wb",
+                 durable: bool = True) -> Path:
     """Call ``write(fileobj)`` on a temporary file, fsync it and rename it to ``path``.
 
     Parameters
@@ -30,6 +41,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
         Receives an open file object (binary unless ``mode`` says text).
     mode : str
         ``"wb"`` (default) or ``"w"``.
+    durable : bool
+        Flush the file to the disk before the rename (default). ``False``: rename it at once (the name
+        still never shows a partial file) and flush it in the background (`sync_later`); the caller
+        makes it durable with `sync_files` before anything that vouches for it is written.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -38,7 +53,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
         with os.fdopen(fd, mode) as fh:
             write(fh)
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -46,7 +62,60 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: st
         except FileNotFoundError:
             pass
         raise
+    if not durable:
+        sync_later(path)
     return path
+
+
+_SYNC_LOCK = threading.Lock()
+_SYNC: dict[int, tuple[ThreadPoolExecutor, list[Future]]] = {}  # per process (a forked child starts its own)
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def sync_later(path: str | os.PathLike) -> None:
+    """Flush ``path`` to the disk in a background thread of this process (the caller goes on)."""
+    with _SYNC_LOCK:
+        pool, pending = _SYNC.get(os.getpid(), (None, []))
+        if pool is None:
+            pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vsadyn-sync")
+            _SYNC[os.getpid()] = (pool, pending)
+        pending[:] = [f for f in pending if not f.done() or f.exception() is not None]
+        pending.append(pool.submit(_fsync_path, Path(path)))
+
+
+def sync_files(paths: Iterable[str | os.PathLike], folder: str | os.PathLike | None = None) -> None:
+    """Make ``paths`` (and the entries of ``folder``) durable: each is flushed to the disk.
+
+    The files may have been written by any process (`atomic_write` with ``durable=False``): this
+    process's background flushes are awaited (their errors raised), then every file is flushed again
+    here, which costs little once the background thread, or the system, has written it out.
+    """
+    with _SYNC_LOCK:
+        _, pending = _SYNC.get(os.getpid(), (None, []))
+        waiting = list(pending)
+        pending.clear()
+    for f in waiting:
+        f.result()
+    for p in paths:
+        _fsync_path(Path(p))
+    if folder is not None:
+        try:
+            fd = os.open(folder, os.O_RDONLY)
+        except OSError:  # pragma: no cover - a system whose folders cannot be opened
+            return
+        try:
+            os.fsync(fd)
+        except OSError:  # pragma: no cover - a system that does not flush folders
+            pass
+        finally:
+            os.close(fd)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -2,16 +2,26 @@
 
 Usage::
 
-    python -m vsadyn.bench [--scale F] [--workers N] [--scenario FILE]
+    python -m vsadyn.bench [--scale F] [--workers N] [--scenario FILE] [--no-integration]
     python -m vsadyn.bench --impacts N [--reference]
 
-Generates the ``paper`` protocol (84 simulated minutes plus the 4 minutes of
-excitation splits at scale 1) into a temporary folder and prints, as its last
-line, a JSON object with ``realtime_factor`` (simulated seconds per wall second),
-``paper_protocol_seconds`` (wall time, files written included), the simulated
-seconds, the number of recordings and of workers. ``--scenario`` simulates a
-world of `vsadyn.sim.load_worlds` (its test splits in the operation world),
-e.g. ``studies/scenarios/realistic.json`` with every unmodelled effect on.
+Simulates the ``paper`` protocol (84 simulated minutes plus the 4 minutes of
+excitation splits at scale 1) twice: once keeping nothing of the recordings (the
+integration alone: each run's preparation, closed loop and recording, in the
+simulating processes), then generating the dataset into a temporary folder (the
+whole path: simulate and write, each process writing its own files, and the
+manifest).
+It prints, as its last line, a JSON object with ``integration_realtime_factor``
+and ``realtime_factor`` (simulated seconds per wall second of the two passes),
+``integration_seconds`` and ``paper_protocol_seconds`` (their wall times),
+``phase_seconds`` (the whole path's seconds per phase, summed over the processes:
+``start`` (a worker's start), ``prepare``, ``integrate`` (the compiled loop),
+``record``, ``sink`` (writing the file); `vsadyn.sim.simulator.PHASES`) and ``phase_realtime_factor`` (simulated
+seconds per second of each phase, one process's rate), the simulated seconds,
+the number of recordings and of workers. ``--no-integration`` skips the first
+pass. ``--scenario`` simulates a world of `vsadyn.sim.load_worlds` (its test
+splits in the operation world), e.g. ``studies/scenarios/realistic.json`` with
+every unmodelled effect on.
 
 ``--impacts N`` times the impact simulator of the safety loop instead
 (`vsadyn.sim.impact`): ``N`` impacts of the safety study (its default
@@ -35,11 +45,13 @@ from typing import Any
 import numpy as np
 
 from ..cli import ArgumentParser, add_progress, run_command
+from . import simulator
+from .arm import nominal_arm, true_arm
 from .config import config_hash
 from .effects import load_worlds
-from .protocol import generate_dataset
+from .protocol import generate_dataset, protocol_scenarios
 
-__all__ = ["build_parser", "main", "run", "run_impacts"]
+__all__ = ["build_parser", "main", "run", "run_impacts", "run_integration"]
 
 
 def build_parser() -> ArgumentParser:
@@ -52,6 +64,8 @@ def build_parser() -> ArgumentParser:
                    help="time the safety loop's impact simulator on this many impacts instead of the protocol")
     p.add_argument("--reference", action="store_true",
                    help="with --impacts: time the Python loop too (the compiled loop's reference)")
+    p.add_argument("--no-integration", action="store_true",
+                   help="time the whole path only (not the integration alone first)")
     add_progress(p)
     return p
 
@@ -101,6 +115,27 @@ def run_impacts(n: int, seed: int = 0, reference: bool = False) -> dict[str, Any
     return res
 
 
+class _Discard:
+    """The sink of the integration pass: nothing of a recording is kept but its duration."""
+
+    def __call__(self, rec: Any) -> float:
+        return float(rec.duration)
+
+
+def run_integration(cfg: Any, op: Any, seed: int, scale: float, n_workers: int,
+                    progress: bool = False) -> dict[str, Any]:
+    """Simulate the paper protocol of the worlds ``cfg`` and ``op`` (None: one world) as `generate_dataset`
+    does, keeping nothing (no file written); returns the wall time, the simulated seconds and the phases.
+    """
+    scenarios = protocol_scenarios("paper", seed, scale, cfg, operation=op is not None)
+    worlds = None if op is None else [op if sc.meta["session"] == "operation" else cfg for sc in scenarios]
+    t0 = time.perf_counter()
+    durations = simulator.simulate(scenarios, true_arm(cfg), cfg, progress=progress, n_workers=n_workers,
+                                   nominal=nominal_arm(cfg), sink=_Discard(), run_configs=worlds)
+    wall = time.perf_counter() - t0
+    return {"seconds": wall, "simulated_seconds": float(sum(durations)), "phases": dict(simulator.PHASES)}
+
+
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Generate the paper protocol into a temporary folder (or time the impact simulator, ``--impacts``); print and
     return the timing figures."""
@@ -121,18 +156,29 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     cfg, op = load_worlds(args.scenario)  # a bad file fails here
     op = None if config_hash(op) == config_hash(cfg) else op
     nw = int(cfg["sim"]["n_workers"] if args.workers is None else args.workers)
+    integ = None
+    if not args.no_integration:
+        integ = run_integration(cfg, op, args.seed, args.scale, nw, args.progress)
     with tempfile.TemporaryDirectory(prefix="vsadyn-bench-") as tmp:
         t0 = time.perf_counter()
         ds = generate_dataset("paper", tmp, seed=args.seed, scale=args.scale, n_workers=nw, force=True,
                               progress=args.progress, config=cfg, operation=op)
         wall = time.perf_counter() - t0
+        phases = dict(simulator.PHASES)
         sim_s = sum(e["duration"] for e in ds.files)
         size = sum(os.path.getsize(os.path.join(tmp, e["file"])) for e in ds.files)
         events = sum(e["events"] for e in ds.files if e["split"] == "test_collision")
     print(ds.summary_table())
-    res = {
-        "realtime_factor": round(sim_s / wall, 2),
+    res: dict[str, Any] = {}
+    if integ is not None:
+        res["integration_realtime_factor"] = round(integ["simulated_seconds"] / integ["seconds"], 2)
+    res["realtime_factor"] = round(sim_s / wall, 2)
+    if integ is not None:
+        res["integration_seconds"] = round(integ["seconds"], 3)
+    res.update({
         "paper_protocol_seconds": round(wall, 3),
+        "phase_seconds": {k: round(v, 3) for k, v in phases.items()},
+        "phase_realtime_factor": {k: round(sim_s / v, 1) if v > 0 else None for k, v in phases.items()},
         "simulated_seconds": round(sim_s, 3),
         "scale": args.scale,
         "n_recordings": len(ds.files),
@@ -144,7 +190,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "scenario": args.scenario,
         "effects_on": sorted(k for k, v in (op or cfg)["effects"].items() if float(v["scale"]) > 0),
-    }
+    })
     print(json.dumps(res))
     return res
 

@@ -35,6 +35,14 @@ Every random number is drawn beforehand, in NumPy, from the run's seeds
 (`vsadyn.sim.effects.prepare_run_effects`), so a seed gives the recording it
 gave before. The functions are compiled once and cached on disk
 (``cache=True``): a second process loads them without compiling.
+
+Speed without a changed number: the right-hand side takes numbers and tuples,
+never an array (an array handed to a function inlined in the loop costs two
+atomic reference count updates per call: a third of the loop's time before),
+and returns its derivative as a tuple; a saturated ``tanh`` (``|a| >= 22``,
+exactly +-1 from the platform's own) and the exponential of a friction law
+without a Stribeck term (``fs * exp(..)`` is ``fs * 0.0``) are not evaluated.
+What remains is mostly the math library's ``sin``/``cos``, ``exp`` and ``tanh``.
 """
 
 from __future__ import annotations
@@ -69,22 +77,82 @@ N_HELD = 12
 
 
 @njit(cache=True, inline="always")
+def _tanh(a):
+    """``np.tanh(a)``, its saturation answered without the call.
+
+    For ``|a| >= 22`` the platform's ``tanh`` returns exactly +-1 (glibc's own branch; the exact value
+    rounds to 1 from ``|a| > 19.06`` on), so this is the same number bit for bit; the steep smoothing of
+    the friction law saturates on about two thirds of the evaluations.
+    """
+    if a >= 22.0:
+        return 1.0
+    if a <= -22.0:
+        return -1.0
+    return np.tanh(a)
+
+
+@njit(cache=True, inline="always")
 def _friction(v, fc, fs, fv, ivs, ivsm):
-    """`vsadyn.friction_law` of one interface: ``(fc + fs exp(-(v/vs)^2)) tanh(v/vsm) + fv v``."""
+    """`vsadyn.friction_law` of one interface: ``(fc + fs exp(-(v/vs)^2)) tanh(v/vsm) + fv v``.
+
+    Without a Stribeck term (``fs == 0``, the link side of the shipped arm) the exponential is not
+    evaluated: ``fs * exp(..)`` is then ``fs * 0.0`` for any finite velocity (the same signed zero), the
+    same number.
+    """
     r = v * ivs
-    return (fc + fs * np.exp(-(r * r))) * np.tanh(v * ivsm) + fv * v
+    e = np.exp(-(r * r)) if fs != 0.0 else 0.0
+    return (fc + fs * e) * _tanh(v * ivsm) + fv * v
 
 
 @njit(cache=True)
-def _rhs(x, lc, pp, fe, u, K0, K1, F, s, on2, te0, te1, flags, out, row):
-    """dx/dt of one run's state ``x`` (8: q, theta, dq, dtheta per joint) into ``out[row]`` (8).
+def _tuple8(a):
+    """The 8 first entries of ``a`` as a tuple (a state, for `_rhs`)."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
+
+
+@njit(cache=True)
+def _plant_tuple(a):
+    """A row of plant constants (`N_PLANT`) as a tuple, for `_rhs`."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12], a[13], a[14], a[15])
+
+
+@njit(cache=True)
+def _link_tuple(a):
+    """A row of link constants (`N_LINK`) as a tuple, for `_rhs`."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9])
+
+
+@njit(cache=True)
+def _effect_tuple(a):
+    """A row of plant effects (`N_EFFECT`) as a tuple, for `_rhs`."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12], a[13])
+
+
+@njit(cache=True)
+def _held_tuple(a):
+    """The inputs held over a period (`N_HELD`) as a tuple, for `_rhs`."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
+
+
+@njit(cache=True)
+def _flag_tuple(a):
+    """The 11 switches of `_rhs` (the first entries of ``a``) as a tuple."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10])
+
+
+@njit(cache=True, inline="always")
+def _rhs(x, lc, pp, fe, u, K0, K1, F, s, on2, te0, te1, flags):
+    """dx/dt of one run's state ``x`` (8: q, theta, dq, dtheta per joint), as a tuple of 8.
 
     ``lc`` link constants, ``pp`` plant constants, ``fe`` plant effects, ``u`` the inputs held over the
     period; ``K0, K1`` the springs' stiffness, ``F, s, on2`` the contact force, its distance and link,
     ``te0, te1`` a further torque on the links. ``flags``: friction, band, hardening, hysteresis, ripple,
     cable, external torque, hold link 1, link 2, motor 1, motor 2 (`PlantDynamics.derivative`).
+    Every argument is a number or a tuple (`_tuple8`, `_link_tuple`, `_plant_tuple`, `_effect_tuple`,
+    `_held_tuple`, `_flag_tuple`), none an array: inlined in a loop, an array argument costs two atomic
+    reference count updates per call, which took a third of the closed loop's time.
     """
-    q0, q1, th0, th1, d1, d2, w0, w1 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+    q0, q1, th0, th1, d1, d2, w0, w1 = x
     c1, c2 = np.cos(q0), np.cos(q1)
     s1, s2 = np.sin(q0), np.sin(q1)
     alpha, beta = lc[_ALPHA], lc[_BETA]
@@ -122,8 +190,8 @@ def _rhs(x, lc, pp, fe, u, K0, K1, F, s, on2, te0, te1, flags, out, row):
         ub2 = ub * ub
         tj1 = tj1 * (1.0 + fe[_HARD + 1] * K1 * ub2 / (1.0 + ub2))
     if flags[3]:  # the spring's hysteresis
-        tj0 = tj0 + fe[_HYST] * np.tanh((w0 - d1) / fe[_HRATE])
-        tj1 = tj1 + fe[_HYST + 1] * np.tanh((w1 - d2) / fe[_HRATE + 1])
+        tj0 = tj0 + fe[_HYST] * _tanh((w0 - d1) / fe[_HRATE])
+        tj1 = tj1 + fe[_HYST + 1] * _tanh((w1 - d2) / fe[_HRATE + 1])
     if lc[_AY] != 0.0:
         lever = lc[_AX] * c2 + lc[_AY] * s2
     else:
@@ -147,26 +215,23 @@ def _rhs(x, lc, pp, fe, u, K0, K1, F, s, on2, te0, te1, flags, out, row):
     if flags[5]:  # the cable's torque, held over the period
         rhs1 = rhs1 + u[_CAB]
         rhs2 = rhs2 + u[_CAB + 1]
-    out[row, 0] = d1
-    out[row, 1] = d2
-    out[row, 2] = w0
-    out[row, 3] = w1
     h0, h1 = flags[7], flags[8]
     if not (h0 or h1):
         det = m11 * I2 - m12 * m12
-        out[row, 4] = (I2 * rhs1 - m12 * rhs2) / det
-        out[row, 5] = (m11 * rhs2 - m12 * rhs1) / det
+        a0 = (I2 * rhs1 - m12 * rhs2) / det
+        a1 = (m11 * rhs2 - m12 * rhs1) / det
     elif h0 and h1:
-        out[row, 4] = 0.0
-        out[row, 5] = 0.0
+        a0 = 0.0
+        a1 = 0.0
     elif h0:
-        out[row, 4] = 0.0
-        out[row, 5] = rhs2 / I2
+        a0 = 0.0
+        a1 = rhs2 / I2
     else:
-        out[row, 4] = rhs1 / m11
-        out[row, 5] = 0.0
-    out[row, 6] = 0.0 if flags[9] else dm0 * pp[_BINV]
-    out[row, 7] = 0.0 if flags[10] else dm1 * pp[_BINV + 1]
+        a0 = rhs1 / m11
+        a1 = 0.0
+    b0 = 0.0 if flags[9] else dm0 * pp[_BINV]
+    b1 = 0.0 if flags[10] else dm1 * pp[_BINV + 1]
+    return d1, d2, w0, w1, a0, a1, b0, b1
 
 
 @njit(cache=True)
@@ -193,15 +258,13 @@ def plant_rhs(x, lc, pp, fe, held, K, F, s, on2, te, flags, out):
     out : ndarray, shape (8, B)
     """
     B = x.shape[1]
-    xb = np.empty(8)
-    ob = np.empty((1, 8))
+    fl = _flag_tuple(flags)
     for b in range(B):
+        r = _rhs((x[0, b], x[1, b], x[2, b], x[3, b], x[4, b], x[5, b], x[6, b], x[7, b]), _link_tuple(lc[b]),
+                 _plant_tuple(pp[b]), _effect_tuple(fe[b]), _held_tuple(held[b]), K[0, b], K[1, b], F[b], s[b], on2[b],
+                 te[0, b], te[1, b], fl)
         for i in range(8):
-            xb[i] = x[i, b]
-        _rhs(xb, lc[b], pp[b], fe[b], held[b], K[0, b], K[1, b], F[b], s[b], on2[b], te[0, b], te[1, b], flags,
-             ob, 0)
-        for i in range(8):
-            out[i, b] = ob[0, i]
+            out[i, b] = r[i]
 
 
 @njit(cache=True, inline="always")
@@ -248,14 +311,16 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
     half = 0.5 * h
     sixth = h / 6.0
     fs_dt = fs
+    fl = _flag_tuple(flags)
     for b in range(b_lo, b_hi):
         for i in range(8):
             x[i] = x0[i, b]
         iseg = 0
         for i in range(N_LINK):
             lc[i] = lc_seg[b, 0, i]
-        ppb = pp[b]
-        feb = fe[b]
+        lct = _link_tuple(lc)
+        ppb = _plant_tuple(pp[b])
+        feb = _effect_tuple(fe[b])
         # sensors at sample 0
         qs0, qs1, ts0, ts1 = x[0], x[1], x[2], x[3]
         if flags[12]:
@@ -277,6 +342,7 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
                 iseg += 1
                 for i in range(N_LINK):
                     lc[i] = lc_seg[b, iseg, i]
+                lct = _link_tuple(lc)
             if k > 0:
                 qs0, qs1, ts0, ts1 = x[0], x[1], x[2], x[3]
                 if flags[12]:
@@ -309,15 +375,15 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
             DQ[k, 0, b] = x[4]; DQ[k, 1, b] = x[5]; DTH[k, 0, b] = x[6]; DTH[k, 1, b] = x[7]
             VQ[k, 0, b] = vq0; VQ[k, 1, b] = vq1; VTH[k, 0, b] = vt0; VTH[k, 1, b] = vt1
             QM[k, 0, b] = qm0; QM[k, 1, b] = qm1; THM[k, 0, b] = tm0; THM[k, 1, b] = tm1
-            # the gain-scheduled PID (`pid_torque`)
-            g0 = gains[0, lvi[k, 0, b]]
-            g1 = gains[1, lvi[k, 1, b]]
+            # the gain-scheduled PID (`pid_torque`); the gains read in place (a row view would cost
+            # reference counting every period)
+            l0, l1 = lvi[k, 0, b], lvi[k, 1, b]
             I0 = min(max(I0 + (qr[k, 0, b] - qm0) * dt, -ilim), ilim)
             I1 = min(max(I1 + (qr[k, 1, b] - qm1) * dt, -ilim), ilim)
-            ta0 = (tff[k, 0, b] + g0[0] * (thd[k, 0, b] - tm0) + g0[1] * I0 + g0[2] * (dqr[k, 0, b] - vt0)
-                   + g0[3] * (vq0 - vt0))
-            ta1 = (tff[k, 1, b] + g1[0] * (thd[k, 1, b] - tm1) + g1[1] * I1 + g1[2] * (dqr[k, 1, b] - vt1)
-                   + g1[3] * (vq1 - vt1))
+            ta0 = (tff[k, 0, b] + gains[0, l0, 0] * (thd[k, 0, b] - tm0) + gains[0, l0, 1] * I0
+                   + gains[0, l0, 2] * (dqr[k, 0, b] - vt0) + gains[0, l0, 3] * (vq0 - vt0))
+            ta1 = (tff[k, 1, b] + gains[1, l1, 0] * (thd[k, 1, b] - tm1) + gains[1, l1, 1] * I1
+                   + gains[1, l1, 2] * (dqr[k, 1, b] - vt1) + gains[1, l1, 3] * (vq1 - vt1))
             ta0 = min(max(ta0, -tau_max[0]), tau_max[0])
             ta1 = min(max(ta1, -tau_max[1]), tau_max[1])
             TAU[k, 0, b] = ta0
@@ -357,6 +423,7 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
                     r = x[j] - cab[2, j, b]
                     u[_CAB + j] = -(cab[0, j, b] * r + cab[1, j, b] * np.sin(2.0 * r)
                                     + cab[3, j, b] * np.tanh(x[4 + j] / cab[4, j, b]))
+            ut = _held_tuple(u)
             for i in range(nsub):  # RK4 (`rk4_step`): stiffness and contact force at t, t + h/2, t + h
                 fa, fm, fb = fr[3 * i], fr[3 * i + 1], fr[3 * i + 2]
                 Ka0, Ka1 = K00 + fa * dK0, K01 + fa * dK1
@@ -376,7 +443,9 @@ def closed_loop(b_lo, b_hi, x0, lc_seg, seg_k, pp, fe, flags, n_steps, nsub, h, 
                         for j in range(8):
                             xs[j] = x[j] + half * kk[st - 1, j]
                         Kc0, Kc1, Fc = Km0, Km1, Fpm
-                    _rhs(xs, lc, ppb, feb, u, Kc0, Kc1, Fc, sk, lk, 0.0, 0.0, flags, kk, st)
+                    r = _rhs(_tuple8(xs), lct, ppb, feb, ut, Kc0, Kc1, Fc, sk, lk, 0.0, 0.0, fl)
+                    for j in range(8):
+                        kk[st, j] = r[j]
                 for j in range(8):
                     x[j] = x[j] + sixth * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
 
@@ -395,11 +464,13 @@ def open_loop(x0, lc, pp, fe, held, K, te, flags, n, h, out_every, X):
     kk = np.empty((4, 8))
     half = 0.5 * h
     sixth = h / 6.0
+    fl = _flag_tuple(flags)
     for b in range(B):
         for j in range(8):
             x[j] = x0[j, b]
             X[0, j, b] = x[j]
-        ub = held[b]
+        ub = _held_tuple(held[b])
+        lcb, ppb, feb = _link_tuple(lc[b]), _plant_tuple(pp[b]), _effect_tuple(fe[b])
         for k in range(n):
             for st in range(4):
                 if st == 0:
@@ -411,7 +482,9 @@ def open_loop(x0, lc, pp, fe, held, K, te, flags, n, h, out_every, X):
                 else:
                     for j in range(8):
                         xs[j] = x[j] + half * kk[st - 1, j]
-                _rhs(xs, lc[b], pp[b], fe[b], ub, K[0, b], K[1, b], 0.0, 0.0, 0.0, te[0, b], te[1, b], flags, kk, st)
+                r = _rhs(_tuple8(xs), lcb, ppb, feb, ub, K[0, b], K[1, b], 0.0, 0.0, 0.0, te[0, b], te[1, b], fl)
+                for j in range(8):
+                    kk[st, j] = r[j]
             for j in range(8):
                 x[j] = x[j] + sixth * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
             if (k + 1) % out_every == 0:
@@ -548,6 +621,9 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
     Ks = np.empty((3, 2))
     mb = bpar[_B_M]
     u1n, h2n, g0n = gnom[0], gnom[1], gnom[2]
+    # the rows as tuples: an array passed to an inlined function costs reference counting at each call
+    bpt = (bpar[0], bpar[1], bpar[2], bpar[3], bpar[4], bpar[5], bpar[6], bpar[7])
+    lct, ppt, fet, fl = _link_tuple(lc), _plant_tuple(pp), _effect_tuple(fe), _flag_tuple(flags)
     for b in range(B):
         i_b = imp[b]
         for i in range(8):
@@ -586,7 +662,7 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
             f_k = 0.0
             if body:
                 f_k, te0, te1, _, s_k, _, _ = _body_contact(x[0], x[1], x[4], x[5], px + bb[0], py + bb[1], bb[2],
-                                                            bb[3], on2b, sideb, bpar)
+                                                            bb[3], on2b, sideb, bpt)
                 o2[O2_TAU_EXT, k, 0, b] = te0
                 o2[O2_TAU_EXT, k, 1, b] = te1
                 o1[O1_POINT, k, b] = s_k if f_k > 0 else 0.0
@@ -650,6 +726,7 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
             # the period: the motor torque held, the stiffness at each step's start, middle and end
             u[_TAU] = ta0
             u[_TAU + 1] = ta1
+            ut = _held_tuple(u)
             peak = f_k
             for i in range(nsub):
                 for m in range(3):
@@ -686,9 +763,11 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
                     f, te0, te1, n0, n1 = 0.0, 0.0, 0.0, 0.0, 0.0
                     if body:
                         f, te0, te1, _, _, n0, n1 = _body_contact(xs[0], xs[1], xs[4], xs[5], px + bs[0], py + bs[1],
-                                                                  bs[2], bs[3], on2b, sideb, bpar)
+                                                                  bs[2], bs[3], on2b, sideb, bpt)
                         peak = max(peak, f)
-                    _rhs(xs, lc, pp, fe, u, Ks[m, 0], Ks[m, 1], 0.0, 0.0, 0.0, te0, te1, flags, kk, st)
+                    r = _rhs(_tuple8(xs), lct, ppt, fet, ut, Ks[m, 0], Ks[m, 1], 0.0, 0.0, 0.0, te0, te1, fl)
+                    for j in range(8):
+                        kk[st, j] = r[j]
                     if body and not clamped:
                         kb[st, 0] = bs[2]
                         kb[st, 1] = bs[3]
@@ -704,7 +783,7 @@ def impact_loop(k_from, k_to, fresh, imp, ref, plans, gains, level, nsub, cpar, 
             eb = 0.0
             if body:
                 f_end, _, _, pen, _, _, _ = _body_contact(x[0], x[1], x[4], x[5], px + bb[0], py + bb[1], bb[2],
-                                                          bb[3], on2b, sideb, bpar)
+                                                          bb[3], on2b, sideb, bpt)
                 peak = max(peak, f_end)
                 pp_ = max(pen, 0.0)
                 eb = 0.5 * bpar[_B_K] * (pp_ * pp_)

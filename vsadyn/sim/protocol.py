@@ -254,7 +254,7 @@ class _Saver:
         self.root = root
 
     def __call__(self, rec: Recording) -> dict[str, Any]:
-        return write_recording(rec, self.root)
+        return write_recording(rec, self.root, durable=False)  # durable before the manifest (write_dataset)
 
 
 def _dataset_key(protocol: str, seed: int, scale: float, cfg: Mapping[str, Any],

@@ -20,16 +20,20 @@ the state of a batch is ``(4, 2, B)`` (q, theta, dq, dtheta; joint; run),
 advanced by fixed-step RK4 (`vsadyn.sim.integrator.rk4_step`) at ``sim.rate``
 (>= 2 kHz) with the motor torque held over each 1 kHz control period. Sensors
 and controller run at 1 kHz (`vsadyn.sim.sensors`, `vsadyn.sim.controller`).
-The loop runs compiled (`vsadyn.sim.compiled`: the same laws, one batch of
-recordings per call); ``simulate(..., reference=True)`` runs the NumPy loop
-instead, the reference the compiled plant is tested against.
+The loop runs compiled (`vsadyn.sim.compiled`: the same laws, one recording
+per call); ``simulate(..., reference=True)`` runs the NumPy loop instead, the
+reference the compiled plant is tested against.
 Contact forces (`vsadyn.sim.contact`) are linear in time between control instants.
 
 Reproducibility: every run draws from its own ``numpy.random.SeedSequence``
 (from ``Scenario.seed``), split into independent streams for motion,
-collisions and sensor noise. Scenarios are cut into ``sim.n_batches`` fixed
-batches; the number of worker processes only decides which process integrates
-which batch, so results are bit-identical whatever ``n_workers``.
+collisions and sensor noise, and a run's numbers do not depend on the other
+runs simulated with it. Scenarios are cut into ``sim.n_batches`` fixed batches
+(the NumPy loop steps the runs of a batch together); the compiled plant takes
+the runs one at a time, each from its preparation to its recording (and the
+sink's file, in the process that simulated it), handed out to ``n_workers``
+processes (this one among them), so results are bit-identical whatever
+``n_workers``.
 """
 
 from __future__ import annotations
@@ -209,6 +213,8 @@ def stiffness_track(
     for i, (ts, pair) in enumerate(schedule):
         t_next = schedule[i + 1][0] if i + 1 < len(schedule) else np.inf
         sel = (t >= ts) & (t < t_next) if i > 0 else (t < t_next)
+        if sel.all():  # one level pair on the whole grid (most runs): filled, not masked
+            sel = slice(None)
         levels[sel] = pair
         k_new = table[ji, np.asarray(pair) - 1]
         if prev is None or switch_time <= 0:
@@ -601,7 +607,11 @@ def _prepare(sc: Scenario, plant: ArmModel, nominal: ArmModel, ctrl: GainSchedul
 
 
 def _stack(preps: list[dict], key: str, N: int, pad: str) -> np.ndarray:
-    """Stack per-run arrays of shape (N_j + 1, ...) to (N + 1, ..., B), padded at the end."""
+    """Stack per-run arrays of shape (N_j + 1, ...) to (N + 1, ..., B), padded at the end (a run alone: a view)."""
+    if len(preps) == 1:
+        a = preps[0][key] if key in preps[0] else preps[0]["tracks"][key]
+        if a.shape[0] == N + 1:
+            return a[..., None]
     out = []
     for p in preps:
         a = p[key] if key in p else p["tracks"][key]
@@ -695,7 +705,7 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
     if not reference:
         return _run_compiled(preps, ctrl, cfg, dyn, x, N, nsub, rate, qr, dqr, thd, tff, Kt, lvi, Fs, S, L1,
                              {"fric": fric, "band": band, "jit": jit, "dropped": dropped, "enc": enc, "pos": pos,
-                              "load": load, "cable": cable}, progress, position)
+                              "load": load, "cable": cable})
 
     def measure(x: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """The encoders' readings at sample k: taken late by the jitter, the link one with its periodic error."""
@@ -771,7 +781,7 @@ def _run_batch(preps: list[dict], plant: ArmModel, ctrl: GainScheduledPID, cfg: 
 def _run_compiled(preps: list[dict], ctrl: GainScheduledPID, cfg: Mapping[str, Any], dyn: PlantDynamics,
                   x: np.ndarray, N: int, nsub: int, rate: float, qr: np.ndarray, dqr: np.ndarray, thd: np.ndarray,
                   tff: np.ndarray, Kt: np.ndarray, lvi: np.ndarray, Fs: np.ndarray, S: np.ndarray, L1: np.ndarray,
-                  fx: dict[str, Any], progress: bool, position: int) -> dict[str, np.ndarray]:
+                  fx: dict[str, Any]) -> dict[str, np.ndarray]:
     """`_run_batch` on the compiled plant: the batch's arrays packed for `compiled.closed_loop`."""
     B = len(preps)
     fs = float(cfg["controller"]["rate"])
@@ -811,21 +821,7 @@ def _run_compiled(preps: list[dict], ctrl: GainScheduledPID, cfg: Mapping[str, A
             one(fx["jit"], (N + 1, B), 0.0),
             np.zeros((N + 1, B), dtype=bool) if fx["dropped"] is None else c(fx["dropped"], dtype=bool),
             trip(fx["enc"]), trip(fx["pos"]), load_mu, cab) + tuple(out[k] for k in out)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        if mp.current_process().name != "MainProcess":
-            import threading
-
-            tqdm.set_lock(threading.RLock())  # no inter-process lock (it would leak a semaphore)
-        bar = tqdm(total=B, desc=f"batch {position}", position=position, leave=False, mininterval=1.0)
-    for j in range(B):  # one run per call: the progress bar advances per run
-        compiled.closed_loop(j, j + 1, *args)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+    compiled.closed_loop(0, B, *args)
     return out
 
 
@@ -872,12 +868,14 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
     fs = float(cfg["controller"]["rate"])
     sens = cfg["sensors"]
     a, b = prep["n_w"], prep["n_w"] + prep["n"]
-    take = lambda key: out[key][a:b, :, j]
+    # a run's own samples, compact: a view where the batch is the run alone (the arrays are the recording's
+    # own then), a copy where it is one of several
+    take = lambda key: np.ascontiguousarray(out[key][a:b, :, j]) if out[key].shape[2] > 1 else out[key][a:b, :, 0]
     q_true = take("Q")
-    q_m, th_m = take("QM").copy(), take("THM").copy()  # the readings the controller saw
+    q_m, th_m = take("QM"), take("THM")  # the readings the controller saw
     levels = prep["levels"][a:b]
     tau_J = reported_joint_torque(th_m, q_m, prep["K_rep"][a:b])
-    tau_m = take("TAU").copy()
+    tau_m = take("TAU")
     if sc.noise:
         rng = np.random.default_rng(prep["noise_seed"])  # one stream: the joint torque's noise, then the current's
         tau_J = tau_J + white_noise(rng, tau_J.shape, sens["tau_J_noise"])
@@ -935,9 +933,9 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
         t=t_rec,
         valid=valid,
         q=q_m,
-        dq=take("VQ").copy(),
+        dq=take("VQ"),
         theta=th_m,
-        dtheta=take("VTH").copy(),
+        dtheta=take("VTH"),
         tau_J=tau_J,
         tau_m=tau_m,
         q_ref=prep["q_r"][a:b].copy(),
@@ -949,8 +947,8 @@ def _finish(prep: dict, out: dict, j: int, plant: ArmModel, nominal: ArmModel, c
         contact_force=tr["force"].copy(),
         contact_point=tr["point"].copy(),
         tau_ext=tau_ext,
-        q_true=q_true.copy(),
-        dq_true=take("DQ").copy(),
+        q_true=q_true,
+        dq_true=take("DQ"),
         meta=meta,
         fs=fs,
         **pay,
@@ -962,28 +960,172 @@ def _json_seed(seed: Any) -> Any:
     return [int(v) for v in seed] if isinstance(seed, (tuple, list)) else int(seed)
 
 
-def _batch_job(payload: dict) -> list:
-    """Simulate one batch (in this or a worker process); returns recordings or what ``sink`` returns."""
-    plant = ArmModel.from_dict(payload["plant"])
-    nominal = ArmModel.from_dict(payload["nominal"])
-    cfg = payload["config"]
-    ctrl = GainScheduledPID(nominal, cfg["controller"], float(cfg["controller"]["rate"]))
-    worlds = payload["run_configs"] or [None] * len(payload["scenarios"])
+def _job_state(shared: Mapping[str, Any]) -> dict[str, Any]:
+    """What every task of one `simulate` call shares, built once per process: the models and the controller.
+
+    The compiled code is made ready here too: a process's first call of any compiled function sets up
+    numba's typing and lowering registries (most of a second, the same for every function), after which
+    the closed loop loads from its cache in a few milliseconds.
+    """
+    from time import perf_counter
+
+    t0 = perf_counter()
+    cfg = shared["config"]
+    nominal = ArmModel.from_dict(shared["nominal"])
+    if not shared["reference"]:
+        compiled._quantise(0.0, 1.0)
+    return dict(shared, plant=ArmModel.from_dict(shared["plant"]), nominal=nominal,
+                ctrl=GainScheduledPID(nominal, cfg["controller"], float(cfg["controller"]["rate"])),
+                start=perf_counter() - t0)
+
+
+#: a worker process's `_job_state` (set by `_init_worker` when the process starts)
+_STATE: dict[str, Any] = {}
+
+
+def _init_worker(shared: Mapping[str, Any], ready: Any) -> None:
+    import time
+
+    _STATE.clear()
+    _STATE.update(_job_state(shared))
+    # from the pool's creation: the process's start, its imports and the set-up above
+    _STATE["start"] = max(time.time() - shared["created"], _STATE["start"])
+    with ready.get_lock():
+        ready.value += 1
+
+
+def _worker_task(task: tuple) -> tuple[list, dict[str, float]]:
+    return _run_task(_STATE, task)
+
+
+#: the phases whose seconds `simulate` adds up (`PHASES`)
+PHASE_NAMES = ("start", "prepare", "integrate", "record", "sink")
+#: seconds spent in each phase by the last `simulate` call, summed over its processes: the processes' start
+#: (a worker's from the pool's creation until it can simulate: its imports, the models, the compiled code
+#: made ready), each run's preparation (reference, collisions, effects, the controller's plan), its closed
+#: loop, its recording's assembly (sensor noise, ground truth, meta, validation) and the sink (e.g. writing
+#: the file); for `vsadyn.bench`
+PHASES: dict[str, float] = dict.fromkeys(PHASE_NAMES, 0.0)
+
+
+def _run_task(state: dict[str, Any], task: tuple) -> tuple[list, dict[str, float]]:
+    """Simulate one task: ``(batch index, [(scenario index, Scenario, world index), ...])``; returns the
+    recordings (or what ``sink`` returns), in the task's order, and the seconds of each phase (`PHASES`).
+
+    The compiled plant integrates each run alone (a run's numbers do not depend on the others of its batch),
+    from its preparation to its recording (and the sink's file) before the next: nothing of a batch is
+    stacked, and a process holds one run's arrays at a time. The NumPy loop (``reference``) steps every run
+    of a batch together, as one task.
+    """
+    from time import perf_counter
+
+    index, items = task
+    plant, nominal, cfg, ctrl = state["plant"], state["nominal"], state["config"], state["ctrl"]
+    worlds, hashes, sink = state["worlds"], state["world_hashes"], state["sink"]
+    world = lambda w: cfg if w < 0 else worlds[w]
+    chash = lambda w: state["config_hash"] if w < 0 else hashes[w]
+    secs = dict.fromkeys(PHASE_NAMES, 0.0)
+    secs["start"] = state.get("start", 0.0)  # counted with the process's first task
+    state["start"] = 0.0
+    clock = [perf_counter()]
+
+    def lap(phase: str) -> None:
+        now = perf_counter()
+        secs[phase] += now - clock[0]
+        clock[0] = now
+
+    def emit(rec: Recording) -> Any:
+        if sink is None:
+            return rec
+        res = sink(rec)
+        lap("sink")
+        return res
+
     preps = []
-    for sc, w in zip(payload["scenarios"], worlds):
-        prep = _prepare(sc, plant, nominal, ctrl, cfg if w is None else w)
-        prep["cfg"] = cfg if w is None else w
-        preps.append(prep)
-    out = _run_batch(preps, plant, ctrl, cfg, progress=payload["progress"], position=payload["index"],
-                     reference=payload.get("reference", False))
-    sink = payload["sink"]
+    for _, sc, w in items:
+        prep = _prepare(sc, plant, nominal, ctrl, world(w))
+        prep["cfg"] = world(w)
+        lap("prepare")
+        if state["reference"]:
+            preps.append(prep)
+            continue
+        out = _run_batch([prep], plant, ctrl, cfg)
+        lap("integrate")
+        rec = _finish(prep, out, 0, plant, nominal, prep["cfg"], chash(w))
+        del prep, out
+        lap("record")
+        preps.append(emit(rec))
+        del rec
+    if not state["reference"]:
+        return preps, secs
+    out = _run_batch(preps, plant, ctrl, cfg, progress=state["progress"], position=index, reference=True)
+    lap("integrate")
     res = []
-    hashes: dict[int, str] = {}
-    for j, (prep, w) in enumerate(zip(preps, worlds)):
-        chash = payload["config_hash"] if w is None else hashes.setdefault(id(w), config_hash(w))
-        rec = _finish(prep, out, j, plant, nominal, prep["cfg"], chash)
-        res.append(rec if sink is None else sink(rec))
-    return res
+    for j, (prep, (_, _, w)) in enumerate(zip(preps, items)):
+        rec = _finish(prep, out, j, plant, nominal, prep["cfg"], chash(w))
+        lap("record")
+        res.append(emit(rec))
+    return res, secs
+
+
+def _run_tasks(tasks: list, shared: Mapping[str, Any], n_procs: int, done: Callable[[int], None]) -> dict:
+    """Run ``tasks`` in ``n_procs`` processes: this one and ``n_procs - 1`` spawned workers; returns
+    ``{scenario index: result}``.
+
+    The workers take the tasks from the front of the list, a few at a time once they have started (a
+    worker's start takes seconds: its imports and numba's set-up), and this process takes them from the
+    back between its checks, so that no process waits while tasks remain and this process's loaded
+    modules are put to use while the workers start (a short call may finish before any worker is ready).
+    ``done(n)`` is called with the number of runs of every finished task (the progress bar).
+    """
+    results: dict[int, Any] = {}
+    for k in PHASES:
+        PHASES[k] = 0.0
+
+    def store(task: tuple, res_secs: tuple[list, dict[str, float]]) -> None:
+        res, secs = res_secs
+        for (i, _, _), r in zip(task[1], res):
+            results[i] = r
+        for k, v in secs.items():
+            PHASES[k] += v
+        done(len(res))
+
+    if n_procs <= 1:
+        state = _job_state(shared)
+        for t in tasks:
+            store(t, _run_task(state, t))
+        return results
+    import time
+    from collections import deque
+
+    pending = deque(tasks)
+    ctx = mp.get_context("spawn")
+    ready = ctx.Value("i", 0)  # the workers that have started
+    shared = dict(shared, created=time.time())
+    with ctx.Pool(n_procs - 1, initializer=_init_worker, initargs=(shared, ready)) as pool:
+        inflight: list = []
+
+        def top_up() -> None:
+            depth = 2 * ready.value  # per started worker: the task it runs and the next (none runs dry)
+            while pending and len(inflight) < depth:
+                t = pending.popleft()
+                inflight.append((t, pool.apply_async(_worker_task, (t,))))
+
+        def collect() -> None:
+            for item in [it for it in inflight if it[1].ready()]:
+                inflight.remove(item)
+                store(item[0], item[1].get())
+
+        top_up()
+        state = _job_state(shared)
+        while pending:
+            t = pending.pop()
+            store(t, _run_task(state, t))
+            collect()
+            top_up()
+        for t, ar in inflight:
+            store(t, ar.get())
+    return results
 
 
 #: the sections in which the runs of one `simulate` call may differ (`run_configs`)
@@ -1011,11 +1153,13 @@ def simulate(
     config : mapping, optional
         Overrides of the default configuration (unknown keys raise `ConfigError`).
     progress : bool
-        Show tqdm progress bars.
+        Show a tqdm progress bar (of the runs; of the steps of each batch with ``reference``).
     n_workers : int, optional
-        Processes (default ``config["sim"]["n_workers"]``); never changes the results.
-        Worker processes are started with the ``spawn`` method, so a script that
-        calls this with more than one worker needs the ``if __name__ == "__main__":`` guard.
+        Processes that simulate (default ``config["sim"]["n_workers"]``): this one and
+        ``n_workers - 1`` workers; never changes the results. The runs are handed out one
+        at a time, the longest first. Worker processes are started with the ``spawn`` method,
+        so a script that calls this with more than one worker needs the
+        ``if __name__ == "__main__":`` guard.
     nominal : ArmModel, optional
         The model the controller uses and the robot's torque report assumes
         (default: `vsadyn.sim.nominal_arm` of ``config``).
@@ -1058,22 +1202,33 @@ def simulate(
     nominal = nominal_arm(cfg) if nominal is None else nominal
     nb = max(1, min(int(cfg["sim"]["n_batches"]), len(scenarios)))
     groups = [list(range(b, len(scenarios), nb)) for b in range(nb)]
-    chash = config_hash(cfg)
-    payloads = [
-        dict(scenarios=[scenarios[i] for i in g], plant=plant.to_dict(), nominal=nominal.to_dict(), config=cfg,
-             config_hash=chash, progress=progress, index=b, sink=sink,
-             run_configs=None if worlds is None else [worlds[i] for i in g], reference=bool(reference))
-        for b, g in enumerate(groups)
-    ]
+    distinct: dict[int, int] = {}  # id of a world's configuration -> its index
+    shared_worlds: list = []
+    wi = [-1] * len(scenarios)
+    if worlds is not None:
+        for i, w in enumerate(worlds):
+            if id(w) not in distinct:
+                distinct[id(w)] = len(shared_worlds)
+                shared_worlds.append(w)
+            wi[i] = distinct[id(w)]
+    shared = dict(plant=plant.to_dict(), nominal=nominal.to_dict(), config=cfg, config_hash=config_hash(cfg),
+                  worlds=shared_worlds, world_hashes=[config_hash(w) for w in shared_worlds], sink=sink,
+                  progress=progress, reference=bool(reference))
+    if reference:  # a batch is one task: the NumPy loop steps its runs together
+        tasks = [(b, [(i, scenarios[i], wi[i]) for i in g]) for b, g in enumerate(groups)]
+    else:  # one run per task, the longest first (they are handed out in this order)
+        tasks = [(b, [(i, scenarios[i], wi[i])]) for b, g in enumerate(groups) for i in g]
+        tasks.sort(key=lambda t: -t[1][0][1].duration)
     nw = int(cfg["sim"]["n_workers"] if n_workers is None else n_workers)
-    nw = max(1, min(nw, len(payloads)))
-    if nw == 1:
-        results = [_batch_job(p) for p in payloads]
-    else:
-        with mp.get_context("spawn").Pool(nw) as pool:
-            results = pool.map(_batch_job, payloads, chunksize=1)
-    out: list = [None] * len(scenarios)
-    for g, res in zip(groups, results):
-        for i, r in zip(g, res):
-            out[i] = r
-    return out
+    nw = max(1, min(nw, len(tasks)))
+    bar = None
+    if progress and not reference:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(scenarios), desc="simulate", leave=False, mininterval=1.0)
+    try:
+        results = _run_tasks(tasks, shared, nw, (lambda n: None) if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [results[i] for i in range(len(scenarios))]
