@@ -344,7 +344,8 @@ class TorqueEstimator:
     best_epoch_ : int
         Index into ``history_`` of the kept weights.
     val_target_rms_ : ndarray, shape (nj,)
-        RMS of the validation targets about the training mean (the error of a constant prediction).
+        RMS of the validation targets about the training mean (the error of a constant prediction); kept in
+        its checkpoint (None when loaded from a file written before it was).
     val_rmse_ : ndarray, shape (nj,)
         Validation RMSE per joint in target units, of the kept weights (numpy inference).
     n_train_windows_, n_val_windows_ : int
@@ -666,6 +667,7 @@ class TorqueEstimator:
             "history": {k: [float(v) for v in vs] for k, vs in self.history_.items()},
             "best_epoch": int(self.best_epoch_),
             "val_rmse": torch.from_numpy(np.array(self.val_rmse_, dtype=np.float64)),
+            "val_target_rms": torch.from_numpy(np.array(self.val_target_rms_, dtype=np.float64)),
             "n_train_windows": int(self.n_train_windows_),
             "n_val_windows": int(self.n_val_windows_),
             "state_dict": {k: v.detach().clone() for k, v in self.net_.state_dict().items()},
@@ -739,6 +741,8 @@ class TorqueEstimator:
         est.best_epoch_ = int(ck.get("best_epoch", 0))
         vr = ck.get("val_rmse")
         est.val_rmse_ = vr.numpy().astype(np.float64) if isinstance(vr, torch.Tensor) else np.full(nj, np.nan)
+        vt = ck.get("val_target_rms")  # absent in files written before it was kept: None (unknown)
+        est.val_target_rms_ = vt.numpy().astype(np.float64) if isinstance(vt, torch.Tensor) else None
         est.n_train_windows_ = int(ck.get("n_train_windows", 0))
         est.n_val_windows_ = int(ck.get("n_val_windows", 0))
         try:

@@ -336,6 +336,9 @@ def test_save_load_round_trip(est5, test2, tmp_path):
     assert back.window_ == est5.window_ and back.n_joints_ == 2 and back.fs_ == est5.fs_
     assert back.history_ == est5.history_ and back.best_epoch_ == est5.best_epoch_
     np.testing.assert_array_equal(back.val_rmse_, est5.val_rmse_)
+    # the validation target's RMS too: a loaded (or cached) fit reports the same held-out share as the fit
+    np.testing.assert_array_equal(back.val_target_rms_, est5.val_target_rms_)
+    assert np.all(back.val_target_rms_ > 0)
     pred = est5.predict(test2)
     assert np.array_equal(back.predict(test2), pred)
     assert np.array_equal(_stream_all(back, list(test2.samples())[:600]), pred[:600])
