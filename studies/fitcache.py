@@ -218,7 +218,12 @@ class FitCache:
 
         The wall time of a cached fit is the original fit's.
         """
-        key = self.key(method, detector, data, extra) if self.enabled else None
+        key = None
+        if self.enabled:
+            try:
+                key = self.key(method, detector, data, extra)
+            except ConfigError:  # a recipe that holds an object no file describes (e.g. a live residual source)
+                key = None  # is fitted every time, never cached
         if key is not None:
             hit = self.load(key)
             if hit is not None:

@@ -95,3 +95,28 @@ def test_recordings_without_a_dataset_are_keyed_by_their_contents(tmp_path):
     relabelled.meta = dict(relabelled.meta, onset="shifted")
     assert FitCache.key("Adaptive", _detector(), [[relabelled]])["hash"] != FitCache.key(
         "Adaptive", _detector(), [train])["hash"]
+
+
+def test_a_recipe_no_file_describes_is_fitted_and_not_cached(tmp_path):
+    """A detector whose parameters hold a live object (no file format describes it) is fitted every time and
+    never cached (the real stream's Hybrid holds its torque map's residual source)."""
+    from vsadyn.errors import ConfigError as _ConfigError
+
+    data = _dataset(tmp_path, "data", "a")
+    cache = FitCache(tmp_path / "cache")
+    live = object()
+
+    def make():
+        det = _detector()
+        det.correction = live  # a parameter no detector file can describe
+        return det
+
+    with pytest.raises(_ConfigError):
+        FitCache.key("Adaptive", make(), [data])
+    fits = []
+    for _ in range(2):
+        det = make()
+        det.fit = lambda recs, det=det: fits.append(det) or det  # noqa: E731  (no real fit needed here)
+        got, _, hit = cache.fit("Adaptive", det, [_recording(0)], [data])
+        assert got is det and not hit
+    assert len(fits) == 2 and not list((tmp_path / "cache").glob("*/*/" + ENTRY_FILE))
